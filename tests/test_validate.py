@@ -325,7 +325,10 @@ def test_spearman_property_vs_scipy_and_monotone_invariance(pairs):
         return
     ref = stats.spearmanr(x, y)
     assert c.rho == pytest.approx(ref.statistic, abs=1e-9)
-    # ranks only: a monotone transform of the metric changes nothing
-    assert spearman(np.log(x), y, n_boot=0).rho == pytest.approx(c.rho, abs=1e-9)
+    # ranks only: a monotone transform of the metric changes nothing (where it keeps the values
+    # distinct in floating point: log merges values one ulp apart)
+    lx = np.log(x)
+    if np.unique(lx).size == np.unique(x).size:
+        assert spearman(lx, y, n_boot=0).rho == pytest.approx(c.rho, abs=1e-9)
     if np.isfinite(ref.pvalue):
         assert c.p_value == pytest.approx(ref.pvalue, rel=1e-9, abs=1e-300)
