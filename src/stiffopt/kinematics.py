@@ -13,6 +13,7 @@ Jacobian column).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -119,7 +120,7 @@ def fk(chain: Chain, q: Array) -> Array:
     if use_compiled():
         from . import _kernels
 
-        return _kernels.fk_jacobian(chain, q)[0]
+        return _kernels.fk_only(chain, q)
     return fk_numpy(chain, q)
 
 
@@ -161,14 +162,45 @@ def joint_frames(chain: Chain, q: Array) -> tuple[Array, Array]:
     return Rs, ps
 
 
+_HAVE_NUMBA: bool | None = None
+_FORCED: bool | None = None
+_ENV = getattr(os.environ, "_data", None)  # the bytes mapping behind os.environ (posix): cheap lookups
+_KEY = os.environ.encodekey("STIFFOPT_NO_NUMBA") if hasattr(os.environ, "encodekey") else "STIFFOPT_NO_NUMBA"
+
+
 def use_compiled() -> bool:
-    """True when the compiled kernels of :mod:`stiffopt._kernels` are used (numba importable and
-    the environment variable ``STIFFOPT_NO_NUMBA`` unset)."""
-    import os
+    """True when the compiled kernels of :mod:`stiffopt._kernels` are used: numba importable, the
+    environment variable ``STIFFOPT_NO_NUMBA`` unset (or empty), and not switched off by
+    :func:`set_compiled`. Cheap (no import, no environment copy): called on every kinematics call."""
+    global _HAVE_NUMBA
+    if _FORCED is not None:
+        return _FORCED
+    if _HAVE_NUMBA is None:
+        import importlib.util
 
-    from . import _kernels
+        _HAVE_NUMBA = importlib.util.find_spec("numba") is not None
+    if not _HAVE_NUMBA:
+        return False
+    if _ENV is not None:
+        return not _ENV.get(_KEY)
+    return not os.environ.get("STIFFOPT_NO_NUMBA")
 
-    return _kernels.HAVE_NUMBA and not os.environ.get("STIFFOPT_NO_NUMBA")
+
+def set_compiled(flag: bool | None) -> None:
+    """Force the compiled kernels on (True) or off (False: the numpy reference path, no numba
+    import), or back to the default (None: :func:`use_compiled`'s rule). The CLI switches them off
+    for small jobs in a fresh process, where loading numba would cost more than the job."""
+    global _FORCED
+    if flag and _HAVE_NUMBA is False:
+        flag = None
+    _FORCED = None if flag is None else bool(flag)
+
+
+def kernels_loaded() -> bool:
+    """True when the compiled kernel module is already imported in this process."""
+    import sys
+
+    return "stiffopt._kernels" in sys.modules
 
 
 def fk_and_jacobian(chain: Chain, q: Array, tcp_axes: bool = False) -> tuple[Array, Array]:

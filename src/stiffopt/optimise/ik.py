@@ -155,7 +155,10 @@ class NumericIK(IKSolver):
         tol_rot: ... and the rotation error below this, rad.
         max_step: largest joint step per iteration, rad.
         margin: joint-limit margin kept by the solution, rad.
-        compiled: use the compiled (numba) loop of :mod:`stiffopt.optimise._ik_kernel` (same
+        stall: stop a seed early when its squared residual has not halved over the last
+            ``stall`` iterations while its residual is still above 1e3 times the tolerances (a
+            start in the basin of an unreachable pose, or pinned at a joint limit); 0: never.
+        compiled: use the compiled (numba) loop of :func:`stiffopt._kernels.solve_lm` (same
             algorithm, every seed iterated in compiled code); ``None``: when
             :func:`stiffopt.kinematics.use_compiled` says so. ``False``: the numpy reference path.
     """
@@ -166,6 +169,7 @@ class NumericIK(IKSolver):
     max_step: float = 0.4
     margin: float = 0.0
     compiled: bool | None = None
+    stall: int = 0
 
     def solve(self, robot: "Robot", T_targets: ArrayLike, seeds: ArrayLike) -> tuple[Array, NDArray[np.bool_]]:
         T = np.asarray(T_targets, dtype=float)
@@ -181,9 +185,8 @@ class NumericIK(IKSolver):
         if self.compiled is not None:
             return bool(self.compiled)
         from ..kinematics import use_compiled
-        from ._ik_kernel import HAVE_NUMBA
 
-        return HAVE_NUMBA and use_compiled()
+        return use_compiled()
 
     def solve_task(self, robot: "Robot", T_targets: Array, seeds: Array, *,
                    free_rotation: bool = False, axial: tuple[float, float] = (0.0, 0.0),
@@ -201,12 +204,13 @@ class NumericIK(IKSolver):
         """
         lo, hi = bounds if bounds is not None else joint_bounds(robot, self.margin)
         iters = self.max_iter if max_iter is None else max_iter
+        stall = int(self.stall)
         if self._use_compiled():
-            from ._ik_kernel import solve_lm
+            from .._kernels import solve_lm
 
             return solve_lm(robot.chain, T_targets, seeds, free_rotation=free_rotation, axial=axial,
                             lo=lo, hi=hi, max_iter=iters, tol_pos=self.tol_pos, tol_rot=self.tol_rot,
-                            max_step=self.max_step)
+                            max_step=self.max_step, stall=stall)
         q = np.clip(np.array(seeds, dtype=float), lo, hi)
         B = q.shape[0]
         T_targets = np.asarray(T_targets, dtype=float)
@@ -224,7 +228,11 @@ class NumericIK(IKSolver):
         eye6 = np.eye(6)
         it = 0
         idx = np.flatnonzero(~done)
+        hist = np.empty((max(stall, 1) + 1, B))
+        tol2 = self.tol_pos ** 2 + self.tol_rot ** 2
         while it < iters and idx.size:
+            if stall > 0:
+                hist[it % (stall + 1), idx] = err[idx]
             it += 1
             Ji, ri, qi = Jr[idx], r[idx], q[idx]
             lam = mu[idx] * err[idx] + 1e-12
@@ -246,6 +254,9 @@ class NumericIK(IKSolver):
             mu[ia] = np.maximum(mu[ia] * 0.5, 1e-4)
             mu[idx[~acc]] *= 4.0
             stuck = mu[idx] > 1e8
+            if stall > 0 and it > stall:  # no halving in `stall` iterations, far from converged
+                e = err[idx]
+                stuck |= (e > 0.5 * hist[(it - stall) % (stall + 1), idx]) & (e > 1e6 * tol2)
             conv = (np.linalg.norm(r[idx, :3], axis=1) < self.tol_pos) & (np.linalg.norm(r[idx, 3:], axis=1) < self.tol_rot)
             done[idx[conv]] = True
             idx = idx[~(conv | stuck)]
