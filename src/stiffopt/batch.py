@@ -16,7 +16,6 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import kinematics as kin
 from .errors import InputError, ShapeError
 
 Array = NDArray[np.float64]
@@ -73,7 +72,7 @@ def _check6(v: ArrayLike, name: str) -> Array:
 
 
 def compliance(robot, q: ArrayLike, axes: str = "tcp", chunk: int = DEFAULT_CHUNK) -> Array:
-    """``C_x`` (..., 6, 6) at the TCP (VJM, or the robot's stiffness model), chunked."""
+    """``C_x`` (..., 6, 6) at the TCP from the robot's stiffness model, chunked."""
     return map_chunks(lambda b: robot.compliance(b, axes=axes, check=False), q, robot.n, chunk, (6, 6))
 
 
@@ -86,23 +85,13 @@ def tolerance_metric(robot, q: ArrayLike, T_tol: ArrayLike, wrench: ArrayLike,
         T_tol: tolerance matrix (6, 6) at the TCP point in TCP axes.
         wrench: ``[Fx Fy Fz Mx My Mz]`` (6,) at the TCP in TCP axes, N and N m.
 
-    Uses the fused compiled kernel (no ``C_x`` formed) for the VJM model, else the robot's
-    stiffness model.
+    The robot's stiffness model computes it (:meth:`StiffnessModel.tolerance_metric`: a fused
+    compiled ``q -> m`` kernel for VJM and ExtendedVJM, no ``C_x`` formed).
     """
     T_tol = _check66(T_tol, "T_tol", psd=True)
     F = _check6(wrench, "wrench")
-    from .stiffness.vjm import VJM
-
-    if kin.use_compiled() and type(robot._stiffness()) is VJM:  # a subclass may change compliance()
-        from . import _kernels
-
-        def fn(b):
-            return _kernels.tolerance_metric(robot.chain, robot.joint_compliance, b, T_tol, F, True)
-    else:
-        def fn(b):
-            dX = (robot.compliance(b, axes="tcp", check=False) @ F)
-            return np.sqrt(np.maximum(np.einsum("ni,ij,nj->n", dX, T_tol, dX), 0.0))
-    return map_chunks(fn, q, robot.n, chunk)
+    model = robot.stiffness_model
+    return map_chunks(lambda b: model.tolerance_metric(robot, b, T_tol, F), q, robot.n, chunk)
 
 
 def expected_tolerance(robot, q: ArrayLike, T_tol: ArrayLike, mean: ArrayLike, cov: ArrayLike,
@@ -113,16 +102,11 @@ def expected_tolerance(robot, q: ArrayLike, T_tol: ArrayLike, mean: ArrayLike, c
         T_tol, cov: (6, 6) at the TCP in TCP axes; mean: (6,) N, N m.
 
     Returns:
-        (...,) for q (..., n).
+        (...,) for q (..., n), from the robot's stiffness model (:meth:`StiffnessModel.expected_tolerance`).
     """
     T_tol = _check66(T_tol, "T_tol", psd=True)
     mu = _check6(mean, "mean")
     S = _check66(cov, "cov", psd=True)
 
-    def fn(b):
-        C = robot.compliance(b, axes="tcp", check=False)
-        m = C @ mu
-        CtTC = np.swapaxes(C, -1, -2) @ T_tol @ C  # (k, 6, 6)
-        return np.einsum("nij,ji->n", CtTC, S) + np.einsum("ni,ni->n", m, m @ T_tol)
-
-    return map_chunks(fn, q, robot.n, chunk)
+    model = robot.stiffness_model
+    return map_chunks(lambda b: model.expected_tolerance(robot, b, T_tol, mu, S), q, robot.n, chunk)

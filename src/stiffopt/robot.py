@@ -27,6 +27,7 @@ from . import kinematics as kin
 from .geometry import check_pose
 from .errors import (
     FileFormatError,
+    IncompatibleError,
     InputError,
     JointLimitError,
     ShapeError,
@@ -34,6 +35,8 @@ from .errors import (
     UnknownNameError,
     suggest,
 )
+from .stiffness.base import ElementDeflections, StiffnessModel, as_model, check_wrench
+from .stiffness.vjm import VJM
 
 __all__ = ["Robot", "Axes", "read_compliance_file", "write_compliance_file"]
 
@@ -126,7 +129,11 @@ class Robot:
     visual_model: object = field(repr=False)
     _chain0: kin.Chain = field(repr=False)  # chain ending at the tip (no tool)
     _chain: kin.Chain = field(repr=False)  # chain ending at the TCP
-    stiffness_model: object = field(default=None, repr=False)
+    stiffness_model: StiffnessModel = field(default=None, repr=False)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        model = VJM() if self.stiffness_model is None else as_model(self.stiffness_model)
+        object.__setattr__(self, "stiffness_model", model)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -244,9 +251,12 @@ class Robot:
         """Same robot with other joint compliances (list, mapping by name, or file)."""
         return _replace(self, joint_compliance=_resolve_compliance(joint_compliance, self.joint_names))
 
-    def with_stiffness_model(self, model) -> "Robot":
-        """Same robot with another stiffness model (see :mod:`stiffopt.stiffness`)."""
-        return _replace(self, stiffness_model=model)
+    def with_stiffness_model(self, model: StiffnessModel) -> "Robot":
+        """Same robot with another stiffness model (see :mod:`stiffopt.stiffness`); the model
+        checks that it fits this robot (e.g. its link names) before it is attached."""
+        robot = _replace(self, stiffness_model=model)
+        robot.stiffness_model.check_robot(robot)
+        return robot
 
     # ------------------------------------------------------------------ basic properties
     @property
@@ -373,24 +383,21 @@ class Robot:
         return kin.joint_frames(self._chain, q)
 
     # ------------------------------------------------------------------ stiffness
-    def _stiffness(self):
-        if self.stiffness_model is None:
-            from .stiffness.vjm import VJM
-
-            object.__setattr__(self, "stiffness_model", VJM())
+    def _stiffness(self) -> StiffnessModel:
         return self.stiffness_model
 
     def compliance(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True) -> Array:
-        """Cartesian compliance ``C_x`` at the TCP point, shape (..., 6, 6) (eq. 2.4).
+        """Cartesian compliance ``C_x`` at the TCP point, shape (..., 6, 6) (eq. 2.4), from the
+        robot's stiffness model. For the default VJM ``C_x = J C_q J^T``.
 
-        For the default VJM model ``C_x = J C_q J^T``. Units: m/N, m/(N m) = 1/N, rad/(N m).
+        Units: m/N, m/(N m) = 1/N, rad/(N m).
 
         Args:
             q: (..., n) rad.
             axes: ``"base"`` (default) or ``"tcp"`` axes; the point is always the TCP.
         """
         q = self.check_q(q) if check else np.asarray(q, dtype=float)
-        return self._stiffness().compliance(self, q, axes=axes)
+        return self.stiffness_model.compliance(self, q, axes=axes)
 
     def stiffness(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True,
                   singular: Literal["error", "inf"] = "error", rcond: float = 1e-10) -> Array:
@@ -429,20 +436,30 @@ class Robot:
         Returns:
             ``[dx dy dz rx ry rz]`` of the TCP, m and rad, in ``axes``.
         """
-        F = np.asarray(wrench, dtype=float)
-        if F.shape[-1:] != (6,):
-            raise ShapeError(f"wrench must have shape (..., 6) [Fx Fy Fz Mx My Mz], got {F.shape}")
-        if not np.all(np.isfinite(F)):
-            raise InputError("wrench contains NaN or inf")
-        C = self.compliance(q, axes=axes, check=check)
-        return (C @ F[..., None])[..., 0]
+        F = check_wrench(wrench)
+        q = self.check_q(q) if check else np.asarray(q, dtype=float)
+        return self.stiffness_model.deflection(self, q, F, axes=axes)
+
+    def element_deflections(self, q: ArrayLike, wrench: ArrayLike, *, check: bool = True) -> ElementDeflections:
+        """Deflection of every compliant element (joints, links, tool, base) under ``wrench``
+        ``[Fx Fy Fz Mx My Mz]`` (..., 6) at the TCP in base axes, from the stiffness model; see
+        :class:`stiffopt.stiffness.ElementDeflections` (base axes; m, rad)."""
+        F = check_wrench(wrench)
+        q = self.check_q(q) if check else np.asarray(q, dtype=float)
+        return self.stiffness_model.element_deflections(self, q, F)
 
     def joint_deflection(self, q: ArrayLike, wrench: ArrayLike, *, check: bool = True) -> Array:
-        """Joint deflection ``dq = C_q J^T F`` (eq. B.6) for a wrench at the TCP in base axes; (..., n)."""
-        J = self.jacobian(q, check=check)
-        F = np.asarray(wrench, dtype=float)
-        tau = (np.swapaxes(J, -1, -2) @ F[..., None])[..., 0]
-        return tau * self.joint_compliance
+        """Joint deflection ``dq = C_q J^T F`` (eq. B.6) for a wrench at the TCP in base axes; (..., n) rad.
+
+        Raises:
+            IncompatibleError: the stiffness model does not resolve its joints.
+        """
+        d = self.element_deflections(q, wrench, check=check)
+        if not d.resolved:
+            raise IncompatibleError(
+                f"stiffness model {self.stiffness_model.name!r} does not resolve joint deflections; "
+                "use deflection() for the TCP displacement")
+        return d.dq
 
     # ------------------------------------------------------------------ pinocchio bridge
     def q_to_pinocchio(self, q: ArrayLike) -> Array:

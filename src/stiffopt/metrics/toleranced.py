@@ -13,6 +13,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import batch
 from ..errors import InputError
 from .base import (Array, Metric, as_process, batch_shape, check_compliance, covariance_matrix,
                    tolerance_matrix, wrench_vector)
@@ -149,6 +150,17 @@ def probability_within(C: ArrayLike, T: ArrayLike, mean: ArrayLike, cov: ArrayLi
 
 
 # plugin classes ------------------------------------------------------------------------------
+def _fused(robot, q, check: bool, fn) -> Array:
+    """Evaluate a fused ``q -> m`` path of the robot's stiffness model on validated ``q``."""
+    qa = robot.check_q(q) if check else np.asarray(q, dtype=float)
+    return fn(qa)
+
+
+def _single(process, *vectors) -> bool:
+    """True when the tolerance is one (6, 6) and the wrench vectors one (6,) each (not batches)."""
+    return np.shape(process.tolerance.matrix) == (6, 6) and all(np.shape(v) == (6,) for v in vectors)
+
+
 class ToleranceMetric(Metric):
     """``m = sqrt(dX^T T dX)``, ``dX = C_x F`` (eq. 3.11). For a Gaussian wrench ``F`` is its mean."""
 
@@ -166,21 +178,14 @@ class ToleranceMetric(Metric):
         return tolerance(C, process.tolerance, process.wrench.mean)
 
     def evaluate(self, robot, q, process=None, *, check: bool = True):
-        """As :meth:`Metric.evaluate`; for the VJM model uses the fused compiled kernel
-        (:func:`stiffopt.batch.tolerance_metric`: q -> m without forming ``C_x``)."""
-        from .. import kinematics as kin
-        from ..stiffness.vjm import VJM
-
+        """As :meth:`Metric.evaluate`, through the stiffness model's fused ``q -> m`` path
+        (:func:`stiffopt.batch.tolerance_metric`: no ``C_x`` formed for VJM and ExtendedVJM)."""
         p = as_process(process)
         self.check_compatible(robot, p)
-        T = np.asarray(p.tolerance.matrix, dtype=float)
-        F = np.asarray(p.wrench.mean, dtype=float)
-        if kin.use_compiled() and type(robot._stiffness()) is VJM and T.shape == (6, 6) and F.shape == (6,):
-            from ..batch import tolerance_metric as fused
-
-            qa = robot.check_q(q) if check else np.asarray(q, dtype=float)
-            return fused(robot, qa, T, F)
-        return super().evaluate(robot, q, p, check=check)
+        if not _single(p, p.wrench.mean):
+            return super().evaluate(robot, q, p, check=check)
+        return _fused(robot, q, check, lambda qa: batch.tolerance_metric(robot, qa, p.tolerance.matrix,
+                                                                       p.wrench.mean))
 
 
 class RelativeToleranceMetric(Metric):
@@ -210,6 +215,15 @@ class RelativeToleranceMetric(Metric):
         # not relative_tolerance(): the direction is unit in the wrench's own frame (3.16)
         return tolerance(C, process.tolerance, self.wrench_direction(process))
 
+    def evaluate(self, robot, q, process=None, *, check: bool = True):
+        """As :meth:`Metric.evaluate`, through the stiffness model's fused ``q -> m`` path."""
+        p = as_process(process)
+        self.check_compatible(robot, p)
+        u = self.wrench_direction(p)
+        if not _single(p, u):
+            return super().evaluate(robot, q, p, check=check)
+        return _fused(robot, q, check, lambda qa: batch.tolerance_metric(robot, qa, p.tolerance.matrix, u))
+
 
 class ExpectedToleranceMetric(Metric):
     """``E[m^2] = tr(T S_dX) + mu_dX^T T mu_dX`` (eq. C.25) for a Gaussian (or fixed) wrench."""
@@ -228,6 +242,16 @@ class ExpectedToleranceMetric(Metric):
     def compute(self, C, process):
         w = process.wrench
         return expected_tolerance(C, process.tolerance, w.mean, w.cov)
+
+    def evaluate(self, robot, q, process=None, *, check: bool = True):
+        """As :meth:`Metric.evaluate`, through the stiffness model's fused path (eq. C.25)."""
+        p = as_process(process)
+        self.check_compatible(robot, p)
+        w = p.wrench
+        if not (_single(p, w.mean) and np.shape(w.cov) == (6, 6)):
+            return super().evaluate(robot, q, p, check=check)
+        return _fused(robot, q, check, lambda qa: batch.expected_tolerance(robot, qa, p.tolerance.matrix,
+                                                                         w.mean, w.cov))
 
 
 class ProbabilityWithinMetric(Metric):

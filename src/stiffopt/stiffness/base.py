@@ -1,30 +1,108 @@
-"""The stiffness-model interface.
+"""The stiffness-model interface: the one owner of ``q -> C_x``, ``dX``, element deflections and ``m``.
 
-A stiffness model maps a robot and joint configurations to the Cartesian compliance ``C_x`` at the
-TCP. The simplified VJM (thesis eq. 2.4) is the default; later models (tool, link or base compliance
-as extra virtual joints, thesis section 7.8) implement the same interface and plug in through the
-``stiffopt.stiffness`` entry point without touching callers.
+A stiffness model maps a robot and joint configurations to everything a caller needs:
+
+* :meth:`StiffnessModel.compliance`: ``C_x`` (..., 6, 6) at the TCP point, base or TCP axes;
+* :meth:`StiffnessModel.deflection`: the TCP displacement ``dX`` (..., 6) under a wrench at the TCP;
+* :meth:`StiffnessModel.element_deflections`: the deflection of every compliant element (joints,
+  links, tool, base) as an :class:`ElementDeflections` record, for drawing;
+* the fused ``q -> m`` paths of the metrics, :meth:`StiffnessModel.tolerance_metric` (eq. 3.11) and
+  :meth:`StiffnessModel.expected_tolerance` (eq. C.25), which a model may compile.
+
+Callers (``Robot``, :mod:`stiffopt.batch`, the metrics, the optimiser, studies, the viewer) only call
+these methods; none tests a model's type or re-derives its formulas. A subclass that overrides
+:meth:`compliance` but not a derived method gets the generic derived method (computed from its
+``compliance``), so a model can never be silently bypassed by a fast path it inherited.
+
+Models read only the robot's data (``robot.chain``, ``robot.joint_compliance``, ``robot.T_tip_tcp``,
+``robot.joint_names``, ``robot.model``) and :mod:`stiffopt.kinematics`; they never call back into
+``Robot`` methods. Plug-ins register a subclass under the ``stiffopt.stiffness`` entry point and are
+chosen from YAML as ``robot: {stiffness: {model: NAME, ...parameters}}``; check one with
+:func:`stiffopt.testing.check_stiffness_model`.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from typing import TYPE_CHECKING, ClassVar, Literal
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InputError, ShapeError
 
 if TYPE_CHECKING:
     from ..robot import Robot
 
 Array = NDArray[np.float64]
+Axes = Literal["base", "tcp"]
+
+__all__ = ["StiffnessModel", "ElementDeflections", "Array", "check_axes", "tcp_axes_matrix",
+           "check_wrench", "as_model"]
+
+
+def check_axes(axes: Any) -> bool:
+    """True for ``"tcp"``, False for ``"base"``; anything else is an :class:`InputError`."""
+    if axes not in ("base", "tcp"):
+        raise InputError(f"axes must be 'base' or 'tcp', got {axes!r}")
+    return axes == "tcp"
+
+
+def check_wrench(wrench: ArrayLike, name: str = "wrench") -> Array:
+    """A wrench ``[Fx Fy Fz Mx My Mz]`` (..., 6), N and N m, finite."""
+    F = np.asarray(wrench, dtype=float)
+    if F.shape[-1:] != (6,):
+        raise ShapeError(f"{name} must have shape (..., 6) [Fx Fy Fz Mx My Mz], got {F.shape}")
+    if not np.all(np.isfinite(F)):
+        raise InputError(f"{name} contains NaN or inf")
+    return F
+
+
+def tcp_axes_matrix(R_base_tcp: Array) -> Array:
+    """``H = diag(R, R)`` (..., 6, 6) (eq. A.17) with ``v_base = H v_tcp`` for 6-vectors at one point."""
+    R = np.asarray(R_base_tcp, dtype=float)
+    H = np.zeros(R.shape[:-2] + (6, 6))
+    H[..., :3, :3] = R
+    H[..., 3:, 3:] = R
+    return H
+
+
+@dataclass(frozen=True)
+class ElementDeflections:
+    """Small deflection of every compliant element under a wrench at the TCP, all in base axes.
+
+    Each 6-vector is ``[dx dy dz rx ry rz]`` (m, rad): the small rigid displacement of the body
+    after the element relative to the body before it, referred to a stated point:
+
+    Attributes:
+        dq: (..., n) joint deflections ``C_q J^T F`` (eq. B.6), rad (m for prismatic joints).
+        links: (..., n, 6) link ``k`` (the body moved by joint ``k``): its distal end relative to
+            its proximal end, at the distal point (the origin of joint ``k+1``, the tip for the
+            last link); zero for rigid links.
+        tool: (..., 6) the TCP relative to the flange (tip), at the TCP.
+        base: (..., 6) the robot base relative to the ground, at the base frame origin.
+        tcp: (..., 6) the total TCP displacement at the TCP (= :meth:`StiffnessModel.deflection`).
+        resolved: False when the model does not resolve its elements (then ``tool`` holds the
+            whole ``tcp`` displacement and the rest is zero; the robot is drawn rigid).
+    """
+
+    dq: Array
+    links: Array
+    tool: Array
+    base: Array
+    tcp: Array
+    resolved: bool = True
+
+
+_DERIVED = ("deflection", "element_deflections", "tolerance_metric", "expected_tolerance")
 
 
 class StiffnessModel(ABC):
-    """Computes the Cartesian compliance of a robot at its TCP.
+    """Computes the compliance of a robot at its TCP and everything derived from it.
 
     Class attributes:
-        name: registry name.
+        name: registry name (the ``model:`` of the YAML ``stiffness`` section).
         linear: True when the displacement is linear in the wrench (``dX = C_x F``). Metrics that
             propagate uncertain or direction-only wrenches require it (thesis 3.3.2).
     """
@@ -32,12 +110,108 @@ class StiffnessModel(ABC):
     name: ClassVar[str] = "base"
     linear: ClassVar[bool] = True
 
-    @abstractmethod
-    def compliance(self, robot: "Robot", q: Array, axes: Literal["base", "tcp"] = "base") -> Array:
-        """``C_x`` (..., 6, 6) at the TCP point, in base or TCP axes, for q (..., n) rad."""
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "compliance" in cls.__dict__:
+            # a new compliance(): derived methods inherited from a parent model (whose fused
+            # kernels know only the parent's formula) fall back to the generic ones
+            for name in _DERIVED:
+                if name not in cls.__dict__:
+                    setattr(cls, name, StiffnessModel.__dict__[name])
 
-    def deflection(self, robot: "Robot", q: Array, wrench: Array,
-                   axes: Literal["base", "tcp"] = "base") -> Array:
-        """TCP displacement (..., 6) under ``wrench`` (..., 6) at the TCP. Linear models: ``C_x F``."""
+    # ------------------------------------------------------------------ parameters
+    def params(self) -> dict[str, Any]:
+        """The YAML parameters this instance was built with: ``type(self)(**params())`` rebuilds it."""
+        return {}
+
+    @classmethod
+    def example_params(cls) -> dict[str, Any]:
+        """Parameters valid for a conformance check (on the bundled iiwa14)."""
+        return {}
+
+    def check_robot(self, robot: "Robot") -> None:
+        """Raise a :class:`stiffopt.StiffoptError` if this model cannot be used with ``robot``
+        (e.g. a link name that is not on its chain). Called by ``Robot.with_stiffness_model``."""
+
+    # ------------------------------------------------------------------ the model
+    @abstractmethod
+    def compliance(self, robot: "Robot", q: Array, axes: Axes = "base") -> Array:
+        """``C_x`` (..., 6, 6) at the TCP point, in base or TCP axes, for q (..., n) rad.
+
+        Units: m/N, 1/N (= m/(N m) = rad/N), rad/(N m).
+        """
+
+    def deflection(self, robot: "Robot", q: Array, wrench: Array, axes: Axes = "base") -> Array:
+        """TCP displacement ``[dx dy dz rx ry rz]`` (..., 6), m and rad, in ``axes``, under
+        ``wrench`` (..., 6) N, N m at the TCP in ``axes``. Linear models: ``C_x F`` (eq. 2.5)."""
+        F = check_wrench(wrench)
         C = self.compliance(robot, q, axes=axes)
-        return (C @ np.asarray(wrench, float)[..., None])[..., 0]
+        return (C @ F[..., None])[..., 0]
+
+    def element_deflections(self, robot: "Robot", q: Array, wrench: Array) -> ElementDeflections:
+        """Per-element deflections (see :class:`ElementDeflections`) under ``wrench`` (..., 6) at
+        the TCP in base axes, for q (..., n) rad.
+
+        This generic version does not resolve elements: ``tool`` holds the whole TCP deflection.
+        """
+        q = np.asarray(q, dtype=float)
+        dX = self.deflection(robot, q, wrench, axes="base")
+        batch = np.broadcast_shapes(q.shape[:-1], dX.shape[:-1])
+        z6 = np.zeros(batch + (6,))
+        return ElementDeflections(dq=np.zeros(batch + (robot.n,)), links=np.zeros(batch + (robot.n, 6)),
+                                  tool=np.broadcast_to(dX, batch + (6,)).copy(), base=z6,
+                                  tcp=np.broadcast_to(dX, batch + (6,)).copy(), resolved=False)
+
+    # ------------------------------------------------------------------ fused q -> m paths
+    def tolerance_metric(self, robot: "Robot", q: Array, T_tol: Array, wrench: Array) -> Array:
+        """``m = sqrt(dX^T T dX)``, ``dX`` under ``wrench`` (eq. 3.11), for q (..., n) -> (...).
+
+        ``T_tol`` (6, 6) and ``wrench`` (6,) are at the TCP point in TCP axes; both are already
+        validated by the caller (:mod:`stiffopt.batch`). Models may override with a compiled kernel.
+        """
+        dX = self.deflection(robot, q, wrench, axes="tcp")
+        return np.sqrt(np.maximum(np.einsum("...i,ij,...j->...", dX, T_tol, dX), 0.0))
+
+    def expected_tolerance(self, robot: "Robot", q: Array, T_tol: Array, mean: Array, cov: Array) -> Array:
+        """``E[m^2] = tr(T S_dX) + mu_dX^T T mu_dX`` (eq. C.25), ``mu_dX = C mu``, ``S_dX = C S C^T``.
+
+        ``T_tol``, ``cov`` (6, 6) and ``mean`` (6,) at the TCP in TCP axes; q (..., n) -> (...).
+        """
+        C = self.compliance(robot, q, axes="tcp")
+        m = C @ mean
+        CtTC = np.swapaxes(C, -1, -2) @ T_tol @ C
+        return np.einsum("...ij,ji->...", CtTC, cov) + np.einsum("...i,...i->...", m, m @ T_tol)
+
+    def __repr__(self) -> str:
+        ps = ", ".join(f"{k}={v!r}" for k, v in self.params().items())
+        return f"{type(self).__name__}({ps})"
+
+
+class _Adapted(StiffnessModel):
+    """A duck-typed model (an object with ``compliance(robot, q, axes)``, ``name``, ``linear``)
+    behind the interface: every derived method comes from its ``compliance``."""
+
+    def __init__(self, obj: Any) -> None:
+        self.obj = obj
+        self.name = str(getattr(obj, "name", type(obj).__name__))  # type: ignore[misc]
+        self.linear = bool(getattr(obj, "linear", True))  # type: ignore[misc]
+
+    def compliance(self, robot, q, axes="base"):
+        check_axes(axes)
+        return np.asarray(self.obj.compliance(robot, q, axes=axes), dtype=float)
+
+    def __repr__(self) -> str:
+        return f"{type(self.obj).__name__}()"
+
+
+def as_model(obj: Any) -> StiffnessModel:
+    """``obj`` if it is a :class:`StiffnessModel`; an object with a ``compliance(robot, q, axes)``
+    method wrapped so that it has the whole interface; anything else is an IncompatibleError."""
+    from ..errors import IncompatibleError
+
+    if isinstance(obj, StiffnessModel):
+        return obj
+    if callable(getattr(obj, "compliance", None)):
+        return _Adapted(obj)
+    raise IncompatibleError(f"a stiffness model must be a stiffopt.stiffness.StiffnessModel (or have a "
+                            f"compliance(robot, q, axes) method), got {type(obj).__name__}")

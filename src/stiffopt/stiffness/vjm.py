@@ -1,13 +1,15 @@
-"""Simplified virtual joint model (VJM), thesis section 2.2 and appendix B."""
+"""Simplified virtual joint model (VJM), thesis section 2.2 and appendix B: only the joints are
+compliant, each a linear torsion (or axial) spring (eq. B.3); links, tool and base are rigid."""
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, ClassVar, Literal
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from ..errors import InputError
-from .base import Array, StiffnessModel
+from .. import kinematics as kin
+from .._kernels import compliance_tcp, deflection_tcp, tolerance_metric as _tolerance_kernel
+from .base import Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -30,19 +32,48 @@ def vjm_compliance(J: Array, c_q: Array) -> Array:
 
 
 class VJM(StiffnessModel):
-    """Only the joints are compliant, each a linear torsion spring (eq. B.3); links are rigid."""
+    """``C_x = J C_q J^T`` at the TCP (eq. B.10), ``C_q = diag(robot.joint_compliance)``.
+
+    No parameters: the joint compliances are the robot's (``joint_compliance``, rad/(N m)).
+    The compiled kernels of :mod:`stiffopt._kernels` give ``C_x``, ``dX`` and the fused
+    ``q -> m`` of the tolerance metric without forming ``C_x``; the numpy formulas of
+    :mod:`stiffopt.kinematics` are the reference (and the path without numba).
+    """
 
     name: ClassVar[str] = "vjm"
     linear: ClassVar[bool] = True
 
-    def compliance(self, robot: "Robot", q: Array, axes: Literal["base", "tcp"] = "base") -> Array:
-        if axes not in ("base", "tcp"):
-            raise InputError(f"axes must be 'base' or 'tcp', got {axes!r}")
-        from .. import kinematics as kin
-
+    def compliance(self, robot: "Robot", q: Array, axes: Axes = "base") -> Array:
+        tcp = check_axes(axes)
+        q = np.asarray(q, dtype=float)
         if kin.use_compiled():
-            from .. import _kernels
-
-            return _kernels.compliance_tcp(robot.chain, robot.joint_compliance, q, tcp_axes=(axes == "tcp"))
-        J = robot.jacobian(q, axes=axes, check=False)
+            return compliance_tcp(robot.chain, robot.joint_compliance, q, tcp_axes=tcp)
+        _, J = kin.fk_and_jacobian(robot.chain, q, tcp_axes=tcp)
         return vjm_compliance(J, robot.joint_compliance)
+
+    def deflection(self, robot: "Robot", q: Array, wrench: Array, axes: Axes = "base") -> Array:
+        tcp = check_axes(axes)
+        F = check_wrench(wrench)
+        q = np.asarray(q, dtype=float)
+        if kin.use_compiled():
+            batch = np.broadcast_shapes(q.shape[:-1], F.shape[:-1])
+            qb = np.broadcast_to(q, batch + q.shape[-1:])
+            return deflection_tcp(robot.chain, robot.joint_compliance, qb, np.broadcast_to(F, batch + (6,)),
+                                  tcp_axes=tcp)
+        _, J = kin.fk_and_jacobian(robot.chain, q, tcp_axes=tcp)
+        dq = robot.joint_compliance * (np.swapaxes(J, -1, -2) @ F[..., None])[..., 0]
+        return (J @ dq[..., None])[..., 0]
+
+    def element_deflections(self, robot: "Robot", q: Array, wrench: Array) -> ElementDeflections:
+        F = check_wrench(wrench)
+        q = np.asarray(q, dtype=float)
+        _, J = kin.fk_and_jacobian(robot.chain, q, tcp_axes=False)
+        dq = robot.joint_compliance * (np.swapaxes(J, -1, -2) @ F[..., None])[..., 0]  # eq. B.6
+        batch = dq.shape[:-1]
+        return ElementDeflections(dq=dq, links=np.zeros(batch + (robot.n, 6)), tool=np.zeros(batch + (6,)),
+                                  base=np.zeros(batch + (6,)), tcp=(J @ dq[..., None])[..., 0])
+
+    def tolerance_metric(self, robot: "Robot", q: Array, T_tol: Array, wrench: Array) -> Array:
+        if kin.use_compiled():
+            return _tolerance_kernel(robot.chain, robot.joint_compliance, q, T_tol, wrench, True)
+        return StiffnessModel.tolerance_metric(self, robot, q, T_tol, wrench)
