@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, RootModel, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, RootModel, ValidationError, model_serializer, model_validator
 
 from .configfile import format_validation_error, read_yaml_file
 from .errors import ConfigError, StiffoptError
@@ -39,6 +39,7 @@ from .errors import ConfigError, StiffoptError
 __all__ = [
     "ToolSpec",
     "RobotSpec",
+    "StiffnessSpec",
     "ProcessSpec",
     "MetricSpec",
     "ObstacleSpec",
@@ -109,7 +110,7 @@ class RobotSpec(_Spec):
     tip: str | None = None
     tool: ToolSpec = ToolSpec()
     joint_compliance: list[float] | dict[str, float] | str | None = None
-    stiffness: str = "vjm"
+    stiffness: "StiffnessSpec" = Field(default_factory=lambda: StiffnessSpec.model_construct(model="vjm"))
 
     def build(self, base_dir: str | Path | None = None):
         """The :class:`~stiffopt.Robot` (relative paths resolved against ``base_dir``)."""
@@ -137,11 +138,53 @@ class RobotSpec(_Spec):
                     jc = {k: full[k] for k in probe.joint_names if k in full}
                 robot = stiffopt.Robot.from_urdf(robot.urdf_path, tip=self.tip, tool=tool,
                                                  joint_compliance=jc, name=robot.name)
-        if self.stiffness != "vjm":
-            from .plugins import STIFFNESS
-
-            robot = robot.with_stiffness_model(STIFFNESS.get(self.stiffness)())
+        spec = self.stiffness
+        if spec.model != "vjm" or spec.params():
+            robot = robot.with_stiffness_model(spec.build())
         return robot
+
+
+class StiffnessSpec(BaseModel):
+    """The stiffness model by registry name and its parameters (see docs/stiffness.md)::
+
+        stiffness: {model: extended_vjm, tool: {diagonal: [...]}, links: {...}, base: {...}}
+
+    The parameters are validated by the model's constructor (a bare string is the name)."""
+
+    model_config = ConfigDict(extra="allow", frozen=True)
+    model: str
+
+    @model_validator(mode="before")
+    @classmethod
+    def _from_str(cls, v):
+        return {"model": v} if isinstance(v, str) else v
+
+    @model_validator(mode="after")
+    def _valid(self):
+        self.build()  # unknown names and bad parameters: a ConfigError (a ValueError) here
+        return self
+
+    @model_serializer(mode="wrap")
+    def _dump(self, handler):
+        # a model without parameters dumps as its bare name (as the field was before it took parameters)
+        return self.model if not self.model_extra else handler(self)
+
+    def params(self) -> dict[str, Any]:
+        """The model's parameters (every key but ``model``)."""
+        return dict(self.model_extra or {})
+
+    def build(self):
+        """The :class:`~stiffopt.stiffness.StiffnessModel` instance."""
+        from .errors import UnknownNameError
+        from .stiffness import get_model
+
+        try:
+            return get_model(self.model, **self.params())
+        except UnknownNameError as exc:
+            raise ConfigError(str(exc)) from None
+
+
+RobotSpec.model_rebuild()
 
 
 # ---------------------------------------------------------------------- process and metric

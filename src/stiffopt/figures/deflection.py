@@ -1,7 +1,9 @@
 """Deflection figure: the robot as links, its exaggerated deflected shape and the wrench arrow.
 
-The deflected shape is the forward kinematics of ``q + scale * dq`` with the joint deflection
-``dq = C_q J(q)^T F`` (thesis eq. B.6), ``F`` the wrench at the TCP in base axes.
+The deflected shape is the robot's stiffness model's: the forward kinematics of the chain with
+every element's deflection (joints ``dq = C_q J(q)^T F``, eq. B.6; links, tool and base for an
+extended model) exaggerated by ``scale`` (:func:`stiffopt.stiffness.deflected_frames`), ``F`` the
+wrench at the TCP in base axes. For a VJM model it is ``FK(q + scale * dq)``.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..errors import InputError, ShapeError
+from ..stiffness.deflected import deflected_frames
 from ._common import new_figure, styled
 
 __all__ = ["deflected_configuration", "deflection_figure", "VIEWS"]
@@ -53,10 +56,9 @@ def deflected_configuration(robot, q, wrench, scale: float = 1.0) -> np.ndarray:
     return q + scale * robot.joint_deflection(q, F, check=False)
 
 
-def _auto_scale(robot, q, dq, target: float = 0.08) -> float:
-    """Exaggeration so that the TCP moves by about ``target`` m (at least 1)."""
-    J = robot.jacobian(q, check=False)
-    dx = float(np.linalg.norm((J @ dq)[:3]))
+def _auto_scale(dX, target: float = 0.08) -> float:
+    """Exaggeration so that the TCP (displacement ``dX``, m) moves by about ``target`` m (at least 1)."""
+    dx = float(np.linalg.norm(np.asarray(dX)[:3]))
     if dx <= 0:
         return 1.0
     s = target / dx
@@ -95,16 +97,15 @@ def deflection_figure(robot, q, wrench, scale: float | None = None,
     for v in views:
         if v not in VIEWS:
             raise InputError(f"view {v!r} is unknown; valid: {', '.join(VIEWS)}")
-    dq = robot.joint_deflection(q, F, check=False)
+    parts = robot.element_deflections(q, F, check=False)
+    dX = parts.tcp
     if scale is None:
-        scale = _auto_scale(robot, q, dq)
+        scale = _auto_scale(dX)
     scale = float(scale)
     if not np.isfinite(scale):
         raise InputError(f"scale = {scale!r}; must be a finite number")
-    qd = q + scale * dq
     _, p = robot.joint_frames(q, check=False)
-    _, pd = robot.joint_frames(qd, check=False)
-    dX = robot.deflection(q, F, check=False)
+    pd = deflected_frames(robot, q, parts, scale).p
 
     fig = new_figure(width or 3.6 * len(views) + 0.4, height)
     axs = fig.subplots(1, len(views), squeeze=False)[0]

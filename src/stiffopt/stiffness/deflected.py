@@ -15,6 +15,7 @@ import numpy as np
 
 from .. import kinematics as kin
 from ..errors import ShapeError
+from ..geometry import invert_pose
 from .base import Array, ElementDeflections
 
 __all__ = ["DeflectedFrames", "deflected_frames", "rotation_from_vector", "distal_points"]
@@ -61,12 +62,14 @@ class DeflectedFrames:
 
     Attributes:
         T_base: (4, 4) the robot base frame after the base deflection.
+        T_tip: (4, 4) the tip (flange) after the joint and link deflections, before the tool's.
         R, p: (n + 1, 3, 3), (n + 1, 3): joint frames 0..n-1 (z = joint axis) and the TCP (entry n),
             as :meth:`stiffopt.Robot.joint_frames`.
         scale: the exaggeration ``s``.
     """
 
     T_base: Array
+    T_tip: Array
     R: Array
     p: Array
     scale: float
@@ -113,9 +116,10 @@ def deflected_frames(robot, q, d: ElementDeflections, scale: float = 1.0) -> Def
             loc = np.concatenate([Rt @ links[k, :3], Rt @ links[k, 3:]])
             T = T @ _motion_at(loc, distal[k], s)
     T = T @ _pose(ch.R_fixed[n], ch.p_fixed[n])
+    T_tip = T @ invert_pose(np.asarray(robot.T_tip_tcp, float))
     tool = np.asarray(d.tool, float)
     if np.any(tool):
         Rt = Rn[n].T
         T = T @ _motion_at(np.concatenate([Rt @ tool[:3], Rt @ tool[3:]]), np.zeros(3), s)
     Rs[n], ps[n] = T[:3, :3], T[:3, 3]
-    return DeflectedFrames(T_base=T_base, R=Rs, p=ps, scale=s)
+    return DeflectedFrames(T_base=T_base, T_tip=T_tip, R=Rs, p=ps, scale=s)

@@ -135,8 +135,8 @@ class ExtendedVJM(StiffnessModel):
     name: ClassVar[str] = "extended_vjm"
     linear: ClassVar[bool] = True
 
-    def __init__(self, links: dict | None = None, tool: Any = None, base: Any = None) -> None:
-        data = {"links": links or {}, "tool": tool, "base": base}
+    def __init__(self, links: dict | None = None, tool: Any = None, base: Any = None, **unknown: Any) -> None:
+        data = {"links": links or {}, "tool": tool, "base": base, **unknown}  # unknown keys: named by pydantic
         try:
             self.spec = ExtendedSpec.model_validate(
                 {k: (v.model_dump() if isinstance(v, BaseModel) else v) for k, v in data.items()})

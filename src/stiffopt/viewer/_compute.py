@@ -10,6 +10,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError, ShapeError
+from ..stiffness import ElementDeflections
+from ..stiffness.deflected import DeflectedFrames, deflected_frames
 
 __all__ = [
     "GeometryPose",
@@ -100,11 +102,31 @@ def _shape(geom) -> tuple[str, tuple[float, ...]]:
     return "mesh", ()
 
 
-def geometry_poses(robot, q, which: str = "visual") -> list[GeometryPose]:
+def _joint_frame_offsets(robot) -> dict[int, np.ndarray]:
+    """Pinocchio joint id -> the constant pose (4, 4) of that joint's frame in the chain's joint
+    frame (:func:`stiffopt.kinematics.joint_frames`, z along the axis); 0 (the universe) -> I."""
+    import pinocchio as pin
+
+    data = robot.model.createData()
+    q0 = np.zeros(robot.n)
+    pin.forwardKinematics(robot.model, data, robot.q_to_pinocchio(q0))
+    R, p = robot.joint_frames(q0, check=False)
+    out = {0: np.eye(4)}
+    for k, name in enumerate(robot.joint_names):
+        jid = robot.model.getJointId(name)
+        T_c = np.eye(4)
+        T_c[:3, :3], T_c[:3, 3] = R[k], p[k]
+        out[jid] = np.linalg.solve(T_c, data.oMi[jid].homogeneous)
+    return out
+
+
+def geometry_poses(robot, q, which: str = "visual", frames=None) -> list[GeometryPose]:
     """Poses of the robot's visual or collision primitives for configuration q (n,).
 
     Uses Pinocchio's ``updateGeometryPlacements`` on ``robot.model`` and the geometry model.
-    Poses are in the robot base (URDF root) frame.
+    Poses are in the robot base (URDF root) frame. With ``frames`` (a
+    :class:`stiffopt.stiffness.deflected.DeflectedFrames`) every primitive rides on its joint's
+    deflected frame instead (joint, link, tool and base deflections: the deflected robot).
     """
     import pinocchio as pin
 
@@ -117,6 +139,13 @@ def geometry_poses(robot, q, which: str = "visual") -> list[GeometryPose]:
     data = robot.model.createData()
     gdata = pin.GeometryData(gm)
     pin.updateGeometryPlacements(robot.model, data, gm, gdata, robot.q_to_pinocchio(q))
+    if frames is not None:
+        off = _joint_frame_offsets(robot)
+        T_joint = {0: frames.T_base}
+        for k, name in enumerate(robot.joint_names):
+            T_k = np.eye(4)
+            T_k[:3, :3], T_k[:3, 3] = frames.R[k], frames.p[k]
+            T_joint[robot.model.getJointId(name)] = T_k @ off[robot.model.getJointId(name)]
     out = []
     for k, g in enumerate(gm.geometryObjects):
         kind, size = _shape(g.geometry)
@@ -124,7 +153,8 @@ def geometry_poses(robot, q, which: str = "visual") -> list[GeometryPose]:
         color = tuple(int(round(255 * float(np.clip(v, 0, 1)))) for v in c)
         out.append(GeometryPose(
             name=str(g.name), kind=kind, size=size,
-            T_base_geom=np.asarray(gdata.oMg[k].homogeneous, dtype=float).copy(),
+            T_base_geom=(np.asarray(gdata.oMg[k].homogeneous, dtype=float).copy() if frames is None
+                         else T_joint[int(g.parentJoint)] @ g.placement.homogeneous),
             color=color,  # type: ignore[arg-type]
             mesh_path=str(getattr(g, "meshPath", "")) if kind == "mesh" else "",
             mesh_scale=tuple(float(v) for v in np.asarray(getattr(g, "meshScale", np.ones(3)))),  # type: ignore[arg-type]
@@ -170,6 +200,9 @@ class DeflectionState:
     Attributes:
         q: (n,) rad; dq: (n,) joint deflection ``C_q J^T F`` (eq. B.6), rad;
         q_deflected: (n,) ``q + scale * dq``; scale: exaggeration.
+        deflections: the stiffness model's per-element deflections (joints, links, tool, base).
+        frames: the deflected robot drawn (:func:`stiffopt.stiffness.deflected_frames` of
+            ``deflections`` times ``scale``); equals ``FK(q_deflected)`` for a VJM model.
         F_base: (6,) wrench at the TCP in base axes; F_tcp: the same in TCP axes.
         T_base_tcp, T_base_tcp_deflected: (4, 4) nominal and exaggerated deflected TCP poses.
         dX_tcp: (6,) predicted TCP deflection ``C_x F`` in TCP axes, m and rad (eq. 2.5).
@@ -196,6 +229,8 @@ class DeflectionState:
     compliance_R: np.ndarray
     tolerance_radii: np.ndarray | None
     tolerance_R: np.ndarray | None
+    deflections: ElementDeflections | None = None
+    frames: DeflectedFrames | None = None
 
 
 def compute_state(robot, q, wrench, scale: float, tolerance=None, wrench_axes: str = "base",
@@ -219,17 +254,19 @@ def compute_state(robot, q, wrench, scale: float, tolerance=None, wrench_axes: s
     scale = float(scale)
     if not np.isfinite(scale) or scale < 0:
         raise InputError(f"scale = {scale!r}; must be a finite number >= 0")
-    T_base_tcp, J = robot.fk_and_jacobian(q, "base", check=False)
+    T_base_tcp = robot.fk(q, check=False)
     R = T_base_tcp[:3, :3]
     F_base = wrench_in_base(wrench, R, wrench_axes)
     if not np.all(np.isfinite(F_base)):
         raise InputError("wrench contains NaN or inf")
     F_tcp = np.concatenate([R.T @ F_base[:3], R.T @ F_base[3:]])
-    dq = robot.joint_compliance * (J.T @ F_base)  # eq. B.6
+    parts = robot.element_deflections(q, F_base, check=False)  # the model's, eq. B.6 for the joints
+    dq = parts.dq
     q_def = q + scale * dq
-    T_def = robot.fk(q_def, check=False)
+    frames = deflected_frames(robot, q, parts, scale)
+    T_def = frames.T_base_tcp
     C_tcp = robot.compliance(q, axes="tcp", check=False)
-    dX_tcp = C_tcp @ F_tcp
+    dX_tcp = robot.deflection(q, F_tcp, axes="tcp", check=False)
     fmag = float(np.linalg.norm(F_base[:3])) or 1.0
     radii_c, Rc = compliance_ellipsoid(C_tcp, fmag)
     Tm = None
@@ -247,5 +284,5 @@ def compute_state(robot, q, wrench, scale: float, tolerance=None, wrench_axes: s
         q=q, dq=dq, q_deflected=q_def, scale=scale, F_base=F_base, F_tcp=F_tcp,
         T_base_tcp=T_base_tcp, T_base_tcp_deflected=T_def, dX_tcp=dX_tcp, C_tcp=C_tcp,
         metric=metric, compliance_radii=scale * radii_c, compliance_R=R @ Rc,
-        tolerance_radii=radii_t, tolerance_R=Rt,
+        tolerance_radii=radii_t, tolerance_R=Rt, deflections=parts, frames=frames,
     )

@@ -152,25 +152,34 @@ def add_tool(server, prefix: str, robot, color=(90, 90, 90), opacity=None, nodes
     return nodes
 
 
-def move_tool(nodes: dict, prefix: str, robot, q, visible: bool = True) -> None:
-    """Place ``prefix/tool`` (if it exists) for configuration q (n,)."""
+def move_tool(nodes: dict, prefix: str, robot, q, visible: bool = True, frames=None) -> None:
+    """Place ``prefix/tool`` (if it exists) for configuration q (n,), or between the tip and the
+    TCP of the deflected robot ``frames`` (:class:`stiffopt.stiffness.deflected.DeflectedFrames`)."""
     from ..geometry import frame_from_z_axis
 
     h = nodes.get(f"{prefix}/tool")
     if h is None:
         return
-    T_tip = robot.fk_tip(q, check=False)
-    a, b = T_tip[:3, 3], (T_tip @ robot.T_tip_tcp)[:3, 3]
+    if frames is None:
+        T_tip = robot.fk_tip(q, check=False)
+        a, b = T_tip[:3, 3], (T_tip @ robot.T_tip_tcp)[:3, 3]
+    else:
+        a, b = frames.T_tip[:3, 3], frames.p[-1]
     h.wxyz = wxyz(frame_from_z_axis(b - a))
     h.position = tuple(0.5 * (a + b))
     h.visible = visible
 
 
-def set_skeleton(server, name: str, robot, q, color, nodes: dict, thickness: float = 0.02) -> None:
-    """Links drawn as line segments between the joint origins (``robot.joint_frames``) and the
-    TCP; used for robots whose URDF has no geometry. Re-adding the node replaces it."""
-    _, p = robot.joint_frames(q, check=False)
-    p = np.concatenate([np.zeros((1, 3)), p])
+def set_skeleton(server, name: str, robot, q, color, nodes: dict, thickness: float = 0.02,
+                 frames=None) -> None:
+    """Links drawn as line segments between the joint origins (``robot.joint_frames``, or the
+    deflected ``frames``) and the TCP; used for robots whose URDF has no geometry. Re-adding the
+    node replaces it."""
+    if frames is None:
+        _, p = robot.joint_frames(q, check=False)
+        p = np.concatenate([np.zeros((1, 3)), p])
+    else:
+        p = np.concatenate([frames.T_base[None, :3, 3], frames.p])
     seg = np.stack([p[:-1], p[1:]], axis=1).astype(np.float32)
     nodes[name] = server.scene.add_line_segments(name, points=seg, colors=color,
                                                    thickness=thickness)

@@ -216,12 +216,13 @@ class RobotViewer:
             st = compute_state(self.robot, self._q, self._wrench, self._scale, self._tolerance,
                                self._wrench_axes)
             self.state = st
-            for prefix, q in (("/robot/nominal", st.q), ("/robot/deflected", st.q_deflected)):
-                move_robot(self.nodes, prefix, geometry_poses(self.robot, q))
-                move_tool(self.nodes, prefix, self.robot, q)
+            for prefix, q, fr in (("/robot/nominal", st.q, None), ("/robot/deflected", st.q_deflected, st.frames)):
+                move_robot(self.nodes, prefix, geometry_poses(self.robot, q, frames=fr))
+                move_tool(self.nodes, prefix, self.robot, q, frames=fr)
                 if self._skeleton:
                     color = (60, 60, 60) if prefix.endswith("nominal") else DEFLECTED_COLOR
-                    set_skeleton(self.server, f"{prefix}/skeleton", self.robot, q, color, self.nodes)
+                    set_skeleton(self.server, f"{prefix}/skeleton", self.robot, q, color, self.nodes,
+                                 frames=fr)
             for name, T in (("/tcp/nominal", st.T_base_tcp), ("/tcp/deflected", st.T_base_tcp_deflected)):
                 self.nodes[name].wxyz = wxyz(T[:3, :3])
                 self.nodes[name].position = tuple(T[:3, 3])
