@@ -20,9 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from .errors import IncompatibleError
+from .errors import IncompatibleError, StiffoptError
+from .stiffness.base import ElementDeflections, StiffnessModel
+from .stiffness.deflected import deflected_frames
+from .stiffness.vjm import VJM
 
-__all__ = ["check_metric", "NonLinearStiffness", "example_process"]
+__all__ = ["check_metric", "check_stiffness_model", "NonLinearStiffness", "example_process"]
 
 _KINDS = ("fixed", "direction", "gaussian")
 
@@ -46,20 +49,14 @@ def example_process(wrench_kind: str | None = "gaussian", tolerance: bool = True
     return Process(T, None if w is None else w())
 
 
-class NonLinearStiffness:
+class NonLinearStiffness(StiffnessModel):
     """A stand-in stiffness model that declares itself non-linear (same compliance as VJM)."""
 
     name = "nonlinear_check"
     linear = False
 
     def compliance(self, robot, q, axes="base"):
-        from .stiffness.vjm import VJM
-
         return VJM().compliance(robot, q, axes=axes)
-
-    def deflection(self, robot, q, wrench, axes="base"):
-        C = self.compliance(robot, q, axes=axes)
-        return (C @ np.asarray(wrench, float)[..., None])[..., 0]
 
 
 def _configs(robot, k: int, seed: int = 7) -> np.ndarray:
@@ -230,3 +227,171 @@ def check_metric(metric: Any, robot: Any = None) -> None:
         if isinstance(obj, type) and not isinstance(m, obj):
             _fail(name, f"the registry maps {m.name!r} to {obj.__module__}.{obj.__qualname__}, "
                         f"not to this metric's class {type(m).__qualname__}")
+
+
+# ---------------------------------------------------------------------- stiffness models
+def _sfail(name: str, msg: str) -> None:
+    raise AssertionError(f"check_stiffness_model({name!r}): {msg}")
+
+
+def _close(a, b, rtol: float) -> bool:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    scale = max(float(np.max(np.abs(b))) if b.size else 0.0, 1e-300)
+    return a.shape == b.shape and bool(np.all(np.abs(a - b) <= rtol * scale))
+
+
+def check_stiffness_model(model: Any, robot: Any = None, rtol: float = 1e-12) -> None:
+    """Check that a stiffness model class or instance follows the :class:`StiffnessModel` contract.
+
+    Rules: declared ``name``/``linear``; ``compliance`` batched (one, flat and (2, 2) batches agree
+    with one-by-one evaluation), finite, symmetric positive semi-definite for a linear model, TCP
+    axes = base axes rotated (eq. A.17); a bad ``axes`` refused with a one-line StiffoptError;
+    ``deflection`` = ``C_x F`` in both axes, per-configuration wrenches; ``element_deflections`` a
+    record whose ``tcp`` is the deflection and whose virtual-joint drawing moves the TCP by it
+    (central finite difference in the exaggeration); every fused path (``tolerance_metric``,
+    ``expected_tolerance``) equal to the formula from ``compliance`` to ``rtol``; inputs not
+    modified; deterministic; ``type(model)(**model.params())`` rebuilds it; the registry entry of
+    its name (if any) is its class.
+
+    Args:
+        model: a :class:`StiffnessModel` subclass (built with its ``example_params()``) or instance.
+        robot: default the bundled iiwa14 with a 0.1 m tool along z.
+
+    Raises:
+        AssertionError: the first rule broken, with the model's name.
+    """
+    if isinstance(model, type):
+        if not issubclass(model, StiffnessModel):
+            _sfail(getattr(model, "__name__", "?"), "must subclass stiffopt.stiffness.StiffnessModel")
+        try:
+            m = model(**model.example_params())
+        except Exception as exc:  # noqa: BLE001
+            _sfail(model.__name__, f"cannot be built from example_params(): {type(exc).__name__}: {exc}")
+    elif isinstance(model, StiffnessModel):
+        m = model
+    else:
+        _sfail(repr(model), "must be a stiffopt.stiffness.StiffnessModel subclass or instance")
+    name = m.name if isinstance(m.name, str) else repr(m.name)
+    if not isinstance(m.name, str) or not m.name or not m.name.replace("_", "a").isalnum():
+        _sfail(name, "name must be a non-empty identifier-like string (letters, digits, '_')")
+    if not isinstance(m.linear, bool):
+        _sfail(name, f"linear must be a bool, got {m.linear!r}")
+    if not isinstance(m.params(), dict):
+        _sfail(name, "params() must return a dict")
+
+    if robot is None:
+        import warnings
+
+        from . import load_robot
+        from .geometry import translation
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            robot = load_robot("iiwa14", tool=translation([0.0, 0.0, 0.1]))
+    try:
+        r = robot.with_stiffness_model(m)
+    except Exception as exc:  # noqa: BLE001
+        _sfail(name, f"refused the robot {robot.name!r}: {type(exc).__name__}: {exc}")
+    Q = _configs(robot, 5)
+    Q_copy = Q.copy()
+
+    # compliance ----------------------------------------------------------------------------------
+    C1 = np.asarray(m.compliance(r, Q[0]))
+    Cb = np.asarray(m.compliance(r, Q))
+    if C1.shape != (6, 6) or Cb.shape != (5, 6, 6):
+        _sfail(name, f"compliance must return (6, 6) for q (n,) and (5, 6, 6) for (5, n), got {C1.shape}, {Cb.shape}")
+    if not np.all(np.isfinite(Cb)):
+        _sfail(name, "compliance returned NaN or inf")
+    singles = np.stack([m.compliance(r, q) for q in Q])
+    if not _close(Cb, singles, 1e-9):
+        _sfail(name, "batched compliance differs from one configuration at a time")
+    C22 = np.asarray(m.compliance(r, Q[:4].reshape(2, 2, -1)))
+    if C22.shape != (2, 2, 6, 6) or not _close(C22.reshape(4, 6, 6), Cb[:4], 1e-9):
+        _sfail(name, "compliance over a (2, 2, n) batch must return (2, 2, 6, 6), equal to the flat batch")
+    if not np.array_equal(np.asarray(m.compliance(r, Q)), Cb):
+        _sfail(name, "compliance is not deterministic")
+    if m.linear:
+        if not _close(Cb, np.swapaxes(Cb, -1, -2), 1e-9):
+            _sfail(name, "compliance of a linear model must be symmetric")
+        w = np.linalg.eigvalsh(0.5 * (Cb + np.swapaxes(Cb, -1, -2)))
+        if np.any(w[..., 0] < -1e-9 * np.abs(w).max()):
+            _sfail(name, "compliance of a linear model must be positive semi-definite")
+    T = r.fk(Q, check=False)
+    H = np.zeros((5, 6, 6))
+    H[:, :3, :3] = H[:, 3:, 3:] = T[:, :3, :3]
+    Ct = np.asarray(m.compliance(r, Q, axes="tcp"))
+    if not _close(Ct, np.swapaxes(H, -1, -2) @ Cb @ H, 1e-9):
+        _sfail(name, "compliance in TCP axes must be the base-axes compliance rotated: H^T C H (eq. A.17)")
+    try:
+        m.compliance(r, Q, axes="world")
+    except StiffoptError as exc:
+        if "\n" in str(exc) or not str(exc):
+            _sfail(name, "the error for axes='world' must be one non-empty line")
+    except Exception as exc:  # noqa: BLE001
+        _sfail(name, f"axes='world' must raise a StiffoptError, raised {type(exc).__name__}")
+    else:
+        _sfail(name, "axes='world' must be refused (valid: 'base', 'tcp')")
+
+    # deflection ----------------------------------------------------------------------------------
+    F = np.array([3.0, -2.0, -40.0, 0.4, -0.2, 0.1])
+    Fs = F * np.linspace(0.5, 1.5, 5)[:, None]
+    if m.linear:
+        for axes, C in (("base", Cb), ("tcp", Ct)):
+            dX = np.asarray(m.deflection(r, Q, F, axes=axes))
+            if not _close(dX, C @ F, rtol):
+                _sfail(name, f"deflection in {axes} axes must equal C_x F")
+        dXs = np.asarray(m.deflection(r, Q, Fs))
+        if not _close(dXs, (Cb @ Fs[..., None])[..., 0], rtol):
+            _sfail(name, "deflection with one wrench per configuration (5, 6) must equal C_x F per configuration")
+    dXb = np.asarray(m.deflection(r, Q, F))
+    d = m.element_deflections(r, Q, F)
+    if not isinstance(d, ElementDeflections):
+        _sfail(name, f"element_deflections must return an ElementDeflections record, got {type(d).__name__}")
+    shapes = {"dq": (5, robot.n), "links": (5, robot.n, 6), "tool": (5, 6), "base": (5, 6), "tcp": (5, 6)}
+    for key, shp in shapes.items():
+        if np.shape(getattr(d, key)) != shp:
+            _sfail(name, f"element_deflections().{key} must have shape {shp}, got {np.shape(getattr(d, key))}")
+    if not _close(d.tcp, dXb, 1e-9):
+        _sfail(name, "element_deflections().tcp must equal deflection() (base axes)")
+    # the drawn robot moves its TCP by the model's deflection (central difference in the scale)
+    d0 = m.element_deflections(r, Q[0], F)
+    h = 1e-3 * 1e-3 / max(float(np.linalg.norm(d0.tcp[:3])), 1e-12)  # about 1 um at the TCP
+    fp, fm = deflected_frames(r, Q[0], d0, h), deflected_frames(r, Q[0], d0, -h)
+    dp = (fp.p[-1] - fm.p[-1]) / (2 * h)
+    dR = fp.R[-1] @ fm.R[-1].T
+    dth = 0.5 * np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / (2 * h)
+    if not _close(np.concatenate([dp, dth]), d0.tcp, 1e-5):
+        _sfail(name, "the drawn deflected robot (deflected_frames of element_deflections) does not move the "
+                     "TCP by the model's deflection to first order")
+
+    # fused paths ---------------------------------------------------------------------------------
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(6, 6))
+    Ttol = A @ A.T * 1e6
+    Ft = F
+    dXt = (Ct @ Ft[..., None])[..., 0]
+    m_ref = np.sqrt(np.einsum("ni,ij,nj->n", dXt, Ttol, dXt))
+    if not _close(m.tolerance_metric(r, Q, Ttol, Ft), m_ref, rtol):
+        _sfail(name, f"tolerance_metric (fused q -> m) differs from sqrt(dX^T T dX), dX = C_x F, by more than {rtol:g}")
+    S = np.diag([1.0, 4.0, 25.0, 0.01, 0.01, 0.04])
+    mu_dX = dXt
+    e_ref = np.einsum("ij,nji->n", Ttol, Ct @ S @ np.swapaxes(Ct, -1, -2)) + np.einsum("ni,ij,nj->n", mu_dX, Ttol, mu_dX)
+    if m.linear and not _close(m.expected_tolerance(r, Q, Ttol, Ft, S), e_ref, rtol):
+        _sfail(name, f"expected_tolerance (fused) differs from tr(T C S C^T) + mu^T T mu (eq. C.25) by more than {rtol:g}")
+    if not np.array_equal(Q, Q_copy):
+        _sfail(name, "the model modified the configurations it was given")
+
+    # parameters and registry ---------------------------------------------------------------------
+    try:
+        m2 = type(m)(**m.params())
+    except Exception as exc:  # noqa: BLE001
+        _sfail(name, f"type(model)(**model.params()) fails: {type(exc).__name__}: {exc}")
+    if not _close(m2.compliance(robot.with_stiffness_model(m2), Q), Cb, 1e-12):
+        _sfail(name, "type(model)(**model.params()) builds a different model")
+    from .plugins import STIFFNESS
+
+    if m.name in STIFFNESS:
+        obj = STIFFNESS.get(m.name)
+        if isinstance(obj, type) and not isinstance(m, obj):
+            _sfail(name, f"the registry maps {m.name!r} to {obj.__module__}.{obj.__qualname__}, not to "
+                         f"this model's class {type(m).__qualname__}")
