@@ -1,0 +1,213 @@
+"""Identification from tracker measurements (identify_cartesian) on synthetic data and hand-checked cases."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import stiffopt
+from stiffopt.errors import FileFormatError, InputError
+from stiffopt.identify_cartesian import (
+    TrackerMeasurements,
+    design_matrix,
+    identify_cartesian,
+    read_measurements,
+    tool_point,
+    wls_fit,
+    write_measurements,
+)
+from stiffopt.synthetic_tracker import synthetic_measurements
+
+DATA = Path(__file__).parent / "data"
+POINT = (0.1, 0.05, 0.15)  # tracker reflector off the flange axis, m in the flange frame
+
+
+@pytest.fixture(scope="module")
+def iiwa14():
+    return stiffopt.load_robot("iiwa14")
+
+
+@pytest.fixture(scope="module")
+def planar():
+    return stiffopt.Robot.from_urdf(DATA / "planar_2r.urdf", joint_compliance=[1e-4, 1e-4])
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_40_configurations_5um_within_3_percent(iiwa14, seed):
+    s = synthetic_measurements(iiwa14, 40, point=POINT, noise=5e-6, seed=seed)
+    res = identify_cartesian(iiwa14, s.measurements, T_tip_point=s.T_tip_point)
+    rel = res.compliance / s.true_compliance
+    assert np.all(np.abs(rel - 1) < 0.03), rel
+    assert res.outliers == []
+    assert res.sigma_displacement == pytest.approx(5e-6, rel=0.25)
+    for p, c in zip(res.joints, s.true_compliance):
+        assert p.identified and p.ci_low < p.value < p.ci_high
+
+
+def test_intervals_cover_truth_at_nominal_rate(iiwa14):
+    """200 noise seeds on one 40-configuration design, all solved at once: each joint's 95 % interval
+    covers the truth in a share of seeds inside the 99.9 % binomial band around 0.95."""
+    s = synthetic_measurements(iiwa14, 40, point=POINT, noise=0.0, seed=5)
+    A = design_matrix(iiwa14, s.measurements.q, s.measurements.wrench, T_tip_point=s.T_tip_point)
+    A2 = A.reshape(-1, iiwa14.n)
+    y0 = s.displacement_true.reshape(-1)
+    seeds = 200
+    Y = y0[:, None] + np.random.default_rng(42).normal(0, 5e-6, size=(y0.size, seeds))
+    fit = wls_fit(A2, Y, confidence=0.95)
+    cover = (fit.ci_low <= s.true_compliance[:, None]) & (s.true_compliance[:, None] <= fit.ci_high)
+    lo, hi = stats.binom.ppf([0.0005, 0.9995], seeds, 0.95) / seeds
+    rate = cover.mean(axis=1)
+    assert np.all((rate >= lo) & (rate <= hi)), (rate, lo, hi)
+    pooled = cover.mean()
+    lo_p, hi_p = stats.binom.ppf([0.0005, 0.9995], seeds * iiwa14.n, 0.95) / (seeds * iiwa14.n)
+    assert lo_p <= pooled <= hi_p
+    # the same estimate as identify_cartesian on one seed (batched and single paths agree)
+    meas = TrackerMeasurements.from_arrays(s.measurements.q, s.measurements.wrench, Y[:, 0].reshape(-1, 3))
+    one = identify_cartesian(iiwa14, meas, T_tip_point=s.T_tip_point)
+    np.testing.assert_allclose(one.compliance, fit.theta[:, 0], rtol=1e-10)
+    np.testing.assert_allclose([p.ci_high for p in one.joints], fit.ci_high[:, 0], rtol=1e-10)
+
+
+def test_planar_2r_least_squares_by_hand(planar):
+    """Three measurements at q = (0, 0) (arm along x, links 1 m): Fy = 1 N, Mz = 1 N m, and both
+    (Fy = 1, Mz = -1). Only dy moves: rows a = J_y * tau = [4, 1], [2, 1], [2, 0] (per rad/(N m)).
+    With y = [5, 3, 1.5] e-4 m the normal equations [[24, 6], [6, 2]] c = [29, 8] e-4 give
+    c = [10/12, 18/12] e-4; residuals +-1/6 e-4, RSS = 1/12 e-8 over dof = 9 - 2 = 7 (dx, dz rows are
+    exact zeros); cov = s^2 [[2, -6], [-6, 24]] / 12."""
+    q = np.zeros((3, 2))
+    F = np.zeros((3, 6))
+    F[0, 1] = 1.0
+    F[1, 5] = 1.0
+    F[2, 1], F[2, 5] = 1.0, -1.0
+    A = design_matrix(planar, q, F)
+    np.testing.assert_allclose(A[:, 1, :], [[4, 1], [2, 1], [2, 0]], atol=1e-12)
+    np.testing.assert_allclose(A[:, [0, 2], :], 0, atol=1e-12)
+    d = np.zeros((3, 3))
+    d[:, 1] = [5e-4, 3e-4, 1.5e-4]
+    res = identify_cartesian(planar, TrackerMeasurements.from_arrays(q, F, d))
+    np.testing.assert_allclose(res.compliance, [10 / 12 * 1e-4, 18 / 12 * 1e-4], rtol=1e-10)
+    np.testing.assert_allclose(res.residual[:, 1], np.array([1, -1, -1]) / 6 * 1e-4, atol=1e-15)
+    s2 = (1 / 12 * 1e-8) / 7
+    se = np.sqrt(s2 * np.array([2, 24]) / 12)
+    np.testing.assert_allclose([p.se for p in res.joints], se, rtol=1e-9)
+    t = stats.t.ppf(0.975, 7)
+    np.testing.assert_allclose([p.ci_high for p in res.joints], res.compliance + t * se, rtol=1e-9)
+    assert res.dof == 7
+
+
+def test_planar_prediction_equals_robot_deflection(planar):
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-2, 2, size=(5, 2))
+    F = rng.normal(size=(5, 6))
+    c = np.array([2e-4, 3e-4])
+    A = design_matrix(planar, q, F, rotations=True)
+    np.testing.assert_allclose(A @ c, planar.with_joint_compliance(c).deflection(q, F), rtol=1e-12, atol=1e-18)
+
+
+def test_last_joint_flagged_when_forces_pass_through_its_axis(iiwa14):
+    # measured point on the flange axis (the axis of joint 7), pure forces: tau_7 = 0 always
+    s = synthetic_measurements(iiwa14, 30, point=(0, 0, 0.1), seed=3)
+    res = identify_cartesian(iiwa14, s.measurements, T_tip_point=s.T_tip_point)
+    j7 = res.joints[-1]
+    assert not j7.identified and j7.poorly_observed
+    assert "passes through its axis" in j7.reason
+    assert "iiwa_joint_7" in res.identifiability.poor
+    assert all(p.identified and not p.poorly_observed for p in res.joints[:-1])
+    np.testing.assert_allclose(res.compliance[:-1], s.true_compliance[:-1], rtol=0.03)
+    with pytest.raises(InputError, match="iiwa_joint_7 has no usable compliance"):
+        res.compliance_map()
+    filled = res.compliance_map(fill=dict(zip(iiwa14.joint_names, iiwa14.joint_compliance)))
+    assert filled["iiwa_joint_7"] == iiwa14.joint_compliance[-1]
+    # 1 mm off the axis: estimated, but flagged as weakly loaded with a large relative error
+    s = synthetic_measurements(iiwa14, 30, point=(0.001, 0, 0.1), seed=3)
+    res = identify_cartesian(iiwa14, s.measurements, T_tip_point=s.T_tip_point)
+    j7 = res.joints[-1]
+    assert j7.identified and j7.poorly_observed and "weakly loaded" in j7.reason
+    # moments load joint 7, but its rotation does not move a point on its axis: say so ...
+    s = synthetic_measurements(iiwa14, 30, point=(0, 0, 0.1), moment=(10, 30), seed=3)
+    res = identify_cartesian(iiwa14, s.measurements, T_tip_point=s.T_tip_point)
+    assert not res.joints[-1].identified and "point lies on its axis" in res.joints[-1].reason
+    # ... and measured rotations observe it
+    s = synthetic_measurements(iiwa14, 30, point=(0, 0, 0.1), moment=(10, 30), rotation_noise=5e-6, seed=3)
+    res = identify_cartesian(iiwa14, s.measurements, T_tip_point=s.T_tip_point, sigma_rotation=5e-6)
+    assert res.joints[-1].identified and not res.joints[-1].poorly_observed
+    np.testing.assert_allclose(res.compliance, s.true_compliance, rtol=0.03)
+
+
+def test_outliers_found_by_the_bonferroni_rule(iiwa14):
+    s = synthetic_measurements(iiwa14, 40, point=POINT, seed=4, outliers=2, outlier_size=60e-6)
+    res = identify_cartesian(iiwa14, s.measurements, T_tip_point=s.T_tip_point)
+    assert res.outliers == list(s.outliers)
+    assert np.all(res.p_value[res.outlier] < 0.05 / 40)
+    dropped = identify_cartesian(iiwa14, s.measurements, T_tip_point=s.T_tip_point, drop_outliers=True)
+    assert dropped.used.sum() == 38
+    err_kept = np.abs(res.compliance / s.true_compliance - 1).max()
+    err_drop = np.abs(dropped.compliance / s.true_compliance - 1).max()
+    assert err_drop < err_kept and err_drop < 0.03
+
+
+def test_tool_compliance_diagonal_and_rotations(iiwa14):
+    Ct = np.diag([2e-7, 3e-7, 1e-7, 4e-6, 4e-6, 2e-6])
+    s = synthetic_measurements(iiwa14, 80, point=POINT, tool_compliance=Ct, rotation_noise=5e-6,
+                               moment=(5, 20), noise=2e-6, seed=6)
+    res = identify_cartesian(iiwa14, s.measurements, T_tip_point=s.T_tip_point, tool_compliance="diagonal",
+                             sigma_displacement=2e-6, sigma_rotation=5e-6)
+    np.testing.assert_allclose(res.compliance, s.true_compliance, rtol=0.03)
+    tool = [p for p in res.parameters if p.kind == "tool"]
+    assert [p.name for p in tool][:3] == ["tool_x_x", "tool_y_y", "tool_z_z"]
+    for p, c in zip(tool, np.diag(Ct)):
+        assert p.ci_low - 3 * p.se < c < p.ci_high + 3 * p.se
+    np.testing.assert_allclose(np.diag(res.tool_matrix)[:3], np.diag(Ct)[:3], rtol=0.15)
+    # without rotations the angular tool entries do not move the point: not observable, named
+    s2 = synthetic_measurements(iiwa14, 60, point=POINT, tool_compliance=Ct, seed=6)
+    res2 = identify_cartesian(iiwa14, s2.measurements, T_tip_point=s2.T_tip_point, tool_compliance="diagonal")
+    rot = {p.name: p for p in res2.parameters if p.name in ("tool_rx_rx", "tool_ry_ry", "tool_rz_rz")}
+    assert all(not p.identified and "measure drx dry drz" in p.reason for p in rot.values())
+
+
+def test_csv_round_trip_and_yaml_loadable(iiwa14, tmp_path):
+    s = synthetic_measurements(iiwa14, 20, point=POINT, seed=8)
+    path = tmp_path / "meas.csv"
+    s.write_csv(path)
+    m = read_measurements(path, iiwa14.n)
+    np.testing.assert_allclose(m.q, s.measurements.q, rtol=1e-11)
+    np.testing.assert_allclose(m.displacement, s.measurements.displacement, rtol=1e-11)
+    res = identify_cartesian(iiwa14, path, T_tip_point=tool_point(POINT))
+    out = tmp_path / "c.yaml"
+    res.write(out)
+    r = stiffopt.load_robot("iiwa14", joint_compliance=out)
+    np.testing.assert_allclose(r.joint_compliance, res.compliance, rtol=1e-12)
+    from stiffopt.config import RobotSpec
+
+    r2 = RobotSpec(joint_compliance=str(out)).build()
+    np.testing.assert_allclose(r2.joint_compliance, res.compliance, rtol=1e-12)
+
+
+def test_reader_column_order_and_errors(iiwa14, tmp_path):
+    s = synthetic_measurements(iiwa14, 12, seed=9, rotation_noise=1e-5)
+    p = tmp_path / "m.csv"
+    write_measurements(p, s.measurements)
+    lines = p.read_text().splitlines()
+    cols = lines[0].split(",")
+    order = list(reversed(range(len(cols))))
+    shuffled = [",".join(ln.split(",")[i] for i in order) + ",note" for ln in lines]
+    shuffled[0] = ",".join(cols[i] for i in order) + ",note"
+    shuffled[1:] = [ln.rsplit(",", 1)[0] + ",x" for ln in shuffled[1:]]
+    p2 = tmp_path / "shuffled.csv"
+    p2.write_text("# tracker export\n" + "\n".join(shuffled) + "\n")
+    m = read_measurements(p2, 7)
+    np.testing.assert_allclose(m.rotation, s.measurements.rotation, rtol=1e-11)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("q_1,q_2,fx,fy,fz,mx,my,mz,dx,dy\n0,0,1,0,0,0,0,0,0,0\n")
+    with pytest.raises(FileFormatError, match="missing column.*dz"):
+        read_measurements(bad, 2)
+    bad.write_text("q_1,q_2,fx,fy,fz,mx,my,mz,dx,dy,dz,drx\n0,0,1,0,0,0,0,0,0,0,0,0\n")
+    with pytest.raises(FileFormatError, match="drx dry drz or none"):
+        read_measurements(bad, 2)
+    bad.write_text("q_1,q_2,fx,fy,fz,mx,my,mz,dx,dy,dz\n0,0,1,0,0,0,0,0,0,,0\n")
+    with pytest.raises(InputError, match="'dy' row 1"):
+        read_measurements(bad, 2)
+    with pytest.raises(InputError, match="6 measured rows for 6 parameters; need more"):
+        identify_cartesian(iiwa14, TrackerMeasurements.from_arrays(s.measurements.q[:2], s.measurements.wrench[:2],
+                                                                   s.measurements.displacement[:2]))
