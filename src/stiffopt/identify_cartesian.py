@@ -417,7 +417,8 @@ class Identifiability:
     """Identifiability of a design (measurements, or a planned experiment).
 
     Attributes:
-        condition_number: of the weighted, column-equilibrated design (unit-free; inf if singular).
+        condition_number: of the weighted, column-equilibrated design over the observable
+            parameters (unit-free; inf if they are still not separable).
         log_det: log det of the information matrix ``A^T W A`` in relative parameters
             (each parameter divided by its nominal value), i.e. the D-criterion.
         rank: numerical rank; n_params: parameters.
@@ -493,7 +494,8 @@ def identifiability(A: ArrayLike, weights: ArrayLike | None = None, *, names: Se
     safe = np.where(zero, 1.0, norms)
     s = np.linalg.svd(Aw / safe, compute_uv=False)
     rank = int(np.sum(s > s[0] * 1e-10)) if s.size and s[0] > 0 else 0
-    cond = float(s[0] / s[-1]) if s.size and s[-1] > 0 and not np.any(zero) else math.inf
+    so = np.linalg.svd(Aw[:, ~zero] / safe[~zero], compute_uv=False) if np.any(~zero) else np.zeros(1)
+    cond = float(so[0] / so[-1]) if so[-1] > 0 else math.inf  # over the observable parameters
     M = (Aw * nom).T @ (Aw * nom)
     sign, logdet = np.linalg.slogdet(M)
     logdet = float(logdet) if sign > 0 else -math.inf
@@ -572,6 +574,7 @@ class CartesianIdentification:
         dof: degrees of freedom; confidence: interval level; condition_number: see the module.
         identifiability: the report; T_tip_point: (4, 4) the measured point in the tip frame.
         tool_compliance: ``"none"``, ``"diagonal"`` or ``"full"``.
+        notes: warnings about the fit (e.g. residuals far above the assumed noise).
     """
 
     parameters: tuple[ParameterEstimate, ...]
@@ -591,6 +594,7 @@ class CartesianIdentification:
     T_tip_point: Array = field(repr=False)
     tool_compliance: str = "none"
     outlier_alpha: float = 0.05
+    notes: tuple[str, ...] = ()
 
     @property
     def joints(self) -> tuple[ParameterEstimate, ...]:
@@ -645,7 +649,7 @@ class CartesianIdentification:
             "tool_compliance": self.tool_compliance,
             "measured_point_in_tip": self.T_tip_point[:3, 3].tolist(),
             "sigma_displacement_m": self.sigma_displacement, "sigma_rotation_rad": self.sigma_rotation,
-            "dof": self.dof, "parameters": self.rows(),
+            "dof": self.dof, "parameters": self.rows(), "notes": list(self.notes),
             "identifiability": self.identifiability.to_dict(),
             "outlier_rule": (f"p-value of the deletion F statistic < {self.outlier_alpha:g} / m (Bonferroni over "
                              f"{self.outlier.size} measurements)"),
@@ -786,7 +790,13 @@ def identify_cartesian(
                                             True, rep.poor.get(nm, "not observable"), math.inf, math.inf,
                                             float(max_load[j])))
     s = math.sqrt(float(lf.s2))
+    notes = []
+    if s > 3.0:
+        notes.append(f"the residuals are {s:.3g} times the assumed noise (sigma_displacement = "
+                     f"{sigma_displacement:.3g} m): the measured point (--tool), the robot model or the data "
+                     "may be wrong, or the noise is larger than assumed")
     return CartesianIdentification(
+        notes=tuple(notes),
         parameters=tuple(params), joint_names=tuple(robot.joint_names), robot=robot.name, source=meas.source,
         residual=residual, statistic=stat_all, p_value=p_all, outlier=out_mask, used=used,
         sigma_displacement=s * sigma_displacement, sigma_rotation=s * sigma_rotation if rot else None,

@@ -1,0 +1,131 @@
+"""CLI: identify-cartesian, design-measurements, synthetic-measurements (exit codes, JSON, error lines)."""
+
+import json
+
+import numpy as np
+import pytest
+
+import stiffopt
+from stiffopt.cli import main
+
+TOOL = "0.1 0.05 0.15"
+
+
+def run(capsys, *args):
+    code = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def one_error_line(err):
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in err, err
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def meas_csv(tmp_path_factory):
+    p = tmp_path_factory.mktemp("meas") / "meas.csv"
+    assert main(["synthetic-measurements", str(p), "--tool", TOOL, "--seed", "2", "--n", "40"]) == 0
+    return p
+
+
+def test_synthetic_then_identify_json_and_yaml(capsys, tmp_path, meas_csv):
+    code, out, err = run(capsys, "synthetic-measurements", tmp_path / "m.csv", "--tool", TOOL, "--seed", "2",
+                         "--json")
+    assert code == 0, err
+    truth = json.loads(out)["true_compliance"]
+    yml = tmp_path / "c.yaml"
+    code, out, err = run(capsys, "identify-cartesian", meas_csv, "--tool", TOOL, "--out", yml, "--json",
+                         "--report", tmp_path / "rep.json")
+    assert code == 0, err
+    rows = json.loads(out)
+    assert isinstance(rows, list) and len(rows) == 7
+    for row in rows:
+        assert {"joint", "compliance", "ci_low", "ci_high"} <= set(row)
+        assert row["ci_low"] < truth[row["joint"]] * 1.03 and row["ci_high"] > truth[row["joint"]] * 0.97
+        assert row["compliance"] == pytest.approx(truth[row["joint"]], rel=0.03)
+    r = stiffopt.load_robot("iiwa14", joint_compliance=yml)
+    np.testing.assert_allclose(r.joint_compliance, [x["compliance"] for x in rows], rtol=1e-12)
+    rep = json.loads((tmp_path / "rep.json").read_text())
+    assert len(rep["measurements"]) == 40 and "Bonferroni" in rep["outlier_rule"]
+    assert rep["identifiability"]["condition_number"] > 1
+
+
+def test_identify_table_plots_and_tool_compliance(capsys, tmp_path, meas_csv):
+    code, out, err = run(capsys, "identify-cartesian", meas_csv, "--tool", TOOL, "--plots", tmp_path / "f",
+                         "--tool-compliance", "diagonal")
+    assert code == 0, err
+    assert "tool_x_x" in out and "condition number" in out and "outliers" in out
+    assert "tool_rx_rx: not observable" in out
+    assert sorted(p.name for p in (tmp_path / "f").iterdir()) == [
+        "compliance_ci.png", "compliance_ci.svg", "residuals.png", "residuals.svg"]
+
+
+def test_identify_unobservable_joint_exit2_then_fill(capsys, tmp_path, meas_csv):
+    yml = tmp_path / "c.yaml"
+    code, out, err = run(capsys, "identify-cartesian", meas_csv, "--out", yml)  # point on the joint 7 axis
+    assert code == 2
+    line = one_error_line(err)
+    assert "iiwa_joint_7" in line and "nothing written to --out" in line and not yml.exists()
+    assert "residuals are" in out  # wrong measured point: misfit warned
+    code, out, err = run(capsys, "identify-cartesian", meas_csv, "--out", yml, "--fill-from-robot")
+    assert code == 0 and yml.exists()
+
+
+@pytest.mark.parametrize("args, text", [
+    (["--tool", "0 0"], "--tool needs 3 values"),
+    (["--tool-compliance", "half"], "--tool-compliance must be none, diagonal or full"),
+    (["--robot", "iiwa15"], "unknown robot 'iiwa15'"),
+    (["--tip", "iiwa_lnk_5"], "iiwa_link_5"),
+    (["--out", "/nonexistent/dir/c.yaml"], "folder '/nonexistent/dir' does not exist"),
+])
+def test_identify_bad_options_one_line(capsys, meas_csv, args, text):
+    code, _, err = run(capsys, "identify-cartesian", meas_csv, *args)
+    assert code == 2
+    assert text in one_error_line(err)
+
+
+def test_identify_bad_files_one_line(capsys, tmp_path):
+    code, _, err = run(capsys, "identify-cartesian", tmp_path / "none.csv")
+    assert code == 2 and "does not exist" in one_error_line(err)
+    p = tmp_path / "bad.csv"
+    p.write_text("q_1,q_2,q_3,q_4,q_5,q_6,q_7,fx,fy,fz,mx,my,mz,dx,dy\n" + ",".join(["0"] * 15) + "\n")
+    code, _, err = run(capsys, "identify-cartesian", p)
+    assert code == 2 and "missing column(s) dz" in one_error_line(err)
+    p.write_text("q_1,q_2,q_3,q_4,q_5,q_6,q_7,fx,fy,fz,mx,my,mz,dx,dy,dz\n" + ",".join(["0"] * 15) + ",abc\n")
+    code, _, err = run(capsys, "identify-cartesian", p)
+    assert code == 2 and "'dz' row 1 is not a number" in one_error_line(err)
+
+
+def test_design_measurements_json_and_csv(capsys, tmp_path):
+    out_csv = tmp_path / "d.csv"
+    code, out, err = run(capsys, "design-measurements", "--n", "12", "--tool", TOOL, "--box", "-1 1 -1 1 0.1 1.3",
+                         "--candidates", "120", "--out", out_csv, "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["measurements"] == 12 and len(d["design"]) == 12
+    assert d["log_det"] > d["random_log_det"]
+    for m in d["design"]:
+        assert -1 <= m["point"][0] <= 1 and 0.1 <= m["point"][2] <= 1.3
+    # the design feeds the generator, whose output feeds the identification
+    m_csv = tmp_path / "m.csv"
+    code, _, err = run(capsys, "synthetic-measurements", m_csv, "--design", out_csv, "--tool", TOOL)
+    assert code == 0, err
+    assert len(m_csv.read_text().splitlines()) == 13
+    code, out, err = run(capsys, "design-measurements", "--n", "10", "--candidates", "60")
+    assert code == 0, err
+    assert "D-optimal" in out and "random median" in out and "iiwa_joint_7: not observable" in out
+
+
+@pytest.mark.parametrize("args, text", [
+    (["--box", "0 1 0 1 0"], "--box needs 6 values"),
+    (["--box", "1 0 -1 1 0 1"], "min < max"),
+    (["--box", "5 6 5 6 5 6"], "feasible"),
+    (["--force", "-3"], "force must be > 0 N"),
+    (["--n", "0"], "n must be >= 1"),
+])
+def test_design_bad_input_one_line(capsys, args, text):
+    code, _, err = run(capsys, "design-measurements", "--candidates", "40", *args)
+    assert code == 2
+    assert text in one_error_line(err)
