@@ -46,24 +46,29 @@ def test_report_files(results):
     assert "Recommended placement" in html and "report test" in html
 
 
-def test_recommended_placement_is_best_fully_reachable_worst_hole(results):
+def test_recommended_placement_is_robust_best_fully_reachable_worst_hole(results):
     rec = json.loads((write_report(results).parent / "recommended.json").read_text())
-    # by hand: group targets by placement, keep fully reachable ones, worst hole, minimum
-    best, best_v = None, np.inf
+    # by hand: group targets by placement, keep fully reachable ones, worst hole
+    value = {}
     for p in np.unique(results.placement):
         idx = results.placement == p
-        if not results.reached[idx].all():
+        value[int(p)] = results.best_metric[idx].max() if results.reached[idx].all() else np.inf
+    pl = {p["placement"]: p for p in results.placements}
+    step = np.array([0.2, 0.4, 0.0]) + 1e-9  # the grid steps of CFG's positions
+    robust, bad = {}, {}
+    for p, v in value.items():
+        if not np.isfinite(v):
             continue
-        v = results.best_metric[idx].max()
-        if v < best_v:
-            best, best_v = int(p), v
-    assert rec["placement"] == best and rec["value"] == pytest.approx(best_v)
+        nb = [q for q in value if q != p and pl[q]["orientation"] == pl[p]["orientation"]
+              and np.all(np.abs(pl[q]["xyz"] - pl[p]["xyz"]) <= step)]
+        robust[p] = max([v] + [value[q] for q in nb if np.isfinite(value[q])])
+        bad[p] = sum(1 for q in nb if not np.isfinite(value[q]))
+    best = min(robust, key=lambda p: (bad[p] > 0, robust[p], value[p], p))
+    assert rec["placement"] == best and rec["value"] == pytest.approx(value[best])
+    assert rec["robust_value"] == pytest.approx(robust[best])
     assert len(rec["targets"]) == 3 and rec["aggregate"] == "worst"
     txt = (results.out_dir / "report" / "recommended.txt").read_text()
     assert txt.startswith(f"recommended placement {best}: ")
-    # the synthetic metric grows with distance: the nearest placement wins
-    d = [np.hypot(*p["xyz"][:2]) for p in results.placements]
-    assert rec["distance"] == pytest.approx(min(d))
 
 
 def test_placement_summaries_mark_partially_reachable_as_nan(results):
@@ -85,12 +90,12 @@ def test_heatmap_panels_and_colours(results):
 
     fig = placement_heatmap_figure(results)
     panels = [ax for ax in fig.axes if ax.get_visible() and ax.get_label() != "<colorbar>"]
-    assert [ax.get_title().split(" (")[0] for ax in panels] == ["horizontal", "vertical"]
+    assert [ax.get_title().split(":")[0] for ax in panels] == ["horizontal", "vertical"]
     ax = panels[0]
-    # black squares are the unreachable placements of that orientation
+    # grey markers (one collection per reason) are the unreachable placements of that orientation
     n_unreach = sum(1 for s in results.placement_summaries() if s.orientation == 0 and not s.fully_reachable)
-    blacks = [c for c in ax.collections if c.get_label() == "unreachable"]
-    assert (blacks[0].get_offsets().shape[0] if blacks else 0) == n_unreach
+    greys = [c for c in ax.collections if str(c.get_gid()).startswith("unreachable:")]
+    assert sum(c.get_offsets().shape[0] for c in greys) == n_unreach > 0
     # the robot base (grey circle) and the table outline are drawn
     kinds = {type(p).__name__ for p in ax.patches}
     assert {"Circle", "Rectangle"} <= kinds

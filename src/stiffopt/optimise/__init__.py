@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from .ik import IKSolver, NumericIK
 from .result import OptimiseResult, Solution, StrokeResult
-from .search import MultiResult, SearchOptions, evaluate_stroke, optimise, optimise_many
+from .search import MultiResult, Pool, SearchOptions, evaluate_stroke, optimise, optimise_many, search_pool
 from .task import Stroke, Task
 
 __all__ = [
@@ -20,6 +20,8 @@ __all__ = [
     "optimise",
     "optimise_many",
     "evaluate_stroke",
+    "search_pool",
+    "Pool",
     "OptimiseResult",
     "Solution",
     "StrokeResult",

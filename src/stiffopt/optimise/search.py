@@ -48,7 +48,7 @@ from .task import Task
 if TYPE_CHECKING:
     from ..robot import Robot
 
-__all__ = ["SearchOptions", "optimise", "optimise_many", "evaluate_stroke", "MultiResult"]
+__all__ = ["SearchOptions", "Pool", "search_pool", "optimise", "optimise_many", "evaluate_stroke", "MultiResult"]
 
 Array = NDArray[np.float64]
 
@@ -330,33 +330,7 @@ def _make_checker(robot, obstacles, opts: SearchOptions):
                             tool_radius=opts.tool_radius, tip_allowance=opts.tip_allowance)
 
 
-def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[Any] = (),
-             options: SearchOptions | None = None, *, checker=None) -> OptimiseResult:
-    """Find the configurations of ``robot`` solving ``task`` that minimise ``metric.cost``.
-
-    Args:
-        robot: the robot with its tool (TCP at the task point, e.g. the drill tip).
-        task: target frame and free directions (:class:`~stiffopt.optimise.task.Task`).
-        metric: a metric object with ``name``, ``check_compatible(robot, process)``,
-            ``evaluate(robot, q, process)`` and ``cost(robot, q, process)`` (batched, lower cost is
-            better), e.g. ``stiffopt.metrics.get_metric("tolerance")``.
-        process: the process requirement (tolerance, wrench) passed to the metric.
-        obstacles: :class:`~stiffopt.optimise.collision.Obstacle` objects (base frame).
-        options: search settings (default :class:`SearchOptions`).
-        checker: a prebuilt :class:`~stiffopt.optimise.collision.CollisionChecker` (reuse it across
-            many tasks with the same robot and obstacles; ``obstacles`` is then ignored).
-
-    Returns:
-        :class:`~stiffopt.optimise.result.OptimiseResult`; ``reachable=False`` (with ``reason``)
-        when no feasible configuration exists.
-
-    Raises:
-        InputError: the task leaves nothing to optimise (no free direction and no redundancy).
-        SingularityError: every solution violates the singularity margin (``on_singular="error"``).
-        IncompatibleError: from ``metric.check_compatible``.
-    """
-    t0 = time.perf_counter()
-    opts = options or SearchOptions()
+def _check_task(robot, task) -> None:
     if not isinstance(task, Task):
         raise InputError(f"task must be a stiffopt.optimise.Task, got {type(task).__name__}")
     n = robot.n
@@ -375,19 +349,69 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
             f"nothing to optimise: the task fixes all {len(task.constrained_rows)} directions and "
             f"{robot.name} has {n} joints, so only the discrete IK branches remain; free the rotation "
             "about the tool axis (free_rotation: true), give an axial_offset range or allowed_rotations")
-    metric.check_compatible(robot, process)
-    if getattr(metric, "scalar", True) is False:
-        from ..errors import IncompatibleError
 
-        raise IncompatibleError(f"metric {getattr(metric, 'name', metric)!r} is a report, not a scalar; "
-                                "it has no cost to optimise")
-    if checker is None:
-        checker = _make_checker(robot, obstacles, opts)
+
+class Pool:
+    """The metric-independent stage of a search (steps 1 and the singularity part of 2): the IK
+    solutions of one task within the joint-limit and singularity margins, with their collision
+    checks cached, so that several metrics share one feasible set.
+
+    Attributes:
+        q: (P, n) configurations, rad; T_c: (P, 4, 4) their constraint frames (base frame).
+        reason: why the task is unreachable (``"no IK solution"``, ``"joint limit margin"``,
+            ``"singularity margin"``), ``""`` when the pool is not empty.
+        arm: (n,) joints that tell solutions apart (spin-only joints left out).
+        stats: counters (starts, converged).
+    """
+
+    def __init__(self, prob, checker, opts, q, T_c, reason, stats, arm):
+        self.prob, self.checker, self.opts = prob, checker, opts
+        self.q, self.T_c, self.reason, self.stats, self.arm = q, T_c, reason, stats, arm
+        self._clear: dict[int, float] = {}
+        self._free: int | None | bool = False  # not decided yet
+
+    def clearance(self, i: int, stats: dict | None = None) -> float:
+        """Clearance of pool configuration ``i``, m (inf without a checker); checked once."""
+        if self.checker is None:
+            return np.inf
+        if i not in self._clear:
+            if stats is not None:
+                stats["collision_checks"] = stats.get("collision_checks", 0) + 1
+            self._clear[i] = float(self.checker.clearance(self.q[i][None])[0])
+        return self._clear[i]
+
+    def first_free(self, stats: dict | None = None) -> int | None:
+        """The first collision-free distinct representative in pool order (independent of any
+        metric), or None: whether the task is reachable at all."""
+        if self._free is False:
+            ok = _cluster(self.q[:, self.arm], np.arange(len(self.q)), self.opts.distinct_tol,
+                          lambda i: self.clearance(i, stats) >= self.opts.clearance, 1)
+            self._free = ok[0] if ok else None
+        return self._free  # type: ignore[return-value]
+
+    @property
+    def feasible(self) -> bool:
+        """The task has a feasible configuration (within all margins, collision-free)."""
+        return not self.reason and self.first_free() is not None
+
+
+def search_pool(robot: "Robot", task: Task, options: SearchOptions | None = None, *, checker=None
+                ) -> Pool:
+    """The metric-independent stage of :func:`optimise`: IK from ``options.starts`` random seeds,
+    joint-limit and singularity margins. Pass it to :func:`optimise` (``pool=``) for every metric
+    of the task; ``checker`` is the collision checker those calls use.
+
+    Raises:
+        InputError: the task leaves nothing to optimise.
+        SingularityError: every solution violates the singularity margin (``on_singular="error"``).
+    """
+    opts = options or SearchOptions()
+    _check_task(robot, task)
+    n = robot.n
     rng = np.random.default_rng(opts.seed)
     prob = _Problem(robot, task, opts.limit_margin)
-    ev = _Evaluator(robot, metric, process)
     stats: dict[str, float] = {"starts": opts.starts}
-    name = getattr(metric, "name", type(metric).__name__)
+    no_arm = np.ones(n, dtype=bool)
 
     # ---- 1. global multi-start
     S = opts.starts
@@ -407,42 +431,101 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
     ok = np.asarray(ok, dtype=bool) & np.all(np.isfinite(q_ik), axis=1)
     stats["converged"] = int(ok.sum())
     within = ok & robot.within_limits(q_ik, opts.limit_margin - 1e-9)
+    empty = (np.empty((0, n)), np.empty((0, 4, 4)))
     if not np.any(within):
-        return _unreachable(ev, name, stats, t0, "no IK solution" if not np.any(ok) else "joint limit margin")
+        return Pool(prob, checker, opts, *empty, "no IK solution" if not np.any(ok) else "joint limit margin",
+                    stats, no_arm)
     qc = q_ik[within]
     # the constraint frames: the task frame when the rotation is free, else the sampled rotation
     T_c = np.broadcast_to(task.T_base_target, (qc.shape[0], 4, 4)).copy() if task.free_rotation \
         else task.targets(phi[within], 0.0)
 
-    # ---- 2. screening
-    cost = ev.cost(qc)
+    # ---- 2. screening: singularity margin
     sig = prob.sigma_min(qc, T_c)
-    feas = (sig >= opts.singularity_margin) & np.isfinite(cost)
-    stats["screened"] = int(feas.sum())
+    feas = sig >= opts.singularity_margin
     if not np.any(feas):
-        if opts.on_singular == "error" and np.any(np.isfinite(cost) | (sig < opts.singularity_margin)):
+        if opts.on_singular == "error":
             raise SingularityError(
                 f"target is only reached at singular configurations: smallest singular value of the "
                 f"task Jacobian {float(np.max(sig)):.3g} < singularity_margin {opts.singularity_margin:g} "
                 f"for all {qc.shape[0]} IK solutions")
-        return _unreachable(ev, name, stats, t0, "singularity margin")
-    qc, T_c, cost = qc[feas], T_c[feas], cost[feas]
-    order = np.argsort(cost, kind="stable")
+        return Pool(prob, checker, opts, *empty, "singularity margin", stats, no_arm)
+    qc, T_c = qc[feas], T_c[feas]
+    arm = ~prob.spin_joints(qc[:4], T_c[:4])
+    return Pool(prob, checker, opts, qc, T_c, "", stats, arm)
 
-    cache: dict[int, float] = {}
+
+def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[Any] = (),
+             options: SearchOptions | None = None, *, checker=None, pool: "Pool | None" = None
+             ) -> OptimiseResult:
+    """Find the configurations of ``robot`` solving ``task`` that minimise ``metric.cost``.
+
+    Args:
+        robot: the robot with its tool (TCP at the task point, e.g. the drill tip).
+        task: target frame and free directions (:class:`~stiffopt.optimise.task.Task`).
+        metric: a metric object with ``name``, ``check_compatible(robot, process)``,
+            ``evaluate(robot, q, process)`` and ``cost(robot, q, process)`` (batched, lower cost is
+            better), e.g. ``stiffopt.metrics.get_metric("tolerance")``.
+        process: the process requirement (tolerance, wrench) passed to the metric.
+        obstacles: :class:`~stiffopt.optimise.collision.Obstacle` objects (base frame).
+        options: search settings (default :class:`SearchOptions`).
+        checker: a prebuilt :class:`~stiffopt.optimise.collision.CollisionChecker` (reuse it across
+            many tasks with the same robot and obstacles; ``obstacles`` is then ignored).
+        pool: the metric-independent stage (:func:`search_pool`) of this task, shared between
+            metrics: every metric optimised on one pool sees the same feasible set (same IK
+            solutions, singularity margin, collision checks), so a target is reachable for all
+            of them or for none (unless a stroke or an undefined metric value decides).
+
+    Returns:
+        :class:`~stiffopt.optimise.result.OptimiseResult`; ``reachable=False`` (with ``reason``)
+        when no feasible configuration exists.
+
+    Raises:
+        InputError: the task leaves nothing to optimise (no free direction and no redundancy).
+        SingularityError: every solution violates the singularity margin (``on_singular="error"``).
+        IncompatibleError: from ``metric.check_compatible``.
+    """
+    t0 = time.perf_counter()
+    opts = options or SearchOptions()
+    _check_task(robot, task)
+    metric.check_compatible(robot, process)
+    if getattr(metric, "scalar", True) is False:
+        from ..errors import IncompatibleError
+
+        raise IncompatibleError(f"metric {getattr(metric, 'name', metric)!r} is a report, not a scalar; "
+                                "it has no cost to optimise")
+    if checker is None:
+        checker = pool.checker if pool is not None else _make_checker(robot, obstacles, opts)
+    if pool is None:
+        pool = search_pool(robot, task, opts, checker=checker)
+    prob = pool.prob
+    ev = _Evaluator(robot, metric, process)
+    stats: dict[str, float] = dict(pool.stats)
+    name = getattr(metric, "name", type(metric).__name__)
+    if pool.reason:
+        return _unreachable(ev, name, stats, t0, pool.reason)
+    qc, T_c = pool.q, pool.T_c
+
+    # ---- 2. screening (the singularity margin was applied to the pool)
+    cost = ev.cost(qc)
+    feas = np.isfinite(cost)
+    stats["screened"] = int(feas.sum())
+    if not np.any(feas):
+        return _unreachable(ev, name, stats, t0, "metric undefined")
+    order = np.argsort(np.where(feas, cost, np.inf), kind="stable")
+    order = order[feas[order]]
 
     def clearance_of(i: int) -> float:
-        if checker is None:
-            return np.inf
-        if i not in cache:
-            stats["collision_checks"] = stats.get("collision_checks", 0) + 1
-            cache[i] = float(checker.clearance(qc[i][None])[0])
-        return cache[i]
+        return pool.clearance(int(i), stats)
 
     # ---- 3. clustering (collision checks on representatives only)
-    arm = ~prob.spin_joints(qc[:4], T_c[:4])
+    arm = pool.arm
     keep = _cluster(qc[:, arm], order, opts.distinct_tol, lambda i: clearance_of(i) >= opts.clearance,
                     opts.refine)
+    if not keep:  # the metric's order found none: the pool's own collision-free representative
+        free = pool.first_free(stats)
+        if free is not None and feas[free]:
+            keep = [free]
     if not keep:
         return _unreachable(ev, name, stats, t0, "collision")
     # worst feasible sample

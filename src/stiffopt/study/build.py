@@ -137,40 +137,107 @@ class StudyContext:
                                 tool_radius=opts.tool_radius, tip_allowance=opts.tip_allowance)
 
     def evaluate(self, job) -> dict:
-        """Optimise one target (see :mod:`stiffopt.study.evaluate` for the result layout)."""
-        from ..optimise import NumericIK, SearchOptions, Task, optimise
+        """Optimise one target (see :mod:`stiffopt.study.evaluate` for the result layout).
+
+        One feasibility per target: the IK pool (limits, singularity margin, collision checks) is
+        searched once and shared by every metric (:func:`stiffopt.optimise.search_pool`); each
+        metric then screens, clusters and refines on it. Where a stroke or an undefined value still
+        leaves a metric without a solution while another has one, that metric is evaluated on the
+        other metrics' feasible solutions, so a target is reached for all metrics or for none.
+        """
+        from ..optimise import NumericIK, SearchOptions, Task, optimise, search_pool
 
         opts = SearchOptions(seed=job.seed, **self.search)
         task = Task(np.asarray(job.T_base_target, float), free_rotation=self.free_rotation,
                     stroke=self.stroke)
         checker = self._checker(job, opts)
         out: dict[str, dict] = {}
+        results: dict[str, Any] = {}
+        shared: list = []  # the pool of the unseeded searches (built on first use)
 
         def run(metric, name):
             o = opts
             seeds = job.q_seeds.get(name)
-            if seeds:
-                base = NumericIK(max_iter=opts.ik_iters, margin=opts.limit_margin)
-                o = SearchOptions(seed=job.seed, ik=SeededIK(base, np.asarray(seeds, float)), **self.search)
             try:
-                return optimise(self.robot, task, metric, self.process, options=o, checker=checker), ""
+                if seeds:
+                    base = NumericIK(max_iter=opts.ik_iters, margin=opts.limit_margin)
+                    o = SearchOptions(seed=job.seed, ik=SeededIK(base, np.asarray(seeds, float)),
+                                      **self.search)
+                    return optimise(self.robot, task, metric, self.process, options=o, checker=checker), ""
+                if not shared:
+                    shared.append(search_pool(self.robot, task, opts, checker=checker))
+                return optimise(self.robot, task, metric, self.process, options=o, checker=checker,
+                                pool=shared[0]), ""
             except StiffoptError as exc:  # e.g. a singular target: unreachable for this study
-                return None, str(exc)
+                return None, _short_reason(str(exc))
 
         if self.compare == "optimise":
             only = set(job.q_seeds) or set(self.metric_names)  # a seeding job: the seeded metrics
             for metric, name in zip(self.metrics, self.metric_names):
                 if name in only:
                     res, why = run(metric, name)
+                    results[name] = res
                     out[name] = _metric_entry(res, why)
+            self._reconcile(out, results, task, opts, checker)
         else:
             res, why = run(self.metrics[0], self.metric_names[0])
             out[self.metric_names[0]] = _metric_entry(res, why)
             for metric, name in zip(self.metrics[1:], self.metric_names[1:]):
                 out[name] = self._evaluate_on(res, metric, why)
+            if not all(e["reached"] for e in out.values()):
+                _all_unreached(out)
         from .evaluate import _result
 
         return _result(job.target, self.metric_names[0], out)
+
+    def _reconcile(self, out: dict, results: dict, task, opts, checker) -> None:
+        """Make ``reached`` one fact per target: a metric left without a solution is evaluated on
+        the solutions of the metrics that have one (for a seeding job, the unseeded metrics are
+        evaluated like this too); if a metric is still undefined everywhere, no metric is reached."""
+        donors = [r for r in results.values() if r is not None and r.reachable]
+        if not donors:
+            if len(out) < len(self.metric_names):  # seeding job, nothing new: leave the others
+                return
+            _all_unreached(out)
+            return
+        for metric, name in zip(self.metrics, self.metric_names):
+            if name in out and out[name]["reached"]:
+                continue
+            e = self._entry_on(donors, metric, task, opts, checker)
+            out[name] = e if e is not None else _metric_entry(
+                None, f"metric {name} undefined at every feasible configuration")
+        if not all(e["reached"] for e in out.values()):
+            _all_unreached(out)
+
+    def _entry_on(self, donors, metric, task, opts, checker) -> dict | None:
+        """A metric on other metrics' feasible solutions (over their feed strokes when the task
+        has one; the stroke's aggregate of the waypoints), best and worst among them; None if the
+        metric is undefined on all of them."""
+        from ..optimise import evaluate_stroke
+
+        cands = []
+        for r in donors:
+            for s in list(r.solutions)[:3] + ([r.worst] if r.worst is not None else []):
+                if task.stroke is not None:
+                    st = evaluate_stroke(self.robot, task, s.q, metric, self.process, options=opts,
+                                         checker=checker)
+                    if not st.feasible or not np.isfinite(st.value):
+                        continue
+                    v = float(st.value)
+                else:
+                    v = float(np.asarray(metric.evaluate(self.robot, np.asarray(s.q)[None], self.process),
+                                         float).reshape(-1)[0])
+                if np.isfinite(v):
+                    cands.append((v, s))
+        if not cands:
+            return None
+        sign = 1.0 if getattr(metric, "better", "lower") == "lower" else -1.0
+        cands.sort(key=lambda vs: sign * vs[0])
+        (vb, sb), (vw, sw) = cands[0], cands[-1]
+        return {"reached": True, "best": vb, "worst": vw, "q_best": np.asarray(sb.q, float).tolist(),
+                "q_worst": np.asarray(sw.q, float).tolist(),
+                "margins": {k: float(v) for k, v in sb.margins.items()}, "evaluated": len(cands),
+                "reason": "", "from_other_metric": True}
 
     def _evaluate_on(self, res, metric, why: str) -> dict:
         """Another metric on the primary's ranked solutions (and its worst sample)."""
@@ -199,6 +266,19 @@ def _value(sol) -> float:
     if st is not None and st.feasible and np.isfinite(st.value):
         return float(st.value)
     return float(sol.metric)
+
+
+def _short_reason(msg: str) -> str:
+    """A store/CSV reason from an error message: singular targets say ``singularity margin``."""
+    return "singularity margin" if "singular" in msg else msg
+
+
+def _all_unreached(out: dict) -> None:
+    """Mark every metric of a target unreached, with the first reason given (one feasibility)."""
+    why = next((e.get("reason") for e in out.values() if not e["reached"] and e.get("reason")), "")
+    for name, e in list(out.items()):
+        if e["reached"] or not e.get("reason"):
+            out[name] = {**_metric_entry(None, why), "evaluated": e.get("evaluated", 0)}
 
 
 def _metric_entry(res, why: str = "") -> dict:

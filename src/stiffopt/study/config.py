@@ -200,8 +200,20 @@ class TaskOptions(_Spec):
     stroke: StrokeSpec | None = None
 
 
+class MarginsSpec(_Spec):
+    """Margins a recommended placement's best configurations keep: ``joint_limit`` (rad, default 10
+    deg), ``singularity`` (smallest singular value of the task Jacobian), ``clearance`` (m)."""
+
+    joint_limit: Annotated[float, Field(ge=0)] = 0.17453292519943295
+    singularity: Annotated[float, Field(ge=0)] = 0.02
+    clearance: Annotated[float, Field(ge=0)] = 0.005
+
+
 class StudySpec(_Spec):
-    """A whole study (see the module docstring)."""
+    """A whole study (see the module docstring). ``placement_tolerance`` (m): how far a workpiece
+    may sit from its planned placement (the recommendation maximises the worst value over that
+    neighbourhood; default the grid step); ``required_probability``: the level P(m^2 <= 1) must
+    reach for a verdict "within"."""
 
     name: str = "study"
     seed: int = 0
@@ -216,6 +228,9 @@ class StudySpec(_Spec):
     targets: Annotated[list[TargetSource], Field(min_length=1)]
     table: TableSpec | None = None
     neighbour_seeding: SeedingSpec = SeedingSpec()
+    placement_tolerance: Annotated[float, Field(gt=0)] | None = None
+    recommend_margins: MarginsSpec = MarginsSpec()
+    required_probability: Annotated[float, Field(gt=0, lt=1)] = 0.95
 
     @model_validator(mode="before")
     @classmethod

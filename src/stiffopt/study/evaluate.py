@@ -10,11 +10,16 @@ backends without the optimiser.
 
 A result is a JSON-able dict::
 
-    {"target": i, "reached": bool, "best_metric": float|None, "worst_metric": float|None,
-     "evaluated": int,
-     "metrics": {name: {"reached", "best", "worst", "q_best", "q_worst", "margins", "evaluated"}}}
+    {"target": i, "reached": bool, "reason": str, "best_metric": float|None,
+     "worst_metric": float|None, "evaluated": int,
+     "metrics": {name: {"reached", "best", "worst", "q_best", "q_worst", "margins", "evaluated",
+                        "reason"}}}
 
-where ``reached``/``best_metric``/``worst_metric`` are the primary (first) metric's.
+where ``best_metric``/``worst_metric`` are the primary (first) metric's. ``reached`` is one fact per
+target (the real evaluator shares one feasible set between the metrics, see
+:meth:`stiffopt.study.build.StudyContext.evaluate`): every metric has a value exactly when it is
+true; ``reason`` says why not (``"no IK solution"``, ``"joint limit margin"``, ``"singularity
+margin"``, ``"collision"``, ``"stroke"``, ...), ``""`` when reached.
 """
 
 from __future__ import annotations
@@ -91,7 +96,8 @@ def run_chunk(factory: str | Factory, config_json: str, base_dir: str, jobs: lis
 def synthetic_evaluator(config: dict, base_dir: str) -> Evaluate:
     """A deterministic stand-in for the optimiser: metric values from the target pose and seed.
 
-    Targets farther than ``0.9 m`` from the base are unreachable; the metric grows with distance
+    Targets farther than ``0.9 m`` from the base are unreachable (reason ``"no IK solution"``
+    beyond 1 m, ``"joint limit margin"`` between); the metric grows with distance
     and depends on the per-target seed (so a wrong seed shows); a seed configuration lowers the
     best value to 0.95 of its base (so seeding shows).
     """
@@ -103,6 +109,7 @@ def synthetic_evaluator(config: dict, base_dir: str) -> Evaluate:
         d = float(np.linalg.norm(T[:3, 3]))
         rng = np.random.default_rng(job.seed)
         reached = d <= 0.9
+        why = "" if reached else ("no IK solution" if d > 1.0 else "joint limit margin")
         metrics = {}
         only = set(job.q_seeds) or set(names)
         for k, name in enumerate(names):
@@ -118,20 +125,21 @@ def synthetic_evaluator(config: dict, base_dir: str) -> Evaluate:
                               "q_worst": q_worst.tolist(),
                               "margins": {"joint_limit": 0.1, "singularity": 0.05, "clearance": 0.2},
                               "evaluated": 10}
-                             if reached else _unreached())
+                             if reached else _unreached(why))
         return _result(job.target, names[0], metrics)
 
     return evaluate
 
 
-def _unreached() -> dict:
+def _unreached(reason: str = "") -> dict:
     return {"reached": False, "best": None, "worst": None, "q_best": None, "q_worst": None,
-            "margins": None, "evaluated": 0}
+            "margins": None, "evaluated": 0, "reason": reason}
 
 
 def _result(target: int, primary: str, metrics: dict) -> dict:
     p = metrics[primary]
-    return {"target": int(target), "reached": bool(p["reached"]), "best_metric": p["best"],
+    return {"target": int(target), "reached": bool(p["reached"]),
+            "reason": "" if p["reached"] else (p.get("reason") or "unreachable"), "best_metric": p["best"],
             "worst_metric": p["worst"],
             "evaluated": int(sum(m["evaluated"] or 0 for m in metrics.values() if m)),
             "metrics": metrics}

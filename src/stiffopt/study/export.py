@@ -5,8 +5,16 @@ CSV columns, one row per target (index order): ``target``, ``reached`` (0/1), ``
 ``qw, qx, qy, qz`` (base frame), the best configuration of the primary metric, one column per
 joint named by the robot's joint names (rad), then ``placement, source, position, orientation,
 hole``, ``done`` (1 when the target has been computed: in a partial export, ``reached = 0`` with
-``done = 0`` means "not computed yet", not "unreachable") and ``<metric>_best, <metric>_worst`` for
-every metric.
+``done = 0`` means "not computed yet", not "unreachable"), ``reason`` (why a computed target is
+unreachable: ``no IK solution``, ``joint limit margin``, ``singularity margin``, ``collision``,
+``stroke``, ...; empty where reached), ``within`` (1/0: the primary metric's best value meets the
+process requirement, m <= 1 or P >= the required probability; empty when the primary metric has no
+requirement or the target is unreachable) and ``<metric>_best, <metric>_worst`` for every metric,
+followed by ``<metric>_within`` for every metric with a requirement.
+
+``reached`` is one fact per target: every ``<metric>_best`` has a value exactly where it is 1.
+Units: positions m, joint angles rad, metric values in each metric's unit (``stiffopt metrics``
+lists them; the tolerance metric and the probabilities are dimensionless).
 """
 
 from __future__ import annotations
@@ -18,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import quat_from_rotation
+from ..verdict import DEFAULT_LEVEL, has_verdict, verdict
 from .results import StudyResults, load_results
 
 __all__ = ["write_csv", "summary_rows", "summary_table", "CSV_NAME"]
@@ -36,8 +45,15 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
     quats = quat_from_rotation(res.T_base_target[:, :3, :3])
     prim = res.metrics[res.primary]
     header = (["target", "reached", "best_metric", "worst_metric", "x", "y", "z", "qw", "qx", "qy", "qz"]
-              + list(res.joint_names) + ["placement", "source", "position", "orientation", "hole", "done"]
-              + [f"{m}_{k}" for m in res.metric_names for k in ("best", "worst")])
+              + list(res.joint_names) + ["placement", "source", "position", "orientation", "hole", "done",
+                                         "reason", "within"]
+              + [f"{m}_{k}" for m in res.metric_names for k in ("best", "worst")]
+              + [f"{m}_within" for m in res.metric_names if has_verdict(m)])
+    level = required_level(res)
+
+    def within(m: str, t: int) -> str:
+        v = verdict(m, res.metrics[m].best[t], level) if res.reached[t] else None
+        return "" if v is None else str(int(v.within))
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -48,24 +64,51 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
                    *(repr(float(v)) for v in p), *(repr(float(v)) for v in quats[t]),
                    *(_fmt(v) for v in prim.q_best[t]),
                    int(res.placement[t]), int(res.source[t]), int(res.position[t]),
-                   int(res.orientation[t]), int(res.hole[t]), int(bool(res.done[t]))]
+                   int(res.orientation[t]), int(res.hole[t]), int(bool(res.done[t])),
+                   res.reason[t] if t < len(res.reason) else "", within(res.primary, t)]
             for m in res.metric_names:
-                row += [_fmt(res.metrics[m].best[t]), _fmt(res.metrics[m].worst[t])]
+                ok = bool(res.reached[t])  # one feasibility: a value exactly where reached
+                row += [_fmt(res.metrics[m].best[t]) if ok else "", _fmt(res.metrics[m].worst[t]) if ok else ""]
+            row += [within(m, t) for m in res.metric_names if has_verdict(m)]
             w.writerow(row)
     os.replace(tmp, path)
     return path
 
 
+def required_level(res: StudyResults) -> float:
+    """The probability P(m^2 <= 1) must reach for a verdict "within" (config ``required_probability``)."""
+    return float(res.config.get("required_probability", DEFAULT_LEVEL))
+
+
+def metric_unit(name: str) -> str:
+    """The unit of a metric's values (``"dimensionless"`` when it has none; ``"?"`` if unknown)."""
+    try:
+        from .. import metrics as _metrics
+
+        u = str(getattr(_metrics.get_metric(name), "unit", ""))
+    except Exception:  # metric plugin missing: reports still work without its unit
+        return "?"
+    return u or "dimensionless"
+
+
 def summary_rows(res: StudyResults) -> list[dict]:
-    """Per metric: reach % (of the computed targets), best/median/worst over the reached targets of
-    each target's best value."""
+    """Per metric: unit, reach % (of the computed targets), best/median/worst over the reached
+    targets of each target's best value, and for metrics with a requirement the number of reached
+    targets that meet it (``within``)."""
     rows = []
+    level = required_level(res)
     for name in res.metric_names:
         m = res.metrics[name]
         ok = m.reached & res.done
         vals = m.best[ok]
-        row = {"metric": name, "better": m.better, "reached": int(ok.sum()), "targets": res.n_targets,
-               "reach_pct": 100.0 * ok.sum() / max(int(res.done.sum()), 1)}
+        row = {"metric": name, "better": m.better, "unit": metric_unit(name), "reached": int(ok.sum()),
+               "targets": res.n_targets,
+               "reach_pct": 100.0 * ok.sum() / max(int(res.done.sum()), 1), "within": None,
+               "requirement": None}
+        if has_verdict(name):
+            vs = [verdict(name, v, level) for v in vals]
+            row["within"] = int(sum(1 for v in vs if v is not None and v.within))
+            row["requirement"] = "m <= 1" if name == "tolerance" else f"P >= {level:g}"
         if vals.size:
             c = m.cost(vals)
             row.update(best=float(vals[np.argmin(c)]), median=float(np.median(vals)),
@@ -76,16 +119,42 @@ def summary_rows(res: StudyResults) -> list[dict]:
     return rows
 
 
+_ABBREV = {"tolerance": "tol", "expected_tolerance": "E_tol", "axial_compliance": "ax_compl",
+           "translational_isometry": "tr_iso", "probability_within": "P_within",
+           "relative_tolerance": "rel_tol"}
+
+
 def summary_table(res: StudyResults, title: str | None = None):
-    """A rich ``Table``: reach % and best/median/worst of each metric; recommended placement."""
+    """A rich ``Table`` (fits 80 columns): per metric its unit, reach %, best/median/worst and how
+    many reached targets meet the requirement; long metric names abbreviated (legend in the
+    caption)."""
     from rich.table import Table
 
-    t = Table(title=title or f"study {res.config.get('name', '')}: {int(res.done.sum())}/{res.n_targets} "
-                             f"targets, {100 * res.reach_fraction:.1f}% reachable")
-    for c in ("metric", "better", "reach %", "best", "median", "worst"):
-        t.add_column(c, justify="left" if c in ("metric", "better") else "right")
+    done = int(res.done.sum())
+    t = Table(title=title or f"study {res.config.get('name', '')}: {done}/{res.n_targets} targets, "
+                             f"{100 * res.reach_fraction:.1f}% reachable", title_justify="left")
+    for c in ("metric", "unit", "better", "reach %", "best", "median", "worst", "within"):
+        t.add_column(c, justify="left" if c in ("metric", "unit", "better") else "right",
+                     overflow="fold", no_wrap=c == "metric")
+    legend = []
     for r in summary_rows(res):
-        f = (lambda v: "-" if v is None else f"{v:.4g}")
-        t.add_row(r["metric"] + (" (primary)" if r["metric"] == res.primary else ""), r["better"],
-                  f"{r['reach_pct']:.1f}", f(r["best"]), f(r["median"]), f(r["worst"]))
+        f = (lambda v: "-" if v is None else f"{v:.3g}")
+        name = r["metric"]
+        short = _ABBREV.get(name, name) if len(name) > 10 else name
+        if short != name:
+            legend.append(f"{short} = {name}")
+        unit = {"dimensionless": "1", "m/N (force screw)": "m/N"}.get(r["unit"], r["unit"])
+        within = "-" if r["within"] is None else f"{r['within']}/{r['reached']}"
+        t.add_row(short + ("*" if name == res.primary else ""), unit, r["better"],
+                  f"{r['reach_pct']:.1f}", f(r["best"]), f(r["median"]), f(r["worst"]), within)
+    req = [f"{r['metric']}: {r['requirement']}" for r in summary_rows(res) if r["requirement"]]
+    reasons = res.reason_counts()
+    cap = ["* primary metric; unit 1 = dimensionless; within = reached targets meeting "
+           + ("; ".join(req) if req else "the requirement (none for these metrics)")]
+    if legend:
+        cap.append("; ".join(legend))
+    if reasons:
+        cap.append("unreachable: " + ", ".join(f"{k} {v}" for k, v in reasons.items()))
+    t.caption = "\n".join(cap)
+    t.caption_justify = "left"
     return t

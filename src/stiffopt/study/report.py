@@ -19,7 +19,7 @@ import numpy as np
 from .export import summary_rows
 from .results import StudyResults, load_results
 
-__all__ = ["write_report", "REPORT_DIR", "recommendation"]
+__all__ = ["write_report", "REPORT_DIR", "recommendation", "recommendation_text"]
 
 REPORT_DIR = "report"
 
@@ -28,22 +28,105 @@ def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
 
+def _num(v):
+    """JSON-safe float (inf/NaN -> None)."""
+    return float(v) if v is not None and np.isfinite(v) else None
+
+
+def _placement_entry(res: StudyResults, r, level: float) -> dict:
+    from ..verdict import verdict
+
+    p = r.summary
+    v = verdict(res.primary, p.value, level)
+    vr = verdict(res.primary, r.robust_value, level)
+    return {"placement": p.placement, "source": p.source, "position": p.position,
+            "orientation": p.orientation, "orientation_name": p.orientation_name,
+            "xyz": [float(x) for x in p.xyz], "distance": p.distance, "value": p.value,
+            "robust_value": r.robust_value, "within": None if v is None else v.within,
+            "robust_within": None if vr is None else vr.within,
+            "neighbours": [int(x) for x in r.neighbours], "unreachable_neighbours": r.unreachable_neighbours,
+            "margins": {k: _num(x) for k, x in r.margins.items()}, "margins_ok": r.margins_ok}
+
+
 def recommendation(res: StudyResults) -> dict:
-    """The recommended placement as JSON data (``placement: None`` when none is fully reachable)."""
-    best = res.recommended_placement()
-    out: dict = {"metric": res.primary, "better": res.metrics[res.primary].better,
-                 "aggregate": res.config.get("aggregate", "worst")}
-    if best is None:
-        out.update(placement=None, reason="no placement has all of its targets reachable")
+    """The recommended placement as JSON data (``placement: None`` when none is fully reachable).
+
+    Keys: ``metric``, ``unit``, ``better``, ``aggregate``; the placement (``placement``, ``source``,
+    ``position``, ``orientation``, ``orientation_name``, ``xyz`` (m, base frame), ``distance`` (m));
+    ``value`` (nominal: the aggregated hole value at the placement), ``robust_value`` (the worst
+    value over the placement and its neighbours within ``placement_tolerance``), ``within`` and
+    ``robust_within`` (verdicts, None for metrics without a requirement), ``margins`` (smallest over
+    the holes' best configurations: ``joint_limit`` rad, ``singularity``, ``clearance`` m; None =
+    unbounded), ``required_margins``, ``margins_ok``, ``neighbours``, ``unreachable_neighbours``,
+    ``placement_tolerance`` (m per base axis), ``targets`` (per hole: best value, ``q_best`` rad),
+    ``runners_up`` (the next placements in the ranking) and ``why`` (the choice in words).
+    """
+    from .export import metric_unit, required_level
+    from .results import DEFAULT_MARGINS
+
+    level = required_level(res)
+    ranked = res.recommend()
+    need = {**DEFAULT_MARGINS, **(res.config.get("recommend_margins") or {})}
+    out: dict = {"metric": res.primary, "unit": metric_unit(res.primary),
+                 "better": res.metrics[res.primary].better,
+                 "aggregate": res.config.get("aggregate", "worst"),
+                 "placement_tolerance": [float(x) for x in res.placement_tolerance()],
+                 "required_margins": need, "required_probability": level}
+    if not ranked:
+        out.update(placement=None, reason="no placement has all of its targets reachable",
+                   runners_up=[], why="no placement has all of its targets reachable")
         return out
-    idx = np.flatnonzero(res.placement == best.placement)
+    best = ranked[0]
+    out.update(_placement_entry(res, best, level))
+    idx = np.flatnonzero(res.placement == best.summary.placement)
     holes = [{"target": int(t), "hole": int(res.hole[t]), "best_metric": float(res.best_metric[t]),
-              "q_best": [float(v) for v in res.metrics[res.primary].q_best[t]]} for t in idx]
-    out.update(placement=best.placement, source=best.source, position=best.position,
-               orientation=best.orientation, orientation_name=best.orientation_name,
-               xyz=[float(v) for v in best.xyz], distance=best.distance, value=best.value,
-               n_targets=best.n_targets, joint_names=list(res.joint_names), targets=holes)
+              "q_best": [float(v) for v in res.metrics[res.primary].q_best[t]],
+              "margins": {k: _num(v) for k, v in (res.margins[t] or {}).items()}} for t in idx]
+    out.update(n_targets=best.summary.n_targets, joint_names=list(res.joint_names), targets=holes,
+               runners_up=[_placement_entry(res, r, level) for r in ranked[1:6]])
+    tol = ", ".join(f"{x * 1e3:.0f}" for x in res.placement_tolerance())
+    why = [f"of {len(ranked)} fully reachable placements, this one has the best worst value over its "
+           f"neighbourhood (placements within ({tol}) mm in base x, y, z, i.e. a workpiece up to that "
+           f"far off): {best.robust_value:.4g} (nominal {best.summary.value:.4g})"]
+    if best.unreachable_neighbours:
+        why.append(f"but {best.unreachable_neighbours} of its neighbours are not fully reachable "
+                   "(no placement has a fully reachable neighbourhood)")
+    if not best.margins_ok:
+        why.append("its best configurations do not keep all required margins (no placement does): "
+                   + ", ".join(f"{k} {_fmt_margin(k, best.margins.get(k))} < {_fmt_margin(k, v)}"
+                               for k, v in need.items() if best.margins.get(k, np.inf) < v))
+    else:
+        why.append("its best configurations keep the required margins ("
+                   + ", ".join(f"{k} >= {_fmt_margin(k, v)}" for k, v in need.items()) + ")")
+    out["why"] = "; ".join(why)
     return out
+
+
+def _fmt_margin(k: str, v) -> str:
+    if v is None or not np.isfinite(v):
+        return "unbounded"
+    if k == "joint_limit":
+        return f"{np.degrees(v):.1f} deg"
+    if k == "clearance":
+        return f"{v * 1e3:.1f} mm"
+    return f"{v:.3g}"
+
+
+def recommendation_text(rec: dict) -> str:
+    """The recommendation in one line, with units and the verdict."""
+    if rec["placement"] is None:
+        return f"no recommended placement: {rec['reason']}"
+    unit = "" if rec["unit"] == "dimensionless" else f" {rec['unit']}"
+    verdict = ""
+    if rec.get("within") is not None:
+        req = "m <= 1" if rec["metric"] == "tolerance" else f"P >= {rec['required_probability']:g}"
+        verdict = (f"; {'within' if rec['within'] else 'NOT within'} the requirement ({req}) nominally, "
+                   f"{'within' if rec['robust_within'] else 'NOT within'} it over the neighbourhood")
+    return (f"recommended placement {rec['placement']}: {rec['orientation_name']} at "
+            f"x={rec['xyz'][0]:.3f} y={rec['xyz'][1]:.3f} z={rec['xyz'][2]:.3f} m "
+            f"({rec['distance']:.3f} m from the base), {rec['aggregate']} hole "
+            f"{rec['metric']} = {rec['value']:.4g}{unit} (robust: {rec['robust_value']:.4g}{unit} over "
+            f"{len(rec['neighbours'])} neighbours) over {rec['n_targets']} targets{verdict}")
 
 
 def _write(path: Path, text: str) -> None:
@@ -52,47 +135,108 @@ def _write(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
-def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None) -> Path:
-    """Write the report of a results folder; returns the path of ``index.html``."""
+def cell_boxes(res: StudyResults, placement: int | None = None) -> list[tuple[str, list, np.ndarray]]:
+    """The cell's box obstacles ``(name, size (3,) m, T_base_box (4, 4))``: the study's obstacles
+    and, for ``placement``, its source's workpiece obstacles moved with the vice (base frame)."""
+    from ..geometry import pose_from_xyz_rpy
+
+    out = []
+    for o in res.config.get("obstacles", []) or []:
+        if o.get("type") == "box":
+            out.append((o.get("name") or "box", o["size"], pose_from_xyz_rpy(o.get("xyz", (0, 0, 0)),
+                                                                             o.get("rpy", (0, 0, 0)))))
+    if placement is not None:
+        pl = next((p for p in res.placements if p["placement"] == placement), None)
+        srcs = res.config.get("targets", [])
+        if pl is not None and pl["source"] < len(srcs):
+            for o in srcs[pl["source"]].get("obstacles", []) or []:
+                if o.get("type") == "box":
+                    T = pl["T_base_frame"] @ pose_from_xyz_rpy(o.get("xyz", (0, 0, 0)), o.get("rpy", (0, 0, 0)))
+                    out.append((o.get("name") or "box", o["size"], T))
+    return out
+
+
+def figure_jobs(res: StudyResults) -> list[tuple[str, str, object, tuple, dict]]:
+    """The report's figures as ``(file name, caption, function, args, kwargs)``: each function is
+    pure (data in, a matplotlib Figure out), so they can be rendered in any order or in parallel."""
     from ..figures.study_maps import metric_comparison_figure, placement_heatmap_figure
 
+    rec = res.recommended_placement()
+    rp = None if rec is None else rec.placement
+    jobs = []
+    for m in res.metric_names:
+        jobs.append((f"heatmap_{_safe(m)}.png", f"best {m} per placement",
+                     placement_heatmap_figure, (res, m), {"recommended": rp}))
+        if m == res.primary:  # the other extreme, as in thesis figure E.1
+            jobs.append((f"heatmap_{_safe(m)}_worst.png",
+                         f"worst {m} per placement (worst configuration found)",
+                         placement_heatmap_figure, (res, m), {"which": "worst", "recommended": rp}))
+    if len(res.metric_names) >= 2:
+        jobs.append(("metric_comparison.png", "metric comparison (Spearman's rho)",
+                     metric_comparison_figure, (res,), {}))
+    return jobs
+
+
+def _pose_job(res: StudyResults, rec: dict):
+    """The recommended placement's picture job (None without a recommendation or a robot)."""
+    if rec.get("placement") is None:
+        return None
+    from ..errors import StiffoptError
+    from ..figures.study_maps import recommended_pose_figure
+
+    try:
+        robot = res.build_robot()
+    except StiffoptError:  # robot files moved since the study ran: the report goes without it
+        return None
+    worst = max(rec["targets"], key=lambda h: h["best_metric"] if rec["better"] == "lower" else -h["best_metric"])
+    targets = res.T_base_target[[h["target"] for h in rec["targets"]], :3, 3]
+    title = (f"recommended placement {rec['placement']} ({rec['orientation_name']}): robot in the best "
+             f"configuration of its limiting hole {worst['hole']} ({rec['metric']} = {worst['best_metric']:.4g})")
+    return ("recommended_pose.png", title, recommended_pose_figure,
+            (robot, worst["q_best"], cell_boxes(res, rec["placement"]), targets), {"title": title})
+
+
+def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None) -> Path:
+    """Write the report of a results folder; returns the path of ``index.html``."""
     res = results if isinstance(results, StudyResults) else load_results(results)
     rep = Path(out_dir) if out_dir is not None else res.out_dir / REPORT_DIR
     rep.mkdir(parents=True, exist_ok=True)
-    images = []
-    for m in res.metric_names:
-        fig = placement_heatmap_figure(res, m)
-        name = f"heatmap_{_safe(m)}.png"
-        fig.savefig(rep / name, dpi=110)
-        images.append((name, f"best {m} per placement (top view)"))
-        if m == res.primary:  # the other extreme, as in thesis figure E.1
-            fig = placement_heatmap_figure(res, m, which="worst")
-            wname = f"heatmap_{_safe(m)}_worst.png"
-            fig.savefig(rep / wname, dpi=110)
-            images.append((wname, f"worst {m} per placement (worst configuration found; top view)"))
-    if len(res.metric_names) >= 2:
-        fig = metric_comparison_figure(res)
-        fig.savefig(rep / "metric_comparison.png", dpi=110)
-        images.append(("metric_comparison.png", "metric comparison (Spearman's rho)"))
     rec = recommendation(res)
-    _write(rep / "recommended.json", json.dumps(rec, indent=2))
-    if rec["placement"] is None:
-        rec_txt = f"no recommended placement: {rec['reason']}"
-    else:
-        rec_txt = (f"recommended placement {rec['placement']}: {rec['orientation_name']} at "
-                   f"x={rec['xyz'][0]:.3f} y={rec['xyz'][1]:.3f} z={rec['xyz'][2]:.3f} m "
-                   f"({rec['distance']:.3f} m from the base), {rec['aggregate']} hole "
-                   f"{rec['metric']} = {rec['value']:.4g} over {rec['n_targets']} targets")
+    jobs = figure_jobs(res)
+    pose = _pose_job(res, rec)
+    images = []
+    for name, caption, fn, args, kw in jobs + ([pose] if pose else []):
+        fig = fn(*args, **kw)
+        fig.savefig(rep / name, dpi=110)
+        images.append((name, caption))
+    _write(rep / "recommended.json", json.dumps(_jsonable(rec), indent=2))
+    rec_txt = recommendation_text(rec)
     _write(rep / "recommended.txt", rec_txt + "\n")
     summ = summary_rows(res)
     seeding = _seeding_summary(res)
+    reasons = res.reason_counts()
     _write(rep / "summary.json", json.dumps({"targets": res.n_targets, "done": int(res.done.sum()),
                                              "reach_fraction": res.reach_fraction, "metrics": summ,
+                                             "unreachable_reasons": reasons,
                                              "seeding": seeding, "config_sha256": res.meta.config_sha256,
                                              "stiffopt_version": res.meta.stiffopt_version,
                                              "started_at": res.meta.started_at}, indent=2))
-    _write(rep / "index.html", _html(res, images, rec_txt, summ, seeding))
+    _write(rep / "index.html", _html(res, images, rec, rec_txt, summ, seeding, reasons))
     return rep / "index.html"
+
+
+def _jsonable(o):
+    if isinstance(o, dict):
+        return {k: _jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_jsonable(v) for v in o]
+    if isinstance(o, (float, np.floating)):
+        return float(o) if np.isfinite(o) else None
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return o
 
 
 def _seeding_summary(res: StudyResults) -> dict | None:
@@ -103,16 +247,20 @@ def _seeding_summary(res: StudyResults) -> dict | None:
     return summarise_rows(res.seeding)
 
 
-def _html(res: StudyResults, images, rec_txt: str, summ, seeding) -> str:
+def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, reasons) -> str:
     e = html.escape
     name = e(str(res.config.get("name", "study")))
     fmt = (lambda v: "-" if v is None else f"{v:.4g}")
     rows = "".join(
         f"<tr><td>{e(r['metric'])}{' (primary)' if r['metric'] == res.primary else ''}</td>"
-        f"<td>{e(r['better'])}</td><td>{r['reach_pct']:.1f}</td><td>{fmt(r['best'])}</td>"
-        f"<td>{fmt(r['median'])}</td><td>{fmt(r['worst'])}</td></tr>" for r in summ)
+        f"<td>{e(r['unit'])}</td><td>{e(r['better'])}</td><td>{r['reach_pct']:.1f}</td><td>{fmt(r['best'])}</td>"
+        f"<td>{fmt(r['median'])}</td><td>{fmt(r['worst'])}</td>"
+        f"<td>{_within_cell(r)}</td></tr>"
+        for r in summ)
+    pose_img = "".join(f'<figure><img src="{e(f)}" alt="{e(c)}"><figcaption>{e(c)}</figcaption></figure>'
+                       for f, c in images if f == "recommended_pose.png")
     imgs = "".join(f'<figure><img src="{e(f)}" alt="{e(c)}"><figcaption>{e(c)}</figcaption></figure>'
-                   for f, c in images)
+                   for f, c in images if f != "recommended_pose.png")
     seed_html = ""
     if seeding:
         seed_html = (f"<h2>Neighbour seeding</h2><p>{seeding['processed']} targets re-optimised from "
@@ -124,6 +272,43 @@ def _html(res: StudyResults, images, rec_txt: str, summ, seeding) -> str:
                                     f"{res.n_targets} targets finished.</p>")
     if res.done.any() and not res.reached[res.done].any():
         note += "<p><b>No target is reachable.</b> Check the robot, tool and target placements.</p>"
+    reason_html = ""
+    if reasons:
+        reason_html = ("<h2>Unreachable targets by reason</h2><table><tr><th>reason</th><th>targets</th></tr>"
+                       + "".join(f"<tr><td>{e(k)}</td><td>{v}</td></tr>" for k, v in reasons.items())
+                       + "</table>")
+    rec_html = f"<p><b>{e(rec_txt)}</b></p>"
+    if rec.get("placement") is not None:
+        unit = "" if rec["unit"] == "dimensionless" else " " + rec["unit"]
+        rec_html += f"<p>Why: {e(rec['why'])}.</p>"
+        mg = rec["margins"]
+        need = rec["required_margins"]
+
+        def m_cell(k):
+            v = mg.get(k)
+            return f"{_fmt_margin(k, v)} (required {_fmt_margin(k, need[k])})"
+
+        rec_html += ("<p>Margins of the holes' best configurations (smallest): joint limit "
+                     f"{e(m_cell('joint_limit'))}, singularity {e(m_cell('singularity'))}, clearance "
+                     f"{e(m_cell('clearance'))}.</p>")
+        jn = rec["joint_names"]
+        head = "".join(f"<th>{e(j)} [deg]</th>" for j in jn)
+        jrows = "".join(
+            f"<tr><td>{h['hole']}</td><td>{h['best_metric']:.4g}</td>"
+            + "".join(f"<td>{np.degrees(v):.1f}</td>" for v in h["q_best"]) + "</tr>" for h in rec["targets"])
+        rec_html += (f"<h3>Best configuration per hole</h3><table><tr><th>hole</th>"
+                     f"<th>{e(rec['metric'])}{e(unit and ' [' + unit.strip() + ']')}</th>{head}</tr>{jrows}</table>")
+        if rec["runners_up"]:
+            rr = "".join(
+                f"<tr><td>{r['placement']}</td><td>{e(r['orientation_name'])}</td>"
+                f"<td>{r['xyz'][0]:.3f}, {r['xyz'][1]:.3f}, {r['xyz'][2]:.3f}</td><td>{r['value']:.4g}</td>"
+                f"<td>{r['robust_value']:.4g}</td><td>{r['unreachable_neighbours']}</td>"
+                f"<td>{'yes' if r['margins_ok'] else 'no'}</td></tr>" for r in rec["runners_up"])
+            rec_html += ("<h3>Runner-up placements</h3><table><tr><th>placement</th><th>orientation</th>"
+                         "<th>x, y, z [m]</th><th>nominal</th><th>robust (worst neighbour)</th>"
+                         "<th>unreachable neighbours</th><th>margins kept</th></tr>" + rr + "</table>")
+        rec_html += pose_img
+    out = e(str(res.out_dir))
     return f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>stiffopt study: {name}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}}
@@ -134,12 +319,29 @@ td:first-child,th:first-child{{text-align:left}}img{{max-width:100%}}figure{{mar
 <p>{res.n_targets} targets, {int(res.done.sum())} finished, {100 * res.reach_fraction:.1f} % reachable.
 Config sha256 <code>{e(res.meta.config_sha256[:16])}</code>, stiffopt {e(res.meta.stiffopt_version)},
 started {e(res.meta.started_at)}.</p>{note}
-<h2>Recommended placement</h2><p>{e(rec_txt)} (<a href="recommended.json">recommended.json</a>)</p>
+<p>Per-target results: <a href="../results.csv">results.csv</a> (one row per target; <code>reached</code>,
+<code>reason</code>, <code>within</code>, every metric's best and worst value). Interactive: <code>stiffopt view {out}</code>.</p>
+<h2>Recommended placement</h2>{rec_html}<p>(<a href="recommended.json">recommended.json</a>)</p>
 <h2>Summary</h2>
-<table><tr><th>metric</th><th>better</th><th>reach %</th><th>best</th><th>median</th><th>worst</th></tr>
+<table><tr><th>metric</th><th>unit</th><th>better</th><th>reach %</th><th>best</th><th>median</th><th>worst</th><th>meets the requirement</th></tr>
 {rows}</table>
-<p>Per-target results: <a href="../results.csv">results.csv</a>.</p>
+<p>The tolerance metric m (thesis eq. 3.11) is scaled to the tolerance: m &le; 1 means the deflection under
+the process wrench stays within tolerance; for a Gaussian wrench P(m&sup2; &le; 1) (eq. C.24) must reach the required
+probability ({required_level_text(res)}).</p>
+{reason_html}
 {seed_html}
 <h2>Figures</h2>{imgs}
 </body></html>
 """
+
+
+def _within_cell(r: dict) -> str:
+    if r["within"] is None:
+        return "-"
+    return f"{r['within']} of {r['reached']} ({html.escape(r['requirement'])})"
+
+
+def required_level_text(res: StudyResults) -> str:
+    from .export import required_level
+
+    return f"{required_level(res):g}"

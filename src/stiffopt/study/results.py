@@ -17,7 +17,12 @@ import numpy as np
 from ..errors import StoreError
 from .store import STORE_NAME, StoreMeta, read_meta
 
-__all__ = ["StudyResults", "MetricResults", "PlacementSummary", "load_results"]
+__all__ = ["StudyResults", "MetricResults", "PlacementSummary", "Recommendation", "load_results"]
+
+#: default margins a recommended placement's best configurations must keep (see
+#: :meth:`StudyResults.recommend`): 10 deg from every joint limit, task-Jacobian smallest
+#: singular value 0.02, 5 mm clearance
+DEFAULT_MARGINS = {"joint_limit": 0.17453292519943295, "singularity": 0.02, "clearance": 0.005}
 
 
 @dataclass(frozen=True)
@@ -79,6 +84,38 @@ class PlacementSummary:
 
 
 @dataclass(frozen=True)
+class Recommendation:
+    """A placement ranked for robustness (see :meth:`StudyResults.recommend`).
+
+    Attributes:
+        summary: the placement's :class:`PlacementSummary` (``value`` = nominal value).
+        robust_value: the worst aggregated value over the placement and its reachable neighbours
+            (same source and orientation, within ``tolerance`` on every axis), in the metric's unit.
+        neighbours: placement indices of the neighbours (this one excluded).
+        unreachable_neighbours: neighbours with an unreachable hole (a workpiece placed there
+            could not be drilled).
+        margins: the smallest margins over the placement's holes' best configurations
+            (``joint_limit`` rad, ``singularity`` (task-Jacobian smallest singular value),
+            ``clearance`` m).
+        margins_ok: every margin is at least the required one.
+        tolerance: (3,) the neighbourhood half-widths used, m (base frame x, y, z).
+    """
+
+    summary: PlacementSummary
+    robust_value: float
+    neighbours: list[int]
+    unreachable_neighbours: int
+    margins: dict[str, float]
+    margins_ok: bool
+    tolerance: np.ndarray
+
+    def key(self, better: str) -> tuple:
+        sign = 1.0 if better == "lower" else -1.0
+        return (self.unreachable_neighbours > 0, not self.margins_ok, sign * self.robust_value,
+                sign * self.summary.value, self.summary.placement)
+
+
+@dataclass(frozen=True)
 class StudyResults:
     """A study's targets and results (T targets).
 
@@ -98,6 +135,7 @@ class StudyResults:
         placements: list of dicts (placement, source, position, orientation, orientation_name,
             xyz (3,), T_base_frame (4, 4)).
         seeding: rows ``(target, metric, before, after)`` of the neighbour-seeding pass.
+        reason: (T,) why each target is unreachable (``""`` where reached or not computed).
     """
 
     out_dir: Path
@@ -119,6 +157,16 @@ class StudyResults:
     margins: list
     placements: list[dict[str, Any]]
     seeding: list[tuple[int, str, float | None, float | None]] = field(default_factory=list)
+    reason: list[str] = field(default_factory=list)
+    metric_margins: dict[str, list] = field(default_factory=dict)
+
+    def reason_counts(self) -> dict[str, int]:
+        """Unreachable computed targets per reason, most frequent first."""
+        counts: dict[str, int] = {}
+        for t in np.flatnonzero(self.done & ~self.reached):
+            r = (self.reason[t] if t < len(self.reason) else "") or "unreachable (no reason stored)"
+            counts[r] = counts.get(r, 0) + 1
+        return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
     def build_robot(self):
         """The study's robot with its tool (from the stored config; relative URDF paths resolved
@@ -167,12 +215,64 @@ class StudyResults:
         return out
 
     def recommended_placement(self, metric: str | None = None) -> PlacementSummary | None:
-        """The fully reachable placement with the best aggregated metric (None if there is none)."""
-        m = self.metrics[metric or self.primary]
-        cands = [p for p in self.placement_summaries(metric) if p.fully_reachable and np.isfinite(p.value)]
-        if not cands:
-            return None
-        return min(cands, key=lambda p: (p.value if m.better == "lower" else -p.value, p.placement))
+        """The robust recommendation's placement (first of :meth:`recommend`; None if no placement
+        is fully reachable)."""
+        ranked = self.recommend(metric)
+        return ranked[0].summary if ranked else None
+
+    def placement_tolerance(self) -> np.ndarray:
+        """(3,) neighbourhood half-widths, m: ``placement_tolerance`` of the config on every axis, or
+        by default the grid step of each axis (the smallest spacing of the placements' distinct
+        coordinates; 0 for an axis with one value)."""
+        tol = self.config.get("placement_tolerance")
+        if tol is not None:
+            return np.full(3, float(tol))
+        xyz = np.array([p["xyz"] for p in self.placements], float).reshape(-1, 3)
+        out = np.zeros(3)
+        for a in range(3):
+            u = np.unique(np.round(xyz[:, a], 9))
+            d = np.diff(u)
+            out[a] = float(d.min()) if d.size else 0.0
+        return out
+
+    def recommend(self, metric: str | None = None, margins: dict | None = None) -> list[Recommendation]:
+        """Fully reachable placements ranked for robustness, best first.
+
+        A workpiece is never exactly where it was planned: each placement is judged by its worst
+        aggregated value over its neighbourhood (placements of the same source and orientation
+        within :meth:`placement_tolerance` on every axis, itself included). Ranking, in order:
+        placements whose neighbours are all reachable first; then those whose holes' best
+        configurations keep the required ``margins`` (config ``recommend_margins``, default
+        :data:`DEFAULT_MARGINS`); then the robust (worst-neighbour) value; then the nominal value.
+        """
+        name = metric or self.primary
+        m = self.metrics[name]
+        need = {**DEFAULT_MARGINS, **(self.config.get("recommend_margins") or {}), **(margins or {})}
+        summ = self.placement_summaries(name)
+        tol = self.placement_tolerance() + 1e-9
+        out = []
+        for p in summ:
+            if not (p.fully_reachable and np.isfinite(p.value)):
+                continue
+            nb = [q for q in summ if q.placement != p.placement and q.source == p.source
+                  and q.orientation == p.orientation and np.all(np.abs(q.xyz - p.xyz) <= tol)]
+            vals = [p.value] + [q.value for q in nb if q.fully_reachable and np.isfinite(q.value)]
+            robust = float(max(vals) if m.better == "lower" else min(vals))
+            bad = sum(1 for q in nb if not (q.fully_reachable and np.isfinite(q.value)))
+            idx = np.flatnonzero(self.placement == p.placement)
+            mg: dict[str, float] = {}
+            for t in idx:
+                for k, v in (self._margins_of(name, t) or {}).items():
+                    mg[k] = min(mg.get(k, np.inf), float(v))
+            ok = all(mg.get(k, np.inf) >= v for k, v in need.items())
+            out.append(Recommendation(p, robust, [q.placement for q in nb], bad, mg, ok, tol - 1e-9))
+        out.sort(key=lambda r: r.key(m.better))
+        return out
+
+    def _margins_of(self, metric: str, t: int) -> dict | None:
+        if metric == self.primary:
+            return self.margins[t]
+        return (self.metric_margins or {}).get(metric, [None] * self.n_targets)[t]
 
 
 def _better(name: str) -> str:
@@ -239,7 +339,17 @@ def load_results(out_dir: str | Path) -> StudyResults:
         metrics[name] = MetricResults(name, _better(name), reached, arr["best"], arr["worst"], qb, qw,
                                       arr["evaluated"])
     prim = metrics[names[0]]
-    margins = [data[t]["metrics"][names[0]].get("margins") if t in data else None for t in range(T)]
+    metric_margins = {name: [(data[t]["metrics"].get(name) or {}).get("margins") if t in data else None
+                             for t in range(T)] for name in names}
+    margins = metric_margins[names[0]]
+    reason = []
+    for t in range(T):
+        d = data.get(t)
+        if d is None or d.get("reached"):
+            reason.append("")
+        else:
+            reason.append(str(d.get("reason") or (d.get("metrics", {}).get(names[0]) or {}).get("reason")
+                              or "unreachable (no reason stored)"))
     placements = [{"placement": int(r[0]), "source": int(r[1]), "position": int(r[2]),
                    "orientation": int(r[3]), "orientation_name": r[4],
                    "xyz": np.array([r[5], r[6], r[7]]),
@@ -250,7 +360,8 @@ def load_results(out_dir: str | Path) -> StudyResults:
                         placement=cols[:, 5], done=done, reached=prim.reached & done,
                         best_metric=prim.best, worst_metric=prim.worst, metrics=metrics,
                         margins=margins, placements=placements,
-                        seeding=[(int(a), str(b), c, d) for a, b, c, d in srows])
+                        seeding=[(int(a), str(b), c, d) for a, b, c, d in srows], reason=reason,
+                        metric_margins=metric_margins)
 
 
 def _guess_n(data: dict) -> int:

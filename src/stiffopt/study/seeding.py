@@ -83,8 +83,13 @@ def neighbour_seeding(store, study, targets, execute) -> dict:
                 improvements.append((m, before, after))
             else:
                 improvements.append((m, before, before))
+        for other in names:  # one feasibility: metrics reached through the seeded ones' solutions
+            n = new["metrics"].get(other)
+            if other not in optimised and n and n.get("reached") and not merged["metrics"][other].get("reached"):
+                merged["metrics"][other] = n
         p = merged["metrics"][names[0]]
-        merged.update(reached=bool(p["reached"]), best_metric=p["best"], worst_metric=p["worst"])
+        merged.update(reached=bool(p["reached"]), best_metric=p["best"], worst_metric=p["worst"],
+                      reason="" if p["reached"] else (p.get("reason") or merged.get("reason", "")))
         merged["improved"] = improved
         merged["improvements"] = improvements
         return merged
