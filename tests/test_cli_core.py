@@ -28,7 +28,14 @@ def test_compliance_json_matches_api(capsys, iiwa):
     data = json.loads(out)
     qv = np.array([0, 0.5, 0, -1, 0, 1, 0])
     np.testing.assert_allclose(data["compliance"], iiwa.compliance(qv), atol=1e-18)
-    np.testing.assert_allclose(data["deflection"], iiwa.deflection(qv, [0, 0, -50, 0, 0, 0]), atol=1e-15)
+    # the wrench is in TCP axes (one convention with evaluate and the process configs); the
+    # deflection is printed in --axes (base): rotate the wrench into base axes for the API
+    R = iiwa.fk(qv)[:3, :3]
+    F_base = np.concatenate([R @ [0, 0, -50], np.zeros(3)])
+    np.testing.assert_allclose(data["deflection"], iiwa.deflection(qv, F_base), atol=1e-15)
+    np.testing.assert_allclose(data["deflection_tcp"], iiwa.deflection(qv, [0, 0, -50, 0, 0, 0], axes="tcp"),
+                               atol=1e-15)
+    assert data["wrench_axes"] == "tcp" and data["q_default"] is False
     w = np.linalg.eigvalsh(iiwa.compliance(qv))
     np.testing.assert_allclose(data["eigenvalues"], w, rtol=1e-9)
 

@@ -9,6 +9,7 @@ import yaml
 
 from stiffopt import metrics, plugins, tolerances
 from stiffopt.cli import main
+from stiffopt.cli.metrics_cmds import build_process
 from stiffopt.geometry import translation
 from stiffopt.process import drilling
 
@@ -89,7 +90,11 @@ def test_evaluate_json_matches_the_api(capsys, robot):
     got_e = [c["metrics"]["expected_tolerance"] for c in data["configurations"]]
     np.testing.assert_allclose(got_t, ref_t, rtol=1e-12)
     np.testing.assert_allclose(got_e, ref_e, rtol=1e-12)
-    assert data["metrics"][0] == {"name": "tolerance", "better": "lower", "unit": "", "params": {}, "scalar": True}
+    assert data["metrics"][0] == {"name": "tolerance", "better": "lower", "unit": "dimensionless", "params": {},
+                                  "scalar": True}
+    # the verdict of the tolerance metric: m <= 1 (eq. 3.11)
+    assert [c["within"]["tolerance"] for c in data["configurations"]] == [bool(v <= 1) for v in ref_t]
+    assert data["wrench_axes"] == "TCP point, TCP axes"
     np.testing.assert_array_equal(data["process"]["tolerance"]["matrix"], tolerances.cylinder(0.5e-3, 5e-3).matrix)
 
 
@@ -222,7 +227,6 @@ def test_incompatible_combinations(capsys, args, fragments):
 
 
 @pytest.mark.parametrize("args, fragments", [
-    (["--q", Q0, *DRILL], ["give at least one --metric"]),
     ([*DRILL, "-m", "tolerance"], ["give joint configurations"]),
     (["--q", Q0, "--process", "missing.yaml", "-m", "tolerance"], ["does not exist"]),
     (["--q", Q0, "--process", "drillng", "-m", "tolerance"], ["unknown process 'drillng'", "did you mean 'drilling'"]),
@@ -233,6 +237,23 @@ def test_incompatible_combinations(capsys, args, fragments):
 def test_other_bad_input(capsys, args, fragments):
     code, _, err = run(capsys, "evaluate", *args)
     assert_one_line_error(code, err, *fragments)
+
+
+def test_evaluate_defaults_to_tolerance_takes_six_numbers_and_warns_near_singular(capsys, robot):
+    tol = ["--tolerance", "cylinder radius=0.5e-3 length=5e-3"]
+    code, out, err = run(capsys, "evaluate", "--q", Q0, *tol, "--wrench", "0 0 -50 0 0 0", "--tool-xyz", "0 0 0.2",
+                         "--json")
+    assert code == 0, err
+    data = json.loads(out)
+    assert [m["name"] for m in data["metrics"]] == ["tolerance"]
+    p = build_process(None, "cylinder radius=0.5e-3 length=5e-3", "fixed force=0,0,-50")
+    ref = metrics.get_metric("tolerance").evaluate(robot, np.array([Q0_V]), p)
+    assert data["configurations"][0]["metrics"]["tolerance"] == pytest.approx(float(ref[0]), rel=1e-12)
+    assert data["configurations"][0]["near_singular"] is False and "singularity" not in err
+    # q = 0: the stretched arm is singular; the metric is printed with a warning
+    code, out, err = run(capsys, "evaluate", "--q", "0 0 0 0 0 0 0", *tol, "--wrench", "0 0 -50 0 0 0")
+    assert code == 0 and "near a singularity" in err and "verdict" in out
+    assert max(len(line) for line in out.splitlines()) <= 80
 
 
 def test_bad_q_file(capsys, tmp_path):

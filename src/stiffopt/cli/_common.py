@@ -73,3 +73,45 @@ def check_q(robot, q: np.ndarray, deg: bool, name: str = "--q") -> np.ndarray:
             f"{name}[{j}] ({robot.joint_names[j]}) = {np.rad2deg(q[j]):.6g} deg is outside the joint "
             f"limits [{np.rad2deg(robot.lower[j]):.6g}, {np.rad2deg(robot.upper[j]):.6g}] deg")
     return robot.check_q(q, name=name)
+
+
+#: the wrench convention of every command and config: at the TCP, in TCP axes
+WRENCH_AXES = "TCP point, TCP axes"
+WRENCH_HELP = ("Process wrench at the TCP in TCP axes: six numbers 'Fx Fy Fz Mx My Mz' (N, N m), or "
+               "a model, e.g. 'gaussian mean=0,0,-50,0,0,0 std=0,0,5,0,0,0' or 'fixed force=0,0,-50'.")
+
+
+def six_numbers(text: str | None) -> np.ndarray | None:
+    """``text`` as a 6-vector if it is six numbers (spaces/commas, optional brackets), else None."""
+    if text is None:
+        return None
+    parts = [p for p in re.split(r"[\s,;\[\]]+", text.strip()) if p]
+    if len(parts) != 6:
+        return None
+    try:
+        v = np.array([float(p) for p in parts])
+    except ValueError:
+        return None
+    if not np.all(np.isfinite(v)):
+        raise InputError(f"--wrench contains NaN or inf: {text!r}")
+    return v
+
+
+def singular_warning(robot, Q, margin: float = 0.01) -> list[str]:
+    """Warnings for configurations near a singularity: the smallest singular value of the
+    geometric Jacobian (TCP point, base axes; m/rad mixed) below ``margin`` (the search's default
+    singularity margin). One line per configuration, ``[]`` when none is close."""
+    Q = np.asarray(Q, float).reshape(-1, robot.n)
+    smin = np.linalg.svd(robot.jacobian(Q, check=False), compute_uv=False)[..., -1]
+    return [f"warning: configuration #{k} is near a singularity (smallest singular value of the "
+            f"Jacobian {float(smin[k]):.3g} < {margin:g}); metric values there are not meaningful"
+            for k in range(Q.shape[0]) if smin[k] < margin]
+
+
+def verdict_text(name: str, value, level: float | None = None) -> str:
+    """``"within"`` / ``"NOT within"`` for metrics with a requirement, else ``""``."""
+    from ..verdict import DEFAULT_LEVEL, verdict
+
+    v = verdict(name, None if value is None or np.ndim(value) else float(value),
+                DEFAULT_LEVEL if level is None else level)
+    return "" if v is None else ("within" if v.within else "NOT within")

@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from . import app
-from ._common import check_q, parse_vector, print_json, tool_from_xyz_rpy
+from ._common import WRENCH_AXES, check_q, parse_vector, print_json, singular_warning, tool_from_xyz_rpy
 
 RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")]
 
@@ -42,8 +42,8 @@ def compliance_cmd(
     robot: RobotOpt = "iiwa14",
     q: Annotated[Optional[str], typer.Option(help="Joint configuration, n numbers (rad).")] = None,
     deg: Annotated[bool, typer.Option("--deg", help="--q is in degrees.")] = False,
-    wrench: Annotated[Optional[str], typer.Option(help="Wrench at the TCP [Fx Fy Fz Mx My Mz] (N, N m).")] = None,
-    axes: Annotated[str, typer.Option(help="Axes of the matrix and wrench: base or tcp.")] = "base",
+    wrench: Annotated[Optional[str], typer.Option(help="Wrench at the TCP in TCP axes (as in every command and config): 'Fx Fy Fz Mx My Mz' (N, N m).")] = None,
+    axes: Annotated[str, typer.Option(help="Axes of the printed matrix and deflection: base or tcp (the wrench is always in TCP axes).")] = "base",
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
     joint_compliance: Annotated[Optional[str], typer.Option(
@@ -51,7 +51,9 @@ def compliance_cmd(
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Cartesian compliance C_x = J C_q J^T at the TCP (eq. 2.4), its eigen-decomposition, and the
-    deflection dX = C_x F under --wrench."""
+    deflection dX = C_x F under --wrench (given at the TCP in TCP axes, like every process wrench;
+    the deflection is printed in --axes). Without --q the robot's display configuration is used
+    (and said so)."""
     import stiffopt
     from stiffopt.errors import InputError
 
@@ -60,19 +62,28 @@ def compliance_cmd(
     r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy),
                             joint_compliance=_joint_compliance(joint_compliance))
     qv = parse_vector(q, "--q", r.n, deg=deg)
-    if qv is None:
+    F = parse_vector(wrench, "--wrench", 6)
+    default_q = qv is None
+    if default_q:
         qv = r.display_q  # not q = 0: the stretched arm is singular
+        typer.echo(f"no --q given: using {r.name}'s display configuration q = "
+                   f"{np.array2string(np.degrees(qv), precision=1)} deg", err=True)
     check_q(r, qv, deg)
+    for w in singular_warning(r, qv):
+        typer.echo(w, err=True)
     C = r.compliance(qv, axes=axes)
     w, V = np.linalg.eigh(C)
     T = r.fk(qv)
-    out = {"robot": r.name, "joint_names": list(r.joint_names), "q": qv, "axes": axes,
-           "point": "tcp", "T_base_tcp": T, "compliance": C,
+    out = {"robot": r.name, "joint_names": list(r.joint_names), "q": qv, "q_default": default_q,
+           "axes": axes, "point": "tcp", "T_base_tcp": T, "compliance": C,
            "eigenvalues": w, "eigenvectors": V.T}
-    F = parse_vector(wrench, "--wrench", 6)
     if F is not None:
+        d_tcp = r.compliance(qv, axes="tcp") @ F
+        R = T[:3, :3]
         out["wrench"] = F
-        out["deflection"] = C @ F
+        out["wrench_axes"] = "tcp"
+        out["deflection_tcp"] = d_tcp
+        out["deflection"] = d_tcp if axes == "tcp" else np.concatenate([R @ d_tcp[:3], R @ d_tcp[3:]])
     if json_out:
         print_json(out)
         return
@@ -95,8 +106,9 @@ def compliance_cmd(
         e.add_row(f"{w[k]:.3e}", np.array2string(V[:, k], precision=3, suppress_small=True))
     con.print(e)
     if F is not None:
-        d = C @ F
-        con.print(f"deflection dX = C_x F: dx = {np.array2string(d[:3] * 1e3, precision=4)} mm, "
+        d = out["deflection"]
+        con.print(f"wrench F = {np.array2string(F, precision=4)} N, N m ({WRENCH_AXES})")
+        con.print(f"deflection dX = C_x F ({axes} axes): dx = {np.array2string(d[:3] * 1e3, precision=4)} mm, "
                   f"rotation = {np.array2string(d[3:] * 1e3, precision=4)} mrad")
 
 

@@ -10,7 +10,8 @@ import numpy as np
 import typer
 
 from . import app
-from ._common import parse_vector, print_json, tool_from_xyz_rpy
+from ._common import (WRENCH_AXES, WRENCH_HELP, parse_vector, print_json, singular_warning, six_numbers,
+                      tool_from_xyz_rpy, verdict_text)
 
 
 # --- helpers --------------------------------------------------------------------------------------
@@ -141,7 +142,10 @@ def build_process(process: str | None, tolerance: str | None, wrench: str | None
     if tolerance is not None:
         T = tolerance_from_spec(parse_inline_spec(tolerance, "--tolerance"), "--tolerance")
     if wrench is not None:
-        W = wrench_from_spec(parse_inline_spec(wrench, "--wrench"), "--wrench")
+        F = six_numbers(wrench)  # the same six-number form as everywhere: a fixed wrench
+        spec = ({"type": "fixed", "force": F[:3].tolist(), "moment": F[3:].tolist()} if F is not None
+                else parse_inline_spec(wrench, "--wrench"))
+        W = wrench_from_spec(spec, "--wrench")
     return Process(T, W, name=base.name if base else "")
 
 
@@ -213,19 +217,23 @@ def evaluate_cmd(
     deg: Annotated[bool, typer.Option("--deg", help="--q and --q-file are in degrees.")] = False,
     process: Annotated[Optional[str], typer.Option("--process", "-p", help="Process YAML file, or an installed process name (e.g. drilling).")] = None,
     tolerance: Annotated[Optional[str], typer.Option("--tolerance", help="e.g. 'cylinder radius=0.5e-3 length=5e-3' (overrides the process).")] = None,
-    wrench: Annotated[Optional[str], typer.Option("--wrench", help="e.g. 'gaussian mean=0,0,-50,0,0,0 std=0,0,5,0,0,0' or 'fixed force=0,0,-50'.")] = None,
-    metric: Annotated[Optional[list[str]], typer.Option("--metric", "-m", help="Metric name with optional params ('screw_compliance screw=0,0,1,0,0,0'); repeatable.")] = None,
+    wrench: Annotated[Optional[str], typer.Option("--wrench", help=WRENCH_HELP)] = None,
+    metric: Annotated[Optional[list[str]], typer.Option("--metric", "-m", help="Metric name with optional params ('screw_compliance screw=0,0,1,0,0,0'); repeatable. Default: tolerance.")] = None,
+    level: Annotated[float, typer.Option("--level", help="Required probability for probability_within's verdict (P >= level).")] = 0.95,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
-    """Compute metrics for joint configurations and a process (tolerance + wrench at the TCP, TCP axes)."""
+    """Compute metrics for joint configurations and a process (tolerance + wrench at the TCP, TCP
+    axes). The tolerance metric's verdict: m <= 1 is within tolerance (thesis eq. 3.11);
+    probability_within: P >= --level (eq. C.24). Configurations near a singularity are flagged."""
     import stiffopt
     from ..errors import InputError
-    from ..metrics import get_metric, metric_names
+    from ..metrics import get_metric
 
-    if not metric:
-        raise InputError(f"give at least one --metric (installed: {', '.join(metric_names())})")
+    if not 0 < level < 1:
+        raise InputError(f"--level must be between 0 and 1, got {level}")
+    metric = metric or ["tolerance"]
     r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
     qs = [parse_vector(t, "--q", r.n, deg=deg) for t in (q or [])]
     Q = np.array(qs, dtype=float).reshape(-1, r.n)
@@ -246,13 +254,25 @@ def evaluate_cmd(
         m.check_compatible(r, proc)
         built.append(m)
     values = {m.name: np.asarray(m.evaluate(r, Q, proc)) for m in built}
+    warns = singular_warning(r, Q)
+    for w in warns:
+        typer.echo(w, err=True)
+    from ..verdict import verdict
+
+    def within(name, v):
+        vd = verdict(name, None if np.ndim(v) else float(v), level)
+        return None if vd is None else vd.within
+
     if json_out:
         print_json({
             "robot": r.name, "joint_names": list(r.joint_names), "point": "tcp", "axes": "tcp",
-            "process": proc.to_spec()["process"],
-            "metrics": [{"name": m.name, "better": m.better, "unit": m.unit, "params": m.params(),
-                         "scalar": m.scalar} for m in built],
-            "configurations": [{"q": Q[k], "metrics": {n: v[k] for n, v in values.items()}}
+            "wrench_axes": WRENCH_AXES, "process": proc.to_spec()["process"], "required_probability": level,
+            "metrics": [{"name": m.name, "better": m.better, "unit": m.unit or "dimensionless",
+                         "params": m.params(), "scalar": m.scalar} for m in built],
+            "configurations": [{"q": Q[k], "metrics": {n: v[k] for n, v in values.items()},
+                                "within": {n: within(n, v[k]) for n, v in values.items()
+                                           if within(n, v[k]) is not None},
+                                "near_singular": any(w.startswith(f"warning: configuration #{k} ") for w in warns)}
                                for k in range(Q.shape[0])],
         })
         return
@@ -260,15 +280,25 @@ def evaluate_cmd(
     from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=escape(f"metrics for {r.name} (TCP point, TCP axes)"))
-    t.add_column("#", justify="right")
-    t.add_column(escape("q [rad]"))
-    for m in built:
-        t.add_column(escape(f"{m.name} ({m.better})" + (f" [{m.unit}]" if m.unit else "")), justify="right")
+    t = Table(title=escape(f"metrics for {r.name} (TCP point, TCP axes; wrench {WRENCH_AXES})"),
+              title_justify="left")
+    near = {k for k in range(Q.shape[0]) if any(w.startswith(f"warning: configuration #{k} ") for w in warns)}
+    for c, just in (("#", "right"), ("q [deg]", "left"), ("metric", "left"), ("unit", "left"),
+                    ("value", "right"), ("verdict", "left")):
+        t.add_column(escape(c), justify=just, overflow="fold", no_wrap=c == "metric",
+                     max_width=12 if c == "unit" else None)
     for k in range(Q.shape[0]):
-        cells = []
-        for m in built:
+        for i, m in enumerate(built):
             v = values[m.name][k]
-            cells.append(np.array2string(v, precision=3) if np.ndim(v) else f"{float(v):.6g}")
-        t.add_row(str(k), np.array2string(Q[k], precision=3), *cells)
-    Console(width=200).print(t)
+            w = within(m.name, v)
+            t.add_row(f"{k}{'*' if k in near else ''}" if i == 0 else "",
+                      " ".join(f"{x:.1f}" for x in np.degrees(Q[k])) if i == 0 else "",
+                      escape(m.name), escape(m.unit or "1"),
+                      np.array2string(v, precision=3) if np.ndim(v) else f"{float(v):.4g}",
+                      "-" if w is None else ("within" if w else "NOT within"))
+    con = Console(width=80)
+    con.print(t)
+    req = [f"{m.name}: {'m <= 1 within tolerance' if m.name == 'tolerance' else f'P >= {level:g}'}"
+           for m in built if m.name in ("tolerance", "probability_within")]
+    notes = ["unit 1 = dimensionless"] + req + (["* near a singularity"] if warns else [])
+    con.print("; ".join(notes))
