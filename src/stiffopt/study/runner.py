@@ -2,13 +2,21 @@
 
 The parent process owns the store: it skips finished targets, sends the rest to workers in small
 chunks, and commits every chunk's results in one small transaction as soon as it arrives. Workers
-never touch the store. Results do not depend on the backend, the worker count or the order of
+never touch the store.
+
+The parent builds the evaluator once (robot with its meshes and compliances, process, metrics,
+obstacles: :class:`~stiffopt.study.build.StudyContext`) and workers use that object, never the
+config's files: forked pool workers inherit it (and the numba kernels, loaded in the parent by
+evaluating the first targets there before the fork), Dask workers receive it pickled with the job
+(:class:`Payload`, checked against the worker's stiffopt and Python versions), so a scheduler and
+workers started anywhere, with no access to the client's folders, give the same results. Results do not depend on the backend, the worker count or the order of
 execution: each target's search seed is derived from the study seed and the target index
 (:func:`stiffopt.study.evaluate.target_seed`), and each target is optimised independently.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import time
@@ -20,10 +28,10 @@ from typing import Any
 
 from ..errors import InputError
 from .config import Study
-from .evaluate import Factory, Job, factory_name, optimise_evaluator, run_chunk, target_seed
+from .evaluate import Factory, Job, optimise_evaluator, target_seed
 from .store import ResultsStore
 
-__all__ = ["RunInfo", "run_study", "default_workers", "make_jobs"]
+__all__ = ["RunInfo", "run_study", "default_workers", "make_jobs", "Payload"]
 
 
 def default_workers() -> int:
@@ -123,7 +131,8 @@ def run_study(
         raise InputError(f"--workers must be >= 1, got {workers}")
     targets = study.targets()
     config_json = study.config_json()
-    joint_names = _check_buildable(study, evaluator)
+    prepared = _check_buildable(study, evaluator)
+    joint_names = prepared.joint_names
     with ResultsStore.open(out_dir, config_json=config_json, targets=targets.table(),
                            placements=targets.placements, stiffopt_version=version, new=new,
                            extra_meta={"metrics": study.metric_names, "joint_names": joint_names,
@@ -134,8 +143,8 @@ def run_study(
         n_workers = workers or default_workers()
         jobs = make_jobs(study, targets, todo)
         t0 = time.perf_counter()
-        backend = _execute(store, jobs, config_json, str(study.base_dir), evaluator, n_workers,
-                           scheduler, progress, chunk_size, len(targets), len(done), on_results)
+        backend = _execute(store, jobs, prepared, n_workers, scheduler, progress, chunk_size,
+                           len(targets), len(done), on_results)
         elapsed = time.perf_counter() - t0
         info = RunInfo(Path(out_dir), len(targets), len(done), len(todo), elapsed, backend, n_workers,
                        config_sha256=store.meta.config_sha256)
@@ -144,27 +153,42 @@ def run_study(
 
             info.seeding = neighbour_seeding(
                 store, study, targets, lambda js, transform, label: _execute(
-                    store, js, config_json, str(study.base_dir), evaluator, n_workers, scheduler,
-                    progress, chunk_size, len(js), 0, on_results, transform=transform, label=label))
+                    store, js, prepared, n_workers, scheduler, progress, chunk_size, len(js), 0,
+                    on_results, transform=transform, label=label))
         return info
 
 
-def _check_buildable(study: Study, evaluator: Factory) -> list[str]:
-    """Build robot, process, metrics and obstacles once in the parent, so that a bad config fails
-    before a store is created; returns the robot's joint names."""
+@dataclass
+class _Prepared:
+    """The evaluator built once in the parent, and how to hand it to workers."""
+
+    evaluate: Callable[[Job], dict]
+    joint_names: list[str]
+    _payload: "Payload | None" = None
+
+    def payload(self) -> "Payload":
+        """The evaluator pickled for other machines (built on first use)."""
+        if self._payload is None:
+            self._payload = Payload.of(self.evaluate)
+        return self._payload
+
+
+def _check_buildable(study: Study, evaluator: Factory) -> _Prepared:
+    """Build the evaluator (robot, process, metrics and obstacles) once in the parent, so that a
+    bad config fails before a store is created and workers need none of the config's files."""
     from . import build
 
+    config = json.loads(study.config_json())
     if evaluator is optimise_evaluator:
-        ctx = build.StudyContext.from_config(study.normalised(), str(study.base_dir))
-        return list(ctx.robot.joint_names)
-    return build.joint_names(study.normalised(), str(study.base_dir))
+        ctx = build.StudyContext.from_config(config, str(study.base_dir))
+        return _Prepared(ctx.evaluate, list(ctx.robot.joint_names))
+    names = build.joint_names(study.normalised(), str(study.base_dir))
+    return _Prepared(evaluator(config, str(study.base_dir)), names)
 
 
-def _execute(store, jobs, config_json, base_dir, evaluator, workers, scheduler, progress, chunk_size,
-             total, already, on_results, *, transform=None, label: str = "targets") -> str:
+def _execute(store, jobs, prepared: _Prepared, workers, scheduler, progress, chunk_size, total,
+             already, on_results, *, transform=None, label: str = "targets") -> str:
     """Evaluate ``jobs`` on the chosen backend, committing results as they arrive."""
-    fname = factory_name(evaluator)
-    chunks = _chunks(jobs, workers, chunk_size)
     bar = _Progress(progress, total, already, label)
 
     def commit(results: list[dict]) -> None:
@@ -178,31 +202,67 @@ def _execute(store, jobs, config_json, base_dir, evaluator, workers, scheduler, 
             on_results(results)
 
     with bar:
-        if not chunks:
+        if not jobs:
             return "none"
         if scheduler is not None:
-            _run_dask(chunks, fname, config_json, base_dir, scheduler, workers, commit,
+            chunks = _chunks(jobs, workers, chunk_size)
+            _run_dask(chunks, prepared.payload(), scheduler, workers, commit,
                       scratch=Path(store.path).parent / ".dask-scratch")
             return "dask"
         if workers == 1:
-            for c in chunks:
-                commit(run_chunk(fname, config_json, base_dir, c))
+            for c in _chunks(jobs, workers, chunk_size):
+                commit([prepared.evaluate(j) for j in c])
             return "serial"
-        _run_pool(chunks, fname, config_json, base_dir, workers, commit)
+        # warm up in this process before forking: the first chunk (committed like any other)
+        # loads the numba kernels and the evaluator's caches, which every forked worker inherits
+        # instead of paying the start-up itself
+        chunks = _chunks(jobs, workers, chunk_size)
+        commit([prepared.evaluate(j) for j in chunks[0]])
+        if len(chunks) > 1:
+            _run_pool(chunks[1:], prepared, workers, commit)
         return "process-pool"
 
 
-def _run_pool(chunks, fname, config_json, base_dir, workers, commit) -> None:
+_INHERITED: dict[str, Callable[[Job], dict]] = {}  # set in the parent just before forking
+
+
+def _pool_chunk(key: str, payload: "Payload | None", jobs: list[Job]) -> list[dict]:
+    """A pool worker's task: the evaluator inherited from the parent (fork) or unpickled once."""
+    ev = _INHERITED.get(key)
+    if ev is None:
+        ev = payload.evaluator() if payload is not None else None
+        if ev is None:  # pragma: no cover - defensive
+            raise RuntimeError("study worker started without its evaluator")
+        _INHERITED.clear()
+        _INHERITED[key] = ev
+    return [ev(j) for j in jobs]
+
+
+def _run_pool(chunks, prepared: _Prepared, workers, commit) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    # fork: workers start fast with the parent's imports; they never touch the parent's store
-    # connection or progress bar. Elsewhere spawn (needs the usual __main__ guard in scripts).
+    # fork: workers start fast with the parent's imports, warm kernels and built evaluator; they
+    # never touch the parent's store connection or progress bar. Elsewhere spawn (needs the usual
+    # __main__ guard in scripts) and the evaluator travels pickled.
     method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    if method == "fork":
+        try:
+            _libc()
+        except (OSError, AttributeError):  # pragma: no cover - not Linux
+            pass
+    key = f"pool-{id(prepared)}"
+    payload = None if method == "fork" else prepared.payload()
+    _INHERITED.clear()
+    _INHERITED[key] = prepared.evaluate
     ex = ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=mp.get_context(method),
                              initializer=_worker_init, initargs=(_inherited_fds(),))
     try:
-        pending = {ex.submit(run_chunk, fname, config_json, base_dir, c) for c in chunks}
+        # the first submit forks every worker: hold Ctrl-C until they all exist (and ignore it),
+        # so that an interrupt never leaves a half-registered worker behind
+        with _sigint_held():
+            pending = {ex.submit(_pool_chunk, key, payload, chunks[0])}
+        pending |= {ex.submit(_pool_chunk, key, payload, c) for c in chunks[1:]}
         while pending:
             finished, pending = wait(pending, return_when=FIRST_COMPLETED)
             for f in finished:
@@ -213,6 +273,28 @@ def _run_pool(chunks, fname, config_json, base_dir, workers, commit) -> None:
         raise
     else:
         ex.shutdown(wait=True)
+    finally:
+        _INHERITED.clear()
+
+
+class _sigint_held:
+    """Block SIGINT in this (main) thread for a moment; a pending one is delivered on exit."""
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self._on = threading.current_thread() is threading.main_thread()
+        if self._on:
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._on:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+        return False
 
 
 def _inherited_fds() -> tuple[int, ...]:
@@ -232,6 +314,7 @@ def _worker_init(fds: tuple[int, ...]) -> None:
         except OSError:
             pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the parent
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held while the pool forked
     _die_with_parent()
 
 
@@ -241,10 +324,7 @@ def _die_with_parent() -> None:
     import signal
 
     try:
-        import ctypes
-        import ctypes.util
-
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc = _libc()
         ppid = os.getppid()
         libc.prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
         if os.getppid() != ppid:  # the parent died before the request took effect
@@ -253,15 +333,145 @@ def _die_with_parent() -> None:
         pass
 
 
+_LIBC: list = []
+
+
+def _libc():
+    """libc via ctypes, looked up once (in the parent, before forking: ``find_library`` runs
+    ``ldconfig`` in a subprocess)."""
+    if not _LIBC:
+        import ctypes
+        import ctypes.util
+
+        _LIBC.append(ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True))
+    return _LIBC[0]
+
+
 def _kill_pool(ex) -> None:
-    for p in list((getattr(ex, "_processes", None) or {}).values()):
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    for p in procs:
         try:
             p.terminate()
         except Exception:  # pragma: no cover - already gone
             pass
+    for p in procs:  # reap them, so that none outlives this process even briefly
+        try:
+            p.join(timeout=2.0)
+        except Exception:  # pragma: no cover - already gone
+            pass
 
 
-def _run_dask(chunks, fname, config_json, base_dir, scheduler, workers, commit, scratch=None) -> None:
+# ---------------------------------------------------------------------- Dask
+@dataclass(frozen=True)
+class Payload:
+    """The evaluator of a study as it travels to Dask workers: pickled (cloudpickle) in the client,
+    with the versions it was built with. The robot (its URDF parsed, collision meshes loaded as
+    coal BVHs), joint compliances, process, metrics and obstacle meshes are all inside, so a worker
+    needs no file of the client; it needs the same stiffopt (and Python) version, checked by
+    :meth:`check` on the worker.
+
+    Attributes:
+        key: sha256 of ``data`` (workers cache the unpickled evaluator under it).
+        data: the pickled ``evaluate(job) -> dict`` callable.
+        stiffopt_version: the client's ``stiffopt.__version__``.
+        python_version: the client's Python ``major.minor``.
+    """
+
+    key: str
+    data: bytes
+    stiffopt_version: str
+    python_version: str
+
+    @classmethod
+    def of(cls, evaluate: Callable[[Job], dict]) -> "Payload":
+        import hashlib
+
+        import cloudpickle
+
+        import stiffopt
+
+        data = cloudpickle.dumps(evaluate)
+        return cls(hashlib.sha256(data).hexdigest(), data, stiffopt.__version__, _python_version())
+
+    def check(self, where: str = "this worker") -> None:
+        """Refuse to run on another stiffopt or Python version than the client's.
+
+        Raises:
+            IncompatibleError: one line naming both versions.
+        """
+        mine = _worker_versions()
+        if mine != (self.stiffopt_version, self.python_version):
+            raise _mismatch(where, mine, self)
+
+    def evaluator(self) -> Callable[[Job], dict]:
+        import pickle
+
+        return pickle.loads(self.data)
+
+
+def _mismatch(where: str, versions: tuple, payload: Payload) -> Exception:
+    from ..errors import IncompatibleError
+
+    return IncompatibleError(
+        f"Dask worker {where} runs stiffopt {versions[0]} (Python {versions[1]}), the client stiffopt "
+        f"{payload.stiffopt_version} (Python {payload.python_version}): install the client's "
+        f"stiffopt version on every worker (see docs/study.md, 'Dask')")
+
+
+def _python_version() -> str:
+    import sys
+
+    return f"{sys.version_info.major}.{sys.version_info.minor}"
+
+
+def _worker_versions() -> tuple[str, str]:
+    """(stiffopt version, Python major.minor) of this process, read at call time."""
+    import stiffopt
+
+    return str(stiffopt.__version__), _python_version()
+
+
+_WORKER_EVALUATOR: dict[str, Callable[[Job], dict]] = {}  # on a Dask worker: the latest study's
+
+
+def _dask_identity(payload: "Payload") -> "Payload":
+    """The payload as a task result: the scheduler keeps the task (payload included), so if the
+    worker holding the result dies, it is recomputed instead of lost."""
+    return payload
+
+
+def _dask_chunk(payload: "Payload", jobs: list[Job]) -> list[dict]:
+    """A Dask worker's task: check the versions, unpickle the evaluator once per study, evaluate."""
+    try:
+        from distributed import get_worker
+
+        where = get_worker().address
+    except (ImportError, ValueError):  # pragma: no cover - not on a worker
+        where = "this worker"
+    payload.check(where)
+    ev = _WORKER_EVALUATOR.get(payload.key)
+    if ev is None:
+        ev = payload.evaluator()
+        _WORKER_EVALUATOR.clear()
+        _WORKER_EVALUATOR[payload.key] = ev
+    return [ev(j) for j in jobs]
+
+
+def _check_workers(client, payload: Payload, scheduler: str, wait_s: float) -> None:
+    """Wait for at least one worker and refuse the study if any worker runs another version."""
+    try:
+        client.wait_for_workers(1, timeout=wait_s)
+    except (TimeoutError, OSError):
+        raise InputError(f"--scheduler {scheduler!r}: no Dask worker connected within {wait_s:g} s "
+                         "(start workers with 'dask worker tcp://HOST:PORT')") from None
+    versions = client.run(_worker_versions)
+    for addr, v in sorted(versions.items()):
+        if tuple(v) != (payload.stiffopt_version, payload.python_version):
+            raise _mismatch(addr, tuple(v), payload)
+
+
+def _run_dask(chunks, payload: Payload, scheduler, workers, commit, scratch=None,
+              wait_s: float = 60.0) -> None:
     from distributed import Client, LocalCluster, as_completed
 
     cluster = None
@@ -284,11 +494,18 @@ def _run_dask(chunks, fname, config_json, base_dir, scheduler, workers, commit, 
             msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise InputError(f"--scheduler {scheduler!r}: cannot connect to a Dask scheduler: {msg} "
                              "(give tcp://HOST:PORT of a running scheduler, or 'local')") from None
+    futs = []
     try:
-        futs = [client.submit(run_chunk, fname, config_json, base_dir, c, pure=False) for c in chunks]
+        _check_workers(client, payload, scheduler, wait_s)
+        # one task holds the evaluator; every chunk depends on it (sent once per worker)
+        pf = client.submit(_dask_identity, payload, key=f"stiffopt-evaluator-{payload.key[:16]}",
+                           pure=False)
+        futs = [client.submit(_dask_chunk, pf, c, pure=False) for c in chunks]
         for fut in as_completed(futs):
             commit(fut.result())
     finally:
+        for f in futs:
+            f.cancel()
         client.close()
         if cluster is not None:
             cluster.close()
