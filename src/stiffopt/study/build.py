@@ -3,7 +3,7 @@ search options) and evaluating one target with the optimiser (:class:`StudyConte
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -56,7 +56,7 @@ class StudyContext:
     metrics: list
     metric_names: list[str]
     obstacles: list
-    source_obstacles: dict[int, list[dict]]
+    source_obstacles: dict[int, list]  # per target source: its obstacles in the placement frame
     search: dict[str, Any]
     free_rotation: bool
     compare: str
@@ -96,9 +96,9 @@ class StudyContext:
         src_obs: dict[int, list] = {}
         for s, t in enumerate(spec.targets):
             if getattr(t, "obstacles", None):
-                src_obs[s] = list(t.obstacles)
-                for i, o in enumerate(t.obstacles):  # validate once
-                    wrap(f"targets[{s}].obstacles[{i}]", lambda o=o: o.build(base_dir))
+                # built once (mesh files read here, not per target), posed per target by _checker
+                src_obs[s] = [wrap(f"targets[{s}].obstacles[{i}]", lambda o=o: o.build(base_dir))
+                              for i, o in enumerate(t.obstacles)]
         search = spec.search.model_dump()
         search.pop("seed", None)  # per target, from the study seed
         from ..optimise import SearchOptions
@@ -132,7 +132,8 @@ class StudyContext:
         extra = self.source_obstacles.get(job.source, [])
         if not (self.obstacles or extra or opts.self_collision or opts.tool_radius is not None):
             return None
-        obs = self.obstacles + [o.build(self.base_dir, np.asarray(job.T_base_frame)) for o in extra]
+        T_f = np.asarray(job.T_base_frame, float)
+        obs = self.obstacles + [replace(o, T_base_obstacle=T_f @ o.T_base_obstacle) for o in extra]
         return CollisionChecker(self.robot, obs, self_collision=opts.self_collision,
                                 tool_radius=opts.tool_radius, tip_allowance=opts.tip_allowance)
 
