@@ -46,30 +46,49 @@ __all__ = [
 ]
 
 
-def robot_names() -> list[str]:
-    """Names of the installed robot models (entry-point group ``stiffopt.robots``)."""
-    from .plugins import ROBOTS
-
-    return ROBOTS.names()
-
-
-def load_robot(name: str | Path, tool=None, joint_compliance=None, **kwargs) -> Robot:
-    """Load an installed robot model by name (e.g. ``"iiwa14"``), or a URDF file by path.
+def robot_names(available_only: bool = False) -> list[str]:
+    """Names of the installed robot models (entry-point group ``stiffopt.robots``).
 
     Args:
-        name: registered robot name, or a path to a ``.urdf`` file.
-        tool: ``T_flange_tcp`` (4, 4), the TCP in the flange (tip) frame; default identity.
-        joint_compliance: override of the model's joint compliances, rad/(N m) (list, mapping by
-            joint name, or compliance file).
-        kwargs: passed to :meth:`Robot.from_urdf` when ``name`` is a path (``tip``, ...).
+        available_only: leave out the example-robot-data arms when that optional package is
+            not installed.
     """
     from .plugins import ROBOTS
 
-    p = Path(str(name))
-    if p.suffix.lower() == ".urdf" or (p.exists() and p.is_file()):
-        return Robot.from_urdf(p, tool=tool, joint_compliance=joint_compliance, **kwargs)
+    names = ROBOTS.names()
+    if available_only:
+        from .robots.example_robot_data import available
+
+        if not available():
+            from .robots.example_robot_data import ARMS
+
+            names = [n for n in names if n not in ARMS]
+    return names
+
+
+_DESCRIPTION_SUFFIXES = (".urdf", ".xacro", ".xml", ".mjcf")
+
+
+def load_robot(name: str | Path, tool=None, joint_compliance=None, **kwargs) -> Robot:
+    """Load an installed robot model by name (e.g. ``"iiwa14"``, ``"ur10"``), or a description
+    file (URDF, xacro, MJCF) by path.
+
+    Args:
+        name: registered robot name (``stiffopt robots`` lists them), or a path.
+        tool: ``T_flange_tcp`` (4, 4), the TCP in the flange (tip) frame; default identity.
+        joint_compliance: override of the model's joint compliances, rad/(N m) (list, mapping by
+            joint name, compliance file, or ``{"assume": c}``).
+        kwargs: :meth:`Robot.from_file` arguments (``tip``, ``base``, ``locked``,
+            ``package_dirs``, ``xacro_args``, ``srdf``, ``geometry``); None values are ignored.
+    """
+    from .plugins import ROBOTS
+
+    kwargs = {k: v for k, v in kwargs.items() if v is not None}
+    p = Path(str(name)).expanduser()
+    if p.suffix.lower() in _DESCRIPTION_SUFFIXES or str(name).lower().endswith(".xacro") or p.is_file():
+        return Robot.from_file(p, tool=tool, joint_compliance=joint_compliance, **kwargs)
     factory = ROBOTS.get(str(name))
-    return factory(tool=tool, joint_compliance=joint_compliance)
+    return factory(tool=tool, joint_compliance=joint_compliance, **kwargs)
 
 
 def __getattr__(name: str):

@@ -101,42 +101,51 @@ class ToolSpec(_Spec):
 
 
 class RobotSpec(_Spec):
-    """A bundled robot ``name`` or a ``urdf`` file, the chain's ``tip`` link, the tool, and joint
-    compliances (rad/(N m): a list in joint order, a mapping by joint name, or a compliance file)."""
+    """The robot: a registered ``name`` (``stiffopt robots``) or a description file ``urdf``
+    (URDF, xacro or MJCF; see docs/robots.md), the chain (``base`` and ``tip`` links, ``locked``
+    joint values), where meshes are (``package_dirs``, relative to the config file), ``xacro_args``,
+    an ``srdf`` (disabled collision pairs), the tool, and joint compliances (rad/(N m): a list in
+    joint order, a mapping by joint name, a compliance file, or ``{assume: 1.0e-4}`` for a
+    relative ranking only)."""
 
     name: str = "iiwa14"
     urdf: str | None = None
     tip: str | None = None
+    base: str | None = None
+    locked: dict[str, float] = {}
+    package_dirs: list[str] = []
+    xacro_args: dict[str, str] = {}
+    srdf: str | None = None
     tool: ToolSpec = ToolSpec()
     joint_compliance: list[float] | dict[str, float] | str | None = None
     stiffness: str = "vjm"
 
-    def build(self, base_dir: str | Path | None = None):
-        """The :class:`~stiffopt.Robot` (relative paths resolved against ``base_dir``)."""
+    @model_validator(mode="after")
+    def _assume_alone(self):
+        jc = self.joint_compliance
+        if isinstance(jc, dict) and "assume" in jc:
+            if len(jc) != 1:
+                raise ValueError("joint_compliance: 'assume' stands alone ({assume: 1.0e-4}), "
+                                 "not next to joint names")
+            if not jc["assume"] > 0:
+                raise ValueError(f"joint_compliance.assume = {jc['assume']!r}; must be > 0 rad/(N m)")
+        return self
+
+    def build(self, base_dir: str | Path | None = None, package_dirs=()):
+        """The :class:`~stiffopt.Robot` (relative paths resolved against ``base_dir``; the
+        ``package_dirs`` given here are searched before the config's own)."""
         import stiffopt
 
         base = Path(base_dir) if base_dir is not None else None
         jc = self.joint_compliance
         if isinstance(jc, str):
             jc = _resolve(jc, base)
-        tool = self.tool.build()
-        if self.urdf is not None:
-            robot = stiffopt.Robot.from_urdf(_resolve(self.urdf, base), tip=self.tip, tool=tool,
-                                             joint_compliance=jc)
-        else:
-            robot = stiffopt.load_robot(self.name, tool=tool, joint_compliance=jc)
-            if self.tip is not None and self.tip != robot.tip:
-                if jc is None:
-                    jc = {}
-                    full = dict(zip(robot.joint_names, robot.joint_compliance))
-                    import warnings
-
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore")
-                        probe = stiffopt.Robot.from_urdf(robot.urdf_path, tip=self.tip)
-                    jc = {k: full[k] for k in probe.joint_names if k in full}
-                robot = stiffopt.Robot.from_urdf(robot.urdf_path, tip=self.tip, tool=tool,
-                                                 joint_compliance=jc, name=robot.name)
+        kw = dict(tip=self.tip, base=self.base, locked=dict(self.locked) or None,
+                  package_dirs=[*package_dirs, *(_resolve(d, base) for d in self.package_dirs)],
+                  xacro_args=dict(self.xacro_args) or None,
+                  srdf=_resolve(self.srdf, base) if self.srdf else None)
+        source = _resolve(self.urdf, base) if self.urdf is not None else self.name
+        robot = stiffopt.load_robot(source, tool=self.tool.build(), joint_compliance=jc, **kw)
         if self.stiffness != "vjm":
             from .plugins import STIFFNESS
 
@@ -313,7 +322,9 @@ class SearchSpec(_Spec):
     singularity_margin: NonNegFloat = 0.01
     clearance: NonNegFloat = 0.0
     self_collision: bool = True
-    tool_radius: PosFloat | None = None
+    tool_radius: PosFloat | None = 0.02
+    tool_mesh: str | None = None
+    strict_collision: bool = False
     tip_allowance: NonNegFloat = 0.02
     distinct_tol: PosFloat = 0.5
     refine_iters: Annotated[int, Field(ge=0)] = 40
@@ -321,10 +332,12 @@ class SearchSpec(_Spec):
     ik_iters: Annotated[int, Field(ge=1)] = 40
     on_singular: Literal["error", "unreachable"] = "error"
 
-    def build(self, **overrides):
+    def build(self, base_dir: str | Path | None = None, **overrides):
         from .optimise import SearchOptions
 
         d = self.model_dump()
+        if d.get("tool_mesh"):
+            d["tool_mesh"] = str(_resolve(d["tool_mesh"], Path(base_dir) if base_dir else None))
         d.update({k: v for k, v in overrides.items() if v is not None})
         return SearchOptions(**d)
 
@@ -386,6 +399,7 @@ class TaskFile:
                 raise type(exc)(f"{self.name}: {where}: {exc}") from None
 
         robot = wrap("robot", lambda: s.robot.build(self.base_dir))
+        wrap("robot", robot.require_known_compliance)
         process = wrap("process", s.process.build)
         metric = wrap("metric", s.metric.build)
         wrap("metric", lambda: metric.check_compatible(robot, process))
@@ -393,7 +407,7 @@ class TaskFile:
         specs = [s.task] if s.task is not None else list(s.tasks)
         where = (lambda i: "task") if s.task is not None else (lambda i: f"tasks[{i}]")
         tasks = [wrap(where(i), t.build) for i, t in enumerate(specs)]
-        options = wrap("search", lambda: s.search.build(**search_overrides))
+        options = wrap("search", lambda: s.search.build(base_dir=self.base_dir, **search_overrides))
         return TaskSetup(robot, process, metric, obstacles, tasks, options)
 
 

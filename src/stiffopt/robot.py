@@ -107,7 +107,15 @@ class Robot:
         velocity_limit: (n,) rad/s; effort_limit: (n,) N m.
         joint_compliance: (n,) rad/(N m) (m/N for prismatic joints), diagonal of ``C_q``.
         T_tip_tcp: (4, 4) fixed tool transform from the tip link to the TCP.
-        tip: name of the tip link; base: name of the base (root) link.
+        tip: name of the tip link; base: name of the base link (the frame of every result).
+        T_world_base: (4, 4) pose of the base link in the description's root frame (identity
+            when the base is the root link), with the joints before it locked.
+        disabled_collision_pairs: link pairs never checked against each other (from an SRDF).
+        unchecked_links: links whose collision meshes could not be loaded (no collision checks).
+        compliance_basis: ``"given"`` (compliances from data), ``"assumed"`` (one assumed value,
+            ``joint_compliance: {assume: c}``: relative ranking only) or ``"placeholder"`` (none
+            given; refused by optimisation commands).
+        locked: (joint, value) of every joint of the file held fixed (rad or m).
     """
 
     name: str
@@ -127,10 +135,16 @@ class Robot:
     _chain0: kin.Chain = field(repr=False)  # chain ending at the tip (no tool)
     _chain: kin.Chain = field(repr=False)  # chain ending at the TCP
     stiffness_model: object = field(default=None, repr=False)
+    T_world_base: Array = field(default_factory=lambda: np.eye(4), repr=False)
+    disabled_collision_pairs: frozenset = field(default=frozenset(), repr=False)
+    unchecked_links: tuple[str, ...] = ()
+    compliance_basis: Literal["given", "assumed", "placeholder"] = "given"
+    locked: tuple[tuple[str, float], ...] = field(default=(), repr=False)
+    package_dirs: tuple[str, ...] = field(default=(), repr=False)
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_urdf(
+    def from_file(
         cls,
         path: str | Path,
         tip: str | None = None,
@@ -139,77 +153,115 @@ class Robot:
         name: str | None = None,
         package_dirs: Sequence[str | Path] = (),
         stiffness_model: object | None = None,
+        *,
+        base: str | None = None,
+        locked: Mapping[str, float] | None = None,
+        xacro_args: Mapping[str, str] | None = None,
+        srdf: str | Path | None = None,
+        geometry: bool = True,
     ) -> "Robot":
-        """Load a robot from a URDF file.
+        """Load a robot from a URDF, xacro or MJCF file (see :mod:`stiffopt.description`).
 
         Args:
-            path: URDF file.
-            tip: link that ends the chain; default the deepest link of the longest chain.
+            path: ``.urdf``, ``.xacro`` / ``.urdf.xacro``, or MJCF ``.xml``.
+            tip: link that ends the chain; default the deepest link of the longest chain. Always
+                a link (body frame), even where a joint has the same name.
             tool: ``T_tip_tcp`` (4, 4), the TCP in the tip frame; default identity.
-            joint_compliance: per-joint compliance, rad/(N m): a list in chain order, a mapping
-                by joint name (every chain joint), or a compliance YAML file. Default: all 1e-4
-                with a warning (a placeholder, not a model of any robot).
-            name: model name; default the URDF's robot name.
-            package_dirs: folders for resolving ``package://`` mesh paths.
+            joint_compliance: per-joint compliance, rad/(N m) (m/N for prismatic joints): a list
+                in chain order, a mapping by joint name (every chain joint; joints of the file
+                that are not on the chain are ignored), a compliance YAML file, or
+                ``{"assume": c}`` (every joint ``c``, results flagged "relative ranking only").
+                Default: 1e-4 on every joint as a placeholder, with a warning; optimise, study
+                and path commands refuse such a robot (:meth:`require_known_compliance`).
+            name: model name; default the file's robot name.
+            package_dirs: folders searched first for ``package://`` meshes and ``$(find PKG)``.
             stiffness_model: a :class:`stiffopt.stiffness.StiffnessModel`; default VJM.
+            base: link the chain starts from (its frame is the base frame of every result);
+                default the root link. Joints between the root and ``base`` are locked.
+            locked: joint name -> value (rad, or m for prismatic joints) for joints that are not
+                part of the chain; every other joint off the base-to-tip chain is locked at its
+                neutral position (0; for continuous joints angle 0). A chain joint named here is
+                locked too and leaves the chain.
+            xacro_args: ``$(arg NAME)`` values for a xacro file.
+            srdf: SRDF file whose ``disable_collisions`` pairs the collision checker skips.
+            geometry: load collision and visual geometry (meshes); False loads kinematics only.
 
         Raises:
-            FileFormatError: missing, empty or malformed URDF.
-            UnknownNameError: unknown tip link (close matches listed).
-            InputError: invalid compliances or tool.
+            FileFormatError: missing, empty or malformed file (Pinocchio's errors included).
+            UnknownNameError: unknown tip/base link or locked joint (close matches listed).
+            InputError: invalid compliances, tool, locked values or chain.
         """
         import pinocchio as pin
 
-        p = Path(path)
-        if not p.is_file():
-            raise FileFormatError(f"URDF file {str(p)!r} does not exist")
-        raw = p.read_bytes()
-        if not raw.strip():
-            raise FileFormatError(f"URDF file {str(p)!r} is empty")
-        if b"\x00" in raw[:4096]:
-            raise FileFormatError(f"URDF file {str(p)!r} is binary, not URDF XML")
-        import xml.etree.ElementTree as ET
+        from .description import MissingMesh, drop_mesh, prepare_description, read_srdf, warn_missing
 
+        p = Path(path).expanduser()
+        prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args)
         try:
-            root = ET.fromstring(raw)
-        except ET.ParseError as exc:
-            raise FileFormatError(f"URDF file {str(p)!r} is not well-formed XML: {exc}") from exc
-        if root.tag != "robot":
-            raise FileFormatError(f"URDF file {str(p)!r}: root element is <{root.tag}>, expected <robot>")
-        try:
-            full = pin.buildModelFromUrdf(str(p))
-        except Exception as exc:  # pinocchio raises ValueError/RuntimeError with long text
-            msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-            raise FileFormatError(f"URDF file {str(p)!r} could not be parsed: {msg}") from exc
+            try:
+                full = (pin.buildModelFromMJCF(str(p)) if prep.format == "mjcf"
+                        else pin.buildModelFromXML(prep.xml))
+            except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with long text
+                raise FileFormatError(f"{_kind_of(prep.format)} file {str(p)!r} could not be parsed: "
+                                      f"{_first_line(exc)}") from exc
+            links = [f.name for f in full.frames if f.type == pin.FrameType.BODY]
+            if not links:
+                raise FileFormatError(f"{_kind_of(prep.format)} file {str(p)!r} has no links")
+            root_link = links[0] if prep.format != "mjcf" or len(links) < 2 else links[0]
+            base = root_link if base is None else base
+            if tip is None:
+                tip = _default_tip(full, pin)
+            for what, nm in (("tip link", tip), ("base link", base)):
+                if not full.existFrame(nm, pin.FrameType.BODY):
+                    raise UnknownNameError(suggest(what, nm, links))
+            jt = full.frames[full.getFrameId(tip, pin.FrameType.BODY)].parentJoint
+            jb = full.frames[full.getFrameId(base, pin.FrameType.BODY)].parentJoint
+            sup_t = list(full.supports[jt])
+            if jb not in sup_t:
+                raise InputError(f"base link {base!r} is not on the path from the root to the tip link "
+                                 f"{tip!r}: choose a base between the root ({root_link!r}) and the tip")
+            locked = dict(locked or {})
+            joint_names_all = [full.names[j] for j in range(1, full.njoints)]
+            for jn in locked:
+                if jn not in joint_names_all:
+                    raise UnknownNameError(suggest("joint in locked", jn, joint_names_all))
+            chain_ids = [j for j in sup_t[sup_t.index(jb) + 1:] if full.names[j] not in locked]
+            if not chain_ids:
+                raise InputError(f"no moving joint between base link {base!r} and tip link {tip!r}")
+            q0 = _locked_configuration(full, locked, pin)
 
-        links = [f.name for f in full.frames if f.type == pin.FrameType.BODY]
-        if not links:
-            raise FileFormatError(f"URDF file {str(p)!r} has no links")
-        base = links[0]
-        if tip is None:
-            tip = _default_tip(full, pin)
-        if not full.existFrame(tip) or full.frames[full.getFrameId(tip)].type != pin.FrameType.BODY:
-            raise UnknownNameError(suggest("tip link", tip, links))
-        fid = full.getFrameId(tip)
-        last_joint = full.frames[fid].parentJoint
-        chain_ids = [j for j in full.supports[last_joint] if j != 0]
-        if not chain_ids:
-            raise InputError(f"tip link {tip!r} is rigidly attached to the base: no joints in the chain")
-
-        # lock every joint not on the chain (at its neutral position)
-        locked = [j for j in range(1, full.njoints) if j not in chain_ids]
-        geom_c = pin.buildGeomFromUrdf(full, str(p), pin.GeometryType.COLLISION,
-                                       package_dirs=[str(d) for d in package_dirs] or None)
-        geom_v = pin.buildGeomFromUrdf(full, str(p), pin.GeometryType.VISUAL,
-                                       package_dirs=[str(d) for d in package_dirs] or None)
-        q0 = pin.neutral(full)
-        if locked:
-            model, (geom_c, geom_v) = pin.buildReducedModel(full, [geom_c, geom_v], locked, q0)
+            # geometry: meshes resolved by prepare_description; a mesh Pinocchio cannot read is
+            # dropped with a warning and the build retried
+            missing = list(prep.missing)
+            geoms = []
+            xml = prep.xml
+            for gtype in (pin.GeometryType.COLLISION, pin.GeometryType.VISUAL):
+                if not geometry:
+                    geoms.append(pin.GeometryModel())
+                    continue
+                g, xml = _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh)
+                geoms.append(g)
+            if missing:
+                warn_missing(p, missing, stacklevel=3)
+        finally:
+            prep.cleanup()
+        lock_ids = [j for j in range(1, full.njoints) if j not in chain_ids]
+        if lock_ids:
+            try:
+                model, geoms = pin.buildReducedModel(full, geoms, lock_ids, q0)
+            except Exception as exc:
+                raise FileFormatError(f"{str(p)!r}: locking the joints off the chain failed: "
+                                      f"{_first_line(exc)}") from exc
         else:
             model = full
-        fid = model.getFrameId(tip)
+        geom_c, geom_v = geoms
+        fid = model.getFrameId(tip, pin.FrameType.BODY)
         last_joint = model.frames[fid].parentJoint
         chain = [j for j in model.supports[last_joint] if j != 0]
+        fb = model.frames[model.getFrameId(base, pin.FrameType.BODY)]
+        T_world_base = model.frames[model.getFrameId(base, pin.FrameType.BODY)].placement.homogeneous
+        if fb.parentJoint != 0 or len(chain) != model.njoints - 1:  # pragma: no cover - guarded above
+            raise InputError(f"chain from {base!r} to {tip!r} is not serial after locking")
 
         names = [model.names[j] for j in chain]
         ax_kind = _joint_axes(model, chain)
@@ -218,9 +270,14 @@ class Robot:
         lower, upper, vel, eff = _limits(model, chain)
         n = len(chain)
         T_lastjoint_tip = model.frames[fid].placement.homogeneous
-        chain0 = kin.chain_from_pinocchio(model, chain, axes, kinds, T_lastjoint_tip, np.eye(4))
+        chain0 = kin.chain_from_pinocchio(model, chain, axes, kinds, T_lastjoint_tip,
+                                          np.linalg.inv(T_world_base))
         T_tool = check_pose(tool, "tool (T_tip_tcp)")
-        c = _resolve_compliance(joint_compliance, tuple(names))
+        c, basis = _resolve_compliance(joint_compliance, tuple(names), tuple(joint_names_all))
+        pairs = frozenset()
+        if srdf is not None:
+            pairs = read_srdf(srdf, links)
+        unchecked = tuple(sorted({m.link for m in missing if m.kind == "collision"}))
         robot = cls(
             name=name or full.name or p.stem,
             joint_names=tuple(names),
@@ -231,9 +288,18 @@ class Robot:
             model=model, collision_model=geom_c, visual_model=geom_v,
             _chain0=chain0, _chain=chain0.with_tcp(T_tool),
             stiffness_model=stiffness_model,
+            T_world_base=T_world_base,
+            disabled_collision_pairs=pairs,
+            unchecked_links=unchecked,
+            compliance_basis=basis,
+            locked=tuple((full.names[j], float(_q_value(full, q0, j))) for j in lock_ids),
+            package_dirs=tuple(str(Path(d).expanduser().resolve()) for d in package_dirs),
         )
         assert robot.n == n
         return robot
+
+    #: :meth:`from_file` under its historical name (it reads every supported format)
+    from_urdf = from_file
 
     def with_tool(self, tool: ArrayLike | None) -> "Robot":
         """Same robot with another tool transform ``T_tip_tcp`` (4, 4) (None: identity)."""
@@ -241,8 +307,21 @@ class Robot:
         return _replace(self, T_tip_tcp=T, _chain=self._chain0.with_tcp(T))
 
     def with_joint_compliance(self, joint_compliance) -> "Robot":
-        """Same robot with other joint compliances (list, mapping by name, or file)."""
-        return _replace(self, joint_compliance=_resolve_compliance(joint_compliance, self.joint_names))
+        """Same robot with other joint compliances (list, mapping by name, file, or
+        ``{"assume": c}``)."""
+        c, basis = _resolve_compliance(joint_compliance, self.joint_names)
+        return _replace(self, joint_compliance=c, compliance_basis=basis)
+
+    def require_known_compliance(self, where: str = "") -> None:
+        """Raise a one-line :class:`~stiffopt.errors.ConfigError` if the compliances are a
+        placeholder (see :func:`require_known_compliance`)."""
+        require_known_compliance(self, where)
+
+    @property
+    def compliance_assumed(self) -> bool:
+        """True when the compliances are not data (assumed or placeholder): results rank
+        configurations relative to each other only."""
+        return self.compliance_basis != "given"
 
     def with_stiffness_model(self, model) -> "Robot":
         """Same robot with another stiffness model (see :mod:`stiffopt.stiffness`)."""
@@ -263,6 +342,39 @@ class Robot:
         lo = np.where(np.isfinite(self.lower), self.lower, -1.2)
         hi = np.where(np.isfinite(self.upper), self.upper, 1.2)
         return 0.5 * (lo + hi) + 0.25 * 0.5 * (hi - lo)
+
+    @property
+    def continuous(self) -> NDArray[np.bool_]:
+        """(n,) True for revolute joints without position limits (URDF ``continuous``)."""
+        return (self._chain0.kinds == kin.REVOLUTE) & ~np.isfinite(self.lower) & ~np.isfinite(self.upper)
+
+    @property
+    def periodic(self) -> NDArray[np.bool_]:
+        """(n,) True for revolute joints whose range spans at least 2 pi: there ``q`` and
+        ``q + 2 pi`` are the same configuration (continuous joints, UR-style +-2 pi joints)."""
+        rev = self._chain0.kinds == kin.REVOLUTE
+        with np.errstate(invalid="ignore"):
+            span = self.upper - self.lower
+        return rev & ((span >= 2 * np.pi - 1e-9) | ~np.isfinite(span))
+
+    def wrap_q(self, q: ArrayLike) -> Array:
+        """q (..., n) with continuous joints wrapped to [-pi, pi) rad; other joints unchanged."""
+        q = np.array(q, dtype=float, copy=True)
+        c = self.continuous
+        if np.any(c):
+            q[..., c] = (q[..., c] + np.pi) % (2 * np.pi) - np.pi
+        return q
+
+    def joint_distance(self, qa: ArrayLike, qb: ArrayLike) -> Array:
+        """Joint-space distance (rad; m for prismatic joints), Euclidean over the joints, where
+        periodic joints count the shorter way round (``q`` and ``q + 2 pi`` are distance 0);
+        broadcasts over leading dimensions -> (...)."""
+        d = np.asarray(qa, dtype=float) - np.asarray(qb, dtype=float)
+        per = self.periodic
+        if np.any(per):
+            d = d.copy()
+            d[..., per] = (d[..., per] + np.pi) % (2 * np.pi) - np.pi
+        return np.linalg.norm(d, axis=-1)
 
     @property
     def T_flange_tcp(self) -> Array:
@@ -532,18 +644,124 @@ def _limits(model, chain: list[int]) -> tuple[Array, Array, Array, Array]:
     return lower, upper, np.array(vel), np.array(eff)
 
 
-def _resolve_compliance(jc, names: tuple[str, ...]) -> Array:
+def _kind_of(fmt: str) -> str:
+    return {"urdf": "URDF", "xacro": "xacro", "mjcf": "MJCF"}.get(fmt, "robot description")
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    if not text:
+        return type(exc).__name__
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    # Pinocchio/coal put "From file: ... in function: ... message: <the message>" first
+    for ln in lines:
+        if ln.lower().startswith("message:"):
+            return ln[len("message:"):].strip()
+    return lines[0]
+
+
+def _q_value(model, q0: Array, j: int) -> float:
+    jm = model.joints[j]
+    if jm.nq == 2:
+        return float(np.arctan2(q0[jm.idx_q + 1], q0[jm.idx_q]))
+    return float(q0[jm.idx_q])
+
+
+def _locked_configuration(model, locked: Mapping[str, float], pin) -> Array:
+    """Pinocchio configuration with ``locked`` joints at their values, others neutral."""
+    q0 = np.array(pin.neutral(model), dtype=float)
+    for jn, v in locked.items():
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise InputError(f"locked.{jn} = {v!r}; must be a number (rad, or m for prismatic joints)") from None
+        if not np.isfinite(v):
+            raise InputError(f"locked.{jn} = {v!r}; must be finite")
+        jm = model.joints[model.getJointId(jn)]
+        if jm.nv != 1:
+            raise InputError(f"locked.{jn}: joint {jn!r} ({jm.shortname()}) has {jm.nv} DOF; only "
+                             "1-DOF joints can be given a value")
+        if jm.nq == 2:
+            q0[jm.idx_q:jm.idx_q + 2] = np.cos(v), np.sin(v)
+        else:
+            lo, hi = model.lowerPositionLimit[jm.idx_q], model.upperPositionLimit[jm.idx_q]
+            if lo < hi and not (lo - 1e-9 <= v <= hi + 1e-9):
+                raise JointLimitError(f"locked.{jn} = {v:.6g} is outside the joint limits [{lo:.6g}, {hi:.6g}]")
+            q0[jm.idx_q] = v
+    return q0
+
+
+def _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh):
+    """One GeometryModel; a mesh Pinocchio cannot read is dropped (recorded in ``missing``) and
+    the build retried; a failure naming no mesh leaves the robot without that geometry."""
+    import xml.etree.ElementTree as ET
+
+    kind = "collision" if gtype == pin.GeometryType.COLLISION else "visual"
+    for _ in range(200):
+        try:
+            if prep.format == "mjcf":
+                return pin.buildGeomFromMJCF(full, str(prep.mjcf_path), gtype), xml
+            return pin.buildGeomFromUrdfString(full, xml, gtype), xml
+        except Exception as exc:  # assimp/coal errors: ValueError/RuntimeError with long text
+            msg = str(exc)
+            culprit = None
+            if xml is not None:
+                for m in ET.fromstring(xml).iter("mesh"):
+                    f = m.get("filename", "")
+                    if f and f in msg:
+                        culprit = f
+                        break
+            if culprit is None:
+                missing.append(MissingMesh("(all)", "(all links)", kind,
+                                           f"{kind} geometry could not be loaded: {_first_line(exc)}"))
+                return pin.GeometryModel(), xml
+            xml, removed = drop_mesh(xml, culprit)
+            for link, k in removed:
+                missing.append(MissingMesh(culprit, link, k, f"unreadable mesh: {_first_line(exc)}"))
+    return pin.GeometryModel(), xml  # pragma: no cover
+
+
+def require_known_compliance(robot: "Robot", where: str = "") -> None:
+    """Refuse a robot whose joint compliances are a placeholder (none were given).
+
+    Raises:
+        ConfigError: one line saying how to give the compliances.
+    """
+    from .errors import ConfigError
+
+    if robot.compliance_basis == "placeholder":
+        raise ConfigError(
+            f"{where + ': ' if where else ''}{robot.name} has no known joint compliances; give robot.joint_compliance "
+            "(a list in joint order, a mapping by joint name, or a compliance file from "
+            "`stiffopt identify`; CLI --joint-compliance), or joint_compliance: {assume: 1.0e-4} "
+            "for a relative ranking only")
+
+
+def _resolve_compliance(jc, names: tuple[str, ...], all_names: tuple[str, ...] = ()
+                        ) -> tuple[Array, str]:
+    """Compliances of the chain joints and their basis ("given", "assumed", "placeholder").
+
+    Mapping keys that are joints of the file off the chain (``all_names``) are ignored."""
     n = len(names)
     if jc is None:
         warnings.warn(
-            "no joint_compliance given: using 1e-4 rad/(N m) for every joint (placeholder)",
-            stacklevel=3,
+            "no joint_compliance given: using 1e-4 rad/(N m) for every joint as a placeholder "
+            "(optimise and study refuse it; give joint_compliance, or {assume: 1.0e-4})",
+            stacklevel=4,
         )
-        return np.full(n, 1e-4)
+        return np.full(n, 1e-4), "placeholder"
+    basis = "given"
     if isinstance(jc, (str, Path)):
         jc = read_compliance_file(jc)
+    if isinstance(jc, Mapping) and set(jc) == {"assume"}:
+        v = jc["assume"]
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            raise InputError(f"joint_compliance.assume = {v!r}; must be a number in rad/(N m)") from None
+        jc, basis = [v] * n, "assumed"
     if isinstance(jc, Mapping):
-        unknown = [k for k in jc if k not in names]
+        unknown = [k for k in jc if k not in names and k not in all_names]
         if unknown:
             raise UnknownNameError(suggest("joint in joint_compliance", unknown[0], names))
         missing = [k for k in names if k not in jc]
@@ -567,4 +785,4 @@ def _resolve_compliance(jc, names: tuple[str, ...]) -> Array:
             raise InputError(
                 f"joint_compliance[{k}] ({names[k]}) = {float(v)!r}; must be finite and >= 0 rad/(N m)"
             )
-    return c
+    return c, basis

@@ -11,14 +11,26 @@ Checked pairs:
 
 * **self-collision** between robot geometries whose links are at least three joints apart along
   the chain; pairs on the same link, on adjacent links and on links two apart are excluded
-  (their primitive hulls overlap at the joints by construction). The tool counts as one link
-  after the last link (so it is checked against links up to ``n - 2``).
+  (their primitive hulls overlap at the joints by construction). With an SRDF
+  (``robot.disabled_collision_pairs``) links two apart are checked too, except the pairs the SRDF
+  disables, as MoveIt does; adjacent links are never checked. The tool counts as one link after
+  the last link (so it is checked against links up to ``n - 2``, ``n - 1`` with an SRDF).
+  Geometry fixed to the base (joint 0: the base link, a torso, a mobile base, locked arms) counts
+  as position 0 and is checked against the moving links.
 * **obstacles** against every moving geometry and the tool; geometries fixed to the base (joint
   0, e.g. ``iiwa_link_0``, which stands on the floor) are never checked against obstacles because
   their relative pose never changes. ``Obstacle.ignore`` lists more links (or ``"tool"``) to skip.
 
-The tool cylinder runs from the tip (flange) origin to the TCP point, minus ``tip_allowance`` at
-the TCP end (the part of the drill bit that enters the workpiece).
+The tool is a body: by default (``tool_radius``, see :class:`~stiffopt.optimise.SearchOptions`)
+a cylinder from the tip (flange) origin to the TCP point, minus ``tip_allowance`` at the TCP end
+(the part of the drill bit that enters the workpiece); or a triangle mesh given in the tip frame
+(``tool_mesh``). It is checked against obstacles and the robot's own links.
+
+Links whose collision meshes could not be loaded (``robot.unchecked_links``) are not checked;
+:attr:`CollisionChecker.unchecked_links` lists them, and ``strict=True`` refuses such a robot.
+
+Obstacles are given in the robot's base frame; when the base link is not the description's root
+(an arm on a torso), they are placed at ``robot.T_world_base @ T_base_obstacle``.
 """
 
 from __future__ import annotations
@@ -159,12 +171,24 @@ class CollisionChecker:
         tool_radius: radius of the tool cylinder (tip origin to TCP), m; None for no tool geometry.
         tip_allowance: length at the TCP end left out of the tool cylinder, m.
         exclude: extra ``(name_a, name_b)`` pairs of link / obstacle names (or ``"tool"``) to skip.
+        tool_mesh: a tool body instead of the cylinder: an :class:`Obstacle` of kind ``"mesh"``
+            (or a mesh file) whose vertices are in the tip frame, m.
+        strict: refuse (``ConfigError``) a robot with links whose collision meshes are missing.
     """
 
     def __init__(self, robot: "Robot", obstacles=(), *, self_collision: bool = True,
                  tool_radius: float | None = None, tip_allowance: float = 0.02,
-                 exclude: tuple[tuple[str, str], ...] = ()):
+                 exclude: tuple[tuple[str, str], ...] = (), tool_mesh=None, strict: bool = False):
         import pinocchio as pin
+
+        self.unchecked_links: tuple[str, ...] = tuple(getattr(robot, "unchecked_links", ()))
+        if strict and self.unchecked_links:
+            from ..errors import ConfigError
+
+            raise ConfigError(
+                f"strict collision checking: {robot.name} has links without collision geometry "
+                f"(meshes not found): {', '.join(self.unchecked_links)}; give the package folders "
+                "(--package-dir, robot.package_dirs) or set strict_collision: false")
 
         self.robot = robot
         self.obstacles = tuple(obstacles)
@@ -179,7 +203,21 @@ class CollisionChecker:
             chain_pos.append(int(go.parentJoint))
         n_robot = len(link_of)
         self.tool_id = None
-        if tool_radius is not None:
+        fid_tip = model.getFrameId(robot.tip, pin.FrameType.BODY)
+        if tool_mesh is not None:
+            import coal
+
+            tm = Obstacle.mesh(tool_mesh, name="tool") if isinstance(tool_mesh, (str, Path)) else tool_mesh
+            if tm.kind != "mesh":
+                raise InputError(f"tool_mesh must be a mesh, got a {tm.kind}")
+            fr = model.frames[fid_tip]
+            M = fr.placement.homogeneous @ tm.T_base_obstacle
+            g = pin.GeometryObject("tool", int(fr.parentJoint), int(fid_tip),
+                                   pin.SE3(M[:3, :3].copy(), M[:3, 3].copy()), tm.geometry())
+            self.tool_id = gm.addGeometryObject(g)
+            link_of.append("tool")
+            chain_pos.append(int(fr.parentJoint) + 1)
+        elif tool_radius is not None:
             if not np.isfinite(tool_radius) or tool_radius <= 0:
                 raise InputError(f"tool_radius = {tool_radius!r} m; must be > 0")
             import coal
@@ -187,7 +225,7 @@ class CollisionChecker:
             p = robot.T_tip_tcp[:3, 3]
             L = float(np.linalg.norm(p)) - tip_allowance
             if L > 1e-6:
-                fid = model.getFrameId(robot.tip)
+                fid = fid_tip
                 fr = model.frames[fid]
                 R = frame_from_z_axis(p)
                 T_tip_cyl = pose(R, p / np.linalg.norm(p) * (L / 2))
@@ -204,18 +242,21 @@ class CollisionChecker:
             for nm in ob.ignore:
                 if nm not in known:
                     raise UnknownNameError(suggest(f"link in obstacle {ob.name!r} ignore", nm, sorted(known)))
-            T = ob.T_base_obstacle
+            T = np.asarray(getattr(robot, "T_world_base", np.eye(4))) @ ob.T_base_obstacle
             g = pin.GeometryObject(f"obstacle:{ob.name}", 0, 0,
                                    pin.SE3(T[:3, :3].copy(), T[:3, 3].copy()), ob.geometry())
             obs_ids.append(gm.addGeometryObject(g))
-        excl = {frozenset(p) for p in exclude}
+        srdf = frozenset(getattr(robot, "disabled_collision_pairs", frozenset()))
+        excl = {frozenset(p) for p in exclude} | set(srdf)
         names = link_of + [ob.name for ob in self.obstacles]
         pairs = []
         n_all = len(link_of)
+        apart = 2 if srdf else 3  # joints between two checked links (adjacent links: never)
         if self_collision:
             for i in range(n_all):
                 for j in range(i + 1, n_all):
-                    if abs(chain_pos[i] - chain_pos[j]) >= 3 and frozenset((names[i], names[j])) not in excl:
+                    if abs(chain_pos[i] - chain_pos[j]) >= apart and names[i] != names[j] \
+                            and frozenset((names[i], names[j])) not in excl:
                         pairs.append((i, j))
         for k, ob in enumerate(self.obstacles):
             oid = obs_ids[k]

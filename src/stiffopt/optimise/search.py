@@ -67,7 +67,12 @@ class SearchOptions:
             ``[x y z rx ry rz]`` constrained by the task, target axes; m/rad mixed).
         clearance: minimum clearance to obstacles and between checked link pairs, m.
         self_collision: check self-collision (adjacent links and links two apart excluded).
-        tool_radius: radius of the tool cylinder for collision checks, m (None: no tool geometry).
+        tool_radius: radius of the tool cylinder (tip origin to TCP) for collision checks, m;
+            default 0.02 m (None: no tool geometry). The tool is checked against obstacles and
+            the robot's links.
+        tool_mesh: a mesh file (tip frame, m) used as the tool body instead of the cylinder.
+        strict_collision: refuse a robot whose links lack collision geometry (missing meshes)
+            instead of reporting them as unchecked (``OptimiseResult.unchecked_links``).
         tip_allowance: length at the tool tip left out of the tool cylinder, m (the drill bit that
             enters the workpiece).
         distinct_tol: joint-space distance (rad) below which two solutions are the same.
@@ -88,7 +93,9 @@ class SearchOptions:
     singularity_margin: float = 0.01
     clearance: float = 0.0
     self_collision: bool = True
-    tool_radius: float | None = None
+    tool_radius: float | None = 0.02
+    tool_mesh: str | None = None
+    strict_collision: bool = False
     tip_allowance: float = 0.02
     distinct_tol: float = 0.5
     refine_iters: int = 40
@@ -322,12 +329,13 @@ def _cluster(q: Array, order: Array, tol: float, accept, limit: int) -> list[int
 
 
 def _make_checker(robot, obstacles, opts: SearchOptions):
-    if not obstacles and not opts.self_collision and opts.tool_radius is None:
+    if not obstacles and not opts.self_collision and opts.tool_radius is None and opts.tool_mesh is None:
         return None
     from .collision import CollisionChecker
 
     return CollisionChecker(robot, obstacles, self_collision=opts.self_collision,
-                            tool_radius=opts.tool_radius, tip_allowance=opts.tip_allowance)
+                            tool_radius=opts.tool_radius, tip_allowance=opts.tip_allowance,
+                            tool_mesh=opts.tool_mesh, strict=opts.strict_collision)
 
 
 def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[Any] = (),

@@ -13,19 +13,22 @@ IIWA14_URDF = ROBOTS_DIR / "kuka_iiwa_14" / "iiwa14.urdf"
 IIWA14_COMPLIANCE = ROBOTS_DIR / "kuka_iiwa_14" / "compliance.yaml"
 
 
-def load_iiwa14(tool=None, joint_compliance=None) -> Robot:
+def load_iiwa14(tool=None, joint_compliance=None, **kwargs) -> Robot:
     """Kuka LBR iiwa 14 R820, tip at the flange (``iiwa_link_ee``), compliances of thesis table 5.1.
 
     Args:
         tool: ``T_flange_tcp`` (4, 4); default identity (TCP at the flange).
         joint_compliance: override of table 5.1 (list, mapping by joint name, or file).
+        kwargs: other :meth:`Robot.from_file` arguments (``tip``, ``base``, ``locked``, ...);
+            with another tip, table 5.1 is kept for the joints left on the chain.
     """
-    return Robot.from_urdf(
+    kw = {"tip": "iiwa_link_ee", "name": "iiwa14"}
+    kw.update({k: v for k, v in kwargs.items() if v is not None})
+    return Robot.from_file(
         IIWA14_URDF,
-        tip="iiwa_link_ee",
         tool=tool,
         joint_compliance=joint_compliance if joint_compliance is not None else read_compliance_file(IIWA14_COMPLIANCE),
-        name="iiwa14",
+        **kw,
     )
 
 

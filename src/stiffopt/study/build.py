@@ -84,6 +84,11 @@ class StudyContext:
                 raise type(exc)(msg if msg.startswith(where) else f"{where}: {msg}") from None
 
         robot = wrap("robot", lambda: spec.robot.build(base_dir))
+        wrap("robot", robot.require_known_compliance)
+        if spec.search.strict_collision:
+            from ..optimise.collision import CollisionChecker
+
+            wrap("search.strict_collision", lambda: CollisionChecker(robot, (), self_collision=False, strict=True))
         process = wrap("process", spec.process.build)
         mets, names = [], []
         for i, m in enumerate(spec.metrics):
@@ -130,11 +135,16 @@ class StudyContext:
         from ..optimise.collision import CollisionChecker
 
         extra = self.source_obstacles.get(job.source, [])
-        if not (self.obstacles or extra or opts.self_collision or opts.tool_radius is not None):
+        if not (self.obstacles or extra or opts.self_collision or opts.tool_radius is not None
+                or opts.tool_mesh is not None):
             return None
         obs = self.obstacles + [o.build(self.base_dir, np.asarray(job.T_base_frame)) for o in extra]
+        from pathlib import Path
+
+        mesh = str(Path(self.base_dir) / opts.tool_mesh) if opts.tool_mesh else None
         return CollisionChecker(self.robot, obs, self_collision=opts.self_collision,
-                                tool_radius=opts.tool_radius, tip_allowance=opts.tip_allowance)
+                                tool_radius=opts.tool_radius, tip_allowance=opts.tip_allowance,
+                                tool_mesh=mesh, strict=opts.strict_collision)
 
     def evaluate(self, job) -> dict:
         """Optimise one target (see :mod:`stiffopt.study.evaluate` for the result layout)."""

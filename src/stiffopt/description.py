@@ -1,0 +1,474 @@
+"""Reading robot description files: URDF, xacro and MJCF, with their meshes and an SRDF.
+
+This module turns a description file into the XML that Pinocchio reads, with every mesh path
+resolved to an absolute file or removed:
+
+* **Formats** (:func:`description_format`): ``.urdf`` (or any ``<robot>`` XML), ``.xacro`` /
+  ``.urdf.xacro`` (expanded with the ``xacro`` package, with ``xacro_args``), ``.xml`` / ``.mjcf``
+  whose root is ``<mujoco>`` (Pinocchio's MJCF reader).
+* **Meshes** (:func:`resolve_mesh`): ``package://PKG/rest`` is looked up, in order, in the
+  ``package_dirs`` given (a folder that *is* ``PKG`` or that *contains* ``PKG``), the folders of
+  ``ROS_PACKAGE_PATH``, ``<prefix>/share`` of every ``AMENT_PREFIX_PATH`` prefix, and the folders
+  above the description file (a checkout laid out as ``PKG/urdf/robot.urdf`` resolves
+  ``package://PKG/...``). ``file://`` and plain paths are taken relative to the description's
+  folder; ``http(s)://`` meshes are never fetched. A mesh that is not a readable, non-empty regular
+  file (e.g. ``/dev/zero``) counts as missing.
+* A mesh that cannot be resolved is dropped from the description and reported as one
+  :class:`MissingMeshWarning` naming the file and the link; that link then has no collision (or
+  visual) geometry. Kinematics never need a mesh.
+* **SRDF** (:func:`read_srdf`): the ``<disable_collisions link1= link2=/>`` pairs, as MoveIt uses
+  them.
+
+Every failure is a :class:`~stiffopt.errors.FileFormatError` (one line, the file named).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import warnings
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+from .errors import FileFormatError, InputError
+
+__all__ = [
+    "MissingMeshWarning",
+    "MissingMesh",
+    "PreparedDescription",
+    "description_format",
+    "package_search_dirs",
+    "resolve_mesh",
+    "prepare_description",
+    "read_srdf",
+]
+
+Format = Literal["urdf", "xacro", "mjcf"]
+
+#: meshes larger than this are refused (a mesh that big is a mistake, not a robot link)
+MAX_MESH_BYTES = 512 * 2**20
+#: at most this many missing-mesh warnings per description; the rest are summarised in one more
+MAX_MESH_WARNINGS = 8
+
+
+class MissingMeshWarning(UserWarning):
+    """A mesh of a robot description could not be found or read; its link has no such geometry."""
+
+
+@dataclass(frozen=True)
+class MissingMesh:
+    """A mesh reference that could not be resolved.
+
+    Attributes:
+        uri: the ``filename`` as written in the description.
+        link: the link (URDF) or body (MJCF) that uses it.
+        kind: ``"collision"`` or ``"visual"``.
+        reason: why it was not used (not found, http, not a regular file, ...).
+    """
+
+    uri: str
+    link: str
+    kind: str
+    reason: str
+
+
+@dataclass
+class PreparedDescription:
+    """A description ready for Pinocchio.
+
+    Attributes:
+        path: the description file given.
+        format: ``"urdf"``, ``"xacro"`` or ``"mjcf"``.
+        xml: URDF text with absolute mesh paths (URDF and xacro); None for MJCF.
+        mjcf_path: for MJCF, the file to read (a temporary copy with missing meshes removed when
+            any were missing, else ``path``).
+        missing: meshes left out.
+    """
+
+    path: Path
+    format: Format
+    xml: str | None = None
+    mjcf_path: Path | None = None
+    missing: list[MissingMesh] = field(default_factory=list)
+    _tmp: Path | None = None
+
+    def cleanup(self) -> None:
+        """Delete the temporary MJCF copy, if one was written."""
+        if self._tmp is not None:
+            try:
+                self._tmp.unlink()
+            except OSError:
+                pass
+            self._tmp = None
+
+    @property
+    def unchecked_links(self) -> tuple[str, ...]:
+        """Links that lost collision geometry (sorted, unique)."""
+        return tuple(sorted({m.link for m in self.missing if m.kind == "collision"}))
+
+
+# ---------------------------------------------------------------------- format
+def description_format(path: str | Path) -> Format:
+    """The format of a description file from its name and, for ``.xml``, its root element.
+
+    Raises:
+        FileFormatError: missing, empty or binary file, or a root element that is neither
+            ``<robot>`` nor ``<mujoco>``.
+    """
+    p = Path(path)
+    name = p.name.lower()
+    if name.endswith(".xacro"):
+        return "xacro"
+    what = {".urdf": "URDF file", ".mjcf": "MJCF file"}.get(p.suffix.lower(), "robot description file")
+    root = _root_element(p, what)
+    if root.tag == "mujoco":
+        return "mjcf"
+    if root.tag == "robot":
+        return "urdf"
+    raise FileFormatError(
+        f"{what} {str(p)!r}: root element is <{root.tag}>, expected <robot> (URDF) or "
+        "<mujoco> (MJCF); a xacro file must end in .xacro")
+
+
+def _read_bytes(p: Path, what: str) -> bytes:
+    if not p.exists():
+        raise FileFormatError(f"{what} {str(p)!r} does not exist")
+    if not p.is_file():
+        raise FileFormatError(f"{what} {str(p)!r} is not a regular file")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise FileFormatError(f"{what} {str(p)!r} cannot be read: {exc.strerror or exc}") from exc
+    if not raw.strip():
+        raise FileFormatError(f"{what} {str(p)!r} is empty")
+    if b"\x00" in raw[:4096]:
+        raise FileFormatError(f"{what} {str(p)!r} is binary, not XML")
+    return raw
+
+
+def _root_element(p: Path, what: str) -> ET.Element:
+    raw = _read_bytes(p, what)
+    try:
+        return ET.fromstring(raw)
+    except ET.ParseError as exc:
+        raise FileFormatError(f"{what} {str(p)!r} is not well-formed XML: {exc}") from exc
+
+
+# ---------------------------------------------------------------------- package folders
+def package_search_dirs(package_dirs: Sequence[str | Path] = (), env: Mapping[str, str] | None = None
+                        ) -> list[Path]:
+    """Folders searched for ``package://`` meshes and ``$(find PKG)``, in order: the given
+    ``package_dirs``, ``ROS_PACKAGE_PATH``, then ``<prefix>/share`` of each ``AMENT_PREFIX_PATH``
+    prefix. (The folders above the description file come last; see :func:`resolve_mesh`.)"""
+    env = os.environ if env is None else env
+    out: list[Path] = [Path(d).expanduser() for d in package_dirs]
+    for d in env.get("ROS_PACKAGE_PATH", "").split(os.pathsep):
+        if d:
+            out.append(Path(d))
+    for d in env.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if d:
+            out.append(Path(d) / "share")
+    return out
+
+
+def find_package(pkg: str, search_dirs: Sequence[Path], start: Path | None = None) -> Path | None:
+    """The folder of package ``pkg``: a search folder named ``pkg`` or holding ``pkg``, else a
+    folder above ``start`` (a file or folder) named ``pkg`` or holding ``pkg``."""
+    if not pkg or "/" in pkg or pkg in (".", ".."):
+        return None
+    for d in search_dirs:
+        if d.name == pkg and d.is_dir():
+            return d
+        if (d / pkg).is_dir():
+            return d / pkg
+    if start is not None:
+        for a in list(Path(start).resolve().parents)[:8]:
+            if a.name == pkg:
+                return a
+            if (a / pkg).is_dir():
+                return a / pkg
+    return None
+
+
+def check_mesh_file(p: Path) -> str:
+    """Why ``p`` cannot be used as a mesh ("" if it can): missing, not a regular file, empty,
+    unreadable or too large."""
+    try:
+        if not p.exists():
+            return "not found"
+        if not p.is_file():
+            return "not a regular file"
+        size = p.stat().st_size
+        if size == 0:
+            return "empty file"
+        if size > MAX_MESH_BYTES:
+            return f"larger than {MAX_MESH_BYTES // 2**20} MiB"
+        with open(p, "rb"):
+            pass
+    except OSError as exc:
+        return f"cannot be read ({exc.strerror or exc})"
+    return ""
+
+
+def resolve_mesh(uri: str, search_dirs: Sequence[Path], base_dir: Path) -> tuple[Path | None, str]:
+    """Resolve a mesh reference to a usable file.
+
+    Args:
+        uri: ``package://PKG/rest``, ``file:///abs``, ``http(s)://...`` or a path (relative to
+            ``base_dir``, the description file's folder).
+        search_dirs: from :func:`package_search_dirs`.
+        base_dir: folder of the description file (also the start of the upward package search).
+
+    Returns:
+        ``(path, "")`` or ``(None, reason)``.
+    """
+    u = uri.strip()
+    low = u.lower()
+    if low.startswith(("http://", "https://", "ftp://")):
+        return None, "a URL (meshes are never downloaded)"
+    if low.startswith("package://"):
+        rest = u[len("package://"):]
+        pkg, _, rel = rest.partition("/")
+        root = find_package(pkg, search_dirs, base_dir / "_")
+        if root is None:
+            return None, (f"package {pkg!r} not found (give --package-dir or robot.package_dirs, or set "
+                          "ROS_PACKAGE_PATH / AMENT_PREFIX_PATH)")
+        p = root / rel
+    elif low.startswith("file://"):
+        p = Path(u[len("file://"):])
+    else:
+        p = Path(u).expanduser()
+        if not p.is_absolute():
+            p = base_dir / p
+    why = check_mesh_file(p)
+    if why:
+        return None, f"{why}: {p}"
+    return p.resolve(), ""
+
+
+# ---------------------------------------------------------------------- URDF
+def _urdf_resolve_meshes(root: ET.Element, search: list[Path], base_dir: Path) -> list[MissingMesh]:
+    missing: list[MissingMesh] = []
+    for link in root.findall("link"):
+        lname = link.get("name", "?")
+        for kind in ("collision", "visual"):
+            for el in list(link.findall(kind)):
+                mesh = el.find("geometry/mesh")
+                if mesh is None:
+                    continue
+                uri = mesh.get("filename", "")
+                p, why = resolve_mesh(uri, search, base_dir) if uri else (None, "no filename")
+                if p is None:
+                    link.remove(el)
+                    missing.append(MissingMesh(uri, lname, kind, why))
+                else:
+                    mesh.set("filename", str(p))
+    return missing
+
+
+def drop_mesh(xml: str, path: str) -> tuple[str, list[tuple[str, str]]]:
+    """Remove every collision/visual element that uses the mesh file ``path`` from URDF text.
+
+    Returns:
+        the new text and the (link, kind) pairs removed.
+    """
+    root = ET.fromstring(xml)
+    removed = []
+    for link in root.findall("link"):
+        for kind in ("collision", "visual"):
+            for el in list(link.findall(kind)):
+                mesh = el.find("geometry/mesh")
+                if mesh is not None and mesh.get("filename") == path:
+                    link.remove(el)
+                    removed.append((link.get("name", "?"), kind))
+    return ET.tostring(root, encoding="unicode"), removed
+
+
+# ---------------------------------------------------------------------- xacro
+_XACRO_LOCK = threading.Lock()
+
+
+def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: Sequence[Path]) -> str:
+    """Expand a xacro file to URDF text; ``$(find PKG)`` resolves through ``search_dirs`` and the
+    folders above the file; ``$(arg NAME)`` from ``xacro_args``.
+
+    Raises:
+        FileFormatError: the ``xacro`` package is missing, or expansion fails (message names the file).
+    """
+    _read_bytes(path, "xacro file")
+    try:
+        import xacro
+        from xacro import substitution_args
+    except ImportError as exc:
+        raise FileFormatError(
+            f"xacro file {str(path)!r}: the 'xacro' package is not installed (pip install xacro)") from exc
+    args = {str(k): str(v) for k, v in (xacro_args or {}).items()}
+
+    def find(pkg: str) -> str:
+        root = find_package(pkg, list(search_dirs), path)
+        if root is None:
+            raise FileFormatError(
+                f"xacro file {str(path)!r}: $(find {pkg}) failed: package {pkg!r} not found (give "
+                "--package-dir or robot.package_dirs)")
+        return str(root)
+
+    # xacro keeps its package lookup in a module global; swap it for ours while expanding
+    with _XACRO_LOCK:
+        saved = substitution_args._eval_find
+        substitution_args._eval_find = find
+        try:
+            doc = xacro.process_file(str(path), mappings=args)
+            return doc.toxml()
+        except FileFormatError:
+            raise
+        except Exception as exc:  # xacro raises XacroException, NameError, IOError, ... with long text
+            msg = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+            raise FileFormatError(f"xacro file {str(path)!r} could not be expanded: {msg}") from exc
+        finally:
+            substitution_args._eval_find = saved
+
+
+# ---------------------------------------------------------------------- MJCF
+def _mjcf_prepare(path: Path, search: list[Path]) -> PreparedDescription:
+    import tempfile
+
+    root = _root_element(path, "MJCF file")
+    comp = root.find("compiler")
+    meshdir = comp.get("meshdir", "") if comp is not None else ""
+    assetdir = comp.get("assetdir", "") if comp is not None else ""
+    base = path.parent / (meshdir or assetdir)
+    files: dict[str, tuple[Path | None, str, str]] = {}
+    for asset in root.iter("asset"):
+        for m in asset.findall("mesh"):
+            f = m.get("file")
+            if not f:
+                continue
+            name = m.get("name") or Path(f).stem
+            p, why = resolve_mesh(f, search, base)
+            files[name] = (p, why, f)
+            if p is not None:
+                m.set("file", str(p))
+    bad = {n for n, (p, _, _) in files.items() if p is None}
+    prep = PreparedDescription(path, "mjcf", mjcf_path=path)
+    if not bad:
+        return prep
+
+    def walk(body: ET.Element, bname: str) -> None:
+        for g in list(body.findall("geom")):
+            if g.get("mesh") in bad:
+                cls = g.get("class", "")
+                kind = "visual" if ("visual" in cls or g.get("contype") == "0") else "collision"
+                body.remove(g)
+                p, why, f = files[g.get("mesh")]
+                prep.missing.append(MissingMesh(f, bname, kind, why))
+        for b in body.findall("body"):
+            walk(b, b.get("name", "?"))
+
+    for wb in root.findall("worldbody"):
+        walk(wb, "world")
+    for asset in root.iter("asset"):
+        for m in list(asset.findall("mesh")):
+            if (m.get("name") or Path(m.get("file", "")).stem) in bad:
+                asset.remove(m)
+    fd, tmp = tempfile.mkstemp(prefix="stiffopt_mjcf_", suffix=".xml")
+    with os.fdopen(fd, "w") as fh:
+        fh.write(ET.tostring(root, encoding="unicode"))
+    prep.mjcf_path = Path(tmp)
+    prep._tmp = Path(tmp)
+    return prep
+
+
+# ---------------------------------------------------------------------- entry
+def prepare_description(path: str | Path, *, package_dirs: Sequence[str | Path] = (),
+                        xacro_args: Mapping[str, str] | None = None) -> PreparedDescription:
+    """Read a description file and resolve its meshes (see the module docstring).
+
+    Missing meshes are in ``.missing``; call :func:`warn_missing` to report them.
+    """
+    p = Path(path).expanduser()
+    fmt = description_format(p)
+    search = package_search_dirs(package_dirs)
+    for d in package_dirs:
+        if not Path(d).expanduser().is_dir():
+            raise InputError(f"package folder {str(d)!r} does not exist or is not a folder")
+    if xacro_args and fmt != "xacro":
+        raise InputError(f"xacro_args given, but {str(p)!r} is not a xacro file (name ends in .xacro)")
+    if fmt == "mjcf":
+        return _mjcf_prepare(p, search)
+    if fmt == "xacro":
+        text = expand_xacro(p, xacro_args, search)
+    else:
+        text = _read_bytes(p, "URDF file").decode("utf-8", errors="replace")
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise FileFormatError(f"URDF file {str(p)!r} is not well-formed XML: {exc}") from exc
+    if root.tag != "robot":
+        raise FileFormatError(f"URDF file {str(p)!r}: root element is <{root.tag}>, expected <robot>")
+    missing = _urdf_resolve_meshes(root, search, p.parent)
+    return PreparedDescription(p, fmt, xml=ET.tostring(root, encoding="unicode"), missing=missing)
+
+
+def warn_missing(path: Path, missing: Sequence[MissingMesh], stacklevel: int = 3) -> None:
+    """Report missing meshes as :class:`MissingMeshWarning`: one warning per missing collision
+    mesh file (naming the file and its links; at most :data:`MAX_MESH_WARNINGS`, then one
+    summary), and one warning for all missing visual-only meshes (they affect displays only)."""
+    by_file: dict[str, list[MissingMesh]] = {}
+    for m in missing:
+        by_file.setdefault(m.uri, []).append(m)
+    coll = [(u, ms) for u, ms in by_file.items() if any(m.kind == "collision" for m in ms)]
+    vis = [(u, ms) for u, ms in by_file.items() if not any(m.kind == "collision" for m in ms)]
+    for uri, ms in coll[:MAX_MESH_WARNINGS]:
+        links = sorted({m.link for m in ms})
+        warnings.warn(
+            f"{path.name}: mesh {uri!r} of link{'s' if len(links) > 1 else ''} {', '.join(links)} "
+            f"not used ({ms[0].reason}); {'they have' if len(links) > 1 else 'that link has'} no "
+            "collision geometry from it and is not checked for collisions",
+            MissingMeshWarning, stacklevel=stacklevel)
+    if len(coll) > MAX_MESH_WARNINGS:
+        rest = coll[MAX_MESH_WARNINGS:]
+        links = sorted({m.link for _, ms in rest for m in ms})
+        warnings.warn(
+            f"{path.name}: {len(rest)} more collision meshes not used (links {', '.join(links)}); "
+            "give the package folders with --package-dir or robot.package_dirs", MissingMeshWarning,
+            stacklevel=stacklevel)
+    if vis:
+        links = sorted({m.link for _, ms in vis for m in ms})
+        first = vis[0][1][0]
+        warnings.warn(
+            f"{path.name}: {len(vis)} visual mesh{'es' if len(vis) > 1 else ''} not used (e.g. "
+            f"{first.uri!r}: {first.reason}); links {', '.join(links)} are drawn without them",
+            MissingMeshWarning, stacklevel=stacklevel)
+
+
+# ---------------------------------------------------------------------- SRDF
+def read_srdf(path: str | Path, links: Sequence[str] | None = None) -> frozenset[frozenset[str]]:
+    """The disabled collision pairs of an SRDF file (``<disable_collisions link1= link2=/>``).
+
+    Args:
+        links: the robot's link names; pairs naming other links are ignored (an SRDF often covers
+            a larger robot than the loaded chain), but an SRDF sharing no link is an error.
+
+    Raises:
+        FileFormatError: missing or malformed file, or no pair names a link of the robot.
+    """
+    p = Path(path).expanduser()
+    root = _root_element(p, "SRDF file")
+    if root.tag != "robot":
+        raise FileFormatError(f"SRDF file {str(p)!r}: root element is <{root.tag}>, expected <robot>")
+    pairs = set()
+    n_all = 0
+    for el in root.iter("disable_collisions"):
+        a, b = el.get("link1"), el.get("link2")
+        if not a or not b:
+            raise FileFormatError(f"SRDF file {str(p)!r}: <disable_collisions> needs link1 and link2")
+        n_all += 1
+        if links is None or (a in links and b in links):
+            pairs.add(frozenset((a, b)))
+    if links is not None and n_all and not pairs:
+        raise FileFormatError(
+            f"SRDF file {str(p)!r}: none of its {n_all} disabled pairs names two links of this robot")
+    return frozenset(pairs)
