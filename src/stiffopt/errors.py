@@ -23,6 +23,8 @@ __all__ = [
     "SingularityError",
     "IncompatibleError",
     "StoreError",
+    "OutputError",
+    "LimitError",
     "UnreachableError",
     "suggest",
 ]
@@ -78,6 +80,19 @@ class IncompatibleError(StiffoptError, TypeError):
 
 class StoreError(StiffoptError, RuntimeError):
     """A results store is corrupt, foreign, locked by another process or from another config."""
+
+
+class OutputError(StiffoptError, OSError):
+    """An output file or folder cannot be written: a full disk, no permission, a name too long,
+    a symbolic link where stiffopt writes, a folder where a file goes (or the other way round)."""
+
+    def __str__(self) -> str:  # OSError would otherwise format errno/strerror
+        return str(self.args[0]) if self.args else ""
+
+
+class LimitError(InputError):
+    """A size (target count, IK starts, stroke steps, bootstrap samples, workers, file size) is
+    beyond its documented limit; the message names the limit and how to raise it."""
 
 
 class UnreachableError(StiffoptError, RuntimeError):

@@ -17,9 +17,10 @@ def load_mesh(path: str | Path, what: str = "mesh file"):
     """
     import trimesh
 
-    p = Path(path)
-    if not p.is_file():
-        raise FileFormatError(f"{what} {str(p)!r} does not exist")
+    from .fileio import check_input_file, note_input
+
+    p = check_input_file(path, what)
+    note_input(p)  # the study store records every input file (refuses a changed one)
     try:
         mesh = trimesh.load(str(p), force="mesh")
     except Exception as exc:  # trimesh raises many kinds

@@ -108,6 +108,7 @@ class Registry:
         if name in self._manual:
             return self._manual[name]
         if name in self._loaded:
+            self._note(name)
             return self._loaded[name]
         eps = self._discover()
         if name not in eps:
@@ -126,7 +127,19 @@ class Registry:
                 f"({type(exc).__name__}: {exc}); installed and working: {', '.join(self.names())}"
             ) from exc
         self._loaded[name] = obj
+        self._note(name)
         return obj
+
+    def _note(self, name: str) -> None:
+        """Report the plugin's distribution and version to an active input record (a study store
+        refuses to resume with another plugin version)."""
+        ep = (self._eps or {}).get(name)
+        if ep is not None:
+            from .fileio import note_version
+
+            dist = getattr(ep, "dist", None)
+            note_version(f"plugin {self.group} {name}",
+                         f"{getattr(dist, 'name', '?')} {getattr(dist, 'version', '?')}")
 
     def load_all(self) -> dict[str, Any]:
         """Load every plugin; broken ones are skipped with a warning. Name -> object."""

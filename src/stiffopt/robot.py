@@ -55,7 +55,11 @@ def read_compliance_file(path: str | Path) -> dict[str, float]:
     if not p.is_file():
         raise FileFormatError(f"compliance file {str(p)!r} does not exist")
     try:
-        data = yaml.safe_load(p.read_text())
+        text = p.read_text()
+        from .fileio import note_input
+
+        note_input(p, text.encode())
+        data = yaml.safe_load(text)
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise FileFormatError(f"compliance file {str(p)!r} is not valid YAML: {exc}".splitlines()[0]) from exc
     if not isinstance(data, dict) or "joint_compliance" not in data:
@@ -164,6 +168,9 @@ class Robot:
         if not p.is_file():
             raise FileFormatError(f"URDF file {str(p)!r} does not exist")
         raw = p.read_bytes()
+        from .fileio import note_input
+
+        note_input(p, raw)  # the study store records every input file (refuses a changed one)
         if not raw.strip():
             raise FileFormatError(f"URDF file {str(p)!r} is empty")
         if b"\x00" in raw[:4096]:
@@ -202,6 +209,9 @@ class Robot:
                                        package_dirs=[str(d) for d in package_dirs] or None)
         geom_v = pin.buildGeomFromUrdf(full, str(p), pin.GeometryType.VISUAL,
                                        package_dirs=[str(d) for d in package_dirs] or None)
+        for go in [*geom_c.geometryObjects, *geom_v.geometryObjects]:
+            if getattr(go, "meshPath", "") and Path(go.meshPath).is_file():
+                note_input(go.meshPath)
         q0 = pin.neutral(full)
         if locked:
             model, (geom_c, geom_v) = pin.buildReducedModel(full, [geom_c, geom_v], locked, q0)

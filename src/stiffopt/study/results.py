@@ -6,16 +6,13 @@ read-only and does not take the run lock, so it can be used while a study is run
 
 from __future__ import annotations
 
-import json
-import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
-from ..errors import StoreError
-from .store import STORE_NAME, StoreMeta, read_meta
+from .store import STORE_NAME, StoreMeta, read_rows
 
 __all__ = ["StudyResults", "MetricResults", "PlacementSummary", "load_results"]
 
@@ -192,28 +189,18 @@ def load_results(out_dir: str | Path) -> StudyResults:
     """
     out = Path(out_dir)
     path = out if out.is_file() else out / STORE_NAME
-    meta = read_meta(path)
-    try:
-        con = sqlite3.connect(f"file:{path}?mode=ro", uri=True, timeout=10.0)
-        try:
-            trows = con.execute("SELECT target, source, position, orientation, hole, placement, pose "
-                                "FROM targets ORDER BY target").fetchall()
-            rrows = con.execute("SELECT target, data FROM results").fetchall()
-            prows = con.execute("SELECT placement, source, position, orientation, orientation_name, x, y, "
-                                "z, frame FROM placements ORDER BY placement").fetchall()
-            srows = con.execute("SELECT target, metric, before, after FROM seeding ORDER BY target, "
-                                "metric").fetchall()
-        finally:
-            con.close()
-    except sqlite3.DatabaseError as exc:
-        raise StoreError(f"{str(path)!r} is a corrupt results store ({exc})") from None
+    rows = read_rows(path)  # every row checked (digests, JSON, ranges): a damaged store is one line
+    meta = rows.meta
+    trows = rows.targets
+    prows = rows.placements
+    srows = rows.seeding
     config = meta.config
     names = list(meta.extra.get("metrics") or [m["name"] for m in config.get("metrics", [])])
     joint_names = list(meta.extra.get("joint_names") or [])
     T = len(trows)
     cols = np.asarray([r[:6] for r in trows], dtype=np.int64).reshape(T, 6)
-    poses = np.asarray([json.loads(r[6]) for r in trows], dtype=float).reshape(T, 4, 4)
-    data = {int(t): json.loads(d) for t, d in rrows}
+    poses = np.asarray([r[6] for r in trows], dtype=float).reshape(T, 4, 4)
+    data = rows.results
     n = len(joint_names) or _guess_n(data)
     if not joint_names:
         joint_names = [f"q{i + 1}" for i in range(n)]
@@ -243,7 +230,7 @@ def load_results(out_dir: str | Path) -> StudyResults:
     placements = [{"placement": int(r[0]), "source": int(r[1]), "position": int(r[2]),
                    "orientation": int(r[3]), "orientation_name": r[4],
                    "xyz": np.array([r[5], r[6], r[7]]),
-                   "T_base_frame": np.asarray(json.loads(r[8])).reshape(4, 4)} for r in prows]
+                   "T_base_frame": np.asarray(r[8]).reshape(4, 4)} for r in prows]
     return StudyResults(out_dir=out if out.is_dir() else out.parent, meta=meta, config=config,
                         metric_names=names, joint_names=joint_names, T_base_target=poses,
                         source=cols[:, 1], position=cols[:, 2], orientation=cols[:, 3], hole=cols[:, 4],

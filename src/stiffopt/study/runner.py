@@ -121,11 +121,15 @@ def run_study(
     version = stiffopt_version or stiffopt.__version__
     if workers is not None and workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
-    targets = study.targets()
-    config_json = study.config_json()
-    joint_names = _check_buildable(study, evaluator)
+    from ..fileio import record_inputs
+
+    with record_inputs() as inputs:  # every file the study reads, hashed (a change refuses resume)
+        targets = study.targets()
+        config_json = study.config_json()
+        joint_names = _check_buildable(study, evaluator)
     with ResultsStore.open(out_dir, config_json=config_json, targets=targets.table(),
                            placements=targets.placements, stiffopt_version=version, new=new,
+                           inputs=_relative_inputs(inputs, study.base_dir),
                            extra_meta={"metrics": study.metric_names, "joint_names": joint_names,
                                        "base_dir": str(study.base_dir)}
                            ) as store:
@@ -147,6 +151,25 @@ def run_study(
                     store, js, config_json, str(study.base_dir), evaluator, n_workers, scheduler,
                     progress, chunk_size, len(js), 0, on_results, transform=transform, label=label))
         return info
+
+
+def _relative_inputs(inputs: dict[str, str], base_dir) -> dict[str, str]:
+    """Input paths relative to the config's folder (or to the stiffopt package for bundled
+    robots), so that a moved study folder still resumes."""
+    import stiffopt
+
+    out = {}
+    roots = [(Path(base_dir).resolve(), ""), (Path(stiffopt.__file__).resolve().parent, "<stiffopt>/")]
+    for k, v in inputs.items():
+        key = k
+        for root, prefix in roots:
+            try:
+                key = prefix + Path(k).relative_to(root).as_posix()
+                break
+            except ValueError:
+                continue
+        out[key] = v
+    return out
 
 
 def _check_buildable(study: Study, evaluator: Factory) -> list[str]:

@@ -98,7 +98,7 @@ def _cost(v: float, better: str) -> float:
 
 
 def summarise(store) -> dict:
-    return summarise_rows(store._con.execute("SELECT target, metric, before, after FROM seeding").fetchall())
+    return summarise_rows(store.seeding_rows())
 
 
 def summarise_rows(rows) -> dict:

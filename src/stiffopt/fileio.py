@@ -1,0 +1,284 @@
+"""Files stiffopt can trust: atomic output files that never follow links, one-line errors for full
+disks and unusable inputs, and a record of every input file a computation read.
+
+Writing (every output file of stiffopt goes through here):
+
+- :func:`write_text` / :func:`write_bytes` / :func:`replacing` / :func:`temp_path` write to a
+  temporary file *in the target's folder* (created with ``O_EXCL | O_NOFOLLOW``) and rename it into
+  place with ``os.replace``. A crash leaves the old file or the new one, never half of one; a
+  symbolic link at the target name is *replaced* by the file, never written through.
+- :func:`ensure_dir` creates an output folder and refuses a folder that is a symbolic link (inside
+  a results folder) or a path that is a file.
+- an ``OSError`` while writing (``ENOSPC`` "No space left on device", ``EACCES``, ``ENAMETOOLONG``,
+  ...) becomes an :class:`~stiffopt.errors.OutputError` with one line naming the file.
+
+Reading:
+
+- :func:`check_input_file` refuses folders, FIFOs and devices with one line that says so (not
+  "does not exist"), and files larger than a limit.
+- :func:`record_inputs` collects, while it is active, the SHA-256 of every input file that the
+  loaders report with :func:`note_input` (URDFs, xacro includes, SRDFs, compliance files, meshes)
+  and the versions of the plugins used (:func:`note_version`). A study stores the record and
+  refuses to resume when a file changed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import hashlib
+import os
+import stat
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+from .errors import FileFormatError, OutputError
+
+__all__ = [
+    "write_text",
+    "write_bytes",
+    "replacing",
+    "temp_path",
+    "ensure_dir",
+    "refuse_symlink",
+    "os_reason",
+    "output_error",
+    "check_input_file",
+    "record_inputs",
+    "note_input",
+    "note_version",
+    "file_sha256",
+]
+
+_NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
+_CLOEXEC = getattr(os, "O_CLOEXEC", 0)
+
+
+# ---------------------------------------------------------------------------------- errors
+def os_reason(exc: OSError) -> str:
+    """One short line for an ``OSError``: its ``strerror`` (e.g. ``No space left on device``)."""
+    if exc.errno == errno.ENOSPC:
+        return "No space left on device (free some space and run the same command again)"
+    if exc.errno == errno.ENAMETOOLONG:
+        return "File name too long (at most 255 bytes per name)"
+    if exc.errno == errno.ELOOP:
+        return "is a symbolic link (stiffopt never writes through links; remove it)"
+    text = exc.strerror or str(exc) or type(exc).__name__
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def output_error(path: str | Path, exc: OSError, what: str = "write") -> OutputError:
+    """An :class:`OutputError` ``cannot write 'PATH': REASON`` (errno kept)."""
+    err = OutputError(f"cannot {what} {_short(path)!r}: {os_reason(exc)}")
+    err.errno = exc.errno
+    return err
+
+
+def _short(path: str | Path, limit: int = 200) -> str:
+    s = str(path)
+    return s if len(s) <= limit else s[:limit - 3] + "..."
+
+
+# ---------------------------------------------------------------------------------- writing
+def refuse_symlink(path: str | Path, what: str = "output") -> None:
+    """Raise :class:`OutputError` when ``path`` is a symbolic link (of any target)."""
+    p = Path(path)
+    try:
+        if p.is_symlink():
+            raise OutputError(f"{what} {_short(p)!r} is a symbolic link; stiffopt never writes "
+                              f"through links (remove it or choose another folder)")
+    except OSError as exc:
+        raise output_error(p, exc, "check") from None
+
+
+def ensure_dir(path: str | Path, what: str = "output folder", *, allow_link: bool = False) -> Path:
+    """Create the folder ``path`` (and its parents); refuse a file or (unless ``allow_link``) a
+    symbolic link at ``path``.
+
+    Raises:
+        OutputError: the path is a file, a link, or cannot be created (e.g. a full disk).
+    """
+    p = Path(path)
+    if str(path) == "":
+        raise OutputError(f"{what} is an empty path; give a folder name")
+    if not allow_link:
+        refuse_symlink(p, what)
+    if p.exists() and not p.is_dir():
+        raise OutputError(f"{what} {_short(p)!r} exists and is a file, not a folder")
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise output_error(p, exc, f"create the {what}") from None
+    return p
+
+
+def _tmp_name(path: Path, suffix: str = "") -> Path:
+    # the name is shortened so that a 255-byte target name still has a temporary sibling
+    stem = path.name[:120]
+    return path.with_name(f".{stem}.{os.getpid()}.{os.urandom(3).hex()}.tmp{suffix}")
+
+
+def _check_target(path: Path) -> None:
+    if len(os.fsencode(path.name)) > 255:
+        raise OutputError(f"cannot write {_short(path)!r}: File name too long (at most 255 bytes "
+                          f"per name)")
+    if path.is_dir() and not path.is_symlink():
+        raise OutputError(f"cannot write {_short(path)!r}: it is a folder; remove it or choose "
+                          f"another name")
+    parent = path.parent
+    if not parent.is_dir():
+        raise OutputError(f"cannot write {_short(path)!r}: folder {_short(parent)!r} does not exist")
+
+
+@contextlib.contextmanager
+def replacing(path: str | Path, mode: str = "w", *, newline: str | None = None,
+              encoding: str | None = "utf-8", fsync: bool = False) -> Iterator[IO[Any]]:
+    """An open temporary file that replaces ``path`` when the block ends without an error.
+
+    ``mode`` is ``"w"`` (text) or ``"wb"``. The temporary file is in ``path``'s folder, created
+    with ``O_EXCL | O_NOFOLLOW``; a link at ``path`` is replaced, never followed.
+
+    Raises:
+        OutputError: the file cannot be written (one line with the reason, e.g. a full disk).
+    """
+    p = Path(path)
+    _check_target(p)
+    tmp = _tmp_name(p)
+    try:
+        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC, 0o644)
+    except OSError as exc:
+        raise output_error(p, exc) from None
+    binary = "b" in mode
+    try:
+        fh = os.fdopen(fd, "wb" if binary else "w", **({} if binary else
+                                                        {"newline": newline, "encoding": encoding}))
+    except BaseException:
+        os.close(fd)
+        _unlink(tmp)
+        raise
+    try:
+        with fh:
+            yield fh
+            fh.flush()
+            if fsync:
+                os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except OSError as exc:
+        _unlink(tmp)
+        raise output_error(p, exc) from None
+    except BaseException:
+        _unlink(tmp)
+        raise
+
+
+def write_bytes(path: str | Path, data: bytes, *, fsync: bool = False) -> Path:
+    """Write ``data`` to ``path`` atomically (see :func:`replacing`); returns the path."""
+    with replacing(path, "wb", fsync=fsync) as fh:
+        fh.write(data)
+    return Path(path)
+
+
+def write_text(path: str | Path, text: str, *, fsync: bool = False) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`replacing`); returns the path."""
+    return write_bytes(path, text.encode("utf-8"), fsync=fsync)
+
+
+@contextlib.contextmanager
+def temp_path(path: str | Path) -> Iterator[Path]:
+    """A temporary path (same folder, same suffix) for libraries that write to a file name
+    (``Figure.savefig``); renamed onto ``path`` when the block ends without an error.
+
+    Raises:
+        OutputError: the file cannot be written (e.g. a full disk).
+    """
+    p = Path(path)
+    _check_target(p)
+    tmp = _tmp_name(p, p.suffix)
+    try:  # reserve the name without following links
+        os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC, 0o644))
+    except OSError as exc:
+        raise output_error(p, exc) from None
+    try:
+        yield tmp
+        os.replace(tmp, p)
+    except OSError as exc:
+        _unlink(tmp)
+        raise output_error(p, exc) from None
+    except BaseException:
+        _unlink(tmp)
+        raise
+
+
+def _unlink(p: Path) -> None:
+    with contextlib.suppress(OSError):
+        os.unlink(p)
+
+
+# ---------------------------------------------------------------------------------- reading
+def check_input_file(path: str | Path, what: str, *, max_bytes: int | None = None) -> Path:
+    """``path`` as a readable regular file, or a one-line :class:`FileFormatError`: missing, a
+    folder, a FIFO/device/socket, or larger than ``max_bytes``."""
+    p = Path(path)
+    try:
+        st = os.stat(p)
+    except FileNotFoundError:
+        raise FileFormatError(f"{what} {_short(p)!r} does not exist") from None
+    except OSError as exc:
+        raise FileFormatError(f"{what} {_short(p)!r} cannot be read: {os_reason(exc)}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise FileFormatError(f"{what} {_short(p)!r} is a folder, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        kind = ("a FIFO" if stat.S_ISFIFO(st.st_mode) else "a device" if
+                (stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)) else
+                "a socket" if stat.S_ISSOCK(st.st_mode) else "not a regular file")
+        raise FileFormatError(f"{what} {_short(p)!r} is {kind}, not a regular file")
+    if max_bytes is not None and st.st_size > max_bytes:
+        raise FileFormatError(f"{what} {_short(p)!r} is {st.st_size} bytes, more than the limit "
+                              f"of {max_bytes} bytes")
+    return p
+
+
+# ---------------------------------------------------------------------------------- input record
+_RECORDS: list[dict[str, str]] = []
+
+
+@contextlib.contextmanager
+def record_inputs() -> Iterator[dict[str, str]]:
+    """Collect ``{resolved path: sha256}`` of every input reported with :func:`note_input` (and
+    ``{"plugin <kind> <name>": "dist version"}`` from :func:`note_version`) inside the block."""
+    rec: dict[str, str] = {}
+    _RECORDS.append(rec)
+    try:
+        yield rec
+    finally:
+        _RECORDS.remove(rec)
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 hex digest of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def note_input(path: str | Path, data: bytes | None = None) -> None:
+    """Report that an input file was read (its bytes ``data`` if at hand). A no-op unless a
+    :func:`record_inputs` block is active."""
+    if not _RECORDS:
+        return
+    p = str(Path(path).resolve())
+    try:
+        digest = hashlib.sha256(data).hexdigest() if data is not None else file_sha256(p)
+    except OSError:
+        return  # the loader reports the unreadable file itself
+    for rec in _RECORDS:
+        rec[p] = digest
+
+
+def note_version(key: str, version: str) -> None:
+    """Report the version of something a computation used (e.g. a plugin's distribution)."""
+    for rec in _RECORDS:
+        rec[key] = version
