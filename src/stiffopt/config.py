@@ -45,6 +45,7 @@ __all__ = [
     "StrokeSpec",
     "TaskSpec",
     "SearchSpec",
+    "LimitsSpec",
     "TaskFileSpec",
     "TaskFile",
     "TaskSetup",
@@ -305,7 +306,7 @@ class TaskSpec(_Spec):
 class SearchSpec(_Spec):
     """Search settings: the fields of :class:`stiffopt.optimise.SearchOptions` (except ``ik``)."""
 
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0  # larger seeds would alias smaller ones
     starts: Annotated[int, Field(ge=1)] = 160
     refine: Annotated[int, Field(ge=1)] = 8
     max_solutions: Annotated[int, Field(ge=1)] = 10
@@ -329,6 +330,39 @@ class SearchSpec(_Spec):
         return SearchOptions(**d)
 
 
+class LimitsSpec(_Spec):
+    """Raised resource limits (:mod:`stiffopt.limits`): ``targets``, ``starts``, ``stroke_steps``,
+    ``bootstrap``, ``workers``; a size beyond its limit is refused before any work."""
+
+    targets: Annotated[int, Field(ge=1)] | None = None
+    starts: Annotated[int, Field(ge=1)] | None = None
+    stroke_steps: Annotated[int, Field(ge=1)] | None = None
+    bootstrap: Annotated[int, Field(ge=1)] | None = None
+    workers: Annotated[int, Field(ge=1)] | None = None
+
+    def active(self):
+        """A context manager applying these limits (:func:`stiffopt.limits.raised`)."""
+        from .limits import raised
+
+        return raised(**{k: v for k, v in self.model_dump().items() if v is not None})
+
+
+def stroke_steps(stroke: "StrokeSpec | None") -> float:
+    """Waypoints of a feed stroke (float: may be huge), without building it."""
+    if stroke is None:
+        return 0.0
+    return (stroke.approach + stroke.depth + stroke.exit) / stroke.step + 2
+
+
+def check_search_limits(search: "SearchSpec", strokes, where: str = "") -> None:
+    """Refuse ``search.starts`` and stroke waypoint counts beyond :mod:`stiffopt.limits`."""
+    from .limits import check
+
+    check("starts", search.starts, f"{where}search.starts")
+    for name, st in strokes:
+        check("stroke_steps", stroke_steps(st), f"{name}: stroke waypoints")
+
+
 class TaskFileSpec(_Spec):
     """A task file: robot, process, metric, obstacles, one ``task`` or several ``tasks``, search."""
 
@@ -339,6 +373,7 @@ class TaskFileSpec(_Spec):
     task: TaskSpec | None = None
     tasks: list[TaskSpec] | None = None
     search: SearchSpec = SearchSpec()
+    limits: LimitsSpec = LimitsSpec()
 
     @model_validator(mode="after")
     def _one_task_key(self):
@@ -346,6 +381,10 @@ class TaskFileSpec(_Spec):
             raise ValueError("give either 'task' (one target) or 'tasks' (a list), exactly one")
         if self.tasks is not None and not self.tasks:
             raise ValueError("'tasks' is empty")
+        specs = [("task", self.task)] if self.task is not None else \
+            [(f"tasks[{i}]", t) for i, t in enumerate(self.tasks)]
+        with self.limits.active():  # LimitError is a ValueError: one line via pydantic
+            check_search_limits(self.search, [(n, t.stroke) for n, t in specs if t.stroke])
         return self
 
 

@@ -16,36 +16,112 @@ from pydantic import BaseModel, ValidationError
 
 from .errors import FileFormatError
 
-__all__ = ["read_yaml_file", "format_validation_error"]
+__all__ = ["read_yaml_file", "safe_load", "format_validation_error", "MAX_DEPTH", "MAX_YAML_BYTES",
+           "MAX_INT_DIGITS"]
+
+#: YAML limits: nesting depth, file size, digits of an integer (a 64-bit seed has 20)
+MAX_DEPTH = 64
+MAX_YAML_BYTES = 16 * 1024 * 1024
+MAX_INT_DIGITS = 40
 
 
-def read_yaml_file(path: str | Path, what: str) -> Any:
+def _loader():
+    import yaml
+
+    class GuardedLoader(yaml.SafeLoader):
+        """``yaml.SafeLoader`` that refuses duplicate keys, nesting deeper than :data:`MAX_DEPTH`
+        and integers of more than :data:`MAX_INT_DIGITS` digits (one-line errors with the line)."""
+
+        _depth = 0
+
+        def compose_node(self, parent, index):
+            self._depth += 1
+            try:
+                if self._depth > MAX_DEPTH:
+                    raise yaml.composer.ComposerError(
+                        None, None, f"nested more than {MAX_DEPTH} levels deep", self.peek_event().start_mark)
+                return super().compose_node(parent, index)
+            finally:
+                self._depth -= 1
+
+        def construct_mapping(self, node, deep=False):
+            if isinstance(node, yaml.MappingNode):
+                seen: dict = {}
+                for key_node, _ in node.value:
+                    if key_node.tag == "tag:yaml.org,2002:merge":
+                        continue
+                    key = self.construct_object(key_node, deep=True)
+                    try:
+                        first = seen.get(key)
+                    except TypeError:
+                        continue  # an unhashable key: SafeLoader reports it
+                    if first is not None:
+                        shown = repr(key) if len(repr(key)) <= 60 else repr(key)[:57] + "..."
+                        raise yaml.constructor.ConstructorError(
+                            None, None, f"duplicate key {shown} (first given at line {first})",
+                            key_node.start_mark)
+                    seen[key] = key_node.start_mark.line + 1
+            return super().construct_mapping(node, deep)
+
+        def construct_yaml_int(self, node):
+            text = str(node.value)
+            digits = sum(c.isdigit() for c in text)
+            if digits > MAX_INT_DIGITS:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"an integer of {digits} digits is too large (at most "
+                                f"{MAX_INT_DIGITS})", node.start_mark)
+            return super().construct_yaml_int(node)
+
+    GuardedLoader.add_constructor("tag:yaml.org,2002:int", GuardedLoader.construct_yaml_int)
+    return GuardedLoader
+
+
+def safe_load(text: str, what: str, bad_yaml: str | None = None) -> Any:
+    """``yaml.safe_load`` with the limits of the guarded loader; errors are one line
+    ``WHAT: malformed YAML at line L, column C: PROBLEM``.
+
+    Raises:
+        FileFormatError: malformed YAML, a duplicate key, nesting or an integer beyond the limits.
+    """
+    import yaml
+
+    try:
+        return yaml.load(text, Loader=_loader())  # noqa: S506 - a SafeLoader subclass
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        head = bad_yaml if bad_yaml is not None else f"{what}: malformed YAML"
+        raise FileFormatError(f"{head}{where}: {problem}") from None
+    except RecursionError:
+        raise FileFormatError(f"{what}: nested too deeply (at most {MAX_DEPTH} levels)") from None
+
+
+def read_yaml_file(path: str | Path, what: str, bad_yaml: str | None = None) -> Any:
     """The data of a YAML file, with one-line errors for the ways a file can be unusable.
 
     Args:
         path: the file.
         what: how the messages name it (e.g. ``"task file"``, ``"study config"``).
+        bad_yaml: the head of the message for malformed YAML (default ``"NAME: malformed YAML"``).
 
     Raises:
-        FileFormatError: missing, binary, not UTF-8, malformed YAML (with line and column), empty.
+        FileFormatError: missing, a folder/FIFO/device, larger than :data:`MAX_YAML_BYTES`,
+            binary, not UTF-8, malformed YAML (with line and column), a duplicate key, nested
+            deeper than :data:`MAX_DEPTH`, empty.
     """
-    import yaml
+    from .fileio import check_input_file, note_input
 
-    p = Path(path)
-    if not p.is_file():
-        raise FileFormatError(f"{what} {str(p)!r} does not exist")
+    p = check_input_file(path, what, max_bytes=MAX_YAML_BYTES)
     raw = p.read_bytes()
+    note_input(p, raw)
     if b"\x00" in raw:
         raise FileFormatError(f"{p.name}: is a binary file, not a YAML {what}")
     try:
-        data = yaml.safe_load(raw.decode("utf-8"))
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise FileFormatError(f"{p.name}: is not UTF-8 text") from None
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise FileFormatError(f"{p.name}: malformed YAML{where}: {problem}") from None
+    data = safe_load(text, p.name, bad_yaml)
     if data is None:
         raise FileFormatError(f"{p.name}: is empty")
     return data

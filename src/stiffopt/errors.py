@@ -37,9 +37,18 @@ class StiffoptError(Exception):
     values) are shown escaped as ``\\n``.
     """
 
+    #: a message never gets longer than this (a huge user-given value is cut, not echoed whole)
+    MAX_MESSAGE = 1000
+
     def __init__(self, *args: object) -> None:
-        if args and isinstance(args[0], str) and ("\n" in args[0] or "\r" in args[0]):
-            args = (args[0].replace("\r", "\\r").replace("\n", "\\n"),) + args[1:]
+        if args and isinstance(args[0], str):
+            msg = args[0]
+            if "\n" in msg or "\r" in msg:
+                msg = msg.replace("\r", "\\r").replace("\n", "\\n")
+            if len(msg) > self.MAX_MESSAGE:
+                msg = (msg[:self.MAX_MESSAGE - 200] + f" [... {len(msg) - self.MAX_MESSAGE + 100} "
+                       f"characters cut ...] " + msg[-100:])
+            args = (msg,) + args[1:]
         super().__init__(*args)
 
 
@@ -106,8 +115,10 @@ def suggest(kind: str, name: str, choices: Iterable[str]) -> str:
     "unknown link 'iiwa_lnk_7'; did you mean 'iiwa_link_7'? (valid: iiwa_link_7, iiwa_link_6)"
     """
     choices = list(choices)
-    close = difflib.get_close_matches(str(name), choices, n=3, cutoff=0.5)
-    msg = f"unknown {kind} {name!r}"
+    name = str(name)
+    close = difflib.get_close_matches(name, choices, n=3, cutoff=0.5) if len(name) <= 200 else []
+    shown_name = repr(name) if len(name) <= 80 else repr(name[:60]) + f"... ({len(name)} characters)"
+    msg = f"unknown {kind} {shown_name}"
     if close:
         msg += "; did you mean " + " or ".join(repr(c) for c in close) + "?"
     if choices:

@@ -40,6 +40,7 @@ __all__ = [
     "write_bytes",
     "replacing",
     "temp_path",
+    "save_figure",
     "ensure_dir",
     "refuse_symlink",
     "os_reason",
@@ -208,6 +209,20 @@ def temp_path(path: str | Path) -> Iterator[Path]:
     except BaseException:
         _unlink(tmp)
         raise
+
+
+def save_figure(fig: Any, path: str | Path, **savefig_kw: Any) -> Path:
+    """``fig.savefig`` into a temporary file renamed onto ``path`` (format from the suffix);
+    a link at ``path`` is replaced, never written through.
+
+    Raises:
+        OutputError: the file cannot be written (e.g. a full disk).
+    """
+    p = Path(path)
+    savefig_kw.setdefault("format", p.suffix.lower()[1:] or "png")
+    with temp_path(p) as tmp:
+        fig.savefig(tmp, **savefig_kw)
+    return p
 
 
 def _unlink(p: Path) -> None:

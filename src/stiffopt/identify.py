@@ -162,28 +162,138 @@ def _table_from_columns(names: list[str], data: Array, source: str, n: int | Non
     return LoadLog.from_arrays(t, q_cmd, q_msr, tau, source=source)
 
 
-def read_table(path: str | Path) -> tuple[list[str], list[list[str]]]:
-    """Read a CSV file: (header names, rows of strings). Lines starting with ``#`` are skipped."""
-    p = Path(path)
-    if not p.is_file():
-        raise FileFormatError(f"file {str(p)!r} does not exist")
+#: limits of the CSV reader: the longest field (characters) and the number of columns
+MAX_CSV_FIELD = 1 << 20
+MAX_CSV_COLUMNS = 1_000_000
+
+
+def _csv_rows(p: Path):
+    """Stream ``(file line number, row)`` of the non-blank, non-comment rows of a CSV file, with
+    one-line errors (an unterminated quote, a field over :data:`MAX_CSV_FIELD` characters, not
+    UTF-8). The file is read line by line, never whole."""
+    from .fileio import check_input_file
+
+    check_input_file(p, "file")
+    line_no = 0
+
+    def lines(fh):
+        nonlocal line_no
+        for ln in fh:
+            line_no += 1
+            if ln.strip() and not ln.lstrip().startswith("#"):
+                yield ln
+
+    old_limit = csv.field_size_limit()
+    csv.field_size_limit(MAX_CSV_FIELD)
     try:
-        text = p.read_text(encoding="utf-8-sig")
+        with open(p, encoding="utf-8-sig", newline="") as fh:
+            reader = csv.reader(lines(fh))
+            while True:
+                try:
+                    row = next(reader)
+                except StopIteration:
+                    return
+                except csv.Error as exc:
+                    msg = str(exc)
+                    if "field larger" in msg:
+                        msg = f"a field longer than {MAX_CSV_FIELD} characters"
+                    raise FileFormatError(f"{p.name}: line {line_no}: {msg}") from None
+                yield line_no, row
     except UnicodeDecodeError:
-        raise FileFormatError(f"{p.name}: not a text CSV file") from None
-    lines = [ln for ln in text.splitlines() if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        raise FileFormatError(f"{p.name}: empty file (need a header row and data rows)")
-    rows = list(csv.reader(lines))
-    header = [h.strip() for h in rows[0]]
-    dup = sorted({h for h in header if header.count(h) > 1})
+        raise FileFormatError(f"{p.name}: not a text CSV file (not UTF-8, near line {line_no + 1})") from None
+    except OSError as exc:
+        from .fileio import os_reason
+
+        raise FileFormatError(f"{p.name}: cannot be read: {os_reason(exc)}") from None
+    finally:
+        csv.field_size_limit(old_limit)
+
+
+def _header(p: Path, rows) -> list[str]:
+    try:
+        _, first = next(rows)
+    except StopIteration:
+        raise FileFormatError(f"{p.name}: empty file (need a header row and data rows)") from None
+    header = [h.strip() for h in first]
+    if len(header) > MAX_CSV_COLUMNS:
+        raise FileFormatError(f"{p.name}: {len(header)} columns, more than the limit of {MAX_CSV_COLUMNS}")
+    seen: set[str] = set()
+    dup: set[str] = set()
+    for h in header:  # O(n)
+        (dup if h in seen else seen).add(h)
     if dup:
-        raise FileFormatError(f"{p.name}: duplicate column(s) {', '.join(dup)}")
-    body = rows[1:]
-    for k, r in enumerate(body):
+        shown = sorted(dup)
+        raise FileFormatError(f"{p.name}: duplicate column(s) {', '.join(shown[:8])}"
+                              f"{', ...' if len(shown) > 8 else ''}")
+    return header
+
+
+def _unterminated(p: Path, line: int, row: list[str], width: int) -> None:
+    if any("\n" in c for c in row):
+        raise FileFormatError(f"{p.name}: line {line}: unterminated quoted field (a '\"' without its "
+                              f"closing '\"')")
+
+
+def read_table(path: str | Path) -> tuple[list[str], list[list[str]]]:
+    """Read a CSV file: (header names, rows of strings). Lines starting with ``#`` are skipped.
+
+    The file is streamed; the header check is O(columns).
+
+    Raises:
+        FileFormatError: missing, a folder/FIFO/device, empty, duplicate columns, a row with
+            another field count, an unterminated quote, a field over :data:`MAX_CSV_FIELD`.
+    """
+    p = Path(path)
+    rows = _csv_rows(p)
+    header = _header(p, rows)
+    body = []
+    for k, (line, r) in enumerate(rows):
         if len(r) != len(header):
+            _unterminated(p, line, r, len(header))
             raise FileFormatError(f"{p.name}: data row {k + 1} has {len(r)} fields, header has {len(header)}")
+        body.append(r)
     return header, body
+
+
+def _read_numeric(p: Path, wanted: Sequence[str] | None = None) -> tuple[list[str], Array]:
+    """Stream the numeric columns ``wanted`` (default all) of a CSV file into one float array
+    (rows, columns); empty cells are NaN. Peak memory is about the array plus one row (the file is
+    never held whole), i.e. at most about the file size."""
+    import array
+
+    rows = _csv_rows(p)
+    header = _header(p, rows)
+    names = list(header) if wanted is None else [c for c in header if c in set(wanted)]
+    index = {c: i for i, c in enumerate(header)}
+    use = [index[c] for c in names]
+    width = len(header)
+    buf = array.array("d")
+    nan = math.nan
+    k = 0
+    for k, (line, r) in enumerate(rows, start=1):
+        if len(r) != width:
+            _unterminated(p, line, r, width)
+            raise FileFormatError(f"{p.name}: data row {k} has {len(r)} fields, header has {width}")
+        try:
+            buf.extend([float(r[i]) for i in use])
+        except ValueError:
+            vals = []
+            for i in use:
+                c = r[i]
+                if not c.strip():
+                    vals.append(nan)
+                    continue
+                try:
+                    vals.append(float(c))
+                except ValueError:
+                    if "\n" in c:
+                        _unterminated(p, line, r, width)
+                    shown = repr(c) if len(c) <= 40 else repr(c[:37]) + "..."
+                    raise FileFormatError(f"{p.name}: column {header[i]!r} row {k} is not a number: "
+                                          f"{shown}") from None
+            buf.extend(vals)
+    data = np.frombuffer(buf, dtype=float).reshape(-1, len(use)) if use else np.zeros((k, 0))
+    return names, data
 
 
 def _to_float(header: list[str], body: list[list[str]], source: str, columns: Sequence[str] | None = None
@@ -226,12 +336,14 @@ def read_log(path: str | Path, n: int | None = None) -> LoadLog:
         names = list(tab.column_names)
         data = np.column_stack([np.asarray(tab.column(c).to_numpy(), dtype=float) for c in names])
         return _table_from_columns(names, data, p.name, n)
-    header, body = read_table(p)
+    rows = _csv_rows(p)
+    header = _header(p, rows)
+    rows.close()
     if "time" not in header:
         raise FileFormatError(f"{p.name}: missing column time (need time and q_cmd_j, q_msr_j, tau_ext_j)")
     wanted = [c for c in header if c == "time" or _COL.match(c)]
-    data = _to_float(header, body, p.name, wanted)
-    return _table_from_columns(wanted, data, p.name, n)
+    names, data = _read_numeric(p, wanted)  # streamed: memory about the numbers, not the text
+    return _table_from_columns(names, data, p.name, n)
 
 
 def write_log(path: str | Path, log: LoadLog) -> None:
@@ -618,7 +730,9 @@ def _save(fig, directory: Path, stem: str, formats: Sequence[str]) -> list[Path]
     out = []
     for fmt in formats:
         p = directory / f"{stem}.{fmt}"
-        fig.savefig(p, dpi=110)
+        from .fileio import save_figure
+
+        save_figure(fig, p, dpi=110)
         out.append(p)
     return out
 
@@ -640,8 +754,9 @@ def plot_identification(result: IdentificationResult, directory: str | Path, *,
     """
     from matplotlib.figure import Figure
 
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
+    from .fileio import ensure_dir
+
+    d = ensure_dir(directory, "--plots folder")
     joints = result.joints
     n = len(joints)
     ncol = min(4, n)

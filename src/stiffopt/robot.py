@@ -49,19 +49,10 @@ def read_compliance_file(path: str | Path) -> dict[str, float]:
     Returns:
         joint name -> compliance, rad/(N m).
     """
-    import yaml
+    from .configfile import read_yaml_file
 
     p = Path(path)
-    if not p.is_file():
-        raise FileFormatError(f"compliance file {str(p)!r} does not exist")
-    try:
-        text = p.read_text()
-        from .fileio import note_input
-
-        note_input(p, text.encode())
-        data = yaml.safe_load(text)
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise FileFormatError(f"compliance file {str(p)!r} is not valid YAML: {exc}".splitlines()[0]) from exc
+    data = read_yaml_file(p, "compliance file", f"compliance file {str(p)!r} is not valid YAML")  # records the file's hash for the study store
     if not isinstance(data, dict) or "joint_compliance" not in data:
         raise FileFormatError(
             f"compliance file {str(p)!r} must be a mapping with a 'joint_compliance' key"
@@ -94,7 +85,9 @@ def write_compliance_file(path: str | Path, compliance: Mapping[str, float], **m
     data = dict(meta)
     data["units"] = "rad/(N m)"
     data["joint_compliance"] = {str(k): float(v) for k, v in compliance.items()}
-    Path(path).write_text(yaml.safe_dump(data, sort_keys=False))
+    from .fileio import write_text
+
+    write_text(path, yaml.safe_dump(data, sort_keys=False))  # atomic; a link is replaced
 
 
 @dataclass(frozen=True, eq=False)

@@ -535,8 +535,9 @@ def plot_validation(result: ValidationResult, directory: str | Path, *,
     """
     from matplotlib.figure import Figure
 
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
+    from .fileio import ensure_dir, save_figure
+
+    d = ensure_dir(directory, "plots folder")
     groups = (np.asarray([_label(v) for v in result.values[result.group]], dtype=object)
               if result.group else None)
     files: list[Path] = []
@@ -544,7 +545,7 @@ def plot_validation(result: ValidationResult, directory: str | Path, *,
     def save(fig, stem):
         for fmt in formats:
             p = d / f"{stem}.{fmt}"
-            fig.savefig(p, dpi=110)
+            save_figure(fig, p, dpi=110)
             files.append(p)
 
     def label(c: Correlation) -> str:

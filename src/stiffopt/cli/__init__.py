@@ -30,14 +30,31 @@ for _mod in ("metrics_cmds", "optimise_cmds", "study_cmds", "identify_cmds", "vi
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI, mapping stiffopt errors to exit code 2 without a traceback."""
+    import sys
+    import warnings
+
     from ..errors import StiffoptError
 
+    args = list(sys.argv[1:] if argv is None else argv)
     try:
-        # in non-standalone mode click *returns* the code of a `typer.Exit(code)` (and the command's
-        # own return value otherwise), so an int result is the exit code
-        rv = app(args=argv, standalone_mode=False)
+        _check_paths(args)
+        args, raised = _limit_options(args)
+        from .. import limits
+
+        # numerical RuntimeWarnings (overflow, invalid value) never print next to the one error
+        # line; other warnings print as one line "warning: ..."
+        with warnings.catch_warnings(), limits.raised(**raised):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            warnings.showwarning = _show_warning
+            # in non-standalone mode click *returns* the code of a `typer.Exit(code)` (and the
+            # command's own return value otherwise), so an int result is the exit code
+            rv = app(args=args, standalone_mode=False)
     except StiffoptError as exc:
-        typer.echo(f"error: {exc}", err=True)
+        typer.echo(f"error: {_clip(str(exc))}", err=True)
+        return 2
+    except RecursionError:
+        typer.echo("error: the input is nested too deeply (a YAML or JSON value within a value ... "
+                   "more than the limit)", err=True)
         return 2
     except (typer.Exit, SystemExit) as exc:
         code = getattr(exc, "exit_code", getattr(exc, "code", 0))
@@ -46,14 +63,68 @@ def main(argv: list[str] | None = None) -> int:
         typer.echo("interrupted", err=True)
         return 130
     except Exception as exc:  # click (vendored by typer) usage errors and aborts
-        if hasattr(exc, "show") and hasattr(exc, "exit_code"):
-            exc.show()
+        if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
+            # a usage error: one line (no "Usage:" / "Try --help" lines)
+            msg = " ".join(str(exc.format_message()).split())
+            typer.echo(f"error: {_clip(msg)} (see --help)", err=True)
             return int(exc.exit_code)
         if type(exc).__name__ == "Abort":
             typer.echo("aborted", err=True)
             return 130
         raise
     return rv if isinstance(rv, int) and not isinstance(rv, bool) else 0
+
+
+_PATH_OPTIONS = ("--out", "-o", "--plots", "--report")
+_MAX_LINE = 400  # an error line never echoes more than this many characters of user input
+
+
+def _clip(msg: str) -> str:
+    return msg if len(msg) <= _MAX_LINE else msg[:_MAX_LINE - 30] + f"... ({len(msg)} characters)"
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    typer.echo(f"warning: {' '.join(str(message).split())}", err=True)
+
+
+def _limit_options(args: list[str]) -> tuple[list[str], dict[str, int]]:
+    """Take ``--limit NAME=N`` (any position, repeatable) out of the arguments: raised resource
+    limits (:mod:`stiffopt.limits`) for this command."""
+    from ..limits import parse_limit
+
+    rest: list[str] = []
+    raised: dict[str, int] = {}
+    i = 0
+    while i < len(args):
+        a = args[i]
+        if a == "--":
+            rest += args[i:]
+            break
+        if a == "--limit" or a.startswith("--limit="):
+            if a == "--limit":
+                if i + 1 >= len(args):
+                    from ..errors import InputError
+
+                    raise InputError("--limit needs NAME=N, e.g. --limit targets=2000000")
+                val, i = args[i + 1], i + 2
+            else:
+                val, i = a.partition("=")[2], i + 1
+            raised.update(parse_limit(val))
+            continue
+        rest.append(a)
+        i += 1
+    return rest, raised
+
+
+def _check_paths(args: list[str]) -> None:
+    """An empty path option (``--out ""``) would mean the current folder: refuse it."""
+    from ..errors import InputError
+
+    for i, a in enumerate(args):
+        name, eq, val = a.partition("=")
+        if name in _PATH_OPTIONS and ((eq and val.strip() == "") or
+                                      (not eq and i + 1 < len(args) and args[i + 1].strip() == "")):
+            raise InputError(f"{name} is an empty path; give a file or folder name")
 
 
 def run() -> None:

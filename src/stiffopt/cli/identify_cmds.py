@@ -41,6 +41,14 @@ def identify_cmd(
         from stiffopt.errors import InputError
 
         raise InputError(f"--out {str(out)!r}: folder {str(Path(out).parent)!r} does not exist")
+    if out is not None and Path(out).is_dir():
+        from stiffopt.errors import InputError
+
+        raise InputError(f"--out {str(out)!r} is a folder; give the compliance YAML file to write")
+    if plots is not None and Path(plots).exists() and not Path(plots).is_dir():
+        from stiffopt.errors import InputError
+
+        raise InputError(f"--plots {str(plots)!r} is a file; give a folder for the figures")
     res = identify(log, r, fraction=fraction, rest_time=rest_time, nan="drop" if drop_nan else "error")
     files = plot_identification(res, plots) if plots is not None else []
     fill = dict(zip(r.joint_names, map(float, r.joint_compliance))) if fill_from_robot else None
@@ -80,16 +88,11 @@ def identify_cmd(
 
 
 def _load_process(path: Path):
-    import yaml
+    from stiffopt.errors import ConfigError
 
-    from stiffopt.errors import ConfigError, FileFormatError
+    from stiffopt.configfile import read_yaml_file
 
-    if not path.is_file():
-        raise FileFormatError(f"process file {str(path)!r} does not exist")
-    try:
-        spec = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise FileFormatError(f"process file {path.name} is not valid YAML: {exc}".splitlines()[0]) from None
+    spec = read_yaml_file(path, "process file", f"process file {path.name} is not valid YAML")
     if not isinstance(spec, dict):
         raise ConfigError(f"process file {path.name} must hold a mapping (process: {{tolerance, wrench}})")
     from stiffopt.process import Process

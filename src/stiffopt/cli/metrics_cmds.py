@@ -33,12 +33,14 @@ def parse_inline_spec(text: str, option: str, *, name_key: str = "type") -> dict
     if not s:
         raise InputError(f"{option} is empty; give e.g. 'cylinder radius=0.5e-3 length=5e-3'")
     if s[0] in "{[":
-        import yaml
+        from ..configfile import safe_load
+        from ..errors import FileFormatError
 
-        try:
-            data = yaml.safe_load(s)
-        except yaml.YAMLError as exc:
-            raise InputError(f"{option} is not a valid YAML mapping: {str(exc).splitlines()[0]}") from None
+        try:  # one line; duplicate keys, deep nesting, huge ints refused
+            data = safe_load(s, option)
+        except FileFormatError as exc:
+            raise InputError(f"{option} is not a valid YAML mapping: "
+                             f"{str(exc).partition(': malformed YAML')[2].lstrip(': ')}") from None
         if not isinstance(data, (dict, list)):
             raise InputError(f"{option} must be a mapping, got {s!r}")
         return data
@@ -57,16 +59,9 @@ def parse_inline_spec(text: str, option: str, *, name_key: str = "type") -> dict
 
 
 def _read_yaml(path: Path, what: str) -> Any:
-    import yaml
+    from ..configfile import read_yaml_file
 
-    from ..errors import FileFormatError
-
-    if not path.is_file():
-        raise FileFormatError(f"{what} file {str(path)!r} does not exist")
-    try:
-        return yaml.safe_load(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise FileFormatError(f"{what} file {str(path)!r} is not valid YAML: {str(exc).splitlines()[0]}") from None
+    return read_yaml_file(path, f"{what} file", f"{what} file {str(path)!r} is not valid YAML")
 
 
 def read_q_file(path: Path, robot) -> np.ndarray:

@@ -56,6 +56,8 @@ def study_cmd(
     new: Annotated[bool, typer.Option("--new", help="Discard an existing store in --out and start over.")] = False,
     seed: Annotated[Optional[int], typer.Option(help="Override the study seed.")] = None,
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
+    force_workers: Annotated[bool, typer.Option(
+        "--force-workers", help="Use --workers even above the core count (default: capped).")] = False,
 ) -> None:
     """Run (or resume) a workcell study: every target optimised, results in --out/results.sqlite,
     results.csv and report/index.html. Re-running the same command resumes an interrupted study."""
@@ -70,7 +72,8 @@ def study_cmd(
     t0 = time.perf_counter()
     try:
         info = run_study(study, out, workers=workers, scheduler=scheduler, new=new,
-                         progress=Console(stderr=True) if progress else False)
+                         progress=Console(stderr=True) if progress else False,
+                         force_workers=force_workers)
     except KeyboardInterrupt:
         typer.echo(f"interrupted; finished targets are kept in {out / 'results.sqlite'}: run the "
                    f"same command again to resume", err=True)
@@ -89,3 +92,24 @@ def study_export_cmd(
     from rich.console import Console
 
     _finish(out, Console())
+
+
+@app.command("study-check")
+def study_check_cmd(
+    out: Annotated[Path, typer.Argument(help="Results folder of a study (or its results.sqlite).")],
+    repair: Annotated[bool, typer.Option("--repair", help="Salvage the intact rows into a new store "
+                                                          "(the damaged one is kept as results.damaged.sqlite).")] = False,
+) -> None:
+    """Check a results store: SQLite's integrity check and every row's digest. With --repair, the
+    intact rows go into a new store in its place; the lost targets are recomputed when the study
+    is run again (same command)."""
+    from stiffopt.errors import StoreError
+    from stiffopt.study.store import check_store
+
+    report = check_store(out, repair=repair)
+    for line in report.lines():
+        typer.echo(line)
+    if not report.ok and not report.repaired:
+        raise StoreError(f"the results store in {str(out)!r} is damaged ({len(report.problems)} "
+                         f"problems); run 'stiffopt study-check {str(out)} --repair' to salvage the "
+                         f"intact rows")

@@ -58,7 +58,9 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 200) -> Path:
 
     p = check_out_path(path)
     with matplotlib.rc_context(RC):
-        fig.savefig(p, dpi=dpi, format=p.suffix.lower()[1:], metadata=_metadata(p))
+        from ..fileio import save_figure as _save_atomic
+
+        _save_atomic(fig, p, dpi=dpi, format=p.suffix.lower()[1:], metadata=_metadata(p))
     return p
 
 

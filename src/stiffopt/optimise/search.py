@@ -98,6 +98,8 @@ class SearchOptions:
     on_singular: Literal["error", "unreachable"] = "error"
 
     def __post_init__(self) -> None:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise InputError(f"search option seed = {str(self.seed)[:40]}; must be an integer >= 0")
         for name in ("starts", "refine", "max_solutions", "refine_iters", "ik_iters"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < (0 if name == "refine_iters" else 1):

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
@@ -53,6 +54,7 @@ class _Spec(BaseModel):
 # ---------------------------------------------------------------------- shared pieces
 # robot/process/metric/obstacle/search schemas are shared with task files
 from ..config import MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, StrokeSpec  # noqa: E402
+from ..config import LimitsSpec, check_search_limits  # noqa: E402
 
 
 def _metric_from_str(v: Any) -> Any:
@@ -203,8 +205,8 @@ class TaskOptions(_Spec):
 class StudySpec(_Spec):
     """A whole study (see the module docstring)."""
 
-    name: str = "study"
-    seed: int = 0
+    name: Annotated[str, Field(max_length=200)] = "study"
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
     robot: RobotSpec = RobotSpec()
     process: ProcessSpec
     metrics: Annotated[list[Annotated[MetricSpec, Field()]], Field(min_length=1)]
@@ -216,6 +218,7 @@ class StudySpec(_Spec):
     targets: Annotated[list[TargetSource], Field(min_length=1)]
     table: TableSpec | None = None
     neighbour_seeding: SeedingSpec = SeedingSpec()
+    limits: LimitsSpec = LimitsSpec()
 
     @model_validator(mode="before")
     @classmethod
@@ -242,7 +245,38 @@ class StudySpec(_Spec):
         if "seed" in getattr(self.search, "model_fields_set", ()):
             raise ValueError("search.seed: not used in a study; each target's seed is derived from "
                              "the study's top-level 'seed'")
+        from ..limits import check
+
+        with self.limits.active():  # sizes refused before anything is allocated
+            check("targets", count_targets(self.targets), "targets: the study's target count")
+            check_search_limits(self.search, [("task", self.task.stroke)] if self.task.stroke else [])
         return self
+
+
+def _axis_count(spec) -> float:
+    if isinstance(spec, (int, float)):
+        return 1.0
+    if isinstance(spec, (list, tuple)):
+        return float(len(spec))
+    n = (float(spec.stop) - float(spec.start)) / float(spec.step)  # may be inf (step 5e-324)
+    return max(math.floor(n + 1e-9) + 1.0, 0.0) if math.isfinite(n) else math.inf
+
+
+def count_targets(sources) -> float:
+    """The number of targets the sources generate, computed without generating them (float:
+    it may be astronomically large)."""
+    total = 0.0
+    for t in sources:
+        if t.type == "list":
+            total += len(t.poses)
+        elif t.type == "grid":
+            total += _axis_count(t.x) * _axis_count(t.y) * _axis_count(t.z) * len(t.orientations)
+        elif t.type == "mesh":
+            total += t.count
+        elif t.type == "workpiece":
+            holes = t.holes.count if isinstance(t.holes, HoleRow) else len(t.holes)
+            total += holes * _axis_count(t.positions.x) * _axis_count(t.positions.y) * len(t.orientations)
+    return total
 
 
 class Study:
@@ -264,6 +298,16 @@ class Study:
         return [m.name for m in self.spec.metrics]
 
     def with_seed(self, seed: int) -> "Study":
+        """The same study with another seed (0 <= seed < 2^32: larger seeds would alias smaller
+        ones).
+
+        Raises:
+            InputError: a seed outside [0, 2^32).
+        """
+        from ..errors import InputError
+
+        if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
+            raise InputError(f"--seed {str(seed)[:40]}: must be an integer in 0..{2**32 - 1}")
         return Study(self.spec.model_copy(update={"seed": int(seed)}), self.base_dir, self.source)
 
     def normalised(self) -> dict[str, Any]:

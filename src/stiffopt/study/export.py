@@ -12,7 +12,6 @@ every metric.
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 
 import numpy as np
@@ -38,8 +37,10 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
     header = (["target", "reached", "best_metric", "worst_metric", "x", "y", "z", "qw", "qx", "qy", "qz"]
               + list(res.joint_names) + ["placement", "source", "position", "orientation", "hole", "done"]
               + [f"{m}_{k}" for m in res.metric_names for k in ("best", "worst")])
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", newline="") as fh:
+    from ..fileio import replacing
+
+    # a temporary file renamed into place; a link at the name is replaced, never followed
+    with replacing(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)
         for t in range(res.n_targets):
@@ -52,7 +53,6 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
             for m in res.metric_names:
                 row += [_fmt(res.metrics[m].best[t]), _fmt(res.metrics[m].worst[t])]
             w.writerow(row)
-    os.replace(tmp, path)
     return path
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import html
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -47,9 +46,9 @@ def recommendation(res: StudyResults) -> dict:
 
 
 def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    from ..fileio import write_text
+
+    write_text(path, text)  # a temporary file renamed into place; a link is replaced, not followed
 
 
 def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None) -> Path:
@@ -58,21 +57,23 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
 
     res = results if isinstance(results, StudyResults) else load_results(results)
     rep = Path(out_dir) if out_dir is not None else res.out_dir / REPORT_DIR
-    rep.mkdir(parents=True, exist_ok=True)
+    from ..fileio import ensure_dir, save_figure
+
+    ensure_dir(rep, "report folder")  # refuses a link or a file at report/
     images = []
     for m in res.metric_names:
         fig = placement_heatmap_figure(res, m)
         name = f"heatmap_{_safe(m)}.png"
-        fig.savefig(rep / name, dpi=110)
+        save_figure(fig, rep / name, dpi=110)
         images.append((name, f"best {m} per placement (top view)"))
         if m == res.primary:  # the other extreme, as in thesis figure E.1
             fig = placement_heatmap_figure(res, m, which="worst")
             wname = f"heatmap_{_safe(m)}_worst.png"
-            fig.savefig(rep / wname, dpi=110)
+            save_figure(fig, rep / wname, dpi=110)
             images.append((wname, f"worst {m} per placement (worst configuration found; top view)"))
     if len(res.metric_names) >= 2:
         fig = metric_comparison_figure(res)
-        fig.savefig(rep / "metric_comparison.png", dpi=110)
+        save_figure(fig, rep / "metric_comparison.png", dpi=110)
         images.append(("metric_comparison.png", "metric comparison (Spearman's rho)"))
     rec = recommendation(res)
     _write(rep / "recommended.json", json.dumps(rec, indent=2))

@@ -93,6 +93,7 @@ def run_study(
     chunk_size: int | None = None,
     stiffopt_version: str | None = None,
     on_results: Callable[[list[dict]], None] | None = None,
+    force_workers: bool = False,
 ) -> RunInfo:
     """Run (or resume) a study into ``out_dir/results.sqlite``.
 
@@ -108,6 +109,7 @@ def run_study(
         chunk_size: targets per work item (default: small, at most 4).
         stiffopt_version: recorded in (and checked against) the store; default the package's.
         on_results: called in the parent with every committed chunk (tests use it to interrupt).
+        force_workers: use ``workers`` even above the core count (default: warn and cap).
 
     Returns:
         a :class:`RunInfo`.
@@ -121,6 +123,8 @@ def run_study(
     version = stiffopt_version or stiffopt.__version__
     if workers is not None and workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
+    workers = _capped_workers(workers, force_workers)
+    _check_scheduler(scheduler)
     from ..fileio import record_inputs
 
     with record_inputs() as inputs:  # every file the study reads, hashed (a change refuses resume)
@@ -153,13 +157,43 @@ def run_study(
         return info
 
 
+def _capped_workers(workers: int | None, force: bool) -> int | None:
+    """Refuse a worker count above the ``workers`` limit; cap one above the core count (with a
+    warning) unless ``force``."""
+    import warnings
+
+    from ..limits import check
+
+    if workers is None:
+        return None
+    check("workers", workers, "--workers")
+    cores = default_workers()
+    if workers > cores and not force:
+        warnings.warn(f"--workers {workers} is more than the {cores} cores available; using {cores} "
+                      f"(--force-workers to use {workers})", stacklevel=3)
+        return cores
+    return workers
+
+
+def _check_scheduler(scheduler: str | None) -> None:
+    """A Dask scheduler address is ``local`` or ``tcp://HOST:PORT`` (checked before the store is
+    created)."""
+    if scheduler is None or scheduler == "local":
+        return
+    import re
+
+    if not re.fullmatch(r"(tcp|tls|ucx|inproc|ws|wss)://[^\s/]+(:\d+)?/?|[^\s/:]+:\d+", scheduler):
+        raise InputError(f"--scheduler {scheduler[:200]!r}: not a Dask scheduler address (give "
+                         f"tcp://HOST:PORT of a running scheduler, or 'local')")
+
+
 def _relative_inputs(inputs: dict[str, str], base_dir) -> dict[str, str]:
     """Input paths relative to the config's folder (or to the stiffopt package for bundled
     robots), so that a moved study folder still resumes."""
     import stiffopt
 
     out = {}
-    roots = [(Path(base_dir).resolve(), ""), (Path(stiffopt.__file__).resolve().parent, "<stiffopt>/")]
+    roots = [(Path(stiffopt.__file__).resolve().parent, "<stiffopt>/"), (Path(base_dir).resolve(), "")]
     for k, v in inputs.items():
         key = k
         for root, prefix in roots:

@@ -165,9 +165,16 @@ def _sqlite_error(path: Path, exc: sqlite3.Error, doing: str = "reading") -> Sto
         return StoreError(f"cannot write the results store {str(path)!r}: No space left on device; "
                           f"every committed result is kept: free some space and run the same "
                           f"command again to resume")
+    code = getattr(exc, "sqlite_errorcode", None)
+    primary = code & 0xFF if isinstance(code, int) else None
     if doing == "writing":
         return StoreError(f"cannot write the results store {str(path)!r}: {msg}; every committed "
                           f"result is kept: run the same command again to resume")
+    if primary in (10, 14) or "disk i/o" in msg.lower() or "unable to open" in msg.lower():
+        # SQLITE_IOERR / SQLITE_CANTOPEN: the file system, not the store (e.g. a full disk: a
+        # reader of a WAL store needs room for its -shm file)
+        return StoreError(f"cannot read the results store {str(path)!r}: {msg} (a full disk, no "
+                          f"permission or a failing drive; free some space and try again)")
     return _damaged(path, msg)
 
 
@@ -891,9 +898,10 @@ def _salvage(path: Path) -> StoreCheck:
         raise _sqlite_error(path, exc) from None
     try:
         try:
-            integrity = [r[0] for r in con.execute("PRAGMA integrity_check(20)").fetchall()]
+            integrity = [" ".join(str(r[0]).split()) for r in
+                         con.execute("PRAGMA integrity_check(20)").fetchall()]
         except sqlite3.DatabaseError as exc:
-            integrity = [str(exc).splitlines()[0]]
+            integrity = [" ".join(str(exc).split())]
         problems = [] if integrity == ["ok"] else [f"SQLite: {integrity[0]}"]
         try:
             meta = _meta_from(con, path)
