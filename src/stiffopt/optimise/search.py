@@ -48,7 +48,7 @@ from .task import Task
 if TYPE_CHECKING:
     from ..robot import Robot
 
-__all__ = ["SearchOptions", "optimise", "optimise_many", "evaluate_stroke", "MultiResult"]
+__all__ = ["SearchOptions", "optimise", "optimise_many", "evaluate_stroke", "evaluate_strokes", "MultiResult"]
 
 Array = NDArray[np.float64]
 
@@ -631,3 +631,14 @@ def optimise_many(robot: "Robot", tasks: Sequence[Task], metric, process, obstac
         o = dataclasses.replace(opts, seed=opts.seed + i)
         out.results.append(optimise(robot, t, metric, process, options=o, checker=checker))
     return out
+
+
+def evaluate_strokes(robot: "Robot", task: Task, Q_start, metric, process,
+                     options: SearchOptions | None = None, checker=None) -> list[StrokeResult]:
+    """:func:`evaluate_stroke` from every start configuration of ``Q_start`` (K, n) at once."""
+    if task.stroke is None:
+        raise InputError("task has no stroke to evaluate")
+    opts = options or SearchOptions()
+    Q = robot.check_q(np.atleast_2d(np.asarray(Q_start, dtype=float)), limits="ignore")
+    return [r for r, _ in _strokes(_Problem(robot, task, opts.limit_margin), _Evaluator(robot, metric, process),
+                                   opts, checker, Q)]

@@ -1,0 +1,84 @@
+"""``stiffopt path PATH.yaml``: a whole toolpath (drilling sequence or milling contour) as one motion."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import numpy as np
+import typer
+
+from . import app
+from ._common import print_json
+
+
+@app.command("path")
+def path_cmd(
+    path_file: Annotated[str, typer.Argument(help="Path YAML file (see examples/drill_pattern.yaml, examples/milling_contour.yaml).")],
+    json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
+    out: Annotated[Optional[Path], typer.Option("--out", help="Write trajectory.csv, joint_trajectory.yaml, figures and path_result.json here.")] = None,
+    seed: Annotated[Optional[int], typer.Option("--seed", help="Random seed (overrides search.seed).")] = None,
+    starts: Annotated[Optional[int], typer.Option("--starts", help="IK starts per waypoint (overrides search.starts).")] = None,
+) -> None:
+    """Optimise every waypoint's configuration so that the path is one continuous motion with the
+    best worst (objective: max) or mean metric; report the lower bound (per-waypoint optima) and
+    the naive path (first optimum followed by continuous IK), and any unavoidable reconfiguration.
+
+    --json prints {"q": [[rad, ...] per waypoint], "metric": [...], "objective", "objective_kind",
+    "lower_bound", "naive", "naive_reason", "max_joint_step" (rad), "step_limit" (rad),
+    "continuous", "reconfigurations": [{"after_waypoint", "before_waypoint", "joint_step", "reason"}],
+    "waypoint_optima", "joint_names", "stats"}."""
+    from ..errors import InputError
+    from ..path import load_path_file, plan_path_file
+    from ..path.export import write_path_outputs
+
+    if starts is not None and starts < 1:
+        raise InputError(f"--starts must be >= 1, got {starts}")
+    pf = load_path_file(path_file)
+    setup = pf.build(seed=seed, starts=starts)
+    tp, res = plan_path_file(setup)
+    written = []
+    if out is not None:
+        written = write_path_outputs(out, tp, res, feed_rate=setup.path.feed_rate,
+                                     velocity_scale=setup.path.velocity_scale,
+                                     robot_spec=pf.spec.robot.model_dump(mode="json"), base_dir=pf.base_dir)
+    if json_out:
+        d = res.to_dict()
+        if out is not None:
+            d["files"] = [str(p) for p in written]
+        print_json(d)
+        return
+    _print(tp, res, written)
+
+
+def _print(tp, res, written) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    t = Table(title=f"{tp.kind} path, {tp.W} waypoints: metric {res.metric_name!r} (objective {res.objective_kind})")
+    for c in ["waypoint", "metric", "optimum", "step [rad]", "note"]:
+        t.add_column(c, justify="right")
+    rec = {r.after + 1: r for r in res.reconfigurations}
+    rows = range(tp.W) if tp.W <= 30 else [*range(10), *range(tp.W - 10, tp.W)]
+    for i in rows:
+        note = "reconfigure before" if i in rec else ""
+        step = f"{np.max(np.abs(res.q[i] - res.q[i - 1])):.3g}" if i else "-"
+        t.add_row(str(i), f"{res.metric[i]:.4g}", f"{res.waypoint_optima[i]:.4g}", step, note)
+    con.print(t)
+    if tp.W > 30:
+        con.print(f"(first and last 10 of {tp.W} waypoints; every configuration is in --json and --out)")
+    naive = f"{res.naive:.4g}" if np.isfinite(res.naive) else f"fails ({res.naive_reason})"
+    con.print(f"objective ({res.objective_kind} of the metric along the path): {res.objective:.4g}; lower bound "
+              f"(per-waypoint optima) {res.lower_bound:.4g}; naive path {naive}")
+    con.print(f"largest joint step between waypoints {res.max_joint_step:.4g} rad (limit {res.step_limit:g} rad); "
+              f"{res.stats.get('seconds', 0):.2f} s")
+    if res.reconfigurations:
+        con.print(f"[red]no continuous solution: {len(res.reconfigurations)} reconfiguration(s) needed[/red] "
+                  "(the fewest possible, each where the objective suffers least):")
+        for r in res.reconfigurations:
+            con.print(f"  between waypoints {r.after} and {r.after + 1}: {r.reason}")
+    else:
+        con.print("[green]one continuous motion[/green]")
+    for p in written:
+        con.print(f"wrote {p}")

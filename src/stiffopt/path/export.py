@@ -1,0 +1,189 @@
+"""Exports of an optimised path: the CSV table, a ROS JointTrajectory, figures, the replay file.
+
+Files written into ``OUT`` (nothing outside it; each written to a temporary name and renamed):
+
+* ``trajectory.csv``: ``waypoint, x, y, z`` (waypoint position, m, base frame), one column per joint
+  (rad, URDF names), ``metric`` (the metric's unit), ``within_tolerance`` (1/0: the deflection
+  under the mean process wrench lies inside the tolerance, ``m = sqrt(dX^T T dX) <= 1`` (eq. 3.11);
+  empty when the process has no tolerance or wrench), ``reconfiguration_before`` (1 where the move
+  from the previous waypoint is a reconfiguration).
+* ``joint_trajectory.yaml``: the fields of ROS ``trajectory_msgs/JointTrajectory``:
+  ``header.frame_id``, ``joint_names``, ``points`` with ``positions`` (rad) and ``time_from_start``
+  ``{sec, nanosec}``. The time between waypoints i and i + 1 is the larger of the segment length
+  over ``feed_rate`` and ``max_j |dq_j| / (velocity_scale * v_max_j)`` (URDF velocity limits), so
+  no joint exceeds its limit along the straight joint-space segment.
+* ``metric_along_path.png``, ``joints_along_path.png``: figures.
+* ``path_result.json``: the result, the waypoints and the robot section (for ``stiffopt view OUT``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from ..errors import FileFormatError, InputError
+from .plan import PathResult
+from .problem import Toolpath
+from .waypoints import path_length
+
+__all__ = ["trajectory_times", "joint_trajectory", "within_tolerance", "write_path_outputs",
+           "read_joint_trajectory", "RESULT_NAME"]
+
+RESULT_NAME = "path_result.json"
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "w", encoding="utf-8", newline="") as fh:
+        fh.write(text)
+    os.replace(tmp, path)
+
+
+def trajectory_times(q, points, velocity_limit, feed_rate: float, velocity_scale: float = 1.0):
+    """``time_from_start`` (W,) s of the waypoints (see the module docstring).
+
+    Args:
+        q: (W, n) rad; points: (W, 3) m; velocity_limit: (n,) rad/s (non-positive or infinite
+            limits are ignored); feed_rate: m/s; velocity_scale: in (0, 1].
+    """
+    q = np.asarray(q, float)
+    if not np.isfinite(feed_rate) or feed_rate <= 0:
+        raise InputError(f"feed_rate = {feed_rate!r} m/s; must be > 0")
+    v = np.asarray(velocity_limit, float) * velocity_scale
+    v = np.where(np.isfinite(v) & (v > 0), v, np.inf)
+    dt_feed = path_length(points) / feed_rate
+    dt_joint = np.max(np.abs(np.diff(q, axis=0)) / v, axis=1)
+    return np.concatenate([[0.0], np.cumsum(np.maximum(dt_feed, dt_joint))])
+
+
+def joint_trajectory(joint_names, q, times, frame_id: str = "base") -> dict[str, Any]:
+    """A ``trajectory_msgs/JointTrajectory`` as a mapping (positions rad, times s)."""
+    pts = []
+    for qi, t in zip(np.asarray(q, float), np.asarray(times, float)):
+        sec = int(np.floor(t))
+        nsec = int(round((t - sec) * 1e9))
+        if nsec >= 1_000_000_000:
+            sec, nsec = sec + 1, nsec - 1_000_000_000
+        pts.append({"positions": [float(v) for v in qi], "velocities": [], "accelerations": [],
+                    "effort": [], "time_from_start": {"sec": sec, "nanosec": nsec}})
+    return {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": frame_id},
+            "joint_names": list(joint_names), "points": pts}
+
+
+def read_joint_trajectory(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """``(joint_names, positions (P, n) rad, time_from_start (P,) s)`` from a written YAML file."""
+    try:
+        d = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        names = [str(x) for x in d["joint_names"]]
+        q = np.array([p["positions"] for p in d["points"]], float)
+        t = np.array([p["time_from_start"]["sec"] + 1e-9 * p["time_from_start"]["nanosec"] for p in d["points"]])
+    except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+        raise FileFormatError(f"{path}: not a JointTrajectory file ({exc})") from None
+    return names, q, t
+
+
+def within_tolerance(tp: Toolpath, q) -> np.ndarray:
+    """(W,) 1.0 / 0.0 where the mean-wrench deflection is inside the tolerance, NaN without a
+    tolerance or wrench (compliance in path axes for milling, TCP axes for drilling)."""
+    from ..metrics.toleranced import tolerance as tol_metric
+    from .frame_metric import PathFrameMetric
+
+    q = np.asarray(q, float)
+    out = np.full(q.shape[0], np.nan)
+    for i, p in enumerate(tp.processes):
+        if p is None or p.tolerance is None or p.wrench is None:
+            continue
+        C = (PathFrameMetric(None, tp.T[i, :3, :3]).compliance(tp.robot, q[i][None]) if tp.kind == "milling"
+             else tp.robot.compliance(q[i][None], axes="tcp", check=False))
+        m = float(tol_metric(C, p.tolerance.matrix, p.wrench.mean)[0])
+        out[i] = float(m <= 1.0)
+    return out
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Arrays to lists, non-finite floats to None/"inf"/"-inf" (strict JSON)."""
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if np.isfinite(f) else (None if np.isnan(f) else ("inf" if f > 0 else "-inf"))
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    return obj
+
+
+def _figures(res: PathResult, out: Path, names) -> list[Path]:
+    from ..figures._common import new_figure, save_figure
+
+    W = res.q.shape[0]
+    x = np.arange(W)
+    fig = new_figure(6.0, 3.2)
+    ax = fig.add_subplot()
+    ax.plot(x, res.metric, "-o", ms=2.5, label="path")
+    ax.plot(x, res.waypoint_optima, "--", lw=1, label="per-waypoint optimum")
+    ax.axhline(res.objective, color="k", lw=0.8, ls=":", label=f"objective ({res.objective_kind}) {res.objective:.4g}")
+    for r in res.reconfigurations:
+        ax.axvline(r.after + 0.5, color="r", lw=1)
+    ax.set_xlabel("waypoint")
+    ax.set_ylabel(f"metric {res.metric_name}")
+    ax.set_title("metric along the path" + (" (red: reconfigurations)" if res.reconfigurations else ""))
+    ax.legend()
+    paths = [save_figure(fig, out / "metric_along_path.png")]
+    fig = new_figure(6.0, 3.6)
+    ax = fig.add_subplot()
+    for j, nm in enumerate(names):
+        ax.plot(x, np.degrees(res.q[:, j]), label=nm)
+    ax.set_xlabel("waypoint")
+    ax.set_ylabel("joint angle [deg]")
+    ax.set_title("joints along the path")
+    ax.legend(ncol=2, fontsize=6)
+    paths.append(save_figure(fig, out / "joints_along_path.png"))
+    return paths
+
+
+def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, feed_rate: float = 0.01,
+                       velocity_scale: float = 1.0, robot_spec: dict | None = None,
+                       base_dir: str | Path | None = None, figures: bool = True) -> list[Path]:
+    """Write the files of the module docstring into ``out_dir`` (created); returns their paths."""
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out}: exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    robot = tp.robot
+    P = tp.T[:, :3, 3]
+    within = within_tolerance(tp, res.q)
+    recon = np.zeros(tp.W, bool)
+    for r in res.reconfigurations:
+        recon[r.after + 1] = True
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(["waypoint", "x", "y", "z", *robot.joint_names, "metric", "within_tolerance", "reconfiguration_before"])
+    for i in range(tp.W):
+        w.writerow([i, *(repr(float(v)) for v in P[i]), *(repr(float(v)) for v in res.q[i]),
+                    repr(float(res.metric[i])), "" if np.isnan(within[i]) else int(within[i]), int(recon[i])])
+    written = [out / "trajectory.csv"]
+    _atomic_write(written[0], buf.getvalue())
+    times = trajectory_times(res.q, P, robot.velocity_limit, feed_rate, velocity_scale)
+    jt = joint_trajectory(robot.joint_names, res.q, times, frame_id=robot.base)
+    written.append(out / "joint_trajectory.yaml")
+    _atomic_write(written[-1], "# trajectory_msgs/JointTrajectory (positions rad, time_from_start s + ns)\n"
+                  + yaml.safe_dump(jt, sort_keys=False, default_flow_style=None))
+    replay = {"result": res.to_dict(), "points": P.tolist(), "axes": tp.T[:, :3, 2].tolist(),
+              "kind": tp.kind, "time_from_start": times.tolist(), "within_tolerance": within.tolist(),
+              "robot": robot_spec or {"name": robot.name}, "base_dir": str(base_dir) if base_dir else None}
+    written.append(out / RESULT_NAME)
+    _atomic_write(written[-1], json.dumps(to_jsonable(replay), indent=1))
+    if figures:
+        written += _figures(res, out, robot.joint_names)
+    return written

@@ -1,0 +1,206 @@
+"""Optimise a whole toolpath as one motion (thesis 7.7).
+
+1. Sample the redundancy at every waypoint (:func:`~stiffopt.path.sampling.sample_waypoints`:
+   the global search per waypoint, free rotation x self-motion x branches, chains carried by
+   continuous IK).
+2. Join samples of consecutive waypoints (:meth:`Toolpath.continuous`), solve the layered
+   shortest path (:func:`~stiffopt.path.graph.solve_layers`: fewest reconfigurations, then the
+   bottleneck or the sum), with lazy collision checks: the chosen nodes and interpolations are
+   checked, colliding ones removed and the path solved again.
+3. Refine the whole path continuously (:func:`~stiffopt.path.refine.refine_path`).
+
+The naive path (start at the first waypoint's optimum and follow by continuous IK) is one of the
+sampled chains, so the result is never worse than it; the lower bound is the worst (``max``) or the
+mean (``mean``) of the per-waypoint optima, each the best configuration found at that waypoint by
+the global search or anywhere else in the run.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .graph import solve_layers
+from .problem import Toolpath
+from .refine import refine_path
+from .sampling import naive_path, sample_waypoints
+
+__all__ = ["PathResult", "Reconfiguration", "plan_path"]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Reconfiguration:
+    """A non-continuous move between waypoints ``after`` and ``after + 1``.
+
+    Attributes:
+        after: index of the waypoint before the move.
+        joint_step: largest joint change of the move, rad.
+        reason: why the move is not continuous.
+    """
+
+    after: int
+    joint_step: float
+    reason: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"after_waypoint": int(self.after), "before_waypoint": int(self.after) + 1,
+                "joint_step": self.joint_step, "reason": self.reason}
+
+
+@dataclass
+class PathResult:
+    """A path optimised as one motion.
+
+    Attributes:
+        q: (W, n) rad, one configuration per waypoint, URDF joint order.
+        metric: (W,) metric values at the waypoints (the metric's own sign and unit; drilling
+            with a stroke: the stroke metric of each hole).
+        cost: (W,) the costs minimised (``metric.cost``).
+        objective_kind: ``"max"`` (the worst waypoint) or ``"mean"``.
+        objective: the objective in metric units (worst or mean metric along the path).
+        lower_bound: the same objective of the per-waypoint optima (no path can do better).
+        naive: objective of the naive path (first optimum + continuous IK); NaN if it fails.
+        naive_reason: why the naive path fails ("" if it does not).
+        waypoint_optima: (W,) metric of the best configuration found at each waypoint.
+        reconfigurations: the unavoidable non-continuous moves (fewest possible over the samples,
+            each placed where the objective suffers least).
+        max_joint_step: largest joint change between consecutive waypoints over the continuous
+            moves, rad; ``step_limit`` is the allowed one.
+        metric_name: the metric's name; stats: counters and timings (s).
+    """
+
+    q: Array
+    metric: Array
+    cost: Array
+    objective_kind: str
+    objective: float
+    lower_bound: float
+    naive: float
+    naive_reason: str
+    waypoint_optima: Array
+    reconfigurations: list[Reconfiguration]
+    max_joint_step: float
+    step_limit: float
+    metric_name: str = ""
+    joint_names: tuple[str, ...] = ()
+    stats: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def continuous(self) -> bool:
+        """The whole path is one continuous motion (no reconfiguration)."""
+        return not self.reconfigurations
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"q": self.q.tolist(), "metric": self.metric.tolist(), "objective": self.objective,
+                "objective_kind": self.objective_kind, "lower_bound": self.lower_bound, "naive": self.naive,
+                "naive_reason": self.naive_reason, "max_joint_step": self.max_joint_step,
+                "step_limit": self.step_limit, "continuous": self.continuous,
+                "reconfigurations": [r.to_dict() for r in self.reconfigurations],
+                "waypoint_optima": self.waypoint_optima.tolist(), "metric_name": self.metric_name,
+                "joint_names": list(self.joint_names), "stats": dict(self.stats)}
+
+
+def _objective(c: Array, kind: str) -> float:
+    return float(np.max(c) if kind == "max" else np.mean(c))
+
+
+def plan_path(tp: Toolpath, *, samples: int = 24, refine_iters: int = 15, seed: int | None = None,
+              max_rounds: int = 50) -> PathResult:
+    """Optimise ``tp`` as one motion (see the module docstring).
+
+    Args:
+        tp: the toolpath problem.
+        samples: configurations kept per waypoint (before the chains carried from neighbours).
+        refine_iters: iterations of the whole-path refinement (0: the graph solution).
+        seed: random seed of the sampling (default ``tp.options.seed``).
+        max_rounds: lazy collision-check rounds of the graph search.
+
+    Raises:
+        UnreachableError: a waypoint cannot be reached at all, or every sample of one collides.
+    """
+    from ..errors import UnreachableError
+
+    t0 = time.perf_counter()
+    W = tp.W
+    S = sample_waypoints(tp, samples=samples, seed=tp.options.seed if seed is None else seed)
+    t1 = time.perf_counter()
+    Qn, naive_reason = naive_path(tp, S.optima[0].best.q)
+    if not naive_reason:
+        cn = tp.costs(np.arange(W), Qn)
+        naive_cost = cn
+        for i in range(W):
+            S.q[i] = np.vstack([S.q[i], Qn[i]])
+            S.cost[i] = np.append(S.cost[i], cn[i])
+    else:
+        naive_cost = None
+    costs = [c.copy() for c in S.cost]
+    E = [tp.continuous(i, S.q[i], S.q[i + 1]) for i in range(W - 1)]
+    naive_k = [len(c) - 1 for c in costs] if naive_cost is not None else None
+    checked_nodes: list[set[int]] = [set() for _ in range(W)]
+    checked_edges: set[tuple[int, int, int]] = set()
+    if naive_k is not None:  # the naive path was collision checked while it was built
+        for i in range(W):
+            checked_nodes[i].add(naive_k[i])
+            if i < W - 1:
+                checked_edges.add((i, naive_k[i], naive_k[i + 1]))
+    rounds = 0
+    while True:
+        rounds += 1
+        path, reconf, obj = solve_layers(costs, E, tp.objective)
+        if not np.isfinite(obj):
+            raise UnreachableError("no collision-free configuration sequence along the path")
+        nodes = [(i, k) for i, k in enumerate(path) if k not in checked_nodes[i]]
+        bad = False
+        if nodes:
+            ok = tp.collision_free(np.array([S.q[i][k] for i, k in nodes]))
+            for (i, k), o in zip(nodes, ok):
+                checked_nodes[i].add(k)
+                if not o:
+                    costs[i][k] = np.inf
+                    bad = True
+        edges = [(i, path[i], path[i + 1]) for i in range(W - 1)
+                 if E[i][path[i], path[i + 1]] and (i, path[i], path[i + 1]) not in checked_edges]
+        if edges and tp.kind == "milling" and tp.checker is not None:
+            ok = tp.segment_collision_free(np.array([S.q[i][a] for i, a, _ in edges]),
+                                           np.array([S.q[i + 1][b] for i, _, b in edges]))
+            for e, o in zip(edges, ok):
+                checked_edges.add(e)
+                if not o:
+                    E[e[0]][e[1], e[2]] = False
+                    bad = True
+        else:
+            checked_edges.update(edges)
+        if not bad or rounds >= max_rounds:
+            break
+    t2 = time.perf_counter()
+    Q = np.array([S.q[i][k] for i, k in enumerate(path)])
+    c = np.array([costs[i][k] for i, k in enumerate(path)])
+    cont = np.array([bool(E[i][path[i], path[i + 1]]) for i in range(W - 1)])
+    graph_obj = _objective(c, tp.objective)
+    Q, c, rstats = refine_path(tp, Q, c, cont, iters=refine_iters)
+    t3 = time.perf_counter()
+    # per-waypoint optima: the best found anywhere in this run
+    best = np.array([min(S.optima[i].best.ranking_cost, float(np.min(S.cost[i])), c[i]) for i in range(W)])
+    steps = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
+    recs = [Reconfiguration(int(i), float(steps[i]), tp.step_reason(i, Q[i], Q[i + 1]) or "no continuous join found")
+            for i in np.flatnonzero(~cont)]
+    to_val = tp.metric.cost_from_value
+    metric = np.asarray(to_val(c), float)
+    stats = {"seconds": t3 - t0, "sampling_seconds": t1 - t0, "graph_seconds": t2 - t1, "refine_seconds": t3 - t2,
+             "samples": int(sum(len(x) for x in S.q)), "edges": int(sum(int(e.sum()) for e in E)),
+             "graph_rounds": rounds, "graph_objective": float(to_val(graph_obj)), "evaluated": int(tp.evaluated),
+             **rstats}
+    return PathResult(
+        q=Q, metric=metric, cost=c, objective_kind=tp.objective,
+        objective=float(to_val(_objective(c, tp.objective))),
+        lower_bound=float(to_val(_objective(best, tp.objective))),
+        naive=float(to_val(_objective(naive_cost, tp.objective))) if naive_cost is not None else float("nan"),
+        naive_reason=naive_reason, waypoint_optima=np.asarray(to_val(best), float), reconfigurations=recs,
+        max_joint_step=float(np.max(steps[cont])) if np.any(cont) else 0.0, step_limit=tp.max_joint_step,
+        metric_name=getattr(tp.metric, "name", ""), joint_names=tuple(tp.robot.joint_names), stats=stats)

@@ -1,0 +1,161 @@
+"""Samples of the redundancy at every waypoint, and the naive path.
+
+At waypoint i the global search :func:`stiffopt.optimise.optimise` gives the waypoint's optimum and
+its distinct solutions (IK branches, arm angles). Around them, IK from perturbed seeds at sampled
+tool rotations adds free rotation x self-motion samples. Samples of the neighbouring waypoints are
+carried over by continuous IK (forward, then backward), so that chains of configurations that can
+follow each other exist in every layer. Per waypoint, up to ``samples`` distinct feasible
+configurations (joint-space distance > ``max_joint_step / 4``) are kept, cheapest first.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..errors import UnreachableError
+from ..optimise import NumericIK, OptimiseResult, optimise
+from .problem import Toolpath
+
+__all__ = ["WaypointSamples", "sample_waypoints", "naive_path"]
+
+Array = NDArray[np.float64]
+
+
+@dataclasses.dataclass
+class WaypointSamples:
+    """Samples of every waypoint: ``q[i]`` (K_i, n) rad, ``cost[i]`` (K_i,), and the per-waypoint
+    global search results (``optima[i].best`` is the waypoint's optimum)."""
+
+    q: list[Array]
+    cost: list[Array]
+    optima: list[OptimiseResult]
+
+
+def _keep(q: Array, c: Array, tol: float, limit: int, first: Array | None = None) -> tuple[Array, Array]:
+    """Greedy distinct subset, cheapest first (rows of ``first`` are always kept)."""
+    order = np.argsort(c, kind="stable")
+    kept: list[int] = []
+    base = np.empty((0, q.shape[1])) if first is None else first
+    for i in order:
+        if not np.isfinite(c[i]) or len(kept) >= limit:
+            break
+        ref = np.vstack([base, q[kept]]) if kept else base
+        if ref.shape[0] and np.min(np.max(np.abs(ref - q[i]), axis=1)) < tol:
+            continue
+        kept.append(int(i))
+    return q[kept], c[kept]
+
+
+def _diverse(q: Array, c: Array, tol: float, limit: int) -> tuple[Array, Array]:
+    """Farthest-point subset (joint-space max-norm), starting from the cheapest finite sample."""
+    f = np.flatnonzero(np.isfinite(c))
+    if f.size == 0:
+        return q[:0], c[:0]
+    q, c = q[f], c[f]
+    kept = [int(np.argmin(c))]
+    dmin = np.max(np.abs(q - q[kept[0]]), axis=1)
+    while len(kept) < limit:
+        j = int(np.argmax(dmin))
+        if dmin[j] < tol:
+            break
+        kept.append(j)
+        dmin = np.minimum(dmin, np.max(np.abs(q - q[j]), axis=1))
+    return q[kept], c[kept]
+
+
+def _carry(tp: Toolpath, i: int, Q: Array) -> tuple[Array, Array]:
+    """Continue configurations Q (of a neighbour of waypoint i) onto waypoint i; feasible ones."""
+    if Q.shape[0] == 0:
+        return Q, np.empty(0)
+    idx = np.full(Q.shape[0], i)
+    q, ok = tp.project(idx, Q, max_step=tp.max_joint_step, max_iter=30)
+    f = tp.feasible(idx, q, ok) & (np.max(np.abs(q - Q), axis=1) <= tp.max_joint_step)
+    q = q[f]
+    return q, tp.costs(np.full(q.shape[0], i), q)
+
+
+def sample_waypoints(tp: Toolpath, samples: int = 24, seed: int = 0, perturb: float = 0.3) -> WaypointSamples:
+    """Sample every waypoint of ``tp`` (see the module docstring).
+
+    Raises:
+        UnreachableError: a waypoint has no feasible configuration (names the waypoint and why).
+    """
+    rng = np.random.default_rng(seed)
+    W, n = tp.W, tp.robot.n
+    tol = tp.max_joint_step / 4
+    optima: list[OptimiseResult] = []
+    own_q: list[Array] = []
+    own_c: list[Array] = []
+    for i, task in enumerate(tp.tasks):
+        opts = dataclasses.replace(tp.options, seed=tp.options.seed + i)
+        res = optimise(tp.robot, task, tp.metric_at(i), tp.processes[i], options=opts, checker=tp.checker)
+        if not res.reachable:
+            raise UnreachableError(f"path waypoint {i} at {np.round(task.T_base_target[:3, 3], 4).tolist()} m "
+                                   f"is unreachable ({res.reason})")
+        optima.append(res)
+        tp.evaluated += res.evaluated
+        S = np.array([s.q for s in res.solutions])
+        # free rotation x self-motion around every solution
+        reps = max(1, int(np.ceil(samples / max(len(S), 1))))
+        seeds = np.repeat(S, reps, axis=0) + perturb * rng.standard_normal((len(S) * reps, n))
+        if task.free_rotation:
+            phi = rng.uniform(-np.pi, np.pi, seeds.shape[0])
+        else:
+            phi = np.zeros(seeds.shape[0])
+        T6 = task.targets(phi)
+        qp, ok, _ = NumericIK(max_iter=40, margin=tp.options.limit_margin).solve_task(tp.robot, T6, seeds)
+        idx = np.full(qp.shape[0], i)
+        f = tp.feasible(idx, qp, ok)
+        qa = np.vstack([S, qp[f]])
+        ca = np.concatenate([[s.ranking_cost for s in res.solutions], tp.costs(idx[f], qp[f])])
+        q, c = _keep(qa, ca, tol, samples)
+        own_q.append(q)
+        own_c.append(c)
+    # carry chains forward, then backward: a diverse subset of the neighbour's samples (its own
+    # and those carried in the same direction), so that distant branches survive
+    fwd_q: list[Array] = [np.empty((0, n))] * W
+    fwd_c: list[Array] = [np.empty(0)] * W
+    bwd_q: list[Array] = [np.empty((0, n))] * W
+    bwd_c: list[Array] = [np.empty(0)] * W
+    for i in range(1, W):
+        q, c = _diverse(np.vstack([own_q[i - 1], fwd_q[i - 1]]), np.r_[own_c[i - 1], fwd_c[i - 1]], tol, samples)
+        fwd_q[i], fwd_c[i] = _carry(tp, i, q)
+    for i in range(W - 2, -1, -1):
+        q, c = _diverse(np.vstack([own_q[i + 1], bwd_q[i + 1]]), np.r_[own_c[i + 1], bwd_c[i + 1]], tol, samples)
+        bwd_q[i], bwd_c[i] = _carry(tp, i, q)
+    Qs, Cs = [], []
+    for i in range(W):
+        q = np.vstack([own_q[i], fwd_q[i], bwd_q[i]])
+        c = np.r_[own_c[i], fwd_c[i], bwd_c[i]]
+        f = np.isfinite(c)
+        Qs.append(q[f])
+        Cs.append(c[f])
+    return WaypointSamples(Qs, Cs, optima)
+
+
+def naive_path(tp: Toolpath, q0: Array) -> tuple[Array, str]:
+    """Start at ``q0`` (the first waypoint's optimum) and follow the path by continuous IK.
+
+    Returns:
+        ``(q (W, n), reason)``: ``reason`` is "" when every waypoint was reached continuously and
+        collision free; else it names the first failing waypoint (rows from there on are NaN).
+    """
+    W, n = tp.W, tp.robot.n
+    Q = np.full((W, n), np.nan)
+    Q[0] = q0
+    if not tp.collision_free(q0[None])[0]:
+        return Q, "the first waypoint's optimum collides"
+    for i in range(1, W):
+        q, ok = tp.project(np.array([i]), Q[i - 1][None], max_step=tp.max_joint_step / 2, max_iter=40)
+        if not tp.feasible(np.array([i]), q, ok)[0]:
+            return Q, f"waypoint {i} not reached by continuous IK within the margins"
+        why = tp.step_reason(i - 1, Q[i - 1], q[0])
+        if not why and not tp.collision_free(q)[0]:
+            why = "collision"
+        if why:
+            return Q, f"waypoint {i}: {why}"
+        Q[i] = q[0]
+    return Q, ""

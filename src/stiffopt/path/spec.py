@@ -1,0 +1,262 @@
+"""The path file: a task file's robot, process, metric, obstacles and search sections plus ``path``.
+
+A path file (see ``examples/drill_pattern.yaml``, ``examples/milling_contour.yaml``)::
+
+    robot: {name: iiwa14, tool: {xyz: [0, 0, 0.20]}}
+    process: {tolerance: {...}, wrench: {...}}     # drilling: TCP frame; milling: path frame
+    metric: tolerance
+    obstacles: [{type: plane, name: floor}]
+    search: {seed: 0, starts: 48}                  # the global search run at every waypoint
+    path:
+      kind: milling                                # or drilling (a hole per waypoint)
+      waypoints:                                   # base frame, m; or {csv: FILE} (x,y,z,ax,ay,az)
+        - {xyz: [0.45, -0.15, 0.25], axis: [0, 0, -1]}
+        - {xyz: [0.46, -0.13, 0.25], axis: [0, 0, -1]}
+      free_rotation: true
+      max_joint_step: 0.05                         # rad, every joint, between waypoints
+    objective: max                                 # or mean, of the metric along the path
+
+The robot, process, metric, obstacles and search sections are the task file's own schemas
+(:mod:`stiffopt.config`) with the same defaults; the waypoints become that file's ``tasks``, so a
+path is built exactly as a task file with one task per waypoint.
+"""
+
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import numpy as np
+from pydantic import Field, ValidationError, model_validator
+
+from ..config import (MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, StrokeSpec, TaskFile,
+                      TaskFileSpec, TaskSpec, _Spec, format_validation_error)
+from ..configfile import read_yaml_file
+from ..errors import ConfigError, FileFormatError, StiffoptError
+
+__all__ = ["WaypointSpec", "PathSpec", "PathFileSpec", "PathFile", "PathSetup", "load_path_file",
+           "path_file_from_dict", "read_waypoint_csv"]
+
+Vec3 = tuple[float, float, float]
+PosFloat = Annotated[float, Field(gt=0)]
+CSV_COLUMNS = ("x", "y", "z", "ax", "ay", "az")
+MAX_WAYPOINTS = 100_000
+
+
+class WaypointSpec(_Spec):
+    """A TCP point ``xyz`` (m, base frame) with the tool ``axis`` (tool z, base frame) and an
+    optional ``wrench`` (a process wrench mapping) replacing the process wrench at this waypoint."""
+
+    xyz: Vec3
+    axis: Vec3
+    wrench: dict[str, Any] | None = None
+
+    @model_validator(mode="after")
+    def _check(self):
+        if sum(c * c for c in self.axis) < 1e-24:
+            raise ValueError("axis must be non-zero")
+        if self.wrench is not None:
+            from ..process.process import wrench_from_spec
+
+            wrench_from_spec(self.wrench, "wrench")  # ConfigError is a ValueError: pydantic reports it
+        return self
+
+
+class WaypointCSV(_Spec):
+    """Waypoints read from a CSV file with the header ``x,y,z,ax,ay,az`` (m, base frame)."""
+
+    csv: str
+
+
+class PathSpec(_Spec):
+    """The ``path`` section.
+
+    Attributes:
+        kind: ``milling`` (continuous: consecutive configurations joined by straight joint-space
+            segments that keep the TCP on the path; the process wrench and tolerance are given in
+            the path frame x = feed, y = normal, z = tool axis) or ``drilling`` (a hole per
+            waypoint with the ``stroke``; the tool retracts between holes; process in TCP axes).
+        waypoints: the list, or ``{csv: FILE}``.
+        free_rotation: rotation about the tool axis free at every waypoint.
+        max_joint_step: largest change of any joint between consecutive waypoints, rad.
+        deviation: largest distance of the TCP from the straight segment between two milling
+            waypoints along the joint-space interpolation, m.
+        axis_deviation: largest angle between the tool axis and the interpolated path axis, rad.
+        samples: configurations kept per waypoint (free rotation x self-motion x branches).
+        refine_iters: iterations of the continuous refinement of the whole path.
+        feed_rate: TCP speed along the path, m/s (trajectory timing).
+        velocity_scale: fraction of the URDF joint velocity limits used by the trajectory.
+        stroke: drilling only: the feed stroke of every hole (default: none, entry point only).
+    """
+
+    kind: Literal["milling", "drilling"] = "milling"
+    waypoints: list[WaypointSpec] | WaypointCSV
+    free_rotation: bool = True
+    max_joint_step: PosFloat = 0.05
+    deviation: PosFloat = 1e-4
+    axis_deviation: PosFloat = 0.01
+    samples: Annotated[int, Field(ge=1, le=1000)] = 24
+    refine_iters: Annotated[int, Field(ge=0, le=1000)] = 15
+    feed_rate: PosFloat = 0.01
+    velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
+    stroke: StrokeSpec | None = None
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.stroke is not None and self.kind != "drilling":
+            raise ValueError("stroke applies to kind: drilling only (a milling path is continuous)")
+        if isinstance(self.waypoints, list) and len(self.waypoints) < 2:
+            raise ValueError(f"waypoints: a path needs at least 2 waypoints, got {len(self.waypoints)}")
+        return self
+
+
+class PathFileSpec(_Spec):
+    """A path file: robot, process, metric, obstacles, search (as a task file), path, objective."""
+
+    robot: RobotSpec = RobotSpec()
+    process: ProcessSpec
+    metric: MetricSpec
+    obstacles: list[ObstacleSpec] = []
+    search: SearchSpec = SearchSpec()
+    path: PathSpec
+    objective: Literal["max", "mean"] = "max"
+
+
+def read_waypoint_csv(path: str | Path, name: str = "path.waypoints.csv") -> tuple[np.ndarray, np.ndarray]:
+    """Points (W, 3) m and axes (W, 3) from a CSV file with header ``x,y,z,ax,ay,az``.
+
+    Raises:
+        FileFormatError: missing/unreadable file, wrong header, a bad number (row and column named),
+            fewer than 2 rows.
+    """
+    p = Path(path)
+    try:
+        with open(p, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except FileNotFoundError:
+        raise FileFormatError(f"{name}: {p}: file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FileFormatError(f"{name}: {p}: cannot read ({exc})") from None
+    rows = [r for r in rows if r and any(c.strip() for c in r)]
+    if not rows:
+        raise FileFormatError(f"{name}: {p}: empty file; expected the header {','.join(CSV_COLUMNS)}")
+    head = [c.strip().lower() for c in rows[0]]
+    if tuple(head) != CSV_COLUMNS:
+        raise FileFormatError(f"{name}: {p}: header {','.join(head)!r}; expected {','.join(CSV_COLUMNS)}")
+    if len(rows) - 1 > MAX_WAYPOINTS:
+        raise FileFormatError(f"{name}: {p}: {len(rows) - 1} waypoints; at most {MAX_WAYPOINTS}")
+    data = np.empty((len(rows) - 1, 6))
+    for i, r in enumerate(rows[1:]):
+        if len(r) != 6:
+            raise FileFormatError(f"{name}: {p}: row {i + 2} has {len(r)} values; expected 6 ({','.join(CSV_COLUMNS)})")
+        for j, c in enumerate(r):
+            try:
+                v = float(c)
+            except ValueError:
+                v = float("nan")
+            if not np.isfinite(v):
+                raise FileFormatError(f"{name}: {p}: row {i + 2}, column {CSV_COLUMNS[j]}: {c.strip()!r} "
+                                      "is not a finite number")
+            data[i, j] = v
+    if data.shape[0] < 2:
+        raise FileFormatError(f"{name}: {p}: a path needs at least 2 waypoints, got {data.shape[0]}")
+    bad = np.flatnonzero(np.linalg.norm(data[:, 3:], axis=1) < 1e-12)
+    if bad.size:
+        raise FileFormatError(f"{name}: {p}: row {bad[0] + 2}: axis (ax, ay, az) must be non-zero")
+    return data[:, :3], data[:, 3:]
+
+
+@dataclass
+class PathSetup:
+    """The built objects of a path file: the task file's (robot, process, metric, obstacles,
+    options), one :class:`~stiffopt.optimise.Task` per waypoint, the per-waypoint processes and
+    the path settings."""
+
+    robot: Any
+    process: Any
+    metric: Any
+    obstacles: list
+    tasks: list
+    options: Any
+    processes: list
+    path: PathSpec
+    objective: str
+
+
+@dataclass
+class PathFile:
+    """A validated path file and the folder its relative paths are resolved against."""
+
+    spec: PathFileSpec
+    base_dir: Path
+    source: Path | None = None
+    name: str = field(default="path file")
+
+    def waypoints(self) -> tuple[np.ndarray, np.ndarray]:
+        """Points (W, 3) m and unit tool axes (W, 3), base frame."""
+        wp = self.spec.path.waypoints
+        if isinstance(wp, WaypointCSV):
+            from ..config import _resolve
+
+            P, A = read_waypoint_csv(_resolve(wp.csv, self.base_dir), f"{self.name}: path.waypoints.csv")
+        else:
+            P = np.array([w.xyz for w in wp], float)
+            A = np.array([w.axis for w in wp], float)
+        return P, A / np.linalg.norm(A, axis=1, keepdims=True)
+
+    def build(self, **search_overrides) -> PathSetup:
+        """Build everything; the waypoints become the tasks of an equivalent task file.
+
+        Raises:
+            StiffoptError: one line prefixed with the file name and the field.
+        """
+        from .waypoints import feed_directions
+
+        s = self.spec
+        P, A = self.waypoints()
+        X = feed_directions(P, A) if s.path.kind == "milling" else [None] * len(P)
+        try:
+            tasks = [TaskSpec(name=f"waypoint {i}", xyz=tuple(P[i]), axis=tuple(A[i]),
+                              x_axis=None if X[i] is None else tuple(X[i]), free_rotation=s.path.free_rotation,
+                              stroke=s.path.stroke) for i in range(len(P))]
+            tspec = TaskFileSpec(robot=s.robot, process=s.process, metric=s.metric, obstacles=s.obstacles,
+                                 tasks=tasks, search=s.search)
+        except ValidationError as exc:
+            raise ConfigError(f"{self.name}: path.waypoints: {format_validation_error(exc, TaskFileSpec)}") from None
+        setup = TaskFile(tspec, self.base_dir, self.source, self.name).build(**search_overrides)
+        processes = [setup.process] * len(P)
+        if isinstance(s.path.waypoints, list):
+            from ..process import Process
+            from ..process.process import wrench_from_spec
+
+            for i, w in enumerate(s.path.waypoints):
+                if w.wrench is not None:
+                    try:
+                        processes[i] = Process(setup.process.tolerance,
+                                               wrench_from_spec(w.wrench, f"path.waypoints[{i}].wrench"))
+                        setup.metric.check_compatible(setup.robot, processes[i])
+                    except StiffoptError as exc:
+                        raise type(exc)(f"{self.name}: path.waypoints[{i}].wrench: {exc}") from None
+        return PathSetup(setup.robot, setup.process, setup.metric, setup.obstacles, setup.tasks,
+                         setup.options, processes, s.path, s.objective)
+
+
+def path_file_from_dict(data: Any, *, base_dir: str | Path = ".", name: str = "path file") -> PathFile:
+    """Validate a mapping into a :class:`PathFile`; ``name`` prefixes error messages."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{name}: a path file must be a mapping of keys, got {type(data).__name__}")
+    try:
+        spec = PathFileSpec.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"{name}: {format_validation_error(exc, PathFileSpec)}") from None
+    return PathFile(spec, Path(base_dir).resolve(), None, name)
+
+
+def load_path_file(path: str | Path) -> PathFile:
+    """Read a path YAML file and validate it (errors: one line naming the file and the field)."""
+    p = Path(path)
+    pf = path_file_from_dict(read_yaml_file(p, "path file"), base_dir=p.parent, name=p.name)
+    pf.source = p
+    return pf
