@@ -28,7 +28,7 @@ def path_cmd(
     "lower_bound", "naive", "naive_reason", "max_joint_step" (rad), "step_limit" (rad),
     "continuous", "reconfigurations": [{"after_waypoint", "before_waypoint", "joint_step", "reason"}],
     "waypoint_optima", "joint_names", "stats"}."""
-    from ..errors import InputError
+    from ..errors import InputError, UnreachableError
     from ..path import load_path_file, plan_path_file
     from ..path.export import write_path_outputs
 
@@ -36,7 +36,10 @@ def path_cmd(
         raise InputError(f"--starts must be >= 1, got {starts}")
     pf = load_path_file(path_file)
     setup = pf.build(seed=seed, starts=starts)
-    tp, res = plan_path_file(setup)
+    try:
+        tp, res = plan_path_file(setup)
+    except UnreachableError as exc:
+        raise UnreachableError(f"{pf.name}: {exc}") from None
     written = []
     if out is not None:
         written = write_path_outputs(out, tp, res, feed_rate=setup.path.feed_rate,

@@ -29,7 +29,7 @@ from .problem import Toolpath
 from .refine import refine_path
 from .sampling import naive_path, sample_waypoints
 
-__all__ = ["PathResult", "Reconfiguration", "plan_path"]
+__all__ = ["PathResult", "Reconfiguration", "PathGraph", "build_graph", "solve_graph", "plan_path"]
 
 Array = NDArray[np.float64]
 
@@ -110,6 +110,96 @@ def _objective(c: Array, kind: str) -> float:
     return float(np.max(c) if kind == "max" else np.mean(c))
 
 
+@dataclass
+class PathGraph:
+    """The layered graph of a toolpath.
+
+    Attributes:
+        q: per waypoint (K_i, n) sampled configurations, rad.
+        cost: per waypoint (K_i,) node costs (``inf``: found to collide).
+        E: per segment (K_i, K_{i+1}) continuous joins (cleared where the interpolation collides).
+        optima: the per-waypoint global search results.
+        naive_q: (W, n) the naive path (NaN rows after a failure); naive_reason: "" or why it fails.
+        naive_cost: (W,) its costs, or None when it fails; its nodes are the last of every layer.
+    """
+
+    q: list[Array]
+    cost: list[Array]
+    E: list[NDArray[np.bool_]]
+    optima: list
+    naive_q: Array
+    naive_reason: str
+    naive_cost: Array | None
+    checked_nodes: list[set] = field(default_factory=list)
+    checked_edges: set = field(default_factory=set)
+
+
+def build_graph(tp: Toolpath, *, samples: int = 24, seed: int | None = None) -> PathGraph:
+    """Sample every waypoint, add the naive path, join consecutive samples (no collision checks yet)."""
+    W = tp.W
+    S = sample_waypoints(tp, samples=samples, seed=tp.options.seed if seed is None else seed)
+    Qn, naive_reason = naive_path(tp, S.optima[0].best.q)
+    naive_cost = None
+    if not naive_reason:
+        naive_cost = tp.costs(np.arange(W), Qn)
+        for i in range(W):
+            S.q[i] = np.vstack([S.q[i], Qn[i]])
+            S.cost[i] = np.append(S.cost[i], naive_cost[i])
+    E = [tp.continuous(i, S.q[i], S.q[i + 1]) for i in range(W - 1)]
+    g = PathGraph(S.q, [c.copy() for c in S.cost], E, S.optima, Qn, naive_reason, naive_cost,
+                  [set() for _ in range(W)], set())
+    if naive_cost is not None:  # the naive path was collision checked while it was built
+        for i in range(W):
+            k = len(g.cost[i]) - 1
+            g.checked_nodes[i].add(k)
+            if i < W - 1:
+                g.checked_edges.add((i, k, len(g.cost[i + 1]) - 1))
+    return g
+
+
+def solve_graph(tp: Toolpath, g: PathGraph, max_rounds: int = 50) -> tuple[list[int], int]:
+    """The best path through ``g`` with lazy collision checks: ``(index per waypoint, rounds)``.
+
+    The chosen nodes (and, for milling, the interpolations of the chosen continuous joins) are
+    checked; colliding ones are removed from ``g`` and the graph solved again.
+
+    Raises:
+        UnreachableError: every configuration sequence has a colliding or infeasible node.
+    """
+    from ..errors import UnreachableError
+
+    W = tp.W
+    rounds = 0
+    while True:
+        rounds += 1
+        path, _, obj = solve_layers(g.cost, g.E, tp.objective)
+        if not np.isfinite(obj):
+            raise UnreachableError("no collision-free configuration sequence along the path")
+        nodes = [(i, k) for i, k in enumerate(path) if k not in g.checked_nodes[i]]
+        bad = False
+        if nodes:
+            ok = tp.collision_free(np.array([g.q[i][k] for i, k in nodes]))
+            for (i, k), o in zip(nodes, ok):
+                g.checked_nodes[i].add(k)
+                if not o:
+                    g.cost[i][k] = np.inf
+                    bad = True
+        edges = [(i, path[i], path[i + 1]) for i in range(W - 1)
+                 if g.E[i][path[i], path[i + 1]] and (i, path[i], path[i + 1]) not in g.checked_edges]
+        if edges and tp.kind == "milling" and tp.checker is not None:
+            ok = tp.segment_collision_free(np.array([g.q[i][a] for i, a, _ in edges]),
+                                           np.array([g.q[i + 1][b] for i, _, b in edges]))
+            for e, o in zip(edges, ok):
+                g.checked_edges.add(e)
+                if not o:
+                    g.E[e[0]][e[1], e[2]] = False
+                    bad = True
+        else:
+            g.checked_edges.update(edges)
+        if not bad or rounds >= max_rounds:
+            return path, rounds
+
+
 def plan_path(tp: Toolpath, *, samples: int = 24, refine_iters: int = 15, seed: int | None = None,
               max_rounds: int = 50) -> PathResult:
     """Optimise ``tp`` as one motion (see the module docstring).
@@ -124,83 +214,33 @@ def plan_path(tp: Toolpath, *, samples: int = 24, refine_iters: int = 15, seed: 
     Raises:
         UnreachableError: a waypoint cannot be reached at all, or every sample of one collides.
     """
-    from ..errors import UnreachableError
-
     t0 = time.perf_counter()
     W = tp.W
-    S = sample_waypoints(tp, samples=samples, seed=tp.options.seed if seed is None else seed)
+    g = build_graph(tp, samples=samples, seed=seed)
     t1 = time.perf_counter()
-    Qn, naive_reason = naive_path(tp, S.optima[0].best.q)
-    if not naive_reason:
-        cn = tp.costs(np.arange(W), Qn)
-        naive_cost = cn
-        for i in range(W):
-            S.q[i] = np.vstack([S.q[i], Qn[i]])
-            S.cost[i] = np.append(S.cost[i], cn[i])
-    else:
-        naive_cost = None
-    costs = [c.copy() for c in S.cost]
-    E = [tp.continuous(i, S.q[i], S.q[i + 1]) for i in range(W - 1)]
-    naive_k = [len(c) - 1 for c in costs] if naive_cost is not None else None
-    checked_nodes: list[set[int]] = [set() for _ in range(W)]
-    checked_edges: set[tuple[int, int, int]] = set()
-    if naive_k is not None:  # the naive path was collision checked while it was built
-        for i in range(W):
-            checked_nodes[i].add(naive_k[i])
-            if i < W - 1:
-                checked_edges.add((i, naive_k[i], naive_k[i + 1]))
-    rounds = 0
-    while True:
-        rounds += 1
-        path, reconf, obj = solve_layers(costs, E, tp.objective)
-        if not np.isfinite(obj):
-            raise UnreachableError("no collision-free configuration sequence along the path")
-        nodes = [(i, k) for i, k in enumerate(path) if k not in checked_nodes[i]]
-        bad = False
-        if nodes:
-            ok = tp.collision_free(np.array([S.q[i][k] for i, k in nodes]))
-            for (i, k), o in zip(nodes, ok):
-                checked_nodes[i].add(k)
-                if not o:
-                    costs[i][k] = np.inf
-                    bad = True
-        edges = [(i, path[i], path[i + 1]) for i in range(W - 1)
-                 if E[i][path[i], path[i + 1]] and (i, path[i], path[i + 1]) not in checked_edges]
-        if edges and tp.kind == "milling" and tp.checker is not None:
-            ok = tp.segment_collision_free(np.array([S.q[i][a] for i, a, _ in edges]),
-                                           np.array([S.q[i + 1][b] for i, _, b in edges]))
-            for e, o in zip(edges, ok):
-                checked_edges.add(e)
-                if not o:
-                    E[e[0]][e[1], e[2]] = False
-                    bad = True
-        else:
-            checked_edges.update(edges)
-        if not bad or rounds >= max_rounds:
-            break
+    path, rounds = solve_graph(tp, g, max_rounds)
     t2 = time.perf_counter()
-    Q = np.array([S.q[i][k] for i, k in enumerate(path)])
-    c = np.array([costs[i][k] for i, k in enumerate(path)])
-    cont = np.array([bool(E[i][path[i], path[i + 1]]) for i in range(W - 1)])
+    Q = np.array([g.q[i][k] for i, k in enumerate(path)])
+    c = np.array([g.cost[i][k] for i, k in enumerate(path)])
+    cont = np.array([bool(g.E[i][path[i], path[i + 1]]) for i in range(W - 1)])
     graph_obj = _objective(c, tp.objective)
     Q, c, rstats = refine_path(tp, Q, c, cont, iters=refine_iters)
     t3 = time.perf_counter()
     # per-waypoint optima: the best found anywhere in this run
-    best = np.array([min(S.optima[i].best.ranking_cost, float(np.min(S.cost[i])), c[i]) for i in range(W)])
+    best = np.array([min(g.optima[i].best.ranking_cost, float(np.min(g.cost[i])), c[i]) for i in range(W)])
     steps = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
     recs = [Reconfiguration(int(i), float(steps[i]), tp.step_reason(i, Q[i], Q[i + 1]) or "no continuous join found")
             for i in np.flatnonzero(~cont)]
     to_val = tp.metric.cost_from_value
-    metric = np.asarray(to_val(c), float)
     stats = {"seconds": t3 - t0, "sampling_seconds": t1 - t0, "graph_seconds": t2 - t1, "refine_seconds": t3 - t2,
-             "samples": int(sum(len(x) for x in S.q)), "edges": int(sum(int(e.sum()) for e in E)),
+             "samples": int(sum(len(x) for x in g.q)), "edges": int(sum(int(e.sum()) for e in g.E)),
              "graph_rounds": rounds, "graph_objective": float(to_val(graph_obj)), "evaluated": int(tp.evaluated),
              **rstats}
     return PathResult(
-        q=Q, metric=metric, cost=c, objective_kind=tp.objective,
+        q=Q, metric=np.asarray(to_val(c), float), cost=c, objective_kind=tp.objective,
         objective=float(to_val(_objective(c, tp.objective))),
         lower_bound=float(to_val(_objective(best, tp.objective))),
-        naive=float(to_val(_objective(naive_cost, tp.objective))) if naive_cost is not None else float("nan"),
-        naive_reason=naive_reason, waypoint_optima=np.asarray(to_val(best), float), reconfigurations=recs,
+        naive=float(to_val(_objective(g.naive_cost, tp.objective))) if g.naive_cost is not None else float("nan"),
+        naive_reason=g.naive_reason, waypoint_optima=np.asarray(to_val(best), float), reconfigurations=recs,
         max_joint_step=float(np.max(steps[cont])) if np.any(cont) else 0.0, step_limit=tp.max_joint_step,
         metric_name=getattr(tp.metric, "name", ""), joint_names=tuple(tp.robot.joint_names), stats=stats)

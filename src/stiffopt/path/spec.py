@@ -26,10 +26,10 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Discriminator, Field, Tag, ValidationError, model_validator
 
 from ..config import (MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, StrokeSpec, TaskFile,
                       TaskFileSpec, TaskSpec, _Spec, format_validation_error)
@@ -92,7 +92,8 @@ class PathSpec(_Spec):
     """
 
     kind: Literal["milling", "drilling"] = "milling"
-    waypoints: list[WaypointSpec] | WaypointCSV
+    waypoints: Annotated[Union[Annotated[list[WaypointSpec], Tag("List")], Annotated[WaypointCSV, Tag("CSV")]],
+                         Discriminator(lambda v: "CSV" if isinstance(v, (dict, WaypointCSV)) else "List")]
     free_rotation: bool = True
     max_joint_step: PosFloat = 0.05
     deviation: PosFloat = 1e-4
@@ -216,7 +217,10 @@ class PathFile:
 
         s = self.spec
         P, A = self.waypoints()
-        X = feed_directions(P, A) if s.path.kind == "milling" else [None] * len(P)
+        try:
+            X = feed_directions(P, A) if s.path.kind == "milling" else [None] * len(P)
+        except StiffoptError as exc:
+            raise type(exc)(f"{self.name}: {exc}") from None
         try:
             tasks = [TaskSpec(name=f"waypoint {i}", xyz=tuple(P[i]), axis=tuple(A[i]),
                               x_axis=None if X[i] is None else tuple(X[i]), free_rotation=s.path.free_rotation,

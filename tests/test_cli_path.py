@@ -1,0 +1,113 @@
+"""``stiffopt path``: JSON output, --out files, the examples, bad input (exit 2, one line)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from stiffopt.cli import main
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+
+
+def _run(capsys, args):
+    code = main(args)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def _small(tmp_path, **path):
+    d = yaml.safe_load((EXAMPLES / "milling_contour.yaml").read_text())
+    d["path"]["waypoints"] = d["path"]["waypoints"][:5]
+    d["path"].update(samples=6, refine_iters=3, **path)
+    d["search"]["starts"] = 16
+    f = tmp_path / "p.yaml"
+    f.write_text(yaml.safe_dump(d))
+    return f, d
+
+
+def test_json_and_out(capsys, tmp_path):
+    f, _ = _small(tmp_path)
+    code, out, err = _run(capsys, ["path", str(f), "--json", "--out", str(tmp_path / "o")])
+    assert code == 0, err
+    d = json.loads(out)
+    for k in ("q", "metric", "objective", "lower_bound", "naive", "max_joint_step", "reconfigurations"):
+        assert k in d
+    assert np.array(d["q"]).shape == (5, 7) and len(d["metric"]) == 5
+    assert d["lower_bound"] <= d["objective"] <= d["naive"]
+    assert d["max_joint_step"] <= 0.05 and d["reconfigurations"] == []
+    assert (tmp_path / "o" / "joint_trajectory.yaml").exists()
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == sorted(Path(p).name for p in d["files"])
+
+
+def test_table(capsys, tmp_path):
+    f, _ = _small(tmp_path)
+    code, out, err = _run(capsys, ["path", str(f)])
+    assert code == 0, err
+    assert "lower bound" in out and "naive path" in out and "one continuous motion" in out
+
+
+@pytest.mark.parametrize("example", ["drill_pattern.yaml", "milling_contour.yaml"])
+def test_examples_run(capsys, example):
+    code, out, err = _run(capsys, ["path", str(EXAMPLES / example), "--json"])
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["continuous"] and d["lower_bound"] <= d["objective"]
+
+
+def _bad(tmp_path, mutate, name="bad.yaml"):
+    d = yaml.safe_load((EXAMPLES / "milling_contour.yaml").read_text())
+    mutate(d)
+    f = tmp_path / name
+    f.write_text(yaml.safe_dump(d))
+    return f
+
+
+BAD = [
+    (lambda d: d["path"].update(max_joint_stp=0.1), "path.max_joint_stp: unknown key; did you mean 'max_joint_step'"),
+    (lambda d: d["path"].update(max_joint_step=-1), "path.max_joint_step"),
+    (lambda d: d["path"].update(waypoints=d["path"]["waypoints"][:1]), "at least 2 waypoints"),
+    (lambda d: d["path"].update(kind="welding"), "path.kind"),
+    (lambda d: d["path"].update(stroke={"depth": 0.005}), "stroke applies to kind: drilling only"),
+    (lambda d: d.update(objective="median"), "objective"),
+    (lambda d: d["path"]["waypoints"][1].update(axis=[0, 0, 0]), "axis must be non-zero"),
+    (lambda d: d["path"]["waypoints"][1].update(wrench={"type": "fixd"}), "wrench"),
+    (lambda d: d["path"].update(waypoints={"csv": "missing.csv"}), "missing.csv: file not found"),
+    (lambda d: d["path"].update(waypoints=[d["path"]["waypoints"][0]] * 3), "coincides with waypoint 0"),
+    (lambda d: d["path"].update(waypoints=[{"xyz": [3.0, 0, 0.2], "axis": [0, 0, -1]},
+                                           {"xyz": [3.0, 0.01, 0.2], "axis": [0, 0, -1]}]),
+     "waypoint 0 at [3.0, 0.0, 0.2] m is unreachable"),
+]
+
+
+@pytest.mark.parametrize("mutate,msg", BAD)
+def test_bad_input_one_line(capsys, tmp_path, mutate, msg):
+    f = _bad(tmp_path, mutate)
+    code, out, err = _run(capsys, ["path", str(f)])
+    assert code == 2
+    assert err.startswith("error: bad.yaml") and err.count("\n") == 1, err
+    assert msg in err, err
+
+
+@pytest.mark.parametrize("text,msg", [
+    ("x,y,z\n0,0,0\n", "header 'x,y,z'; expected x,y,z,ax,ay,az"),
+    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,oops,0,0,-1\n", "row 3, column z: 'oops' is not a finite number"),
+    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n", "at least 2 waypoints"),
+    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,0.2,0,0\n", "row 3 has 5 values"),
+    ("", "empty file"),
+])
+def test_bad_csv_one_line(capsys, tmp_path, text, msg):
+    (tmp_path / "wp.csv").write_text(text)
+    f = _bad(tmp_path, lambda d: d["path"].update(waypoints={"csv": "wp.csv"}))
+    code, out, err = _run(capsys, ["path", str(f)])
+    assert code == 2 and err.count("\n") == 1, err
+    assert msg in err, err
+
+
+def test_missing_file(capsys, tmp_path):
+    code, _, err = _run(capsys, ["path", str(tmp_path / "nope.yaml")])
+    assert code == 2 and err.count("\n") == 1
