@@ -14,7 +14,7 @@ from ._common import parse_vector, tool_from_xyz_rpy
 
 @app.command("view")
 def view_cmd(
-    results_dir: Annotated[Optional[Path], typer.Argument(help="A study results folder (stiffopt study --out DIR); omit for the deflection viewer.")] = None,
+    results_dir: Annotated[Optional[Path], typer.Argument(help="A study results folder (stiffopt study --out DIR) or a path folder (stiffopt path --out DIR); omit for the deflection viewer.")] = None,
     robot: Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")] = "iiwa14",
     q: Annotated[Optional[str], typer.Option("--q", help="Initial joint configuration, n numbers (rad; degrees with --deg).")] = None,
     deg: Annotated[bool, typer.Option("--deg", help="--q is in degrees.")] = False,
@@ -33,6 +33,15 @@ def view_cmd(
 
     if scale is not None and (not np.isfinite(scale) or scale < 0):
         raise InputError(f"--scale = {scale!r}; must be >= 0")
+    if results_dir is not None and (results_dir / "path_result.json").is_file():
+        from ..viewer.path_app import run_path_viewer
+
+        viewer, _ = run_path_viewer(results_dir, host=host, port=port, open_browser=not no_browser,
+                                    echo=typer.echo, block=not exit_after_start)
+        if exit_after_start:
+            viewer.stop()
+            viewer.server.stop()
+        return
     if results_dir is not None:
         from ..viewer.results_app import check_results_dir, run_results_viewer
 
