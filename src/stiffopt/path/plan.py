@@ -67,6 +67,7 @@ class PathResult:
         lower_bound: the same objective of the per-waypoint optima (no path can do better).
         naive: objective of the naive path (first optimum + continuous IK); NaN if it fails.
         naive_reason: why the naive path fails ("" if it does not).
+        naive_q: (W, n) the naive path, rad (NaN rows from its first failure on).
         waypoint_optima: (W,) metric of the best configuration found at each waypoint.
         reconfigurations: the unavoidable non-continuous moves (fewest possible over the samples,
             each placed where the objective suffers least).
@@ -89,6 +90,7 @@ class PathResult:
     step_limit: float
     metric_name: str = ""
     joint_names: tuple[str, ...] = ()
+    naive_q: Array | None = None
     stats: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -243,4 +245,5 @@ def plan_path(tp: Toolpath, *, samples: int = 24, refine_iters: int = 15, seed: 
         naive=float(to_val(_objective(g.naive_cost, tp.objective))) if g.naive_cost is not None else float("nan"),
         naive_reason=g.naive_reason, waypoint_optima=np.asarray(to_val(best), float), reconfigurations=recs,
         max_joint_step=float(np.max(steps[cont])) if np.any(cont) else 0.0, step_limit=tp.max_joint_step,
-        metric_name=getattr(tp.metric, "name", ""), joint_names=tuple(tp.robot.joint_names), stats=stats)
+        metric_name=getattr(tp.metric, "name", ""), joint_names=tuple(tp.robot.joint_names), stats=stats,
+        naive_q=g.naive_q)

@@ -37,7 +37,8 @@ from ..configfile import read_yaml_file
 from ..errors import ConfigError, FileFormatError, StiffoptError
 
 __all__ = ["WaypointSpec", "PathSpec", "PathFileSpec", "PathFile", "PathSetup", "load_path_file",
-           "path_file_from_dict", "read_waypoint_csv"]
+           "path_file_from_dict", "read_waypoint_csv", "read_waypoints", "waypoint_task_specs",
+           "waypoint_processes"]
 
 Vec3 = tuple[float, float, float]
 PosFloat = Annotated[float, Field(gt=0)]
@@ -169,6 +170,21 @@ def read_waypoint_csv(path: str | Path, name: str = "path.waypoints.csv") -> tup
     return data[:, :3], data[:, 3:]
 
 
+def read_waypoints(path: PathSpec, base_dir: str | Path | None, name: str = "path.waypoints.csv"
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Points (W, 3) m and unit tool axes (W, 3) of a path section (a CSV file resolved against
+    ``base_dir``), in the frame the waypoints are given in."""
+    wp = path.waypoints
+    if isinstance(wp, WaypointCSV):
+        from ..config import _resolve
+
+        P, A = read_waypoint_csv(_resolve(wp.csv, Path(base_dir) if base_dir is not None else None), name)
+    else:
+        P = np.array([w.xyz for w in wp], float)
+        A = np.array([w.axis for w in wp], float)
+    return P, A / np.linalg.norm(A, axis=1, keepdims=True)
+
+
 @dataclass
 class PathSetup:
     """The built objects of a path file: the task file's (robot, process, metric, obstacles,
@@ -197,15 +213,7 @@ class PathFile:
 
     def waypoints(self) -> tuple[np.ndarray, np.ndarray]:
         """Points (W, 3) m and unit tool axes (W, 3), base frame."""
-        wp = self.spec.path.waypoints
-        if isinstance(wp, WaypointCSV):
-            from ..config import _resolve
-
-            P, A = read_waypoint_csv(_resolve(wp.csv, self.base_dir), f"{self.name}: path.waypoints.csv")
-        else:
-            P = np.array([w.xyz for w in wp], float)
-            A = np.array([w.axis for w in wp], float)
-        return P, A / np.linalg.norm(A, axis=1, keepdims=True)
+        return read_waypoints(self.spec.path, self.base_dir, f"{self.name}: path.waypoints.csv")
 
     def build(self, **search_overrides) -> PathSetup:
         """Build everything; the waypoints become the tasks of an equivalent task file.
@@ -213,38 +221,56 @@ class PathFile:
         Raises:
             StiffoptError: one line prefixed with the file name and the field.
         """
-        from .waypoints import feed_directions
-
         s = self.spec
         P, A = self.waypoints()
         try:
-            X = feed_directions(P, A) if s.path.kind == "milling" else [None] * len(P)
-        except StiffoptError as exc:
-            raise type(exc)(f"{self.name}: {exc}") from None
-        try:
-            tasks = [TaskSpec(name=f"waypoint {i}", xyz=tuple(P[i]), axis=tuple(A[i]),
-                              x_axis=None if X[i] is None else tuple(X[i]), free_rotation=s.path.free_rotation,
-                              stroke=s.path.stroke) for i in range(len(P))]
+            tasks = waypoint_task_specs(P, A, s.path)
             tspec = TaskFileSpec(robot=s.robot, process=s.process, metric=s.metric, obstacles=s.obstacles,
                                  tasks=tasks, search=s.search)
         except ValidationError as exc:
             raise ConfigError(f"{self.name}: path.waypoints: {format_validation_error(exc, TaskFileSpec)}") from None
+        except StiffoptError as exc:
+            raise type(exc)(f"{self.name}: {exc}") from None
         setup = TaskFile(tspec, self.base_dir, self.source, self.name).build(**search_overrides)
-        processes = [setup.process] * len(P)
-        if isinstance(s.path.waypoints, list):
-            from ..process import Process
-            from ..process.process import wrench_from_spec
-
-            for i, w in enumerate(s.path.waypoints):
-                if w.wrench is not None:
-                    try:
-                        processes[i] = Process(setup.process.tolerance,
-                                               wrench_from_spec(w.wrench, f"path.waypoints[{i}].wrench"))
-                        setup.metric.check_compatible(setup.robot, processes[i])
-                    except StiffoptError as exc:
-                        raise type(exc)(f"{self.name}: path.waypoints[{i}].wrench: {exc}") from None
+        try:
+            processes = waypoint_processes(s.path, setup.process, setup.metric, setup.robot) \
+                or [setup.process] * len(P)
+        except StiffoptError as exc:
+            raise type(exc)(f"{self.name}: {exc}") from None
         return PathSetup(setup.robot, setup.process, setup.metric, setup.obstacles, setup.tasks,
                          setup.options, processes, s.path, s.objective)
+
+
+def waypoint_task_specs(points: np.ndarray, axes: np.ndarray, path: PathSpec) -> list[TaskSpec]:
+    """One task (schema of a task file's ``tasks``) per waypoint: points (W, 3) m and unit tool axes
+    (W, 3) in the base frame; for milling the target x axis is the feed direction (path frame)."""
+    from .waypoints import feed_directions
+
+    X = feed_directions(points, axes) if path.kind == "milling" else [None] * len(points)
+    return [TaskSpec(name=f"waypoint {i}", xyz=tuple(points[i]), axis=tuple(axes[i]),
+                     x_axis=None if X[i] is None else tuple(X[i]), free_rotation=path.free_rotation,
+                     stroke=path.stroke) for i in range(len(points))]
+
+
+def waypoint_processes(path: PathSpec, process, metric, robot) -> list:
+    """The process of every waypoint: ``process``, with the tolerance kept and the wrench replaced
+    where a waypoint gives its own ``wrench`` (checked against ``metric``)."""
+    W = len(path.waypoints) if isinstance(path.waypoints, list) else None
+    if W is None:
+        return None  # filled by the caller from the CSV length
+    out = [process] * W
+    from ..process import Process
+    from ..process.process import wrench_from_spec
+
+    for i, w in enumerate(path.waypoints):
+        if w.wrench is not None:
+            where = f"path.waypoints[{i}].wrench"
+            try:
+                out[i] = Process(process.tolerance, wrench_from_spec(w.wrench, where))
+                metric.check_compatible(robot, out[i])
+            except StiffoptError as exc:
+                raise type(exc)(f"{where}: {exc}") from None
+    return out
 
 
 def path_file_from_dict(data: Any, *, base_dir: str | Path = ".", name: str = "path file") -> PathFile:

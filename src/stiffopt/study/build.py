@@ -62,6 +62,7 @@ class StudyContext:
     compare: str
     base_dir: str = "."
     stroke: Any = None
+    path_sources: dict | None = None  # source index -> PathTargets spec (stiffopt.study.path_target)
 
     @classmethod
     def from_config(cls, config: dict[str, Any], base_dir: str) -> "StudyContext":
@@ -119,6 +120,7 @@ class StudyContext:
                   spec.compare)
         ctx.stroke = spec.task.stroke.build() if spec.task.stroke is not None else None
         ctx.base_dir = base_dir
+        ctx.path_sources = {s: t for s, t in enumerate(spec.targets) if t.type == "path"}
         return ctx
 
     # ------------------------------------------------------------------ per target
@@ -139,6 +141,11 @@ class StudyContext:
     def evaluate(self, job) -> dict:
         """Optimise one target (see :mod:`stiffopt.study.evaluate` for the result layout)."""
         from ..optimise import NumericIK, SearchOptions, Task, optimise
+
+        if self.path_sources and job.source in self.path_sources:
+            from .path_target import evaluate_path
+
+            return evaluate_path(self, job, self.path_sources[job.source])
 
         opts = SearchOptions(seed=job.seed, **self.search)
         task = Task(np.asarray(job.T_base_target, float), free_rotation=self.free_rotation,

@@ -53,6 +53,7 @@ class _Spec(BaseModel):
 # ---------------------------------------------------------------------- shared pieces
 # robot/process/metric/obstacle/search schemas are shared with task files
 from ..config import MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, StrokeSpec  # noqa: E402
+from ..path.spec import PathSpec  # noqa: E402
 
 
 def _metric_from_str(v: Any) -> Any:
@@ -166,11 +167,26 @@ class WorkpieceTargets(_Spec):
     obstacles: list[ObstacleSpec] = []
 
 
-TargetSource = Annotated[Union[ListTargets, GridTargets, MeshTargets, WorkpieceTargets],
+class PathTargets(_Spec):
+    """A toolpath on a workpiece (a hole pattern or a contour, ``docs/path.md``) placed like a
+    workpiece: the ``path`` section of a path file with its waypoints (``xyz``, tool ``axis``) in
+    the workpiece frame, the frame on ``positions`` x ``orientations``, ``obstacles`` moving with
+    it. One target per placement (at the first waypoint), valued by the path ``objective``."""
+
+    type: Literal["path"]
+    name: str = "path"
+    path: PathSpec
+    objective: Literal["max", "mean"] = "max"
+    positions: Positions
+    orientations: list[OrientationSpec]
+    obstacles: list[ObstacleSpec] = []
+
+
+TargetSource = Annotated[Union[ListTargets, GridTargets, MeshTargets, WorkpieceTargets, PathTargets],
                          Field(discriminator="type")]
 
 
-TARGET_TYPES = ("list", "grid", "mesh", "workpiece")  # the `type` tags of the target union
+TARGET_TYPES = ("list", "grid", "mesh", "workpiece", "path")  # the `type` tags of the target union
 
 
 class TableSpec(_Spec):

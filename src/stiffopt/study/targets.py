@@ -180,6 +180,22 @@ def generate_targets(sources, base_dir: str | Path = ".") -> TargetSet:
                         pl = add_placement(s, p, o, os_.name or f"orientation {o}", T_base_vice, xyz)
                         for h, hxyz in enumerate(holes):
                             add(T_base_vice @ translation(hxyz) @ _FLIP, s, p, o, h, pl)
+        elif spec.type == "path":  # one target per placement, at the first waypoint (docs/path.md)
+            from .path_target import first_waypoint_pose
+
+            T_frame_wp0 = first_waypoint_pose(spec, base_dir)
+            xs, ys = axis_values(spec.positions.x), axis_values(spec.positions.y)
+            p = -1
+            for x in xs:
+                for y in ys:
+                    xyz = np.array([x, y, float(spec.positions.z)])
+                    if not _within(xyz, spec.positions.min_distance, spec.positions.max_distance):
+                        continue
+                    p += 1
+                    for o, os_ in enumerate(spec.orientations):
+                        T_base_frame = translation(xyz) @ pose(_orientation_rotation(os_), np.asarray(os_.xyz, float))
+                        pl = add_placement(s, p, o, os_.name or f"orientation {o}", T_base_frame, xyz)
+                        add(T_base_frame @ T_frame_wp0, s, p, o, 0, pl)
         else:  # pragma: no cover - the schema forbids it
             raise ConfigError(f"targets[{s}].type: unknown type {spec.type!r}")
         if len(Ts) == n_before:
