@@ -53,7 +53,7 @@ def milling():
 @pytest.fixture(scope="module")
 def around():
     tp = toolpath_from_setup(path_file_from_dict(around_base_dict()).build())
-    g = build_graph(tp, samples=8)
+    g = build_graph(tp, samples=16)
     return tp, g
 
 
@@ -148,7 +148,7 @@ def test_forced_reconfiguration_is_reported_at_the_cheapest_place(around):
             best_at[p] = op
     assert len(best_at) >= 2  # there is a choice of where to reconfigure
     assert obj == pytest.approx(min(best_at.values()))
-    res = plan_path(tp, samples=8, refine_iters=3)
+    res = plan_path(tp, samples=16, refine_iters=3)
     assert not res.continuous and len(res.reconfigurations) == r
     rec = res.reconfigurations[0]
     assert "iiwa_joint_1" in rec.reason or "moves" in rec.reason
