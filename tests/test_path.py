@@ -104,8 +104,13 @@ def test_every_configuration_reaches_its_waypoint_within_limits(milling):
     steps = np.max(np.abs(np.diff(res.q, axis=0)), axis=1)
     assert res.continuous and np.all(steps <= tp.max_joint_step + 1e-12)
     assert res.max_joint_step == pytest.approx(steps.max())
-    # the joint interpolation stays on the contour
+    # the joint interpolation stays on the contour, collision free (floor + self-collision)
     assert np.all(tp.on_path(np.arange(tp.W - 1), res.q[:-1], res.q[1:]))
+    assert tp.checker is not None
+    assert np.all(tp.checker.clearance(res.q) >= tp.options.clearance)
+    assert np.all(tp.segment_collision_free(res.q[:-1], res.q[1:]))
+    # above the singularity margin everywhere
+    assert np.all(tp.sigma_min(np.arange(tp.W), res.q) >= tp.options.singularity_margin)
 
 
 def test_objective_between_lower_bound_and_naive(milling):
