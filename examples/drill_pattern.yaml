@@ -29,6 +29,8 @@ path:
   max_joint_step: 0.2                    # rad, every joint, from one hole to the next
   stroke: {depth: 5.0e-3, step: 2.5e-3}  # each hole's feed, followed from its start configuration
   feed_rate: 0.05                        # m/s between holes (trajectory timing)
+  # reconfiguration_cost: 0.05           # price of one reconfiguration in metric units (default:
+  #                                      # the fewest reconfigurations first)
   waypoints:                             # hole entry points, m, base frame; drill axis down
     - {xyz: [0.500, 0.10, 0.25], axis: [0, 0, -1]}
     - {xyz: [0.515, 0.10, 0.25], axis: [0, 0, -1]}

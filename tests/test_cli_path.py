@@ -74,6 +74,7 @@ BAD = [
     (lambda d: d["path"].update(kind="welding"), "path.kind"),
     (lambda d: d["path"].update(stroke={"depth": 0.005}), "stroke applies to kind: drilling only"),
     (lambda d: d.update(objective="median"), "objective"),
+    (lambda d: d["path"].update(reconfiguration_cost=-1), "path.reconfiguration_cost"),
     (lambda d: d["path"]["waypoints"][1].update(axis=[0, 0, 0]), "axis must be non-zero"),
     (lambda d: d["path"]["waypoints"][1].update(wrench={"type": "fixd"}), "wrench"),
     (lambda d: d["path"].update(waypoints={"csv": "missing.csv"}), "missing.csv: file not found"),

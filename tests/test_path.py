@@ -74,6 +74,27 @@ def test_dp_equals_brute_force_on_random_layers(W, K, objective, seed, density):
         assert path_key(costs, E, p, objective) == pytest.approx((rb, objb))
 
 
+@settings(max_examples=60)
+@given(st.integers(2, 5), st.integers(1, 4), st.sampled_from(["max", "mean"]), st.integers(0, 2**31 - 1),
+       st.sampled_from([0.0, 0.05, 0.3, 2.0]))
+def test_priced_reconfigurations_equal_brute_force(W, K, objective, seed, price):
+    rng = np.random.default_rng(seed)
+    sizes = rng.integers(1, K + 1, W)
+    costs = [np.where(rng.random(k) < 0.1, np.inf, rng.random(k)) for k in sizes]
+    E = [rng.random((sizes[i], sizes[i + 1])) < 0.5 for i in range(W - 1)]
+    p, r, obj = solve_layers(costs, E, objective, reconfiguration_cost=price)
+    pb, rb, objb = exhaustive_layers(costs, E, objective, reconfiguration_cost=price)
+    if not np.isfinite(objb):
+        assert not np.isfinite(obj)
+        return
+    assert obj + price * r == pytest.approx(objb + price * rb, abs=1e-12)
+    assert path_key(costs, E, p, objective) == pytest.approx((r, obj))
+    # a free reconfiguration gives the unconstrained optimum; a huge price the fewest reconfigurations
+    if price == 0.0:
+        assert obj == pytest.approx(min(path_key(costs, [np.ones_like(e) for e in E], q, objective)[1]
+                                        for q in itertools.product(*[range(len(c)) for c in costs])))
+
+
 @pytest.mark.parametrize("objective", ["max", "mean"])
 def test_dp_equals_exhaustive_search_over_the_same_samples(objective):
     d = milling_dict(n=5)
@@ -159,6 +180,17 @@ def test_forced_reconfiguration_is_reported_at_the_cheapest_place(around):
     assert "iiwa_joint_1" in rec.reason or "moves" in rec.reason
     assert rec.joint_step > tp.max_joint_step
     assert res.naive_reason  # following the first optimum continuously fails
+
+
+def test_priced_reconfiguration_trades_against_the_objective(around):
+    tp, g = around
+    lex = solve_layers(g.cost, g.E, "max")
+    free = solve_layers(g.cost, g.E, "max", reconfiguration_cost=0.0)
+    dear = solve_layers(g.cost, g.E, "max", reconfiguration_cost=1e6)
+    assert free[2] <= lex[2] + 1e-12 and free[1] >= lex[1]
+    assert dear[1] == lex[1] and dear[2] == pytest.approx(lex[2])
+    # the free choice is the worst of the per-sample optima (every layer's cheapest sample)
+    assert free[2] == pytest.approx(max(np.min(c) for c in g.cost))
 
 
 def test_no_reconfiguration_when_the_circle_fits_the_joint_range():

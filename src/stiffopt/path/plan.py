@@ -174,7 +174,7 @@ def solve_graph(tp: Toolpath, g: PathGraph, max_rounds: int = 50) -> tuple[list[
     rounds = 0
     while True:
         rounds += 1
-        path, _, obj = solve_layers(g.cost, g.E, tp.objective)
+        path, _, obj = solve_layers(g.cost, g.E, tp.objective, tp.reconfiguration_cost)
         if not np.isfinite(obj):
             raise UnreachableError("no collision-free configuration sequence along the path")
         nodes = [(i, k) for i, k in enumerate(path) if k not in g.checked_nodes[i]]

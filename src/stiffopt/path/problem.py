@@ -50,6 +50,9 @@ class Toolpath:
         options: the global search settings used at every waypoint (limit and singularity
             margins, clearance, collision settings).
         checker: collision checker or None.
+        reconfiguration_cost: None: the fewest reconfigurations first; a number (cost units,
+            >= 0): the price of one reconfiguration added to the objective
+            (:func:`~stiffopt.path.graph.solve_layers`).
     """
 
     robot: Any
@@ -63,6 +66,7 @@ class Toolpath:
     axis_deviation: float = 0.01
     options: SearchOptions = field(default_factory=SearchOptions)
     checker: Any = None
+    reconfiguration_cost: float | None = None
 
     def __post_init__(self) -> None:
         if len(self.tasks) < 2:
@@ -75,6 +79,9 @@ class Toolpath:
             raise InputError(f"objective = {self.objective!r}; valid: 'max', 'mean'")
         if not np.isfinite(self.max_joint_step) or self.max_joint_step <= 0:
             raise InputError(f"max_joint_step = {self.max_joint_step!r} rad; must be > 0")
+        rc = self.reconfiguration_cost
+        if rc is not None and (not np.isfinite(rc) or rc < 0):
+            raise InputError(f"reconfiguration_cost = {rc!r}; must be finite and >= 0 (or None)")
         self.T = np.stack([t.T_base_target for t in self.tasks])  # (W, 4, 4) path frames
         self.free_rotation = self.tasks[0].free_rotation
         self.rows = list(self.tasks[0].constrained_rows)

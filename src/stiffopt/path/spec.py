@@ -90,6 +90,10 @@ class PathSpec(_Spec):
         feed_rate: TCP speed along the path, m/s (trajectory timing).
         velocity_scale: fraction of the URDF joint velocity limits used by the trajectory.
         stroke: drilling only: the feed stroke of every hole (default: none, entry point only).
+        reconfiguration_cost: None (default): the fewest reconfigurations first, each where the
+            objective suffers least; a number (the metric's cost units): the price of one
+            reconfiguration, traded against the objective (e.g. drilling, where the tool retracts
+            between holes anyway).
     """
 
     kind: Literal["milling", "drilling"] = "milling"
@@ -104,6 +108,7 @@ class PathSpec(_Spec):
     feed_rate: PosFloat = 0.01
     velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
     stroke: StrokeSpec | None = None
+    reconfiguration_cost: Annotated[float, Field(ge=0)] | None = None
 
     @model_validator(mode="after")
     def _check(self):
