@@ -278,6 +278,8 @@ def test_joint_trajectory_parses_back_and_respects_velocity_limits(milling, tmp_
     assert len(rows) == tp.W and rows[0]["within_tolerance"] in ("0", "1")
     np.testing.assert_allclose([float(r["metric"]) for r in rows], res.metric)
     np.testing.assert_allclose([float(r[tp.robot.joint_names[2]]) for r in rows], res.q[:, 2])
+    # tolerance metric with a fixed wrench: inside the tolerance exactly where m <= 1 (eq. 3.11)
+    assert [r["within_tolerance"] for r in rows] == [str(int(m <= 1.0)) for m in res.metric]
 
 
 def test_trajectory_times_hand_example():

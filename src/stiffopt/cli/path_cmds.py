@@ -24,7 +24,7 @@ def path_cmd(
     best worst (objective: max) or mean metric; report the lower bound (per-waypoint optima) and
     the naive path (first optimum followed by continuous IK), and any unavoidable reconfiguration.
 
-    --json prints {"q": [[rad, ...] per waypoint], "metric": [...], "objective", "objective_kind",
+    --json prints {"q": (per waypoint: n joint values, rad), "metric": (per waypoint), "objective", "objective_kind",
     "lower_bound", "naive", "naive_reason", "max_joint_step" (rad), "step_limit" (rad),
     "continuous", "reconfigurations": [{"after_waypoint", "before_waypoint", "joint_step", "reason"}],
     "waypoint_optima", "joint_names", "stats"}."""
