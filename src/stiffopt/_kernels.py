@@ -1,8 +1,8 @@
 """The one compiled (numba) kinematics kernel family: FK, Jacobian, VJM compliance, deflection,
 tolerance metric, configuration checks and the Levenberg-Marquardt IK loop.
 
-Every quantity comes from the same two lane-parallel routines, :func:`_fk_lanes` (joint frames and
-TCP pose) and :func:`_jac_lanes` (geometric Jacobian at the TCP), which work on ``L`` configurations
+Every quantity comes from the same two lane-parallel routines, :func:`fk_frames` (joint frames and
+TCP pose) and :func:`jac_lanes` (geometric Jacobian at the TCP), which work on ``L`` configurations
 at once in structure-of-arrays layout (lane index last), so their inner loops vectorise (SIMD) for
 a block of ``BLOCK`` configurations and degrade to scalar code for one configuration (``L = 1``,
 used by IK and single calls). Sine and cosine use a branch-free polynomial (:func:`_sincos`) that
@@ -78,8 +78,8 @@ if HAVE_NUMBA:
 
     _event.register("numba:compile", _CompileListener())
 
-    _jit = _nb.njit(cache=True, nogil=True, error_model="numpy")
-    _jit_inline = _nb.njit(cache=True, nogil=True, error_model="numpy")
+    _jit = _nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+    _jit_inline = _nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
     # -- sin and cos without libm calls (so loops vectorise): Cody-Waite reduction to
     #    [-pi/4, pi/4] and the fdlibm minimax polynomials; |x| < 1e5 rad (checked by callers)
@@ -108,79 +108,87 @@ if HAVE_NUMBA:
         return ss, cc
 
     @_jit_inline
-    def _fk_lanes(G, kinds, qT, L, R, p, z, o, T):  # pragma: no cover - compiled
-        """Joint frames and TCP pose of ``L`` configurations (lanes).
+    def fk_frames(G, kinds, qT, L, Rk, ok, T):  # pragma: no cover - compiled
+        """Every joint frame and the TCP pose of ``L`` configurations (lanes), base frame.
 
-        G (n + 2, 12): rows 0..n the fixed placements [R row-major, p], row n + 1 the base.
-        qT (n, L) joint values. Out: R (9, L), p (3, L) the TCP pose; z, o (n, 3, L) the axis and
-        origin of every joint frame after its motion, base frame. T (9, L) is work space.
+        G (n + 2, 12): rows 0..n the fixed placements [R row-major, p] (row n: tip to TCP),
+        row n + 1 the base. qT (n, L) joint values. Out: Rk (n + 2, 9, L) row-major rotations
+        and ok (n + 2, 3, L) origins: entries 0..n-1 the joint frames after their motion (z = the
+        joint axis), n the TCP, n + 1 the base. T (9, L) is work space.
         """
         n = kinds.shape[0]
         for b in range(L):
-            for a in range(3):
-                p[a, b] = G[n + 1, 9 + a]
             for i in range(9):
-                R[i, b] = G[n + 1, i]
+                Rk[n + 1, i, b] = G[n + 1, i]
+            for a in range(3):
+                ok[n + 1, a, b] = G[n + 1, 9 + a]
         for k in range(n + 1):
+            Rp = Rk[k - 1]  # k = 0: the base (entry n + 1)
+            op = ok[k - 1]
+            Rn = Rk[k]
+            on = ok[k]
+            for a in range(3):
+                for b in range(L):
+                    on[a, b] = op[a, b]
             # p += R pf[k] (zero entries of pf skipped: uniform over lanes)
             for j in range(3):
                 f = G[k, 9 + j]
                 if f != 0.0:
                     for a in range(3):
                         for b in range(L):
-                            p[a, b] += R[3 * a + j, b] * f
-            # T = R Rf[k], one column at a time; most fixed rotations are signed permutations
+                            on[a, b] += Rp[3 * a + j, b] * f
+            direct = k == n or kinds[k] != 0
+            D = Rn if direct else T
+            # R Rf[k], one column at a time; most fixed rotations are signed permutations
             for c in range(3):
                 g0 = G[k, c]
                 g1 = G[k, 3 + c]
                 g2 = G[k, 6 + c]
                 nz = (g0 != 0.0) + 2 * (g1 != 0.0) + 4 * (g2 != 0.0)
                 for a in range(3):
+                    i = 3 * a + c
                     if nz == 1:
                         for b in range(L):
-                            T[3 * a + c, b] = R[3 * a, b] * g0
+                            D[i, b] = Rp[3 * a, b] * g0
                     elif nz == 2:
                         for b in range(L):
-                            T[3 * a + c, b] = R[3 * a + 1, b] * g1
+                            D[i, b] = Rp[3 * a + 1, b] * g1
                     elif nz == 4:
                         for b in range(L):
-                            T[3 * a + c, b] = R[3 * a + 2, b] * g2
+                            D[i, b] = Rp[3 * a + 2, b] * g2
                     else:
                         for b in range(L):
-                            T[3 * a + c, b] = R[3 * a, b] * g0 + R[3 * a + 1, b] * g1 + R[3 * a + 2, b] * g2
-            if k == n or kinds[k] != 0:
-                for i in range(9):
-                    for b in range(L):
-                        R[i, b] = T[i, b]
-                if k == n:
-                    break
+                            D[i, b] = Rp[3 * a, b] * g0 + Rp[3 * a + 1, b] * g1 + Rp[3 * a + 2, b] * g2
+            if k == n:
+                break
+            if direct:  # prismatic: along the new z
                 for a in range(3):
                     for b in range(L):
-                        p[a, b] += R[3 * a + 2, b] * qT[k, b]
+                        on[a, b] += Rn[3 * a + 2, b] * qT[k, b]
             else:
                 for b in range(L):
                     sn, cs = _sincos(qT[k, b])
                     for a in range(3):
                         x = T[3 * a, b]
                         y = T[3 * a + 1, b]
-                        R[3 * a, b] = cs * x + sn * y
-                        R[3 * a + 1, b] = cs * y - sn * x
-                        R[3 * a + 2, b] = T[3 * a + 2, b]
-            for a in range(3):
-                for b in range(L):
-                    z[k, a, b] = R[3 * a + 2, b]
-                    o[k, a, b] = p[a, b]
+                        Rn[3 * a, b] = cs * x + sn * y
+                        Rn[3 * a + 1, b] = cs * y - sn * x
+                        Rn[3 * a + 2, b] = T[3 * a + 2, b]
 
     @_jit_inline
-    def _jac_lanes(kinds, L, R, p, z, o, tcp_axes, J):  # pragma: no cover - compiled
-        """J (6, n, L) at the TCP point, rows [v; w], base axes (or TCP axes)."""
+    def jac_lanes(kinds, L, Rk, ok, tcp_axes, J):  # pragma: no cover - compiled
+        """J (6, n, L) at the TCP point, rows [v; w], base axes (or TCP axes), from
+        :func:`fk_frames`' output."""
         n = kinds.shape[0]
+        R = Rk[n]
+        p = ok[n]
+        o = ok
         for k in range(n):
             rev = kinds[k] == 0
             for b in range(L):
-                z0 = z[k, 0, b]
-                z1 = z[k, 1, b]
-                z2 = z[k, 2, b]
+                z0 = Rk[k, 2, b]
+                z1 = Rk[k, 5, b]
+                z2 = Rk[k, 8, b]
                 if rev:
                     dx = p[0, b] - o[k, 0, b]
                     dy = p[1, b] - o[k, 1, b]
@@ -211,9 +219,11 @@ if HAVE_NUMBA:
                     J[5, k, b] = w2
 
     @_jit_inline
-    def _wrench_lanes(kinds, cq, L, p, z, o, Fb, dX):  # pragma: no cover - compiled
+    def wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX):  # pragma: no cover - compiled
         """dX (6, L) = J C_q J^T F for F (6, L), all at the TCP point in base axes, without J."""
         n = kinds.shape[0]
+        p = ok[n]
+        o = ok
         for a in range(6):
             for b in range(L):
                 dX[a, b] = 0.0
@@ -224,9 +234,9 @@ if HAVE_NUMBA:
                     dx = p[0, b] - o[k, 0, b]
                     dy = p[1, b] - o[k, 1, b]
                     dz = p[2, b] - o[k, 2, b]
-                    z0 = z[k, 0, b]
-                    z1 = z[k, 1, b]
-                    z2 = z[k, 2, b]
+                    z0 = Rk[k, 2, b]
+                    z1 = Rk[k, 5, b]
+                    z2 = Rk[k, 8, b]
                     u0 = z1 * dz - z2 * dy
                     u1 = z2 * dx - z0 * dz
                     u2 = z0 * dy - z1 * dx
@@ -240,9 +250,9 @@ if HAVE_NUMBA:
                     dX[5, b] += t * z2
             else:
                 for b in range(L):
-                    z0 = z[k, 0, b]
-                    z1 = z[k, 1, b]
-                    z2 = z[k, 2, b]
+                    z0 = Rk[k, 2, b]
+                    z1 = Rk[k, 5, b]
+                    z2 = Rk[k, 8, b]
                     t = ck * (z0 * Fb[0, b] + z1 * Fb[1, b] + z2 * Fb[2, b])
                     dX[0, b] += t * z0
                     dX[1, b] += t * z1
@@ -260,36 +270,39 @@ if HAVE_NUMBA:
         return big
 
     @_jit_inline
-    def _libm_lanes(G, kinds, qT, L, R, p, z, o, T):  # pragma: no cover - compiled
+    def _libm_lanes(G, kinds, qT, L, Rk, ok, T):  # pragma: no cover - compiled
         # |q| >= 1e5 rad somewhere in the block: reduce with libm first (exact), then the fast path
         n = kinds.shape[0]
         for k in range(n):
             if kinds[k] == 0:
                 for b in range(L):
                     qT[k, b] = np.arctan2(np.sin(qT[k, b]), np.cos(qT[k, b]))
-        _fk_lanes(G, kinds, qT, L, R, p, z, o, T)
+        fk_frames(G, kinds, qT, L, Rk, ok, T)
 
     @_jit_inline
-    def _work(n, L):  # pragma: no cover - compiled
-        return (np.empty((n, L)), np.empty((9, L)), np.empty((9, L)), np.empty((3, L)),
-                np.empty((n, 3, L)), np.empty((n, 3, L)))
+    def workspace(n, L):  # pragma: no cover - compiled
+        """``(qT (n, L), Rk (n + 2, 9, L), ok (n + 2, 3, L), T (9, L))`` for :func:`fk_frames`."""
+        return np.empty((n, L)), np.empty((n + 2, 9, L)), np.empty((n + 2, 3, L)), np.empty((9, L))
 
     @_jit_inline
-    def _chain(G, kinds, q, start, L, qT, R, T, p, z, o):  # pragma: no cover - compiled
+    def load_lanes(G, kinds, q, start, L, qT, Rk, ok, T):  # pragma: no cover - compiled
+        """fk_frames of rows start..start+L-1 of q (N, n)."""
         if _load_lanes(q, start, L, qT) < 1e5:
-            _fk_lanes(G, kinds, qT, L, R, p, z, o, T)
+            fk_frames(G, kinds, qT, L, Rk, ok, T)
         else:
-            _libm_lanes(G, kinds, qT, L, R, p, z, o, T)
+            _libm_lanes(G, kinds, qT, L, Rk, ok, T)
 
     @_jit
     def fk_batch(G, kinds, q, lo, hi, T_out):  # pragma: no cover - compiled
         """T_out[i] (4, 4) = T_base_tcp(q[i]) for i in lo..hi-1."""
         n = kinds.shape[0]
         L0 = min(BLOCK, hi - lo)
-        qT, R, T, p, z, o = _work(n, L0)
+        qT, Rk, ok, T = workspace(n, L0)
+        R = Rk[n]
+        p = ok[n]
         for start in range(lo, hi, BLOCK):
             L = min(BLOCK, hi - start)
-            _chain(G, kinds, q, start, L, qT, R, T, p, z, o)
+            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T)
             for b in range(L):
                 i = start + b
                 for a in range(3):
@@ -304,12 +317,14 @@ if HAVE_NUMBA:
         """T_out[i] (4, 4) and J_out[i] (6, n) at the TCP, base (or TCP) axes, i in lo..hi-1."""
         n = kinds.shape[0]
         L0 = min(BLOCK, hi - lo)
-        qT, R, T, p, z, o = _work(n, L0)
+        qT, Rk, ok, T = workspace(n, L0)
+        R = Rk[n]
+        p = ok[n]
         J = np.empty((6, n, L0))
         for start in range(lo, hi, BLOCK):
             L = min(BLOCK, hi - start)
-            _chain(G, kinds, q, start, L, qT, R, T, p, z, o)
-            _jac_lanes(kinds, L, R, p, z, o, tcp_axes, J)
+            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T)
+            jac_lanes(kinds, L, Rk, ok, tcp_axes, J)
             for b in range(L):
                 i = start + b
                 for a in range(3):
@@ -327,13 +342,15 @@ if HAVE_NUMBA:
         """C_out[i] (6, 6) = J C_q J^T at the TCP, TCP (or base) axes, i in lo..hi-1."""
         n = kinds.shape[0]
         L0 = min(BLOCK, hi - lo)
-        qT, R, T, p, z, o = _work(n, L0)
+        qT, Rk, ok, T = workspace(n, L0)
+        R = Rk[n]
+        p = ok[n]
         J = np.empty((6, n, L0))
         acc = np.empty(L0)
         for start in range(lo, hi, BLOCK):
             L = min(BLOCK, hi - start)
-            _chain(G, kinds, q, start, L, qT, R, T, p, z, o)
-            _jac_lanes(kinds, L, R, p, z, o, tcp_axes, J)
+            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T)
+            jac_lanes(kinds, L, Rk, ok, tcp_axes, J)
             for a in range(6):
                 for c in range(a, 6):
                     for b in range(L):
@@ -385,15 +402,17 @@ if HAVE_NUMBA:
         """dX_out[i] (6,) = J C_q J^T F at the TCP; F (1, 6) shared or (N, 6), same axes."""
         n = kinds.shape[0]
         L0 = min(BLOCK, hi - lo)
-        qT, R, T, p, z, o = _work(n, L0)
+        qT, Rk, ok, T = workspace(n, L0)
+        R = Rk[n]
+        p = ok[n]
         Fb = np.empty((6, L0))
         dX = np.empty((6, L0))
         dY = np.empty((6, L0))
         for start in range(lo, hi, BLOCK):
             L = min(BLOCK, hi - start)
-            _chain(G, kinds, q, start, L, qT, R, T, p, z, o)
+            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T)
             _wrench_in_base(R, L, F, start, Fb, tcp_axes)
-            _wrench_lanes(kinds, cq, L, p, z, o, Fb, dX)
+            wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX)
             _to_tcp(R, L, dX, dY, tcp_axes)
             for b in range(L):
                 for a in range(6):
@@ -405,16 +424,18 @@ if HAVE_NUMBA:
         axes chosen by ``tcp_axes`` at the TCP point."""
         n = kinds.shape[0]
         L0 = min(BLOCK, hi - lo)
-        qT, R, T, p, z, o = _work(n, L0)
+        qT, Rk, ok, T = workspace(n, L0)
+        R = Rk[n]
+        p = ok[n]
         Fb = np.empty((6, L0))
         dX = np.empty((6, L0))
         dY = np.empty((6, L0))
         acc = np.empty(L0)
         for start in range(lo, hi, BLOCK):
             L = min(BLOCK, hi - start)
-            _chain(G, kinds, q, start, L, qT, R, T, p, z, o)
+            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T)
             _wrench_in_base(R, L, F, start, Fb, tcp_axes)
-            _wrench_lanes(kinds, cq, L, p, z, o, Fb, dX)
+            wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX)
             _to_tcp(R, L, dX, dY, tcp_axes)
             for b in range(L):
                 acc[b] = 0.0
@@ -601,13 +622,13 @@ if HAVE_NUMBA:
                 dq[k] = 0.0
 
     @_jit_inline
-    def _eval_one(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, qT, R, T, p, z, o, J, r, Jr, E):  # pragma: no cover
+    def _eval_one(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, r, Jr, E):  # pragma: no cover
         n = kinds.shape[0]
         for k in range(n):
             qT[k, 0] = qv[k]
-        _fk_lanes(G, kinds, qT, 1, R, p, z, o, T)
-        _jac_lanes(kinds, 1, R, p, z, o, False, J)
-        return _residual(R, p, J, Tt, free_rot, ax_lo, ax_hi, r, Jr, E)
+        fk_frames(G, kinds, qT, 1, Rk, ok, T)
+        jac_lanes(kinds, 1, Rk, ok, False, J)
+        return _residual(Rk[n], ok[n], J, Tt, free_rot, ax_lo, ax_hi, r, Jr, E)
 
     @_jit
     def solve_lm_kernel(G, kinds, Tts, shared, free_rot, ax_lo, ax_hi, q_in, lo, hi, max_iter,
@@ -618,7 +639,7 @@ if HAVE_NUMBA:
         ``stall`` iterations and is still far from the tolerance (a start that will not
         converge). Returns the largest iteration count; ``it_out`` (B,) per seed."""
         B, n = q_in.shape
-        qT, R, T, p, z, o = _work(n, 1)
+        qT, Rk, ok, T = workspace(n, 1)
         J = np.empty((6, n, 1))
         E = np.empty((3, 3))
         A = np.empty((6, 6))
@@ -639,7 +660,7 @@ if HAVE_NUMBA:
             Tt = Tts[0] if shared else Tts[b]
             for k in range(n):
                 q[k] = min(max(q_in[b, k], lo[k]), hi[k])
-            err = _eval_one(G, kinds, q, Tt, free_rot, ax_lo, ax_hi, qT, R, T, p, z, o, J, r, Jr, E)
+            err = _eval_one(G, kinds, q, Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, r, Jr, E)
             mu = 1.0
             done = (np.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2) < tol_pos
                     and np.sqrt(r[3] ** 2 + r[4] ** 2 + r[5] ** 2) < tol_rot)
@@ -665,7 +686,7 @@ if HAVE_NUMBA:
                 sc = min(1.0, max_step / max(big, 1e-300))
                 for k in range(n):
                     qn[k] = min(max(q[k] + dq[k] * sc, lo[k]), hi[k])
-                en = _eval_one(G, kinds, qn, Tt, free_rot, ax_lo, ax_hi, qT, R, T, p, z, o, J, rn, Jn, E)
+                en = _eval_one(G, kinds, qn, Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, rn, Jn, E)
                 if en < err:
                     for k in range(n):
                         q[k] = qn[k]
