@@ -232,7 +232,7 @@ class Robot:
 
             # geometry: meshes resolved by prepare_description; a mesh Pinocchio cannot read is
             # dropped with a warning and the build retried
-            missing = list(prep.missing)
+            missing = list(prep.missing) if geometry else []
             geoms = []
             xml = prep.xml
             for gtype in (pin.GeometryType.COLLISION, pin.GeometryType.VISUAL):

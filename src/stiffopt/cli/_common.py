@@ -73,3 +73,38 @@ def check_q(robot, q: np.ndarray, deg: bool, name: str = "--q") -> np.ndarray:
             f"{name}[{j}] ({robot.joint_names[j]}) = {np.rad2deg(q[j]):.6g} deg is outside the joint "
             f"limits [{np.rad2deg(robot.lower[j]):.6g}, {np.rad2deg(robot.upper[j]):.6g}] deg")
     return robot.check_q(q, name=name)
+
+
+# ---------------------------------------------------------------------- robot options
+# every command that takes --robot also takes --tip, --base and --package-dir (docs/robots.md)
+import typer as _typer  # noqa: E402
+from typing import Annotated as _Annotated, Optional as _Optional  # noqa: E402
+
+TipOpt = _Annotated[_Optional[str], _typer.Option(
+    "--tip", help="Link that ends the chain (default: the robot's flange / deepest link).")]
+BaseOpt = _Annotated[_Optional[str], _typer.Option(
+    "--base", help="Link the chain starts from; results are in its frame (default: the root link).")]
+PackageDirOpt = _Annotated[_Optional[list[str]], _typer.Option(
+    "--package-dir", help="Folder searched first for package:// meshes and $(find PKG) (repeatable).")]
+
+
+def load_cli_robot(robot: str, *, tip: str | None = None, base: str | None = None,
+                   package_dirs: list[str] | None = None, tool=None, joint_compliance=None,
+                   geometry: bool = True):
+    """``stiffopt.load_robot`` for the CLI options ``--robot/--tip/--base/--package-dir``; mesh
+    and compliance warnings are printed as one ``warning: ...`` line each on stderr."""
+    import warnings
+
+    import stiffopt
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = stiffopt.load_robot(robot, tool=tool, joint_compliance=joint_compliance, tip=tip, base=base,
+                                package_dirs=list(package_dirs or ()), geometry=geometry)
+    seen = set()
+    for w in caught:
+        msg = str(w.message)
+        if msg not in seen:
+            seen.add(msg)
+            _typer.echo(f"warning: {msg}", err=True)
+    return r

@@ -10,21 +10,28 @@ from rich.console import Console
 from rich.table import Table
 
 from . import app
-from ._common import check_q, parse_vector, print_json, tool_from_xyz_rpy
+from ._common import BaseOpt, PackageDirOpt, TipOpt, check_q, load_cli_robot, parse_vector, print_json, tool_from_xyz_rpy
 
 RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")]
 
 
 @app.command("robots")
 def robots_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False) -> None:
-    """List the installed robot models."""
+    """List the installed robot models (the bundled iiwa14 and, with the optional package
+    example-robot-data, its arms: pip install 'stiffopt[robots]')."""
+    import warnings
+
     import stiffopt
 
     rows = []
-    for name in stiffopt.robot_names():
-        r = stiffopt.load_robot(name)
+    for name in stiffopt.robot_names(available_only=True):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # placeholder-compliance warnings: shown as a column
+            r = stiffopt.load_robot(name, geometry=False)
         rows.append({"name": name, "joints": list(r.joint_names), "tip": r.tip, "base": r.base,
-                     "joint_compliance": r.joint_compliance.tolist()})
+                     "joint_compliance": r.joint_compliance.tolist(),
+                     "compliance_basis": r.compliance_basis,
+                     "source": str(r.urdf_path) if r.urdf_path else ""})
     if json_out:
         print_json(rows)
         return
@@ -32,9 +39,14 @@ def robots_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSON
     for c in ("name", "n", "base", "tip", "joint compliance [urad/(N m)]"):
         t.add_column(c)
     for r in rows:
-        t.add_row(r["name"], str(len(r["joints"])), r["base"], r["tip"],
-                  " ".join(f"{c * 1e6:.0f}" for c in r["joint_compliance"]))
+        comp = (" ".join(f"{c * 1e6:.0f}" for c in r["joint_compliance"]) if r["compliance_basis"] == "given"
+                else "none known (give joint_compliance)")
+        t.add_row(r["name"], str(len(r["joints"])), r["base"], r["tip"], comp)
     Console().print(t)
+    from stiffopt.robots.example_robot_data import available
+
+    if not available():
+        Console().print("more arms (ur5, ur10, panda, ...): pip install 'stiffopt[robots]'")
 
 
 @app.command("compliance")
@@ -48,6 +60,9 @@ def compliance_cmd(
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
     joint_compliance: Annotated[Optional[str], typer.Option(
         "--joint-compliance", help="Joint compliances, rad/(N m): n numbers, or a compliance YAML file.")] = None,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Cartesian compliance C_x = J C_q J^T at the TCP (eq. 2.4), its eigen-decomposition, and the
@@ -57,8 +72,8 @@ def compliance_cmd(
 
     if axes not in ("base", "tcp"):
         raise InputError(f"--axes must be 'base' or 'tcp', got {axes!r}")
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy),
-                            joint_compliance=_joint_compliance(joint_compliance))
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy), joint_compliance=_joint_compliance(joint_compliance))
     qv = parse_vector(q, "--q", r.n, deg=deg)
     if qv is None:
         qv = r.display_q  # not q = 0: the stretched arm is singular
@@ -115,6 +130,9 @@ def _joint_compliance(text: str | None):
 def small_angle_cmd(
     robot: Annotated[str, typer.Argument(help="Installed robot name or URDF path.")] = "iiwa14",
     thesis_torque: Annotated[bool, typer.Option("--thesis-torque", help="Use table 5.1's torques (iiwa14 only).")] = False,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Table 5.2: maximum expected joint deflection dq = c_q tau_max and the small-angle error."""
@@ -122,7 +140,7 @@ def small_angle_cmd(
     from stiffopt.errors import InputError
     from stiffopt.small_angle import small_angle_table
 
-    r = stiffopt.load_robot(robot)
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False)
     tau = None
     if thesis_torque:
         if r.name != "iiwa14":

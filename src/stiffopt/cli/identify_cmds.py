@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from . import app
-from ._common import print_json, tool_from_xyz_rpy
+from ._common import BaseOpt, PackageDirOpt, TipOpt, load_cli_robot, print_json, tool_from_xyz_rpy
 
 @app.command("identify")
 def identify_cmd(
@@ -24,6 +24,9 @@ def identify_cmd(
     fill_from_robot: Annotated[bool, typer.Option(
         "--fill-from-robot", help="Write the robot model's value for joints that could not be identified.")] = False,
     plots: Annotated[Optional[Path], typer.Option("--plots", help="Folder for figures 5.1 and 5.2/D.1 (PNG, SVG).")] = None,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Loading compliance per joint from a hand-loading log (thesis section 5.4, table 5.1).
@@ -36,7 +39,7 @@ def identify_cmd(
     import stiffopt
     from stiffopt.identify import identify, plot_identification
 
-    r = stiffopt.load_robot(robot)
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False)
     if out is not None and not Path(out).parent.is_dir():
         from stiffopt.errors import InputError
 
@@ -113,6 +116,9 @@ def validate_cmd(
     confidence: Annotated[float, typer.Option(help="Confidence level of the interval.")] = 0.95,
     seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
     plots: Annotated[Optional[Path], typer.Option("--plots", help="Folder for figures 6.8, 6.9, F.1 (PNG, SVG).")] = None,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Spearman rank correlation of each metric with each performance measure (thesis table 6.1),
@@ -121,7 +127,8 @@ def validate_cmd(
     from stiffopt.validate import plot_validation, read_samples, validate
 
     vals = read_samples(samples)
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))  # joint columns
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))  # joint columns
     proc = None
     if process is not None:
         missing = [c for c in r.joint_names if c not in vals]
@@ -170,13 +177,17 @@ def tracking_error_cmd(
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="Drill tip in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="Tool rotation in the flange frame (rad).")] = None,
     percentile: Annotated[float, typer.Option(help="Per-hole percentile (thesis 90).")] = 90.0,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Lateral offset from the drill axis and perpendicularity error per hole (thesis section 6.6.1)."""
     import stiffopt
     from stiffopt.validate import read_drilling_log, tracking_error
 
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
     t, hole, qd, qa = read_drilling_log(log, r.n)
     te = tracking_error(r, qd, qa, hole=hole, time=t, percentile=percentile)
     if json_out:

@@ -10,7 +10,7 @@ import numpy as np
 import typer
 
 from . import app
-from ._common import parse_vector, print_json, tool_from_xyz_rpy
+from ._common import BaseOpt, PackageDirOpt, TipOpt, parse_vector, print_json, tool_from_xyz_rpy
 
 
 # --- helpers --------------------------------------------------------------------------------------
@@ -217,6 +217,9 @@ def evaluate_cmd(
     metric: Annotated[Optional[list[str]], typer.Option("--metric", "-m", help="Metric name with optional params ('screw_compliance screw=0,0,1,0,0,0'); repeatable.")] = None,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Compute metrics for joint configurations and a process (tolerance + wrench at the TCP, TCP axes)."""
@@ -226,7 +229,10 @@ def evaluate_cmd(
 
     if not metric:
         raise InputError(f"give at least one --metric (installed: {', '.join(metric_names())})")
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
+    from ._common import load_cli_robot
+
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
     qs = [parse_vector(t, "--q", r.n, deg=deg) for t in (q or [])]
     Q = np.array(qs, dtype=float).reshape(-1, r.n)
     if q_file is not None:

@@ -58,6 +58,11 @@ def _print_tables(robot, names, results, source) -> None:
     from rich.table import Table
 
     con = Console()
+    if results and results[0].unchecked_links:
+        con.print(f"not checked for collisions (meshes not found): {', '.join(results[0].unchecked_links)}")
+    if results and results[0].relative_only:
+        con.print("[bold]relative ranking only[/bold]: joint compliances assumed "
+                  "(joint_compliance: {assume: ...}); metric values are not the real robot's")
     for name, res in zip(names, results):
         if not res.reachable:
             con.print(f"[bold]{name}[/bold]: [red]unreachable[/red] ({res.reason}); "
@@ -89,6 +94,8 @@ def _print_tables(robot, names, results, source) -> None:
             tq.add_row(label, *(f"{v:.1f}" for v in np.degrees(s.q)))
         con.print(tq)
         con.print(f"joints q1..q{robot.n}: {', '.join(robot.joint_names)}")
+        if res.branch_joints:
+            con.print(f"branch: signs of sin(q) for {', '.join(res.branch_joints)}")
         msg = f"{res.evaluated} configurations evaluated in {res.stats.get('seconds', 0):.2f} s"
         if res.worst is not None:
             msg += (f"; best {res.best.metric:.4g}, worst {res.worst.metric:.4g}: the worst "

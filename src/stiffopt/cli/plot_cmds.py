@@ -16,16 +16,18 @@ app.add_typer(plot_app, name="plot")
 
 OutOpt = Annotated[str, typer.Option("--out", "-o", help="Output file, .png or .svg.")]
 RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")]
+from ._common import BaseOpt, PackageDirOpt, TipOpt  # noqa: E402
 QOpt = Annotated[Optional[str], typer.Option("--q", help="Joint configuration, n numbers (rad; degrees with --deg).")]
 DegOpt = Annotated[bool, typer.Option("--deg", help="--q is in degrees.")]
 ToolXyz = Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")]
 ToolRpy = Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")]
 
 
-def _robot_q(robot: str, q: str | None, deg: bool, tool_xyz, tool_rpy):
-    import stiffopt
+def _robot_q(robot: str, q: str | None, deg: bool, tool_xyz, tool_rpy, tip=None, base=None, package_dir=None):
+    from ._common import load_cli_robot
 
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir,
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
     qv = parse_vector(q, "--q", r.n, deg=deg)
     if qv is None:
         qv = r.display_q  # not q = 0: the stretched arm is singular
@@ -69,13 +71,16 @@ def plot_deflection(
     views: Annotated[str, typer.Option("--views", help="Comma-separated views: side, front, top.")] = "side,top",
     tool_xyz: ToolXyz = None,
     tool_rpy: ToolRpy = None,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
 ) -> None:
     """Robot links at q and the exaggerated deflected shape q + scale C_q J^T F (eq. B.6)."""
     from ..figures import deflection_figure, save_figure
     from ..figures._common import check_out_path
 
     check_out_path(out)
-    r, qv = _robot_q(robot, q, deg, tool_xyz, tool_rpy)
+    r, qv = _robot_q(robot, q, deg, tool_xyz, tool_rpy, tip, base, package_dir)
     F = parse_vector(wrench, "--wrench", 6)
     if scale is not None:
         _positive(scale, "--scale", "")
@@ -97,6 +102,9 @@ def plot_ellipsoid(
     no_tolerance: Annotated[bool, typer.Option("--no-tolerance", help="Do not draw the tolerance.")] = False,
     tool_xyz: ToolXyz = None,
     tool_rpy: ToolRpy = None,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
 ) -> None:
     """Three projections of the translational compliance ellipsoid at the TCP, with the tolerance."""
     from ..errors import InputError
@@ -108,7 +116,7 @@ def plot_ellipsoid(
     if axes not in ("tcp", "base"):
         raise InputError(f"--axes must be 'tcp' or 'base', got {axes!r}")
     _positive(force, "--force", "N")
-    r, qv = _robot_q(robot, q, deg, tool_xyz, tool_rpy)
+    r, qv = _robot_q(robot, q, deg, tool_xyz, tool_rpy, tip, base, package_dir)
     C = r.compliance(qv, axes=axes)
     T = None
     if not no_tolerance and tolerance_radius is not None:

@@ -25,6 +25,10 @@ def _finish(out: Path, console, wall: float | None = None, info=None) -> int:
                   f"(every target of the placement)")
     rec = (index.parent / "recommended.txt").read_text().strip()
     console.print(rec)
+    if res.unchecked_links:
+        console.print(f"not checked for collisions (meshes not found): {', '.join(res.unchecked_links)}")
+    if res.compliance_note:
+        console.print(f"[bold]{res.compliance_note}[/bold]")
     if res.seeding:
         import json
 

@@ -9,7 +9,7 @@ import numpy as np
 import typer
 
 from . import app
-from ._common import parse_vector, tool_from_xyz_rpy
+from ._common import BaseOpt, PackageDirOpt, TipOpt, load_cli_robot, parse_vector, tool_from_xyz_rpy
 
 
 @app.command("view")
@@ -26,6 +26,9 @@ def view_cmd(
     port: Annotated[int, typer.Option("--port", help="Port; if in use a free one is picked.")] = 8080,
     no_browser: Annotated[bool, typer.Option("--no-browser", help="Do not open a browser; print the URL.")] = False,
     exit_after_start: Annotated[bool, typer.Option("--exit-after-start", hidden=True)] = False,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
 ) -> None:
     """Open the deflection viewer (figure 4.1), or with RESULTS_DIR a study's results (figure 4.2)."""
     import stiffopt
@@ -45,7 +48,8 @@ def view_cmd(
         return
     from ..viewer.robot_app import run_robot_viewer
 
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir,
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
     qv = parse_vector(q, "--q", r.n, deg=deg)
     if qv is not None:
         r.check_q(qv, name="--q")

@@ -99,6 +99,10 @@ class OptimiseResult:
             ``"singularity margin"``, ``"collision"``, ``"stroke"``); "" otherwise.
         metric_name: the metric's name.
         stats: counters (IK seeds, converged, refined, collision checks, seconds).
+        compliance_basis: the robot's ``compliance_basis``; anything but ``"given"`` means the
+            metric values rank configurations relative to each other only.
+        unchecked_links: links left out of the collision checks (their meshes were not found).
+        branch_joints: names of the joints whose signs make up ``Solution.branch``.
     """
 
     reachable: bool
@@ -109,6 +113,14 @@ class OptimiseResult:
     reason: str = ""
     metric_name: str = ""
     stats: dict[str, float] = field(default_factory=dict)
+    compliance_basis: str = "given"
+    unchecked_links: list[str] = field(default_factory=list)
+    branch_joints: list[str] = field(default_factory=list)
+
+    @property
+    def relative_only(self) -> bool:
+        """True when the compliances were assumed: "relative ranking only"."""
+        return self.compliance_basis != "given"
 
     @property
     def ratio(self) -> float:
@@ -127,4 +139,8 @@ class OptimiseResult:
             "solutions": [s.to_dict() for s in self.solutions],
             "evaluated": int(self.evaluated),
             "stats": dict(self.stats),
+            "compliance_basis": self.compliance_basis,
+            "relative_ranking_only": self.relative_only,
+            "unchecked_links": list(self.unchecked_links),
+            "branch_joints": list(self.branch_joints),
         }

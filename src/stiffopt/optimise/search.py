@@ -41,6 +41,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError, SingularityError
+from .branches import branch_label, branch_names, cluster, distance
 from .ik import IKSolver, NumericIK, joint_bounds, task_residual
 from .result import OptimiseResult, Solution, StrokeResult
 from .task import Task
@@ -193,12 +194,6 @@ class _Problem:
         return qp, ok
 
 
-def _branch(q: Array, n: int) -> str:
-    if n != 7:
-        return ""
-    return "".join("+" if q[j] >= 0 else "-" for j in (1, 3, 5))
-
-
 def _probe_set(d: int) -> Array:
     """Null-space probe directions: +-e_i and e_i + e_j (i < j); shape (p, d)."""
     E = np.eye(d)
@@ -306,26 +301,6 @@ def _refine(prob: _Problem, ev: _Evaluator, checker, opts: SearchOptions, q: Arr
                 if alpha[k] < 1e-5:
                     active[k] = False
     return q, c
-
-
-def _cluster(q: Array, order: Array, tol: float, accept, limit: int) -> list[int]:
-    """Indices (into q) of distinct representatives in ``order``, keeping those ``accept`` allows."""
-    kept: list[int] = []
-    rejected: list[int] = []
-    for i in order:
-        if len(kept) >= limit:
-            break
-        if kept and np.min(np.linalg.norm(q[kept] - q[i], axis=1)) < tol:
-            continue
-        if rejected and np.min(np.linalg.norm(q[rejected] - q[i], axis=1)) < 1e-3:
-            continue
-        if accept(int(i)):
-            kept.append(int(i))
-        else:
-            rejected.append(int(i))
-            if len(rejected) > 4 * limit:
-                break
-    return kept
 
 
 def _make_checker(robot, obstacles, opts: SearchOptions):
@@ -449,8 +424,8 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
 
     # ---- 3. clustering (collision checks on representatives only)
     arm = ~prob.spin_joints(qc[:4], T_c[:4])
-    keep = _cluster(qc[:, arm], order, opts.distinct_tol, lambda i: clearance_of(i) >= opts.clearance,
-                    opts.refine)
+    keep = cluster(robot, qc, order, opts.distinct_tol, lambda i: clearance_of(i) >= opts.clearance,
+                   opts.refine, mask=arm)
     if not keep:
         return _unreachable(ev, name, stats, t0, "collision")
     # worst feasible sample
@@ -467,7 +442,7 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
     # ---- 5. results
     sols = []
     for j in np.argsort(c_ref, kind="stable"):
-        if sols and min(np.linalg.norm((s.q - q_ref[j])[arm]) for s in sols) < 0.5 * opts.distinct_tol:
+        if sols and min(float(distance(robot, s.q, q_ref[j], arm)) for s in sols) < 0.5 * opts.distinct_tol:
             continue
         sols.append(_solution(prob, ev, checker, q_ref[j], float(c_ref[j]), T_c[keep[j]][None]))
     worst = _solution(prob, ev, checker, qc[worst_i], float(cost[worst_i]), T_c[worst_i][None]) \
@@ -484,12 +459,22 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
     stats["seconds"] = time.perf_counter() - t0
     stats["refined"] = int(len(keep))
     return OptimiseResult(reachable=True, best=sols[0], worst=worst, solutions=sols,
-                          evaluated=ev.count, metric_name=name, stats=stats)
+                          evaluated=ev.count, metric_name=name, stats=stats, **_robot_notes(robot, checker))
 
 
 def _unreachable(ev, name, stats, t0, reason) -> OptimiseResult:
     stats["seconds"] = time.perf_counter() - t0
-    return OptimiseResult(reachable=False, evaluated=ev.count, reason=reason, metric_name=name, stats=stats)
+    return OptimiseResult(reachable=False, evaluated=ev.count, reason=reason, metric_name=name, stats=stats,
+                          **_robot_notes(ev.robot, None))
+
+
+def _robot_notes(robot, checker) -> dict:
+    """What a result must say about the robot: compliance basis, unchecked links, branch joints."""
+    notes = {"compliance_basis": getattr(robot, "compliance_basis", "given"),
+             "branch_joints": branch_names(robot) if hasattr(robot, "chain") else []}
+    if checker is not None:
+        notes["unchecked_links"] = list(getattr(checker, "unchecked_links", ()))
+    return notes
 
 
 def _solution(prob: _Problem, ev: _Evaluator, checker, q: Array, cost: float, T_c: Array) -> Solution:
@@ -501,8 +486,9 @@ def _solution(prob: _Problem, ev: _Evaluator, checker, q: Array, cost: float, T_
         "singularity": float(prob.sigma_min(qq, T_c)[0]),
         "clearance": float(checker.clearance(qq)[0]) if checker is not None else float("inf"),
     }
+    q = robot.wrap_q(q) if hasattr(robot, "wrap_q") else q  # continuous joints in [-pi, pi)
     return Solution(q=q.copy(), metric=float(ev.value(qq)[0]), cost=cost, margins=margins,
-                    rotation=float(phi[0]), axial_offset=float(s[0]), branch=_branch(q, robot.n))
+                    rotation=float(phi[0]), axial_offset=float(s[0]), branch=branch_label(robot, q))
 
 
 def evaluate_stroke(robot: "Robot", task: Task, q_start, metric, process,

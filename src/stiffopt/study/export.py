@@ -6,7 +6,8 @@ CSV columns, one row per target (index order): ``target``, ``reached`` (0/1), ``
 joint named by the robot's joint names (rad), then ``placement, source, position, orientation,
 hole``, ``done`` (1 when the target has been computed: in a partial export, ``reached = 0`` with
 ``done = 0`` means "not computed yet", not "unreachable") and ``<metric>_best, <metric>_worst`` for
-every metric.
+every metric; when the joint compliances were assumed, a last column ``compliance`` holds
+"relative ranking only (...)" on every row.
 """
 
 from __future__ import annotations
@@ -37,7 +38,8 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
     prim = res.metrics[res.primary]
     header = (["target", "reached", "best_metric", "worst_metric", "x", "y", "z", "qw", "qx", "qy", "qz"]
               + list(res.joint_names) + ["placement", "source", "position", "orientation", "hole", "done"]
-              + [f"{m}_{k}" for m in res.metric_names for k in ("best", "worst")])
+              + [f"{m}_{k}" for m in res.metric_names for k in ("best", "worst")]
+              + (["compliance"] if res.compliance_note else []))
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
@@ -51,6 +53,8 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
                    int(res.orientation[t]), int(res.hole[t]), int(bool(res.done[t]))]
             for m in res.metric_names:
                 row += [_fmt(res.metrics[m].best[t]), _fmt(res.metrics[m].worst[t])]
+            if res.compliance_note:
+                row.append(res.compliance_note)
             w.writerow(row)
     os.replace(tmp, path)
     return path

@@ -90,7 +90,9 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
                                              "reach_fraction": res.reach_fraction, "metrics": summ,
                                              "seeding": seeding, "config_sha256": res.meta.config_sha256,
                                              "stiffopt_version": res.meta.stiffopt_version,
-                                             "started_at": res.meta.started_at}, indent=2))
+                                             "started_at": res.meta.started_at,
+                                             "compliance": res.compliance_note or "given",
+                                             "unchecked_links": res.unchecked_links}, indent=2))
     _write(rep / "index.html", _html(res, images, rec_txt, summ, seeding))
     return rep / "index.html"
 
@@ -124,6 +126,11 @@ def _html(res: StudyResults, images, rec_txt: str, summ, seeding) -> str:
                                     f"{res.n_targets} targets finished.</p>")
     if res.done.any() and not res.reached[res.done].any():
         note += "<p><b>No target is reachable.</b> Check the robot, tool and target placements.</p>"
+    if res.unchecked_links:
+        note += (f"<p><b>Not checked for collisions</b> (no collision geometry: meshes not found): "
+                 f"{e(', '.join(res.unchecked_links))}.</p>")
+    if res.compliance_note:
+        note += f"<p><b>{e(res.compliance_note)}</b>: the metric values rank configurations and placements, they are not deflections of the real robot.</p>"
     return f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>stiffopt study: {name}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}}

@@ -128,6 +128,20 @@ class StudyResults:
         return RobotSpec.model_validate(self.config.get("robot", {})).build(self.meta.extra.get("base_dir"))
 
     @property
+    def unchecked_links(self) -> list[str]:
+        """Links of the robot that had no collision geometry (meshes not found): not checked."""
+        return list(self.meta.extra.get("unchecked_links") or [])
+
+    @property
+    def compliance_note(self) -> str:
+        """``"relative ranking only (joint compliances assumed: c rad/(N m))"`` when the config
+        assumes the compliances (``joint_compliance: {assume: c}``), else ""."""
+        jc = (self.config.get("robot") or {}).get("joint_compliance")
+        if isinstance(jc, dict) and "assume" in jc:
+            return f"relative ranking only (joint compliances assumed: {jc['assume']:g} rad/(N m))"
+        return ""
+
+    @property
     def n_targets(self) -> int:
         return int(self.T_base_target.shape[0])
 

@@ -123,11 +123,11 @@ def run_study(
         raise InputError(f"--workers must be >= 1, got {workers}")
     targets = study.targets()
     config_json = study.config_json()
-    joint_names = _check_buildable(study, evaluator)
+    joint_names, robot_notes = _check_buildable(study, evaluator)
     with ResultsStore.open(out_dir, config_json=config_json, targets=targets.table(),
                            placements=targets.placements, stiffopt_version=version, new=new,
                            extra_meta={"metrics": study.metric_names, "joint_names": joint_names,
-                                       "base_dir": str(study.base_dir)}
+                                       "base_dir": str(study.base_dir), **robot_notes}
                            ) as store:
         done = store.finished()
         todo = [i for i in range(len(targets)) if i not in done]
@@ -149,15 +149,16 @@ def run_study(
         return info
 
 
-def _check_buildable(study: Study, evaluator: Factory) -> list[str]:
+def _check_buildable(study: Study, evaluator: Factory) -> tuple[list[str], dict]:
     """Build robot, process, metrics and obstacles once in the parent, so that a bad config fails
-    before a store is created; returns the robot's joint names."""
+    before a store is created; returns the robot's joint names and what the results must say
+    about the robot (``unchecked_links``: links without collision geometry)."""
     from . import build
 
     if evaluator is optimise_evaluator:
         ctx = build.StudyContext.from_config(study.normalised(), str(study.base_dir))
-        return list(ctx.robot.joint_names)
-    return build.joint_names(study.normalised(), str(study.base_dir))
+        return list(ctx.robot.joint_names), {"unchecked_links": list(ctx.robot.unchecked_links)}
+    return build.joint_names(study.normalised(), str(study.base_dir)), {}
 
 
 def _execute(store, jobs, config_json, base_dir, evaluator, workers, scheduler, progress, chunk_size,
