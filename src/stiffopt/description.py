@@ -432,7 +432,7 @@ def warn_missing(path: Path, missing: Sequence[MissingMesh], stacklevel: int = 3
         rest = coll[MAX_MESH_WARNINGS:]
         links = sorted({m.link for _, ms in rest for m in ms})
         warnings.warn(
-            f"{path.name}: {len(rest)} more collision meshes not used (links {', '.join(links)}); "
+            f"{path.name}: {len(rest)} more collision mesh{'es' if len(rest) > 1 else ''} not used (links {', '.join(links)}); "
             "give the package folders with --package-dir or robot.package_dirs", MissingMeshWarning,
             stacklevel=stacklevel)
     if vis:
