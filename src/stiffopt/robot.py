@@ -365,6 +365,18 @@ class Robot:
             q[..., c] = (q[..., c] + np.pi) % (2 * np.pi) - np.pi
         return q
 
+    def canonical_q(self, q: ArrayLike) -> Array:
+        """The same configuration(s) with every periodic joint (:attr:`periodic`) moved by a
+        multiple of 2 pi into [-pi, pi) where that stays within its limits (continuous joints
+        always); rad. FK, Jacobian and compliance are unchanged."""
+        q = np.array(q, dtype=float, copy=True)
+        per = self.periodic
+        if np.any(per):
+            w = (q[..., per] + np.pi) % (2 * np.pi) - np.pi
+            ok = (w >= self.lower[per]) & (w <= self.upper[per])
+            q[..., per] = np.where(ok, w, q[..., per])
+        return q
+
     def joint_distance(self, qa: ArrayLike, qb: ArrayLike) -> Array:
         """Joint-space distance (rad; m for prismatic joints), Euclidean over the joints, where
         periodic joints count the shorter way round (``q`` and ``q + 2 pi`` are distance 0);

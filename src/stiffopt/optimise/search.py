@@ -479,6 +479,8 @@ def _robot_notes(robot, checker) -> dict:
 
 def _solution(prob: _Problem, ev: _Evaluator, checker, q: Array, cost: float, T_c: Array) -> Solution:
     robot, task = prob.robot, prob.task
+    if hasattr(robot, "canonical_q"):  # periodic joints in [-pi, pi) where the limits allow
+        q = robot.canonical_q(q)
     qq = q[None]
     phi, s = task.pose_parameters(robot.fk(qq, check=False))
     margins = {
@@ -486,7 +488,6 @@ def _solution(prob: _Problem, ev: _Evaluator, checker, q: Array, cost: float, T_
         "singularity": float(prob.sigma_min(qq, T_c)[0]),
         "clearance": float(checker.clearance(qq)[0]) if checker is not None else float("inf"),
     }
-    q = robot.wrap_q(q) if hasattr(robot, "wrap_q") else q  # continuous joints in [-pi, pi)
     return Solution(q=q.copy(), metric=float(ev.value(qq)[0]), cost=cost, margins=margins,
                     rotation=float(phi[0]), axial_offset=float(s[0]), branch=branch_label(robot, q))
 
