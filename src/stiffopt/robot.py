@@ -237,7 +237,7 @@ class Robot:
 
             # geometry: meshes resolved by prepare_description; a mesh Pinocchio cannot read is
             # dropped with a warning and the build retried
-            missing = list(prep.missing)
+            missing = list(prep.missing) if geometry else []
             geoms = []
             xml = prep.xml
             for gtype in (pin.GeometryType.COLLISION, pin.GeometryType.VISUAL):
@@ -377,6 +377,18 @@ class Robot:
         c = self.continuous
         if np.any(c):
             q[..., c] = (q[..., c] + np.pi) % (2 * np.pi) - np.pi
+        return q
+
+    def canonical_q(self, q: ArrayLike) -> Array:
+        """The same configuration(s) with every periodic joint (:attr:`periodic`) moved by a
+        multiple of 2 pi into [-pi, pi) where that stays within its limits (continuous joints
+        always); rad. FK, Jacobian and compliance are unchanged."""
+        q = np.array(q, dtype=float, copy=True)
+        per = self.periodic
+        if np.any(per):
+            w = (q[..., per] + np.pi) % (2 * np.pi) - np.pi
+            ok = (w >= self.lower[per]) & (w <= self.upper[per])
+            q[..., per] = np.where(ok, w, q[..., per])
         return q
 
     def joint_distance(self, qa: ArrayLike, qb: ArrayLike) -> Array:

@@ -10,8 +10,8 @@ import numpy as np
 import typer
 
 from . import app
-from ._common import (WRENCH_AXES, WRENCH_HELP, parse_vector, print_json, singular_warning, six_numbers,
-                      tool_from_xyz_rpy, verdict_text)
+from ._common import (WRENCH_AXES, WRENCH_HELP, BaseOpt, PackageDirOpt, TipOpt, parse_vector, print_json,
+                      singular_warning, six_numbers, tool_from_xyz_rpy, verdict_text)
 
 
 # --- helpers --------------------------------------------------------------------------------------
@@ -217,6 +217,9 @@ def evaluate_cmd(
     level: Annotated[float, typer.Option("--level", help="Required probability for probability_within's verdict (P >= level).")] = 0.95,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Compute metrics for joint configurations and a process (tolerance + wrench at the TCP, TCP
@@ -229,7 +232,10 @@ def evaluate_cmd(
     if not 0 < level < 1:
         raise InputError(f"--level must be between 0 and 1, got {level}")
     metric = metric or ["tolerance"]
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
+    from ._common import load_cli_robot
+
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
     qs = [parse_vector(t, "--q", r.n, deg=deg) for t in (q or [])]
     Q = np.array(qs, dtype=float).reshape(-1, r.n)
     if q_file is not None:

@@ -144,7 +144,8 @@ def run_study(
                            placements=targets.placements, stiffopt_version=version, new=new,
                            inputs=_relative_inputs(inputs, study.base_dir),
                            extra_meta={"metrics": study.metric_names, "joint_names": joint_names,
-                                       "base_dir": str(study.base_dir)}
+                                       "base_dir": str(study.base_dir),
+                                       "unchecked_links": prepared.unchecked_links}
                            ) as store:
         done = store.finished()
         todo = [i for i in range(len(targets)) if i not in done]
@@ -222,6 +223,7 @@ class _Prepared:
     evaluate: Callable[[Job], dict]
     joint_names: list[str]
     _payload: "Payload | None" = None
+    unchecked_links: list[str] = field(default_factory=list)  # links without collision geometry
 
     def payload(self) -> "Payload":
         """The evaluator pickled for other machines (built on first use)."""
@@ -238,7 +240,8 @@ def _check_buildable(study: Study, evaluator: Factory) -> _Prepared:
     config = json.loads(study.config_json())
     if evaluator is optimise_evaluator:
         ctx = build.StudyContext.from_config(config, str(study.base_dir))
-        return _Prepared(ctx.evaluate, list(ctx.robot.joint_names))
+        return _Prepared(ctx.evaluate, list(ctx.robot.joint_names),
+                         unchecked_links=list(ctx.robot.unchecked_links))
     names = build.joint_names(study.normalised(), str(study.base_dir))
     return _Prepared(evaluator(config, str(study.base_dir)), names)
 
