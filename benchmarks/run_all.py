@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).parent
-ORDER = ["bench_kinematics.py", "bench_gchisq.py", "bench_optimise.py", "bench_study.py"]
+ORDER = ["bench_kinematics.py", "bench_stiffness.py", "bench_gchisq.py", "bench_optimise.py", "bench_study.py"]
 
 
 def main() -> int:

@@ -14,7 +14,7 @@ import numpy as np
 
 from .._kernels import HAVE_NUMBA
 
-__all__ = ["compliance", "deflection", "tolerance", "expected"]
+__all__ = ["compliance", "deflection", "tolerance", "expected", "expected_from_compliance"]
 
 if HAVE_NUMBA:
     import numba as _nb
@@ -155,7 +155,10 @@ def _C_base(kinds, cq, frame, point, Ce, Rk, ok, C, X, M, j):  # pragma: no cove
 
 @_jit
 def _dX_base(kinds, cq, frame, point, Ce, Rk, ok, Fb, dX, X, w, v, j):  # pragma: no cover
-    """dX (6,) at the TCP in base axes under Fb (6,) at the TCP in base axes."""
+    """dX (6,) at the TCP in base axes under Fb (6,) at the TCP in base axes.
+
+    Per element: the wrench at its point ``m_e = m + r x f`` (A.11), in its axes ``R^T``, the
+    twist ``C_e w``, back in base axes and moved to the TCP ``dx += R v + (R w) x r`` (A.23)."""
     n = kinds.shape[0]
     for a in range(6):
         dX[a] = 0.0
@@ -167,23 +170,35 @@ def _dX_base(kinds, cq, frame, point, Ce, Rk, ok, Fb, dX, X, w, v, j):  # pragma
         t *= cq[k]
         for a in range(6):
             dX[a] += j[a] * t
+    f0, f1, f2, m0, m1, m2 = Fb[0], Fb[1], Fb[2], Fb[3], Fb[4], Fb[5]
     for e in range(frame.shape[0]):
-        _element_X(frame, point, e, Rk, ok, n, X)
-        for a in range(6):
-            s = 0.0
-            for d in range(6):
-                s += X[d, a] * Fb[d]
-            w[a] = s
+        f = frame[e]  # -1 (base) -> the identity slot n + 1
+        if f < 0:
+            f = n + 1
+        x0, x1, x2 = point[e, 0], point[e, 1], point[e, 2]
+        rx = ok[n, 0] - (ok[f, 0] + Rk[f, 0, 0] * x0 + Rk[f, 0, 1] * x1 + Rk[f, 0, 2] * x2)
+        ry = ok[n, 1] - (ok[f, 1] + Rk[f, 1, 0] * x0 + Rk[f, 1, 1] * x1 + Rk[f, 1, 2] * x2)
+        rz = ok[n, 2] - (ok[f, 2] + Rk[f, 2, 0] * x0 + Rk[f, 2, 1] * x1 + Rk[f, 2, 2] * x2)
+        me0 = m0 + ry * f2 - rz * f1
+        me1 = m1 + rz * f0 - rx * f2
+        me2 = m2 + rx * f1 - ry * f0
+        for a in range(3):
+            w[a] = Rk[f, 0, a] * f0 + Rk[f, 1, a] * f1 + Rk[f, 2, a] * f2
+            w[3 + a] = Rk[f, 0, a] * me0 + Rk[f, 1, a] * me1 + Rk[f, 2, a] * me2
         for a in range(6):
             s = 0.0
             for d in range(6):
                 s += Ce[e, a, d] * w[d]
             v[a] = s
-        for a in range(6):
-            s = 0.0
-            for d in range(6):
-                s += X[a, d] * v[d]
-            dX[a] += s
+        for a in range(3):
+            j[a] = Rk[f, a, 0] * v[0] + Rk[f, a, 1] * v[1] + Rk[f, a, 2] * v[2]
+            j[3 + a] = Rk[f, a, 0] * v[3] + Rk[f, a, 1] * v[4] + Rk[f, a, 2] * v[5]
+        dX[0] += j[0] + j[4] * rz - j[5] * ry
+        dX[1] += j[1] + j[5] * rx - j[3] * rz
+        dX[2] += j[2] + j[3] * ry - j[4] * rx
+        dX[3] += j[3]
+        dX[4] += j[4]
+        dX[5] += j[5]
 
 
 @_jit
@@ -215,8 +230,12 @@ def _to_tcp66(Rk, n, C, Ct):  # pragma: no cover
 
 @_jit
 def _work(n):  # pragma: no cover
-    return (np.empty((3, 3)), np.empty((3, 3)), np.empty(3), np.empty((n + 1, 3, 3)), np.empty((n + 1, 3)),
-            np.empty((6, 6)), np.empty((6, 6)), np.empty(6))
+    Rk = np.zeros((n + 2, 3, 3))  # joint frames, the TCP (n) and the base frame (n + 1: identity)
+    ok = np.zeros((n + 2, 3))
+    for a in range(3):
+        Rk[n + 1, a, a] = 1.0
+    return (np.empty((3, 3)), np.empty((3, 3)), np.empty(3), Rk, ok, np.empty((6, 6)), np.empty((6, 6)),
+            np.empty(6))
 
 
 @_jit
@@ -318,6 +337,44 @@ def _expected_kernel(Rf, pf, kinds, Rb, pb, cq, frame, point, Ce, q, Ttol, mu, S
                     sdx += CS[c, d] * C[a, d]
                 e += Ttol[a, c] * sdx + md[a] * Ttol[a, c] * md[c]
         out[i] = e
+
+
+@_jit
+def _expected_from_c(C, Ttol, mu, S, out):  # pragma: no cover
+    """E[m^2] = tr(T C S C^T) + (C mu)^T T (C mu) for C (N, 6, 6) (eq. C.25)."""
+    CS = np.empty((6, 6))
+    md = np.empty(6)
+    for i in range(C.shape[0]):
+        for a in range(6):
+            s = 0.0
+            for c in range(6):
+                s += C[i, a, c] * mu[c]
+            md[a] = s
+            for c in range(6):
+                t = 0.0
+                for d in range(6):
+                    t += C[i, a, d] * S[d, c]
+                CS[a, c] = t
+        e = 0.0
+        for a in range(6):
+            for c in range(6):
+                t = Ttol[a, c]
+                if t != 0.0:
+                    sdx = 0.0
+                    for d in range(6):
+                        sdx += CS[c, d] * C[i, a, d]
+                    e += t * (sdx + md[a] * md[c])
+        out[i] = e
+
+
+def expected_from_compliance(C, T_tol, mu, S) -> np.ndarray:
+    """``E[m^2]`` (...,) from C (..., 6, 6) at the TCP in TCP axes (eq. C.25), compiled."""
+    batch = C.shape[:-2]
+    Cf = np.ascontiguousarray(C, dtype=np.float64).reshape(-1, 6, 6)
+    out = np.empty(Cf.shape[0])
+    _expected_from_c(Cf, np.ascontiguousarray(T_tol, dtype=np.float64), np.ascontiguousarray(mu, dtype=np.float64),
+                     np.ascontiguousarray(S, dtype=np.float64), out)
+    return out.reshape(batch)
 
 
 def _args(chain, c_q, b):

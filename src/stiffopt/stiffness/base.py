@@ -30,7 +30,9 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .. import kinematics as kin
 from ..errors import InputError, ShapeError
+from ._extended_kernels import expected_from_compliance
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -178,6 +180,8 @@ class StiffnessModel(ABC):
         ``T_tol``, ``cov`` (6, 6) and ``mean`` (6,) at the TCP in TCP axes; q (..., n) -> (...).
         """
         C = self.compliance(robot, q, axes="tcp")
+        if kin.use_compiled():
+            return expected_from_compliance(np.asarray(C, dtype=float), T_tol, mean, cov)
         m = C @ mean
         CtTC = np.swapaxes(C, -1, -2) @ T_tol @ C
         return np.einsum("...ij,ji->...", CtTC, cov) + np.einsum("...i,...i->...", m, m @ T_tol)
