@@ -105,7 +105,8 @@ def deflection_figure(robot, q, wrench, scale: float | None = None,
     if not np.isfinite(scale):
         raise InputError(f"scale = {scale!r}; must be a finite number")
     _, p = robot.joint_frames(q, check=False)
-    pd = deflected_frames(robot, q, parts, scale).p
+    fr = deflected_frames(robot, q, parts, scale)
+    pd, base_d = fr.p, fr.T_base[:3, 3]  # the base moves too when the model has a base compliance
 
     fig = new_figure(width or 3.6 * len(views) + 0.4, height)
     axs = fig.subplots(1, len(views), squeeze=False)[0]
@@ -119,7 +120,7 @@ def deflection_figure(robot, q, wrench, scale: float | None = None,
             ax.plot([-0.12, 0.12], [0, 0], color="0.2", lw=2.5, solid_capstyle="butt", zorder=1)
         ax.plot(np.r_[0.0, p[:, i]], np.r_[0.0, p[:, j]], "-o", color=COLOR_NOMINAL, lw=2.4, ms=4.5,
                 mfc="white", mew=1.3, zorder=3, label="nominal")
-        ax.plot(np.r_[0.0, pd[:, i]], np.r_[0.0, pd[:, j]], "--o", color=COLOR_DEFLECTED, lw=1.6,
+        ax.plot(np.r_[base_d[i], pd[:, i]], np.r_[base_d[j], pd[:, j]], "--o", color=COLOR_DEFLECTED, lw=1.6,
                 ms=3.5, mfc="white", mew=1.0, zorder=4, label=f"deflected (x{scale:g})")
         tcp = p[-1]
         if fnorm > 0:

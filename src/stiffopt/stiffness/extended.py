@@ -93,7 +93,7 @@ def _link_frame_offsets(robot: "Robot") -> np.ndarray:
     m = robot.model
     data = m.createData()
     q0 = np.zeros(robot.n)
-    pin.forwardKinematics(m, data, robot.q_to_pinocchio(q0))
+    pin.forwardKinematics(m, data, pin.neutral(m))  # the chain's q = 0 (continuous joints: cos 1, sin 0)
     pin.updateFramePlacements(m, data)
     Rc, pc = kin.joint_frames(robot.chain, q0)
     out = np.empty((robot.n, 3, 3))
