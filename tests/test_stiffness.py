@@ -250,9 +250,11 @@ def test_fast_paths_equal_the_numpy_oracle(tool_iiwa, ext_iiwa, extended):
     m_ref = np.sqrt(np.einsum("ni,ij,nj->n", dX, T, dX))
     np.testing.assert_allclose(batch.tolerance_metric(robot, qs, T, F), m_ref, rtol=1e-12)
     np.testing.assert_allclose(model.tolerance_metric(robot, qs, T, F), m_ref, rtol=1e-12)
-    S = np.diag([4.0, 4.0, 25.0, 0.01, 0.01, 0.01])
-    e_ref = np.einsum("ij,nji->n", T, Ct @ S @ np.swapaxes(Ct, -1, -2)) + np.einsum("ni,ij,nj->n", dX, T, dX)
-    np.testing.assert_allclose(batch.expected_tolerance(robot, qs, T, F, S), e_ref, rtol=1e-12)
+    s1, s2 = np.array([0.0, 0.0, 5.0, 0.0, 0.0, 0.0]), np.array([1.0, -2.0, 0.5, 0.1, 0.0, 0.2])
+    for S in (np.diag([4.0, 4.0, 25.0, 0.01, 0.01, 0.01]), np.outer(s1, s1),  # full rank: C_x formed;
+              np.outer(s1, s1) + np.outer(s2, s2)):                          # rank 1, 2: factored (C.25)
+        e_ref = np.einsum("ij,nji->n", T, Ct @ S @ np.swapaxes(Ct, -1, -2)) + np.einsum("ni,ij,nj->n", dX, T, dX)
+        np.testing.assert_allclose(batch.expected_tolerance(robot, qs, T, F, S), e_ref, rtol=1e-12)
 
 
 def test_numpy_path_without_numba_equals_the_compiled_one(ext_iiwa, monkeypatch):

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._kernels import HAVE_NUMBA
+from .._kernels import BLOCK, HAVE_NUMBA, chain_args
 
 __all__ = ["compliance", "deflection", "tolerance", "expected", "expected_from_compliance"]
 
@@ -20,6 +20,7 @@ if HAVE_NUMBA:
     import numba as _nb
 
     _jit = _nb.njit(cache=True, fastmath=False, nogil=True)
+    from .._kernels import _load_lanes, _sincos
 else:  # pragma: no cover - only without numba; callers use the numpy reference then
     def _jit(f):
         return f
@@ -377,6 +378,237 @@ def expected_from_compliance(C, T_tol, mu, S) -> np.ndarray:
     return out.reshape(batch)
 
 
+# ---------------------------------------------------------------------- lanes (the fused q -> dX, q -> m)
+@_jit
+def _frames_lanes(G, kinds, qT, L, R, p, T, Rk, ok):  # pragma: no cover
+    """As :func:`stiffopt._kernels._fk_lanes` over ``L`` lanes (same packed chain ``G`` and sine),
+    keeping the full rotation of every joint frame: Rk (n + 2, 9, L), ok (n + 2, 3, L); entry n the
+    TCP, n + 1 the base frame (identity, set by the caller)."""
+    n = kinds.shape[0]
+    for b in range(L):
+        for a in range(3):
+            p[a, b] = G[n + 1, 9 + a]
+        for i in range(9):
+            R[i, b] = G[n + 1, i]
+    for k in range(n + 1):
+        for j in range(3):
+            f = G[k, 9 + j]
+            if f != 0.0:
+                for a in range(3):
+                    for b in range(L):
+                        p[a, b] += R[3 * a + j, b] * f
+        for c in range(3):
+            g0 = G[k, c]
+            g1 = G[k, 3 + c]
+            g2 = G[k, 6 + c]
+            for a in range(3):
+                for b in range(L):
+                    T[3 * a + c, b] = R[3 * a, b] * g0 + R[3 * a + 1, b] * g1 + R[3 * a + 2, b] * g2
+        if k == n or kinds[k] != 0:
+            for i in range(9):
+                for b in range(L):
+                    R[i, b] = T[i, b]
+            if k < n:
+                for a in range(3):
+                    for b in range(L):
+                        p[a, b] += R[3 * a + 2, b] * qT[k, b]
+        else:
+            for b in range(L):
+                sn, cs = _sincos(qT[k, b])
+                for a in range(3):
+                    x = T[3 * a, b]
+                    y = T[3 * a + 1, b]
+                    R[3 * a, b] = cs * x + sn * y
+                    R[3 * a + 1, b] = cs * y - sn * x
+                    R[3 * a + 2, b] = T[3 * a + 2, b]
+        for i in range(9):
+            for b in range(L):
+                Rk[k, i, b] = R[i, b]
+        for a in range(3):
+            for b in range(L):
+                ok[k, a, b] = p[a, b]
+
+
+@_jit
+def _dX_lanes(kinds, cq, frame, point, Ce, L, Rk, ok, Fb, dX):  # pragma: no cover
+    """dX (6, L) at the TCP in base axes under Fb (6, L) at the TCP in base axes (see _dX_base)."""
+    n = kinds.shape[0]
+    for a in range(6):
+        for b in range(L):
+            dX[a, b] = 0.0
+    for k in range(n):
+        ck = cq[k]
+        rev = kinds[k] == 0
+        for b in range(L):
+            z0 = Rk[k, 2, b]
+            z1 = Rk[k, 5, b]
+            z2 = Rk[k, 8, b]
+            if rev:
+                dx = ok[n, 0, b] - ok[k, 0, b]
+                dy = ok[n, 1, b] - ok[k, 1, b]
+                dz = ok[n, 2, b] - ok[k, 2, b]
+                u0 = z1 * dz - z2 * dy
+                u1 = z2 * dx - z0 * dz
+                u2 = z0 * dy - z1 * dx
+                t = ck * (u0 * Fb[0, b] + u1 * Fb[1, b] + u2 * Fb[2, b]
+                          + z0 * Fb[3, b] + z1 * Fb[4, b] + z2 * Fb[5, b])
+                dX[0, b] += t * u0
+                dX[1, b] += t * u1
+                dX[2, b] += t * u2
+                dX[3, b] += t * z0
+                dX[4, b] += t * z1
+                dX[5, b] += t * z2
+            else:
+                t = ck * (z0 * Fb[0, b] + z1 * Fb[1, b] + z2 * Fb[2, b])
+                dX[0, b] += t * z0
+                dX[1, b] += t * z1
+                dX[2, b] += t * z2
+    for e in range(frame.shape[0]):
+        f = frame[e]
+        if f < 0:
+            f = n + 1
+        x0 = point[e, 0]
+        x1 = point[e, 1]
+        x2 = point[e, 2]
+        for b in range(L):
+            r00 = Rk[f, 0, b]
+            r01 = Rk[f, 1, b]
+            r02 = Rk[f, 2, b]
+            r10 = Rk[f, 3, b]
+            r11 = Rk[f, 4, b]
+            r12 = Rk[f, 5, b]
+            r20 = Rk[f, 6, b]
+            r21 = Rk[f, 7, b]
+            r22 = Rk[f, 8, b]
+            rx = ok[n, 0, b] - (ok[f, 0, b] + r00 * x0 + r01 * x1 + r02 * x2)
+            ry = ok[n, 1, b] - (ok[f, 1, b] + r10 * x0 + r11 * x1 + r12 * x2)
+            rz = ok[n, 2, b] - (ok[f, 2, b] + r20 * x0 + r21 * x1 + r22 * x2)
+            f0 = Fb[0, b]
+            f1 = Fb[1, b]
+            f2 = Fb[2, b]
+            me0 = Fb[3, b] + ry * f2 - rz * f1
+            me1 = Fb[4, b] + rz * f0 - rx * f2
+            me2 = Fb[5, b] + rx * f1 - ry * f0
+            w0 = r00 * f0 + r10 * f1 + r20 * f2
+            w1 = r01 * f0 + r11 * f1 + r21 * f2
+            w2 = r02 * f0 + r12 * f1 + r22 * f2
+            w3 = r00 * me0 + r10 * me1 + r20 * me2
+            w4 = r01 * me0 + r11 * me1 + r21 * me2
+            w5 = r02 * me0 + r12 * me1 + r22 * me2
+            v0 = Ce[e, 0, 0] * w0 + Ce[e, 0, 1] * w1 + Ce[e, 0, 2] * w2 + Ce[e, 0, 3] * w3 + Ce[e, 0, 4] * w4 + Ce[e, 0, 5] * w5
+            v1 = Ce[e, 1, 0] * w0 + Ce[e, 1, 1] * w1 + Ce[e, 1, 2] * w2 + Ce[e, 1, 3] * w3 + Ce[e, 1, 4] * w4 + Ce[e, 1, 5] * w5
+            v2 = Ce[e, 2, 0] * w0 + Ce[e, 2, 1] * w1 + Ce[e, 2, 2] * w2 + Ce[e, 2, 3] * w3 + Ce[e, 2, 4] * w4 + Ce[e, 2, 5] * w5
+            v3 = Ce[e, 3, 0] * w0 + Ce[e, 3, 1] * w1 + Ce[e, 3, 2] * w2 + Ce[e, 3, 3] * w3 + Ce[e, 3, 4] * w4 + Ce[e, 3, 5] * w5
+            v4 = Ce[e, 4, 0] * w0 + Ce[e, 4, 1] * w1 + Ce[e, 4, 2] * w2 + Ce[e, 4, 3] * w3 + Ce[e, 4, 4] * w4 + Ce[e, 4, 5] * w5
+            v5 = Ce[e, 5, 0] * w0 + Ce[e, 5, 1] * w1 + Ce[e, 5, 2] * w2 + Ce[e, 5, 3] * w3 + Ce[e, 5, 4] * w4 + Ce[e, 5, 5] * w5
+            a0 = r00 * v0 + r01 * v1 + r02 * v2
+            a1 = r10 * v0 + r11 * v1 + r12 * v2
+            a2 = r20 * v0 + r21 * v1 + r22 * v2
+            t0 = r00 * v3 + r01 * v4 + r02 * v5
+            t1 = r10 * v3 + r11 * v4 + r12 * v5
+            t2 = r20 * v3 + r21 * v4 + r22 * v5
+            dX[0, b] += a0 + t1 * rz - t2 * ry
+            dX[1, b] += a1 + t2 * rx - t0 * rz
+            dX[2, b] += a2 + t0 * ry - t1 * rx
+            dX[3, b] += t0
+            dX[4, b] += t1
+            dX[5, b] += t2
+
+
+@_jit
+def _load(q, start, L, qT, kinds):  # pragma: no cover
+    """Load a block of lanes; angles of 1e5 rad or more reduced with libm first (the polynomial
+    sine of :mod:`stiffopt._kernels` needs |q| < 1e5 rad), as ``_kernels._libm_lanes``."""
+    if _load_lanes(q, start, L, qT) >= 1e5:
+        for k in range(kinds.shape[0]):
+            if kinds[k] == 0:
+                for b in range(L):
+                    qT[k, b] = np.arctan2(np.sin(qT[k, b]), np.cos(qT[k, b]))
+
+
+@_jit
+def _lane_work(n, L):  # pragma: no cover
+    Rk = np.zeros((n + 2, 9, L))
+    ok = np.zeros((n + 2, 3, L))
+    for b in range(L):
+        Rk[n + 1, 0, b] = 1.0
+        Rk[n + 1, 4, b] = 1.0
+        Rk[n + 1, 8, b] = 1.0
+    return (np.empty((n, L)), np.empty((9, L)), np.empty((3, L)), np.empty((9, L)), Rk, ok,
+            np.empty((6, L)), np.empty((6, L)))
+
+
+@_jit
+def _tolerance_lanes(G, kinds, cq, frame, point, Ce, q, F, Ttol, m_out):  # pragma: no cover
+    # m = sqrt(dX^T T dX); F (6,), Ttol (6, 6) at the TCP in TCP axes
+    n = kinds.shape[0]
+    N = q.shape[0]
+    qT, R, p, T, Rk, ok, Fb, dX = _lane_work(n, min(BLOCK, max(N, 1)))
+    for start in range(0, N, BLOCK):
+        L = min(BLOCK, N - start)
+        _load(q, start, L, qT, kinds)
+        _frames_lanes(G, kinds, qT, L, R, p, T, Rk, ok)
+        for b in range(L):
+            for a in range(3):
+                Fb[a, b] = Rk[n, 3 * a, b] * F[0] + Rk[n, 3 * a + 1, b] * F[1] + Rk[n, 3 * a + 2, b] * F[2]
+                Fb[3 + a, b] = Rk[n, 3 * a, b] * F[3] + Rk[n, 3 * a + 1, b] * F[4] + Rk[n, 3 * a + 2, b] * F[5]
+        _dX_lanes(kinds, cq, frame, point, Ce, L, Rk, ok, Fb, dX)
+        for b in range(L):
+            d0 = Rk[n, 0, b] * dX[0, b] + Rk[n, 3, b] * dX[1, b] + Rk[n, 6, b] * dX[2, b]
+            d1 = Rk[n, 1, b] * dX[0, b] + Rk[n, 4, b] * dX[1, b] + Rk[n, 7, b] * dX[2, b]
+            d2 = Rk[n, 2, b] * dX[0, b] + Rk[n, 5, b] * dX[1, b] + Rk[n, 8, b] * dX[2, b]
+            d3 = Rk[n, 0, b] * dX[3, b] + Rk[n, 3, b] * dX[4, b] + Rk[n, 6, b] * dX[5, b]
+            d4 = Rk[n, 1, b] * dX[3, b] + Rk[n, 4, b] * dX[4, b] + Rk[n, 7, b] * dX[5, b]
+            d5 = Rk[n, 2, b] * dX[3, b] + Rk[n, 5, b] * dX[4, b] + Rk[n, 8, b] * dX[5, b]
+            Fb[0, b] = d0
+            Fb[1, b] = d1
+            Fb[2, b] = d2
+            Fb[3, b] = d3
+            Fb[4, b] = d4
+            Fb[5, b] = d5
+        for b in range(L):
+            m_out[start + b] = 0.0
+        for a in range(6):
+            for c in range(6):
+                t = Ttol[a, c]
+                if t != 0.0:
+                    for b in range(L):
+                        m_out[start + b] += Fb[a, b] * t * Fb[c, b]
+        for b in range(L):
+            m_out[start + b] = np.sqrt(max(m_out[start + b], 0.0))
+
+
+@_jit
+def _deflection_lanes(G, kinds, cq, frame, point, Ce, q, F, tcp_axes, dX_out):  # pragma: no cover
+    # dX (N, 6) under F (N, 6) or (1, 6), both at the TCP in base or TCP axes
+    n = kinds.shape[0]
+    N = q.shape[0]
+    one = F.shape[0] == 1
+    qT, R, p, T, Rk, ok, Fb, dX = _lane_work(n, min(BLOCK, max(N, 1)))
+    for start in range(0, N, BLOCK):
+        L = min(BLOCK, N - start)
+        _load(q, start, L, qT, kinds)
+        _frames_lanes(G, kinds, qT, L, R, p, T, Rk, ok)
+        for b in range(L):
+            i = 0 if one else start + b
+            for h in range(2):
+                for a in range(3):
+                    if tcp_axes:
+                        Fb[3 * h + a, b] = (Rk[n, 3 * a, b] * F[i, 3 * h] + Rk[n, 3 * a + 1, b] * F[i, 3 * h + 1]
+                                            + Rk[n, 3 * a + 2, b] * F[i, 3 * h + 2])
+                    else:
+                        Fb[3 * h + a, b] = F[i, 3 * h + a]
+        _dX_lanes(kinds, cq, frame, point, Ce, L, Rk, ok, Fb, dX)
+        for b in range(L):
+            for h in range(2):
+                for a in range(3):
+                    if tcp_axes:
+                        dX_out[start + b, 3 * h + a] = (Rk[n, a, b] * dX[3 * h, b] + Rk[n, 3 + a, b] * dX[3 * h + 1, b]
+                                                        + Rk[n, 6 + a, b] * dX[3 * h + 2, b])
+                    else:
+                        dX_out[start + b, 3 * h + a] = dX[3 * h + a, b]
+
+
 def _args(chain, c_q, b):
     return (np.ascontiguousarray(chain.R_fixed), np.ascontiguousarray(chain.p_fixed),
             np.ascontiguousarray(chain.kinds.astype(np.int64)), np.ascontiguousarray(chain.R_base),
@@ -397,14 +629,24 @@ def compliance(chain, c_q, b, q, tcp_axes: bool) -> np.ndarray:
     return C.reshape(batch + (6, 6))
 
 
+def _lane_args(chain, c_q, b):
+    G, kinds = chain_args(chain)
+    return (G, kinds, np.ascontiguousarray(c_q, dtype=np.float64), b.frame, np.ascontiguousarray(b.point),
+            np.ascontiguousarray(b.C))
+
+
 def deflection(chain, c_q, b, q, F, tcp_axes: bool) -> np.ndarray:
     """``dX`` (..., 6) at the TCP under ``F`` (..., 6) at the TCP, both in base or TCP axes."""
     q = np.asarray(q, dtype=float)
+    F = np.asarray(F, dtype=float)
     batch = np.broadcast_shapes(q.shape[:-1], F.shape[:-1])
     qf, _ = _flat(np.broadcast_to(q, batch + (chain.n,)), chain.n)
-    Ff = np.ascontiguousarray(np.broadcast_to(F, batch + (6,)).reshape(-1, 6), dtype=np.float64)
+    if F.ndim == 1:
+        Ff = np.ascontiguousarray(F, dtype=np.float64).reshape(1, 6)
+    else:
+        Ff = np.ascontiguousarray(np.broadcast_to(F, batch + (6,)).reshape(-1, 6), dtype=np.float64)
     dX = np.empty((qf.shape[0], 6))
-    _deflection_kernel(*_args(chain, c_q, b), qf, Ff, tcp_axes, dX)
+    _deflection_lanes(*_lane_args(chain, c_q, b), qf, Ff, tcp_axes, dX)
     return dX.reshape(batch + (6,))
 
 
@@ -412,8 +654,8 @@ def tolerance(chain, c_q, b, q, T_tol, F) -> np.ndarray:
     """Tolerance metric ``m`` (...,); ``T_tol`` (6, 6), ``F`` (6,) at the TCP in TCP axes."""
     qf, batch = _flat(q, chain.n)
     m = np.empty(qf.shape[0])
-    _tolerance_kernel(*_args(chain, c_q, b), qf, np.ascontiguousarray(F, dtype=np.float64),
-                      np.ascontiguousarray(T_tol, dtype=np.float64), m)
+    _tolerance_lanes(*_lane_args(chain, c_q, b), qf, np.ascontiguousarray(F, dtype=np.float64),
+                     np.ascontiguousarray(T_tol, dtype=np.float64), m)
     return m.reshape(batch)
 
 
@@ -424,3 +666,31 @@ def expected(chain, c_q, b, q, T_tol, mu, S) -> np.ndarray:
     _expected_kernel(*_args(chain, c_q, b), qf, np.ascontiguousarray(T_tol, dtype=np.float64),
                      np.ascontiguousarray(mu, dtype=np.float64), np.ascontiguousarray(S, dtype=np.float64), out)
     return out.reshape(batch)
+
+
+def warmup() -> None:
+    """Compile (or load from the disk cache) every kernel of this module with the argument types
+    stiffopt uses (for ``stiffopt warmup`` and study workers before they fork)."""
+    if not HAVE_NUMBA:
+        return
+    from dataclasses import dataclass
+
+    from ..kinematics import Chain
+
+    @dataclass(frozen=True)
+    class _B:
+        frame: np.ndarray
+        point: np.ndarray
+        C: np.ndarray
+
+    n = 2
+    ch = Chain(np.broadcast_to(np.eye(3), (n + 1, 3, 3)).copy(), np.zeros((n + 1, 3)), np.zeros(n, dtype=np.int8),
+               np.eye(3), np.zeros(3))
+    b = _B(np.array([-1, 0, n], dtype=np.int64), np.zeros((3, 3)), np.broadcast_to(np.eye(6), (3, 6, 6)).copy())
+    q, c, F, T = np.zeros((1, n)), np.ones(n), np.zeros(6), np.eye(6)
+    compliance(ch, c, b, q, True)
+    deflection(ch, c, b, q, F, True)
+    deflection(ch, c, b, q, np.zeros((1, 6)), False)
+    tolerance(ch, c, b, q, T, F)
+    expected(ch, c, b, q, T, F, T)
+    expected_from_compliance(np.eye(6)[None], T, F, T)

@@ -41,7 +41,7 @@ Array = NDArray[np.float64]
 Axes = Literal["base", "tcp"]
 
 __all__ = ["StiffnessModel", "ElementDeflections", "Array", "check_axes", "tcp_axes_matrix",
-           "check_wrench", "as_model"]
+           "check_wrench", "as_model", "expected_from_tolerance", "wrench_factors"]
 
 
 def check_axes(axes: Any) -> bool:
@@ -189,6 +189,29 @@ class StiffnessModel(ABC):
     def __repr__(self) -> str:
         ps = ", ".join(f"{k}={v!r}" for k, v in self.params().items())
         return f"{type(self).__name__}({ps})"
+
+
+def wrench_factors(cov: Array) -> Array:
+    """``s_j`` (r, 6) with ``sum_j s_j s_j^T = cov`` (r = rank of the PSD ``cov``, eigenvectors
+    scaled by the root of their eigenvalue; eigenvalues under 1e-14 of the largest dropped)."""
+    w, V = np.linalg.eigh(0.5 * (cov + cov.T))
+    keep = w > 1e-14 * max(float(w[-1]), 1e-300)
+    return (V[:, keep] * np.sqrt(w[keep])).T
+
+
+def expected_from_tolerance(model: StiffnessModel, robot: "Robot", q: Array, T_tol: Array, mean: Array,
+                            cov: Array, max_rank: int = 6) -> Array | None:
+    """``E[m^2]`` (eq. C.25) through a model's fused tolerance path, for a linear model: with
+    ``cov = sum_j s_j s_j^T``, ``tr(T C S C^T) = sum_j m(s_j)^2`` and ``mu_dX^T T mu_dX = m(mu)^2``,
+    so ``E[m^2] = m(mu)^2 + sum_j m(s_j)^2`` (r + 1 fused ``q -> m`` passes, ``C_x`` never formed).
+    None when the rank of ``cov`` exceeds ``max_rank`` (then forming ``C_x`` is cheaper)."""
+    Sf = wrench_factors(np.asarray(cov, dtype=float))
+    if Sf.shape[0] > max_rank:
+        return None
+    out = model.tolerance_metric(robot, q, T_tol, mean) ** 2
+    for sj in Sf:
+        out = out + model.tolerance_metric(robot, q, T_tol, sj) ** 2
+    return out
 
 
 class _Adapted(StiffnessModel):

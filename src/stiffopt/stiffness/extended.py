@@ -31,7 +31,8 @@ from .. import screw
 from ..configfile import format_validation_error
 from ..errors import ConfigError, InputError, UnknownNameError, suggest
 from . import _extended_kernels as _xk
-from .base import Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench, tcp_axes_matrix
+from .base import (Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench,
+                   expected_from_tolerance, tcp_axes_matrix)
 from .deflected import distal_points
 from .elements import ComplianceSpec, LinkSpec, axes_change
 
@@ -244,6 +245,10 @@ class ExtendedVJM(StiffnessModel):
 
     def expected_tolerance(self, robot: "Robot", q: Array, T_tol: Array, mean: Array, cov: Array) -> Array:
         if kin.use_compiled():
+            # rank(cov) + 1 fused q -> m passes (eq. C.25 factored) are cheaper than C_x up to rank 5
+            e = expected_from_tolerance(self, robot, q, T_tol, mean, cov, max_rank=5)
+            if e is not None:
+                return e
             return _xk.expected(robot.chain, robot.joint_compliance, self.bind(robot),
                                 np.asarray(q, dtype=float), T_tol, mean, cov)
         return StiffnessModel.expected_tolerance(self, robot, q, T_tol, mean, cov)

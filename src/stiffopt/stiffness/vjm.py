@@ -9,7 +9,8 @@ import numpy as np
 
 from .. import kinematics as kin
 from .._kernels import compliance_tcp, deflection_tcp, tolerance_metric as _tolerance_kernel
-from .base import Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench
+from .base import (Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench,
+                   expected_from_tolerance)
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -77,3 +78,11 @@ class VJM(StiffnessModel):
         if kin.use_compiled():
             return _tolerance_kernel(robot.chain, robot.joint_compliance, q, T_tol, wrench, True)
         return StiffnessModel.tolerance_metric(self, robot, q, T_tol, wrench)
+
+    def expected_tolerance(self, robot: "Robot", q: Array, T_tol: Array, mean: Array, cov: Array) -> Array:
+        # rank(cov) <= 2: r + 1 fused q -> m passes beat forming C_x (bench_stiffness.py)
+        if kin.use_compiled():
+            e = expected_from_tolerance(self, robot, q, T_tol, mean, cov, max_rank=2)
+            if e is not None:
+                return e
+        return StiffnessModel.expected_tolerance(self, robot, q, T_tol, mean, cov)
