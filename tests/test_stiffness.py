@@ -519,3 +519,32 @@ def test_models_pickle(ext_iiwa):
     m2 = pickle.loads(pickle.dumps(ext_iiwa.stiffness_model))
     q = ext_iiwa.display_q
     np.testing.assert_allclose(m2.compliance(ext_iiwa, q), ext_iiwa.compliance(q), rtol=1e-15)
+
+
+def test_the_optimiser_uses_the_extended_model_from_yaml(tmp_path, capsys):
+    """`stiffopt optimise` on a task file whose robot has link and tool compliance: the reported
+    best metric is the extended model's tolerance metric at the best configuration."""
+    import json
+
+    import yaml
+
+    from stiffopt.cli import main
+    from stiffopt.config import load_task_file
+
+    example = __file__.replace("tests/test_stiffness.py", "examples/drill_hole.yaml")
+    data = yaml.safe_load(open(example))
+    data["robot"]["stiffness"] = {"model": "extended_vjm", "tool": {"diagonal": [2e-6, 2e-6, 5e-8, 2e-5, 2e-5, 1e-6]},
+                                  "links": {"iiwa_link_4": _beam()}}
+    p = tmp_path / "drill_ext.yaml"
+    p.write_text(yaml.safe_dump(data))
+    assert main(["optimise", str(p), "--json", "--starts", "24"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    setup = load_task_file(p).build()
+    robot = setup.robot
+    assert isinstance(robot.stiffness_model, ExtendedVJM)
+    q = np.array(out["best"]["q"])
+    proc = setup.process
+    m_ext = float(stiffopt.metrics.get_metric("tolerance").evaluate(robot, q, proc))
+    m_vjm = float(stiffopt.metrics.get_metric("tolerance").evaluate(robot.with_stiffness_model(VJM()), q, proc))
+    assert out["best"]["metric"] == pytest.approx(m_ext, rel=1e-9)
+    assert m_ext > m_vjm * 1.01  # the tool and link compliance show in the optimised value
