@@ -548,3 +548,29 @@ def test_the_optimiser_uses_the_extended_model_from_yaml(tmp_path, capsys):
     m_vjm = float(stiffopt.metrics.get_metric("tolerance").evaluate(robot.with_stiffness_model(VJM()), q, proc))
     assert out["best"]["metric"] == pytest.approx(m_ext, rel=1e-9)
     assert m_ext > m_vjm * 1.01  # the tool and link compliance show in the optimised value
+
+
+_SECTIONS = st.one_of(
+    st.builds(lambda D, f: {"type": "circle", "outer_diameter": D, "inner_diameter": f * D},
+              st.floats(0.03, 0.2), st.floats(0.0, 0.95)),
+    st.builds(lambda b, h, f: {"type": "rectangle", "width": b, "height": h, "wall": f * min(b, h) if f > 0.05 else None},
+              st.floats(0.03, 0.2), st.floats(0.03, 0.2), st.floats(0.0, 0.45)))
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.sets(st.integers(1, 7), min_size=1, max_size=7), _SECTIONS, st.booleans(), st.integers(0, 10_000))
+def test_random_extended_models_compiled_equal_numpy(tool_iiwa, links, section, shear, seed):
+    if not kin.use_compiled():
+        pytest.skip("numba not available")
+    model = ExtendedVJM(links={f"iiwa_link_{k}": _beam(section, shear) for k in links},
+                        tool={"diagonal": [1e-7, 2e-7, 3e-8, 1e-6, 2e-6, 5e-7], "xyz": [0.0, 0.01, -0.02]})
+    robot = tool_iiwa.with_stiffness_model(model)
+    qs = random_q(robot, 70, seed=seed)
+    Ct = compliance_numpy(robot.chain, robot.joint_compliance, model.bind(robot), qs, True)
+    np.testing.assert_allclose(robot.compliance(qs, axes="tcp", check=False), Ct, rtol=0, atol=1e-12 * np.abs(Ct).max())
+    F = np.array([10.0, -5.0, -50.0, 0.5, 0.0, -0.2])
+    T = stiffopt.tolerances.cylinder(0.5e-3, 5e-3).matrix
+    dX = Ct @ F
+    np.testing.assert_allclose(batch.tolerance_metric(robot, qs, T, F),
+                               np.sqrt(np.einsum("ni,ij,nj->n", dX, T, dX)), rtol=1e-12)
+    assert np.linalg.eigvalsh(Ct).min() > -1e-12 * np.abs(Ct).max()  # a sum of PSD terms (A.37)

@@ -1,4 +1,5 @@
-"""Conformance checks for plugins, in the spirit of scikit-learn's ``check_estimator``.
+"""Conformance checks for plugins, in the spirit of scikit-learn's ``check_estimator``:
+:func:`check_metric` for metrics, :func:`check_stiffness_model` for stiffness models.
 
 A third-party metric package tests itself with::
 
