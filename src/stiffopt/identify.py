@@ -4,8 +4,10 @@ A log records a robot in joint position control while loads are applied by hand 
 ``time`` (s) and, for each joint j = 1..n, ``q_cmd_j``, ``q_msr_j`` (rad) and ``tau_ext_j`` (N m).
 The position error is ``e = q_msr - q_cmd``. The pipeline per joint is:
 
-1. Gravity/offset removal: the median torque over the first ``rest_time`` seconds (the robot at
-   rest) is taken as zero (section 5.1).
+1. Gravity/offset removal: the rest level of the torque is taken as zero (section 5.1). The thesis
+   used the first readings; here the rest samples are the *quiet stretches wherever they are*
+   (start, between loads, end; :func:`stiffopt.identify_noise.rest_level`), so a log that starts
+   or ends under load works. Less than ``rest_time`` seconds of rest in total is flagged.
 2. Loading phases: a light moving average of the torque is split into loads wherever it rises
    above an activity threshold (``noise_sigmas`` times the rest-window noise, and at least
    ``activity_fraction`` of the torque limit or of the largest load); each load's loading phase runs
@@ -16,6 +18,10 @@ The position error is ``e = q_msr - q_cmd``. The pipeline per joint is:
 4. Loading compliance (section 5.4): the slope ``c`` of the line through the origin with
    ``fraction`` (default 90 %) of the loading points below it, i.e. the ``fraction`` quantile of
    ``e / tau`` over the loading points of both directions pooled.
+5. Noise-corrected loading compliance: the same line corrected for the upward bias that sensor
+   noise gives it (SIMEX with the noise levels measured on the rest stretches,
+   :func:`stiffopt.identify_noise.simex_loading_compliance`); reported next to the thesis' value with
+   the estimated bias. The thesis' value stays the default written to files.
 
 Each joint's result carries table 5.1's columns (maximum torque seen, minimum stiffness ``1/c``,
 maximum compliance ``c``), the cycles and points used, and quality flags (:data:`FLAGS`). A joint
@@ -37,6 +43,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import FileFormatError, InputError, ShapeError
+from .identify_noise import difference_sigma, rest_level, simex_loading_compliance
 
 __all__ = [
     "LoadLog",
@@ -62,11 +69,19 @@ FLAGS = {
     "one_direction": "loaded in one direction only (the thesis loaded both directions)",
     "few_points": "fewer loading points than min_points",
     "non_positive": "compliance <= 0: the error does not follow the torque (sign convention?)",
-    "not_at_rest": "the torque varies during the first rest_time seconds (offset may be wrong)",
+    "not_at_rest": "less than rest_time seconds of rest (quiet at the rest level) in the whole log: the torque "
+                   "offset may be wrong (no rest at all: no compliance)",
     "nan_dropped": "samples with NaN were dropped (nan='drop')",
 }
 
 _COL = re.compile(r"^(q_cmd|q_msr|tau_ext)_(\d+)$")
+
+#: Estimators of the loading compliance: the thesis' 90 %-line and its noise-corrected version.
+Estimator = Literal["thesis", "noise_corrected"]
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
 
 
 # ---------------------------------------------------------------------------------------- log I/O
@@ -280,6 +295,11 @@ class JointIdentification:
         flags: quality flags (keys of :data:`FLAGS`).
         phases: the loading phases found.
         time, error, torque: the joint's (NaN-free) signals, s, rad, N m (offset removed).
+        compliance_noise_corrected: the noise-corrected loading compliance (SIMEX), rad/(N m).
+        noise_bias: estimated noise bias of ``compliance`` (``compliance - compliance_noise_corrected``).
+        sigma_torque, sigma_error: noise levels measured on the rest stretches, N m and rad.
+        rest_time: total rest time found, s; rest_stretches: how many separate rest stretches.
+        starts_loaded, ends_loaded: the log starts / ends with this joint under load.
     """
 
     index: int
@@ -297,6 +317,14 @@ class JointIdentification:
     time: Array = field(repr=False)
     error: Array = field(repr=False)
     torque: Array = field(repr=False)
+    compliance_noise_corrected: float = math.nan
+    noise_bias: float = math.nan
+    sigma_torque: float = math.nan
+    sigma_error: float = math.nan
+    rest_time: float = math.nan
+    rest_stretches: int = 0
+    starts_loaded: bool = False
+    ends_loaded: bool = False
 
     @property
     def stiffness(self) -> float:
@@ -330,7 +358,26 @@ class JointIdentification:
             "cycles_negative": self.cycles_negative,
             "points": self.points,
             "flags": list(self.flags),
+            "compliance_noise_corrected": _finite(self.compliance_noise_corrected),
+            "noise_bias": _finite(self.noise_bias),
+            "noise_bias_relative": _finite(self.noise_bias / self.compliance_noise_corrected)
+            if self.identified and np.isfinite(self.compliance_noise_corrected) and self.compliance_noise_corrected > 0
+            else None,
+            "sigma_torque": _finite(self.sigma_torque),
+            "sigma_error": _finite(self.sigma_error),
+            "rest_time": _finite(self.rest_time),
+            "rest_stretches": self.rest_stretches,
+            "starts_loaded": self.starts_loaded,
+            "ends_loaded": self.ends_loaded,
         }
+
+    def value(self, estimator: "Estimator" = "thesis") -> float:
+        """The compliance by ``estimator``: ``"thesis"`` (section 5.4) or ``"noise_corrected"``."""
+        if estimator == "thesis":
+            return self.compliance
+        if estimator == "noise_corrected":
+            return self.compliance_noise_corrected if self.identified else math.nan
+        raise InputError(f"estimator must be 'thesis' or 'noise_corrected', got {estimator!r}")
 
 
 @dataclass(frozen=True)
@@ -348,27 +395,36 @@ class IdentificationResult:
         return np.array([j.compliance for j in self.joints])
 
     @property
+    def compliance_noise_corrected(self) -> Array:
+        """(n,) noise-corrected loading compliances, rad/(N m), nan where not identified."""
+        return np.array([j.value("noise_corrected") for j in self.joints])
+
+    @property
     def missing(self) -> list[str]:
         """Names of joints without a usable compliance."""
         return [j.name for j in self.joints if not j.identified]
 
-    def compliance_map(self, fill: dict[str, float] | None = None) -> dict[str, float]:
+    def compliance_map(self, fill: dict[str, float] | None = None, estimator: Estimator = "thesis"
+                       ) -> dict[str, float]:
         """joint name -> compliance, rad/(N m).
 
         Args:
             fill: values for joints without a usable compliance (e.g. the robot model's).
+            estimator: ``"thesis"`` (section 5.4's 90 % line) or ``"noise_corrected"``.
 
         Raises:
             InputError: a joint has no usable compliance and no fill value.
         """
         out = {}
         for j in self.joints:
-            if j.identified:
-                out[j.name] = float(j.compliance)
+            v = j.value(estimator)
+            if j.identified and np.isfinite(v) and v > 0:
+                out[j.name] = float(v)
             elif fill is not None and j.name in fill:
                 out[j.name] = float(fill[j.name])
             else:
-                why = "never loaded" if "not_loaded" in j.flags else f"compliance {j.compliance:.3g} <= 0"
+                why = ("no rest stretch for the torque offset" if j.rest_stretches == 0 else
+                       "never loaded" if "not_loaded" in j.flags else f"compliance {v:.3g} <= 0")
                 raise InputError(f"joint {j.name} has no usable compliance ({why}, max |tau| "
                                  f"{j.max_torque:.3g} N m); load it in the log or fill it from the model")
         return out
@@ -377,12 +433,14 @@ class IdentificationResult:
         """Rows of thesis table 5.1 (+ cycles, points, flags), JSON-ready."""
         return [j.row() for j in self.joints]
 
-    def write(self, path: str | Path, fill: dict[str, float] | None = None) -> None:
-        """Write a compliance YAML file that ``load_robot(..., joint_compliance=path)`` reads."""
+    def write(self, path: str | Path, fill: dict[str, float] | None = None, estimator: Estimator = "thesis") -> None:
+        """Write a compliance YAML file that ``load_robot(..., joint_compliance=path)`` reads, with the
+        ``estimator``'s values (the other estimator's values and the noise bias as extra keys)."""
         from .robot import write_compliance_file
 
-        cmap = self.compliance_map(fill)
-        meta = {"source": f"stiffopt identify {self.source} (fraction {self.fraction:g}, thesis 5.4)"}
+        cmap = self.compliance_map(fill, estimator)
+        how = "thesis 5.4" if estimator == "thesis" else "thesis 5.4 corrected for noise (SIMEX)"
+        meta = {"source": f"stiffopt identify {self.source} (fraction {self.fraction:g}, {how})"}
         if self.robot:
             meta = {"robot": self.robot, **meta}
         filled = [j.name for j in self.joints if not j.identified]
@@ -391,6 +449,12 @@ class IdentificationResult:
         flagged = {j.name: list(j.flags) for j in self.joints if j.flags}
         if flagged:
             meta["flags"] = flagged
+        meta["estimator"] = estimator
+        other = "noise_corrected" if estimator == "thesis" else "thesis"
+        meta[f"compliance_{other}"] = {j.name: float(j.value(other)) for j in self.joints
+                                       if j.identified and np.isfinite(j.value(other))}
+        meta["noise_bias"] = {j.name: float(j.noise_bias) for j in self.joints
+                              if j.identified and np.isfinite(j.noise_bias)}
         write_compliance_file(path, cmap, **meta)
 
 
@@ -471,17 +535,6 @@ def loading_phases(
     return phases
 
 
-def _rest_window(t: Array, rest_time: float, source: str) -> NDArray[np.bool_]:
-    m = t - t[0] <= rest_time
-    if m.sum() < 5:
-        raise InputError(f"{source}: only {int(m.sum())} samples in the first rest_time = {rest_time:g} s; "
-                         f"need >= 5 at rest to take the torque offset (raise rest_time)")
-    if t[-1] - t[0] <= rest_time:
-        raise InputError(f"{source}: the log ({t[-1] - t[0]:.3g} s) is not longer than the rest window "
-                         f"rest_time = {rest_time:g} s")
-    return m
-
-
 def _nan_runs(bad: NDArray[np.bool_]) -> tuple[int, int, int]:
     """(count, first run start, first run length) of True samples."""
     idx = np.flatnonzero(bad)
@@ -508,6 +561,8 @@ def identify(
     min_cycles: int = 3,
     min_points: int = 30,
     nan: Literal["error", "drop"] = "error",
+    rest_window: float = 0.25,
+    noise_correction: bool = True,
 ) -> IdentificationResult:
     """Identify each joint's loading compliance from a loading log (thesis section 5.4).
 
@@ -518,7 +573,8 @@ def identify(
         joint_names: names for the joints when no robot is given (default ``joint_1``...).
         torque_limit: (n,) N m, when no robot is given (enables the ``low_torque`` flag).
         fraction: share of loading points below the compliance line, in (0, 1) (thesis: 0.9).
-        rest_time: the first seconds of the log are at rest; their median torque is the offset.
+        rest_time: rest needed in total, s: less rest (quiet stretches at the rest level, anywhere
+            in the log) is flagged ``not_at_rest``; the offset is their median torque.
         point_fraction: loading points need |torque| >= this share of their load's peak.
         noise_sigmas: activity threshold in rest-window noise standard deviations.
         activity_fraction: activity threshold as a share of the torque limit (or, without a
@@ -527,6 +583,8 @@ def identify(
         min_torque_ratio, min_cycles, min_points: quality thresholds for the flags.
         nan: ``"error"`` (default: NaN samples raise, naming the column and the run) or
             ``"drop"`` (drop them per joint and flag ``nan_dropped``).
+        rest_window: moving window for finding quiet stretches, s.
+        noise_correction: also compute the noise-corrected compliance (SIMEX).
 
     Returns:
         :class:`IdentificationResult`, one :class:`JointIdentification` per joint.
@@ -569,13 +627,22 @@ def identify(
             flags.append("nan_dropped")
             if t.size < 10:
                 raise InputError(f"{log.source}: joint {k + 1} has {t.size} samples without NaN; need >= 10")
-        rest = _rest_window(t, rest_time, log.source)
-        offset = float(np.median(tau[rest]))
-        tau = tau - offset
-        dev = tau[rest]
-        sigma = 1.4826 * float(np.median(np.abs(dev - np.median(dev))))
+        rl = rest_level(t, tau, window=rest_window)
+        rest = rl.rest
         dt = float(np.median(np.diff(t)))
-        ts = _moving_average(tau, max(1, int(round(smooth_time / dt))))
+        ts0 = _moving_average(tau, max(1, int(round(smooth_time / dt))))
+        if not np.isfinite(rl.offset):  # no quiet stretch at all: no offset, no compliance
+            results.append(JointIdentification(
+                index=k, name=names[k], compliance=math.nan, max_torque=float(np.ptp(ts0)),
+                torque_limit=float(lim[k]) if lim is not None else None, torque_offset=math.nan,
+                cycles=0, cycles_positive=0, cycles_negative=0, points=0,
+                flags=tuple(flags + ["not_at_rest"]), phases=(), time=t, error=e, torque=tau - np.median(tau),
+                rest_time=0.0, rest_stretches=0))
+            continue
+        offset = rl.offset
+        tau = tau - offset
+        sigma = rl.sigma
+        ts = ts0 - offset
         max_torque = float(np.max(np.abs(ts)))
         thr_floor = activity_fraction * (float(lim[k]) if lim is not None else max_torque)
         thr = max(noise_sigmas * sigma, thr_floor)
@@ -584,11 +651,17 @@ def identify(
         else:
             phases = loading_phases(t, tau, threshold=thr, point_fraction=point_fraction,
                                     smooth_time=smooth_time)
-            if np.any(np.abs(ts[rest]) > thr):
-                flags.append("not_at_rest")
+        if rl.rest_time < rest_time:
+            flags.append("not_at_rest")
         phases = [p for p in phases if p.points.size > 0]
         pts = np.concatenate([p.points for p in phases]) if phases else np.zeros(0, dtype=np.int64)
         c = loading_compliance(e[pts], tau[pts], fraction) if pts.size else math.nan
+        sig_e = difference_sigma(e, rest)
+        sig_t = difference_sigma(tau, rest)
+        c_nc = bias = math.nan
+        if noise_correction and pts.size and np.isfinite(c) and np.isfinite(sig_e) and np.isfinite(sig_t):
+            sx = simex_loading_compliance(e[pts], tau[pts], sig_e, sig_t, fraction, seed=k)
+            c_nc, bias = sx.corrected, sx.bias
         npos = sum(p.direction > 0 for p in phases)
         nneg = len(phases) - npos
         if not phases:
@@ -608,7 +681,10 @@ def identify(
             index=k, name=names[k], compliance=c, max_torque=max_torque,
             torque_limit=float(lim[k]) if lim is not None else None, torque_offset=offset,
             cycles=len(phases), cycles_positive=npos, cycles_negative=nneg, points=int(pts.size),
-            flags=tuple(flags), phases=tuple(phases), time=t, error=e, torque=tau))
+            flags=tuple(flags), phases=tuple(phases), time=t, error=e, torque=tau,
+            compliance_noise_corrected=c_nc, noise_bias=bias, sigma_torque=sig_t, sigma_error=sig_e,
+            rest_time=rl.rest_time, rest_stretches=rl.stretches,
+            starts_loaded=bool(thr > 0 and abs(ts[0]) > thr), ends_loaded=bool(thr > 0 and abs(ts[-1]) > thr)))
     return IdentificationResult(joints=tuple(results), fraction=fraction, source=log.source,
                                 robot=getattr(robot, "name", None))
 
