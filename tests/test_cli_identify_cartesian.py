@@ -129,3 +129,30 @@ def test_design_bad_input_one_line(capsys, args, text):
     code, _, err = run(capsys, "design-measurements", "--candidates", "40", *args)
     assert code == 2
     assert text in one_error_line(err)
+
+
+# ------------------------------------------------------------------ stiffopt identify on logs that start loaded
+def test_identify_log_starting_under_load_exit0(capsys, tmp_path):
+    """The issue's failure ('no compliance for joint(s) iiwa_joint_1 (never loaded, max |tau| 195 N m)')."""
+    from stiffopt.identify import LoadLog, write_log
+    from stiffopt.synthetic_log import synthetic_log
+
+    s = synthetic_log(seed=11, n_pulses=8, rate=100)
+    p0 = s.pulses[0]
+    m = s.time >= p0.start + 0.7 * p0.rise
+    p = tmp_path / "loaded.csv"
+    write_log(p, LoadLog.from_arrays(s.time[m] - s.time[m][0], s.q_cmd[m], s.q_msr[m], s.tau_ext[m]))
+    yml = tmp_path / "c.yaml"
+    code, out, err = run(capsys, "identify", p, "--out", yml, "--json")
+    assert code == 0, err
+    rows = json.loads(out)["joints"]
+    for row, c in zip(rows, s.true_compliance):
+        assert row["compliance"] == pytest.approx(c, rel=0.05) and row["starts_loaded"]
+        assert row["compliance_noise_corrected"] == pytest.approx(c, rel=0.05)
+    code, out, err = run(capsys, "identify", p, "--out", yml, "--estimator", "noise-corrected")
+    assert code == 0, err
+    assert "noise-corrected" in out and "under load at the start" in out
+    written = stiffopt.read_compliance_file(yml)
+    assert list(written.values()) == pytest.approx([r["compliance_noise_corrected"] for r in rows], rel=1e-12)
+    code, _, err = run(capsys, "identify", p, "--estimator", "best")
+    assert code == 2 and "--estimator must be thesis or noise-corrected" in one_error_line(err)

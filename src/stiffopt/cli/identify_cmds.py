@@ -20,7 +20,10 @@ def identify_cmd(
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Compliance YAML file to write.")] = None,
     robot: Annotated[str, typer.Option("--robot", "-r", help="Robot (joint names, torque limits).")] = "iiwa14",
     fraction: Annotated[float, typer.Option(help="Share of loading points below the line (thesis 0.9).")] = 0.9,
-    rest_time: Annotated[float, typer.Option("--rest-time", help="Initial rest period for the torque offset, s.")] = 1.0,
+    rest_time: Annotated[float, typer.Option("--rest-time", help="Rest needed in total (quiet stretches anywhere "
+                                                                 "in the log give the torque offset), s.")] = 1.0,
+    estimator: Annotated[str, typer.Option("--estimator", help="Value written to --out: thesis (90 % line, "
+                                                               "section 5.4) or noise-corrected (SIMEX).")] = "thesis",
     drop_nan: Annotated[bool, typer.Option("--drop-nan", help="Drop NaN samples (flagged) instead of failing.")] = False,
     fill_from_robot: Annotated[bool, typer.Option(
         "--fill-from-robot", help="Write the robot model's value for joints that could not be identified.")] = False,
@@ -33,6 +36,9 @@ def identify_cmd(
     were never loaded, or that cannot be identified, stop the command (exit 2) before --out is
     written, unless --fill-from-robot is given. Flags: not_loaded, low_torque (< 20 % of the
     limit), few_cycles, one_direction, few_points, non_positive, not_at_rest, nan_dropped.
+    The gravity offset is the torque of the quiet stretches wherever they are (the log may start or
+    end under load). Both the thesis' value and the noise-corrected one (with the estimated noise
+    bias of the thesis' value) are printed.
     """
     import stiffopt
     from stiffopt.identify import identify, plot_identification
@@ -42,38 +48,50 @@ def identify_cmd(
         from stiffopt.errors import InputError
 
         raise InputError(f"--out {str(out)!r}: folder {str(Path(out).parent)!r} does not exist")
+    if estimator not in ("thesis", "noise-corrected"):
+        from stiffopt.errors import InputError
+
+        raise InputError(f"--estimator must be thesis or noise-corrected, got {estimator!r}")
+    est = "thesis" if estimator == "thesis" else "noise_corrected"
     res = identify(log, r, fraction=fraction, rest_time=rest_time, nan="drop" if drop_nan else "error")
     files = plot_identification(res, plots) if plots is not None else []
     fill = dict(zip(r.joint_names, map(float, r.joint_compliance))) if fill_from_robot else None
     complete = not res.missing or fill_from_robot
     if out is not None and complete:
-        res.write(out, fill=fill)
+        res.write(out, fill=fill, estimator=est)
     if json_out:
-        print_json({"log": str(log), "robot": r.name, "fraction": fraction,
+        print_json({"log": str(log), "robot": r.name, "fraction": fraction, "estimator": est,
                     "out": str(out) if out is not None and complete else None,
                     "joints": res.table(), "plots": [str(f) for f in files]})
     else:
         t = Table(title=f"loading compliance (thesis table 5.1), {log.name}, {fraction:.0%} below the line")
         for c in ("joint", "max torque [N m]", "limit [N m]", "min stiffness [kN m/rad]",
-                  "max compliance [urad/(N m)]", "cycles (+/-)", "points", "flags"):
+                  "max compliance [urad/(N m)]", "noise-corrected [urad/(N m)]", "noise bias",
+                  "cycles (+/-)", "points", "flags"):
             t.add_column(c, justify="right")
         for j in res.joints:
+            nc = j.value("noise_corrected")
             t.add_row(j.name, f"{j.max_torque:.3g}", f"{j.torque_limit:g}" if j.torque_limit else "-",
                       f"{j.stiffness / 1e3:.3g}" if j.identified else "-",
                       f"{j.compliance * 1e6:.3g}" if j.identified else "-",
+                      f"{nc * 1e6:.3g}" if np.isfinite(nc) else "-",
+                      f"{j.noise_bias / nc:+.1%}" if np.isfinite(nc) and nc > 0 else "-",
                       f"{j.cycles} ({j.cycles_positive}/{j.cycles_negative})", str(j.points),
                       ", ".join(j.flags))
         con = Console()
         con.print(t)
+        loaded = [j.name for j in res.joints if j.starts_loaded or j.ends_loaded]
+        if loaded:
+            con.print(f"under load at the start or end of the log (offset from the rest stretches): {', '.join(loaded)}")
         if out is not None and complete:
-            con.print(f"wrote {out}")
+            con.print(f"wrote {out} ({estimator} values)")
         for f in files:
             con.print(f"wrote {f}")
     if not complete:
         from stiffopt.errors import InputError
 
         bad = [j for j in res.joints if not j.identified]
-        why = ", ".join(f"{j.name} ({'never loaded' if 'not_loaded' in j.flags else 'compliance <= 0'}, "
+        why = ", ".join(f"{j.name} ({'no rest stretch for the torque offset' if j.rest_stretches == 0 else 'never loaded' if 'not_loaded' in j.flags else 'compliance <= 0'}, "
                         f"max |tau| {j.max_torque:.3g} N m)" for j in bad)
         raise InputError(f"no compliance for joint(s) {why}; "
                          + ("nothing written to --out; " if out is not None else "")
