@@ -156,3 +156,11 @@ def test_identify_log_starting_under_load_exit0(capsys, tmp_path):
     assert list(written.values()) == pytest.approx([r["compliance_noise_corrected"] for r in rows], rel=1e-12)
     code, _, err = run(capsys, "identify", p, "--estimator", "best")
     assert code == 2 and "--estimator must be thesis or noise-corrected" in one_error_line(err)
+
+
+def test_identify_link_option(capsys, meas_csv):
+    code, out, err = run(capsys, "identify-cartesian", meas_csv, "--tool", TOOL, "--link", "iiwa_link_4")
+    assert code == 0, err
+    assert "iiwa_link_4_rx_rx" in out and "not separable from iiwa_joint_4" in out
+    code, _, err = run(capsys, "identify-cartesian", meas_csv, "--tool", TOOL, "--link", "iiwa_lnk_4")
+    assert code == 2 and "did you mean 'iiwa_link_4'" in one_error_line(err)

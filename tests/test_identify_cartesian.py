@@ -211,3 +211,51 @@ def test_reader_column_order_and_errors(iiwa14, tmp_path):
     with pytest.raises(InputError, match="6 measured rows for 6 parameters; need more"):
         identify_cartesian(iiwa14, TrackerMeasurements.from_arrays(s.measurements.q[:2], s.measurements.wrench[:2],
                                                                    s.measurements.displacement[:2]))
+
+
+def test_tool_columns_equal_the_extended_model(iiwa14):
+    """The tool part of the design matrix against a1's ExtendedVJM (tool at the TCP = the point)."""
+    from stiffopt.stiffness import ExtendedVJM
+
+    rng = np.random.default_rng(3)
+    q = rng.uniform(iiwa14.lower * 0.8, iiwa14.upper * 0.8, size=(6, 7))
+    F = rng.normal(size=(6, 6)) * [50, 50, 50, 5, 5, 5]
+    T = tool_point(POINT)
+    A = design_matrix(iiwa14, q, F, T_tip_point=T, tool_compliance="full", rotations=True)
+    M = rng.normal(size=(6, 6)) * 1e-7
+    Ct = M @ M.T
+    iu = np.triu_indices(6)
+    theta = np.concatenate([iiwa14.joint_compliance, Ct[iu]])
+    model = iiwa14.with_tool(T).with_stiffness_model(ExtendedVJM(tool={"matrix": Ct.tolist()}))
+    np.testing.assert_allclose(A @ theta, model.deflection(q, F), rtol=1e-10, atol=1e-16)
+
+
+def test_link_parameters_and_inseparable_ones(iiwa14, tmp_path):
+    """Link 4's compliance at its frame origin (ExtendedVJM as the truth): the bending rx entry is
+    identified; ry is a rotation about joint 5's axis (axes 4 and 5 meet there) and rz about joint 4's,
+    so they are reported inseparable from those joints, which absorb them."""
+    from stiffopt.config import RobotSpec
+    from stiffopt.stiffness import ExtendedVJM
+
+    truth = [2e-8, 2e-8, 1e-8, 2e-6, 3e-6, 5e-7]
+    rt = iiwa14.with_stiffness_model(ExtendedVJM(links={"iiwa_link_4": {"diagonal": truth}}))
+    s = synthetic_measurements(rt, 120, point=POINT, noise=2e-6, rotation_noise=5e-6, moment=(5, 20), seed=1)
+    res = identify_cartesian(iiwa14, s.measurements, T_tip_point=s.T_tip_point, links=["iiwa_link_4"],
+                             sigma_displacement=2e-6, sigma_rotation=5e-6)
+    by = {p.name: p for p in res.parameters}
+    rx = by["iiwa_link_4_rx_rx"]
+    assert rx.identified and abs(rx.value - 2e-6) < 4 * rx.se
+    assert "not separable from iiwa_joint_5" in by["iiwa_link_4_ry_ry"].reason
+    assert "not separable from iiwa_joint_4" in by["iiwa_link_4_rz_rz"].reason
+    assert by["iiwa_joint_5"].value == pytest.approx(190e-6 + 3e-6, rel=0.003)
+    assert by["iiwa_joint_4"].value == pytest.approx(160e-6 + 5e-7, rel=0.003)
+    # the written file carries the model parameters: a robot built from them predicts the data
+    out = tmp_path / "c.yaml"
+    res.write(out)
+    import yaml
+
+    spec = yaml.safe_load(out.read_text())["stiffness"]
+    r2 = RobotSpec(joint_compliance=str(out), stiffness=spec).build().with_tool(s.T_tip_point)
+    pred = r2.deflection(s.measurements.q, s.measurements.wrench)
+    resid = pred[:, :3] - s.displacement_true
+    assert np.sqrt(np.mean(resid**2)) < 2e-6

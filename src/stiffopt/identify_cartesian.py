@@ -230,15 +230,42 @@ def _tool_unit(a: int, b: int) -> str:
     return {2: "m/N", 1: "1/N", 0: "rad/(N m)"}[lin]
 
 
-def parameter_names(robot: "Robot", tool_compliance: ToolCompliance = "none") -> list[tuple[str, str, str]]:
+def parameter_names(robot: "Robot", tool_compliance: ToolCompliance = "none",
+                    links: Sequence[str] = ()) -> list[tuple[str, str, str]]:
     """``(name, kind, unit)`` of the identified parameters, in the column order of :func:`design_matrix`.
 
     Joint compliances carry the joint names (kind ``"joint"``, rad/(N m)); tool entries are
-    ``tool_<a>_<b>`` with a, b in x, y, z, rx, ry, rz (kind ``"tool"``, tip axes, at the point).
+    ``tool_<a>_<b>`` with a, b in x, y, z, rx, ry, rz (kind ``"tool"``, tip axes, at the point);
+    link entries ``<link>_<a>_<a>`` (kind ``"link"``: the diagonal of the link's compliance at its
+    URDF frame origin, in its frame's axes, as :class:`stiffopt.stiffness.ExtendedVJM` takes it).
     """
     out = [(nm, "joint", "rad/(N m)") for nm in robot.joint_names]
     out += [(f"tool_{_AXES[a]}_{_AXES[b]}", "tool", _tool_unit(a, b)) for a, b in _tool_pairs(tool_compliance)]
+    out += [(f"{ln}_{_AXES[a]}_{_AXES[a]}", "link", _tool_unit(a, a)) for ln in links for a in range(6)]
     return out
+
+
+def _link_columns(robot: "Robot", q: Array, F: Array, links: Sequence[str], k: int) -> list[Array]:
+    """Columns of the link diagonal entries, from :class:`stiffopt.stiffness.ExtendedVJM` itself (the
+    model owns the formula): the TCP deflection with only that entry compliant (unit value)."""
+    from .stiffness import ExtendedVJM
+    from .stiffness.extended import link_names
+
+    valid = link_names(robot)
+    for ln in links:
+        if ln not in valid:
+            from .errors import UnknownNameError, suggest
+
+            raise UnknownNameError(suggest("link (moved by a chain joint)", ln, valid))
+    rigid = robot.with_joint_compliance(np.zeros(robot.n))
+    cols = []
+    for ln in links:
+        for a in range(6):
+            d = [0.0] * 6
+            d[a] = 1.0
+            r = rigid.with_stiffness_model(ExtendedVJM(links={ln: {"diagonal": d}}))
+            cols.append(r.deflection(q, F, check=False)[..., :k])
+    return cols
 
 
 def _point_robot(robot: "Robot", T_tip_point: ArrayLike | None) -> "Robot":
@@ -246,7 +273,8 @@ def _point_robot(robot: "Robot", T_tip_point: ArrayLike | None) -> "Robot":
 
 
 def design_matrix(robot: "Robot", q: ArrayLike, wrench: ArrayLike, *, T_tip_point: ArrayLike | None = None,
-                  tool_compliance: ToolCompliance = "none", rotations: bool = False) -> Array:
+                  tool_compliance: ToolCompliance = "none", rotations: bool = False,
+                  links: Sequence[str] = ()) -> Array:
     """The linear model ``dX_i = A_i theta`` of the module docstring, batched.
 
     Args:
@@ -256,6 +284,7 @@ def design_matrix(robot: "Robot", q: ArrayLike, wrench: ArrayLike, *, T_tip_poin
         tool_compliance: extra tool-compliance parameters (``"none"``, ``"diagonal"``: 6, ``"full"``:
             the 21 entries of a symmetric 6x6), at the point in tip axes.
         rotations: include the three rotation rows (rad) after the three displacement rows (m).
+        links: URDF links whose diagonal compliance (at the link frame origin, link axes) is identified.
 
     Returns:
         A: (..., k, p) with k = 3 (or 6) rows and p parameters (:func:`parameter_names`);
@@ -284,6 +313,8 @@ def design_matrix(robot: "Robot", q: ArrayLike, wrench: ArrayLike, *, T_tip_poin
                 c = c + H[..., :k, b] * G[..., a, None]
             tc.append(c)
         cols.append(np.stack(tc, axis=-1))
+    if links:
+        cols.append(np.stack(_link_columns(r, q, F, links, k), axis=-1))
     return np.concatenate(cols, axis=-1)
 
 
@@ -448,18 +479,21 @@ class Identifiability:
                                for nm, v, r, ml in zip(self.names, self.vif, self.rel_se, self.max_load)]}
 
 
-def _max_loads(robot: "Robot", q: Array, wrench: Array, T_tip_point, tool_compliance) -> Array:
+def _max_loads(robot: "Robot", q: Array, wrench: Array, T_tip_point, tool_compliance, n_link: int = 0) -> Array:
     r = _point_robot(robot, T_tip_point)
     T, J = r.fk_and_jacobian(r.check_q(q, limits="ignore"), check=False)
     tau = np.abs(np.einsum("...rj,...r->...j", J, wrench)).max(axis=0)
     pairs = _tool_pairs(tool_compliance)
-    if not pairs:
-        return tau
-    R = (T @ np.linalg.inv(r.T_tip_tcp))[..., :3, :3]
-    G = np.concatenate([np.einsum("...ra,...r->...a", R, wrench[..., :3]),
-                        np.einsum("...ra,...r->...a", R, wrench[..., 3:])], axis=-1)
-    Gm = np.abs(G).max(axis=0)
-    return np.concatenate([tau, [max(Gm[a], Gm[b]) for a, b in pairs]])
+    out = [tau]
+    if pairs:
+        R = (T @ np.linalg.inv(r.T_tip_tcp))[..., :3, :3]
+        G = np.concatenate([np.einsum("...ra,...r->...a", R, wrench[..., :3]),
+                            np.einsum("...ra,...r->...a", R, wrench[..., 3:])], axis=-1)
+        Gm = np.abs(G).max(axis=0)
+        out.append(np.array([max(Gm[a], Gm[b]) for a, b in pairs]))
+    if n_link:
+        out.append(np.full(n_link, float(np.max(np.linalg.norm(wrench[..., :3], axis=-1)))))
+    return np.concatenate(out)
 
 
 def identifiability(A: ArrayLike, weights: ArrayLike | None = None, *, names: Sequence[str],
@@ -593,6 +627,7 @@ class CartesianIdentification:
     identifiability: Identifiability
     T_tip_point: Array = field(repr=False)
     tool_compliance: str = "none"
+    links: tuple[str, ...] = ()
     outlier_alpha: float = 0.05
     notes: tuple[str, ...] = ()
 
@@ -679,7 +714,37 @@ class CartesianIdentification:
                 "point_in_tip_m": self.T_tip_point[:3, 3].tolist(), "axes": "tip",
                 "units": "m/N (linear-linear), 1/N (coupling), rad/(N m) (angular-angular)",
                 "matrix": [[None if not math.isfinite(v) else float(v) for v in row] for row in C]}
+        st = self.stiffness_spec()
+        if st is not None:
+            meta["stiffness"] = st
         write_compliance_file(path, cmap, **meta)
+
+    def stiffness_spec(self) -> dict | None:
+        """The identified link and tool compliances as ``robot: {stiffness: ...}`` parameters of
+        :class:`stiffopt.stiffness.ExtendedVJM` (tool at the TCP = the measured point, TCP axes = tip
+        axes), or None when none were identified. Negative (unphysical) diagonal estimates are set to 0."""
+        if not self.links and self.tool_compliance == "none":
+            return None
+        from .stiffness.elements import check_compliance_matrix
+
+        st: dict = {"model": "extended_vjm"}
+        C = self.tool_matrix
+        if C is not None:
+            C = np.where(np.isfinite(C), C, 0.0)
+            if self.tool_compliance == "diagonal":
+                st["tool"] = {"diagonal": [max(float(v), 0.0) for v in np.diag(C)]}
+            else:
+                try:
+                    st["tool"] = {"matrix": check_compliance_matrix(C, "identified tool compliance").tolist()}
+                except InputError:
+                    w, V = np.linalg.eigh(0.5 * (C + C.T))
+                    st["tool"] = {"matrix": ((V * np.maximum(w, 0)) @ V.T).tolist()}  # nearest PSD
+        if self.links:
+            by = {p.name: p for p in self.parameters if p.kind == "link"}
+            st["links"] = {ln: {"diagonal": [max(float(by[f"{ln}_{a}_{a}"].value), 0.0)
+                                             if by[f"{ln}_{a}_{a}"].identified else 0.0 for a in _AXES]}
+                           for ln in self.links}
+        return st
 
 
 def identify_cartesian(
@@ -688,6 +753,7 @@ def identify_cartesian(
     *,
     T_tip_point: ArrayLike | None = None,
     tool_compliance: ToolCompliance = "none",
+    links: Sequence[str] = (),
     sigma_displacement: float = 5e-6,
     sigma_rotation: float = 2e-5,
     confidence: float = 0.95,
@@ -703,6 +769,7 @@ def identify_cartesian(
         measurements: :class:`TrackerMeasurements` or a CSV file (:func:`read_measurements`).
         T_tip_point: (4, 4) the measured point in the tip (flange) frame; default ``robot.T_tip_tcp``.
         tool_compliance: also identify a tool compliance at the point (``"diagonal"`` or ``"full"``).
+        links: also identify these links' diagonal compliances (see :func:`parameter_names`).
         sigma_displacement, sigma_rotation: prior noise levels, m and rad; they set the relative
             weight of displacement and rotation rows (the overall level is estimated).
         confidence: level of the intervals.
@@ -723,18 +790,21 @@ def identify_cartesian(
         raise InputError(f"outlier_alpha must be in (0, 1), got {outlier_alpha}")
     T_pt = robot.T_tip_tcp if T_tip_point is None else np.asarray(T_tip_point, float)
     rot = meas.has_rotation
-    info = parameter_names(robot, tool_compliance)
+    links = tuple(links)
+    info = parameter_names(robot, tool_compliance, links)
     names = [i[0] for i in info]
     kinds = [i[1] for i in info]
     units = [i[2] for i in info]
     k = 6 if rot else 3
-    A3 = design_matrix(robot, meas.q, meas.wrench, T_tip_point=T_pt, tool_compliance=tool_compliance, rotations=rot)
+    A3 = design_matrix(robot, meas.q, meas.wrench, T_tip_point=T_pt, tool_compliance=tool_compliance, rotations=rot,
+                       links=links)
     y3 = meas.observations()
     wrow = np.array([1 / sigma_displacement**2] * 3 + [1 / sigma_rotation**2] * (k - 3))
-    max_load = _max_loads(robot, meas.q, meas.wrench, T_pt, tool_compliance)
+    max_load = _max_loads(robot, meas.q, meas.wrench, T_pt, tool_compliance, 6 * len(links))
     nominal = np.concatenate([np.where(robot.joint_compliance > 0, robot.joint_compliance, 1e-4),
                               np.full(len(names) - robot.n, 1e-7)])
     used = np.ones(meas.m, dtype=bool)
+    inseparable: dict[str, str] = {}
 
     def fit(mask):
         A = A3[mask].reshape(-1, A3.shape[-1])
@@ -743,6 +813,21 @@ def identify_cartesian(
         norms = np.linalg.norm(A * np.sqrt(w)[:, None], axis=0)
         ref = float(np.max(norms * nominal))
         obs = norms * nominal > 1e-9 * ref
+        while np.any(obs):  # drop parameters that a combination of the others' columns reproduces
+            idx = np.flatnonzero(obs)
+            E = A[:, idx] * np.sqrt(w)[:, None] / norms[idx]
+            _, sv, Vt = np.linalg.svd(E, full_matrices=False)
+            if sv[-1] > 1e-9 * sv[0]:
+                break
+            v = Vt[-1]
+            members = idx[np.abs(v) > 0.05]
+            drop = int(members[-1])
+            others = [names[i] for i in members if i != drop]
+            what = (f"from {others[0]}: it has the same effect" if len(others) == 1 else
+                    "from " + ", ".join(others) + ": a combination of them has the same effect")
+            inseparable[names[drop]] = (f"not separable {what} on every measurement (their axes or points "
+                                        "coincide); fix one of them or add measurements that separate them")
+            obs[drop] = False
         if A.shape[0] <= int(obs.sum()):
             raise InputError(f"{meas.source}: {A.shape[0]} measured rows for {int(obs.sum())} parameters; "
                              "need more measurements")
@@ -774,8 +859,12 @@ def identify_cartesian(
             p_all[idx] = float(stats.f.sf(F, k, lf.dof))
     rel_se = np.full(len(names), math.inf)
     rel_se[obs] = lf.se / np.maximum(np.abs(lf.theta), 1e-300)
-    rep = identifiability(A, w, names=names, nominal=nominal, max_load=max_load, rel_se=rel_se, kinds=kinds,
+    keep = np.array([nm not in inseparable for nm in names])
+    rep = identifiability(A[:, keep], w, names=[nm for nm, k_ in zip(names, keep) if k_], nominal=nominal[keep],
+                          max_load=max_load[keep], rel_se=rel_se[keep], kinds=[kd for kd, k_ in zip(kinds, keep) if k_],
                           poor_rel_se=poor_rel_se, poor_vif=poor_vif, rotations=rot)
+    if inseparable:
+        rep = _with_inseparable(rep, names, inseparable)
     params = []
     oi = np.cumsum(obs) - 1
     for j, nm in enumerate(names):
@@ -801,7 +890,18 @@ def identify_cartesian(
         residual=residual, statistic=stat_all, p_value=p_all, outlier=out_mask, used=used,
         sigma_displacement=s * sigma_displacement, sigma_rotation=s * sigma_rotation if rot else None,
         dof=lf.dof, confidence=confidence, identifiability=rep, T_tip_point=T_pt,
-        tool_compliance=tool_compliance, outlier_alpha=outlier_alpha)
+        tool_compliance=tool_compliance, links=links, outlier_alpha=outlier_alpha)
+
+
+def _with_inseparable(rep: Identifiability, names: Sequence[str], inseparable: Mapping[str, str]) -> Identifiability:
+    """The report over all parameters: the inseparable ones (dropped before the report) added back."""
+    pos = {nm: i for i, nm in enumerate(rep.names)}
+    full = lambda arr, fill: np.array([arr[pos[nm]] if nm in pos else fill for nm in names])  # noqa: E731
+    poor = {nm: (rep.poor.get(nm) or inseparable.get(nm)) for nm in names if nm in rep.poor or nm in inseparable}
+    return Identifiability(condition_number=rep.condition_number, log_det=-math.inf, rank=rep.rank,
+                           n_params=len(names), names=tuple(names), vif=full(rep.vif, math.inf),
+                           rel_se=full(rep.rel_se, math.inf), max_load=full(rep.max_load, math.nan), poor=poor,
+                           rule=rep.rule)
 
 
 def _deletion_test(lf: LinearFit, wrow: Array, k: int, m: int) -> tuple[Array, Array]:

@@ -285,6 +285,9 @@ def identify_cartesian_cmd(
                                                                "(default: the tip origin).")] = None,
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Compliance YAML file to write.")] = None,
     tool_compliance: ToolComplianceOpt = "none",
+    link: Annotated[Optional[list[str]], typer.Option(
+        "--link", help="Also identify this URDF link's diagonal compliance (at its frame origin, link axes; "
+                       "the extended_vjm model's format); repeatable.")] = None,
     sigma_d: Annotated[float, typer.Option("--sigma-d", help="Displacement noise (weights), m.")] = 5e-6,
     sigma_r: Annotated[float, typer.Option("--sigma-r", help="Rotation noise (weights), rad.")] = 2e-5,
     confidence: Annotated[float, typer.Option(help="Confidence level of the intervals.")] = 0.95,
@@ -310,7 +313,7 @@ def identify_cartesian_cmd(
     r = _robot_for(robot, tip)
     T = _point(tool)
     m = read_measurements(meas, r.n)
-    res = identify_cartesian(r, m, T_tip_point=T, tool_compliance=tc, sigma_displacement=sigma_d,
+    res = identify_cartesian(r, m, T_tip_point=T, tool_compliance=tc, links=tuple(link or ()), sigma_displacement=sigma_d,
                              sigma_rotation=sigma_r, confidence=confidence, drop_outliers=drop_outliers)
     files = plot_cartesian_identification(res, plots) if plots is not None else []
     fill = dict(zip(r.joint_names, map(float, r.joint_compliance))) if fill_from_robot else None
