@@ -356,6 +356,11 @@ class LinearFit:
         return float(s[0] / s[-1]) if s[-1] > 0 else math.inf
 
 
+def _r_factor(E: Array) -> Array:
+    """The (p, p) R of the reduced QR of E (N, p): same singular values and right vectors as E."""
+    return np.linalg.qr(E, mode="r")
+
+
 def wls_fit(A: ArrayLike, y: ArrayLike, weights: ArrayLike | None = None, confidence: float = 0.95) -> LinearFit:
     """Weighted least squares ``min sum w_r (y_r - A_r theta)^2`` via the SVD of the equilibrated design.
 
@@ -383,12 +388,14 @@ def wls_fit(A: ArrayLike, y: ArrayLike, weights: ArrayLike | None = None, confid
     if np.any(norms == 0):
         raise InputError(f"design column {int(np.argmax(norms == 0))} is zero: that parameter is not observed")
     D = 1.0 / norms
-    U, s, Vt = np.linalg.svd(Aw * D, full_matrices=False)
+    E = Aw * D
+    _, s, Vt = np.linalg.svd(_r_factor(E))  # the SVD of the small R of E = Q R: fast for N >> p
     if s[-1] <= s[0] * 1e-13:
         raise InputError(f"the design is rank deficient (condition number {s[0] / max(s[-1], 1e-300):.3g}); "
                          "some parameters cannot be separated")
     yw = y * (sw if y.ndim == 1 else sw[:, None])
     V = Vt.T
+    U = (E @ V) / s  # left singular vectors of E
     z = U.T @ yw
     theta = (D[:, None] * V) @ (z / (s if y.ndim == 1 else s[:, None]))
     cov = (D[:, None] * V / s**2) @ (V.T * D[None, :])
@@ -526,9 +533,9 @@ def identifiability(A: ArrayLike, weights: ArrayLike | None = None, *, names: Se
     scale_ref = float(np.max(norms * nom)) if np.any(norms > 0) else 0.0
     zero = norms * nom <= 1e-9 * max(scale_ref, 1e-300)
     safe = np.where(zero, 1.0, norms)
-    s = np.linalg.svd(Aw / safe, compute_uv=False)
+    s = np.linalg.svd(_r_factor(Aw / safe), compute_uv=False)
     rank = int(np.sum(s > s[0] * 1e-10)) if s.size and s[0] > 0 else 0
-    so = np.linalg.svd(Aw[:, ~zero] / safe[~zero], compute_uv=False) if np.any(~zero) else np.zeros(1)
+    so = np.linalg.svd(_r_factor(Aw[:, ~zero] / safe[~zero]), compute_uv=False) if np.any(~zero) else np.zeros(1)
     cond = float(so[0] / so[-1]) if so[-1] > 0 else math.inf  # over the observable parameters
     M = (Aw * nom).T @ (Aw * nom)
     sign, logdet = np.linalg.slogdet(M)
@@ -816,7 +823,7 @@ def identify_cartesian(
         while np.any(obs):  # drop parameters that a combination of the others' columns reproduces
             idx = np.flatnonzero(obs)
             E = A[:, idx] * np.sqrt(w)[:, None] / norms[idx]
-            _, sv, Vt = np.linalg.svd(E, full_matrices=False)
+            _, sv, Vt = np.linalg.svd(_r_factor(E))
             if sv[-1] > 1e-9 * sv[0]:
                 break
             v = Vt[-1]
