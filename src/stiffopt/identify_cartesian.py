@@ -51,8 +51,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from .errors import FileFormatError, InputError, ShapeError
+from .errors import FileFormatError, InputError, ShapeError, UnknownNameError, suggest
 from .geometry import pose
+from .identify import _to_float, read_table
+from .robot import write_compliance_file
+from .stiffness import ExtendedVJM
+from .stiffness.elements import check_compliance_matrix
+from .stiffness.extended import link_names
 
 if TYPE_CHECKING:
     from .robot import Robot
@@ -167,8 +172,6 @@ def read_measurements(path: str | Path, n: int | None = None) -> TrackerMeasurem
         FileFormatError: missing file or columns (named), non-numeric cells.
         InputError: NaN cells, joint count different from ``n``.
     """
-    from .identify import _to_float, read_table
-
     p = Path(path)
     header, body = read_table(p)
     joints = sorted(int(mt.group(1)) for c in header if (mt := _Q.match(c)))
@@ -248,14 +251,9 @@ def parameter_names(robot: "Robot", tool_compliance: ToolCompliance = "none",
 def _link_columns(robot: "Robot", q: Array, F: Array, links: Sequence[str], k: int) -> list[Array]:
     """Columns of the link diagonal entries, from :class:`stiffopt.stiffness.ExtendedVJM` itself (the
     model owns the formula): the TCP deflection with only that entry compliant (unit value)."""
-    from .stiffness import ExtendedVJM
-    from .stiffness.extended import link_names
-
     valid = link_names(robot)
     for ln in links:
         if ln not in valid:
-            from .errors import UnknownNameError, suggest
-
             raise UnknownNameError(suggest("link (moved by a chain joint)", ln, valid))
     rigid = robot.with_joint_compliance(np.zeros(robot.n))
     cols = []
@@ -704,8 +702,6 @@ class CartesianIdentification:
     def write(self, path: str | Path, fill: Mapping[str, float] | None = None) -> None:
         """Write a compliance YAML file that ``load_robot(..., joint_compliance=path)`` and robot configs
         (``joint_compliance: file``) read; the intervals and tool compliance are extra keys."""
-        from .robot import write_compliance_file
-
         cmap = self.compliance_map(fill)
         meta: dict = {"robot": self.robot,
                       "source": f"stiffopt identify-cartesian {self.source} (weighted least squares, VJM eq. 2.4)"}
@@ -732,7 +728,6 @@ class CartesianIdentification:
         axes), or None when none were identified. Negative (unphysical) diagonal estimates are set to 0."""
         if not self.links and self.tool_compliance == "none":
             return None
-        from .stiffness.elements import check_compliance_matrix
 
         st: dict = {"model": "extended_vjm"}
         C = self.tool_matrix
@@ -931,9 +926,9 @@ def _deletion_test(lf: LinearFit, wrow: Array, k: int, m: int) -> tuple[Array, A
 def plot_cartesian_identification(result: CartesianIdentification, directory: str | Path,
                                   formats: Sequence[str] = ("png", "svg")) -> list[Path]:
     """Figures: ``residuals`` (per measurement, displacement residual norm in um and studentised
-    residual with the outlier threshold) and ``compliance_ci`` (estimates with intervals vs the
-    robot model's nominal values is not known here: estimates and intervals only), urad/(N m)."""
-    from matplotlib.figure import Figure
+    residual with the outlier threshold) and ``compliance_ci`` (joint estimates with their
+    intervals, urad/(N m))."""
+    from matplotlib.figure import Figure  # heavy, only for figures
 
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)

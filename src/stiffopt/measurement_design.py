@@ -25,7 +25,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InputError, ShapeError
+from .errors import FileFormatError, InputError, ShapeError
+from .identify import _to_float, read_table
+from .optimise.collision import CollisionChecker, Obstacle
+from .synthetic_tracker import random_configurations
 from .identify_cartesian import Identifiability, ToolCompliance, design_matrix, identifiability, parameter_names
 
 __all__ = ["MeasurementDesign", "design_measurements", "load_directions", "write_design", "read_design"]
@@ -102,9 +105,6 @@ def write_design(path: str | Path, design: MeasurementDesign) -> None:
 
 def read_design(path: str | Path, n: int) -> tuple[Array, Array]:
     """``(q (m, n), wrench (m, 6))`` from a design CSV (:func:`write_design`) or a measurement CSV."""
-    from .identify import _to_float, read_table
-    from .errors import FileFormatError
-
     p = Path(path)
     header, body = read_table(p)
     cols = [f"q_{j}" for j in range(1, n + 1)] + ["fx", "fy", "fz", "mx", "my", "mz"]
@@ -202,9 +202,6 @@ def design_measurements(
     Raises:
         InputError: bad arguments, or fewer feasible candidates than ``n``.
     """
-    from .optimise.collision import CollisionChecker, Obstacle
-    from .synthetic_tracker import random_configurations
-
     if n < 1:
         raise InputError(f"n must be >= 1 measurement, got {n}")
     if not (np.isfinite(force) and force > 0):
