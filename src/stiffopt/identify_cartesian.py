@@ -41,7 +41,6 @@ no moment is applied) are not estimated: they are reported ``identified = False`
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,32 +50,50 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from .errors import FileFormatError, InputError, ShapeError, UnknownNameError, suggest
-from .geometry import pose
-from .identify import _to_float, read_table
+from .errors import InputError, ShapeError, UnknownNameError, suggest
+from .least_squares import (
+    Identifiability,
+    LinearFit,
+    _r_factor,
+    deletion_test,
+    identifiability,
+    wls_fit,
+    with_inseparable,
+)
 from .robot import write_compliance_file
 from .stiffness import ExtendedVJM
 from .stiffness.elements import check_compliance_matrix
 from .stiffness.extended import link_names
+from .tracker_data import (
+    DISPLACEMENT_COLUMNS,
+    ROTATION_COLUMNS,
+    WRENCH_COLUMNS,
+    TrackerMeasurements,
+    read_measurements,
+    tool_point,
+    write_measurements,
+)
 
 if TYPE_CHECKING:
     from .robot import Robot
 
 __all__ = [
-    "TrackerMeasurements",
-    "read_measurements",
-    "write_measurements",
     "ToolCompliance",
     "parameter_names",
     "design_matrix",
-    "LinearFit",
-    "wls_fit",
     "ParameterEstimate",
-    "Identifiability",
-    "identifiability",
     "CartesianIdentification",
     "identify_cartesian",
     "plot_cartesian_identification",
+    # re-exported: the measurement data (tracker_data) and the fit (least_squares)
+    "TrackerMeasurements",
+    "read_measurements",
+    "write_measurements",
+    "tool_point",
+    "LinearFit",
+    "wls_fit",
+    "Identifiability",
+    "identifiability",
     "WRENCH_COLUMNS",
     "DISPLACEMENT_COLUMNS",
     "ROTATION_COLUMNS",
@@ -85,136 +102,7 @@ __all__ = [
 Array = NDArray[np.float64]
 ToolCompliance = Literal["none", "diagonal", "full"]
 
-WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
-DISPLACEMENT_COLUMNS = ("dx", "dy", "dz")
-ROTATION_COLUMNS = ("drx", "dry", "drz")
 _AXES = ("x", "y", "z", "rx", "ry", "rz")
-_Q = re.compile(r"^q_(\d+)$")
-
-
-# ---------------------------------------------------------------------------------------- data
-@dataclass(frozen=True)
-class TrackerMeasurements:
-    """Tracker measurements of one measured point P under known loads.
-
-    Attributes:
-        q: (m, n) joint configurations, rad.
-        wrench: (m, 6) wrench applied at P, base axes, ``[Fx Fy Fz Mx My Mz]``, N and N m.
-        displacement: (m, 3) measured displacement of P, base axes, m.
-        rotation: (m, 3) measured small rotation of the body at P, base axes, rad; or None.
-        source: where it came from (file name), for messages.
-    """
-
-    q: Array
-    wrench: Array
-    displacement: Array
-    rotation: Array | None = None
-    source: str = "measurements"
-
-    @classmethod
-    def from_arrays(cls, q: ArrayLike, wrench: ArrayLike, displacement: ArrayLike,
-                    rotation: ArrayLike | None = None, source: str = "measurements") -> "TrackerMeasurements":
-        """Validate shapes and finiteness (the message names the array and the first bad row)."""
-        q = np.atleast_2d(np.asarray(q, dtype=float))
-        F = np.atleast_2d(np.asarray(wrench, dtype=float))
-        d = np.atleast_2d(np.asarray(displacement, dtype=float))
-        r = None if rotation is None else np.atleast_2d(np.asarray(rotation, dtype=float))
-        m = q.shape[0]
-        for name, a, k in (("wrench", F, 6), ("displacement", d, 3), ("rotation", r, 3)):
-            if a is None:
-                continue
-            if a.ndim != 2 or a.shape != (m, k):
-                raise ShapeError(f"{source}: {name} must have shape ({m}, {k}), got {a.shape}")
-        if q.ndim != 2 or m == 0:
-            raise ShapeError(f"{source}: q must have shape (m, n) with m >= 1, got {q.shape}")
-        for name, a in (("q", q), ("wrench", F), ("displacement", d), ("rotation", r)):
-            if a is not None and not np.all(np.isfinite(a)):
-                row = int(np.argwhere(~np.isfinite(a))[0][0])
-                raise InputError(f"{source}: {name} is NaN or inf in measurement {row + 1}")
-        return cls(q, F, d, r, source)
-
-    @property
-    def m(self) -> int:
-        """Number of measurements."""
-        return self.q.shape[0]
-
-    @property
-    def n(self) -> int:
-        """Number of joints."""
-        return self.q.shape[1]
-
-    @property
-    def has_rotation(self) -> bool:
-        return self.rotation is not None
-
-    def observations(self) -> Array:
-        """(m, k) measured rows: ``[dx dy dz]`` (m) and, when measured, ``[drx dry drz]`` (rad)."""
-        return self.displacement if self.rotation is None else np.hstack([self.displacement, self.rotation])
-
-    def subset(self, keep: NDArray[np.bool_]) -> "TrackerMeasurements":
-        """The measurements where ``keep`` (m,) is True."""
-        return TrackerMeasurements(self.q[keep], self.wrench[keep], self.displacement[keep],
-                                   None if self.rotation is None else self.rotation[keep], self.source)
-
-
-def read_measurements(path: str | Path, n: int | None = None) -> TrackerMeasurements:
-    """Read tracker measurements from CSV.
-
-    Columns (any order, extra columns ignored): ``q_1..q_n`` (rad), ``fx fy fz mx my mz`` (N, N m,
-    at the measured point, base axes), ``dx dy dz`` (m, base axes), optionally ``drx dry drz``
-    (rad, base axes; all three or none).
-
-    Args:
-        path: CSV file (lines starting with ``#`` are comments).
-        n: the robot's joint count (default: inferred from the ``q_j`` columns).
-
-    Raises:
-        FileFormatError: missing file or columns (named), non-numeric cells.
-        InputError: NaN cells, joint count different from ``n``.
-    """
-    p = Path(path)
-    header, body = read_table(p)
-    joints = sorted(int(mt.group(1)) for c in header if (mt := _Q.match(c)))
-    if n is None:
-        n = max(joints) if joints else 0
-    if n == 0:
-        raise FileFormatError(f"{p.name}: no joint columns q_1..q_n (columns found: {', '.join(header[:12])})")
-    extra = [j for j in joints if j > n]
-    if extra:
-        raise InputError(f"{p.name}: has column q_{extra[0]} but the robot has {n} joints")
-    need = [f"q_{j}" for j in range(1, n + 1)] + list(WRENCH_COLUMNS) + list(DISPLACEMENT_COLUMNS)
-    missing = [c for c in need if c not in header]
-    if missing:
-        raise FileFormatError(f"{p.name}: missing column(s) {', '.join(missing[:8])} (need q_1..q_{n}, "
-                              f"{' '.join(WRENCH_COLUMNS)}, {' '.join(DISPLACEMENT_COLUMNS)}; optional "
-                              f"{' '.join(ROTATION_COLUMNS)})")
-    rot_present = [c for c in ROTATION_COLUMNS if c in header]
-    if rot_present and len(rot_present) != 3:
-        raise FileFormatError(f"{p.name}: rotation columns must be all of drx dry drz or none, found "
-                              f"{' '.join(rot_present)}")
-    if not body:
-        raise FileFormatError(f"{p.name}: no data rows (need one row per measurement)")
-    cols = need + (list(ROTATION_COLUMNS) if rot_present else [])
-    data = _to_float(header, body, p.name, cols)
-    bad = np.argwhere(~np.isfinite(data))
-    if bad.size:
-        i, k = bad[0]
-        raise InputError(f"{p.name}: column {cols[k]!r} row {i + 1} is empty, NaN or inf")
-    q = data[:, :n]
-    F = data[:, n:n + 6]
-    d = data[:, n + 6:n + 9]
-    r = data[:, n + 9:n + 12] if rot_present else None
-    return TrackerMeasurements.from_arrays(q, F, d, r, source=p.name)
-
-
-def write_measurements(path: str | Path, meas: TrackerMeasurements) -> None:
-    """Write measurements as CSV in the :func:`read_measurements` format (SI units)."""
-    cols = [f"q_{j}" for j in range(1, meas.n + 1)] + list(WRENCH_COLUMNS) + list(DISPLACEMENT_COLUMNS)
-    parts = [meas.q, meas.wrench, meas.displacement]
-    if meas.rotation is not None:
-        cols += list(ROTATION_COLUMNS)
-        parts.append(meas.rotation)
-    np.savetxt(path, np.hstack(parts), delimiter=",", header=",".join(cols), comments="", fmt="%.12g")
 
 
 # ---------------------------------------------------------------------------------------- model
@@ -316,97 +204,6 @@ def design_matrix(robot: "Robot", q: ArrayLike, wrench: ArrayLike, *, T_tip_poin
     return np.concatenate(cols, axis=-1)
 
 
-# ---------------------------------------------------------------------------------------- fit
-@dataclass(frozen=True)
-class LinearFit:
-    """Weighted least squares of ``y = A theta`` (batched over the columns of y).
-
-    Attributes:
-        theta: (p,) or (p, b) estimates.
-        se: standard errors, same shape as theta.
-        ci_low, ci_high: ``confidence`` intervals (Student's t, ``dof`` degrees of freedom).
-        s2: (,) or (b,) residual variance of the *weighted* residuals (1 when the weights are the
-            true noise levels).
-        dof: N - p.
-        cov_unscaled: (p, p) ``(A^T W A)^-1``; the covariance is ``s2 * cov_unscaled``.
-        residual: (N,) or (N, b) unweighted residuals ``y - A theta``.
-        U: (N, p) left singular vectors of the weighted, equilibrated design (hat matrix ``U U^T``).
-        singular_values: (p,) of the weighted, equilibrated design.
-        confidence: level of the intervals.
-    """
-
-    theta: Array
-    se: Array
-    ci_low: Array
-    ci_high: Array
-    s2: Array
-    dof: int
-    cov_unscaled: Array
-    residual: Array
-    U: Array = field(repr=False)
-    singular_values: Array = field(repr=False)
-    confidence: float = 0.95
-
-    @property
-    def condition_number(self) -> float:
-        """Condition number of the weighted, column-equilibrated design (unit-free)."""
-        s = self.singular_values
-        return float(s[0] / s[-1]) if s[-1] > 0 else math.inf
-
-
-def _r_factor(E: Array) -> Array:
-    """The (p, p) R of the reduced QR of E (N, p): same singular values and right vectors as E."""
-    return np.linalg.qr(E, mode="r")
-
-
-def wls_fit(A: ArrayLike, y: ArrayLike, weights: ArrayLike | None = None, confidence: float = 0.95) -> LinearFit:
-    """Weighted least squares ``min sum w_r (y_r - A_r theta)^2`` via the SVD of the equilibrated design.
-
-    Args:
-        A: (N, p) design; y: (N,) or (N, b) (b right-hand sides solved at once, e.g. many seeds).
-        weights: (N,) row weights ``1 / sigma_r^2`` (default 1).
-        confidence: interval level in (0, 1).
-
-    Raises:
-        InputError: N <= p, a zero column or a rank-deficient design (names the column index).
-    """
-    A = np.asarray(A, dtype=float)
-    y = np.asarray(y, dtype=float)
-    if A.ndim != 2 or y.shape[0] != A.shape[0] or y.ndim not in (1, 2):
-        raise ShapeError(f"A must be (N, p) and y (N,) or (N, b); got {A.shape} and {y.shape}")
-    if not 0.0 < confidence < 1.0:
-        raise InputError(f"confidence must be in (0, 1), got {confidence}")
-    N, p = A.shape
-    if N <= p:
-        raise InputError(f"{N} measured rows for {p} parameters; need more rows than parameters")
-    w = np.ones(N) if weights is None else np.asarray(weights, dtype=float)
-    sw = np.sqrt(w)
-    Aw = A * sw[:, None]
-    norms = np.linalg.norm(Aw, axis=0)
-    if np.any(norms == 0):
-        raise InputError(f"design column {int(np.argmax(norms == 0))} is zero: that parameter is not observed")
-    D = 1.0 / norms
-    E = Aw * D
-    _, s, Vt = np.linalg.svd(_r_factor(E))  # the SVD of the small R of E = Q R: fast for N >> p
-    if s[-1] <= s[0] * 1e-13:
-        raise InputError(f"the design is rank deficient (condition number {s[0] / max(s[-1], 1e-300):.3g}); "
-                         "some parameters cannot be separated")
-    yw = y * (sw if y.ndim == 1 else sw[:, None])
-    V = Vt.T
-    U = (E @ V) / s  # left singular vectors of E
-    z = U.T @ yw
-    theta = (D[:, None] * V) @ (z / (s if y.ndim == 1 else s[:, None]))
-    cov = (D[:, None] * V / s**2) @ (V.T * D[None, :])
-    res = y - A @ theta
-    rw = res * (sw if y.ndim == 1 else sw[:, None])
-    dof = N - p
-    s2 = np.sum(rw**2, axis=0) / dof
-    d = np.sqrt(np.diag(cov))
-    se = d * np.sqrt(s2) if y.ndim == 1 else d[:, None] * np.sqrt(s2)[None, :]
-    tq = float(stats.t.ppf(0.5 + confidence / 2, dof))
-    return LinearFit(theta=theta, se=se, ci_low=theta - tq * se, ci_high=theta + tq * se, s2=np.asarray(s2),
-                     dof=dof, cov_unscaled=cov, residual=res, U=U, singular_values=s, confidence=confidence)
-
 
 # ---------------------------------------------------------------------------------------- results
 @dataclass(frozen=True)
@@ -448,41 +245,6 @@ class ParameterEstimate:
         return d
 
 
-@dataclass(frozen=True)
-class Identifiability:
-    """Identifiability of a design (measurements, or a planned experiment).
-
-    Attributes:
-        condition_number: of the weighted, column-equilibrated design over the observable
-            parameters (unit-free; inf if they are still not separable).
-        log_det: log det of the information matrix ``A^T W A`` in relative parameters
-            (each parameter divided by its nominal value), i.e. the D-criterion.
-        rank: numerical rank; n_params: parameters.
-        names: parameter names; vif, rel_se (predicted from the nominal values and noise when
-            planning), max_load: per parameter.
-        poor: names of poorly observed parameters -> reason.
-        rule: the thresholds used, in words.
-    """
-
-    condition_number: float
-    log_det: float
-    rank: int
-    n_params: int
-    names: tuple[str, ...]
-    vif: Array
-    rel_se: Array
-    max_load: Array
-    poor: dict[str, str]
-    rule: str
-
-    def to_dict(self) -> dict:
-        f = lambda x: float(x) if math.isfinite(x) else None  # noqa: E731
-        return {"condition_number": f(self.condition_number), "log_det": f(self.log_det), "rank": self.rank,
-                "n_params": self.n_params, "rule": self.rule,
-                "parameters": [{"name": nm, "vif": f(v), "rel_se": f(r), "max_load": float(ml),
-                                "poorly_observed": nm in self.poor, "reason": self.poor.get(nm, "")}
-                               for nm, v, r, ml in zip(self.names, self.vif, self.rel_se, self.max_load)]}
-
 
 def _max_loads(robot: "Robot", q: Array, wrench: Array, T_tip_point, tool_compliance, n_link: int = 0) -> Array:
     r = _point_robot(robot, T_tip_point)
@@ -500,101 +262,6 @@ def _max_loads(robot: "Robot", q: Array, wrench: Array, T_tip_point, tool_compli
         out.append(np.full(n_link, float(np.max(np.linalg.norm(wrench[..., :3], axis=-1)))))
     return np.concatenate(out)
 
-
-def identifiability(A: ArrayLike, weights: ArrayLike | None = None, *, names: Sequence[str],
-                    nominal: ArrayLike | None = None, max_load: ArrayLike | None = None,
-                    sigma: float | None = None, poor_rel_se: float = 0.05, poor_vif: float = 10.0,
-                    rel_se: ArrayLike | None = None, kinds: Sequence[str] | None = None,
-                    rotations: bool = False) -> Identifiability:
-    """Identifiability report of a stacked design ``A`` (N, p) with row ``weights`` (N,).
-
-    Args:
-        names: (p,) parameter names; kinds: ``"joint"``/``"tool"`` per parameter (for the reasons).
-        nominal: (p,) nominal parameter values (relative parameters for ``log_det`` and the
-            predicted relative SE); default 1.
-        max_load: (p,) largest load per parameter (N m for joints), for the reasons.
-        sigma: noise level the weights are relative to (predicted SE = sigma * sqrt(cov_jj)).
-        rel_se: (p,) relative SE from a fit (overrides the prediction).
-        poor_rel_se, poor_vif: thresholds of the rule.
-        rotations: whether rotations are measured (for the reasons).
-    """
-    A = np.asarray(A, dtype=float)
-    N, p = A.shape
-    names = tuple(names)
-    kinds = tuple(kinds) if kinds is not None else ("joint",) * p
-    w = np.ones(N) if weights is None else np.asarray(weights, float)
-    nom = np.ones(p) if nominal is None else np.abs(np.asarray(nominal, float))
-    nom = np.where(nom > 0, nom, 1.0)
-    ml = np.full(p, math.nan) if max_load is None else np.asarray(max_load, float)
-    Aw = A * np.sqrt(w)[:, None]
-    norms = np.linalg.norm(Aw, axis=0)
-    scale_ref = float(np.max(norms * nom)) if np.any(norms > 0) else 0.0
-    zero = norms * nom <= 1e-9 * max(scale_ref, 1e-300)
-    safe = np.where(zero, 1.0, norms)
-    s = np.linalg.svd(_r_factor(Aw / safe), compute_uv=False)
-    rank = int(np.sum(s > s[0] * 1e-10)) if s.size and s[0] > 0 else 0
-    so = np.linalg.svd(_r_factor(Aw[:, ~zero] / safe[~zero]), compute_uv=False) if np.any(~zero) else np.zeros(1)
-    cond = float(so[0] / so[-1]) if so[-1] > 0 else math.inf  # over the observable parameters
-    M = (Aw * nom).T @ (Aw * nom)
-    sign, logdet = np.linalg.slogdet(M)
-    logdet = float(logdet) if sign > 0 else -math.inf
-    vif = np.full(p, math.inf)
-    pred = np.full(p, math.inf)
-    ok = ~zero
-    if np.any(ok):
-        Mo = (Aw[:, ok] / safe[ok]).T @ (Aw[:, ok] / safe[ok])
-        try:
-            inv = np.linalg.inv(Mo)
-            if np.all(np.isfinite(inv)) and np.linalg.cond(Mo) < 1e14:
-                vif[ok] = np.diag(inv)
-                covd = np.diag(inv) / safe[ok] ** 2
-                pred[ok] = (sigma if sigma is not None else 1.0) * np.sqrt(np.maximum(covd, 0)) / nom[ok]
-        except np.linalg.LinAlgError:
-            pass
-    rs = pred if rel_se is None else np.asarray(rel_se, float)
-    poor: dict[str, str] = {}
-    corr = None
-    if np.any(ok) and np.all(np.isfinite(vif[ok])):
-        Mo = (Aw[:, ok] / safe[ok]).T @ (Aw[:, ok] / safe[ok])
-        inv = np.linalg.inv(Mo)
-        d = np.sqrt(np.diag(inv))
-        corr = np.full((p, p), 0.0)
-        corr[np.ix_(ok, ok)] = inv / np.outer(d, d)
-    finite_ml = ml[np.isfinite(ml) & (np.array(kinds) == "joint")]
-    ml_ref = float(np.max(finite_ml)) if finite_ml.size else math.nan
-    for j, nm in enumerate(names):
-        if zero[j]:
-            if kinds[j] == "joint" and np.isfinite(ml[j]) and ml_ref > 0 and ml[j] <= 1e-6 * ml_ref:
-                poor[nm] = ("not observable: no measurement loads it (|J_j^T F| ~ 0 N m in every measurement: "
-                            "every applied wrench passes through its axis, no moment about it); apply moments "
-                            "or measure a point off its axis")
-            elif kinds[j] == "joint":
-                poor[nm] = ("not observable: its deflection does not move the measured point (the point lies on "
-                            "its axis)" + ("" if rotations else "; measure rotations (drx dry drz)"))
-            else:
-                poor[nm] = ("not observable: this tool compliance entry does not move the measured point"
-                            + ("" if rotations else " (a rotation at the point; measure drx dry drz)"))
-            continue
-        why = []
-        if np.isfinite(ml[j]) and kinds[j] == "joint" and ml_ref > 0 and ml[j] < 0.05 * ml_ref:
-            why.append(f"weakly loaded: largest |tau| {ml[j]:.3g} N m ({ml[j] / ml_ref:.1%} of the largest on "
-                       "any joint)")
-        if vif[j] > poor_vif and corr is not None:
-            c = corr[j].copy()
-            c[j] = 0
-            o = int(np.argmax(np.abs(c)))
-            why.append(f"correlated with {names[o]} (r = {corr[j, o]:+.3f}, VIF {vif[j]:.3g} > {poor_vif:g}): "
-                       "the design cannot separate them")
-        elif vif[j] > poor_vif:
-            why.append(f"VIF {vif[j]:.3g} > {poor_vif:g}")
-        if rs[j] > poor_rel_se:
-            why.append(f"relative standard error {rs[j]:.1%} > {poor_rel_se:.0%}")
-        if why:
-            poor[nm] = "; ".join(why)
-    rule = (f"poorly observed: zero sensitivity, or relative standard error > {poor_rel_se:.0%}, or variance "
-            f"inflation factor > {poor_vif:g}; condition number of the column-equilibrated weighted design")
-    return Identifiability(condition_number=cond, log_det=logdet, rank=rank, n_params=p, names=names,
-                           vif=vif, rel_se=np.asarray(rs, float), max_load=ml, poor=poor, rule=rule)
 
 
 @dataclass(frozen=True)
@@ -836,7 +503,7 @@ def identify_cartesian(
         return A, y, w, obs, wls_fit(A[:, obs], y, w, confidence)
 
     A, y, w, obs, lf = fit(used)
-    stat, pval = _deletion_test(lf, wrow, k, int(used.sum()))
+    stat, pval = deletion_test(lf, wrow, k, int(used.sum()))
     out_mask = np.zeros(meas.m, dtype=bool)
     out_mask[np.flatnonzero(used)] = pval < outlier_alpha / meas.m
     if drop_outliers and out_mask.any():
@@ -848,7 +515,7 @@ def identify_cartesian(
     residual = y3 - np.einsum("mkp,p->mk", A3, theta)
     stat_all = np.full(meas.m, math.nan)
     p_all = np.full(meas.m, math.nan)
-    st, pv = _deletion_test(lf, wrow, k, int(used.sum()))
+    st, pv = deletion_test(lf, wrow, k, int(used.sum()))
     stat_all[used], p_all[used] = st, pv
     if not used.all():  # dropped ones: prediction-error statistic against the final fit
         cov = lf.s2 * lf.cov_unscaled
@@ -866,7 +533,7 @@ def identify_cartesian(
                           max_load=max_load[keep], rel_se=rel_se[keep], kinds=[kd for kd, k_ in zip(kinds, keep) if k_],
                           poor_rel_se=poor_rel_se, poor_vif=poor_vif, rotations=rot)
     if inseparable:
-        rep = _with_inseparable(rep, names, inseparable)
+        rep = with_inseparable(rep, names, inseparable)
     params = []
     oi = np.cumsum(obs) - 1
     for j, nm in enumerate(names):
@@ -894,32 +561,6 @@ def identify_cartesian(
         dof=lf.dof, confidence=confidence, identifiability=rep, T_tip_point=T_pt,
         tool_compliance=tool_compliance, links=links, outlier_alpha=outlier_alpha)
 
-
-def _with_inseparable(rep: Identifiability, names: Sequence[str], inseparable: Mapping[str, str]) -> Identifiability:
-    """The report over all parameters: the inseparable ones (dropped before the report) added back."""
-    pos = {nm: i for i, nm in enumerate(rep.names)}
-    full = lambda arr, fill: np.array([arr[pos[nm]] if nm in pos else fill for nm in names])  # noqa: E731
-    poor = {nm: (rep.poor.get(nm) or inseparable.get(nm)) for nm in names if nm in rep.poor or nm in inseparable}
-    return Identifiability(condition_number=rep.condition_number, log_det=-math.inf, rank=rep.rank,
-                           n_params=len(names), names=tuple(names), vif=full(rep.vif, math.inf),
-                           rel_se=full(rep.rel_se, math.inf), max_load=full(rep.max_load, math.nan), poor=poor,
-                           rule=rep.rule)
-
-
-def _deletion_test(lf: LinearFit, wrow: Array, k: int, m: int) -> tuple[Array, Array]:
-    """Per measurement (blocks of k rows): studentised residual sqrt(F_i) and its p-value."""
-    e = (lf.residual * np.tile(np.sqrt(wrow), m)).reshape(m, k)
-    U = lf.U.reshape(m, k, -1)
-    H = U @ np.swapaxes(U, -1, -2)  # (m, k, k) hat blocks
-    I = np.eye(k)
-    r = np.einsum("mi,mi->m", e, np.linalg.solve(I - H, e[..., None])[..., 0])
-    rss = float(lf.s2) * lf.dof
-    dof_i = lf.dof - k
-    if dof_i <= 0:
-        return np.full(m, math.nan), np.ones(m)
-    s2_i = np.maximum(rss - r, 1e-300) / dof_i
-    F = r / (k * s2_i)
-    return np.sqrt(F), stats.f.sf(F, k, dof_i)
 
 
 # ---------------------------------------------------------------------------------------- figures
@@ -970,13 +611,3 @@ def plot_cartesian_identification(result: CartesianIdentification, directory: st
         fig.savefig(p, dpi=110)
         out.append(p)
     return out
-
-
-def tool_point(xyz: ArrayLike | None) -> Array:
-    """``T_tip_point`` (4, 4) for a measured point ``xyz`` (3,) m in the tip frame (identity rotation)."""
-    if xyz is None:
-        return np.eye(4)
-    p = np.asarray(xyz, dtype=float).ravel()
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise InputError(f"measured point must be 3 finite numbers x y z in m, got {np.ravel(xyz).tolist()}")
-    return pose(np.eye(3), p)

@@ -29,7 +29,8 @@ from .errors import FileFormatError, InputError, ShapeError
 from .identify import _to_float, read_table
 from .optimise.collision import CollisionChecker, Obstacle
 from .synthetic_tracker import random_configurations
-from .identify_cartesian import Identifiability, ToolCompliance, design_matrix, identifiability, parameter_names
+from .identify_cartesian import ToolCompliance, design_matrix, parameter_names
+from .least_squares import Identifiability, identifiability
 
 __all__ = ["MeasurementDesign", "design_measurements", "load_directions", "write_design", "read_design"]
 

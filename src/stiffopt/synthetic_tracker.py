@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError, ShapeError
-from .identify_cartesian import TrackerMeasurements, tool_point, write_measurements
+from .tracker_data import TrackerMeasurements, tool_point, write_measurements
 
 __all__ = ["SyntheticMeasurements", "synthetic_measurements", "random_configurations"]
 
