@@ -73,3 +73,15 @@ def test_forces_through_the_last_axis_flagged_in_the_design(iiwa14):
     assert "iiwa_joint_7" in d.report.poor and "passes through its axis" in d.report.poor["iiwa_joint_7"]
     d = design_measurements(iiwa14, 15, candidates=60, seed=0, moment=20.0)  # moments load it ...
     assert "not observable" in d.report.poor.get("iiwa_joint_7", "")  # ... but do not move the point
+
+
+def test_design_with_tool_compliance_names_what_cannot_be_separated(iiwa14):
+    """Forces only, point 0.1 m off the flange axis along tip x: joint 7 moves the point along tip y
+    exactly like the tool's y compliance does (dX = c7 r^2 y y^T F), and rotational tool entries do
+    not move the point; the plan says so before any measurement."""
+    d = design_measurements(iiwa14, 20, T_tip_point=tool_point((0.1, 0, 0.1)), tool_compliance="diagonal",
+                            candidates=80, seed=2)
+    assert "not separable from iiwa_joint_7" in d.report.poor["tool_y_y"]
+    for nm in ("tool_rx_rx", "tool_ry_ry", "tool_rz_rz"):
+        assert "measure drx dry drz" in d.report.poor[nm]
+    assert np.isfinite(d.report.rel_se[:7]).all() and "tool_x_x" in d.names

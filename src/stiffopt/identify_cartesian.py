@@ -54,8 +54,8 @@ from .errors import InputError, ShapeError, UnknownNameError, suggest
 from .least_squares import (
     Identifiability,
     LinearFit,
-    _r_factor,
     deletion_test,
+    find_inseparable,
     identifiability,
     wls_fit,
     with_inseparable,
@@ -482,21 +482,7 @@ def identify_cartesian(
         norms = np.linalg.norm(A * np.sqrt(w)[:, None], axis=0)
         ref = float(np.max(norms * nominal))
         obs = norms * nominal > 1e-9 * ref
-        while np.any(obs):  # drop parameters that a combination of the others' columns reproduces
-            idx = np.flatnonzero(obs)
-            E = A[:, idx] * np.sqrt(w)[:, None] / norms[idx]
-            _, sv, Vt = np.linalg.svd(_r_factor(E))
-            if sv[-1] > 1e-9 * sv[0]:
-                break
-            v = Vt[-1]
-            members = idx[np.abs(v) > 0.05]
-            drop = int(members[-1])
-            others = [names[i] for i in members if i != drop]
-            what = (f"from {others[0]}: it has the same effect" if len(others) == 1 else
-                    "from " + ", ".join(others) + ": a combination of them has the same effect")
-            inseparable[names[drop]] = (f"not separable {what} on every measurement (their axes or points "
-                                        "coincide); fix one of them or add measurements that separate them")
-            obs[drop] = False
+        inseparable.update(find_inseparable(A * np.sqrt(w)[:, None], obs, names))
         if A.shape[0] <= int(obs.sum()):
             raise InputError(f"{meas.source}: {A.shape[0]} measured rows for {int(obs.sum())} parameters; "
                              "need more measurements")

@@ -18,7 +18,7 @@ from scipy import stats
 
 from .errors import InputError, ShapeError
 
-__all__ = ["LinearFit", "wls_fit", "Identifiability", "identifiability", "deletion_test"]
+__all__ = ["LinearFit", "wls_fit", "Identifiability", "identifiability", "deletion_test", "find_inseparable"]
 
 Array = NDArray[np.float64]
 
@@ -63,6 +63,32 @@ class LinearFit:
 def _r_factor(E: Array) -> Array:
     """The (p, p) R of the reduced QR of E (N, p): same singular values and right vectors as E."""
     return np.linalg.qr(E, mode="r")
+
+
+def find_inseparable(Aw: Array, observed: NDArray[np.bool_], names: Sequence[str]) -> dict[str, str]:
+    """Parameters whose column a combination of the others reproduces exactly (a null vector of the
+    equilibrated weighted design ``Aw``): the last member of each such set is fixed (``observed``
+    set False in place) and named with the others, until the rest has full rank.
+
+    Returns:
+        name -> reason, for the parameters fixed.
+    """
+    out: dict[str, str] = {}
+    norms = np.linalg.norm(Aw, axis=0)
+    while np.any(observed):
+        idx = np.flatnonzero(observed)
+        _, sv, Vt = np.linalg.svd(_r_factor(Aw[:, idx] / norms[idx]))
+        if sv[-1] > 1e-9 * sv[0]:
+            break
+        members = idx[np.abs(Vt[-1]) > 0.05]
+        drop = int(members[-1])
+        others = [names[i] for i in members if i != drop]
+        what = (f"from {others[0]}: it has the same effect" if len(others) == 1 else
+                "from " + ", ".join(others) + ": a combination of them has the same effect")
+        out[names[drop]] = (f"not separable {what} on every measurement (their axes or points coincide); "
+                            "fix one of them or add measurements that separate them")
+        observed[drop] = False
+    return out
 
 
 def wls_fit(A: ArrayLike, y: ArrayLike, weights: ArrayLike | None = None, confidence: float = 0.95) -> LinearFit:
@@ -192,6 +218,7 @@ def identifiability(A: ArrayLike, weights: ArrayLike | None = None, *, names: Se
     vif = np.full(p, math.inf)
     pred = np.full(p, math.inf)
     ok = ~zero
+    inseparable = find_inseparable(Aw / safe, ok, names) if np.any(ok) else {}
     if np.any(ok):
         Mo = (Aw[:, ok] / safe[ok]).T @ (Aw[:, ok] / safe[ok])
         try:
@@ -214,6 +241,9 @@ def identifiability(A: ArrayLike, weights: ArrayLike | None = None, *, names: Se
     finite_ml = ml[np.isfinite(ml) & (np.array(kinds) == "joint")]
     ml_ref = float(np.max(finite_ml)) if finite_ml.size else math.nan
     for j, nm in enumerate(names):
+        if nm in inseparable:
+            poor[nm] = inseparable[nm]
+            continue
         if zero[j]:
             if kinds[j] == "joint" and np.isfinite(ml[j]) and ml_ref > 0 and ml[j] <= 1e-6 * ml_ref:
                 poor[nm] = ("not observable: no measurement loads it (|J_j^T F| ~ 0 N m in every measurement: "
