@@ -61,6 +61,26 @@ def test_table_output(capsys):
     assert code == 0, err
     assert "tolerance" in out and "worst" in out and "configurations evaluated" in out
     assert "q7" in out
+    # units on every column, within 80 columns, and the verdict said plainly
+    assert "[deg]" in out and "[mm]" in out and "joint configurations [deg]" in out
+    assert max(len(line) for line in out.splitlines()) <= 80
+    assert "verdict: the best configuration meets the requirement (m <= 1)" in out
+
+
+def test_verdict_when_nothing_meets_the_requirement(capsys, tmp_path, example_json):
+    assert example_json["within"] is (example_json["best"]["metric"] <= 1.0)
+    assert example_json["requirement"] == "m <= 1"
+    data = yaml.safe_load(EXAMPLE.read_text())
+    data["process"]["tolerance"] = {"type": "cylinder", "radius": 0.5e-5, "length": 5e-5}  # 100x tighter
+    f = tmp_path / "tight.yaml"
+    f.write_text(yaml.safe_dump(data))
+    code, out, err = _run(capsys, ["optimise", str(f), "--starts", "48", "--json"])
+    d = json.loads(out)
+    assert code == 0 and d["within"] is False and d["best"]["metric"] > 1
+    code, out, err = _run(capsys, ["optimise", str(f), "--starts", "48"])
+    m = d["best"]["metric"]
+    assert "NO configuration meets the requirement (m <= 1)" in " ".join(out.split())
+    assert f"{m:.3g} times the tolerance" in " ".join(out.split())
 
 
 def test_seed_is_deterministic(capsys):

@@ -115,3 +115,16 @@ def verdict_text(name: str, value, level: float | None = None) -> str:
     v = verdict(name, None if value is None or np.ndim(value) else float(value),
                 DEFAULT_LEVEL if level is None else level)
     return "" if v is None else ("within" if v.within else "NOT within")
+
+
+def unit_table(title: str, columns, justify: str = "right", left=("joint", "name", "metric", "hole")):
+    """A rich Table whose titles and headers are literal text (``[unit]`` is not taken for markup)
+    and whose header units go on a second line, so that tables fit 80 columns."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    t = Table(title=escape(title), title_justify="left")
+    for c in columns:
+        head = c.replace(" [", "\n[", 1) if len(c) > 12 else c
+        t.add_column(escape(head), justify="left" if c.split(" ")[0] in left else justify, overflow="fold")
+    return t

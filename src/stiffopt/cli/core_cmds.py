@@ -10,7 +10,8 @@ from rich.console import Console
 from rich.table import Table
 
 from . import app
-from ._common import WRENCH_AXES, check_q, parse_vector, print_json, singular_warning, tool_from_xyz_rpy
+from ._common import (WRENCH_AXES, check_q, parse_vector, print_json, singular_warning, tool_from_xyz_rpy,
+                      unit_table)
 
 RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")]
 
@@ -28,9 +29,8 @@ def robots_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSON
     if json_out:
         print_json(rows)
         return
-    t = Table(title="installed robots")
-    for c in ("name", "n", "base", "tip", "joint compliance [urad/(N m)]"):
-        t.add_column(c)
+    t = unit_table("installed robots (n = joints)", ("name", "n", "base", "tip", "joint compliance [urad/(N m)]"),
+                   justify="left")
     for r in rows:
         t.add_row(r["name"], str(len(r["joints"])), r["base"], r["tip"],
                   " ".join(f"{c * 1e6:.0f}" for c in r["joint_compliance"]))
@@ -90,7 +90,10 @@ def compliance_cmd(
     con = Console()
     con.print(f"[bold]{r.name}[/] q = {np.array2string(qv, precision=4)} rad; TCP at "
               f"{np.array2string(T[:3, 3], precision=4)} m (base frame)")
-    con.print(f"C_x at the TCP, {axes} axes  [rows/cols: x y z rx ry rz; m/N, 1/N, rad/(N m)]")
+    from rich.markup import escape
+
+    con.print(escape(f"C_x at the TCP, {axes} axes  [rows/cols: x y z rx ry rz; blocks m/N (x-x), 1/N "
+                     f"(x-r, r-x), rad/(N m) (r-r)]"))
     t = Table(show_header=True)
     labels = ["x", "y", "z", "rx", "ry", "rz"]
     t.add_column("")
@@ -99,9 +102,8 @@ def compliance_cmd(
     for i, lab in enumerate(labels):
         t.add_row(lab, *[f"{v:.3g}" for v in C[i]])
     con.print(t)
-    e = Table(title="eigen-decomposition (eigenvector components x y z rx ry rz)")
-    e.add_column("eigenvalue", justify="right")
-    e.add_column("eigenvector")
+    e = unit_table(f"eigen-decomposition ({axes} axes; eigenvector components x y z rx ry rz)",
+                   ("eigenvalue [mixed]", "eigenvector [1]"))
     for k in range(6):
         e.add_row(f"{w[k]:.3e}", np.array2string(V[:, k], precision=3, suppress_small=True))
     con.print(e)
@@ -147,10 +149,9 @@ def small_angle_cmd(
     if json_out:
         print_json([row.__dict__ for row in rows])
         return
-    t = Table(title=f"small-angle check (thesis table 5.2), {r.name}")
-    for c in ("joint", "max torque [N m]", "compliance [urad/(N m)]", "max deflection [mrad]",
-              "error [per mille]"):
-        t.add_column(c, justify="right")
+    t = unit_table(f"small-angle check (thesis table 5.2), {r.name}",
+                   ("joint", "max torque [N m]", "compliance [urad/(N m)]", "max deflection [mrad]",
+                    "error [per mille]"))
     for row in rows:
         t.add_row(row.joint, f"{row.max_torque:g}", f"{row.compliance * 1e6:.0f}",
                   f"{row.max_deflection * 1e3:.3g}", f"{abs(row.relative_error) * 1e3:.2g}")

@@ -52,10 +52,11 @@ def identify_cmd(
                     "out": str(out) if out is not None and complete else None,
                     "joints": res.table(), "plots": [str(f) for f in files]})
     else:
-        t = Table(title=f"loading compliance (thesis table 5.1), {log.name}, {fraction:.0%} below the line")
-        for c in ("joint", "max torque [N m]", "limit [N m]", "min stiffness [kN m/rad]",
-                  "max compliance [urad/(N m)]", "cycles (+/-)", "points", "flags"):
-            t.add_column(c, justify="right")
+        from ._common import unit_table
+
+        t = unit_table(f"loading compliance (thesis table 5.1), {log.name}, {fraction:.0%} below the line",
+                       ("joint", "max torque [N m]", "limit [N m]", "min stiffness [kN m/rad]",
+                        "max compliance [urad/(N m)]", "cycles (+/-)", "points", "flags"))
         for j in res.joints:
             t.add_row(j.name, f"{j.max_torque:.3g}", f"{j.torque_limit:g}" if j.torque_limit else "-",
                       f"{j.stiffness / 1e3:.3g}" if j.identified else "-",
@@ -145,7 +146,9 @@ def validate_cmd(
                     f"n = {len(next(iter(res.values.values())))}")
     t.add_column("metric")
     for perf in res.performances:
-        t.add_column(f"{perf}: rho [{res.overall()[0].confidence:.0%} CI] (p)", justify="right")
+        from rich.markup import escape
+
+        t.add_column(escape(f"{perf}: rho [{res.overall()[0].confidence:.0%} CI] (p)"), justify="right")
     for met in res.metrics:
         cells = []
         for perf in res.performances:
@@ -183,9 +186,10 @@ def tracking_error_cmd(
         print_json({"log": str(log), "robot": r.name, "percentile": percentile, "holes": te.holes})
         return
     p = f"p{percentile:g}"
-    tab = Table(title=f"tracking error per hole (thesis 6.6.1), {log.name}")
-    for c in ("hole", "samples", f"lateral {p} [um]", f"perpendicularity {p} [mrad]", "lateral max [um]"):
-        tab.add_column(c, justify="right")
+    from ._common import unit_table
+
+    tab = unit_table(f"tracking error per hole (thesis 6.6.1), {log.name}",
+                     ("hole", "samples", f"lateral {p} [um]", f"perpendicularity {p} [mrad]", "lateral max [um]"))
     for h in te.holes:
         tab.add_row(str(h["hole"]), str(h["samples"]), f"{h[f'lateral_{p}'] * 1e6:.4g}",
                     f"{h[f'perpendicularity_{p}'] * 1e3:.4g}", f"{h['lateral_max'] * 1e6:.4g}")

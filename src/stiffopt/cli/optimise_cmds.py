@@ -22,7 +22,9 @@ def optimise_cmd(
     ranked distinct solutions with their margins and the worst feasible configuration found.
 
     --json prints {"best": {"q", "metric", "margins", ...}, "worst": {...}, "evaluated": N,
-    "solutions": [...], "reachable", "reason", "joint_names", "ratio"} (q in URDF joint order, rad);
+    "solutions": [...], "reachable", "reason", "joint_names", "ratio", "within", "requirement"}
+    (q in URDF joint order, rad; ``within``: the best configuration meets the requirement, m <= 1
+    for the tolerance metric, None for metrics without one);
     a file with several ``tasks`` prints {"tasks": [one such object per task], "evaluated": N}."""
     from ..config import load_task_file
     from ..errors import InputError
@@ -46,6 +48,12 @@ def optimise_cmd(
             d["task"] = name
             d["joint_names"] = list(robot.joint_names)
             d["ratio"] = res.ratio
+            from ..verdict import verdict
+
+            v = verdict(res.metric_name, res.best.metric if res.reachable and res.best is not None else None)
+            d["within"] = None if v is None else v.within  # the best meets the requirement
+            d["requirement"] = None if v is None else v.requirement
+            d["wrench_axes"] = "TCP point, TCP axes"
             out.append(d)
         print_json(out[0] if len(out) == 1 else {"tasks": out,
                                                  "evaluated": int(sum(r.evaluated for r in results))})
@@ -53,35 +61,80 @@ def optimise_cmd(
     _print_tables(robot, names, results, tf.source)
 
 
+def verdict_line(res, level: float = 0.95) -> str:
+    """The verdict of an optimisation in plain words: does the best configuration meet the
+    requirement (tolerance metric m <= 1, eq. 3.11; probability P >= level, eq. C.24)? ``""``
+    for metrics without a requirement."""
+    from ..verdict import verdict
+
+    if not res.reachable or res.best is None:
+        return ""
+    st = res.best.stroke
+    value = float(st.value) if st is not None and st.feasible else float(res.best.metric)
+    where = " over its feed stroke" if st is not None and st.feasible else ""
+    v = verdict(res.metric_name, value, level)
+    if v is None:
+        return ""
+    if v.within:
+        return f"verdict: the best configuration meets the requirement ({v.requirement}){where}: {value:.4g}"
+    if res.metric_name == "tolerance":
+        return (f"verdict: NO configuration meets the requirement (m <= 1): the best has m = "
+                f"{value:.4g}{where}, {value:.3g} times the tolerance (the deflection leaves "
+                f"the tolerance volume by a factor {value:.3g})")
+    return (f"verdict: NO configuration meets the requirement ({v.requirement}): the best has "
+            f"P = {value:.4g}{where}, {-v.margin:.3g} short")
+
+
 def _print_tables(robot, names, results, source) -> None:
     from rich.console import Console
+    from rich.markup import escape
     from rich.table import Table
 
-    con = Console()
+    from ..verdict import has_verdict, verdict
+
+    con = Console(width=min(Console().width, 80))
     for name, res in zip(names, results):
         if not res.reachable:
-            con.print(f"[bold]{name}[/bold]: [red]unreachable[/red] ({res.reason}); "
+            con.print(f"[bold]{escape(name)}[/bold]: [red]unreachable[/red] ({escape(res.reason)}); "
                       f"{res.evaluated} configurations evaluated")
             continue
         stroke = res.best.stroke is not None
         rows = [(str(i + 1), s) for i, s in enumerate(res.solutions)]
         if res.worst is not None:
             rows.append(("worst", res.worst))
-        t = Table(title=f"{name}: metric {res.metric_name!r} (lower is better)")
-        for c in ["rank", "metric", "x best"] + (["stroke"] if stroke else []) + \
-                ["branch", "rot [deg]", "limit [deg]", "sigma_min", "clear. [mm]"]:
-            t.add_column(c, justify="left" if c in ("rank", "branch") else "right")
+        unit = _unit(res.metric_name)
+        vcol = has_verdict(res.metric_name)
+        t = Table(title=escape(f"{name}: metric {res.metric_name!r} [{unit}] (lower is better)"),
+                  title_justify="left")
+        cols = (["rank", f"metric\n[{unit}]"] + (["stroke\n[" + unit + "]"] if stroke else ["x best\n[1]"])
+                + (["ok"] if vcol else [])
+                + ["branch", "rot\n[deg]", "limit\n[deg]", "sigma\nmin [1]", "clear.\n[mm]"])
+        for c in cols:
+            t.add_column(escape(c), justify="left" if c in ("rank", "branch", "ok") else "right")
         for label, s in rows:
-            cells = [label, f"{s.metric:.4g}", f"{s.metric / res.best.metric:.2f}" if res.best.metric else "-"]
+            cells = [label, f"{s.metric:.4g}"]
             if stroke:
                 cells.append(f"{s.stroke.value:.4g}" if s.stroke is not None and s.stroke.feasible else "-")
+            else:
+                cells.append(f"{s.metric / res.best.metric:.2f}" if res.best.metric else "-")
+            if vcol:
+                v = verdict(res.metric_name, s.stroke.value if stroke and s.stroke is not None and s.stroke.feasible
+                            else s.metric)
+                cells.append("-" if v is None else ("yes" if v.within else "no"))
             clr = s.margins["clearance"]
             cells += [s.branch or "-", f"{np.degrees(s.rotation):.1f}",
                       f"{np.degrees(s.margins['joint_limit']):.1f}", f"{s.margins['singularity']:.3f}",
                       "inf" if not np.isfinite(clr) else f"{clr * 1e3:.0f}"]
             t.add_row(*cells, style="bold green" if s is res.best else ("red" if label == "worst" else None))
         con.print(t)
-        tq = Table(title="joint configurations [deg]")
+        con.print(("stroke = value over the feed stroke (ranks the solutions)" if stroke else
+                   "x best = metric / best metric")
+                  + ("; ok = meets the requirement (" + ("m <= 1" if res.metric_name == "tolerance" else
+                                                         "P >= 0.95") + ")" if vcol else "")
+                  + "; limit = distance to the nearest joint limit; sigma min = "
+                  "smallest singular value of the task Jacobian (m/rad mixed); clear. = clearance to "
+                  "obstacles; branch = signs of q2 q4 q6")
+        tq = Table(title=escape("joint configurations [deg]"), title_justify="left")
         tq.add_column("rank")
         for j in range(robot.n):
             tq.add_column(f"q{j + 1}", justify="right")
@@ -94,3 +147,15 @@ def _print_tables(robot, names, results, source) -> None:
             msg += (f"; best {res.best.metric:.4g}, worst {res.worst.metric:.4g}: the worst "
                     f"configuration found is {res.ratio:.1f}x the best")
         con.print(msg)
+        line = verdict_line(res)
+        if line:
+            con.print(escape(line), style="bold" if "NO configuration" in line else None)
+
+
+def _unit(name: str) -> str:
+    try:
+        from ..metrics import get_metric
+
+        return str(getattr(get_metric(name), "unit", "")) or "1"
+    except Exception:  # a metric plugin without a unit: printed as unknown
+        return "?"
