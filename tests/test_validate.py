@@ -197,7 +197,9 @@ def test_table_e1_loads():
 def test_table_e1_correlations_as_thesis():
     """Table E.1 has no performance columns; the tolerance metric (which table 6.1 found to track
     performance with rho 0.93) orders the other predictors as table 6.1 does:
-    isometry > distance > axial > sequence number (not significant)."""
+    isometry > distance > axial. ``sample_number`` is the blank's ID (blanks drawn at random from
+    22, appendix E), not table 6.1's sequence number (the drilling order); ranked here only
+    because it is asked for explicitly, it is not significant."""
     e = table_e1()
     res = validate(e, "tolerance_metric", metrics=["translational_isometry", "distance_to_workpiece",
                                                   "axial_compliance", "sample_number"], n_boot=1000)
@@ -210,7 +212,28 @@ def test_table_e1_correlations_as_thesis():
     order = sorted(rho, key=lambda k: -rho[k].rho)
     assert order == ["translational_isometry", "distance_to_workpiece", "axial_compliance", "sample_number"]
     assert rho["translational_isometry"].rho > 0.8 and rho["distance_to_workpiece"].p_value < 0.01
-    assert rho["sample_number"].p_value > 0.05  # drilling order unrelated (section 6.7)
+    assert rho["sample_number"].p_value > 0.05  # a random blank ID: unrelated
+
+
+def test_validate_reads_columns_by_role():
+    """A label is never ranked as a metric: table E.1's workpiece position and sample (blank)
+    number are identifiers, inferred from their integer values and names, or declared."""
+    e = table_e1()
+    res = validate(e, "tolerance_metric", n_boot=100)  # no --group
+    assert res.labels == ["workpiece_position", "sample_number"]
+    assert res.metrics == ["axial_compliance", "translational_isometry", "distance_to_workpiece"]
+    assert all(c.metric not in ("workpiece_position", "sample_number") for c in res.correlations)
+    # axial_compliance has integer values too, but its name is not an identifier's: a metric
+    assert np.all(np.asarray(e["axial_compliance"]) == np.round(e["axial_compliance"]))
+    # declared labels, and a float column named like an id is still a metric (values decide too)
+    res = validate(e, "tolerance_metric", labels=["distance_to_workpiece"], n_boot=100)
+    assert "distance_to_workpiece" in res.labels and "distance_to_workpiece" not in res.metrics
+    from stiffopt.validate import label_columns
+
+    assert label_columns({"hole_id": np.array([1.0, 2.0]), "hole_depth": np.array([1.5, 2.0]),
+                          "wpp": np.array(["a", "b"], dtype=object)}) == ["hole_id", "wpp"]
+    with pytest.raises(InputError, match="unknown label column 'nope'"):
+        validate(e, "tolerance_metric", labels=["nope"], n_boot=100)
 
 
 def test_validate_default_metric_columns_and_plots(tmp_path):

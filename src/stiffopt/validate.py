@@ -44,6 +44,7 @@ __all__ = [
     "spearman",
     "correlate",
     "compute_metrics",
+    "label_columns",
     "validate",
     "plot_validation",
 ]
@@ -339,6 +340,7 @@ class ValidationResult:
     group: str | None = None
     better: dict[str, str] = field(default_factory=dict)
     skipped: dict[str, str] = field(default_factory=dict)
+    labels: list[str] = field(default_factory=list)
 
     def overall(self) -> list[Correlation]:
         return [c for c in self.correlations if c.group is None]
@@ -351,6 +353,7 @@ class ValidationResult:
 
     def to_dict(self) -> dict:
         return {"metrics": self.metrics, "performances": self.performances, "group": self.group,
+                "labels": self.labels,
                 "samples": int(len(next(iter(self.values.values())))) if self.values else 0,
                 "better": self.better, "skipped": self.skipped,
                 "correlations": [c.row() for c in self.correlations]}
@@ -437,14 +440,41 @@ def compute_metrics(robot, q: ArrayLike, process, names: Sequence[str] | None = 
     return values, better, skipped
 
 
+#: column names that identify samples rather than measure them (whole words of a snake_case name)
+_LABEL_WORDS = {"id", "ids", "number", "no", "num", "nr", "index", "idx", "label", "position", "wpp",
+                "sample", "hole", "group", "blank", "seq", "sequence", "name", "order"}
+
+
+def label_columns(values: Mapping[str, ArrayLike], declared: Sequence[str] = ()) -> list[str]:
+    """The label columns of a samples table: ``declared`` ones, non-numeric ones, and integer-valued
+    columns whose name says they identify a sample (a word such as ``id``, ``number``, ``position``,
+    ``sample``, ``hole``: e.g. table E.1's ``workpiece_position`` and ``sample_number``, the
+    blank's ID). Labels group or identify samples; they are never ranked as metrics."""
+    out = []
+    for c, v in values.items():
+        a = np.asarray(v)
+        if c in declared or a.dtype == object:
+            out.append(c)
+            continue
+        words = set(re.split(r"[^a-z0-9]+", c.lower()))
+        f = a.astype(float)
+        fin = f[np.isfinite(f)]
+        if words & _LABEL_WORDS and fin.size and np.all(fin == np.round(fin)):
+            out.append(c)
+    return out
+
+
 def validate(samples: Mapping[str, ArrayLike] | str | Path, performance: Sequence[str] | str, *,
              group: str | None = None, metrics: Sequence[str] | None = None,
              exclude: Sequence[str] = (), robot=None, process=None, n_boot: int = 2000,
-             confidence: float = 0.95, seed: int = 0) -> ValidationResult:
+             confidence: float = 0.95, seed: int = 0, labels: Sequence[str] = ()) -> ValidationResult:
     """Correlate metric values with measured performance (thesis section 6.7, table 6.1).
 
-    Metric columns are ``metrics`` if given, else every numeric column that is not a performance,
-    group or joint column (nor in ``exclude``). When the samples hold a column for every joint of
+    Columns have roles: performances (given), the group (given), labels (``labels`` given, or
+    inferred by :func:`label_columns`: identifiers such as a workpiece position or a blank's
+    number), joint columns, and metrics. Metric columns are ``metrics`` if given, else every
+    numeric column that is not a performance, group, label or joint column (nor in ``exclude``):
+    a label is never ranked as a metric. When the samples hold a column for every joint of
     ``robot`` (named by ``robot.joint_names``) and a ``process`` is given, every installed metric
     is computed for each configuration and added (a column already in the samples wins).
 
@@ -479,10 +509,16 @@ def validate(samples: Mapping[str, ArrayLike] | str | Path, performance: Sequenc
                 better.pop(k, None)
             else:
                 vals[k] = v
+    for c in labels:
+        if c not in vals:
+            from .errors import suggest
+
+            raise InputError(suggest("label column", c, cols))
+    labs = [c for c in label_columns(vals, labels) if c not in perfs and c not in (metrics or [])]
     if metrics is not None:
         mets = list(metrics)
     else:
-        skip = set(perfs) | {group} | set(joint_cols) | set(exclude)
+        skip = set(perfs) | {group} | set(joint_cols) | set(exclude) | set(labs)
         mets = [c for c in vals if c not in skip and np.asarray(vals[c]).dtype != object]
     if not mets:
         if has_q:
@@ -495,7 +531,7 @@ def validate(samples: Mapping[str, ArrayLike] | str | Path, performance: Sequenc
             raise InputError(f"metric column {c!r} is not numeric")
     corr = correlate(vals, mets, perfs, group=group, n_boot=n_boot, confidence=confidence, seed=seed)
     keep = {c: np.asarray(vals[c]) for c in mets + perfs + ([group] if group else [])}
-    return ValidationResult(corr, keep, mets, perfs, group, better, skipped)
+    return ValidationResult(corr, keep, mets, perfs, group, better, skipped, labs)
 
 
 # ------------------------------------------------------------------------------- figures

@@ -107,6 +107,7 @@ def validate_cmd(
     group: Annotated[Optional[str], typer.Option("--group", "-g", help="Group column, e.g. workpiece position.")] = None,
     metric: Annotated[Optional[list[str]], typer.Option("--metric", "-m", help="Metric column (repeatable); default every other numeric column.")] = None,
     exclude: Annotated[Optional[list[str]], typer.Option("--exclude", help="Numeric column that is not a metric (repeatable).")] = None,
+    label: Annotated[Optional[list[str]], typer.Option("--label", help="Label column (identifies samples; never ranked; repeatable). Integer columns named like ids (number, position, sample, ...) are labels anyway.")] = None,
     robot: Annotated[str, typer.Option("--robot", "-r", help="Robot for joint columns.")] = "iiwa14",
     process: Annotated[Optional[Path], typer.Option("--process", help="Process YAML (tolerance, wrench): compute every installed metric from joint columns.")] = None,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
@@ -134,7 +135,7 @@ def validate_cmd(
                              f"{', '.join(missing)}")
         proc = _load_process(process)
     res = validate(vals, performance, group=group, metrics=metric, exclude=exclude or (), robot=r,
-                   process=proc, n_boot=n_boot, confidence=confidence, seed=seed)
+                   process=proc, n_boot=n_boot, confidence=confidence, seed=seed, labels=label or ())
     files = plot_validation(res, plots) if plots is not None else []
     if json_out:
         d = res.to_dict()
@@ -157,6 +158,8 @@ def validate_cmd(
             cells.append(f"[{c.flag}]" if c.flag else f"{c.rho:.2f} [{c.ci_low:.2f}, {c.ci_high:.2f}] ({c.p_value:.2g})")
         t.add_row(met + (f" ({res.better[met]} is better)" if met in res.better else ""), *cells)
     con.print(t)
+    if res.labels:
+        con.print(f"label columns (not ranked): {', '.join(res.labels)}")
     if res.group:
         flagged = [c for c in res.correlations if c.group is not None and c.flag]
         con.print(f"per-{res.group} correlations: {sum(c.group is not None for c in res.correlations) - len(flagged)}"
