@@ -269,10 +269,11 @@ def test_results_viewer_nodes_and_colours(results_viewer):
             assert tuple(colors[i]) == (0, 0, 0)  # unreachable: black
     ok = np.flatnonzero(m.reached)
     best, worst = ok[np.argmin(m.best[ok])], ok[np.argmax(m.best[ok])]
-    top = tuple(int(round(255 * x)) for x in colormaps["viridis"](1.0)[:3])
-    bottom = tuple(int(round(255 * x)) for x in colormaps["viridis"](0.0)[:3])
-    assert tuple(colors[best]) == top  # lowest value: best end of the colour map
-    assert tuple(colors[worst]) == bottom
+    low = tuple(int(round(255 * x)) for x in colormaps["viridis"](0.0)[:3])
+    high = tuple(int(round(255 * x)) for x in colormaps["viridis"](1.0)[:3])
+    # as in the report's heat maps: viridis, yellow = worst (the highest value of a lower-better metric)
+    assert tuple(colors[best]) == low
+    assert tuple(colors[worst]) == high
     assert v.color_range == pytest.approx((m.best[ok].min(), m.best[ok].max()))
     assert v.selected == best  # opens on the best target
 
@@ -408,3 +409,62 @@ def test_cli_view_serves_until_ctrl_c(tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_viewer_colours_agree_with_the_heat_maps():
+    """Same colour map, direction and scale (log over a wide range) as the report's figures: the
+    viewer's colour of a value is the heat map's cmap(norm(value))."""
+    from matplotlib import colormaps
+    from matplotlib.colors import LogNorm, Normalize
+
+    from stiffopt.figures.study_maps import _norm, color_scale, colormap_name
+    from stiffopt.viewer._scene import metric_colors
+
+    for values, better, kind in ((np.array([0.01, 0.1, 1.0, 3.0, np.nan]), "lower", "log"),
+                                 (np.array([1.0, 1.5, 2.0, 4.0, np.nan]), "lower", "linear"),
+                                 (np.array([0.2, 0.5, 0.9, 0.99, np.nan]), "higher", "linear")):
+        assert color_scale(values)[0] == kind
+        cols, rng = metric_colors(values, None, better)
+        norm = _norm(values)
+        assert isinstance(norm, LogNorm if kind == "log" else Normalize)
+        ref = colormaps[colormap_name(better)](norm(values[:4]))[:, :3]
+        np.testing.assert_array_equal(cols[:4], (ref * 255).round().astype(np.uint8))
+        assert tuple(cols[4]) == (170, 170, 170)
+
+
+def test_results_viewer_draws_the_cell_reasons_and_recommendation(results_viewer):
+    v = results_viewer
+    r = v.results
+    m = r.metrics[v.metric]
+    j = int(np.flatnonzero(~m.reached)[0])
+    v.select(j)
+    assert r.reason[j] and f"unreachable** ({r.reason[j]})" in v.info.content
+    i = int(np.flatnonzero(m.reached)[0])
+    v.select(i)
+    assert "within tolerance" in v.info.content  # the verdict, m <= 1
+    v.by_reason.value = True
+    v.set_metric(v.metric)
+    from stiffopt.viewer.results_app import REASON_COLORS, OTHER_REASON, target_colors
+
+    assert tuple(target_colors(v)[j]) == REASON_COLORS.get(r.reason[j], OTHER_REASON)
+    v.by_reason.value = False
+    v.set_metric(v.metric)
+    assert ("/recommended" in v.nodes) == (r.recommended_placement() is not None)
+    assert "Unreachable because" in v.summary.content
+
+
+def test_robot_viewer_ellipsoids_fit_the_scene(iiwa):
+    from stiffopt.viewer._server import start_server
+    from stiffopt.viewer.robot_app import ELLIPSOID_MAX, RobotViewer
+
+    server, _ = start_server("127.0.0.1", 0, echo=None)
+    try:
+        v = RobotViewer(server, iiwa, q=Q, wrench=[0, 0, -50, 0, 0, 0], scale=1000.0)
+        sc = np.asarray(v.nodes["/tcp/compliance_ellipsoid"].scale)
+        assert sc.max() <= ELLIPSOID_MAX + 1e-12 and v.ellipsoid_factor < 1
+        # shrunk together: the drawn ratio of the two ellipsoids is the true one
+        st = v.state
+        np.testing.assert_allclose(sc, st.compliance_radii * v.ellipsoid_factor, rtol=1e-12)
+        assert "shrunk to fit" in v.readout_text()
+    finally:
+        server.stop()

@@ -199,3 +199,79 @@ def test_results_viewer_renders_and_click_selects(browser, study_dir):
         assert f"target {other}" in v.info.content
     finally:
         server.stop()
+
+
+def _box(page, text: str):
+    """Bounding box (x, y, width, height; CSS px) of the first element showing ``text``."""
+    loc = page.get_by_text(text, exact=False).first
+    loc.wait_for(timeout=60_000)
+    return loc.bounding_box()
+
+
+def test_results_viewer_readout_above_the_fold_and_colour_scale(browser, study_dir):
+    """At 1280 x 800 the target readout (metric value and verdict) is visible without scrolling,
+    and the colour bar drawn in the browser runs the same way as the heat maps: viridis from
+    dark purple (lowest value; best for a lower-is-better metric) to yellow (worst)."""
+    from matplotlib import colormaps
+    from PIL import Image
+
+    from stiffopt.study import load_results
+    from stiffopt.viewer._server import start_server
+    from stiffopt.viewer.results_app import ResultsViewer
+
+    server, url = start_server("127.0.0.1", 0, echo=None)
+    try:
+        v = ResultsViewer(server, load_results(study_dir))
+        server.scene.configure_default_lights(True, cast_shadow=False)
+        seen = {}
+
+        def check(page):
+            box = _box(page, f"target {v.selected} at")
+            seen["readout"] = box
+            value = _box(page, "best ")
+            seen["value"] = value
+            page.locator("img").first.wait_for(timeout=60_000)
+            boxes = [b for b in (page.locator("img").nth(k).bounding_box()
+                                 for k in range(page.locator("img").count())) if b]
+            seen["bar"] = max(boxes, key=lambda b: b["width"])  # the colour bar, not the logo
+            _screenshot(page, SHOTS / "results_viewer_readout.png")
+
+        shot = _load(browser, url, "study viewer-test", SHOTS / "results_viewer.png", server, then=check)
+        for k in ("readout", "value"):
+            b = seen[k]
+            assert b is not None and b["y"] >= 0 and b["y"] + b["height"] <= 800, (k, b)
+        b = seen["bar"]
+        assert b is not None and b["y"] + b["height"] <= 800
+        a = np.asarray(Image.open(SHOTS / "results_viewer_readout.png").convert("RGB"), dtype=float)
+        scale = a.shape[1] / 1280  # device pixels per CSS pixel
+        y = int((b["y"] + 0.3 * b["height"]) * scale)  # the bar sits in the upper part of the image
+        row = a[y, int(b["x"] * scale):int((b["x"] + b["width"]) * scale)]
+        purple = np.array(colormaps["viridis"](0.0)[:3]) * 255
+        yellow = np.array(colormaps["viridis"](1.0)[:3]) * 255
+        d_p = np.linalg.norm(row - purple, axis=1)
+        d_y = np.linalg.norm(row - yellow, axis=1)
+        assert d_p.min() < 40 and d_y.min() < 40, "the colour bar is not viridis"
+        assert np.argmin(d_p) < np.argmin(d_y), "colour bar reversed relative to the heat maps"
+        assert _pixel_std(shot) > 10.0
+    finally:
+        server.stop()
+
+
+def test_robot_viewer_readout_above_the_fold(browser, iiwa):
+    from stiffopt.viewer._server import start_server
+    from stiffopt.viewer.robot_app import RobotViewer
+
+    server, url = start_server("127.0.0.1", 0, echo=None)
+    try:
+        v = RobotViewer(server, iiwa, q=np.deg2rad([0, 40, 0, -80, 0, 60, 0]))
+        server.scene.configure_default_lights(True, cast_shadow=False)
+        seen = {}
+
+        def check(page):
+            seen["m"] = _box(page, f"m = {v.state.metric:.4g}")
+
+        _load(browser, url, "tolerance metric", SHOTS / "robot_viewer_readout.png", server, then=check)
+        b = seen["m"]
+        assert b is not None and 0 <= b["y"] and b["y"] + b["height"] <= 800, b
+    finally:
+        server.stop()

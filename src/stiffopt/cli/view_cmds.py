@@ -18,7 +18,7 @@ def view_cmd(
     robot: Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")] = "iiwa14",
     q: Annotated[Optional[str], typer.Option("--q", help="Initial joint configuration, n numbers (rad; degrees with --deg).")] = None,
     deg: Annotated[bool, typer.Option("--deg", help="--q is in degrees.")] = False,
-    wrench: Annotated[str, typer.Option("--wrench", help="Initial wrench at the TCP, base axes: Fx Fy Fz Mx My Mz (N, N m).")] = "0 0 -50 0 0 0",
+    wrench: Annotated[str, typer.Option("--wrench", help="Initial wrench at the TCP in TCP axes (as in every command and config): Fx Fy Fz Mx My Mz (N, N m).")] = "0 0 -50 0 0 0",
     scale: Annotated[Optional[float], typer.Option("--scale", help="Initial exaggeration (default: automatic).")] = None,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
@@ -52,6 +52,6 @@ def view_cmd(
     F = parse_vector(wrench, "--wrench", 6)
     viewer, _ = run_robot_viewer(r, q=qv, wrench=F, scale=scale, host=host, port=port,
                                  open_browser=not no_browser, echo=typer.echo,
-                                 block=not exit_after_start)
+                                 block=not exit_after_start, wrench_axes="tcp")
     if exit_after_start:
         viewer.server.stop()

@@ -70,34 +70,42 @@ def arrow_mesh(length: float = 0.10, shaft_radius: float = 0.005, head_radius: f
     return np.asarray(m.vertices, dtype=np.float32), np.asarray(m.faces, dtype=np.uint32)
 
 
-def metric_colors(values, reached, better: str = "lower", cmap: str = "viridis",
-                  unreached=(0, 0, 0), missing=(170, 170, 170), vmin=None, vmax=None):
-    """RGB 0..255 per target: the colormap over the reached values (the best end of the colormap,
-    yellow for viridis, is the best value), black where unreachable, grey where not computed.
+def metric_colors(values, reached, better: str = "lower", cmap: str | None = None,
+                  unreached=(0, 0, 0), missing=(170, 170, 170), vmin=None, vmax=None,
+                  scale: str | None = None):
+    """RGB 0..255 per target, on the same colour map, direction and scale as the report's heat
+    maps (:func:`stiffopt.figures.study_maps.color_scale` and ``colormap_name``: viridis, yellow =
+    worst; log where the values span more than a factor 20); black where unreachable, grey where
+    not computed.
 
     Args:
         values: (T,) metric values (NaN where none).
         reached: (T,) bool, or None (reached where the value is finite).
         better: ``"lower"`` or ``"higher"``.
+        scale: ``"log"`` or ``"linear"``; default as the heat maps choose.
 
     Returns:
         ``(colors (T, 3) uint8, (vmin, vmax))``.
     """
     from matplotlib import colormaps
 
+    from ..figures.study_maps import color_scale, colormap_name
+
     v = np.asarray(values, dtype=float)
     ok = np.isfinite(v) if reached is None else (np.asarray(reached, bool) & np.isfinite(v))
+    kind, lo, hi = color_scale(v[ok])
     if vmin is None or vmax is None:
-        if ok.any():
-            vmin, vmax = float(np.min(v[ok])), float(np.max(v[ok]))
-        else:
-            vmin, vmax = 0.0, 1.0
+        vmin, vmax = (lo, hi) if ok.any() else (0.0, 1.0)
+    scale = scale or kind
     if vmax <= vmin:
         vmax = vmin + (abs(vmin) * 1e-6 or 1.0)
-    t = np.clip((v - vmin) / (vmax - vmin), 0, 1)
-    if better == "lower":
-        t = 1 - t
-    rgba = colormaps[cmap](np.where(ok, t, 0))
+    if scale == "log" and vmin > 0:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            t = np.log(np.where(ok, v, vmin) / vmin) / np.log(vmax / vmin)
+    else:
+        t = (v - vmin) / (vmax - vmin)
+    t = np.clip(np.where(ok, t, 0), 0, 1)
+    rgba = colormaps[cmap or colormap_name(better)](t)
     out = (rgba[:, :3] * 255).round().astype(np.uint8)
     out[~ok] = missing
     if reached is not None:
@@ -105,26 +113,31 @@ def metric_colors(values, reached, better: str = "lower", cmap: str = "viridis",
     return out, (vmin, vmax)
 
 
-def colorbar_image(vmin: float, vmax: float, label: str, better: str = "lower", cmap: str = "viridis",
-                   width: float = 3.2, height: float = 0.9, dpi: int = 110) -> np.ndarray:
-    """A horizontal colour bar (RGB uint8 image) matching :func:`metric_colors`, plus a black swatch
+def colorbar_image(vmin: float, vmax: float, label: str, better: str = "lower", cmap: str | None = None,
+                   width: float = 3.2, height: float = 0.9, dpi: int = 110, scale: str | None = None,
+                   unit: str = "") -> np.ndarray:
+    """A horizontal colour bar (RGB uint8 image) matching :func:`metric_colors` (and the heat
+    maps: same colour map, direction and log/linear scale), with the unit, plus a black swatch
     for unreachable targets."""
     import matplotlib
     from matplotlib import colormaps
     from matplotlib.cm import ScalarMappable
-    from matplotlib.colors import Normalize
+    from matplotlib.colors import LogNorm, Normalize
 
     from ..figures._common import RC, new_figure
+    from ..figures.study_maps import color_scale, colormap_name
 
+    scale = scale or color_scale([vmin, vmax])[0]
     with matplotlib.rc_context(RC):
         fig = new_figure(width, height)
         fig.set_dpi(dpi)
         gs = fig.add_gridspec(1, 8)
         ax = fig.add_subplot(gs[0, :7])
-        cm = colormaps[cmap].reversed() if better == "lower" else colormaps[cmap]
-        sm = ScalarMappable(norm=Normalize(vmin, vmax), cmap=cm)
+        cm = colormaps[cmap or colormap_name(better)]
+        norm = LogNorm(vmin, vmax) if scale == "log" and vmin > 0 and vmax > vmin else Normalize(vmin, vmax)
+        sm = ScalarMappable(norm=norm, cmap=cm)
         cb = fig.colorbar(sm, cax=ax, orientation="horizontal")
-        cb.set_label(f"{label} ({better} is better)", fontsize=8)
+        cb.set_label(f"{label} [{unit or 'dimensionless'}] ({better} is better)", fontsize=8)
         cb.ax.tick_params(labelsize=7)
         ax2 = fig.add_subplot(gs[0, 7])
         ax2.set_facecolor("black")

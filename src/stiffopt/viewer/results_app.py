@@ -1,13 +1,17 @@
 """Study results viewer (thesis figure 4.2): ``stiffopt view RESULTS_DIR``.
 
 Each target pose of the study is an arrow along the tool z axis whose tip is at the target point,
-coloured by the best metric value found for it (the colour bar is in the GUI); unreachable targets
-are black, targets not computed yet grey. Clicking a target (or choosing it in the GUI) shows the
+coloured by the best metric value found for it on the same colour map, direction and (log or
+linear) scale as the report's heat maps (the colour bar is in the GUI); unreachable targets are
+black (or, with "colour unreachable by reason", one colour per reason), targets not computed yet
+grey. The cell (the study's box obstacles: table, and the vice of the selected target's placement)
+is drawn, and the recommended placement is marked by a red ring. Clicking a target (or choosing it in the GUI) shows the
 optimised configuration (``q_best``) in the robot's own colours and the worst one found
 (``q_worst``) translucent red. A dropdown switches between the metrics the study computed.
 
 Scene node names (stable, tested): ``/grid``, ``/targets`` (one batched mesh, instance i is
-target i), ``/robot/best/<geometry>``, ``/robot/worst/<geometry>``, ``/selected``.
+target i), ``/robot/best/<geometry>``, ``/robot/worst/<geometry>``, ``/selected``,
+``/cell/<k>`` (box obstacles), ``/cell/vice/<k>`` (the selected placement's), ``/recommended``.
 """
 
 from __future__ import annotations
@@ -34,6 +38,11 @@ __all__ = ["check_results_dir", "ResultsViewer", "robot_from_results", "run_resu
            "target_colors", "TARGETS"]
 
 WORST_COLOR = (220, 50, 50)
+CELL_COLOR = (150, 140, 125)
+#: colours of unreachable targets per reason (the "unreachable because" layer)
+REASON_COLORS = {"no IK solution": (40, 40, 40), "joint limit margin": (230, 120, 20),
+                 "singularity margin": (200, 30, 160), "collision": (210, 30, 30), "stroke": (30, 120, 220)}
+OTHER_REASON = (110, 110, 110)
 TARGETS = "/targets"
 STORE = "results.sqlite"
 
@@ -130,6 +139,7 @@ class ResultsViewer:
         add_tool(self.server, "/robot/worst", self.robot, color=WORST_COLOR, opacity=0.35, nodes=self.nodes)
         self.nodes["/selected"] = sc.add_icosphere("/selected", radius=0.02, color=(255, 40, 200),
                                                    opacity=0.6, cast_shadow=False, visible=False)
+        self._build_cell()
         try:
             c = np.nanmean(self.results.T_base_target[:, :3, 3], axis=0)
             self.server.initial_camera.position = (float(c[0]) + 1.1, float(c[1]) - 1.5, 1.3)
@@ -137,19 +147,61 @@ class ResultsViewer:
         except AttributeError:
             pass
 
+    def _build_cell(self):
+        """The cell's boxes (table, obstacles) and the recommended placement's ring."""
+        from ..study.report import cell_boxes
+
+        sc = self.server.scene
+        for k, (name, size, T) in enumerate(cell_boxes(self.results)):
+            self.nodes[f"/cell/{k}"] = sc.add_box(f"/cell/{k}", dimensions=tuple(float(x) for x in size),
+                                                  color=CELL_COLOR, opacity=0.35, wxyz=wxyz(T[:3, :3]),
+                                                  position=tuple(float(x) for x in T[:3, 3]),
+                                                  cast_shadow=False)
+        self._vice_nodes: list[str] = []
+        rec = self.results.recommended_placement()
+        self.recommended = None if rec is None else rec.placement
+        if rec is not None:
+            idx = np.flatnonzero(self.results.placement == rec.placement)
+            c = self.results.T_base_target[idx, :3, 3].mean(axis=0)
+            self.nodes["/recommended"] = sc.add_icosphere("/recommended", radius=0.06, color=(230, 20, 20),
+                                                          opacity=0.3, position=tuple(float(x) for x in c),
+                                                          cast_shadow=False)
+
+    def _show_vice(self, i: int) -> None:
+        from ..study.report import cell_boxes
+
+        sc = self.server.scene
+        for name in self._vice_nodes:
+            self.nodes.pop(name).remove()
+        self._vice_nodes = []
+        n_global = len(cell_boxes(self.results))
+        for k, (name, size, T) in enumerate(cell_boxes(self.results, int(self.results.placement[i]))[n_global:]):
+            key = f"/cell/vice/{k}"
+            self.nodes[key] = sc.add_box(key, dimensions=tuple(float(x) for x in size), color=CELL_COLOR,
+                                         opacity=0.6, wxyz=wxyz(T[:3, :3]),
+                                         position=tuple(float(x) for x in T[:3, 3]), cast_shadow=False)
+            self._vice_nodes.append(key)
+
     def _build_gui(self):
         gui = self.server.gui
         r = self.results
-        gui.add_markdown(f"**study {r.config.get('name', '')}**: {r.n_targets} targets, "
-                         f"{int(r.done.sum())} computed")
+        counts = r.reason_counts()
+        # the key readouts first, so that they are visible at 1280 x 800 without scrolling
+        self.info = gui.add_markdown("click a target arrow")
+        self.colorbar = gui.add_image(colorbar_image(0, 1, self.metric), label="colour bar")
         self.metric_in = gui.add_dropdown("metric", options=tuple(r.metric_names), initial_value=self.metric)
         self.metric_in.on_update(lambda _e: self.set_metric(self.metric_in.value))
-        self.colorbar = gui.add_image(colorbar_image(0, 1, self.metric), label="colour bar")
         self.target_in = gui.add_number("target", initial_value=0, min=0, max=max(r.n_targets - 1, 0), step=1)
         self.target_in.on_update(lambda _e: self.select(int(self.target_in.value)))
         self.show_worst = gui.add_checkbox("show worst configuration", initial_value=True)
         self.show_worst.on_update(lambda _e: self._refresh_robot())
-        self.info = gui.add_markdown("click a target arrow")
+        self.by_reason = gui.add_checkbox("colour unreachable by reason", initial_value=False)
+        self.by_reason.on_update(lambda _e: self.set_metric(self.metric))
+        legend = ", ".join(f"{k}: {v}" for k, v in counts.items()) or "none"
+        self.summary = gui.add_markdown(
+            f"**study {r.config.get('name', '')}**: {r.n_targets} targets, {int(r.done.sum())} computed, "
+            f"{100 * r.reach_fraction:.1f} % reachable. Unreachable because: {legend}. "
+            f"Red ring: the recommended placement.")
 
     # ------------------------------------------------------------------ behaviour
     def _metric_results(self, name: str | None = None):
@@ -175,10 +227,16 @@ class ResultsViewer:
             reached = m.reached & self.results.done
             values = np.where(self.results.done, m.best, np.nan)
             cols, (vmin, vmax) = metric_colors(values, None, m.better)
-            cols[self.results.done & ~m.reached] = (0, 0, 0)
+            unreached = np.flatnonzero(self.results.done & ~m.reached)
+            cols[unreached] = (0, 0, 0)
+            if getattr(self, "by_reason", None) is not None and bool(self.by_reason.value):
+                for t in unreached:
+                    cols[t] = REASON_COLORS.get(self.results.reason[t], OTHER_REASON)
             self.colors, self.color_range = cols, (vmin, vmax)
             self.nodes[TARGETS].batched_colors = cols
-            self.colorbar.image = colorbar_image(vmin, vmax, name, m.better)
+            from ..study.export import metric_unit
+
+            self.colorbar.image = colorbar_image(vmin, vmax, name, m.better, unit=metric_unit(name))
             self._reached = reached
             if self.selected is not None:
                 self.select(self.selected)
@@ -196,6 +254,7 @@ class ResultsViewer:
             sel = self.nodes["/selected"]
             sel.position = tuple(T[:3, 3])
             sel.visible = True
+            self._show_vice(self.selected)
             self._refresh_robot()
 
     def _refresh_robot(self) -> None:
@@ -233,9 +292,17 @@ class ResultsViewer:
         if not self.results.done[i]:
             return head + ": not computed yet"
         if not m.reached[i]:
-            return head + ": **unreachable**"
+            return head + f": **unreachable** ({self.results.reason[i] or 'no reason stored'})"
         deg = np.rad2deg
-        return (f"{head}\n\n{self.metric}: best **{m.best[i]:.4g}**, worst {m.worst[i]:.4g} "
+        from ..study.export import metric_unit, required_level
+        from ..verdict import verdict
+
+        unit = metric_unit(self.metric)
+        u = "" if unit == "dimensionless" else f" {unit}"
+        v = verdict(self.metric, m.best[i], required_level(self.results))
+        vt = "" if v is None else (" - within tolerance" if v.within else " - **NOT within tolerance**") \
+            + ("" if v is None else f" ({v.requirement})")
+        return (f"{head}\n\n{self.metric}: best **{m.best[i]:.4g}{u}**{vt}, worst {m.worst[i]:.4g}{u} "
                 f"({m.better} is better)\n\n"
                 f"q best [deg]: {np.array2string(deg(m.q_best[i]), precision=1, separator=', ')}\n\n"
                 f"q worst [deg]: {np.array2string(deg(m.q_worst[i]), precision=1, separator=', ')}")

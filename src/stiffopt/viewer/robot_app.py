@@ -29,6 +29,8 @@ COMPLIANCE_COLOR = (220, 40, 40)
 TOLERANCE_COLOR = (40, 170, 60)
 FORCE_COLOR = (230, 180, 0)
 MOMENT_COLOR = (150, 60, 200)
+#: the largest drawn ellipsoid semi-axis, m: both ellipsoids are shrunk together to fit the scene
+ELLIPSOID_MAX = 0.2
 
 
 
@@ -126,6 +128,8 @@ class RobotViewer:
         gui = self.server.gui
         r = self.robot
         self.sliders = []
+        # the key readout first: visible at 1280 x 800 without scrolling
+        self.readout = gui.add_markdown("")
         with gui.add_folder("Joints [deg]"):
             for k, name in enumerate(r.joint_names):
                 lo = np.rad2deg(r.lower[k]) if np.isfinite(r.lower[k]) else -180.0
@@ -156,7 +160,6 @@ class RobotViewer:
                                            min=0.0, step=0.5)
             for h in (self.tol_r_in, self.tol_l_in):
                 h.on_update(lambda _e: self._on_tolerance())
-        self.readout = gui.add_markdown("")
 
     def _on_joints(self):
         self.set_q(np.deg2rad([s.value for s in self.sliders]))
@@ -230,13 +233,16 @@ class RobotViewer:
             self._set_arrow("/tcp/force", p, st.F_base[:3], FORCE_COLOR, 0.25)
             self._set_arrow("/tcp/moment", p, st.F_base[3:], MOMENT_COLOR, 0.18)
             show = bool(self.show_ellipsoids.value) if hasattr(self, "show_ellipsoids") else True
+            big = max([float(np.max(r)) for r in (st.compliance_radii, st.tolerance_radii)
+                       if r is not None and np.all(np.isfinite(r)) and np.all(r > 0)] or [0.0])
+            self.ellipsoid_factor = min(1.0, ELLIPSOID_MAX / big) if big > 0 else 1.0
             for name, radii, R in (("/tcp/compliance_ellipsoid", st.compliance_radii, st.compliance_R),
                                    ("/tcp/tolerance_ellipsoid", st.tolerance_radii, st.tolerance_R)):
                 h = self.nodes[name]
                 if radii is None or not np.all(radii > 0):
                     h.visible = False
                     continue
-                h.scale = tuple(float(max(v, 1e-6)) for v in radii)
+                h.scale = tuple(float(max(v * self.ellipsoid_factor, 1e-6)) for v in radii)
                 h.wxyz = wxyz(R)
                 h.position = tuple(p)
                 h.visible = show
@@ -251,12 +257,15 @@ class RobotViewer:
         assert st is not None
         d, r = st.dX_tcp[:3], st.dX_tcp[3:]
         ok = "within" if st.metric <= 1 else "**outside**"
+        f = getattr(self, "ellipsoid_factor", 1.0)
+        ell = f"ellipsoids x{st.scale * f:.3g}" + (" (shrunk to fit)" if f < 1 else "")
         return (
-            f"**tolerance metric m = {st.metric:.4g}** ({ok} tolerance; m <= 1 passes, eq. 3.11)\n\n"
+            f"**tolerance metric m = {st.metric:.4g}** (dimensionless; {ok} tolerance; m <= 1 passes, "
+            f"eq. 3.11)\n\n"
             f"TCP deflection |dx| = {np.linalg.norm(d) * 1e3:.4g} mm, "
-            f"|dtheta| = {np.linalg.norm(r) * 1e3:.4g} mrad\n\n"
+            f"|dtheta| = {np.linalg.norm(r) * 1e3:.4g} mrad; wrench in {self._wrench_axes} axes\n\n"
             f"tolerance: cylinder r = {self._tol[0] * 1e3:g} mm, l = {self._tol[1] * 1e3:g} mm; "
-            f"drawn x{st.scale:g}"
+            f"drawn x{st.scale:g}, {ell}"
         )
 
     def node_names(self) -> list[str]:
