@@ -2,6 +2,7 @@
 robust recommendation, units on figures."""
 
 import csv
+import re
 import json
 from pathlib import Path
 
@@ -142,3 +143,113 @@ def test_placement_tolerance_from_config(tmp_path):
     hood = {val.placement for val in res.placement_summaries() if val.placement != r.summary.placement
             and np.all(np.abs(val.xyz - r.summary.xyz) <= 0.25 + 1e-9)}
     assert set(r.neighbours) == hood and len(hood) >= 8  # two grid steps each way
+
+
+# ---------------------------------------------------------------------- figures: units, views
+UNIT = re.compile(r"\[[^\]]+\]")
+
+
+def _panels(fig):
+    return [ax for ax in fig.axes if ax.get_visible() and ax.get_label() != "<colorbar>"]
+
+
+def _colorbar_label(fig):
+    return next(ax for ax in fig.axes if ax.get_label() == "<colorbar>").get_ylabel()
+
+
+def test_heatmap_labels_carry_units_contour_and_recommendation(drilling):
+    from stiffopt.figures.study_maps import placement_heatmap_figure
+
+    rec = drilling.recommended_placement()
+    assert rec is not None
+    for m in drilling.metric_names:
+        fig = placement_heatmap_figure(drilling, m)
+        fig.canvas.draw()
+        for ax in _panels(fig):
+            assert UNIT.search(ax.get_xlabel()) and UNIT.search(ax.get_ylabel())
+            assert "[m]" in ax.get_xlabel()
+        cb = _colorbar_label(fig)
+        assert cb.startswith(m) and UNIT.search(cb), cb
+        # the recommendation is marked on every map
+        stars = [c for ax in _panels(fig) for c in ax.collections if c.get_gid() == "recommended"]
+        assert len(stars) == 1
+        # titles fit their panel (drawn text narrower than the axes)
+        r = fig.canvas.get_renderer()
+        for ax in _panels(fig):
+            assert ax.title.get_window_extent(r).width <= ax.get_window_extent(r).width * 1.05
+    assert "[m/N" in _colorbar_label(placement_heatmap_figure(drilling, "axial_compliance"))
+    assert "[dimensionless]" in _colorbar_label(placement_heatmap_figure(drilling, "tolerance"))
+
+
+def test_heatmap_draws_the_requirement_contour(tmp_path):
+    from matplotlib.contour import ContourSet
+
+    from stiffopt.figures.study_maps import placement_heatmap_figure
+
+    # synthetic metric k * d^2 (k = 2 for the second metric): m = 1 crosses the grid near d = 0.7 m
+    cfg = dict(GRID, metrics=["axial_compliance", "tolerance"], targets=[dict(GRID["targets"][0], positions={"x": {"start": -0.8, "stop": 0.8, "step": 0.1},
+                                                                    "y": {"start": -0.8, "stop": 0.8, "step": 0.1}})])
+    run_study(study_from_dict(cfg), tmp_path, workers=1, evaluator=synthetic_evaluator, progress=False)
+    res = load_results(tmp_path)
+    vals = [s.value for s in res.placement_summaries("tolerance") if np.isfinite(s.value)]
+    assert min(vals) < 1 < max(vals)
+    fig = placement_heatmap_figure(res, "tolerance")
+    (ax,) = _panels(fig)
+    contours = [c for c in ax.collections if isinstance(c, ContourSet)] + \
+               [c for c in getattr(ax, "_children", []) if isinstance(c, ContourSet)]
+    assert contours and list(contours[0].levels) == [1.0]
+    assert any("m = 1" in t.get_text() for leg in fig.legends for t in leg.get_texts())
+
+
+def test_heatmap_view_follows_the_data(tmp_path):
+    """A vertical grid of targets (x-z plane) is shown in the front view, not collapsed into a line
+    of a top view."""
+    from stiffopt.figures.study_maps import placement_heatmap_figure, view_axes
+
+    cfg = dict(GRID, targets=[{"type": "grid", "x": [0.3, 0.45, 0.6], "y": 0.4, "z": [0.1, 0.3, 0.5],
+                               "orientations": [{"name": "down", "rpy": [3.141592653589793, 0, 0]}]}])
+    run_study(study_from_dict(cfg), tmp_path, workers=1, evaluator=synthetic_evaluator, progress=False)
+    res = load_results(tmp_path)
+    assert view_axes([p["xyz"] for p in res.placements]) == (0, 2)
+    (ax,) = _panels(placement_heatmap_figure(res))
+    assert ax.get_xlabel().startswith("x [m]") and ax.get_ylabel().startswith("z [m]")
+    assert "front view" in ax.get_title()
+    assert view_axes([[0, 0, 0], [1, 0, 0], [0, 1, 0]]) == (0, 1)
+    assert view_axes([[0.5, 0, 0], [0.5, 1, 0], [0.5, 0, 1]]) == (1, 2)
+
+
+def test_metric_comparison_drops_panels_without_information(tmp_path):
+    from stiffopt.figures.study_maps import metric_comparison_figure, spearman_rho
+
+    cfg = dict(GRID, metrics=["tolerance", "axial_compliance", "expected_tolerance"])
+    run_study(study_from_dict(cfg), tmp_path, workers=1, evaluator=synthetic_evaluator, progress=False)
+    res = load_results(tmp_path)
+    # make two metrics rank the targets identically (as tolerance and expected tolerance do with
+    # a rank-1 wrench covariance): rho = 1.00 carries no information
+    res.metrics["expected_tolerance"].best[:] = res.metrics["tolerance"].best ** 2
+    ax_c = res.metrics["axial_compliance"].best  # and one metric that ranks them differently
+    ax_c[:] = np.where(np.isfinite(ax_c), np.random.default_rng(0).random(ax_c.size), np.nan)
+    assert spearman_rho(res.metrics["tolerance"].best, res.metrics["expected_tolerance"].best) == pytest.approx(1.0)
+    fig = metric_comparison_figure(res)
+    panels = _panels(fig)
+    pairs = {(ax.get_xlabel().split(" [")[0], ax.get_ylabel().split(" [")[0]) for ax in panels}
+    assert ("tolerance", "expected_tolerance") not in pairs and len(pairs) == 2
+    assert "not drawn" in fig._suptitle.get_text()
+    for ax in panels:
+        assert UNIT.search(ax.get_xlabel()) and UNIT.search(ax.get_ylabel())
+
+
+def test_report_front_page(drilling):
+    index = write_report(drilling)
+    html = index.read_text()
+    rec = json.loads((index.parent / "recommended.json").read_text())
+    assert (index.parent / "recommended_pose.png").read_bytes()[:4] == b"\x89PNG"
+    assert 'src="recommended_pose.png"' in html and 'href="../results.csv"' in html
+    assert f"stiffopt view {drilling.out_dir}" in html
+    assert "Runner-up placements" in html and "Best configuration per hole" in html
+    for j in drilling.joint_names:
+        assert f"{j} [deg]" in html
+    assert "Unreachable targets by reason" in html
+    assert {"value", "robust_value", "margins", "required_margins", "runners_up", "why"} <= set(rec)
+    txt = (index.parent / "recommended.txt").read_text()
+    assert "robust" in txt and ("within the requirement" in txt)
