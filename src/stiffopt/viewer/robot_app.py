@@ -258,6 +258,9 @@ class RobotViewer:
         d, r = st.dX_tcp[:3], st.dX_tcp[3:]
         ok = "within" if st.metric <= 1 else "**outside**"
         f = getattr(self, "ellipsoid_factor", 1.0)
+        smin = float(np.linalg.svd(self.robot.jacobian(st.q, check=False), compute_uv=False)[-1])
+        warn = (f"\n\n**warning: near a singularity** (smallest singular value of the Jacobian "
+                f"{smin:.2g} < 0.01): the metric is not meaningful here" if smin < 0.01 else "")
         ell = f"ellipsoids x{st.scale * f:.3g}" + (" (shrunk to fit)" if f < 1 else "")
         return (
             f"**tolerance metric m = {st.metric:.4g}** (dimensionless; {ok} tolerance; m <= 1 passes, "
@@ -265,7 +268,7 @@ class RobotViewer:
             f"TCP deflection |dx| = {np.linalg.norm(d) * 1e3:.4g} mm, "
             f"|dtheta| = {np.linalg.norm(r) * 1e3:.4g} mrad; wrench in {self._wrench_axes} axes\n\n"
             f"tolerance: cylinder r = {self._tol[0] * 1e3:g} mm, l = {self._tol[1] * 1e3:g} mm; "
-            f"drawn x{st.scale:g}, {ell}"
+            f"drawn x{st.scale:g}, {ell}{warn}"
         )
 
     def node_names(self) -> list[str]:
