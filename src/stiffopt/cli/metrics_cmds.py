@@ -197,16 +197,19 @@ def metrics_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSO
     from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title="installed metrics")
-    for c in ("name", "better", "needs", "from", "description"):
-        t.add_column(c)
+    t = Table(title="installed metrics (unit 1 = dimensionless)", title_justify="left")
+    for c in ("name", "better", "unit", "needs", "from"):
+        t.add_column(c, overflow="fold", no_wrap=c == "name")
     for r in rows:
         better = r["better"] or "?"
         if r["scalar"] is False:
             better = "report"
-        t.add_row(escape(r["name"]), better, escape(_needs(r["requires"])), escape(r["source"]),
-                  escape(r["description"]))
-    Console(width=200).print(t)
+        t.add_row(escape(r["name"]), better, escape(r.get("unit") or "1"), escape(_needs(r["requires"])),
+                  escape(r["source"]))
+    con = Console(width=min(Console().width, 80))
+    con.print(t)
+    for r in rows:
+        con.print(f"[bold]{escape(r['name'])}[/]: {escape(r['description'])}")
 
 
 @app.command("evaluate")
