@@ -75,11 +75,12 @@ def identify_cmd(
                     "out": str(out) if out is not None and complete else None,
                     "joints": res.table(), "plots": [str(f) for f in files]})
     else:
-        t = Table(title=f"loading compliance (thesis table 5.1), {log.name}, {fraction:.0%} below the line")
-        for c in ("joint", "max torque [N m]", "limit [N m]", "min stiffness [kN m/rad]",
-                  "max compliance [urad/(N m)]", "noise-corrected [urad/(N m)]", "noise bias",
-                  "cycles (+/-)", "points", "flags"):
-            t.add_column(c, justify="right")
+        from ._common import unit_table
+
+        t = unit_table(f"loading compliance (thesis table 5.1), {log.name}, {fraction:.0%} below the line",
+                       ("joint", "max torque [N m]", "limit [N m]", "min stiffness [kN m/rad]",
+                        "max compliance [urad/(N m)]", "noise-corrected [urad/(N m)]", "noise bias",
+                        "cycles (+/-)", "points", "flags"))
         for j in res.joints:
             nc = j.value("noise_corrected")
             t.add_row(j.name, f"{j.max_torque:.3g}", f"{j.torque_limit:g}" if j.torque_limit else "-",
@@ -130,6 +131,7 @@ def validate_cmd(
     group: Annotated[Optional[str], typer.Option("--group", "-g", help="Group column, e.g. workpiece position.")] = None,
     metric: Annotated[Optional[list[str]], typer.Option("--metric", "-m", help="Metric column (repeatable); default every other numeric column.")] = None,
     exclude: Annotated[Optional[list[str]], typer.Option("--exclude", help="Numeric column that is not a metric (repeatable).")] = None,
+    label: Annotated[Optional[list[str]], typer.Option("--label", help="Label column (identifies samples; never ranked; repeatable). Integer columns named like ids (number, position, sample, ...) are labels anyway.")] = None,
     robot: Annotated[str, typer.Option("--robot", "-r", help="Robot for joint columns.")] = "iiwa14",
     process: Annotated[Optional[Path], typer.Option("--process", help="Process YAML (tolerance, wrench): compute every installed metric from joint columns.")] = None,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
@@ -161,7 +163,7 @@ def validate_cmd(
                              f"{', '.join(missing)}")
         proc = _load_process(process)
     res = validate(vals, performance, group=group, metrics=metric, exclude=exclude or (), robot=r,
-                   process=proc, n_boot=n_boot, confidence=confidence, seed=seed)
+                   process=proc, n_boot=n_boot, confidence=confidence, seed=seed, labels=label or ())
     files = plot_validation(res, plots) if plots is not None else []
     if json_out:
         d = res.to_dict()
@@ -174,7 +176,9 @@ def validate_cmd(
                     f"n = {len(next(iter(res.values.values())))}")
     t.add_column("metric")
     for perf in res.performances:
-        t.add_column(f"{perf}: rho [{res.overall()[0].confidence:.0%} CI] (p)", justify="right")
+        from rich.markup import escape
+
+        t.add_column(escape(f"{perf}: rho [{res.overall()[0].confidence:.0%} CI] (p)"), justify="right")
     for met in res.metrics:
         cells = []
         for perf in res.performances:
@@ -182,6 +186,8 @@ def validate_cmd(
             cells.append(f"[{c.flag}]" if c.flag else f"{c.rho:.2f} [{c.ci_low:.2f}, {c.ci_high:.2f}] ({c.p_value:.2g})")
         t.add_row(met + (f" ({res.better[met]} is better)" if met in res.better else ""), *cells)
     con.print(t)
+    if res.labels:
+        con.print(f"label columns (not ranked): {', '.join(res.labels)}")
     if res.group:
         flagged = [c for c in res.correlations if c.group is not None and c.flag]
         con.print(f"per-{res.group} correlations: {sum(c.group is not None for c in res.correlations) - len(flagged)}"
@@ -216,9 +222,10 @@ def tracking_error_cmd(
         print_json({"log": str(log), "robot": r.name, "percentile": percentile, "holes": te.holes})
         return
     p = f"p{percentile:g}"
-    tab = Table(title=f"tracking error per hole (thesis 6.6.1), {log.name}")
-    for c in ("hole", "samples", f"lateral {p} [um]", f"perpendicularity {p} [mrad]", "lateral max [um]"):
-        tab.add_column(c, justify="right")
+    from ._common import unit_table
+
+    tab = unit_table(f"tracking error per hole (thesis 6.6.1), {log.name}",
+                     ("hole", "samples", f"lateral {p} [um]", f"perpendicularity {p} [mrad]", "lateral max [um]"))
     for h in te.holes:
         tab.add_row(str(h["hole"]), str(h["samples"]), f"{h[f'lateral_{p}'] * 1e6:.4g}",
                     f"{h[f'perpendicularity_{p}'] * 1e3:.4g}", f"{h['lateral_max'] * 1e6:.4g}")
