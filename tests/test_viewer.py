@@ -166,7 +166,7 @@ def test_port_in_use_picks_another():
         try:
             assert server.get_port() != busy
             assert said and f"port {busy} on 127.0.0.1 is in use" in said[0]
-            assert url == f"http://localhost:{server.get_port()}"
+            assert url == f"http://127.0.0.1:{server.get_port()}"
         finally:
             server.stop()
 
@@ -181,7 +181,7 @@ def test_cli_view_starts_and_prints_url(capsys):
     out = capsys.readouterr().out
     assert code == 0
     assert f"port {busy} on 127.0.0.1 is in use; using free port" in out
-    assert "stiffopt viewer for iiwa14 at http://localhost:" in out
+    assert "stiffopt viewer for iiwa14 at http://127.0.0.1:" in out
 
 
 def test_headless_prints_url(monkeypatch):
@@ -316,7 +316,7 @@ def test_results_viewer_switch_metric(results_viewer):
 def test_cli_view_results(study_dir, capsys):
     assert main(["view", str(study_dir), "--port", "0", "--no-browser", "--exit-after-start"]) == 0
     out = capsys.readouterr().out
-    assert f"stiffopt results viewer for {study_dir} at http://localhost:" in out
+    assert f"stiffopt results viewer for {study_dir} at http://127.0.0.1:" in out
 
 
 @pytest.mark.parametrize("host,msg", [("nonexistent.invalid", "not a known host name"),
@@ -397,7 +397,7 @@ def test_cli_view_serves_until_ctrl_c(tmp_path):
                 break
             if "stiffopt viewer for iiwa14 at " in line:
                 url = line.rsplit(" at ", 1)[1].strip()
-        assert url and url.startswith("http://localhost:")
+        assert url and url.startswith("http://127.0.0.1:")
         html = urllib.request.urlopen(url, timeout=30).read().decode()
         assert "<html" in html.lower()
         proc.send_signal(signal.SIGINT)

@@ -66,7 +66,11 @@ def load_robot(name: str | Path, tool=None, joint_compliance=None, **kwargs) -> 
     from .plugins import ROBOTS
 
     p = Path(str(name))
-    if p.suffix.lower() == ".urdf" or (p.exists() and p.is_file()):
+    try:
+        is_file = p.exists() and p.is_file()
+    except OSError:  # e.g. a name longer than the file system allows: not a file
+        is_file = False
+    if p.suffix.lower() == ".urdf" or is_file:
         return Robot.from_urdf(p, tool=tool, joint_compliance=joint_compliance, **kwargs)
     factory = ROBOTS.get(str(name))
     return factory(tool=tool, joint_compliance=joint_compliance)

@@ -36,9 +36,13 @@ def map_chunks(fn: Callable[[Array], Array], q: ArrayLike, n: int, chunk: int = 
         n: number of joints.
         chunk: configurations per block (>= 1).
     """
-    q = np.asarray(q, dtype=float)
+    from .errors import as_real_array
+
+    q = as_real_array(q, "q")
     if q.shape[-1:] != (n,):
         raise ShapeError(f"q must have shape (..., {n}), got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise InputError("q contains NaN or inf")
     if chunk < 1:
         raise InputError(f"chunk must be >= 1, got {chunk}")
     batch = q.shape[:-1]
@@ -51,7 +55,9 @@ def map_chunks(fn: Callable[[Array], Array], q: ArrayLike, n: int, chunk: int = 
 
 def _check66(M: ArrayLike, name: str, psd: bool = False) -> Array:
     """(6, 6), finite; with ``psd`` also symmetric positive semi-definite (tolerances, covariances)."""
-    M = np.asarray(M, dtype=float)
+    from .errors import as_real_array
+
+    M = as_real_array(M, name)
     if M.shape != (6, 6):
         raise ShapeError(f"{name} must have shape (6, 6), got {M.shape}")
     if not np.all(np.isfinite(M)):
@@ -64,7 +70,9 @@ def _check66(M: ArrayLike, name: str, psd: bool = False) -> Array:
 
 
 def _check6(v: ArrayLike, name: str) -> Array:
-    v = np.asarray(v, dtype=float)
+    from .errors import as_real_array
+
+    v = as_real_array(v, name)
     if v.shape != (6,):
         raise ShapeError(f"{name} must have shape (6,), got {v.shape}")
     if not np.all(np.isfinite(v)):

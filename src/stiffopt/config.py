@@ -318,7 +318,7 @@ class SearchSpec(_Spec):
     tip_allowance: NonNegFloat = 0.02
     distinct_tol: PosFloat = 0.5
     refine_iters: Annotated[int, Field(ge=0)] = 40
-    fd_step: PosFloat = 2e-3
+    fd_step: Annotated[float, Field(gt=0, le=0.5)] = 2e-3  # rad; larger steps are not a derivative
     ik_iters: Annotated[int, Field(ge=1)] = 40
     on_singular: Literal["error", "unreachable"] = "error"
 

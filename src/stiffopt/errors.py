@@ -27,6 +27,7 @@ __all__ = [
     "LimitError",
     "UnreachableError",
     "suggest",
+    "as_real_array",
 ]
 
 
@@ -127,3 +128,34 @@ def suggest(kind: str, name: str, choices: Iterable[str]) -> str:
     else:
         msg += " (none installed)"
     return msg
+
+
+def as_real_array(value: object, name: str = "value"):
+    """``value`` as a float ``numpy`` array, or a one-line error: strings or other non-numbers
+    (:class:`InputError`), ragged nested lists (:class:`ShapeError`), complex numbers
+    (:class:`InputError`: their imaginary part would be dropped silently), integers beyond float.
+    """
+    import numpy as np
+
+    def shown(v: object) -> str:
+        t = repr(v)
+        return t if len(t) <= 60 else t[:57] + "..."
+
+    if isinstance(value, (dict, set, str, bytes)):
+        raise InputError(f"{name} must be numbers (an array), got a {type(value).__name__} {shown(value)}")
+    try:
+        a = np.asarray(value)
+    except ValueError:
+        raise ShapeError(f"{name} is ragged (nested lists of different lengths): {shown(value)}") from None
+    if a.dtype.kind == "c":
+        raise InputError(f"{name} is complex ({shown(value)}); stiffopt takes real numbers only")
+    if a.dtype.kind in "biuf":
+        return a.astype(float, copy=False)
+    try:
+        out = a.astype(float)
+    except (TypeError, ValueError, OverflowError):
+        flat = a.ravel().tolist()
+        bad = next((v for v in flat if not isinstance(v, (int, float)) or isinstance(v, bool)
+                    or (isinstance(v, int) and abs(v) > 2**1023)), flat[0] if flat else value)
+        raise InputError(f"{name} must be numbers, got {shown(bad)}") from None
+    return out

@@ -120,10 +120,9 @@ class GChiSqParams(NamedTuple):
 # ---------------------------------------------------------------------------------------------
 # validation
 def _finite(a: ArrayLike, name: str) -> Array:
-    try:
-        arr = np.asarray(a, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(f"{name} must be numeric, got {a!r}") from None
+    from .errors import as_real_array
+
+    arr = as_real_array(a, name)
     if not np.all(np.isfinite(arr)):
         bad = float(arr[~np.isfinite(arr)].ravel()[0])
         raise InputError(f"{name} must be finite, got a value {bad}")
@@ -145,6 +144,8 @@ def _params(weights: ArrayLike, dofs: ArrayLike, noncentralities: ArrayLike,
     for a, name in ((w, "weights"), (k, "dofs"), (lam, "noncentralities")):
         if a.ndim == 0:
             raise ShapeError(f"{name} must have shape (..., r), got a scalar")
+        if a.shape[-1] == 0:
+            raise ShapeError(f"{name} is empty: give at least one term (shape (..., r), r >= 1)")
     try:
         shape = np.broadcast_shapes(w.shape, k.shape, lam.shape)
     except ValueError:

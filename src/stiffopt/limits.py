@@ -46,7 +46,7 @@ def check(name: str, value: float, what: str) -> None:
     """
     lim = _current[name]
     if value > lim:
-        shown = f"{value:.4g}" if isinstance(value, float) or value >= 10**15 else f"{int(value)}"
+        shown = f"{int(value)}" if value < 1e15 else f"{value:.4g}"
         raise LimitError(f"{what} = {shown} is more than the limit of {lim} {DEFAULTS[name][1]}; "
                          f"raise it with 'limits: {{{name}: N}}' in the config or --limit {name}=N")
 

@@ -28,4 +28,13 @@ def load_mesh(path: str | Path, what: str = "mesh file"):
         raise FileFormatError(f"{what} {str(p)!r} could not be read: {msg}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise FileFormatError(f"{what} {str(p)!r} has no triangles")
+    import numpy as np
+
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise FileFormatError(f"{what} {str(p)!r} has vertices that are NaN or inf")
+    with np.errstate(all="ignore"):
+        area = np.asarray(mesh.area_faces, float)
+    if not np.any(area > 0):
+        raise FileFormatError(f"{what} {str(p)!r} is degenerate: all of its {len(mesh.faces)} "
+                              f"triangles have zero area")
     return mesh

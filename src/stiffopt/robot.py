@@ -157,9 +157,9 @@ class Robot:
         """
         import pinocchio as pin
 
-        p = Path(path)
-        if not p.is_file():
-            raise FileFormatError(f"URDF file {str(p)!r} does not exist")
+        from .fileio import check_input_file
+
+        p = check_input_file(path, "URDF file")  # missing, a folder, a FIFO/device: one line
         raw = p.read_bytes()
         from .fileio import note_input
 
@@ -301,7 +301,12 @@ class Robot:
         Returns:
             q as a float array.
         """
-        q = np.asarray(q, dtype=float)
+        if getattr(q, "dtype", None) is not None and q.dtype.kind in "biuf":
+            q = np.asarray(q, dtype=float)
+        else:  # lists, strings, complex, ragged: one-line errors
+            from .errors import as_real_array
+
+            q = as_real_array(q, name)
         if q.ndim == 0 or q.shape[-1] != self.n:
             raise ShapeError(
                 f"{name} must have shape (..., {self.n}) for the {self.n} joints of {self.name}, "

@@ -365,13 +365,21 @@ def selection_matrix(known: ArrayLike) -> Array:
     Returns:
         shape (k, 6).
     """
-    k = np.asarray(known)
+    try:
+        k = np.asarray(known)
+    except ValueError:
+        raise ShapeError(f"known must be indices 0..5 or a (6,) mask, got a ragged {known!r:.60}") from None
     if k.dtype == bool:
         if k.shape != (6,):
             raise ShapeError(f"known mask must have shape (6,), got {k.shape}")
         idx = np.flatnonzero(k)
     else:
-        idx = k.astype(int).ravel()
+        if k.size and k.dtype.kind not in "iu":
+            bad = next((v for v in k.ravel().tolist() if not isinstance(v, int) or isinstance(v, bool)),
+                       k.ravel().tolist()[0])
+            raise InputError(f"known indices must be integers in 0..5 (or a (6,) bool mask), got "
+                             f"{bad!r:.60}")
+        idx = k.astype(np.int64).ravel()
         if idx.size and (idx.min() < 0 or idx.max() > 5 or len(set(idx.tolist())) != idx.size):
             raise InputError(f"known indices must be distinct and in 0..5, got {idx.tolist()}")
     return np.eye(6)[idx]

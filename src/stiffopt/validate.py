@@ -309,6 +309,10 @@ def spearman(x: ArrayLike, y: ArrayLike, *, n_boot: int = 2000, confidence: floa
     lo = hi = math.nan
     nb = 0
     if n_boot > 0:
+        from .limits import check
+
+        # refused before the (n_boot, n) resample matrices are allocated (~40 bytes per entry)
+        check("bootstrap", n_boot * n, f"bootstrap size ({n_boot} resamples x {n} samples)")
         rng = np.random.default_rng(seed)
         idx = rng.integers(0, n, size=(n_boot, n))
         r = _pearson_rows(_rank_rows(xv[idx]), _rank_rows(yv[idx]))

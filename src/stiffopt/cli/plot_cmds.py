@@ -38,6 +38,8 @@ def _positive(value: float, name: str, unit: str) -> float:
 
     if not np.isfinite(value) or value <= 0:
         raise InputError(f"{name} = {value!r} {unit}; must be > 0")
+    if not 1e-12 <= value <= 1e6:  # 1/value^2 would underflow or overflow
+        raise InputError(f"{name} = {value!r} {unit}; must be in [1e-12, 1e6]")
     return value
 
 

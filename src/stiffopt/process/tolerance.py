@@ -88,7 +88,14 @@ def _positive(value: Any, name: str, *, allow_zero: bool = False, allow_inf: boo
     if v < 0 or (v == 0 and not allow_zero):
         valid = ">= 0" if allow_zero else "> 0"
         raise InputError(f"{name} must be {valid}, got {value!r}")
+    if np.isfinite(v) and (v > _SIZE_RANGE[1] or (not allow_zero and v < _SIZE_RANGE[0])):
+        # 1/eps^2 would underflow or overflow (ZeroDivisionError, inf) outside this range
+        raise InputError(f"{name} = {v:g} is outside the range [{_SIZE_RANGE[0]:g}, {_SIZE_RANGE[1]:g}] "
+                         f"(m or rad) of a tolerance size")
     return v
+
+
+_SIZE_RANGE = (1e-12, 1e6)
 
 
 @dataclass(frozen=True, eq=False)

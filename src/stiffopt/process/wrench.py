@@ -36,7 +36,15 @@ def _vector(v: ArrayLike, name: str, n: int) -> Array:
         raise ShapeError(f"{name} must have {n} values, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
         raise InputError(f"{name} contains NaN or inf: {a.tolist()}")
+    if np.any(np.abs(a) > MAX_WRENCH):
+        # beyond any process load; squares and deflections would overflow (and be misdiagnosed)
+        raise InputError(f"{name} = {a.tolist()}: a component above {MAX_WRENCH:g} (N or N m) is not "
+                         f"a process load")
     return a
+
+
+#: the largest wrench component accepted, N or N m
+MAX_WRENCH = 1e9
 
 
 def _pose(T: ArrayLike | None, name: str = "pose (T_tcp_W)") -> Array:

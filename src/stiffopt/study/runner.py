@@ -327,8 +327,11 @@ def _run_dask(chunks, fname, config_json, base_dir, scheduler, workers, commit, 
 
         import dask
 
-        # workers' scratch space (and its lock files) inside the results folder, not in /tmp
-        with dask.config.set({"temporary-directory": None if scratch is None else str(scratch)}):
+        # workers' scratch space (and its lock files) inside the results folder, not in /tmp;
+        # the worker processes start with Ctrl-C ignored (SIG_IGN is inherited), so that Ctrl-C
+        # reaches only this process, which shuts the cluster down (no worker tracebacks)
+        with dask.config.set({"temporary-directory": None if scratch is None else str(scratch)}), \
+                _sigint_ignored():
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, host="127.0.0.1",
                                    silence_logs=logging.ERROR,
@@ -345,10 +348,41 @@ def _run_dask(chunks, fname, config_json, base_dir, scheduler, workers, commit, 
         futs = [client.submit(run_chunk, fname, config_json, base_dir, c, pure=False) for c in chunks]
         for fut in as_completed(futs):
             commit(fut.result())
+    except KeyboardInterrupt:
+        _quiet_dask()  # the shutdown after Ctrl-C logs connection errors: not for the user
+        raise
     finally:
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _quiet_dask() -> None:
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+class _sigint_ignored:
+    """Ignore SIGINT while child processes are started (they inherit SIG_IGN); the main thread
+    only (signals cannot be set elsewhere)."""
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self._old = None
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
 
 
 class _Progress:

@@ -504,6 +504,10 @@ class ResultsStore:
         out = Path(out_dir)
         if str(out_dir) == "":
             raise OutputError("--out is an empty path; give a results folder")
+        for part in out.parts:
+            if len(os.fsencode(part)) > 255:
+                raise OutputError(f"--out {str(out)[:120]!r}...: File name too long (a folder name of "
+                                  f"{len(os.fsencode(part))} bytes; at most 255)")
         if out.exists() and not out.is_dir():
             raise StoreError(f"--out {str(out)!r} exists and is not a folder")
         ensure_dir(out, "results folder", allow_link=True)

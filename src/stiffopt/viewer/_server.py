@@ -63,6 +63,9 @@ def start_server(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *, label: s
 
     if not (0 <= int(port) <= 65535):
         raise InputError(f"--port {port}; must be 0..65535")
+    if not str(host).strip():
+        raise InputError("--host '' would listen on every network interface; give an address "
+                         "(127.0.0.1 for this machine only, 0.0.0.0 for every interface)")
     port = int(port)
     if port != 0 and not port_is_free(host, port):
         new = free_port(host)
@@ -77,8 +80,18 @@ def start_server(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *, label: s
         echo(f"port {port} on {host} was taken meanwhile; using port {actual} instead")
     if host not in ("127.0.0.1", "localhost", "::1") and echo:
         echo(f"listening on {host}: other machines on the network can open the viewer")
-    shown = "localhost" if host in ("127.0.0.1", "localhost", "0.0.0.0", "::1") else host
-    return server, f"http://{shown}:{actual}"
+    return server, f"http://{url_host(host)}:{actual}"
+
+
+def url_host(host: str) -> str:
+    """The host part of the URL for a bound address: the address itself (the server listens on
+    ``127.0.0.1``, not on whatever ``localhost`` resolves to), ``127.0.0.1`` for the wildcard
+    ``0.0.0.0``, brackets for IPv6."""
+    if host in ("0.0.0.0", ""):
+        return "127.0.0.1"
+    if host == "::":
+        return "[::1]"
+    return f"[{host}]" if ":" in host else host
 
 
 def _headless() -> bool:
