@@ -354,7 +354,10 @@ def write_log(path: str | Path, log: LoadLog) -> None:
     data[:, 1::3] = log.q_cmd
     data[:, 2::3] = log.q_msr
     data[:, 3::3] = log.tau_ext
-    np.savetxt(path, data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
+    from .fileio import replacing
+
+    with replacing(path, "w") as fh:  # atomic; a link at the name is replaced, never followed
+        np.savetxt(fh, data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
 
 
 # ---------------------------------------------------------------------------------------- analysis
