@@ -100,8 +100,11 @@ def write_design(path: str | Path, design: MeasurementDesign) -> None:
     (planned point position, base frame, m); add the measured ``dx dy dz`` columns to identify."""
     n = design.q.shape[1]
     cols = [f"q_{j}" for j in range(1, n + 1)] + ["fx", "fy", "fz", "mx", "my", "mz", "px", "py", "pz"]
-    np.savetxt(path, np.hstack([design.q, design.wrench, design.point]), delimiter=",", header=",".join(cols),
-               comments="", fmt="%.10g")
+    from .fileio import replacing
+
+    with replacing(path, "w") as fh:  # atomic; a link at the name is replaced, never followed
+        np.savetxt(fh, np.hstack([design.q, design.wrench, design.point]), delimiter=",",
+                   header=",".join(cols), comments="", fmt="%.10g")
 
 
 def read_design(path: str | Path, n: int) -> tuple[Array, Array]:

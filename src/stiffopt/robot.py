@@ -198,9 +198,10 @@ class Robot:
         import pinocchio as pin
 
         from .description import MissingMesh, drop_mesh, prepare_description, read_srdf, warn_missing
+        from .fileio import check_input_file
         from .fileio import note_input
 
-        p = Path(path).expanduser()
+        p = check_input_file(Path(path).expanduser(), "robot description file")  # missing, folder, FIFO
         prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args)
         try:
             try:
@@ -436,7 +437,12 @@ class Robot:
         Returns:
             q as a float array.
         """
-        q = np.asarray(q, dtype=float)
+        if getattr(q, "dtype", None) is not None and q.dtype.kind in "biuf":
+            q = np.asarray(q, dtype=float)
+        else:  # lists, strings, complex, ragged: one-line errors
+            from .errors import as_real_array
+
+            q = as_real_array(q, name)
         if q.ndim == 0 or q.shape[-1] != self.n:
             raise ShapeError(
                 f"{name} must have shape (..., {self.n}) for the {self.n} joints of {self.name}, "

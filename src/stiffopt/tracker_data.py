@@ -151,7 +151,10 @@ def write_measurements(path: str | Path, meas: TrackerMeasurements) -> None:
     if meas.rotation is not None:
         cols += list(ROTATION_COLUMNS)
         parts.append(meas.rotation)
-    np.savetxt(path, np.hstack(parts), delimiter=",", header=",".join(cols), comments="", fmt="%.12g")
+    from .fileio import replacing
+
+    with replacing(path, "w") as fh:  # atomic; a link at the name is replaced, never followed
+        np.savetxt(fh, np.hstack(parts), delimiter=",", header=",".join(cols), comments="", fmt="%.12g")
 
 
 

@@ -347,7 +347,9 @@ def identify_cartesian_cmd(
 
         from ._common import to_jsonable
 
-        Path(report).write_text(json.dumps(to_jsonable(res.to_dict()), indent=2))
+        from stiffopt.fileio import write_text
+
+        write_text(report, json.dumps(to_jsonable(res.to_dict()), indent=2))
     if json_out:
         print_json([p.row(res.confidence) for p in res.joints])
     else:
