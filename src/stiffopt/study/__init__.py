@@ -37,8 +37,9 @@ __all__ = [
 ]
 
 
-def write_report(results, out_dir=None):
-    """Write ``DIR/report/`` (heat maps, metric comparison, recommended placement, index.html)."""
+def write_report(results, out_dir=None, *, workers=None):
+    """Write ``DIR/report/`` (heat maps, metric comparison, recommended placement, index.html);
+    ``workers`` processes render the figures (default: all cores)."""
     from .report import write_report as _w
 
-    return _w(results, out_dir)
+    return _w(results, out_dir, workers=workers)

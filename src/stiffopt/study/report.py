@@ -196,19 +196,24 @@ def _pose_job(res: StudyResults, rec: dict):
             (robot, worst["q_best"], cell_boxes(res, rec["placement"]), targets), {"title": title})
 
 
-def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None) -> Path:
-    """Write the report of a results folder; returns the path of ``index.html``."""
+def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None, *,
+                 workers: int | None = None) -> Path:
+    """Write the report of a results folder; returns the path of ``index.html``.
+
+    ``workers``: processes rendering the figures (default: all cores, at most one per figure;
+    1 renders them in this process). The files do not depend on it.
+    """
     res = results if isinstance(results, StudyResults) else load_results(results)
     rep = Path(out_dir) if out_dir is not None else res.out_dir / REPORT_DIR
     rep.mkdir(parents=True, exist_ok=True)
     rec = recommendation(res)
     jobs = figure_jobs(res)
     pose = _pose_job(res, rec)
-    images = []
-    for name, caption, fn, args, kw in jobs + ([pose] if pose else []):
-        fig = fn(*args, **kw)
-        fig.savefig(rep / name, dpi=110)
-        images.append((name, caption))
+    jobs = jobs + ([pose] if pose else [])
+    from ._render import render_figures
+
+    render_figures(jobs, rep, workers=workers)
+    images = [(name, caption) for name, caption, *_ in jobs]
     _write(rep / "recommended.json", json.dumps(_jsonable(rec), indent=2))
     rec_txt = recommendation_text(rec)
     _write(rep / "recommended.txt", rec_txt + "\n")

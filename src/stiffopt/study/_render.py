@@ -1,0 +1,70 @@
+"""Rendering the report's figures, in parallel: each figure job (``(file name, caption, function,
+args, kwargs)``, see :func:`stiffopt.study.report.figure_jobs`) is a pure function of the results
+returning a matplotlib Figure, saved as PNG. With several cores, forked worker processes render
+them side by side (they inherit the loaded results and the imported matplotlib, nothing is
+pickled but the job index); the PNG files are the same as rendered one by one."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+__all__ = ["render_figures", "DPI"]
+
+DPI = 110
+
+_JOBS: list = []  # set in the parent just before forking
+_DIR: list[Path] = []
+
+
+def _save(job, out_dir: Path) -> str:
+    name, _caption, fn, args, kw = job
+    fig = fn(*args, **kw)
+    tmp = out_dir / f".{name}.{os.getpid()}.tmp.png"
+    fig.savefig(tmp, dpi=DPI)
+    os.replace(tmp, out_dir / name)  # a reader never sees half a picture
+    return name
+
+
+def _render_index(i: int) -> str:
+    return _save(_JOBS[i], _DIR[0])
+
+
+def _init() -> None:
+    import signal
+
+    from .runner import _die_with_parent
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the parent
+    _die_with_parent()
+
+
+def render_figures(jobs: list, out_dir: str | Path, *, workers: int | None = None) -> list[str]:
+    """Render and save every figure job into ``out_dir``; returns the file names in job order.
+
+    ``workers``: processes (default: the cores available, at most one per job). Forked workers
+    are used only where ``fork`` exists; otherwise (or with 1) the figures are rendered here.
+    """
+    import multiprocessing as mp
+
+    from .runner import default_workers
+
+    out = Path(out_dir)
+    n = min(len(jobs), workers or default_workers())
+    if n <= 1 or "fork" not in mp.get_all_start_methods():
+        return [_save(j, out) for j in jobs]
+    from concurrent.futures import ProcessPoolExecutor
+
+    # the most expensive figures first (the metric comparison imports scipy.stats and draws
+    # every pair), so that the last one to finish is a cheap one
+    order = sorted(range(len(jobs)), key=lambda i: jobs[i][0] != "metric_comparison.png")
+    _JOBS[:] = jobs
+    _DIR[:] = [out]
+    try:
+        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("fork"),
+                                 initializer=_init) as ex:
+            list(ex.map(_render_index, order))
+    finally:
+        _JOBS.clear()
+        _DIR.clear()
+    return [j[0] for j in jobs]
