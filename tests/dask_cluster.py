@@ -78,7 +78,8 @@ class DaskCluster:
             self.address = json.loads(sfile.read_text())["address"]
             for k in range(self.n):
                 self.add_worker(k)
-            self.wait_for_workers(self.n)
+            if self.n:
+                self.wait_for_workers(self.n)
         except BaseException:
             self.close()
             raise

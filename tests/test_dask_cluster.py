@@ -210,3 +210,13 @@ def test_payload_check_names_both_versions():
                                                 r"the client stiffopt 9\.9\.9"):
         other.check("tcp://127.0.0.1:1")
     assert other.evaluator()(3) == {"target": 3}
+
+
+def test_scheduler_without_workers_is_a_one_line_error(tmp_path):
+    from stiffopt.errors import InputError
+
+    with DaskCluster(tmp_path / "c0", workers=0, deadline=120) as empty:
+        p = runner.Payload.of(lambda job: {})
+        with pytest.raises(InputError, match=r"no Dask worker connected within 2 s") as exc:
+            runner._run_dask([[0]], p, empty.address, 1, lambda r: None, wait_s=2)
+        assert "\n" not in str(exc.value)

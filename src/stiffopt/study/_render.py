@@ -30,13 +30,13 @@ def _render_index(i: int) -> str:
     return _save(_JOBS[i], _DIR[0])
 
 
-def _init() -> None:
+def _init(parent: int) -> None:
     import signal
 
     from .runner import _die_with_parent
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the parent
-    _die_with_parent()
+    _die_with_parent(parent)
 
 
 def render_figures(jobs: list, out_dir: str | Path, *, workers: int | None = None) -> list[str]:
@@ -60,10 +60,18 @@ def render_figures(jobs: list, out_dir: str | Path, *, workers: int | None = Non
     order = sorted(range(len(jobs)), key=lambda i: jobs[i][0] != "metric_comparison.png")
     _JOBS[:] = jobs
     _DIR[:] = [out]
+    from .runner import _kill_pool
+
+    ex = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("fork"), initializer=_init,
+                             initargs=(os.getpid(),))
     try:
-        with ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("fork"),
-                                 initializer=_init) as ex:
-            list(ex.map(_render_index, order))
+        list(ex.map(_render_index, order))
+    except BaseException:  # a failed figure or Ctrl-C: stop the others now
+        ex.shutdown(wait=False, cancel_futures=True)
+        _kill_pool(ex)
+        raise
+    else:
+        ex.shutdown(wait=True)
     finally:
         _JOBS.clear()
         _DIR.clear()

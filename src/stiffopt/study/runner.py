@@ -256,11 +256,11 @@ def _run_pool(chunks, prepared: _Prepared, workers, commit) -> None:
     _INHERITED.clear()
     _INHERITED[key] = prepared.evaluate
     ex = ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=mp.get_context(method),
-                             initializer=_worker_init, initargs=(_inherited_fds(),))
+                             initializer=_worker_init, initargs=(_inherited_fds(), os.getpid()))
     try:
         # the first submit forks every worker: hold Ctrl-C until they all exist (and ignore it),
         # so that an interrupt never leaves a half-registered worker behind
-        with _sigint_held():
+        with _sigint_deferred():
             pending = {ex.submit(_pool_chunk, key, payload, chunks[0])}
         pending |= {ex.submit(_pool_chunk, key, payload, c) for c in chunks[1:]}
         while pending:
@@ -277,23 +277,32 @@ def _run_pool(chunks, prepared: _Prepared, workers, commit) -> None:
         _INHERITED.clear()
 
 
-class _sigint_held:
-    """Block SIGINT in this (main) thread for a moment; a pending one is delivered on exit."""
+class _sigint_deferred:
+    """Defer Ctrl-C for a moment (main thread only): a SIGINT meanwhile is raised on exit.
+
+    A handler swap, not a signal mask: the process has other (native) threads, to which the
+    kernel would deliver a SIGINT that the main thread blocks."""
 
     def __enter__(self):
         import signal
         import threading
 
+        self.hit = False
         self._on = threading.current_thread() is threading.main_thread()
         if self._on:
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            self._old = signal.signal(signal.SIGINT, self._note)
         return self
 
-    def __exit__(self, *exc):
+    def _note(self, signum, frame) -> None:
+        self.hit = True
+
+    def __exit__(self, exc_type, *exc):
         import signal
 
         if self._on:
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+            signal.signal(signal.SIGINT, self._old)
+            if self.hit and exc_type is None:
+                raise KeyboardInterrupt
         return False
 
 
@@ -303,7 +312,7 @@ def _inherited_fds() -> tuple[int, ...]:
     return tuple(held_lock_fds())
 
 
-def _worker_init(fds: tuple[int, ...]) -> None:
+def _worker_init(fds: tuple[int, ...], parent: int | None = None) -> None:
     """In a forked worker: drop the inherited run-lock descriptors, so that the lock dies with the
     parent even if a worker outlives it (e.g. the parent was SIGKILLed)."""
     import signal
@@ -314,18 +323,18 @@ def _worker_init(fds: tuple[int, ...]) -> None:
         except OSError:
             pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the parent
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held while the pool forked
-    _die_with_parent()
+    _die_with_parent(parent)
 
 
-def _die_with_parent() -> None:
+def _die_with_parent(parent: int | None = None) -> None:
     """Ask Linux to kill this worker when its parent dies (PR_SET_PDEATHSIG), so that a study
-    killed with SIGKILL leaves no workers behind. Elsewhere a no-op."""
+    killed with SIGKILL leaves no workers behind. ``parent``: the parent's pid taken before the
+    fork (a parent that died before this call is noticed too). Elsewhere a no-op."""
     import signal
 
     try:
         libc = _libc()
-        ppid = os.getppid()
+        ppid = os.getppid() if parent is None else parent
         libc.prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
         if os.getppid() != ppid:  # the parent died before the request took effect
             os._exit(1)
