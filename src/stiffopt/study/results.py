@@ -274,6 +274,8 @@ class StudyResults:
             mg: dict[str, float] = {}
             for t in idx:
                 for k, v in (self._margins_of(name, t) or {}).items():
+                    if v is None:  # not bounded (e.g. no clearance without obstacles)
+                        continue
                     mg[k] = min(mg.get(k, np.inf), float(v))
             ok = all(mg.get(k, np.inf) >= v for k, v in need.items())
             out.append(Recommendation(p, robust, [q.placement for q in nb], bad, mg, ok, tol - 1e-9))
