@@ -480,7 +480,13 @@ class TaskFile:
             except StiffoptError as exc:
                 raise type(exc)(f"{self.name}: {where}: {exc}") from None
 
-        robot = wrap("robot", lambda: s.robot.build(self.base_dir))
+        import warnings
+
+        from .robot import PlaceholderComplianceWarning
+
+        with warnings.catch_warnings():  # refused on the next line, with the error that says it
+            warnings.simplefilter("ignore", PlaceholderComplianceWarning)
+            robot = wrap("robot", lambda: s.robot.build(self.base_dir))
         wrap("robot", robot.require_known_compliance)
         process = wrap("process", s.process.build)
         metric = wrap("metric", s.metric.build)

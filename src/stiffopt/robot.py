@@ -760,6 +760,11 @@ def _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh
     return pin.GeometryModel(), xml  # pragma: no cover
 
 
+class PlaceholderComplianceWarning(UserWarning):
+    """Joint compliances were not given: a 1e-4 rad/(N m) placeholder is used. Commands that
+    refuse such a robot (:func:`require_known_compliance`) silence it, their error says it all."""
+
+
 def require_known_compliance(robot: "Robot", where: str = "") -> None:
     """Refuse a robot whose joint compliances are a placeholder (none were given).
 
@@ -786,7 +791,7 @@ def _resolve_compliance(jc, names: tuple[str, ...], all_names: tuple[str, ...] =
         warnings.warn(
             "no joint_compliance given: using 1e-4 rad/(N m) for every joint as a placeholder "
             "(optimise and study refuse it; give joint_compliance, or {assume: 1.0e-4})",
-            stacklevel=4,
+            PlaceholderComplianceWarning, stacklevel=4,
         )
         return np.full(n, 1e-4), "placeholder"
     basis = "given"

@@ -84,7 +84,13 @@ class StudyContext:
                 msg = str(exc)
                 raise type(exc)(msg if msg.startswith(where) else f"{where}: {msg}") from None
 
-        robot = wrap("robot", lambda: spec.robot.build(base_dir))
+        import warnings
+
+        from ..robot import PlaceholderComplianceWarning
+
+        with warnings.catch_warnings():  # refused on the next line, with the error that says it
+            warnings.simplefilter("ignore", PlaceholderComplianceWarning)
+            robot = wrap("robot", lambda: spec.robot.build(base_dir))
         wrap("robot", robot.require_known_compliance)
         if spec.search.strict_collision:
             from ..optimise.collision import CollisionChecker
