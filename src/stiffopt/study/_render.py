@@ -71,6 +71,10 @@ def render_figures(jobs: list, out_dir: str | Path, *, workers: int | None = Non
     except BaseException:  # a failed figure or Ctrl-C: stop the others now
         ex.shutdown(wait=False, cancel_futures=True)
         _kill_pool(ex)
+        # a killed worker cannot remove its half-written temporary file: remove them here
+        for j in jobs:
+            for tmp in out.glob(f".{j[0]}.*.tmp*"):
+                tmp.unlink(missing_ok=True)
         raise
     else:
         ex.shutdown(wait=True)
