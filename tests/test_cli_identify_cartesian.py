@@ -164,3 +164,15 @@ def test_identify_link_option(capsys, meas_csv):
     assert "iiwa_link_4_rx_rx" in out and "not separable from iiwa_joint_4" in out
     code, _, err = run(capsys, "identify-cartesian", meas_csv, "--tool", TOOL, "--link", "iiwa_lnk_4")
     assert code == 2 and "did you mean 'iiwa_link_4'" in one_error_line(err)
+
+
+def test_synthetic_log_starts_loaded_then_identify(capsys, tmp_path):
+    p = tmp_path / "l.csv"
+    code, out, err = run(capsys, "synthetic-log", p, "--pulses", "6", "--rate", "100", "--starts-loaded", "--json")
+    assert code == 0, err
+    truth = json.loads(out)["true_compliance"]
+    code, out, err = run(capsys, "identify", p, "--json")
+    assert code == 0, err
+    rows = json.loads(out)["joints"]
+    assert all(r["starts_loaded"] for r in rows)
+    assert [r["compliance"] for r in rows] == pytest.approx(truth, rel=0.05)

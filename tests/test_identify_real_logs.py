@@ -198,3 +198,12 @@ def test_noise_corrected_estimate_closer_than_thesis(mult, iiwa14):
         assert np.mean(err_t) > 0.025 and np.max(np.abs(err_c)) < 0.025
         np.testing.assert_allclose(bias.mean(), err_t.mean() - err_c.mean(), rtol=1e-9)
         assert abs(bias.mean() - err_t.mean()) < 0.01  # the estimated bias is the actual one within 1 %
+
+
+def test_generator_can_start_and_end_under_load(iiwa14):
+    s = synthetic_log(seed=6, starts_loaded=True, ends_loaded=True)
+    assert s.time[0] == 0.0 and np.all(np.abs(s.tau_true[0]) > 0.05 * iiwa14.effort_limit)
+    assert np.all(np.abs(s.tau_true[-1]) > 0.05 * iiwa14.effort_limit)
+    res = identify(s.to_load_log(), iiwa14)
+    assert all(j.starts_loaded and j.ends_loaded and j.flags == () for j in res.joints)
+    np.testing.assert_allclose(res.compliance, s.true_compliance, rtol=0.05)

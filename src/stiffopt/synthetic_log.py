@@ -207,6 +207,8 @@ def synthetic_log(
     natural_frequency: float = 25.0,
     damping_ratio: float = 0.8,
     integral_time: float = 3.0,
+    starts_loaded: bool = False,
+    ends_loaded: bool = False,
     seed: int = 0,
 ) -> SyntheticLog:
     """Generate a loading log with a known loading compliance per joint.
@@ -232,6 +234,9 @@ def synthetic_log(
             (uniform in +-``torque_offset``).
         natural_frequency, damping_ratio, integral_time: controller dynamics, see
             :class:`JointController`.
+        starts_loaded: the log begins halfway up the first load's rise (no rest before it; time
+            starts at 0 there), like a hand-loading log started late.
+        ends_loaded: the log ends halfway up the last load's rise.
         seed: random seed; equal seeds give identical logs.
 
     Returns:
@@ -276,13 +281,18 @@ def synthetic_log(
 
     from .identify import loading_compliance
 
+    keep = np.ones(time.size, dtype=bool)
+    if starts_loaded:
+        keep &= time >= pulses[0].start + 0.5 * pulses[0].rise
+    if ends_loaded:
+        keep &= time <= pulses[-1].start + 0.5 * pulses[-1].rise
     true_c = np.empty(n)
     for k in range(n):
         idx = [np.zeros(0, dtype=np.int64)]
         for p in pulses:
             if p.peak[k] == 0.0:
                 continue
-            m = np.flatnonzero((time >= p.start) & (time <= p.start + p.rise))
+            m = np.flatnonzero((time >= p.start) & (time <= p.start + p.rise) & keep)
             idx.append(m[np.abs(tau[m, k]) >= point_fraction * abs(p.peak[k])])
         idx = np.concatenate(idx)
         true_c[k] = loading_compliance(err[idx, k], tau[idx, k], fraction)
@@ -291,6 +301,11 @@ def synthetic_log(
     offset = rng.uniform(-torque_offset, torque_offset, size=n) * lim
     tau_log = tau + offset + rng.normal(0.0, 1.0, size=tau.shape) * (torque_noise * lim)
     q_msr = q_cmd + err + rng.normal(0.0, position_noise, size=err.shape)
+    if starts_loaded or ends_loaded:
+        t0 = float(time[keep][0])
+        time, q_cmd, q_msr, tau_log, tau, err = (a[keep] for a in (time, q_cmd, q_msr, tau_log, tau, err))
+        time = time - t0
+        pulses = [Pulse(p.start - t0, p.rise, p.release, p.peak) for p in pulses]
     return SyntheticLog(time=time, q_cmd=q_cmd, q_msr=q_msr, tau_ext=tau_log, true_compliance=true_c, proportional_compliance=c.copy(),
                         tau_true=tau, error_true=err, torque_offset=offset, pulses=tuple(pulses),
                         joints=joints)

@@ -217,13 +217,15 @@ def synthetic_log_cmd(
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     pulses: Annotated[int, typer.Option(help="Number of hand loads.")] = 16,
     rate: Annotated[float, typer.Option(help="Sample rate, Hz.")] = 200.0,
+    starts_loaded: Annotated[bool, typer.Option("--starts-loaded", help="Begin halfway up the first load.")] = False,
+    ends_loaded: Annotated[bool, typer.Option("--ends-loaded", help="End halfway up the last load.")] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print the ground truth as JSON.")] = False,
 ) -> None:
     """Write a synthetic iiwa14 loading log (PI joint controllers with inertia under hand loads) and
     print its true loading compliances, to try `stiffopt identify` on."""
     from stiffopt.synthetic_log import synthetic_log
 
-    s = synthetic_log(seed=seed, n_pulses=pulses, rate=rate)
+    s = synthetic_log(seed=seed, n_pulses=pulses, rate=rate, starts_loaded=starts_loaded, ends_loaded=ends_loaded)
     s.write_csv(out)
     truth = {"file": str(out), "samples": int(s.time.size), "loads": len(s.pulses),
              "true_compliance": s.true_compliance, "proportional_compliance": s.proportional_compliance,
