@@ -11,7 +11,9 @@ Model (VJM, eq. 2.4/2.5, with an optional tool compliance in series, appendix A.
 
 ``J_i`` (6, n) is the geometric Jacobian at P in base axes, ``c`` (n,) the joint compliances
 (rad/(N m)), ``R_i = R_base_tip(q_i)`` and ``C_t`` (6, 6) the tool compliance at P in tip axes
-(m/N, 1/N, rad/(N m)). The model is *linear in the parameters*: with ``tau_i = J_i^T F_i`` the
+(m/N, 1/N, rad/(N m)); optionally link compliances (the diagonal of a link's 6x6 at its URDF frame
+origin, link axes, as :class:`stiffopt.stiffness.ExtendedVJM` takes them), whose columns come from
+that model itself. The model is *linear in the parameters*: with ``tau_i = J_i^T F_i`` the
 column of joint ``j`` is ``J_i[:, j] tau_ij`` and the column of tool entry ``(a, b)`` is
 ``H_i[:, a] G_ib + H_i[:, b] G_ia`` (``G_i = H_i^T F_i``, the wrench in tip axes). So
 

@@ -353,6 +353,10 @@ def identify_cartesian_cmd(
                   + f"; dof {res.dof}; condition number (equilibrated design) {idn.condition_number:.3g}")
         for nm, why in idn.poor.items():
             con.print(f"poorly observed {nm}: {why}")
+        rn = np.linalg.norm(res.residual[:, :3], axis=1) * 1e6
+        worst = np.argsort(rn)[::-1][:3]
+        con.print(f"displacement residuals at the measured point: RMS {np.sqrt(np.mean(rn ** 2)):.3g} um, largest "
+                  + ", ".join(f"#{i + 1} {rn[i]:.3g} um" for i in worst) + " (all per measurement: --report)")
         for note in res.notes:
             con.print(f"warning: {note}")
         con.print(f"outliers (p < {res.outlier_alpha:g}/{m.m}, Bonferroni): "
