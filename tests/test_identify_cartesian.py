@@ -259,3 +259,26 @@ def test_link_parameters_and_inseparable_ones(iiwa14, tmp_path):
     pred = r2.deflection(s.measurements.q, s.measurements.wrench)
     resid = pred[:, :3] - s.displacement_true
     assert np.sqrt(np.mean(resid**2)) < 2e-6
+
+
+def test_design_matrix_against_pinocchio_and_the_robot(iiwa14):
+    """Rows J[:, j] (J^T F)_j at the measured point: against Pinocchio's frame Jacobian (a frame added
+    at the point, LOCAL_WORLD_ALIGNED) and, summed with c, against Robot.deflection (VJM, eq. 2.5)."""
+    import pinocchio as pin
+
+    rng = np.random.default_rng(7)
+    q = rng.uniform(iiwa14.lower * 0.9, iiwa14.upper * 0.9, size=(8, 7))
+    F = rng.normal(size=(8, 6)) * [80, 80, 80, 8, 8, 8]
+    T = tool_point(POINT)
+    A = design_matrix(iiwa14, q, F, T_tip_point=T, rotations=True)
+    model = iiwa14.model.copy()
+    ftip = model.frames[model.getFrameId(iiwa14.tip)]
+    fid = model.addFrame(pin.Frame("point", ftip.parentJoint, model.getFrameId(iiwa14.tip),
+                                   ftip.placement * pin.SE3(np.eye(3), T[:3, 3].copy()), pin.FrameType.OP_FRAME))
+    data = model.createData()
+    for i in range(8):
+        J = pin.computeFrameJacobian(model, data, iiwa14.q_to_pinocchio(q[i]), fid, pin.LOCAL_WORLD_ALIGNED)
+        np.testing.assert_allclose(A[i], J * (J.T @ F[i])[None, :], rtol=1e-10, atol=1e-12)
+    c = rng.uniform(5e-5, 3e-4, 7)
+    np.testing.assert_allclose(A @ c, iiwa14.with_tool(T).with_joint_compliance(c).deflection(q, F), rtol=1e-10,
+                               atol=1e-16)
