@@ -46,6 +46,7 @@ __all__ = [
     "StrokeSpec",
     "TaskSpec",
     "SearchSpec",
+    "LimitsSpec",
     "TaskFileSpec",
     "TaskFile",
     "TaskSetup",
@@ -102,42 +103,51 @@ class ToolSpec(_Spec):
 
 
 class RobotSpec(_Spec):
-    """A bundled robot ``name`` or a ``urdf`` file, the chain's ``tip`` link, the tool, and joint
-    compliances (rad/(N m): a list in joint order, a mapping by joint name, or a compliance file)."""
+    """The robot: a registered ``name`` (``stiffopt robots``) or a description file ``urdf``
+    (URDF, xacro or MJCF; see docs/robots.md), the chain (``base`` and ``tip`` links, ``locked``
+    joint values), where meshes are (``package_dirs``, relative to the config file), ``xacro_args``,
+    an ``srdf`` (disabled collision pairs), the tool, and joint compliances (rad/(N m): a list in
+    joint order, a mapping by joint name, a compliance file, or ``{assume: 1.0e-4}`` for a
+    relative ranking only)."""
 
     name: str = "iiwa14"
     urdf: str | None = None
     tip: str | None = None
+    base: str | None = None
+    locked: dict[str, float] = {}
+    package_dirs: list[str] = []
+    xacro_args: dict[str, str] = {}
+    srdf: str | None = None
     tool: ToolSpec = ToolSpec()
     joint_compliance: list[float] | dict[str, float] | str | None = None
     stiffness: "StiffnessSpec" = Field(default_factory=lambda: StiffnessSpec.model_construct(model="vjm"))
 
-    def build(self, base_dir: str | Path | None = None):
-        """The :class:`~stiffopt.Robot` (relative paths resolved against ``base_dir``)."""
+    @model_validator(mode="after")
+    def _assume_alone(self):
+        jc = self.joint_compliance
+        if isinstance(jc, dict) and "assume" in jc:
+            if len(jc) != 1:
+                raise ValueError("joint_compliance: 'assume' stands alone ({assume: 1.0e-4}), "
+                                 "not next to joint names")
+            if not jc["assume"] > 0:
+                raise ValueError(f"joint_compliance.assume = {jc['assume']!r}; must be > 0 rad/(N m)")
+        return self
+
+    def build(self, base_dir: str | Path | None = None, package_dirs=()):
+        """The :class:`~stiffopt.Robot` (relative paths resolved against ``base_dir``; the
+        ``package_dirs`` given here are searched before the config's own)."""
         import stiffopt
 
         base = Path(base_dir) if base_dir is not None else None
         jc = self.joint_compliance
         if isinstance(jc, str):
             jc = _resolve(jc, base)
-        tool = self.tool.build()
-        if self.urdf is not None:
-            robot = stiffopt.Robot.from_urdf(_resolve(self.urdf, base), tip=self.tip, tool=tool,
-                                             joint_compliance=jc)
-        else:
-            robot = stiffopt.load_robot(self.name, tool=tool, joint_compliance=jc)
-            if self.tip is not None and self.tip != robot.tip:
-                if jc is None:
-                    jc = {}
-                    full = dict(zip(robot.joint_names, robot.joint_compliance))
-                    import warnings
-
-                    with warnings.catch_warnings():
-                        warnings.simplefilter("ignore")
-                        probe = stiffopt.Robot.from_urdf(robot.urdf_path, tip=self.tip)
-                    jc = {k: full[k] for k in probe.joint_names if k in full}
-                robot = stiffopt.Robot.from_urdf(robot.urdf_path, tip=self.tip, tool=tool,
-                                                 joint_compliance=jc, name=robot.name)
+        kw = dict(tip=self.tip, base=self.base, locked=dict(self.locked) or None,
+                  package_dirs=[*package_dirs, *(_resolve(d, base) for d in self.package_dirs)],
+                  xacro_args=dict(self.xacro_args) or None,
+                  srdf=_resolve(self.srdf, base) if self.srdf else None)
+        source = _resolve(self.urdf, base) if self.urdf is not None else self.name
+        robot = stiffopt.load_robot(source, tool=self.tool.build(), joint_compliance=jc, **kw)
         spec = self.stiffness
         if spec.model != "vjm" or spec.params():
             robot = robot.with_stiffness_model(spec.build())
@@ -348,7 +358,7 @@ class TaskSpec(_Spec):
 class SearchSpec(_Spec):
     """Search settings: the fields of :class:`stiffopt.optimise.SearchOptions` (except ``ik``)."""
 
-    seed: int = 0
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0  # larger seeds would alias smaller ones
     starts: Annotated[int, Field(ge=1)] = 160
     refine: Annotated[int, Field(ge=1)] = 8
     max_solutions: Annotated[int, Field(ge=1)] = 10
@@ -356,7 +366,9 @@ class SearchSpec(_Spec):
     singularity_margin: NonNegFloat = 0.01
     clearance: NonNegFloat = 0.0
     self_collision: bool = True
-    tool_radius: PosFloat | None = None
+    tool_radius: PosFloat | None = 0.02
+    tool_mesh: str | None = None
+    strict_collision: bool = False
     tip_allowance: NonNegFloat = 0.02
     distinct_tol: PosFloat = 0.5
     refine_iters: Annotated[int, Field(ge=0)] = 40
@@ -364,12 +376,47 @@ class SearchSpec(_Spec):
     ik_iters: Annotated[int, Field(ge=1)] = 40
     on_singular: Literal["error", "unreachable"] = "error"
 
-    def build(self, **overrides):
+    def build(self, base_dir: str | Path | None = None, **overrides):
         from .optimise import SearchOptions
 
         d = self.model_dump()
+        if d.get("tool_mesh"):
+            d["tool_mesh"] = str(_resolve(d["tool_mesh"], Path(base_dir) if base_dir else None))
         d.update({k: v for k, v in overrides.items() if v is not None})
         return SearchOptions(**d)
+
+
+class LimitsSpec(_Spec):
+    """Raised resource limits (:mod:`stiffopt.limits`): ``targets``, ``starts``, ``stroke_steps``,
+    ``bootstrap``, ``workers``; a size beyond its limit is refused before any work."""
+
+    targets: Annotated[int, Field(ge=1)] | None = None
+    starts: Annotated[int, Field(ge=1)] | None = None
+    stroke_steps: Annotated[int, Field(ge=1)] | None = None
+    bootstrap: Annotated[int, Field(ge=1)] | None = None
+    workers: Annotated[int, Field(ge=1)] | None = None
+
+    def active(self):
+        """A context manager applying these limits (:func:`stiffopt.limits.raised`)."""
+        from .limits import raised
+
+        return raised(**{k: v for k, v in self.model_dump().items() if v is not None})
+
+
+def stroke_steps(stroke: "StrokeSpec | None") -> float:
+    """Waypoints of a feed stroke (float: may be huge), without building it."""
+    if stroke is None:
+        return 0.0
+    return (stroke.approach + stroke.depth + stroke.exit) / stroke.step + 2
+
+
+def check_search_limits(search: "SearchSpec", strokes, where: str = "") -> None:
+    """Refuse ``search.starts`` and stroke waypoint counts beyond :mod:`stiffopt.limits`."""
+    from .limits import check
+
+    check("starts", search.starts, f"{where}search.starts")
+    for name, st in strokes:
+        check("stroke_steps", stroke_steps(st), f"{name}: stroke waypoints")
 
 
 class TaskFileSpec(_Spec):
@@ -382,6 +429,7 @@ class TaskFileSpec(_Spec):
     task: TaskSpec | None = None
     tasks: list[TaskSpec] | None = None
     search: SearchSpec = SearchSpec()
+    limits: LimitsSpec = LimitsSpec()
 
     @model_validator(mode="after")
     def _one_task_key(self):
@@ -389,6 +437,10 @@ class TaskFileSpec(_Spec):
             raise ValueError("give either 'task' (one target) or 'tasks' (a list), exactly one")
         if self.tasks is not None and not self.tasks:
             raise ValueError("'tasks' is empty")
+        specs = [("task", self.task)] if self.task is not None else \
+            [(f"tasks[{i}]", t) for i, t in enumerate(self.tasks)]
+        with self.limits.active():  # LimitError is a ValueError: one line via pydantic
+            check_search_limits(self.search, [(n, t.stroke) for n, t in specs if t.stroke])
         return self
 
 
@@ -429,6 +481,7 @@ class TaskFile:
                 raise type(exc)(f"{self.name}: {where}: {exc}") from None
 
         robot = wrap("robot", lambda: s.robot.build(self.base_dir))
+        wrap("robot", robot.require_known_compliance)
         process = wrap("process", s.process.build)
         metric = wrap("metric", s.metric.build)
         wrap("metric", lambda: metric.check_compatible(robot, process))
@@ -436,7 +489,7 @@ class TaskFile:
         specs = [s.task] if s.task is not None else list(s.tasks)
         where = (lambda i: "task") if s.task is not None else (lambda i: f"tasks[{i}]")
         tasks = [wrap(where(i), t.build) for i, t in enumerate(specs)]
-        options = wrap("search", lambda: s.search.build(**search_overrides))
+        options = wrap("search", lambda: s.search.build(base_dir=self.base_dir, **search_overrides))
         return TaskSetup(robot, process, metric, obstacles, tasks, options)
 
 

@@ -23,6 +23,8 @@ __all__ = [
     "SingularityError",
     "IncompatibleError",
     "StoreError",
+    "OutputError",
+    "LimitError",
     "UnreachableError",
     "suggest",
 ]
@@ -35,9 +37,18 @@ class StiffoptError(Exception):
     values) are shown escaped as ``\\n``.
     """
 
+    #: a message never gets longer than this (a huge user-given value is cut, not echoed whole)
+    MAX_MESSAGE = 1000
+
     def __init__(self, *args: object) -> None:
-        if args and isinstance(args[0], str) and ("\n" in args[0] or "\r" in args[0]):
-            args = (args[0].replace("\r", "\\r").replace("\n", "\\n"),) + args[1:]
+        if args and isinstance(args[0], str):
+            msg = args[0]
+            if "\n" in msg or "\r" in msg:
+                msg = msg.replace("\r", "\\r").replace("\n", "\\n")
+            if len(msg) > self.MAX_MESSAGE:
+                msg = (msg[:self.MAX_MESSAGE - 200] + f" [... {len(msg) - self.MAX_MESSAGE + 100} "
+                       f"characters cut ...] " + msg[-100:])
+            args = (msg,) + args[1:]
         super().__init__(*args)
 
 
@@ -80,6 +91,19 @@ class StoreError(StiffoptError, RuntimeError):
     """A results store is corrupt, foreign, locked by another process or from another config."""
 
 
+class OutputError(StiffoptError, OSError):
+    """An output file or folder cannot be written: a full disk, no permission, a name too long,
+    a symbolic link where stiffopt writes, a folder where a file goes (or the other way round)."""
+
+    def __str__(self) -> str:  # OSError would otherwise format errno/strerror
+        return str(self.args[0]) if self.args else ""
+
+
+class LimitError(InputError):
+    """A size (target count, IK starts, stroke steps, bootstrap samples, workers, file size) is
+    beyond its documented limit; the message names the limit and how to raise it."""
+
+
 class UnreachableError(StiffoptError, RuntimeError):
     """A target cannot be reached (only raised where a result object cannot say so)."""
 
@@ -91,8 +115,10 @@ def suggest(kind: str, name: str, choices: Iterable[str]) -> str:
     "unknown link 'iiwa_lnk_7'; did you mean 'iiwa_link_7'? (valid: iiwa_link_7, iiwa_link_6)"
     """
     choices = list(choices)
-    close = difflib.get_close_matches(str(name), choices, n=3, cutoff=0.5)
-    msg = f"unknown {kind} {name!r}"
+    name = str(name)
+    close = difflib.get_close_matches(name, choices, n=3, cutoff=0.5) if len(name) <= 200 else []
+    shown_name = repr(name) if len(name) <= 80 else repr(name[:60]) + f"... ({len(name)} characters)"
+    msg = f"unknown {kind} {shown_name}"
     if close:
         msg += "; did you mean " + " or ".join(repr(c) for c in close) + "?"
     if choices:
