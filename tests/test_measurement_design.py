@@ -85,3 +85,8 @@ def test_design_with_tool_compliance_names_what_cannot_be_separated(iiwa14):
     for nm in ("tool_rx_rx", "tool_ry_ry", "tool_rz_rz"):
         assert "measure drx dry drz" in d.report.poor[nm]
     assert np.isfinite(d.report.rel_se[:7]).all() and "tool_x_x" in d.names
+
+
+def test_design_with_rotations_observes_the_last_joint_on_its_axis(iiwa14):
+    d = design_measurements(iiwa14, 15, candidates=60, seed=0, moment=20.0, rotations=True, sigma_rotation=5e-6)
+    assert "iiwa_joint_7" not in d.report.poor and np.isfinite(d.report.rel_se[-1])

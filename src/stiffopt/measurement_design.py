@@ -180,6 +180,8 @@ def design_measurements(
     tool_radius: float | None = None,
     tool_compliance: ToolCompliance = "none",
     sigma: float = 5e-6,
+    rotations: bool = False,
+    sigma_rotation: float = 2e-5,
     n_random: int = 20,
     seed: int = 0,
 ) -> MeasurementDesign:
@@ -197,6 +199,7 @@ def design_measurements(
         tool_radius: radius of a tool cylinder from the flange to the point for the collision check, m.
         tool_compliance: also plan for these tool parameters (nominal 1e-7 in their units).
         sigma: tracker noise per axis, m, for the predicted relative standard errors.
+        rotations: plan for measured rotations too (a 6-DOF tracker probe), noise ``sigma_rotation`` rad.
         n_random: random designs to compare with.
         seed: random seed.
 
@@ -246,16 +249,19 @@ def design_measurements(
     kinds = [kd for _, kd, _ in parameter_names(robot, tool_compliance)]
     nominal = np.concatenate([np.where(robot.joint_compliance > 0, robot.joint_compliance, 1e-4),
                               np.full(len(names) - robot.n, 1e-7)])
-    A = design_matrix(robot, qc, Wc, T_tip_point=rp.T_tip_tcp, tool_compliance=tool_compliance)
-    Ar = A * nominal / sigma  # relative parameters, unit noise
+    A = design_matrix(robot, qc, Wc, T_tip_point=rp.T_tip_tcp, tool_compliance=tool_compliance, rotations=rotations)
+    if not (np.isfinite(sigma) and sigma > 0 and np.isfinite(sigma_rotation) and sigma_rotation > 0):
+        raise InputError(f"sigma and sigma_rotation must be > 0, got {sigma!r} m and {sigma_rotation!r} rad")
+    srow = np.array([sigma] * 3 + [sigma_rotation] * (A.shape[1] - 3))
+    Ar = A * nominal / srow[:, None]  # relative parameters, unit noise
     sel = _greedy_fedorov(Ar, n)
 
     def report(ix):
         Ai = A[ix].reshape(-1, A.shape[-1])
         Jt = np.abs(np.einsum("mrj,mr->mj", rp.jacobian(qc[ix], check=False), Wc[ix])).max(axis=0)
         ml = np.concatenate([Jt, np.full(len(names) - robot.n, np.nan)])
-        return identifiability(Ai, np.full(Ai.shape[0], 1 / sigma**2), names=names, nominal=nominal,
-                               max_load=ml, sigma=1.0, kinds=kinds)
+        return identifiability(Ai, np.tile(1 / srow**2, len(ix)), names=names, nominal=nominal,
+                               max_load=ml, sigma=1.0, kinds=kinds, rotations=rotations)
 
     rep = report(sel)
     rand = []

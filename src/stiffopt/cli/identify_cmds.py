@@ -391,6 +391,8 @@ def design_measurements_cmd(
     no_floor: Annotated[bool, typer.Option("--no-floor", help="Do not treat z < 0 as an obstacle.")] = False,
     tool_compliance: ToolComplianceOpt = "none",
     sigma: Annotated[float, typer.Option(help="Tracker noise per axis, m (predicted errors).")] = 5e-6,
+    rotations: Annotated[bool, typer.Option("--rotations", help="Rotations are measured too (6-DOF probe).")] = False,
+    sigma_r: Annotated[float, typer.Option("--sigma-r", help="Rotation noise, rad (with --rotations).")] = 2e-5,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Design CSV: q_j, fx..mz, px py pz.")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
@@ -406,7 +408,8 @@ def design_measurements_cmd(
     r = _robot_for(robot, tip)
     d = design_measurements(r, n, T_tip_point=_point(tool), box=parse_vector(box, "--box", 6), force=force,
                             moment=moment, margin=margin, candidates=candidates, floor=not no_floor,
-                            tool_compliance=_tool_compliance(tool_compliance), sigma=sigma, seed=seed)
+                            tool_compliance=_tool_compliance(tool_compliance), sigma=sigma, rotations=rotations,
+                            sigma_rotation=sigma_r, seed=seed)
     if out is not None:
         write_design(out, d)
     if json_out:
