@@ -115,6 +115,9 @@ def test_design_measurements_json_and_csv(capsys, tmp_path):
     assert len(m_csv.read_text().splitlines()) == 13
     code, out, err = run(capsys, "design-measurements", "--n", "10", "--candidates", "60")
     assert code == 0, err
+    code, _, err = run(capsys, "design-measurements", "--n", "10", "--candidates", "60", "--tool", TOOL,
+                       "--tool-radius", "0.03")
+    assert code == 0, err
     assert "D-optimal" in out and "random median" in out and "iiwa_joint_7: not observable" in out
 
 
@@ -124,6 +127,7 @@ def test_design_measurements_json_and_csv(capsys, tmp_path):
     (["--box", "5 6 5 6 5 6"], "feasible"),
     (["--force", "-3"], "force must be > 0 N"),
     (["--n", "0"], "n must be >= 1"),
+    (["--tool", TOOL, "--tool-radius", "-1"], "tool_radius"),
 ])
 def test_design_bad_input_one_line(capsys, args, text):
     code, _, err = run(capsys, "design-measurements", "--candidates", "40", *args)

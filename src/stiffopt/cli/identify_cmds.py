@@ -389,6 +389,8 @@ def design_measurements_cmd(
     margin: Annotated[float, typer.Option(help="Distance from the joint limits, rad.")] = 0.1,
     candidates: Annotated[int, typer.Option(help="Random candidate configurations.")] = 400,
     no_floor: Annotated[bool, typer.Option("--no-floor", help="Do not treat z < 0 as an obstacle.")] = False,
+    tool_radius: Annotated[Optional[float], typer.Option(
+        "--tool-radius", help="Check a tool cylinder of this radius (m) from the flange to the measured point.")] = None,
     tool_compliance: ToolComplianceOpt = "none",
     sigma: Annotated[float, typer.Option(help="Tracker noise per axis, m (predicted errors).")] = 5e-6,
     rotations: Annotated[bool, typer.Option("--rotations", help="Rotations are measured too (6-DOF probe).")] = False,
@@ -408,6 +410,7 @@ def design_measurements_cmd(
     r = _robot_for(robot, tip)
     d = design_measurements(r, n, T_tip_point=_point(tool), box=parse_vector(box, "--box", 6), force=force,
                             moment=moment, margin=margin, candidates=candidates, floor=not no_floor,
+                            tool_radius=tool_radius,
                             tool_compliance=_tool_compliance(tool_compliance), sigma=sigma, rotations=rotations,
                             sigma_rotation=sigma_r, seed=seed)
     if out is not None:
