@@ -282,3 +282,30 @@ def test_design_matrix_against_pinocchio_and_the_robot(iiwa14):
     c = rng.uniform(5e-5, 3e-4, 7)
     np.testing.assert_allclose(A @ c, iiwa14.with_tool(T).with_joint_compliance(c).deflection(q, F), rtol=1e-10,
                                atol=1e-16)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31), st.integers(2, 6), st.floats(1e-3, 1e3), st.floats(1e-3, 1e3))
+def test_wls_fit_properties(seed, p, a, w0):
+    """Equal to numpy's lstsq of the weighted system; linear in y; a global weight changes nothing;
+    column units scale the estimate inversely; the interval is theta +- t se."""
+    rng = np.random.default_rng(seed)
+    N = 5 * p + 3
+    A = rng.normal(size=(N, p)) * rng.uniform(1e-6, 1e3, p)
+    y = rng.normal(size=N)
+    w = rng.uniform(0.5, 2.0, N)
+    f = wls_fit(A, y, w)
+    ref = np.linalg.lstsq(A * np.sqrt(w)[:, None], y * np.sqrt(w), rcond=None)[0]
+    np.testing.assert_allclose(f.theta, ref, rtol=1e-7, atol=1e-12 * np.abs(ref).max())
+    np.testing.assert_allclose(wls_fit(A, a * y, w).theta, a * f.theta, rtol=1e-9, atol=1e-300)
+    g = wls_fit(A, y, w0 * w)
+    np.testing.assert_allclose(g.theta, f.theta, rtol=1e-9)
+    np.testing.assert_allclose(g.se, f.se, rtol=1e-9)
+    s = rng.uniform(0.1, 10.0, p)
+    np.testing.assert_allclose(wls_fit(A * s, y, w).theta, f.theta / s, rtol=1e-8, atol=1e-300)
+    t = stats.t.ppf(0.975, N - p)
+    np.testing.assert_allclose(f.ci_high - f.theta, t * f.se, rtol=1e-12)
