@@ -115,6 +115,9 @@ def test_design_measurements_json_and_csv(capsys, tmp_path):
     assert len(m_csv.read_text().splitlines()) == 13
     code, out, err = run(capsys, "design-measurements", "--n", "10", "--candidates", "60")
     assert code == 0, err
+    code, _, err = run(capsys, "design-measurements", "--n", "10", "--candidates", "60", "--tool", TOOL,
+                       "--tool-radius", "0.03")
+    assert code == 0, err
     assert "D-optimal" in out and "random median" in out and "iiwa_joint_7: not observable" in out
 
 
@@ -124,6 +127,7 @@ def test_design_measurements_json_and_csv(capsys, tmp_path):
     (["--box", "5 6 5 6 5 6"], "feasible"),
     (["--force", "-3"], "force must be > 0 N"),
     (["--n", "0"], "n must be >= 1"),
+    (["--tool", TOOL, "--tool-radius", "-1"], "tool_radius"),
 ])
 def test_design_bad_input_one_line(capsys, args, text):
     code, _, err = run(capsys, "design-measurements", "--candidates", "40", *args)
@@ -164,3 +168,15 @@ def test_identify_link_option(capsys, meas_csv):
     assert "iiwa_link_4_rx_rx" in out and "not separable from iiwa_joint_4" in out
     code, _, err = run(capsys, "identify-cartesian", meas_csv, "--tool", TOOL, "--link", "iiwa_lnk_4")
     assert code == 2 and "did you mean 'iiwa_link_4'" in one_error_line(err)
+
+
+def test_synthetic_log_starts_loaded_then_identify(capsys, tmp_path):
+    p = tmp_path / "l.csv"
+    code, out, err = run(capsys, "synthetic-log", p, "--pulses", "6", "--rate", "100", "--starts-loaded", "--json")
+    assert code == 0, err
+    truth = json.loads(out)["true_compliance"]
+    code, out, err = run(capsys, "identify", p, "--json")
+    assert code == 0, err
+    rows = json.loads(out)["joints"]
+    assert all(r["starts_loaded"] for r in rows)
+    assert [r["compliance"] for r in rows] == pytest.approx(truth, rel=0.05)

@@ -259,3 +259,53 @@ def test_link_parameters_and_inseparable_ones(iiwa14, tmp_path):
     pred = r2.deflection(s.measurements.q, s.measurements.wrench)
     resid = pred[:, :3] - s.displacement_true
     assert np.sqrt(np.mean(resid**2)) < 2e-6
+
+
+def test_design_matrix_against_pinocchio_and_the_robot(iiwa14):
+    """Rows J[:, j] (J^T F)_j at the measured point: against Pinocchio's frame Jacobian (a frame added
+    at the point, LOCAL_WORLD_ALIGNED) and, summed with c, against Robot.deflection (VJM, eq. 2.5)."""
+    import pinocchio as pin
+
+    rng = np.random.default_rng(7)
+    q = rng.uniform(iiwa14.lower * 0.9, iiwa14.upper * 0.9, size=(8, 7))
+    F = rng.normal(size=(8, 6)) * [80, 80, 80, 8, 8, 8]
+    T = tool_point(POINT)
+    A = design_matrix(iiwa14, q, F, T_tip_point=T, rotations=True)
+    model = iiwa14.model.copy()
+    ftip = model.frames[model.getFrameId(iiwa14.tip)]
+    fid = model.addFrame(pin.Frame("point", ftip.parentJoint, model.getFrameId(iiwa14.tip),
+                                   ftip.placement * pin.SE3(np.eye(3), T[:3, 3].copy()), pin.FrameType.OP_FRAME))
+    data = model.createData()
+    for i in range(8):
+        J = pin.computeFrameJacobian(model, data, iiwa14.q_to_pinocchio(q[i]), fid, pin.LOCAL_WORLD_ALIGNED)
+        np.testing.assert_allclose(A[i], J * (J.T @ F[i])[None, :], rtol=1e-10, atol=1e-12)
+    c = rng.uniform(5e-5, 3e-4, 7)
+    np.testing.assert_allclose(A @ c, iiwa14.with_tool(T).with_joint_compliance(c).deflection(q, F), rtol=1e-10,
+                               atol=1e-16)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31), st.integers(2, 6), st.floats(1e-3, 1e3), st.floats(1e-3, 1e3))
+def test_wls_fit_properties(seed, p, a, w0):
+    """Equal to numpy's lstsq of the weighted system; linear in y; a global weight changes nothing;
+    column units scale the estimate inversely; the interval is theta +- t se."""
+    rng = np.random.default_rng(seed)
+    N = 5 * p + 3
+    A = rng.normal(size=(N, p)) * rng.uniform(1e-6, 1e3, p)
+    y = rng.normal(size=N)
+    w = rng.uniform(0.5, 2.0, N)
+    f = wls_fit(A, y, w)
+    ref = np.linalg.lstsq(A * np.sqrt(w)[:, None], y * np.sqrt(w), rcond=None)[0]
+    np.testing.assert_allclose(f.theta, ref, rtol=1e-7, atol=1e-12 * np.abs(ref).max())
+    np.testing.assert_allclose(wls_fit(A, a * y, w).theta, a * f.theta, rtol=1e-9, atol=1e-300)
+    g = wls_fit(A, y, w0 * w)
+    np.testing.assert_allclose(g.theta, f.theta, rtol=1e-9)
+    np.testing.assert_allclose(g.se, f.se, rtol=1e-9)
+    s = rng.uniform(0.1, 10.0, p)
+    np.testing.assert_allclose(wls_fit(A * s, y, w).theta, f.theta / s, rtol=1e-8, atol=1e-300)
+    t = stats.t.ppf(0.975, N - p)
+    np.testing.assert_allclose(f.ci_high - f.theta, t * f.se, rtol=1e-12)

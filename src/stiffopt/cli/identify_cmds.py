@@ -238,13 +238,15 @@ def synthetic_log_cmd(
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     pulses: Annotated[int, typer.Option(help="Number of hand loads.")] = 16,
     rate: Annotated[float, typer.Option(help="Sample rate, Hz.")] = 200.0,
+    starts_loaded: Annotated[bool, typer.Option("--starts-loaded", help="Begin halfway up the first load.")] = False,
+    ends_loaded: Annotated[bool, typer.Option("--ends-loaded", help="End halfway up the last load.")] = False,
     json_out: Annotated[bool, typer.Option("--json", help="Print the ground truth as JSON.")] = False,
 ) -> None:
     """Write a synthetic iiwa14 loading log (PI joint controllers with inertia under hand loads) and
     print its true loading compliances, to try `stiffopt identify` on."""
     from stiffopt.synthetic_log import synthetic_log
 
-    s = synthetic_log(seed=seed, n_pulses=pulses, rate=rate)
+    s = synthetic_log(seed=seed, n_pulses=pulses, rate=rate, starts_loaded=starts_loaded, ends_loaded=ends_loaded)
     s.write_csv(out)
     truth = {"file": str(out), "samples": int(s.time.size), "loads": len(s.pulses),
              "true_compliance": s.true_compliance, "proportional_compliance": s.proportional_compliance,
@@ -374,6 +376,10 @@ def identify_cartesian_cmd(
                   + f"; dof {res.dof}; condition number (equilibrated design) {idn.condition_number:.3g}")
         for nm, why in idn.poor.items():
             con.print(f"poorly observed {nm}: {why}")
+        rn = np.linalg.norm(res.residual[:, :3], axis=1) * 1e6
+        worst = np.argsort(rn)[::-1][:3]
+        con.print(f"displacement residuals at the measured point: RMS {np.sqrt(np.mean(rn ** 2)):.3g} um, largest "
+                  + ", ".join(f"#{i + 1} {rn[i]:.3g} um" for i in worst) + " (all per measurement: --report)")
         for note in res.notes:
             con.print(f"warning: {note}")
         con.print(f"outliers (p < {res.outlier_alpha:g}/{m.m}, Bonferroni): "
@@ -403,8 +409,12 @@ def design_measurements_cmd(
     margin: Annotated[float, typer.Option(help="Distance from the joint limits, rad.")] = 0.1,
     candidates: Annotated[int, typer.Option(help="Random candidate configurations.")] = 400,
     no_floor: Annotated[bool, typer.Option("--no-floor", help="Do not treat z < 0 as an obstacle.")] = False,
+    tool_radius: Annotated[Optional[float], typer.Option(
+        "--tool-radius", help="Check a tool cylinder of this radius (m) from the flange to the measured point.")] = None,
     tool_compliance: ToolComplianceOpt = "none",
     sigma: Annotated[float, typer.Option(help="Tracker noise per axis, m (predicted errors).")] = 5e-6,
+    rotations: Annotated[bool, typer.Option("--rotations", help="Rotations are measured too (6-DOF probe).")] = False,
+    sigma_r: Annotated[float, typer.Option("--sigma-r", help="Rotation noise, rad (with --rotations).")] = 2e-5,
     seed: Annotated[int, typer.Option(help="Random seed.")] = 0,
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Design CSV: q_j, fx..mz, px py pz.")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
@@ -420,7 +430,9 @@ def design_measurements_cmd(
     r = _robot_for(robot, tip)
     d = design_measurements(r, n, T_tip_point=_point(tool), box=parse_vector(box, "--box", 6), force=force,
                             moment=moment, margin=margin, candidates=candidates, floor=not no_floor,
-                            tool_compliance=_tool_compliance(tool_compliance), sigma=sigma, seed=seed)
+                            tool_radius=tool_radius,
+                            tool_compliance=_tool_compliance(tool_compliance), sigma=sigma, rotations=rotations,
+                            sigma_rotation=sigma_r, seed=seed)
     if out is not None:
         write_design(out, d)
     if json_out:
