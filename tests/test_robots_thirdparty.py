@@ -425,3 +425,25 @@ def test_assumed_compliance_flag():
 
     with pytest.raises(ConfigError, match=r"no known joint compliances; give robot\.joint_compliance .*assume: 1\.0e-4"):
         p.require_known_compliance()
+
+
+def test_every_robot_command_takes_tip_base_and_package_dir():
+    import typer
+
+    from stiffopt.cli import app
+
+    def walk(cmd, path=()):
+        subs = getattr(cmd, "commands", None)
+        if subs:
+            for name, c in subs.items():
+                yield from walk(c, path + (name,))
+        else:
+            yield path, cmd
+
+    seen = 0
+    for path, cmd in walk(typer.main.get_command(app)):
+        opts = {o for p in cmd.params for o in getattr(p, "opts", [])}
+        if "--robot" in opts or (path == ("small-angle",)):
+            seen += 1
+            assert {"--tip", "--base", "--package-dir"} <= opts, " ".join(path)
+    assert seen >= 8

@@ -229,14 +229,9 @@ def synthetic_log_cmd(
 
 
 # ------------------------------------------------------------------ tracker identification (issue 13)
-def _robot_for(robot: str, tip: Optional[str]):
-    """The robot by installed name or URDF path, with the chain ending at ``tip`` when given."""
-    from stiffopt.config import RobotSpec
-
-    p = Path(robot)
-    if p.suffix.lower() == ".urdf" or p.is_file():
-        return RobotSpec(urdf=str(p), tip=tip).build()
-    return RobotSpec(name=robot, tip=tip).build()
+def _robot_for(robot: str, tip: Optional[str], base: Optional[str] = None, package_dir=None):
+    """The robot by installed name or description file, with the chain from ``base`` to ``tip``."""
+    return load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False)
 
 
 def _point(tool: Optional[str]):
@@ -274,6 +269,8 @@ def identify_cartesian_cmd(
                                               "optional drx dry drz (rad).")],
     robot: Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")] = "iiwa14",
     tip: Annotated[Optional[str], typer.Option("--tip", help="Link that ends the chain (default the robot's).")] = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     tool: Annotated[Optional[str], typer.Option("--tool", help="Measured point in the tip (flange) frame, \"x y z\" m "
                                                                "(default: the tip origin).")] = None,
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Compliance YAML file to write.")] = None,
@@ -300,7 +297,7 @@ def identify_cartesian_cmd(
     tc = _tool_compliance(tool_compliance)
     _check_out_dir(out)
     _check_out_dir(report, "--report")
-    r = _robot_for(robot, tip)
+    r = _robot_for(robot, tip, base, package_dir)
     T = _point(tool)
     m = read_measurements(meas, r.n)
     res = identify_cartesian(r, m, T_tip_point=T, tool_compliance=tc, sigma_displacement=sigma_d,
@@ -362,6 +359,8 @@ def design_measurements_cmd(
     robot: Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")] = "iiwa14",
     n: Annotated[int, typer.Option("--n", help="Measurements to plan.")] = 30,
     tip: Annotated[Optional[str], typer.Option("--tip", help="Link that ends the chain (default the robot's).")] = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     tool: Annotated[Optional[str], typer.Option("--tool", help="Measured point in the tip frame, \"x y z\" m.")] = None,
     box: Annotated[Optional[str], typer.Option("--box", help="Workspace box of the measured point, base frame: "
                                                              "\"xmin xmax ymin ymax zmin zmax\" m.")] = None,
@@ -384,7 +383,7 @@ def design_measurements_cmd(
     from ._common import parse_vector
 
     _check_out_dir(out)
-    r = _robot_for(robot, tip)
+    r = _robot_for(robot, tip, base, package_dir)
     d = design_measurements(r, n, T_tip_point=_point(tool), box=parse_vector(box, "--box", 6), force=force,
                             moment=moment, margin=margin, candidates=candidates, floor=not no_floor,
                             tool_compliance=_tool_compliance(tool_compliance), sigma=sigma, seed=seed)
@@ -421,6 +420,8 @@ def synthetic_measurements_cmd(
     out: Annotated[Path, typer.Argument(help="CSV file to write (the identify-cartesian input format).")],
     robot: Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")] = "iiwa14",
     tip: Annotated[Optional[str], typer.Option("--tip", help="Link that ends the chain (default the robot's).")] = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     tool: Annotated[Optional[str], typer.Option("--tool", help="Measured point in the tip frame, \"x y z\" m.")] = None,
     n: Annotated[int, typer.Option("--n", help="Measurements (ignored with --design).")] = 40,
     noise: Annotated[float, typer.Option(help="Displacement noise per axis, m.")] = 5e-6,
@@ -442,7 +443,7 @@ def synthetic_measurements_cmd(
     from ._common import parse_vector
 
     _check_out_dir(out, "OUT")
-    r = _robot_for(robot, tip)
+    r = _robot_for(robot, tip, base, package_dir)
     T = _point(tool)
     q = w = None
     if design is not None:
