@@ -52,15 +52,10 @@ def read_compliance_file(path: str | Path) -> dict[str, float]:
     Returns:
         joint name -> compliance, rad/(N m).
     """
-    import yaml
+    from .configfile import read_yaml_file
 
     p = Path(path)
-    if not p.is_file():
-        raise FileFormatError(f"compliance file {str(p)!r} does not exist")
-    try:
-        data = yaml.safe_load(p.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise FileFormatError(f"compliance file {str(p)!r} is not valid YAML: {exc}".splitlines()[0]) from exc
+    data = read_yaml_file(p, "compliance file", f"compliance file {str(p)!r} is not valid YAML")  # records the file's hash for the study store
     if not isinstance(data, dict) or "joint_compliance" not in data:
         raise FileFormatError(
             f"compliance file {str(p)!r} must be a mapping with a 'joint_compliance' key"
@@ -93,7 +88,9 @@ def write_compliance_file(path: str | Path, compliance: Mapping[str, float], **m
     data = dict(meta)
     data["units"] = "rad/(N m)"
     data["joint_compliance"] = {str(k): float(v) for k, v in compliance.items()}
-    Path(path).write_text(yaml.safe_dump(data, sort_keys=False))
+    from .fileio import write_text
+
+    write_text(path, yaml.safe_dump(data, sort_keys=False))  # atomic; a link is replaced
 
 
 @dataclass(frozen=True, eq=False)
@@ -201,6 +198,7 @@ class Robot:
         import pinocchio as pin
 
         from .description import MissingMesh, drop_mesh, prepare_description, read_srdf, warn_missing
+        from .fileio import note_input
 
         p = Path(path).expanduser()
         prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args)
@@ -250,6 +248,12 @@ class Robot:
                 geoms.append(g)
             if missing:
                 warn_missing(p, missing, stacklevel=3)
+            # the study store records every input file (a changed one refuses a resume)
+            note_input(p)
+            for g in geoms:
+                for go in g.geometryObjects:
+                    if getattr(go, "meshPath", "") and Path(go.meshPath).is_file():
+                        note_input(go.meshPath)
         finally:
             prep.cleanup()
         lock_ids = [j for j in range(1, full.njoints) if j not in chain_ids]

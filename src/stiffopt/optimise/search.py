@@ -49,7 +49,8 @@ from .task import Task
 if TYPE_CHECKING:
     from ..robot import Robot
 
-__all__ = ["SearchOptions", "Pool", "search_pool", "optimise", "optimise_many", "evaluate_stroke", "MultiResult"]
+__all__ = ["SearchOptions", "Pool", "search_pool", "optimise", "optimise_many", "evaluate_stroke",
+           "evaluate_strokes", "MultiResult"]
 
 Array = NDArray[np.float64]
 
@@ -106,6 +107,8 @@ class SearchOptions:
     on_singular: Literal["error", "unreachable"] = "error"
 
     def __post_init__(self) -> None:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise InputError(f"search option seed = {str(self.seed)[:40]}; must be an integer >= 0")
         for name in ("starts", "refine", "max_solutions", "refine_iters", "ik_iters"):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or v < (0 if name == "refine_iters" else 1):
@@ -709,3 +712,14 @@ def optimise_many(robot: "Robot", tasks: Sequence[Task], metric, process, obstac
         o = dataclasses.replace(opts, seed=opts.seed + i)
         out.results.append(optimise(robot, t, metric, process, options=o, checker=checker))
     return out
+
+
+def evaluate_strokes(robot: "Robot", task: Task, Q_start, metric, process,
+                     options: SearchOptions | None = None, checker=None) -> list[StrokeResult]:
+    """:func:`evaluate_stroke` from every start configuration of ``Q_start`` (K, n) at once."""
+    if task.stroke is None:
+        raise InputError("task has no stroke to evaluate")
+    opts = options or SearchOptions()
+    Q = robot.check_q(np.atleast_2d(np.asarray(Q_start, dtype=float)), limits="ignore")
+    return [r for r, _ in _strokes(_Problem(robot, task, opts.limit_margin), _Evaluator(robot, metric, process),
+                                   opts, checker, Q)]

@@ -62,6 +62,7 @@ class StudyContext:
     compare: str
     base_dir: str = "."
     stroke: Any = None
+    path_sources: dict | None = None  # source index -> PathTargets spec (stiffopt.study.path_target)
 
     @classmethod
     def from_config(cls, config: dict[str, Any], base_dir: str) -> "StudyContext":
@@ -124,6 +125,7 @@ class StudyContext:
                   spec.compare)
         ctx.stroke = spec.task.stroke.build() if spec.task.stroke is not None else None
         ctx.base_dir = base_dir
+        ctx.path_sources = {s: t for s, t in enumerate(spec.targets) if t.type == "path"}
         return ctx
 
     # ------------------------------------------------------------------ per target
@@ -157,6 +159,11 @@ class StudyContext:
         other metrics' feasible solutions, so a target is reached for all metrics or for none.
         """
         from ..optimise import NumericIK, SearchOptions, Task, optimise, search_pool
+
+        if self.path_sources and job.source in self.path_sources:
+            from .path_target import evaluate_path
+
+            return evaluate_path(self, job, self.path_sources[job.source])
 
         opts = SearchOptions(seed=job.seed, **self.search)
         task = Task(np.asarray(job.T_base_target, float), free_rotation=self.free_rotation,
