@@ -205,3 +205,59 @@ def test_ur10_all_eight_ik_branches_found_without_obstacles():
     for x in res.solutions:
         shoulder[x.branch].add(round(float(np.degrees(x.q[0]))))
     assert all(len(v) == 2 for v in shoulder.values())  # both shoulder sides per elbow/wrist label
+
+
+def test_path_command_refuses_a_robot_without_compliances(tmp_path, capsys):
+    from stiffopt.robots import IIWA14_URDF
+
+    cfg = yaml.safe_load((EXAMPLES / "drill_pattern.yaml").read_text())
+    cfg["robot"] = {"urdf": str(IIWA14_URDF), "tip": "iiwa_link_ee", "tool": {"xyz": [0, 0, 0.2]}}
+    p = tmp_path / "p.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rc, out, err = _run_json(capsys, ["path", str(p)])
+    assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert "no known joint compliances" in err and "assume: 1.0e-4" in err
+
+
+_STUDY = """\
+name: assumed
+seed: 1
+robot: {urdf: ROBOT, tip: iiwa_link_ee, tool: {xyz: [0, 0, 0.2]}JC}
+process:
+  tolerance: {type: cylinder, radius: 0.5e-3, length: 5.0e-3}
+  wrench: {type: fixed, force: [0, 0, -50]}
+metrics: [tolerance]
+obstacles: [{type: plane, name: floor}]
+search: {starts: 12, refine: 2, refine_iters: 5, self_collision: false}
+targets:
+  - type: list
+    poses:
+      - {xyz: [0.55, 0.10, 0.25], z_axis: [0, 0, -1]}
+"""
+
+
+def test_study_refuses_unknown_compliances_and_flags_assumed_ones(tmp_path, capsys):
+    import csv
+
+    from stiffopt.robots import IIWA14_URDF
+
+    p = tmp_path / "s.yaml"
+    p.write_text(_STUDY.replace("ROBOT", str(IIWA14_URDF)).replace("JC", ""))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rc, out, err = _run_json(capsys, ["study", str(p), "--out", str(tmp_path / "r0"), "--workers", "1",
+                                          "--no-progress"])
+    assert rc == 2 and err.count("\n") == 1 and "no known joint compliances" in err
+    assert not (tmp_path / "r0" / "results.sqlite").exists()
+    p.write_text(_STUDY.replace("ROBOT", str(IIWA14_URDF)).replace("JC", ", joint_compliance: {assume: 1.0e-4}"))
+    rc, out, err = _run_json(capsys, ["study", str(p), "--out", str(tmp_path / "r1"), "--workers", "1",
+                                      "--no-progress"])
+    assert rc == 0, err
+    assert "relative ranking only" in out
+    rows = list(csv.DictReader((tmp_path / "r1" / "results.csv").open()))
+    assert rows[0]["compliance"].startswith("relative ranking only (joint compliances assumed: 0.0001")
+    assert "relative ranking only" in (tmp_path / "r1" / "report" / "index.html").read_text()
+    summary = json.loads((tmp_path / "r1" / "report" / "summary.json").read_text())
+    assert summary["compliance"].startswith("relative ranking only") and summary["unchecked_links"] == []
