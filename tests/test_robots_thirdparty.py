@@ -447,3 +447,52 @@ def test_every_robot_command_takes_tip_base_and_package_dir():
             seen += 1
             assert {"--tip", "--base", "--package-dir"} <= opts, " ".join(path)
     assert seen >= 8
+
+
+def test_xacro_args_and_srdf_from_yaml(tmp_path):
+    """robot.xacro_args reach $(arg ...); robot.srdf is relative to the config file."""
+    from stiffopt.config import RobotSpec
+
+    (tmp_path / "robot").mkdir()
+    (tmp_path / "robot" / "arm.urdf.xacro").write_text("""<?xml version="1.0"?>
+<robot xmlns:xacro="http://wiki.ros.org/xacro" name="arm">
+  <xacro:arg name="reach" default="0.3"/>
+  <link name="base"/><link name="l1"/><link name="l2"/><link name="l3"/><link name="tip"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>
+    <limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0 0 $(arg reach)"/>
+    <axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="1" velocity="1"/></joint>
+  <joint name="j3" type="prismatic"><parent link="l2"/><child link="l3"/><origin xyz="$(arg reach) 0 0"/>
+    <axis xyz="1 0 0"/><limit lower="0" upper="0.2" effort="1" velocity="1"/></joint>
+  <joint name="jt" type="fixed"><parent link="l3"/><child link="tip"/></joint>
+</robot>""")
+    (tmp_path / "cfg").mkdir()
+    (tmp_path / "cfg" / "arm.srdf").write_text(
+        '<robot name="arm"><disable_collisions link1="base" link2="l2" reason="Never"/></robot>')
+    spec = RobotSpec.model_validate({"urdf": "../robot/arm.urdf.xacro", "tip": "tip", "xacro_args": {"reach": "0.5"},
+                                     "srdf": "arm.srdf", "joint_compliance": [1e-4, 1e-4, 1e-6]})
+    r = spec.build(tmp_path / "cfg")
+    np.testing.assert_allclose(r.fk(np.zeros(3))[:3, 3], [0.5, 0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(r.fk([0, 0, 0.1])[:3, 3], [0.6, 0, 0.5], atol=1e-12)  # prismatic, m
+    assert r.disabled_collision_pairs == frozenset({frozenset(("base", "l2"))})
+    r2 = RobotSpec.model_validate({"urdf": "../robot/arm.urdf.xacro", "tip": "tip",
+                                   "joint_compliance": {"assume": 1e-4}}).build(tmp_path / "cfg")
+    np.testing.assert_allclose(r2.fk(np.zeros(3))[:3, 3], [0.3, 0, 0.3], atol=1e-12)
+    from stiffopt.errors import ConfigError, FileFormatError
+
+    with pytest.raises(FileFormatError, match="SRDF file .*none of its 1 disabled pairs"):
+        stiffopt.Robot.from_file(tmp_path / "robot" / "arm.urdf.xacro", tip="tip", joint_compliance=[1e-4] * 3,
+                                 srdf=_write(tmp_path / "other.srdf",
+                                             '<robot name="x"><disable_collisions link1="a" link2="b"/></robot>'))
+    with pytest.raises(ConfigError, match="assume"):
+        from stiffopt.config import task_file_from_dict
+
+        task_file_from_dict({"robot": {"joint_compliance": {"assume": 1e-4, "iiwa_joint_1": 1e-4}},
+                             "process": {"tolerance": {"type": "cylinder", "radius": 1e-3, "length": 1e-3},
+                                         "wrench": {"type": "fixed", "force": [0, 0, -1]}},
+                             "metric": "tolerance", "task": {"xyz": [0.5, 0, 0.3], "axis": [0, 0, -1]}})
+
+
+def _write(p, text):
+    p.write_text(text)
+    return p

@@ -9,7 +9,10 @@ Frames and points:
 
 Kinematic quantities are returned at the TCP point with base-frame axes unless stated otherwise.
 Joint configurations are radians (metres for prismatic joints) in URDF joint order along the
-chain; joints of the URDF that are not on the base-to-tip chain are locked at zero.
+chain; joints of the description that are not on the base-to-tip chain are locked at their
+``locked`` value or neutral position. The base is the root link unless another ``base`` link is
+given (an arm on a torso or mobile base). Description files (URDF, xacro, MJCF) and their meshes
+are read by :mod:`stiffopt.description`; see docs/robots.md.
 """
 
 from __future__ import annotations
