@@ -261,3 +261,35 @@ def test_study_refuses_unknown_compliances_and_flags_assumed_ones(tmp_path, caps
     assert "relative ranking only" in (tmp_path / "r1" / "report" / "index.html").read_text()
     summary = json.loads((tmp_path / "r1" / "report" / "summary.json").read_text())
     assert summary["compliance"].startswith("relative ranking only") and summary["unchecked_links"] == []
+
+
+def test_branch_joints_found_from_the_kinematics(iiwa):
+    """iiwa: q2 = 0 aligns axes 1 and 3, q4 = 0 stretches the elbow, q6 = 0 aligns axes 5 and 7;
+    the same joints are found on Menagerie's MJCF iiwa (other frames, other names); at each
+    found angle the Jacobian is singular for random other joints, and not elsewhere."""
+    from stiffopt.optimise.branches import _measure, branch_joints, branch_label
+
+    assert branch_joints(iiwa) == ((1, 0.0), (3, 0.0), (5, 0.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mj = stiffopt.Robot.from_file(Path(__file__).parent / "data" / "menagerie_iiwa14" / "iiwa14.xml",
+                                      tip="link7", joint_compliance={"assume": 1e-4}, geometry=False)
+    assert [j for j, _ in branch_joints(mj)] == [1, 3, 5]
+    q = iiwa.display_q
+    assert branch_label(iiwa, q) == "+++"
+    q2 = q.copy()
+    q2[3] = -q2[3]
+    assert branch_label(iiwa, q2) == "+-+"
+    if ERD is not None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            talos = stiffopt.load_robot("talos_left_arm", geometry=False)
+        bj = dict(branch_joints(talos))
+        rng = np.random.default_rng(3)
+        Q = talos.lower + (talos.upper - talos.lower) * rng.random((5, talos.n))
+        for j, th in bj.items():
+            Qs = Q.copy()
+            Qs[:, j] = th
+            assert np.all(_measure(talos.jacobian(Qs)) < 1e-7)
+            Qs[:, j] = th - 0.3  # inside the limits for both joints
+            assert np.all(_measure(talos.jacobian(Qs)) > 1e-5)

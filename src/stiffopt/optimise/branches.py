@@ -8,7 +8,8 @@ this distance.
 
 **Branch labels.** IK branches (shoulder, elbow, wrist) are separated by singular configurations.
 :func:`branch_joints` finds, for any robot, the revolute joints ``j`` for which fixing
-``q_j = theta0`` (``theta0`` = 0 or pi/2) makes every sampled configuration singular, either by
+``q_j = theta0`` (found by a scan of ``q_j``, e.g. 0, pi/2 or an offset elbow's angle) makes every
+sampled configuration singular, either by
 dropping the rank of the 6 x n Jacobian (a stretched elbow, a UR wrist) or by making two joint
 screws parallel (the iiwa's joints 1 and 3 when ``q2 = 0``). The branch of ``q`` is then the sign of
 ``sin(q_j - theta0)`` for each such joint (:func:`branch_label`), e.g. ``"+-+"`` for the iiwa's
@@ -71,24 +72,31 @@ def cluster(robot: "Robot", q: Array, order: Array, tol: float, accept: Callable
     return kept
 
 
-def _singular(J: Array, rtol: float = 1e-7) -> NDArray[np.bool_]:
-    """Per sample (K, 6, n): Jacobian rank below min(6, n) or two parallel columns."""
+def _measure(J: Array) -> Array:
+    """Singularity measure per sample (K, 6, n) -> (K,): the smaller of sigma_6 / sigma_1 (rank of
+    the Jacobian) and the smallest sine of the angle between two joint screws (parallel columns)."""
     s = np.linalg.svd(J, compute_uv=False)
-    rank_drop = s[:, -1] < rtol * s[:, 0] if J.shape[2] <= 6 else np.zeros(J.shape[0], bool)
-    if J.shape[2] > 6:
-        rank_drop = np.linalg.svd(J, compute_uv=False)[:, 5] < rtol * s[:, 0]
+    rank = s[:, min(5, J.shape[2] - 1)] / np.maximum(s[:, 0], 1e-300) if J.shape[2] >= 6 else np.ones(J.shape[0])
+    G = np.einsum("kia,kib->kab", J, J)
+    d = np.einsum("kaa->ka", G)
+    num = d[:, :, None] * d[:, None, :] - G**2
+    den = np.maximum(d[:, :, None] * d[:, None, :], 1e-300)
+    sin = np.sqrt(np.clip(num, 0, None) / den)
     n = J.shape[2]
-    par = np.zeros(J.shape[0], bool)
-    for a in range(n):
-        for b in range(a + 1, n):
-            sp = np.linalg.svd(J[:, :, [a, b]], compute_uv=False)
-            par |= sp[:, 1] < rtol * np.maximum(sp[:, 0], 1e-300)
-    return rank_drop | par
+    iu = np.triu_indices(n, 1)
+    pair = sin[:, iu[0], iu[1]].min(axis=1) if n > 1 else np.ones(J.shape[0])
+    return np.minimum(rank, pair)
 
 
-def branch_joints(robot: "Robot", samples: int = 6, seed: int = 12345) -> tuple[tuple[int, float], ...]:
-    """``(joint index, theta0)`` of the joints whose sign tells IK branches apart (module docstring);
-    cached per robot."""
+def branch_joints(robot: "Robot", samples: int = 6, seed: int = 12345, grid: int = 73
+                  ) -> tuple[tuple[int, float], ...]:
+    """``(joint index, theta0)`` of the joints whose sign tells IK branches apart (module
+    docstring); cached per robot.
+
+    For each revolute joint ``j``, ``q_j`` is scanned over [-pi, pi) at random values of the other
+    joints; ``j`` is a branch joint when every sample is singular at the same ``q_j = theta0``
+    (modulo pi) and none is singular at a generic ``q_j``. ``theta0`` is refined by golden-section
+    search and snapped to 0 or +-pi/2 within 1e-6 rad."""
     if robot in _CACHE:
         return _CACHE[robot]
     from .. import kinematics as kin
@@ -98,20 +106,51 @@ def branch_joints(robot: "Robot", samples: int = 6, seed: int = 12345) -> tuple[
     lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
     hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
     Q = lo + (hi - lo) * rng.random((samples, n))
-    base_sing = _singular(robot.jacobian(Q, check=False))
+
+    def meas(j: int, th: Array) -> Array:  # (samples, len(th))
+        Qj = np.repeat(Q[:, None, :], th.size, axis=1)
+        Qj[:, :, j] = th[None, :]
+        return _measure(robot.jacobian(Qj.reshape(-1, n), check=False)).reshape(samples, th.size)
+
+    if np.any(_measure(robot.jacobian(Q, check=False)) < 1e-6):
+        _CACHE[robot] = ()
+        return ()
     out = []
     kinds = robot.chain.kinds
+    ths = -np.pi + 2 * np.pi * np.arange(grid) / grid
     for j in range(n):
         if kinds[j] != kin.REVOLUTE:
             continue
-        for th in (0.0, np.pi / 2):
-            if not (lo[j] < th < hi[j]):
-                continue
-            Qj = Q.copy()
-            Qj[:, j] = th
-            if np.all(_singular(robot.jacobian(Qj, check=False))) and not np.any(base_sing):
-                out.append((j, th))
-                break
+        def inside(th: float) -> bool:  # a branch boundary the joint can cross (th or th +- pi)
+            return any(lo[j] < t < hi[j] for t in (th, th + np.pi, th - np.pi))
+
+        fixed = [th for th in (0.0, np.pi / 2) if inside(th) and np.all(meas(j, np.array([th])) < 1e-7)]
+        if fixed:  # singular at 0 or pi/2 whatever the other joints: no scan needed
+            out.append((j, fixed[0]))
+            continue
+        m = meas(j, ths)
+        arg = ths[np.argmin(m, axis=1)]
+        # the same angle modulo pi in every sample
+        ref = arg[0]
+        dev = (arg - ref + np.pi / 2) % np.pi - np.pi / 2
+        if np.max(np.abs(dev)) > 2.5 * (2 * np.pi / grid):
+            continue
+        # golden-section refinement of the mean measure around the common minimum
+        a, b = ref - 2 * np.pi / grid, ref + 2 * np.pi / grid
+        g = (np.sqrt(5) - 1) / 2
+        for _ in range(60):
+            c, d = b - g * (b - a), a + g * (b - a)
+            if meas(j, np.array([c])).max() < meas(j, np.array([d])).max():
+                b = d
+            else:
+                a = c
+        th0 = 0.5 * (a + b)
+        th0 = (th0 + np.pi / 2) % np.pi - np.pi / 2  # in [-pi/2, pi/2)
+        for snap in (0.0, np.pi / 2, -np.pi / 2):
+            if abs(th0 - snap) < 1e-6:
+                th0 = snap
+        if inside(th0) and np.all(meas(j, np.array([th0])) < 1e-7):
+            out.append((j, float(abs(th0) if abs(abs(th0) - np.pi / 2) < 1e-12 else th0)))
     res = tuple(out)
     _CACHE[robot] = res
     return res
