@@ -496,3 +496,25 @@ def test_xacro_args_and_srdf_from_yaml(tmp_path):
 def _write(p, text):
     p.write_text(text)
     return p
+
+
+@needs_erd
+def test_viewer_geometry_in_the_base_frame_of_an_arm_on_a_mobile_base():
+    """tiago_arm (base torso_lift_link): geometry on the last joint sits where fk_tip puts it."""
+    from stiffopt.viewer._compute import geometry_poses
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = stiffopt.load_robot("tiago_arm")
+    assert not np.allclose(r.T_world_base, np.eye(4))
+    q = r.display_q
+    fid = r.model.getFrameId(r.tip, pin.FrameType.BODY)
+    last = r.model.frames[fid].parentJoint
+    T_base_joint = r.fk_tip(q) @ np.linalg.inv(r.model.frames[fid].placement.homogeneous)
+    poses = geometry_poses(r, q, "collision")
+    checked = 0
+    for g, go in zip(poses, r.collision_model.geometryObjects):
+        if go.parentJoint == last:
+            np.testing.assert_allclose(g.T_base_geom, T_base_joint @ go.placement.homogeneous, atol=1e-9)
+            checked += 1
+    assert checked

@@ -116,8 +116,14 @@ def _joint_frame_offsets(robot) -> dict[int, np.ndarray]:
         jid = robot.model.getJointId(name)
         T_c = np.eye(4)
         T_c[:3, :3], T_c[:3, 3] = R[k], p[k]
-        out[jid] = np.linalg.solve(T_c, data.oMi[jid].homogeneous)
+        out[jid] = np.linalg.solve(T_c, _T_base_world(robot) @ data.oMi[jid].homogeneous)
     return out
+
+
+def _T_base_world(robot) -> np.ndarray:
+    """Pinocchio's world (the description's root) in the robot's base frame (identity unless the
+    base link is not the root, e.g. an arm on a torso)."""
+    return np.linalg.inv(np.asarray(getattr(robot, "T_world_base", np.eye(4)), dtype=float))
 
 
 def geometry_poses(robot, q, which: str = "visual", frames=None) -> list[GeometryPose]:
@@ -141,7 +147,7 @@ def geometry_poses(robot, q, which: str = "visual", frames=None) -> list[Geometr
     pin.updateGeometryPlacements(robot.model, data, gm, gdata, robot.q_to_pinocchio(q))
     if frames is not None:
         off = _joint_frame_offsets(robot)
-        T_joint = {0: frames.T_base}
+        T_joint = {0: frames.T_base @ _T_base_world(robot)}
         for k, name in enumerate(robot.joint_names):
             T_k = np.eye(4)
             T_k[:3, :3], T_k[:3, 3] = frames.R[k], frames.p[k]
@@ -153,7 +159,7 @@ def geometry_poses(robot, q, which: str = "visual", frames=None) -> list[Geometr
         color = tuple(int(round(255 * float(np.clip(v, 0, 1)))) for v in c)
         out.append(GeometryPose(
             name=str(g.name), kind=kind, size=size,
-            T_base_geom=(np.asarray(gdata.oMg[k].homogeneous, dtype=float).copy() if frames is None
+            T_base_geom=(_T_base_world(robot) @ np.asarray(gdata.oMg[k].homogeneous, dtype=float) if frames is None
                          else T_joint[int(g.parentJoint)] @ g.placement.homogeneous),
             color=color,  # type: ignore[arg-type]
             mesh_path=str(getattr(g, "meshPath", "")) if kind == "mesh" else "",
