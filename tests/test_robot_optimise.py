@@ -181,3 +181,115 @@ def test_tool_mesh_instead_of_cylinder(iiwa, tmp_path):
     assert ch.clearance(q[None])[0] < 0
     high = Obstacle.plane(point=(0, 0, z_flange - 0.35), name="floor")
     assert CollisionChecker(drill, [high], self_collision=False, tool_mesh=f).clearance(q[None])[0] > 0
+
+
+@needs_erd
+def test_ur10_all_eight_ik_branches_found_without_obstacles():
+    """Without floor, tool body or self-collision the UR10 reaches the hole in all 2 x 2 x 2
+    shoulder / elbow / wrist branches: eight distinct solutions, each elbow/wrist label twice
+    (once per shoulder side)."""
+    import dataclasses
+
+    from stiffopt.config import load_task_file
+    from stiffopt.optimise import optimise
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        s = load_task_file(EXAMPLES / "ur10_hole.yaml").build(starts=400)
+    opts = dataclasses.replace(s.options, refine=16, max_solutions=16, self_collision=False, tool_radius=None)
+    res = optimise(s.robot, s.tasks[0], s.metric, s.process, [], opts)
+    assert len(res.solutions) == 8
+    labels = sorted(x.branch for x in res.solutions)
+    assert labels == sorted(["++", "--", "+-", "-+"] * 2)
+    shoulder = {lab: set() for lab in labels}
+    for x in res.solutions:
+        shoulder[x.branch].add(round(float(np.degrees(x.q[0]))))
+    assert all(len(v) == 2 for v in shoulder.values())  # both shoulder sides per elbow/wrist label
+
+
+def test_path_command_refuses_a_robot_without_compliances(tmp_path, capsys):
+    from stiffopt.robots import IIWA14_URDF
+
+    cfg = yaml.safe_load((EXAMPLES / "drill_pattern.yaml").read_text())
+    cfg["robot"] = {"urdf": str(IIWA14_URDF), "tip": "iiwa_link_ee", "tool": {"xyz": [0, 0, 0.2]}}
+    p = tmp_path / "p.yaml"
+    p.write_text(yaml.safe_dump(cfg))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rc, out, err = _run_json(capsys, ["path", str(p)])
+    assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err
+    assert "no known joint compliances" in err and "assume: 1.0e-4" in err
+
+
+_STUDY = """\
+name: assumed
+seed: 1
+robot: {urdf: ROBOT, tip: iiwa_link_ee, tool: {xyz: [0, 0, 0.2]}JC}
+process:
+  tolerance: {type: cylinder, radius: 0.5e-3, length: 5.0e-3}
+  wrench: {type: fixed, force: [0, 0, -50]}
+metrics: [tolerance]
+obstacles: [{type: plane, name: floor}]
+search: {starts: 12, refine: 2, refine_iters: 5, self_collision: false}
+targets:
+  - type: list
+    poses:
+      - {xyz: [0.55, 0.10, 0.25], z_axis: [0, 0, -1]}
+"""
+
+
+def test_study_refuses_unknown_compliances_and_flags_assumed_ones(tmp_path, capsys):
+    import csv
+
+    from stiffopt.robots import IIWA14_URDF
+
+    p = tmp_path / "s.yaml"
+    p.write_text(_STUDY.replace("ROBOT", str(IIWA14_URDF)).replace("JC", ""))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rc, out, err = _run_json(capsys, ["study", str(p), "--out", str(tmp_path / "r0"), "--workers", "1",
+                                          "--no-progress"])
+    assert rc == 2 and err.count("\n") == 1 and "no known joint compliances" in err
+    assert not (tmp_path / "r0" / "results.sqlite").exists()
+    p.write_text(_STUDY.replace("ROBOT", str(IIWA14_URDF)).replace("JC", ", joint_compliance: {assume: 1.0e-4}"))
+    rc, out, err = _run_json(capsys, ["study", str(p), "--out", str(tmp_path / "r1"), "--workers", "1",
+                                      "--no-progress"])
+    assert rc == 0, err
+    assert "relative ranking only" in out
+    rows = list(csv.DictReader((tmp_path / "r1" / "results.csv").open()))
+    assert rows[0]["compliance"].startswith("relative ranking only (joint compliances assumed: 0.0001")
+    assert "relative ranking only" in (tmp_path / "r1" / "report" / "index.html").read_text()
+    summary = json.loads((tmp_path / "r1" / "report" / "summary.json").read_text())
+    assert summary["compliance"].startswith("relative ranking only") and summary["unchecked_links"] == []
+
+
+def test_branch_joints_found_from_the_kinematics(iiwa):
+    """iiwa: q2 = 0 aligns axes 1 and 3, q4 = 0 stretches the elbow, q6 = 0 aligns axes 5 and 7;
+    the same joints are found on Menagerie's MJCF iiwa (other frames, other names); at each
+    found angle the Jacobian is singular for random other joints, and not elsewhere."""
+    from stiffopt.optimise.branches import _measure, branch_joints, branch_label
+
+    assert branch_joints(iiwa) == ((1, 0.0), (3, 0.0), (5, 0.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mj = stiffopt.Robot.from_file(Path(__file__).parent / "data" / "menagerie_iiwa14" / "iiwa14.xml",
+                                      tip="link7", joint_compliance={"assume": 1e-4}, geometry=False)
+    assert [j for j, _ in branch_joints(mj)] == [1, 3, 5]
+    q = iiwa.display_q
+    assert branch_label(iiwa, q) == "+++"
+    q2 = q.copy()
+    q2[3] = -q2[3]
+    assert branch_label(iiwa, q2) == "+-+"
+    if ERD is not None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            talos = stiffopt.load_robot("talos_left_arm", geometry=False)
+        bj = dict(branch_joints(talos))
+        rng = np.random.default_rng(3)
+        Q = talos.lower + (talos.upper - talos.lower) * rng.random((5, talos.n))
+        for j, th in bj.items():
+            Qs = Q.copy()
+            Qs[:, j] = th
+            assert np.all(_measure(talos.jacobian(Qs)) < 1e-7)
+            Qs[:, j] = th - 0.3  # inside the limits for both joints
+            assert np.all(_measure(talos.jacobian(Qs)) > 1e-5)
