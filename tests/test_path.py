@@ -288,3 +288,22 @@ def test_trajectory_times_hand_example():
     t = trajectory_times(q, P, [1.0, 2.0], feed_rate=0.1)
     # segment 1: feed 0.1 s vs joint 0.1 s; segment 2: feed 0.1 s vs joint 2 1.0/2 = 0.5 s
     np.testing.assert_allclose(t, [0.0, 0.1, 0.6])
+
+
+def test_drilling_holes_are_valued_by_their_stroke():
+    from stiffopt.optimise import evaluate_stroke
+
+    d = {"robot": {"name": "iiwa14", "tool": {"xyz": [0, 0, 0.2]}}, "process": PROCESS, "metric": "tolerance",
+         "search": {"starts": 16, "refine": 3},
+         "path": {"kind": "drilling", "max_joint_step": 0.2, "samples": 6, "refine_iters": 3,
+                  "stroke": {"depth": 4e-3, "step": 2e-3},
+                  "waypoints": [{"xyz": [0.5 + 0.02 * i, 0.1, 0.25], "axis": [0, 0, -1]} for i in range(3)]}}
+    setup = path_file_from_dict(d).build()
+    tp = toolpath_from_setup(setup)
+    res = plan_path(tp, samples=6, refine_iters=3)
+    for i in range(tp.W):
+        st = evaluate_stroke(tp.robot, tp.tasks[i], res.q[i], tp.metric, tp.processes[i], tp.options, tp.checker)
+        assert st.feasible
+        assert res.metric[i] == pytest.approx(st.value, rel=1e-9)
+        # the stroke's worst waypoint is at least the entry point's metric
+        assert st.value >= tp.metric.evaluate(tp.robot, res.q[i], tp.processes[i]) - 1e-12
