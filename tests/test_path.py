@@ -307,3 +307,25 @@ def test_drilling_holes_are_valued_by_their_stroke():
         assert res.metric[i] == pytest.approx(st.value, rel=1e-9)
         # the stroke's worst waypoint is at least the entry point's metric
         assert st.value >= tp.metric.evaluate(tp.robot, res.q[i], tp.processes[i]) - 1e-12
+
+
+def test_six_axis_ur5_milling_path():
+    """A third-party 6-axis arm (example-robot-data's UR5: only the tool rotation is redundant)."""
+    import stiffopt
+
+    if "ur5" not in stiffopt.robot_names(available_only=True):
+        pytest.skip("example-robot-data (stiffopt[robots]) is not installed")
+    d = milling_dict(n=5)
+    d["robot"] = {"name": "ur5", "tool": {"xyz": [0, 0, 0.1]}, "joint_compliance": {"assume": 1e-4}}
+    d["search"]["self_collision"] = False
+    for w in d["path"]["waypoints"]:
+        w["xyz"] = [w["xyz"][0] - 0.1, w["xyz"][1], 0.15]
+    tp = toolpath_from_setup(path_file_from_dict(d).build())
+    res = plan_path(tp, samples=6, refine_iters=3)
+    assert tp.robot.n == 6 and tp.null_space(np.arange(tp.W), res.q).shape[2] == 1  # the free rotation only
+    T = tp.robot.fk(res.q)
+    np.testing.assert_allclose(T[:, :3, 3], tp.T[:, :3, 3], atol=1e-6)
+    assert res.continuous and res.max_joint_step <= tp.max_joint_step + 1e-12
+    assert res.lower_bound <= res.objective + 1e-12
+    if np.isfinite(res.naive):
+        assert res.objective <= res.naive + 1e-12
