@@ -112,3 +112,10 @@ def test_bad_csv_one_line(capsys, tmp_path, text, msg):
 def test_missing_file(capsys, tmp_path):
     code, _, err = _run(capsys, ["path", str(tmp_path / "nope.yaml")])
     assert code == 2 and err.count("\n") == 1
+
+
+def test_out_is_a_file(capsys, tmp_path):
+    f, _ = _small(tmp_path)
+    (tmp_path / "o").write_text("x")
+    code, _, err = _run(capsys, ["path", str(f), "--out", str(tmp_path / "o")])
+    assert code == 2 and err.count("\n") == 1 and "is a file, not a folder" in err

@@ -36,6 +36,10 @@ def path_cmd(
         raise InputError(f"--starts must be >= 1, got {starts}")
     pf = load_path_file(path_file)
     setup = pf.build(seed=seed, starts=starts)
+    if out is not None:  # refuse a file or a link at --out before the (long) planning
+        from ..fileio import ensure_dir
+
+        ensure_dir(out, "--out folder")
     try:
         tp, res = plan_path_file(setup)
     except UnreachableError as exc:

@@ -14,6 +14,9 @@ Files written into ``OUT`` (nothing outside it; each written to a temporary name
   no joint exceeds its limit along the straight joint-space segment.
 * ``metric_along_path.png``, ``joints_along_path.png``: figures.
 * ``path_result.json``: the result, the waypoints and the robot section (for ``stiffopt view OUT``).
+
+Writing goes through :mod:`stiffopt.fileio` (a link at a file name is replaced, never written
+through; a full disk is a one-line :class:`~stiffopt.errors.OutputError`).
 """
 
 from __future__ import annotations
@@ -21,7 +24,6 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +31,7 @@ import numpy as np
 import yaml
 
 from ..errors import FileFormatError, InputError
+from ..fileio import ensure_dir, write_text
 from .plan import PathResult
 from .problem import Toolpath
 from .waypoints import path_length
@@ -37,13 +40,6 @@ __all__ = ["trajectory_times", "joint_trajectory", "within_tolerance", "write_pa
            "read_joint_trajectory", "RESULT_NAME"]
 
 RESULT_NAME = "path_result.json"
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "w", encoding="utf-8", newline="") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
 
 
 def trajectory_times(q, points, velocity_limit, feed_rate: float, velocity_scale: float = 1.0):
@@ -156,10 +152,7 @@ def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, fe
                        velocity_scale: float = 1.0, robot_spec: dict | None = None,
                        base_dir: str | Path | None = None, figures: bool = True) -> list[Path]:
     """Write the files of the module docstring into ``out_dir`` (created); returns their paths."""
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise InputError(f"--out {out}: exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    out = ensure_dir(out_dir, "--out folder")
     robot = tp.robot
     P = tp.T[:, :3, 3]
     within = within_tolerance(tp, res.q)
@@ -173,17 +166,17 @@ def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, fe
         w.writerow([i, *(repr(float(v)) for v in P[i]), *(repr(float(v)) for v in res.q[i]),
                     repr(float(res.metric[i])), "" if np.isnan(within[i]) else int(within[i]), int(recon[i])])
     written = [out / "trajectory.csv"]
-    _atomic_write(written[0], buf.getvalue())
+    write_text(written[0], buf.getvalue())
     times = trajectory_times(res.q, P, robot.velocity_limit, feed_rate, velocity_scale)
     jt = joint_trajectory(robot.joint_names, res.q, times, frame_id=robot.base)
     written.append(out / "joint_trajectory.yaml")
-    _atomic_write(written[-1], "# trajectory_msgs/JointTrajectory (positions rad, time_from_start s + ns)\n"
+    write_text(written[-1], "# trajectory_msgs/JointTrajectory (positions rad, time_from_start s + ns)\n"
                   + yaml.safe_dump(jt, sort_keys=False, default_flow_style=None))
     replay = {"result": res.to_dict(), "points": P.tolist(), "axes": tp.T[:, :3, 2].tolist(),
               "kind": tp.kind, "time_from_start": times.tolist(), "within_tolerance": within.tolist(),
               "robot": robot_spec or {"name": robot.name}, "base_dir": str(base_dir) if base_dir else None}
     written.append(out / RESULT_NAME)
-    _atomic_write(written[-1], json.dumps(to_jsonable(replay), indent=1))
+    write_text(written[-1], json.dumps(to_jsonable(replay), indent=1))
     if figures:
         written += _figures(res, out, robot.joint_names)
     return written
