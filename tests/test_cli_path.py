@@ -119,3 +119,25 @@ def test_out_is_a_file(capsys, tmp_path):
     (tmp_path / "o").write_text("x")
     code, _, err = _run(capsys, ["path", str(f), "--out", str(tmp_path / "o")])
     assert code == 2 and err.count("\n") == 1 and "is a file, not a folder" in err
+
+
+def test_csv_folder_and_binary(capsys, tmp_path):
+    (tmp_path / "wp.csv").mkdir()
+    f = _bad(tmp_path, lambda d: d["path"].update(waypoints={"csv": "wp.csv"}))
+    code, _, err = _run(capsys, ["path", str(f)])
+    assert code == 2 and err.count("\n") == 1 and "is a folder, not a file" in err
+    (tmp_path / "wp.csv").rmdir()
+    (tmp_path / "wp.csv").write_bytes(b"\xff\xfe\x00binary")
+    code, _, err = _run(capsys, ["path", str(f)])
+    assert code == 2 and err.count("\n") == 1 and "not UTF-8 text" in err
+
+
+def test_study_records_the_waypoint_csv(tmp_path):
+    """A study path target reading a CSV records its hash, so a changed file refuses resume."""
+    from stiffopt.fileio import record_inputs
+    from stiffopt.path.spec import read_waypoint_csv
+
+    (tmp_path / "wp.csv").write_text("x,y,z,ax,ay,az\n0,0,0,0,0,-1\n0.01,0,0,0,0,-1\n")
+    with record_inputs() as rec:
+        read_waypoint_csv(tmp_path / "wp.csv")
+    assert list(rec) == [str((tmp_path / "wp.csv").resolve())]

@@ -24,6 +24,7 @@ path is built exactly as a task file with one task per waypoint.
 from __future__ import annotations
 
 import csv
+import io
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -44,6 +45,7 @@ Vec3 = tuple[float, float, float]
 PosFloat = Annotated[float, Field(gt=0)]
 CSV_COLUMNS = ("x", "y", "z", "ax", "ay", "az")
 MAX_WAYPOINTS = 100_000
+MAX_CSV_BYTES = 64 * 2**20
 
 
 class WaypointSpec(_Spec):
@@ -138,14 +140,23 @@ def read_waypoint_csv(path: str | Path, name: str = "path.waypoints.csv") -> tup
         FileFormatError: missing/unreadable file, wrong header, a bad number (row and column named),
             fewer than 2 rows.
     """
+    from ..fileio import check_input_file, note_input, os_reason
+
     p = Path(path)
+    if not p.exists():
+        raise FileFormatError(f"{name}: {p}: file not found")
     try:
-        with open(p, newline="", encoding="utf-8") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError:
-        raise FileFormatError(f"{name}: {p}: file not found") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FileFormatError(f"{name}: {p}: cannot read ({exc})") from None
+        check_input_file(p, "waypoint file", max_bytes=MAX_CSV_BYTES)
+        data = p.read_bytes()
+        rows = list(csv.reader(io.StringIO(data.decode("utf-8"), newline="")))
+    except StiffoptError as exc:
+        raise FileFormatError(f"{name}: {exc}") from None
+    except OSError as exc:
+        raise FileFormatError(f"{name}: {p}: cannot read ({os_reason(exc)})") from None
+    except UnicodeDecodeError:
+        raise FileFormatError(f"{name}: {p}: not UTF-8 text (a CSV file with the header "
+                              f"{','.join(CSV_COLUMNS)})") from None
+    note_input(p, data)  # a study refuses to resume when the file changes
     rows = [r for r in rows if r and any(c.strip() for c in r)]
     if not rows:
         raise FileFormatError(f"{name}: {p}: empty file; expected the header {','.join(CSV_COLUMNS)}")
