@@ -99,7 +99,8 @@ class PathSpec(_Spec):
     """
 
     kind: Literal["milling", "drilling"] = "milling"
-    waypoints: Annotated[Union[Annotated[list[WaypointSpec], Tag("List")], Annotated[WaypointCSV, Tag("CSV")]],
+    waypoints: Annotated[Union[Annotated[list[WaypointSpec], Field(max_length=MAX_WAYPOINTS), Tag("List")],
+                               Annotated[WaypointCSV, Tag("CSV")]],
                          Discriminator(lambda v: "CSV" if isinstance(v, (dict, WaypointCSV)) else "List")]
     free_rotation: bool = True
     max_joint_step: PosFloat = 0.05
