@@ -288,3 +288,44 @@ def test_trajectory_times_hand_example():
     t = trajectory_times(q, P, [1.0, 2.0], feed_rate=0.1)
     # segment 1: feed 0.1 s vs joint 0.1 s; segment 2: feed 0.1 s vs joint 2 1.0/2 = 0.5 s
     np.testing.assert_allclose(t, [0.0, 0.1, 0.6])
+
+
+def test_drilling_holes_are_valued_by_their_stroke():
+    from stiffopt.optimise import evaluate_stroke
+
+    d = {"robot": {"name": "iiwa14", "tool": {"xyz": [0, 0, 0.2]}}, "process": PROCESS, "metric": "tolerance",
+         "search": {"starts": 16, "refine": 3},
+         "path": {"kind": "drilling", "max_joint_step": 0.2, "samples": 6, "refine_iters": 3,
+                  "stroke": {"depth": 4e-3, "step": 2e-3},
+                  "waypoints": [{"xyz": [0.5 + 0.02 * i, 0.1, 0.25], "axis": [0, 0, -1]} for i in range(3)]}}
+    setup = path_file_from_dict(d).build()
+    tp = toolpath_from_setup(setup)
+    res = plan_path(tp, samples=6, refine_iters=3)
+    for i in range(tp.W):
+        st = evaluate_stroke(tp.robot, tp.tasks[i], res.q[i], tp.metric, tp.processes[i], tp.options, tp.checker)
+        assert st.feasible
+        assert res.metric[i] == pytest.approx(st.value, rel=1e-9)
+        # the stroke's worst waypoint is at least the entry point's metric
+        assert st.value >= tp.metric.evaluate(tp.robot, res.q[i], tp.processes[i]) - 1e-12
+
+
+def test_six_axis_ur5_milling_path():
+    """A third-party 6-axis arm (example-robot-data's UR5: only the tool rotation is redundant)."""
+    import stiffopt
+
+    if "ur5" not in stiffopt.robot_names(available_only=True):
+        pytest.skip("example-robot-data (stiffopt[robots]) is not installed")
+    d = milling_dict(n=5)
+    d["robot"] = {"name": "ur5", "tool": {"xyz": [0, 0, 0.1]}, "joint_compliance": {"assume": 1e-4}}
+    d["search"]["self_collision"] = False
+    for w in d["path"]["waypoints"]:
+        w["xyz"] = [w["xyz"][0] - 0.1, w["xyz"][1], 0.15]
+    tp = toolpath_from_setup(path_file_from_dict(d).build())
+    res = plan_path(tp, samples=6, refine_iters=3)
+    assert tp.robot.n == 6 and tp.null_space(np.arange(tp.W), res.q).shape[2] == 1  # the free rotation only
+    T = tp.robot.fk(res.q)
+    np.testing.assert_allclose(T[:, :3, 3], tp.T[:, :3, 3], atol=1e-6)
+    assert res.continuous and res.max_joint_step <= tp.max_joint_step + 1e-12
+    assert res.lower_bound <= res.objective + 1e-12
+    if np.isfinite(res.naive):
+        assert res.objective <= res.naive + 1e-12
