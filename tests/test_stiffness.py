@@ -574,3 +574,21 @@ def test_random_extended_models_compiled_equal_numpy(tool_iiwa, links, section, 
     np.testing.assert_allclose(batch.tolerance_metric(robot, qs, T, F),
                                np.sqrt(np.einsum("ni,ij,nj->n", dX, T, dX)), rtol=1e-12)
     assert np.linalg.eigvalsh(Ct).min() > -1e-12 * np.abs(Ct).max()  # a sum of PSD terms (A.37)
+
+
+def test_cli_view_takes_a_stiffness_model(tmp_path, capsys):
+    import yaml
+
+    from stiffopt.cli import main
+
+    f = tmp_path / "spindle.yaml"
+    f.write_text(yaml.safe_dump({"stiffness": {"model": "extended_vjm", "tool": {"diagonal": [1e-7] * 6},
+                                               "links": {"iiwa_link_4": _beam()}}}))
+    assert main(["view", "--stiffness", str(f), "--port", "0", "--no-browser", "--exit-after-start"]) == 0
+    assert "stiffopt viewer for iiwa14" in capsys.readouterr().out
+    f.write_text(yaml.safe_dump({"model": "extended_vjm", "tool": {"diagonl": [1e-7] * 6}}))
+    assert main(["view", "--stiffness", str(f), "--port", "0", "--no-browser", "--exit-after-start"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: spindle.yaml:") and "did you mean 'diagonal'" in err and len(err.splitlines()) == 1
+    assert main(["view", "--stiffness", "vjn", "--port", "0", "--no-browser", "--exit-after-start"]) == 2
+    assert "did you mean 'vjm'" in capsys.readouterr().err

@@ -187,6 +187,23 @@ class StiffnessSpec(BaseModel):
 RobotSpec.model_rebuild()
 
 
+def stiffness_from_option(text: str):
+    """The stiffness model of a CLI ``--stiffness`` value: a registered name (``vjm``,
+    ``extended_vjm``) or a YAML file holding the ``stiffness`` section (``{model: NAME, ...}``)."""
+    p = Path(text).expanduser()
+    if p.suffix.lower() in (".yaml", ".yml") or p.is_file():
+        data = read_yaml_file(p, "stiffness file")
+        if isinstance(data, dict) and "stiffness" in data and "model" not in data:
+            data = data["stiffness"]
+        where = p.name
+    else:
+        data, where = text, "--stiffness"
+    try:
+        return StiffnessSpec.model_validate(data).build()
+    except ValidationError as exc:
+        raise ConfigError(f"{where}: {format_validation_error(exc, StiffnessSpec)}") from None
+
+
 # ---------------------------------------------------------------------- process and metric
 class ProcessSpec(RootModel[dict[str, Any]]):
     """A process mapping (``tolerance``, ``wrench``, or a plugin ``type``), validated by
