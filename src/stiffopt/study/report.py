@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import html
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -130,9 +129,9 @@ def recommendation_text(rec: dict) -> str:
 
 
 def _write(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    from ..fileio import write_text
+
+    write_text(path, text)  # a temporary file renamed into place; a link is replaced, not followed
 
 
 def cell_boxes(res: StudyResults, placement: int | None = None) -> list[tuple[str, list, np.ndarray]]:
@@ -200,14 +199,16 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
     """Write the report of a results folder; returns the path of ``index.html``."""
     res = results if isinstance(results, StudyResults) else load_results(results)
     rep = Path(out_dir) if out_dir is not None else res.out_dir / REPORT_DIR
-    rep.mkdir(parents=True, exist_ok=True)
+    from ..fileio import ensure_dir, save_figure
+
+    ensure_dir(rep, "report folder")  # refuses a link or a file at report/
     rec = recommendation(res)
     jobs = figure_jobs(res)
     pose = _pose_job(res, rec)
     images = []
     for name, caption, fn, args, kw in jobs + ([pose] if pose else []):
         fig = fn(*args, **kw)
-        fig.savefig(rep / name, dpi=110)
+        save_figure(fig, rep / name, dpi=110)
         images.append((name, caption))
     _write(rep / "recommended.json", json.dumps(_jsonable(rec), indent=2))
     rec_txt = recommendation_text(rec)
