@@ -592,3 +592,31 @@ def test_cli_view_takes_a_stiffness_model(tmp_path, capsys):
     assert err.startswith("error: spindle.yaml:") and "did you mean 'diagonal'" in err and len(err.splitlines()) == 1
     assert main(["view", "--stiffness", "vjn", "--port", "0", "--no-browser", "--exit-after-start"]) == 2
     assert "did you mean 'vjm'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, links", [("ur5", ["upper_arm_link", "forearm_link"]),
+                                         ("panda", ["panda_link2", "panda_link4"])])
+def test_third_party_robots_with_link_compliance(name, links):
+    """URDFs we did not write (example-robot-data): the conformance check, and the drawn robot's
+    geometries ride on the deflected frames (the wrist moves by the link deflection)."""
+    from stiffopt.viewer._compute import compute_state, geometry_poses
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            robot = stiffopt.load_robot(name)
+        except stiffopt.StiffoptError as exc:  # example-robot-data is a test extra
+            pytest.skip(str(exc))
+    beam = _beam({"type": "circle", "outer_diameter": 0.09, "inner_diameter": 0.08}, True)
+    model = ExtendedVJM(links={k: beam for k in links}, tool={"diagonal": [1e-7] * 6})
+    check_stiffness_model(model, robot=robot)
+    r = robot.with_stiffness_model(model)
+    q = r.display_q
+    st = compute_state(r, q, [0, 0, -50, 0, 0, 0], 100.0)
+    poses = geometry_poses(r, q, frames=st.frames)
+    nominal = geometry_poses(r, q)
+    assert len(poses) == len(nominal) > 0
+    moved = [np.linalg.norm(a.T_base_geom[:3, 3] - b.T_base_geom[:3, 3]) for a, b in zip(poses, nominal)]
+    assert max(moved) > 1e-3
+    rigid = compute_state(robot, q, [0, 0, -50, 0, 0, 0], 100.0)  # joints only: less motion at the TCP
+    assert np.linalg.norm(st.frames.p[-1] - st.T_base_tcp[:3, 3]) > np.linalg.norm(rigid.frames.p[-1] - rigid.T_base_tcp[:3, 3])
