@@ -574,3 +574,49 @@ def test_random_extended_models_compiled_equal_numpy(tool_iiwa, links, section, 
     np.testing.assert_allclose(batch.tolerance_metric(robot, qs, T, F),
                                np.sqrt(np.einsum("ni,ij,nj->n", dX, T, dX)), rtol=1e-12)
     assert np.linalg.eigvalsh(Ct).min() > -1e-12 * np.abs(Ct).max()  # a sum of PSD terms (A.37)
+
+
+def test_cli_view_takes_a_stiffness_model(tmp_path, capsys):
+    import yaml
+
+    from stiffopt.cli import main
+
+    f = tmp_path / "spindle.yaml"
+    f.write_text(yaml.safe_dump({"stiffness": {"model": "extended_vjm", "tool": {"diagonal": [1e-7] * 6},
+                                               "links": {"iiwa_link_4": _beam()}}}))
+    assert main(["view", "--stiffness", str(f), "--port", "0", "--no-browser", "--exit-after-start"]) == 0
+    assert "stiffopt viewer for iiwa14" in capsys.readouterr().out
+    f.write_text(yaml.safe_dump({"model": "extended_vjm", "tool": {"diagonl": [1e-7] * 6}}))
+    assert main(["view", "--stiffness", str(f), "--port", "0", "--no-browser", "--exit-after-start"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: spindle.yaml:") and "did you mean 'diagonal'" in err and len(err.splitlines()) == 1
+    assert main(["view", "--stiffness", "vjn", "--port", "0", "--no-browser", "--exit-after-start"]) == 2
+    assert "did you mean 'vjm'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("name, links", [("ur5", ["upper_arm_link", "forearm_link"]),
+                                         ("panda", ["panda_link2", "panda_link4"])])
+def test_third_party_robots_with_link_compliance(name, links):
+    """URDFs we did not write (example-robot-data): the conformance check, and the drawn robot's
+    geometries ride on the deflected frames (the wrist moves by the link deflection)."""
+    from stiffopt.viewer._compute import compute_state, geometry_poses
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            robot = stiffopt.load_robot(name)
+        except stiffopt.StiffoptError as exc:  # example-robot-data is a test extra
+            pytest.skip(str(exc))
+    beam = _beam({"type": "circle", "outer_diameter": 0.09, "inner_diameter": 0.08}, True)
+    model = ExtendedVJM(links={k: beam for k in links}, tool={"diagonal": [1e-7] * 6})
+    check_stiffness_model(model, robot=robot)
+    r = robot.with_stiffness_model(model)
+    q = r.display_q
+    st = compute_state(r, q, [0, 0, -50, 0, 0, 0], 100.0)
+    poses = geometry_poses(r, q, frames=st.frames)
+    nominal = geometry_poses(r, q)
+    assert len(poses) == len(nominal) > 0
+    moved = [np.linalg.norm(a.T_base_geom[:3, 3] - b.T_base_geom[:3, 3]) for a, b in zip(poses, nominal)]
+    assert max(moved) > 1e-3
+    rigid = compute_state(robot, q, [0, 0, -50, 0, 0, 0], 100.0)  # joints only: less motion at the TCP
+    assert np.linalg.norm(st.frames.p[-1] - st.T_base_tcp[:3, 3]) > np.linalg.norm(rigid.frames.p[-1] - rigid.T_base_tcp[:3, 3])
