@@ -68,9 +68,9 @@ if HAVE_NUMBA:
 
         def on_start(self, event):  # pragma: no cover - runs only when compiling
             d = event.data.get("dispatcher") if isinstance(event.data, dict) else None
-            name = getattr(getattr(d, "py_func", None), "__qualname__", "")
-            mod = getattr(getattr(d, "py_func", None), "__module__", "")
-            if mod == __name__ and name in KERNELS:
+            f = getattr(d, "py_func", None)
+            name = getattr(f, "__qualname__", "").rsplit(".", 1)[-1]
+            if getattr(f, "__module__", "") == __name__ and name in KERNELS:
                 _on_compile(name)
 
         def on_end(self, event):  # pragma: no cover
@@ -79,6 +79,8 @@ if HAVE_NUMBA:
     _event.register("numba:compile", _CompileListener())
 
     _jit = _nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+    from numba import literally
+
     _jit_inline = _nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 
     # -- sin and cos without libm calls (so loops vectorise): Cody-Waite reduction to
@@ -108,7 +110,7 @@ if HAVE_NUMBA:
         return ss, cc
 
     @_jit_inline
-    def fk_frames(G, kinds, qT, L, Rk, ok, T):  # pragma: no cover - compiled
+    def fk_frames(G, kinds, qT, L, Rk, ok, T, LC):  # pragma: no cover - compiled
         """Every joint frame and the TCP pose of ``L`` configurations (lanes), base frame.
 
         G (n + 2, 12): rows 0..n the fixed placements [R row-major, p] (row n: tip to TCP),
@@ -116,6 +118,9 @@ if HAVE_NUMBA:
         and ok (n + 2, 3, L) origins: entries 0..n-1 the joint frames after their motion (z = the
         joint axis), n the TCP, n + 1 the base. T (9, L) is work space.
         """
+        literally(LC)
+        if LC > 0:
+            L = LC
         n = kinds.shape[0]
         for b in range(L):
             for i in range(9):
@@ -176,9 +181,12 @@ if HAVE_NUMBA:
                         Rn[3 * a + 2, b] = T[3 * a + 2, b]
 
     @_jit_inline
-    def jac_lanes(kinds, L, Rk, ok, tcp_axes, J):  # pragma: no cover - compiled
+    def jac_lanes(kinds, L, Rk, ok, tcp_axes, J, LC):  # pragma: no cover - compiled
         """J (6, n, L) at the TCP point, rows [v; w], base axes (or TCP axes), from
         :func:`fk_frames`' output."""
+        literally(LC)
+        if LC > 0:
+            L = LC
         n = kinds.shape[0]
         R = Rk[n]
         p = ok[n]
@@ -219,8 +227,11 @@ if HAVE_NUMBA:
                     J[5, k, b] = w2
 
     @_jit_inline
-    def wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX):  # pragma: no cover - compiled
+    def wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX, LC):  # pragma: no cover - compiled
         """dX (6, L) = J C_q J^T F for F (6, L), all at the TCP point in base axes, without J."""
+        literally(LC)
+        if LC > 0:
+            L = LC
         n = kinds.shape[0]
         p = ok[n]
         o = ok
@@ -259,7 +270,10 @@ if HAVE_NUMBA:
                     dX[2, b] += t * z2
 
     @_jit_inline
-    def _load_lanes(q, start, L, qT):  # pragma: no cover - compiled
+    def _load_lanes(q, start, L, qT, LC):  # pragma: no cover - compiled
+        literally(LC)
+        if LC > 0:
+            L = LC
         n = qT.shape[0]
         big = 0.0
         for b in range(L):
@@ -270,39 +284,52 @@ if HAVE_NUMBA:
         return big
 
     @_jit_inline
-    def _libm_lanes(G, kinds, qT, L, Rk, ok, T):  # pragma: no cover - compiled
+    def _libm_lanes(G, kinds, qT, L, Rk, ok, T, LC):  # pragma: no cover - compiled
+        literally(LC)
+        if LC > 0:
+            L = LC
         # |q| >= 1e5 rad somewhere in the block: reduce with libm first (exact), then the fast path
         n = kinds.shape[0]
         for k in range(n):
             if kinds[k] == 0:
                 for b in range(L):
                     qT[k, b] = np.arctan2(np.sin(qT[k, b]), np.cos(qT[k, b]))
-        fk_frames(G, kinds, qT, L, Rk, ok, T)
+        fk_frames(G, kinds, qT, L, Rk, ok, T, LC)
 
     @_jit_inline
-    def workspace(n, L):  # pragma: no cover - compiled
+    def workspace(n, L, LC):  # pragma: no cover - compiled
         """``(qT (n, L), Rk (n + 2, 9, L), ok (n + 2, 3, L), T (9, L))`` for :func:`fk_frames`."""
+        literally(LC)
+        if LC > 0:
+            L = LC
         return np.empty((n, L)), np.empty((n + 2, 9, L)), np.empty((n + 2, 3, L)), np.empty((9, L))
 
     @_jit_inline
-    def load_lanes(G, kinds, q, start, L, qT, Rk, ok, T):  # pragma: no cover - compiled
+    def load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC):  # pragma: no cover - compiled
         """fk_frames of rows start..start+L-1 of q (N, n)."""
-        if _load_lanes(q, start, L, qT) < 1e5:
-            fk_frames(G, kinds, qT, L, Rk, ok, T)
+        literally(LC)
+        if LC > 0:
+            L = LC
+        if _load_lanes(q, start, L, qT, LC) < 1e5:
+            fk_frames(G, kinds, qT, L, Rk, ok, T, LC)
         else:
-            _libm_lanes(G, kinds, qT, L, Rk, ok, T)
+            _libm_lanes(G, kinds, qT, L, Rk, ok, T, LC)
 
     @_jit
-    def fk_batch(G, kinds, q, lo, hi, T_out):  # pragma: no cover - compiled
+    def _fk_batch(G, kinds, q, lo, hi, T_out, LC):  # pragma: no cover - compiled
         """T_out[i] (4, 4) = T_base_tcp(q[i]) for i in lo..hi-1."""
+        literally(LC)
+        STEP = BLOCK if LC == 0 else LC
         n = kinds.shape[0]
-        L0 = min(BLOCK, hi - lo)
-        qT, Rk, ok, T = workspace(n, L0)
+        L0 = min(STEP, hi - lo)
+        qT, Rk, ok, T = workspace(n, L0, LC)
         R = Rk[n]
         p = ok[n]
-        for start in range(lo, hi, BLOCK):
-            L = min(BLOCK, hi - start)
-            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T)
+        for start in range(lo, hi, STEP):
+            L = min(STEP, hi - start)
+            if LC > 0:
+                L = LC
+            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
             for b in range(L):
                 i = start + b
                 for a in range(3):
@@ -313,18 +340,22 @@ if HAVE_NUMBA:
                 T_out[i, 3, 3] = 1.0
 
     @_jit
-    def fk_jacobian_batch(G, kinds, q, tcp_axes, lo, hi, T_out, J_out):  # pragma: no cover
+    def _fk_jacobian_batch(G, kinds, q, tcp_axes, lo, hi, T_out, J_out, LC):  # pragma: no cover
         """T_out[i] (4, 4) and J_out[i] (6, n) at the TCP, base (or TCP) axes, i in lo..hi-1."""
+        literally(LC)
+        STEP = BLOCK if LC == 0 else LC
         n = kinds.shape[0]
-        L0 = min(BLOCK, hi - lo)
-        qT, Rk, ok, T = workspace(n, L0)
+        L0 = min(STEP, hi - lo)
+        qT, Rk, ok, T = workspace(n, L0, LC)
         R = Rk[n]
         p = ok[n]
         J = np.empty((6, n, L0))
-        for start in range(lo, hi, BLOCK):
-            L = min(BLOCK, hi - start)
-            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T)
-            jac_lanes(kinds, L, Rk, ok, tcp_axes, J)
+        for start in range(lo, hi, STEP):
+            L = min(STEP, hi - start)
+            if LC > 0:
+                L = LC
+            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
+            jac_lanes(kinds, L, Rk, ok, tcp_axes, J, LC)
             for b in range(L):
                 i = start + b
                 for a in range(3):
@@ -338,19 +369,23 @@ if HAVE_NUMBA:
                         J_out[i, a, k] = J[a, k, b]
 
     @_jit
-    def compliance_batch(G, kinds, cq, q, tcp_axes, lo, hi, C_out):  # pragma: no cover
+    def _compliance_batch(G, kinds, cq, q, tcp_axes, lo, hi, C_out, LC):  # pragma: no cover
         """C_out[i] (6, 6) = J C_q J^T at the TCP, TCP (or base) axes, i in lo..hi-1."""
+        literally(LC)
+        STEP = BLOCK if LC == 0 else LC
         n = kinds.shape[0]
-        L0 = min(BLOCK, hi - lo)
-        qT, Rk, ok, T = workspace(n, L0)
+        L0 = min(STEP, hi - lo)
+        qT, Rk, ok, T = workspace(n, L0, LC)
         R = Rk[n]
         p = ok[n]
         J = np.empty((6, n, L0))
         acc = np.empty(L0)
-        for start in range(lo, hi, BLOCK):
-            L = min(BLOCK, hi - start)
-            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T)
-            jac_lanes(kinds, L, Rk, ok, tcp_axes, J)
+        for start in range(lo, hi, STEP):
+            L = min(STEP, hi - start)
+            if LC > 0:
+                L = LC
+            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
+            jac_lanes(kinds, L, Rk, ok, tcp_axes, J, LC)
             for a in range(6):
                 for c in range(a, 6):
                     for b in range(L):
@@ -364,7 +399,10 @@ if HAVE_NUMBA:
                         C_out[start + b, c, a] = acc[b]
 
     @_jit_inline
-    def _wrench_in_base(R, L, F, Fi, Fb, tcp_axes):  # pragma: no cover - compiled
+    def _wrench_in_base(R, L, F, Fi, Fb, tcp_axes, LC):  # pragma: no cover - compiled
+        literally(LC)
+        if LC > 0:
+            L = LC
         # F (M, 6) with M = 1 (shared) or one row per configuration; Fb (6, L) in base axes
         shared = F.shape[0] == 1
         if tcp_axes:
@@ -383,7 +421,10 @@ if HAVE_NUMBA:
                     Fb[a, b] = F[r, a]
 
     @_jit_inline
-    def _to_tcp(R, L, dX, dY, tcp_axes):  # pragma: no cover - compiled
+    def _to_tcp(R, L, dX, dY, tcp_axes, LC):  # pragma: no cover - compiled
+        literally(LC)
+        if LC > 0:
+            L = LC
         if tcp_axes:
             for b in range(L):
                 for h in range(2):
@@ -398,45 +439,53 @@ if HAVE_NUMBA:
                     dY[a, b] = dX[a, b]
 
     @_jit
-    def deflection_batch(G, kinds, cq, q, F, tcp_axes, lo, hi, dX_out):  # pragma: no cover
+    def _deflection_batch(G, kinds, cq, q, F, tcp_axes, lo, hi, dX_out, LC):  # pragma: no cover
         """dX_out[i] (6,) = J C_q J^T F at the TCP; F (1, 6) shared or (N, 6), same axes."""
+        literally(LC)
+        STEP = BLOCK if LC == 0 else LC
         n = kinds.shape[0]
-        L0 = min(BLOCK, hi - lo)
-        qT, Rk, ok, T = workspace(n, L0)
+        L0 = min(STEP, hi - lo)
+        qT, Rk, ok, T = workspace(n, L0, LC)
         R = Rk[n]
         p = ok[n]
         Fb = np.empty((6, L0))
         dX = np.empty((6, L0))
         dY = np.empty((6, L0))
-        for start in range(lo, hi, BLOCK):
-            L = min(BLOCK, hi - start)
-            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T)
-            _wrench_in_base(R, L, F, start, Fb, tcp_axes)
-            wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX)
-            _to_tcp(R, L, dX, dY, tcp_axes)
+        for start in range(lo, hi, STEP):
+            L = min(STEP, hi - start)
+            if LC > 0:
+                L = LC
+            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
+            _wrench_in_base(R, L, F, start, Fb, tcp_axes, LC)
+            wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX, LC)
+            _to_tcp(R, L, dX, dY, tcp_axes, LC)
             for b in range(L):
                 for a in range(6):
                     dX_out[start + b, a] = dY[a, b]
 
     @_jit
-    def tolerance_batch(G, kinds, cq, q, F, Ttol, tcp_axes, lo, hi, m_out):  # pragma: no cover
+    def _tolerance_batch(G, kinds, cq, q, F, Ttol, tcp_axes, lo, hi, m_out, LC):  # pragma: no cover
         """m_out[i] = sqrt(dX^T T dX), dX = J C_q J^T F (eq. 3.11); F (1, 6), Ttol (6, 6) in the
         axes chosen by ``tcp_axes`` at the TCP point."""
+        literally(LC)
+        STEP = BLOCK if LC == 0 else LC
         n = kinds.shape[0]
-        L0 = min(BLOCK, hi - lo)
-        qT, Rk, ok, T = workspace(n, L0)
+        L0 = min(STEP, hi - lo)
+        qT, Rk, ok, T = workspace(n, L0, LC)
         R = Rk[n]
         p = ok[n]
         Fb = np.empty((6, L0))
         dX = np.empty((6, L0))
         dY = np.empty((6, L0))
         acc = np.empty(L0)
-        for start in range(lo, hi, BLOCK):
-            L = min(BLOCK, hi - start)
-            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T)
-            _wrench_in_base(R, L, F, start, Fb, tcp_axes)
-            wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX)
-            _to_tcp(R, L, dX, dY, tcp_axes)
+        for start in range(lo, hi, STEP):
+            L = min(STEP, hi - start)
+            if LC > 0:
+                L = LC
+            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
+            _wrench_in_base(R, L, F, start, Fb, tcp_axes, LC)
+            wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX, LC)
+            _to_tcp(R, L, dX, dY, tcp_axes, LC)
             for b in range(L):
                 acc[b] = 0.0
             for a in range(6):
@@ -447,6 +496,56 @@ if HAVE_NUMBA:
                             acc[b] += dY[a, b] * t * dY[c, b]
             for b in range(L):
                 m_out[start + b] = np.sqrt(max(acc[b], 0.0))
+
+    @_jit
+    def fk_batch(G, kinds, q, lo, hi, T_out):  # pragma: no cover - compiled
+        """Blocks of BLOCK configurations (SIMD lanes); see ``_fk_batch``."""
+        _fk_batch(G, kinds, q, lo, hi, T_out, 0)
+
+    @_jit
+    def fk_batch1(G, kinds, q, lo, hi, T_out):  # pragma: no cover - compiled
+        """One configuration at a time (scalar code); see ``_fk_batch``."""
+        _fk_batch(G, kinds, q, lo, hi, T_out, 1)
+
+    @_jit
+    def fk_jacobian_batch(G, kinds, q, tcp_axes, lo, hi, T_out, J_out):  # pragma: no cover - compiled
+        """Blocks of BLOCK configurations (SIMD lanes); see ``_fk_jacobian_batch``."""
+        _fk_jacobian_batch(G, kinds, q, tcp_axes, lo, hi, T_out, J_out, 0)
+
+    @_jit
+    def fk_jacobian_batch1(G, kinds, q, tcp_axes, lo, hi, T_out, J_out):  # pragma: no cover - compiled
+        """One configuration at a time (scalar code); see ``_fk_jacobian_batch``."""
+        _fk_jacobian_batch(G, kinds, q, tcp_axes, lo, hi, T_out, J_out, 1)
+
+    @_jit
+    def compliance_batch(G, kinds, cq, q, tcp_axes, lo, hi, C_out):  # pragma: no cover - compiled
+        """Blocks of BLOCK configurations (SIMD lanes); see ``_compliance_batch``."""
+        _compliance_batch(G, kinds, cq, q, tcp_axes, lo, hi, C_out, 0)
+
+    @_jit
+    def compliance_batch1(G, kinds, cq, q, tcp_axes, lo, hi, C_out):  # pragma: no cover - compiled
+        """One configuration at a time (scalar code); see ``_compliance_batch``."""
+        _compliance_batch(G, kinds, cq, q, tcp_axes, lo, hi, C_out, 1)
+
+    @_jit
+    def deflection_batch(G, kinds, cq, q, F, tcp_axes, lo, hi, dX_out):  # pragma: no cover - compiled
+        """Blocks of BLOCK configurations (SIMD lanes); see ``_deflection_batch``."""
+        _deflection_batch(G, kinds, cq, q, F, tcp_axes, lo, hi, dX_out, 0)
+
+    @_jit
+    def deflection_batch1(G, kinds, cq, q, F, tcp_axes, lo, hi, dX_out):  # pragma: no cover - compiled
+        """One configuration at a time (scalar code); see ``_deflection_batch``."""
+        _deflection_batch(G, kinds, cq, q, F, tcp_axes, lo, hi, dX_out, 1)
+
+    @_jit
+    def tolerance_batch(G, kinds, cq, q, F, Ttol, tcp_axes, lo, hi, m_out):  # pragma: no cover - compiled
+        """Blocks of BLOCK configurations (SIMD lanes); see ``_tolerance_batch``."""
+        _tolerance_batch(G, kinds, cq, q, F, Ttol, tcp_axes, lo, hi, m_out, 0)
+
+    @_jit
+    def tolerance_batch1(G, kinds, cq, q, F, Ttol, tcp_axes, lo, hi, m_out):  # pragma: no cover - compiled
+        """One configuration at a time (scalar code); see ``_tolerance_batch``."""
+        _tolerance_batch(G, kinds, cq, q, F, Ttol, tcp_axes, lo, hi, m_out, 1)
 
     @_jit
     def tolerance_from_c(C, F, Ttol, m_out):  # pragma: no cover - compiled
@@ -478,21 +577,20 @@ if HAVE_NUMBA:
 
     @_jit
     def check_q_batch(q, lower, upper, tol, limits):  # pragma: no cover - compiled
-        """First problem in q (N, n): (0, -1) fine, (1, i) NaN/inf at flat index i, (2, i) joint
-        limit violated at flat index i (only with ``limits``)."""
+        """First problem in q (N, n): 0 fine, i + 1 NaN/inf at flat index i, -(i + 1) joint limit
+        violated at flat index i (only with ``limits``)."""
         N, n = q.shape
         for i in range(N):
             for k in range(n):
-                v = q[i, k]
-                if not np.isfinite(v):
-                    return 1, i * n + k
+                if not np.isfinite(q[i, k]):
+                    return i * n + k + 1
         if limits:
             for i in range(N):
                 for k in range(n):
                     v = q[i, k]
                     if v < lower[k] - tol or v > upper[k] + tol:
-                        return 2, i * n + k
-        return 0, -1
+                        return -(i * n + k + 1)
+        return 0
 
     # ---------------------------------------------------------------------------- IK (L = 1)
     @_jit_inline
@@ -626,8 +724,8 @@ if HAVE_NUMBA:
         n = kinds.shape[0]
         for k in range(n):
             qT[k, 0] = qv[k]
-        fk_frames(G, kinds, qT, 1, Rk, ok, T)
-        jac_lanes(kinds, 1, Rk, ok, False, J)
+        fk_frames(G, kinds, qT, 1, Rk, ok, T, 1)
+        jac_lanes(kinds, 1, Rk, ok, False, J, 1)
         return _residual(Rk[n], ok[n], J, Tt, free_rot, ax_lo, ax_hi, r, Jr, E)
 
     @_jit
@@ -639,7 +737,7 @@ if HAVE_NUMBA:
         ``stall`` iterations and is still far from the tolerance (a start that will not
         converge). Returns the largest iteration count; ``it_out`` (B,) per seed."""
         B, n = q_in.shape
-        qT, Rk, ok, T = workspace(n, 1)
+        qT, Rk, ok, T = workspace(n, 1, 1)
         J = np.empty((6, n, 1))
         E = np.empty((3, 3))
         A = np.empty((6, 6))
@@ -713,8 +811,8 @@ if HAVE_NUMBA:
             ok_out[b] = done
         return it_max
 
-    KERNELS = ("fk_batch", "fk_jacobian_batch", "compliance_batch", "deflection_batch",
-               "tolerance_batch", "tolerance_from_c", "check_q_batch", "solve_lm_kernel")
+    _FAMILY = ("fk_batch", "fk_jacobian_batch", "compliance_batch", "deflection_batch", "tolerance_batch")
+    KERNELS = _FAMILY + tuple(k + "1" for k in _FAMILY) + ("tolerance_from_c", "check_q_batch", "solve_lm_kernel")
 else:  # pragma: no cover
     KERNELS = ()
 
@@ -759,7 +857,7 @@ def _threads(N: int, threads: int | None) -> int:
     if threads is None:
         threads = _DEFAULT_THREADS
     if threads <= 0:
-        threads = os.cpu_count() or 1
+        threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
     return max(1, min(int(threads), N // (4 * BLOCK)))
 
 
@@ -799,12 +897,27 @@ def set_threads(threads: int) -> None:
     _DEFAULT_THREADS = int(threads)
 
 
+SMALL = 4  # batches up to this size run the one-configuration specialisation
+
+
+def _run(name: str, N: int, threads: int | None, inputs: tuple, outputs: tuple) -> None:
+    """Run kernel ``name`` (one-configuration variant ``name1`` for tiny batches) over rows
+    0..N-1, on threads for large batches."""
+    g = globals()
+    if N <= SMALL:
+        g[name + "1"](*inputs, 0, N, *outputs)
+    elif N < 8 * BLOCK or (threads is None and _DEFAULT_THREADS == 1) or threads == 1:
+        g[name](*inputs, 0, N, *outputs)
+    else:
+        parallel_map(g[name], N, threads, inputs, outputs)
+
+
 def fk_only(chain, q: np.ndarray, threads: int | None = None) -> np.ndarray:
     """``T_base_tcp (..., 4, 4)`` for q (..., n)."""
     G, kinds = chain_args(chain)
     qf, batch = _flat(q, chain.n)
     T = np.empty((qf.shape[0], 4, 4))
-    parallel_map(fk_batch, qf.shape[0], threads, (G, kinds, qf), (T,))
+    _run("fk_batch", qf.shape[0], threads, (G, kinds, qf), (T,))
     return T.reshape(batch + (4, 4))
 
 
@@ -815,7 +928,7 @@ def fk_jacobian(chain, q: np.ndarray, tcp_axes: bool = False, threads: int | Non
     qf, batch = _flat(q, chain.n)
     T = np.empty((qf.shape[0], 4, 4))
     J = np.empty((qf.shape[0], 6, chain.n))
-    parallel_map(fk_jacobian_batch, qf.shape[0], threads, (G, kinds, qf, bool(tcp_axes)), (T, J))
+    _run("fk_jacobian_batch", qf.shape[0], threads, (G, kinds, qf, bool(tcp_axes)), (T, J))
     return T.reshape(batch + (4, 4)), J.reshape(batch + (6, chain.n))
 
 
@@ -824,8 +937,9 @@ def compliance_tcp(chain, c_q: np.ndarray, q: np.ndarray, tcp_axes: bool = True,
     """VJM ``C_x = J C_q J^T`` (..., 6, 6) at the TCP point, TCP (default) or base axes."""
     G, kinds = chain_args(chain)
     qf, batch = _flat(q, chain.n)
-    C = np.empty((qf.shape[0], 6, 6))
-    parallel_map(compliance_batch, qf.shape[0], threads, (G, kinds, _vec(c_q), qf, bool(tcp_axes)), (C,))
+    N = qf.shape[0]
+    C = np.empty((N, 6, 6))
+    _run("compliance_batch", N, threads, (G, kinds, _vec(c_q), qf, bool(tcp_axes)), (C,))
     return C.reshape(batch + (6, 6))
 
 
@@ -840,7 +954,7 @@ def deflection_tcp(chain, c_q: np.ndarray, q: np.ndarray, F: np.ndarray, tcp_axe
     else:
         Ff = _vec(np.broadcast_to(F, batch + (6,)).reshape(-1, 6))
     dX = np.empty((qf.shape[0], 6))
-    parallel_map(deflection_batch, qf.shape[0], threads, (G, kinds, _vec(c_q), qf, Ff, bool(tcp_axes)), (dX,))
+    _run("deflection_batch", qf.shape[0], threads, (G, kinds, _vec(c_q), qf, Ff, bool(tcp_axes)), (dX,))
     return dX.reshape(batch + (6,))
 
 
@@ -849,12 +963,13 @@ def tolerance_metric(chain, c_q: np.ndarray, q: np.ndarray, T_tol: np.ndarray, F
     """Tolerance metric ``m = sqrt(dX^T T dX)``, ``dX = J C_q J^T F`` (eq. 3.11), shape (...).
 
     ``T_tol`` (6, 6) and ``F`` (6,) are at the TCP point in TCP axes (``tcp_axes=True``) or base axes.
+    ``threads``: None the default (:func:`set_threads`), 0 every core, k that many threads.
     """
     G, kinds = chain_args(chain)
     qf, batch = _flat(q, chain.n)
     m = np.empty(qf.shape[0])
-    parallel_map(tolerance_batch, qf.shape[0], threads,
-                 (G, kinds, _vec(c_q), qf, _vec(F).reshape(1, 6), _vec(T_tol), bool(tcp_axes)), (m,))
+    _run("tolerance_batch", qf.shape[0], threads,
+         (G, kinds, _vec(c_q), qf, _vec(F).reshape(1, 6), _vec(T_tol), bool(tcp_axes)), (m,))
     return m.reshape(batch)
 
 
@@ -875,8 +990,10 @@ def check_q(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, tol: float, lim
             ) -> tuple[int, int]:
     """``(code, flat index)`` of the first NaN/inf (code 1) or limit violation (code 2) in q (..., n)."""
     n = lower.shape[0]
-    code, idx = check_q_batch(_vec(q).reshape(-1, n), _vec(lower), _vec(upper), float(tol), bool(limits))
-    return int(code), int(idx)
+    c = check_q_batch(_vec(q).reshape(-1, n), _vec(lower), _vec(upper), float(tol), bool(limits))
+    if c == 0:
+        return 0, -1
+    return (1, c - 1) if c > 0 else (2, -c - 1)
 
 
 def solve_lm(chain, T_targets: np.ndarray, seeds: np.ndarray, *, free_rotation: bool,
@@ -918,12 +1035,17 @@ def warmup(progress=None) -> list[str]:
     q = np.zeros((1, n))
     c = np.ones(n)
     before = len(_notice["compiled"])
-    steps = [
-        ("fk_batch", lambda: fk_only(ch, q)),
-        ("fk_jacobian_batch", lambda: fk_jacobian(ch, q)),
-        ("compliance_batch", lambda: compliance_tcp(ch, c, q)),
-        ("deflection_batch", lambda: deflection_tcp(ch, c, q, np.zeros(6))),
-        ("tolerance_batch", lambda: tolerance_metric(ch, c, q, np.eye(6), np.zeros(6))),
+    qb = np.zeros((SMALL + 1, n))
+    steps = []
+    for qq, sfx in ((q, "1"), (qb, "")):
+        steps += [
+            ("fk_batch" + sfx, lambda qq=qq: fk_only(ch, qq)),
+            ("fk_jacobian_batch" + sfx, lambda qq=qq: fk_jacobian(ch, qq)),
+            ("compliance_batch" + sfx, lambda qq=qq: compliance_tcp(ch, c, qq)),
+            ("deflection_batch" + sfx, lambda qq=qq: deflection_tcp(ch, c, qq, np.zeros(6))),
+            ("tolerance_batch" + sfx, lambda qq=qq: tolerance_metric(ch, c, qq, np.eye(6), np.zeros(6))),
+        ]
+    steps += [
         ("tolerance_from_c", lambda: tolerance_from_compliance(np.eye(6)[None], np.eye(6), np.zeros(6))),
         ("check_q_batch", lambda: check_q(q, np.zeros(n), np.zeros(n), 0.0, True)),
         ("solve_lm_kernel", lambda: solve_lm(ch, np.eye(4), q, free_rotation=False, axial=(0.0, 0.0),

@@ -118,9 +118,7 @@ def _step(chain: Chain, R: Array, p: Array, k: int, qk: Array) -> tuple[Array, A
 def fk(chain: Chain, q: Array) -> Array:
     """TCP pose ``T_base_tcp`` for configurations ``q`` (..., n) -> (..., 4, 4)."""
     if use_compiled():
-        from . import _kernels
-
-        return _kernels.fk_only(chain, q)
+        return kernels().fk_only(chain, q)
     return fk_numpy(chain, q)
 
 
@@ -196,6 +194,19 @@ def set_compiled(flag: bool | None) -> None:
     _FORCED = None if flag is None else bool(flag)
 
 
+_KMOD = None
+
+
+def kernels():
+    """The compiled kernel module :mod:`stiffopt._kernels` (imported on first use: numba)."""
+    global _KMOD
+    if _KMOD is None:
+        from . import _kernels
+
+        _KMOD = _kernels
+    return _KMOD
+
+
 def kernels_loaded() -> bool:
     """True when the compiled kernel module is already imported in this process."""
     import sys
@@ -209,9 +220,7 @@ def fk_and_jacobian(chain: Chain, q: Array, tcp_axes: bool = False) -> tuple[Arr
     Dispatches to the compiled kernel when available, else :func:`fk_and_jacobian_numpy`.
     """
     if use_compiled():
-        from . import _kernels
-
-        return _kernels.fk_jacobian(chain, q, tcp_axes)
+        return kernels().fk_jacobian(chain, q, tcp_axes)
     T, J = fk_and_jacobian_numpy(chain, q)
     if tcp_axes:
         Rt = np.swapaxes(T[..., :3, :3], -1, -2)

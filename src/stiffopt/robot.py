@@ -304,20 +304,31 @@ class Robot:
                 f"{name} must have shape (..., {self.n}) for the {self.n} joints of {self.name}, "
                 f"got shape {q.shape}"
             )
-        if not np.all(np.isfinite(q)):
-            raise InputError(f"{name} contains NaN or inf")
-        if limits != "ignore":
+        if kin.use_compiled():  # one compiled pass, no temporaries
+            code, idx = kin.kernels().check_q(q, self.lower, self.upper, tol, limits != "ignore")
+            if code == 0:
+                return q
+            if code == 1:
+                raise InputError(f"{name} contains NaN or inf")
+            j = idx % self.n
+            val = float(q.reshape(-1)[idx])
+        else:
+            if not np.all(np.isfinite(q)):
+                raise InputError(f"{name} contains NaN or inf")
+            if limits == "ignore":
+                return q
             bad = (q < self.lower - tol) | (q > self.upper + tol)
-            if np.any(bad):
-                j = int(np.argwhere(bad)[0][-1])
-                val = float(q.reshape(-1, self.n)[np.argwhere(bad.reshape(-1, self.n))[0][0], j])
-                msg = (
-                    f"{name}[{j}] ({self.joint_names[j]}) = {val:.6g} rad is outside the joint "
-                    f"limits [{self.lower[j]:.6g}, {self.upper[j]:.6g}]"
-                )
-                if limits == "error":
-                    raise JointLimitError(msg)
-                warnings.warn(msg, stacklevel=3)
+            if not np.any(bad):
+                return q
+            j = int(np.argwhere(bad)[0][-1])
+            val = float(q.reshape(-1, self.n)[np.argwhere(bad.reshape(-1, self.n))[0][0], j])
+        msg = (
+            f"{name}[{j}] ({self.joint_names[j]}) = {val:.6g} rad is outside the joint "
+            f"limits [{self.lower[j]:.6g}, {self.upper[j]:.6g}]"
+        )
+        if limits == "error":
+            raise JointLimitError(msg)
+        warnings.warn(msg, stacklevel=3)
         return q
 
     def within_limits(self, q: ArrayLike, margin: float = 0.0) -> NDArray[np.bool_]:

@@ -45,12 +45,34 @@ def tolerance(C: ArrayLike, T: ArrayLike, F: ArrayLike) -> Array:
     Returns:
         m (...), dimensionless; ``m <= 1`` is within tolerance.
     """
+    m = _tolerance_compiled(C, T, F)
+    if m is not None:
+        return m
     C = check_compliance(C)
     Tm = tolerance_matrix(T)
     F = wrench_vector(F)
     batch_shape(C=(C, 2), T=(Tm, 2), F=(F, 1))
     dX = (C @ F[..., None])[..., 0]
     return np.sqrt(np.maximum(_quad(dX, Tm), 0.0))
+
+
+def _tolerance_compiled(C, T, F):
+    """:func:`tolerance` in one compiled pass for float64 C (..., 6, 6), one T (6, 6) and F (6,) or
+    (..., 6) of C's batch shape; None when not applicable or an entry is NaN/inf (the checked
+    path then reports it)."""
+    from .. import kinematics as kin
+
+    if not (type(C) is np.ndarray and C.dtype == np.float64 and C.ndim >= 2 and C.shape[-2:] == (6, 6)
+            and kin.use_compiled()):
+        return None
+    F = np.asarray(F, dtype=float)
+    if not (F.shape == (6,) or F.shape == C.shape[:-1]):
+        return None
+    Tm = tolerance_matrix(T)  # validated once per matrix (cached by content)
+    if Tm.shape != (6, 6):
+        return None
+    m = kin.kernels().tolerance_from_compliance(C, Tm, F)
+    return None if m is None else m[()]
 
 
 def _unit(u: ArrayLike, name: str) -> Array:

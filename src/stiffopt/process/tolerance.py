@@ -51,6 +51,23 @@ def check_tolerance_matrix(M: ArrayLike, name: str = "tolerance matrix") -> Arra
         ShapeError: not (..., 6, 6).
         InputError: NaN/inf, not symmetric, or indefinite.
     """
+    if type(M) is np.ndarray and M.shape == (6, 6) and M.dtype == np.float64:
+        key = M.tobytes()  # the same matrix is checked on every metric call: validate it once
+        hit = _CHECKED.get(key)
+        if hit is not None:
+            return hit.copy()
+        out = _check_tolerance_matrix(M, name)
+        if len(_CHECKED) >= 256:
+            _CHECKED.clear()
+        _CHECKED[key] = out.copy()
+        return out
+    return _check_tolerance_matrix(M, name)
+
+
+_CHECKED: dict[bytes, Array] = {}  # validated (6, 6) tolerance matrices by content
+
+
+def _check_tolerance_matrix(M: ArrayLike, name: str) -> Array:
     try:
         M = np.array(M, dtype=float)
     except (TypeError, ValueError):
