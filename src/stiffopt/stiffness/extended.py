@@ -30,13 +30,24 @@ from .. import kinematics as kin
 from .. import screw
 from ..configfile import format_validation_error
 from ..errors import ConfigError, InputError, UnknownNameError, suggest
-from . import _extended_kernels as _xk
 from .base import Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench, tcp_axes_matrix
 from .deflected import distal_points
 from .elements import ComplianceSpec, LinkSpec, axes_change
 
 if TYPE_CHECKING:
     from ..robot import Robot
+
+
+class _LazyKernels:
+    """The compiled kernels module, imported on first use (numba is not loaded by ``import stiffopt``)."""
+
+    def __getattr__(self, name):
+        from . import _extended_kernels
+
+        return getattr(_extended_kernels, name)
+
+
+_xk = _LazyKernels()
 
 __all__ = ["ExtendedVJM", "ExtendedSpec", "BoundElements", "link_names"]
 

@@ -8,7 +8,6 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from .. import kinematics as kin
-from .._kernels import compliance_tcp, deflection_tcp, tolerance_metric as _tolerance_kernel
 from .base import Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench
 
 if TYPE_CHECKING:
@@ -47,7 +46,7 @@ class VJM(StiffnessModel):
         tcp = check_axes(axes)
         q = np.asarray(q, dtype=float)
         if kin.use_compiled():
-            return compliance_tcp(robot.chain, robot.joint_compliance, q, tcp_axes=tcp)
+            return kin.kernels().compliance_tcp(robot.chain, robot.joint_compliance, q, tcp_axes=tcp)
         _, J = kin.fk_and_jacobian(robot.chain, q, tcp_axes=tcp)
         return vjm_compliance(J, robot.joint_compliance)
 
@@ -56,10 +55,13 @@ class VJM(StiffnessModel):
         F = check_wrench(wrench)
         q = np.asarray(q, dtype=float)
         if kin.use_compiled():
+            K = kin.kernels()  # imported on first use (numba)
+            if F.ndim == 1:  # one wrench for every configuration: no broadcast copies
+                return K.deflection_tcp(robot.chain, robot.joint_compliance, q, F, tcp_axes=tcp)
             batch = np.broadcast_shapes(q.shape[:-1], F.shape[:-1])
             qb = np.broadcast_to(q, batch + q.shape[-1:])
-            return deflection_tcp(robot.chain, robot.joint_compliance, qb, np.broadcast_to(F, batch + (6,)),
-                                  tcp_axes=tcp)
+            return K.deflection_tcp(robot.chain, robot.joint_compliance, qb, np.broadcast_to(F, batch + (6,)),
+                                    tcp_axes=tcp)
         _, J = kin.fk_and_jacobian(robot.chain, q, tcp_axes=tcp)
         dq = robot.joint_compliance * (np.swapaxes(J, -1, -2) @ F[..., None])[..., 0]
         return (J @ dq[..., None])[..., 0]
@@ -75,5 +77,5 @@ class VJM(StiffnessModel):
 
     def tolerance_metric(self, robot: "Robot", q: Array, T_tol: Array, wrench: Array) -> Array:
         if kin.use_compiled():
-            return _tolerance_kernel(robot.chain, robot.joint_compliance, q, T_tol, wrench, True)
+            return kin.kernels().tolerance_metric(robot.chain, robot.joint_compliance, q, T_tol, wrench, True)
         return StiffnessModel.tolerance_metric(self, robot, q, T_tol, wrench)
