@@ -4,6 +4,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 python3 -m venv .venv
 .venv/bin/python -m pip install -q -e .
+.venv/bin/stiffopt warmup >/dev/null || echo "stiffopt warmup failed: kernels will compile on first use"
 if [ -f examples/drilling.yaml ] && .venv/bin/stiffopt study --help >/dev/null 2>&1; then
   exec .venv/bin/stiffopt study examples/drilling.yaml --out results/ "$@"
 else

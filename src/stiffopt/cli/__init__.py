@@ -20,7 +20,7 @@ app = typer.Typer(
 from . import core_cmds  # noqa: E402,F401
 
 for _mod in ("metrics_cmds", "optimise_cmds", "study_cmds", "identify_cmds", "view_cmds",
-             "plot_cmds", "path_cmds"):
+             "plot_cmds", "path_cmds", "kernel_cmds"):
     try:
         __import__(f"{__name__}.{_mod}")
     except ModuleNotFoundError as _exc:  # a command family not built yet

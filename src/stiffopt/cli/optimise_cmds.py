@@ -10,6 +10,8 @@ import typer
 from . import app
 from ._common import print_json
 
+SMALL_JOB = 4  # tasks up to which `optimise` runs the numpy path in a fresh process
+
 
 @app.command("optimise")
 def optimise_cmd(
@@ -33,6 +35,11 @@ def optimise_cmd(
     tf = load_task_file(task_file)
     setup = tf.build(seed=seed, starts=starts)
     robot = setup.robot
+    from .. import kinematics as kin
+
+    if len(setup.tasks) <= SMALL_JOB and not kin.kernels_loaded():
+        # a few holes: the numpy path finishes before numba would have loaded (or compiled) its kernels
+        kin.set_compiled(False)
     if len(setup.tasks) == 1:
         results = [optimise(robot, setup.tasks[0], setup.metric, setup.process, setup.obstacles, setup.options)]
     else:
