@@ -3,6 +3,16 @@
 Baseline (timed in the same run): a Python loop calling Pinocchio's ``computeFrameJacobian`` per
 configuration (TCP frame, LOCAL axes), then numpy for ``J C_q J^T``, the deflection and the metric.
 
+Also (issue 16), each against its peer timed in the same run:
+
+* single calls (one configuration through the public API: ``robot.compliance(q)``,
+  ``metrics.tolerance(robot.compliance(q, axes="tcp"), T, F)``, ``robot.deflection(q, F)``) against
+  the Pinocchio per-configuration loop (``computeFrameJacobian`` + ``J C_q J^T`` + numpy), goal
+  <= 1.5x;
+* the public two-step path (``robot.compliance`` then ``metrics.tolerance``) against the fused
+  ``batch.tolerance_metric`` at every batch size, time and peak memory, goal <= 2x;
+* batched ``q -> m`` per configuration on one core (goal <= 0.12 us) and on every core.
+
 Run: ``python benchmarks/bench_kinematics.py [--n 200000] [--million]``
 """
 
@@ -10,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 import tracemalloc
 from pathlib import Path
 
@@ -109,6 +120,10 @@ def main() -> None:
     print(f"tolerance metric: about {flops} flops/configuration -> {flops / t_m / 1e9:.2f} GFLOP/s "
           f"achieved ({t_m * 1e9:.0f} ns/configuration)")
 
+    bench_single(robot, model, data, fid, c, T_tol, F, T_flange_tcp)
+    bench_two_step(robot, T_tol, F, rng, args.million)
+    bench_threads(robot, T_tol, F, rng)
+
     if args.million:
         N = 1_000_000
         qm = robot.lower + (robot.upper - robot.lower) * rng.random((N, robot.n))
@@ -123,6 +138,99 @@ def main() -> None:
         print(f"1,000,000 configurations: tolerance metric in {t:.2f} s; peak memory beyond the "
               f"{qm.nbytes / 1e6:.0f} MB input: {peak / 1e6:.1f} MB (m), {peak_e / 1e6:.1f} MB (E[m^2], "
               f"chunk {batch.DEFAULT_CHUNK}); unchunked C_x alone would be {N * 36 * 8 / 1e6:.0f} MB")
+
+
+def _interleaved(a, b, reps=15, inner=300):
+    """Best per-call time (s) of a and b, timed alternately (load on the machine hits both)."""
+    a()
+    b()
+    ta = tb = float("inf")
+    for _ in range(reps):
+        t = time.perf_counter()
+        for _ in range(inner):
+            a()
+        ta = min(ta, (time.perf_counter() - t) / inner)
+        t = time.perf_counter()
+        for _ in range(inner):
+            b()
+        tb = min(tb, (time.perf_counter() - t) / inner)
+    return ta, tb
+
+
+def bench_single(robot, model, data, fid, c, T_tol, F, T_flange_tcp) -> None:
+    from stiffopt import metrics
+
+    q = robot.display_q
+    LWA, LOCAL = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED, pin.ReferenceFrame.LOCAL
+
+    def pin_c():
+        J = pin.computeFrameJacobian(model, data, q, fid, LWA)
+        return (J * c) @ J.T
+
+    def pin_m():
+        J = pin.computeFrameJacobian(model, data, q, fid, LOCAL)
+        dX = ((J * c) @ J.T) @ F
+        return np.sqrt(dX @ T_tol @ dX)
+
+    def pin_d():
+        J = pin.computeFrameJacobian(model, data, q, fid, LWA)
+        return ((J * c) @ J.T) @ F
+
+    print("single configuration through the public API vs the Pinocchio per-configuration loop (goal <= 1.5x):")
+    rows = [("robot.compliance(q)", pin_c, lambda: robot.compliance(q)),
+            ("metrics.tolerance(robot.compliance(q, axes='tcp'), T, F)", pin_m,
+             lambda: metrics.tolerance(robot.compliance(q, axes="tcp"), T_tol, F)),
+            ("robot.deflection(q, F)", pin_d, lambda: robot.deflection(q, F))]
+    for name, base, ours in rows:
+        tb, to = _interleaved(base, ours)
+        print(f"  {name:<58s} Pinocchio {tb * 1e6:6.2f} us   stiffopt {to * 1e6:6.2f} us   ratio {to / tb:5.2f}x")
+
+
+def _peak(fn):
+    tracemalloc.start()
+    fn()
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return peak
+
+
+def bench_two_step(robot, T_tol, F, rng, million: bool) -> None:
+    from stiffopt import metrics
+
+    print("public two-step path (robot.compliance, then metrics.tolerance) vs the fused batch.tolerance_metric "
+          "(goal <= 2x, time and peak memory beyond the input):")
+    sizes = [1, 10, 1000, 100_000] + ([1_000_000] if million else [])
+    for N in sizes:
+        q = robot.lower + (robot.upper - robot.lower) * rng.random((N, robot.n))
+
+        def two():
+            return metrics.tolerance(robot.compliance(q, axes="tcp", check=False), T_tol, F)
+
+        def fused():
+            return batch.tolerance_metric(robot, q, T_tol, F)
+
+        np.testing.assert_allclose(two(), fused(), rtol=1e-12)
+        if N <= 1000:
+            tf, tt = _interleaved(fused, two, reps=9, inner=max(1, 3000 // N))
+        else:
+            tf, tt = best_time(fused, 3), best_time(two, 3)
+        mf, mt = _peak(fused), _peak(two)
+        print(f"  N {N:>9,d}: fused {tf / N * 1e6:9.4f} us/cfg {mf / 1e6:8.2f} MB   two-step {tt / N * 1e6:9.4f} us/cfg "
+              f"{mt / 1e6:8.2f} MB   time ratio {tt / tf:5.2f}x   memory ratio {mt / max(mf, 1):6.1f}x")
+
+
+def bench_threads(robot, T_tol, F, rng) -> None:
+    import os
+
+    from stiffopt import _kernels
+
+    N = 400_000
+    q = robot.lower + (robot.upper - robot.lower) * rng.random((N, robot.n))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    t1 = best_time(lambda: _kernels.tolerance_metric(robot.chain, robot.joint_compliance, q, T_tol, F, threads=1), 5)
+    ta = best_time(lambda: _kernels.tolerance_metric(robot.chain, robot.joint_compliance, q, T_tol, F, threads=0), 5)
+    print(f"batched q -> m, {N:,d} configurations: one core {t1 / N * 1e6:.4f} us/cfg (goal <= 0.12); "
+          f"every core ({cores}, threads=0) {ta / N * 1e6:.4f} us/cfg, speed-up {t1 / ta:.2f}x")
 
 
 if __name__ == "__main__":

@@ -9,7 +9,11 @@ Prints, all measured in this run:
 * One hole (examples/drill_hole.yaml, and four other holes): median wall time per hole, after a
   warm-up call (numba compilation, imports).
 * Scaling with the number of starts: time and best metric vs a dense brute force.
-* Quality: best metric found / best of a dense brute-force search (free rotation x IK seeds).
+* Quality: best metric found / best of a dense brute-force search (free rotation x IK seeds),
+  printed with the relative difference (goal: within 1e-6) and the CPU time per hole (goal <= 10 ms).
+* Command line (issue 16): ``stiffopt optimise examples/drill_hole.yaml`` warm against a bare
+  ``python -c "import stiffopt"`` (goal <= 2.5x), and with an empty kernel cache (a fresh
+  ``NUMBA_CACHE_DIR``) against the warm run (goal <= 3x); ``stiffopt warmup`` cold and warm.
 """
 
 from __future__ import annotations
@@ -108,7 +112,7 @@ def bench_holes():
         cpu.append(time.process_time() - c)
     med = statistics.median(times)
     print(f"one hole (examples/drill_hole.yaml, {s.options.starts} starts, floor + self-collision):")
-    print(f"  median {med * 1e3:7.1f} ms per hole wall, {statistics.median(cpu) * 1e3:.1f} ms CPU "
+    print(f"  median {med * 1e3:7.1f} ms per hole wall, {statistics.median(cpu) * 1e3:.1f} ms CPU (goal <= 10 ms) "
           f"(min {min(times) * 1e3:.1f}, max {max(times) * 1e3:.1f}, "
           f"{reps} seeds); evaluated {res.evaluated} configurations, "
           f"{res.stats.get('collision_checks', 0)} collision checks, best {res.best.metric:.4f}, "
@@ -138,13 +142,16 @@ def bench_scaling_and_quality(s, run):
           f"hole, {bf_time:.1f} s per hole; no collisions in either):")
     worst_ratio = 0.0
     for k, (p, a) in enumerate(holes):
+        c0 = time.process_time()
         r = optimise(s.robot, Task.drill(p, a), s.metric, s.process,
                      options=SearchOptions(seed=0, self_collision=False))
+        cpu = time.process_time() - c0
         ratio = r.best.cost / bf[k][0]
         worst_ratio = max(worst_ratio, ratio)
-        print(f"  hole {p} axis {a}: optimise {r.best.metric:.5f}  brute force {bf[k][0]:.5f}  "
-              f"ratio {ratio:.5f}  ({bf[k][3]} feasible brute-force samples)")
-    print(f"  worst ratio best/brute-force over {len(holes)} holes: {worst_ratio:.5f} (target <= 1.01)")
+        print(f"  hole {p} axis {a}: optimise {r.best.metric:.7f} in {cpu * 1e3:5.1f} ms CPU  brute force "
+              f"{bf[k][0]:.7f}  relative difference {ratio - 1:+.1e} (goal |.| <= 1e-6; "
+              f"{bf[k][3]} feasible brute-force samples)")
+    print(f"  worst ratio best/brute-force over {len(holes)} holes: {worst_ratio:.7f} (goal <= 1 + 1e-6)")
     print("scaling with the number of starts (examples/drill_hole.yaml, median over seeds):")
     for starts in (20, 40, 80, 160, 320, 640):
         ts, cs, ms, ev = [], [], [], []
@@ -160,6 +167,43 @@ def bench_scaling_and_quality(s, run):
               f"best/brute-force worst over seeds {max(ms):.5f}")
 
 
+def _wall(cmd, env=None, reps=3) -> float:
+    import os
+    import subprocess
+
+    best = float("inf")
+    for _ in range(reps):
+        t = time.perf_counter()
+        r = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, **(env or {})})
+        best = min(best, time.perf_counter() - t)
+        if r.returncode != 0:
+            raise RuntimeError(f"{cmd} failed: {r.stderr[-400:]}")
+    return best
+
+
+def bench_cli() -> None:
+    import shutil
+    import tempfile
+
+    exe = str(Path(sys.executable).with_name("stiffopt"))
+    hole = str(HERE.parent / "examples" / "drill_hole.yaml")
+    t_imp = _wall([sys.executable, "-c", "import stiffopt"])
+    _wall([exe, "optimise", hole], reps=1)
+    t_warm = _wall([exe, "optimise", hole])
+    tmp = tempfile.mkdtemp(prefix="stiffopt-cold-")
+    try:
+        t_cold = _wall([exe, "optimise", hole], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
+        t_wu_cold = _wall([exe, "warmup"], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
+        t_wu_warm = _wall([exe, "warmup"], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print("command line, one hole (stiffopt optimise examples/drill_hole.yaml), best wall time:")
+    print(f"  warm {t_warm:.2f} s   bare python -c 'import stiffopt' {t_imp:.2f} s   ratio {t_warm / t_imp:.2f}x "
+          f"(goal <= 2.5x)")
+    print(f"  empty kernel cache {t_cold:.2f} s   warm {t_warm:.2f} s   ratio {t_cold / t_warm:.2f}x (goal <= 3x)")
+    print(f"  stiffopt warmup: empty cache {t_wu_cold:.1f} s (compiles every kernel), cached {t_wu_warm:.2f} s")
+
+
 def main() -> int:
     robot = stiffopt.load_robot("iiwa14", tool=np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.2],
                                                          [0, 0, 0, 1.0]]))
@@ -167,6 +211,8 @@ def main() -> int:
     bench_ik(robot)
     s, run = bench_holes()
     bench_scaling_and_quality(s, run)
+    if "--no-cli" not in sys.argv:
+        bench_cli()
     return 0
 
 

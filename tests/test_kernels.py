@@ -166,3 +166,18 @@ def test_compile_notice_once_and_only_when_compiling(tmp_path):
     assert second.returncode == 0, second.stderr
     assert "compiling" not in second.stderr
     assert second.stdout.strip() == "ok"
+
+
+def test_task_rows_kernel_equals_task_residual(drill):
+    from stiffopt import _kernels as K
+    from stiffopt.optimise.ik import task_residual
+
+    q = random_q(drill, 30, seed=11)
+    Tt = drill.fk(random_q(drill, 30, seed=12))
+    for free, axial in ((False, (0.0, 0.0)), (True, (0.0, 0.0)), (True, (-0.01, 0.02)), (False, (0.005, 0.005))):
+        Tq, J = kin.fk_and_jacobian_numpy(drill.chain, q)
+        for T in (Tt, Tt[3]):
+            r, Jr = task_residual(Tq, J, T, free_rotation=free, axial=axial)
+            rk, Jrk = K.task_rows(drill.chain, q, T, free_rotation=free, axial=axial)
+            np.testing.assert_allclose(rk, r, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(Jrk, Jr, rtol=0, atol=1e-12)

@@ -811,8 +811,27 @@ if HAVE_NUMBA:
             ok_out[b] = done
         return it_max
 
+    @_jit
+    def task_rows_batch(G, kinds, q, Tts, shared, free_rot, ax_lo, ax_hi, r_out, Jr_out):  # pragma: no cover
+        """Task residual r (N, 6) and its Jacobian Jr (N, 6, n) in target axes for every q
+        (:func:`stiffopt.optimise.ik.task_residual` of the FK and Jacobian), one target or N."""
+        N, n = q.shape
+        qT, Rk, ok, T = workspace(n, 1, 1)
+        J = np.empty((6, n, 1))
+        E = np.empty((3, 3))
+        r = np.empty(6)
+        Jr = np.empty((6, n))
+        for i in range(N):
+            Tt = Tts[0] if shared else Tts[i]
+            _eval_one(G, kinds, q[i], Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, r, Jr, E)
+            for a in range(6):
+                r_out[i, a] = r[a]
+                for k in range(n):
+                    Jr_out[i, a, k] = Jr[a, k]
+
     _FAMILY = ("fk_batch", "fk_jacobian_batch", "compliance_batch", "deflection_batch", "tolerance_batch")
-    KERNELS = _FAMILY + tuple(k + "1" for k in _FAMILY) + ("tolerance_from_c", "check_q_batch", "solve_lm_kernel")
+    KERNELS = _FAMILY + tuple(k + "1" for k in _FAMILY) + ("tolerance_from_c", "check_q_batch", "solve_lm_kernel",
+                                                          "task_rows_batch")
 else:  # pragma: no cover
     KERNELS = ()
 
@@ -1016,6 +1035,22 @@ def solve_lm(chain, T_targets: np.ndarray, seeds: np.ndarray, *, free_rotation: 
     return q, ok, int(it)
 
 
+def task_rows(chain, q: np.ndarray, T_targets: np.ndarray, *, free_rotation: bool,
+              axial: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """Compiled :func:`stiffopt.optimise.ik.task_residual` of the chain's FK and Jacobian at q (N, n)
+    for targets (4, 4) or (N, 4, 4): ``(r (N, 6), Jr (N, 6, n))``, target axes."""
+    G, kinds = chain_args(chain)
+    qf = _vec(q).reshape(-1, chain.n)
+    T = _vec(T_targets)
+    shared = T.ndim == 2
+    N = qf.shape[0]
+    r = np.empty((N, 6))
+    Jr = np.empty((N, 6, chain.n))
+    task_rows_batch(G, kinds, qf, T[None] if shared else T, shared, bool(free_rotation), float(axial[0]),
+                    float(axial[1]), r, Jr)
+    return r, Jr
+
+
 def warmup(progress=None) -> list[str]:
     """Compile (or load from the disk cache) every kernel with the argument types stiffopt uses.
 
@@ -1051,6 +1086,7 @@ def warmup(progress=None) -> list[str]:
         ("solve_lm_kernel", lambda: solve_lm(ch, np.eye(4), q, free_rotation=False, axial=(0.0, 0.0),
                                              lo=-np.ones(n), hi=np.ones(n), max_iter=1, tol_pos=1.0,
                                              tol_rot=1.0, max_step=0.1)),
+        ("task_rows_batch", lambda: task_rows(ch, q, np.eye(4), free_rotation=True, axial=(0.0, 0.0))),
     ]
     for i, (name, fn) in enumerate(steps):
         if progress is not None:

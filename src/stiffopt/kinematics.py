@@ -207,6 +207,12 @@ def kernels():
     return _KMOD
 
 
+def set_threads(threads: int) -> None:
+    """Threads of the batched compiled kernels for large batches (``0``: every core; ``1``: one,
+    the default; also the ``STIFFOPT_THREADS`` environment variable). The kernels release the GIL."""
+    kernels().set_threads(threads)
+
+
 def kernels_loaded() -> bool:
     """True when the compiled kernel module is already imported in this process."""
     import sys

@@ -169,6 +169,12 @@ class _Problem:
         self.proj = NumericIK(max_iter=12, tol_pos=1e-9, tol_rot=1e-8, max_step=0.2)
 
     def jacobian_rows(self, q: Array, T_c: Array) -> Array:
+        from .. import kinematics as kin
+
+        if kin.use_compiled():  # FK, Jacobian and residual in one compiled pass
+            _, Jr = kin.kernels().task_rows(self.robot.chain, q, T_c, free_rotation=self.free_rotation,
+                                            axial=self.axial)
+            return Jr[:, self.rows, :]
         Tq, J = self.robot.fk_and_jacobian(q, check=False)
         _, Jr = task_residual(Tq, J, T_c, free_rotation=self.free_rotation, axial=self.axial)
         return Jr[:, self.rows, :]
@@ -436,7 +442,7 @@ def search_pool(robot: "Robot", task: Task, options: SearchOptions | None = None
     alo, ahi = task.axial_offset
     s_ax = alo + (ahi - alo) * rng.random(S) if task.free_axial else np.full(S, alo)
     T6 = task.targets(phi, s_ax)
-    ik = opts.ik or NumericIK(max_iter=opts.ik_iters, margin=opts.limit_margin)
+    ik = opts.ik or NumericIK(max_iter=opts.ik_iters, margin=opts.limit_margin, stall=10)  # stalled starts stop early
     q_ik, ok = ik.solve(robot, T6, seeds)
     q_ik = np.asarray(q_ik, dtype=float)
     ok = np.asarray(ok, dtype=bool) & np.all(np.isfinite(q_ik), axis=1)
