@@ -227,6 +227,11 @@ def bench_threads(robot, T_tol, F, rng) -> None:
     N = 400_000
     q = robot.lower + (robot.upper - robot.lower) * rng.random((N, robot.n))
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if "threads" not in getattr(_kernels.tolerance_metric, "__code__").co_varnames:  # older checkouts
+        t1 = best_time(lambda: batch.tolerance_metric(robot, q, T_tol, F), 5)
+        print(f"batched q -> m, {N:,d} configurations: one core {t1 / N * 1e6:.4f} us/cfg (goal <= 0.12); "
+              "no every-core option")
+        return
     t1 = best_time(lambda: _kernels.tolerance_metric(robot.chain, robot.joint_compliance, q, T_tol, F, threads=1), 5)
     ta = best_time(lambda: _kernels.tolerance_metric(robot.chain, robot.joint_compliance, q, T_tol, F, threads=0), 5)
     print(f"batched q -> m, {N:,d} configurations: one core {t1 / N * 1e6:.4f} us/cfg (goal <= 0.12); "

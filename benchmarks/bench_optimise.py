@@ -185,16 +185,19 @@ def bench_cli() -> None:
     import shutil
     import tempfile
 
-    exe = str(Path(sys.executable).with_name("stiffopt"))
+    exe = [sys.executable, "-c", "from stiffopt.cli import run; run()"]  # the console script's body
     hole = str(HERE.parent / "examples" / "drill_hole.yaml")
     t_imp = _wall([sys.executable, "-c", "import stiffopt"])
-    _wall([exe, "optimise", hole], reps=1)
-    t_warm = _wall([exe, "optimise", hole])
+    _wall([*exe, "optimise", hole], reps=1)
+    t_warm = _wall([*exe, "optimise", hole])
     tmp = tempfile.mkdtemp(prefix="stiffopt-cold-")
     try:
-        t_cold = _wall([exe, "optimise", hole], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
-        t_wu_cold = _wall([exe, "warmup"], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
-        t_wu_warm = _wall([exe, "warmup"], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
+        t_cold = _wall([*exe, "optimise", hole], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
+        try:
+            t_wu_cold = _wall([*exe, "warmup"], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
+            t_wu_warm = _wall([*exe, "warmup"], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
+        except RuntimeError:  # older checkouts have no warmup command
+            t_wu_cold = t_wu_warm = float("nan")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print("command line, one hole (stiffopt optimise examples/drill_hole.yaml), best wall time:")

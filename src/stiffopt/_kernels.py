@@ -922,13 +922,17 @@ SMALL = 4  # batches up to this size run the one-configuration specialisation
 def _run(name: str, N: int, threads: int | None, inputs: tuple, outputs: tuple) -> None:
     """Run kernel ``name`` (one-configuration variant ``name1`` for tiny batches) over rows
     0..N-1, on threads for large batches."""
-    g = globals()
     if N <= SMALL:
-        g[name + "1"](*inputs, 0, N, *outputs)
+        _ONE[name](*inputs, 0, N, *outputs)
     elif N < 8 * BLOCK or (threads is None and _DEFAULT_THREADS == 1) or threads == 1:
-        g[name](*inputs, 0, N, *outputs)
+        _BLK[name](*inputs, 0, N, *outputs)
     else:
-        parallel_map(g[name], N, threads, inputs, outputs)
+        parallel_map(_BLK[name], N, threads, inputs, outputs)
+
+
+if HAVE_NUMBA:
+    _BLK = {k: globals()[k] for k in _FAMILY}
+    _ONE = {k: globals()[k + "1"] for k in _FAMILY}
 
 
 def fk_only(chain, q: np.ndarray, threads: int | None = None) -> np.ndarray:
@@ -955,6 +959,11 @@ def compliance_tcp(chain, c_q: np.ndarray, q: np.ndarray, tcp_axes: bool = True,
                    threads: int | None = None) -> np.ndarray:
     """VJM ``C_x = J C_q J^T`` (..., 6, 6) at the TCP point, TCP (default) or base axes."""
     G, kinds = chain_args(chain)
+    if q.ndim == 1 and type(q) is np.ndarray:  # one configuration: the shortest path
+        C = np.empty((6, 6))
+        compliance_batch1(G, kinds, _vec(c_q), _vec(q).reshape(1, -1), bool(tcp_axes),
+                          0, 1, C.reshape(1, 6, 6))
+        return C
     qf, batch = _flat(q, chain.n)
     N = qf.shape[0]
     C = np.empty((N, 6, 6))
