@@ -64,17 +64,21 @@ if HAVE_NUMBA:
     from numba.core import event as _event
 
     class _CompileListener(_event.Listener):
-        """Reports the compilation (not the cache load) of this module's entry kernels."""
+        """Reports the compilation (not the cache load) of every top-level stiffopt kernel: the
+        entry kernels here and those of other stiffopt modules (e.g. the extended stiffness
+        model's); kernels compiled inside another's compilation are part of it."""
+
+        depth = 0
 
         def on_start(self, event):  # pragma: no cover - runs only when compiling
             d = event.data.get("dispatcher") if isinstance(event.data, dict) else None
             f = getattr(d, "py_func", None)
-            name = getattr(f, "__qualname__", "").rsplit(".", 1)[-1]
-            if getattr(f, "__module__", "") == __name__ and name in KERNELS:
-                _on_compile(name)
+            if self.depth == 0 and str(getattr(f, "__module__", "")).startswith("stiffopt"):
+                _on_compile(getattr(f, "__qualname__", "kernel").rsplit(".", 1)[-1])
+            self.depth += 1
 
         def on_end(self, event):  # pragma: no cover
-            pass
+            self.depth = max(0, self.depth - 1)
 
     _event.register("numba:compile", _CompileListener())
 
