@@ -554,3 +554,31 @@ def test_ctrl_c_under_dask_prints_one_line(tmp_path):
     assert p.returncode == 130, err
     lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("warning: ")]
     assert len(lines) == 1 and "run the same command again to resume" in lines[0], err
+
+
+def test_runtime_warnings_never_print_next_to_the_error_line(capsys, monkeypatch):
+    """Numerical RuntimeWarnings (overflow, invalid value) raised on the way to an error are not
+    printed: the CLI's stderr is the one error line."""
+    import warnings
+
+    def noisy(*a, **k):
+        warnings.warn("overflow encountered in multiply", RuntimeWarning)
+        np.float64(1e308) * np.float64(10)  # a real numpy overflow warning
+        raise stiffopt.InputError("--robot: the error")
+
+    monkeypatch.setattr(stiffopt, "load_robot", noisy)
+    assert main(["compliance"]) == 2
+    err = capsys.readouterr().err
+    assert err == "error: --robot: the error\n", err
+
+
+def test_other_warnings_print_as_one_line(capsys, monkeypatch):
+    import warnings
+
+    def noisy(*a, **k):
+        warnings.warn("a placeholder\ncompliance", UserWarning)
+        raise stiffopt.InputError("the error")
+
+    monkeypatch.setattr(stiffopt, "load_robot", noisy)
+    assert main(["compliance"]) == 2
+    assert capsys.readouterr().err == "warning: a placeholder compliance\nerror: the error\n"

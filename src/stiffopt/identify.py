@@ -759,7 +759,7 @@ def plot_identification(result: IdentificationResult, directory: str | Path, *,
 
     from .fileio import ensure_dir
 
-    d = ensure_dir(directory, "--plots folder")
+    d = ensure_dir(directory, "--plots folder", allow_link=True)
     joints = result.joints
     n = len(joints)
     ncol = min(4, n)

@@ -833,7 +833,7 @@ def plot_cartesian_identification(result: CartesianIdentification, directory: st
 
     from .fileio import ensure_dir, save_figure
 
-    d = ensure_dir(directory, "--plots folder")  # a file or a link there is refused
+    d = ensure_dir(directory, "--plots folder", allow_link=True)  # a file or a link there is refused
     out: list[Path] = []
     m = result.residual.shape[0]
     fig = Figure(figsize=(8, 5), layout="constrained")

@@ -541,7 +541,7 @@ def plot_validation(result: ValidationResult, directory: str | Path, *,
 
     from .fileio import ensure_dir, save_figure
 
-    d = ensure_dir(directory, "plots folder")
+    d = ensure_dir(directory, "plots folder", allow_link=True)
     groups = (np.asarray([_label(v) for v in result.values[result.group]], dtype=object)
               if result.group else None)
     files: list[Path] = []

@@ -260,7 +260,8 @@ class StudyResults:
             mg: dict[str, float] = {}
             for t in idx:
                 for k, v in (self._margins_of(name, t) or {}).items():
-                    mg[k] = min(mg.get(k, np.inf), float(v))
+                    # None: unbounded (the store keeps inf as JSON null, e.g. no obstacles)
+                    mg[k] = min(mg.get(k, np.inf), np.inf if v is None else float(v))
             ok = all(mg.get(k, np.inf) >= v for k, v in need.items())
             out.append(Recommendation(p, robust, [q.placement for q in nb], bad, mg, ok, tol - 1e-9))
         out.sort(key=lambda r: r.key(m.better))

@@ -537,6 +537,10 @@ def _run_dask(chunks, payload: Payload, scheduler, workers, commit, scratch=None
 
         import dask
 
+        if scratch is not None:  # never followed into another folder
+            from ..fileio import refuse_symlink
+
+            refuse_symlink(scratch, "Dask scratch folder")
         # workers' scratch space (and its lock files) inside the results folder, not in /tmp;
         # the worker processes start with Ctrl-C ignored (SIG_IGN is inherited), so that Ctrl-C
         # reaches only this process, which shuts the cluster down (no worker tracebacks)
