@@ -208,7 +208,7 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
     images = []
     for name, caption, fn, args, kw in jobs + ([pose] if pose else []):
         fig = fn(*args, **kw)
-        save_figure(fig, rep / name, dpi=110)  # temporary file renamed; a link is replaced
+        save_figure(fig, rep / name, dpi=110)
         images.append((name, caption))
     _write(rep / "recommended.json", json.dumps(_jsonable(rec), indent=2))
     rec_txt = recommendation_text(rec)
