@@ -553,7 +553,9 @@ def test_ctrl_c_under_dask_prints_one_line(tmp_path):
         pytest.skip("the study finished before the interrupt")
     assert p.returncode == 130, err
     lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("warning: ")]
-    assert len(lines) == 1 and "run the same command again to resume" in lines[0], err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err  # (was 60-100 lines)
+    assert lines and "run the same command again to resume" in lines[-1], err
+    assert len(lines) == 1, err
 
 
 def test_runtime_warnings_never_print_next_to_the_error_line(capsys, monkeypatch):

@@ -424,7 +424,12 @@ class Robot:
         Returns:
             q as a float array.
         """
-        q = np.asarray(q, dtype=float)
+        if getattr(q, "dtype", None) is not None and q.dtype.kind in "biuf":
+            q = np.asarray(q, dtype=float)
+        else:  # lists, strings, complex, ragged: one-line errors
+            from .errors import as_real_array
+
+            q = as_real_array(q, name)
         if q.ndim == 0 or q.shape[-1] != self.n:
             raise ShapeError(
                 f"{name} must have shape (..., {self.n}) for the {self.n} joints of {self.name}, "

@@ -307,6 +307,8 @@ def count_targets(sources) -> float:
         elif t.type == "workpiece":
             holes = t.holes.count if isinstance(t.holes, HoleRow) else len(t.holes)
             total += holes * _axis_count(t.positions.x) * _axis_count(t.positions.y) * len(t.orientations)
+        elif t.type == "path":  # one target per placement
+            total += _axis_count(t.positions.x) * _axis_count(t.positions.y) * len(t.orientations)
     return total
 
 
