@@ -682,3 +682,46 @@ def test_out_path_with_hash_and_question_mark(tmp_path, reference):
     assert {p.name for p in out.iterdir()} <= {STORE_NAME, STORE_NAME + ".lock", STORE_NAME + "-wal",
                                                STORE_NAME + "-shm"}
     assert [p.name for p in tmp_path.iterdir()] == [out.name]  # no stray file beside it
+
+
+XACRO_STUDY = """\
+name: xacro
+seed: 1
+robot:
+  urdf: ur_description/urdf/ur5.xacro
+  package_dirs: [.]
+  srdf: ur5.srdf
+  joint_compliance: [1.0e-4, 1.0e-4, 1.0e-4, 1.0e-4, 1.0e-4, 1.0e-4]
+  tool: {xyz: [0, 0, 0.1]}
+process:
+  tolerance: {type: cylinder, radius: 0.5e-3, length: 5.0e-3}
+  wrench: {type: fixed, force: [0, 0, -50]}
+metrics: [tolerance]
+targets:
+  - type: list
+    poses: [{xyz: [0.4, 0.1, 0.3], z_axis: [0, 0, -1]}]
+"""
+
+
+@pytest.mark.parametrize("edit", ["urdf/inc/ur5_macro.xacro", "config/ur5/default_kinematics.yaml",
+                                  "srdf"])
+def test_a_changed_xacro_include_yaml_or_srdf_refuses_resume(tmp_path, edit):
+    pytest.importorskip("xacro")
+    from stiffopt.study import load_study
+
+    src = Path(__file__).parent / "data" / "ur_description"
+    shutil.copytree(src, tmp_path / "ur_description")
+    (tmp_path / "ur5.srdf").write_text('<robot name="ur5"><disable_collisions link1="base_link" '
+                                       'link2="shoulder_link" reason="Adjacent"/></robot>\n')
+    (tmp_path / "s.yaml").write_text(XACRO_STUDY)
+    out = tmp_path / "out"
+    _run(out, load_study(tmp_path / "s.yaml"))
+    rec = read_meta(out).inputs
+    assert {"ur_description/urdf/ur5.xacro", "ur_description/urdf/inc/ur5_macro.xacro",
+            "ur_description/config/ur5/default_kinematics.yaml", "ur5.srdf"} <= set(rec), sorted(rec)
+    assert _run(out, load_study(tmp_path / "s.yaml")).skipped == 1
+    p = tmp_path / "ur5.srdf" if edit == "srdf" else tmp_path / "ur_description" / edit
+    p.write_text(p.read_text() + ("\n<!-- edited -->\n" if p.suffix != ".yaml" else "\n# edited\n"))
+    with pytest.raises(StoreError) as ei:
+        _run(out, load_study(tmp_path / "s.yaml"))
+    assert f"input file '{p.relative_to(tmp_path).as_posix()}' changed" in _one_line(ei.value)

@@ -134,14 +134,16 @@ def description_format(path: str | Path) -> Format:
 
 
 def _read_bytes(p: Path, what: str) -> bytes:
-    if not p.exists():
-        raise FileFormatError(f"{what} {str(p)!r} does not exist")
-    if not p.is_file():
-        raise FileFormatError(f"{what} {str(p)!r} is not a regular file")
+    from .fileio import check_input_file
+
+    check_input_file(p, what)  # missing, a folder, a FIFO/device, a name too long: one line
     try:
         raw = p.read_bytes()
     except OSError as exc:
         raise FileFormatError(f"{what} {str(p)!r} cannot be read: {exc.strerror or exc}") from exc
+    from .fileio import note_input
+
+    note_input(p, raw)  # URDF, xacro, SRDF: the study store records every input file
     if not raw.strip():
         raise FileFormatError(f"{what} {str(p)!r} is empty")
     if b"\x00" in raw[:4096]:
@@ -320,7 +322,12 @@ def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: 
         saved = substitution_args._eval_find
         substitution_args._eval_find = find
         try:
+            del xacro.all_includes[:]  # xacro lists every file it includes here
             doc = xacro.process_file(str(path), mappings=args)
+            from .fileio import note_input
+
+            for inc in list(xacro.all_includes):  # the study store records every input file
+                note_input(inc)
             return doc.toxml()
         except FileFormatError:
             raise
