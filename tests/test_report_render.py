@@ -55,3 +55,25 @@ def test_a_failing_figure_fails_the_report(results, tmp_path):
     with pytest.raises(RuntimeError, match="figure failed"):
         render_figures(jobs, tmp_path, workers=1)
     assert not (tmp_path / "broken.png").exists()
+
+
+def test_spearman_rho_equals_scipy_with_ties_and_nans():
+    import numpy as np
+    from scipy import stats
+
+    from stiffopt.figures.study_maps import spearman_rho
+
+    rng = np.random.default_rng(4)
+    for n in (3, 4, 17, 200):
+        for ties in (False, True):
+            a, b = rng.normal(size=n), rng.normal(size=n) + 0.5 * rng.normal(size=n)
+            if ties:
+                a, b = np.round(a, 0), np.round(b * 2, 0)
+            b[0] = np.nan if n > 3 else b[0]
+            ok = np.isfinite(a) & np.isfinite(b)
+            if ok.sum() < 3 or np.ptp(a[ok]) == 0 or np.ptp(b[ok]) == 0:
+                assert np.isnan(spearman_rho(a, b))
+                continue
+            assert spearman_rho(a, b) == pytest.approx(stats.spearmanr(a[ok], b[ok]).statistic, abs=1e-12)
+    assert spearman_rho(np.arange(5.0), -np.arange(5.0) ** 3) == pytest.approx(-1.0, abs=1e-15)
+    assert np.isnan(spearman_rho(np.ones(5), np.arange(5.0)))

@@ -28,13 +28,21 @@ def _figure(width: float, height: float) -> Figure:
 
 
 def spearman_rho(a: np.ndarray, b: np.ndarray) -> float:
-    """Spearman's rank correlation of two samples (NaN with fewer than 3 finite pairs)."""
-    from scipy.stats import spearmanr
-
+    """Spearman's rank correlation of two samples (NaN with fewer than 3 finite pairs): Pearson's
+    correlation of the ranks, ties given their average rank (as ``scipy.stats.spearmanr``, without
+    importing scipy.stats, which costs a report more than a second)."""
     ok = np.isfinite(a) & np.isfinite(b)
     if ok.sum() < 3 or np.ptp(a[ok]) == 0 or np.ptp(b[ok]) == 0:
         return float("nan")
-    return float(spearmanr(a[ok], b[ok]).statistic)
+    ra, rb = _average_ranks(np.asarray(a)[ok]), _average_ranks(np.asarray(b)[ok])
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
+def _average_ranks(x: np.ndarray) -> np.ndarray:
+    """Ranks 1..n of ``x``, tied values sharing their average rank."""
+    _, inv, counts = np.unique(x, return_inverse=True, return_counts=True)
+    upper = np.cumsum(counts)
+    return (upper - (counts - 1) / 2.0)[inv.reshape(-1)]
 
 
 def color_scale(values) -> tuple[str, float, float]:
