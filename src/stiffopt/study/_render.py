@@ -18,11 +18,11 @@ _DIR: list[Path] = []
 
 
 def _save(job, out_dir: Path) -> str:
+    from ..fileio import save_figure
+
     name, _caption, fn, args, kw = job
     fig = fn(*args, **kw)
-    tmp = out_dir / f".{name}.{os.getpid()}.tmp.png"
-    fig.savefig(tmp, dpi=DPI)
-    os.replace(tmp, out_dir / name)  # a reader never sees half a picture
+    save_figure(fig, out_dir / name, dpi=DPI)  # a temporary file renamed: never half a picture
     return name
 
 

@@ -20,7 +20,6 @@ lists them; the tolerance metric and the probabilities are dimensionless).
 from __future__ import annotations
 
 import csv
-import os
 from pathlib import Path
 
 import numpy as np
@@ -54,8 +53,10 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
     def within(m: str, t: int) -> str:
         v = verdict(m, res.metrics[m].best[t], level) if res.reached[t] else None
         return "" if v is None else str(int(v.within))
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", newline="") as fh:
+    from ..fileio import replacing
+
+    # a temporary file renamed into place; a link at the name is replaced, never followed
+    with replacing(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)
         for t in range(res.n_targets):
@@ -71,7 +72,6 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
                 row += [_fmt(res.metrics[m].best[t]) if ok else "", _fmt(res.metrics[m].worst[t]) if ok else ""]
             row += [within(m, t) for m in res.metric_names if has_verdict(m)]
             w.writerow(row)
-    os.replace(tmp, path)
     return path
 
 
