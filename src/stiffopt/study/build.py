@@ -63,6 +63,8 @@ class StudyContext:
     base_dir: str = "."
     stroke: Any = None
     path_sources: dict | None = None  # source index -> PathTargets spec (stiffopt.study.path_target)
+    path_waypoints: dict | None = None  # source index -> (points, axes) read from its file once
+    tool_mesh: Any = None  # search.tool_mesh loaded once (an Obstacle of kind "mesh")
 
     @classmethod
     def from_config(cls, config: dict[str, Any], base_dir: str) -> "StudyContext":
@@ -126,6 +128,19 @@ class StudyContext:
         ctx.stroke = spec.task.stroke.build() if spec.task.stroke is not None else None
         ctx.base_dir = base_dir
         ctx.path_sources = {s: t for s, t in enumerate(spec.targets) if t.type == "path"}
+        # files read here once, so that workers (forked or on a Dask cluster) open none per target
+        if spec.search.tool_mesh:
+            from pathlib import Path
+
+            from ..optimise.collision import Obstacle
+
+            ctx.tool_mesh = wrap("search.tool_mesh", lambda: Obstacle.mesh(
+                str(Path(base_dir) / spec.search.tool_mesh), name="tool"))
+        if ctx.path_sources:
+            from ..path.spec import read_waypoints
+
+            ctx.path_waypoints = {s: wrap(f"targets[{s}].path", lambda t=t: read_waypoints(t.path, base_dir))
+                                  for s, t in ctx.path_sources.items()}
         return ctx
 
     # ------------------------------------------------------------------ per target
@@ -142,9 +157,11 @@ class StudyContext:
             return None
         T_f = np.asarray(job.T_base_frame, float)
         obs = self.obstacles + [replace(o, T_base_obstacle=T_f @ o.T_base_obstacle) for o in extra]
-        from pathlib import Path
+        mesh = self.tool_mesh
+        if mesh is None and opts.tool_mesh:  # pragma: no cover - a context not from from_config
+            from pathlib import Path
 
-        mesh = str(Path(self.base_dir) / opts.tool_mesh) if opts.tool_mesh else None
+            mesh = str(Path(self.base_dir) / opts.tool_mesh)
         return CollisionChecker(self.robot, obs, self_collision=opts.self_collision,
                                 tool_radius=opts.tool_radius, tip_allowance=opts.tip_allowance,
                                 tool_mesh=mesh, strict=opts.strict_collision)

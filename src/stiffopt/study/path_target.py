@@ -40,11 +40,13 @@ def first_waypoint_pose(spec, base_dir: str | Path = ".") -> np.ndarray:
     return pose(frame_from_z_axis(A[0]), P[0])
 
 
-def path_in_base(spec, T_base_frame, base_dir: str | Path = ".") -> tuple[np.ndarray, np.ndarray]:
-    """Waypoints (W, 3) m and tool axes (W, 3) of a path source in the base frame for a placement."""
+def path_in_base(spec, T_base_frame, base_dir: str | Path = ".", waypoints=None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Waypoints (W, 3) m and tool axes (W, 3) of a path source in the base frame for a placement
+    (``waypoints``: the source's ``(points, axes)`` already read, else read from its file)."""
     from ..path.spec import read_waypoints
 
-    P, A = read_waypoints(spec.path, base_dir)
+    P, A = read_waypoints(spec.path, base_dir) if waypoints is None else waypoints
     T = np.asarray(T_base_frame, float)
     return P @ T[:3, :3].T + T[:3, 3], A @ T[:3, :3].T
 
@@ -78,7 +80,8 @@ def evaluate_path(ctx, job, spec) -> dict:
     from .evaluate import _result, _unreached
 
     opts = SearchOptions(seed=job.seed, **ctx.search)
-    P, A = path_in_base(spec, job.T_base_frame, ctx.base_dir)
+    P, A = path_in_base(spec, job.T_base_frame, ctx.base_dir,
+                        (getattr(ctx, "path_waypoints", None) or {}).get(job.source))
     tasks = [t.build() for t in waypoint_task_specs(P, A, spec.path)]
     checker = ctx._checker(job, opts)
     out: dict[str, dict] = {}
