@@ -18,13 +18,11 @@ _DIR: list[Path] = []
 
 
 def _save(job, out_dir: Path) -> str:
-    name, _caption, fn, args, kw = job
-    fig = fn(*args, **kw)
     from ..fileio import save_figure
 
-    # a temporary file renamed into place (a reader never sees half a picture; a link at the
-    # name is replaced, never written through; a full disk is one OutputError)
-    save_figure(fig, out_dir / name, dpi=DPI)
+    name, _caption, fn, args, kw = job
+    fig = fn(*args, **kw)
+    save_figure(fig, out_dir / name, dpi=DPI)  # a temporary file renamed: never half a picture
     return name
 
 
