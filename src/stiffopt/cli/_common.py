@@ -92,21 +92,12 @@ def load_cli_robot(robot: str, *, tip: str | None = None, base: str | None = Non
                    package_dirs: list[str] | None = None, tool=None, joint_compliance=None,
                    geometry: bool = True):
     """``stiffopt.load_robot`` for the CLI options ``--robot/--tip/--base/--package-dir``; mesh
-    and compliance warnings are printed as one ``warning: ...`` line each on stderr."""
-    import warnings
-
+    and compliance warnings print as one ``warning: ...`` line each on stderr (the CLI's warning
+    handler, :func:`stiffopt.cli.main`), also when loading then fails."""
     import stiffopt
 
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        r = stiffopt.load_robot(robot, tool=tool, joint_compliance=joint_compliance, tip=tip, base=base,
-                                package_dirs=list(package_dirs or ()), geometry=geometry)
-    seen = set()
-    for w in caught:
-        msg = str(w.message)
-        if msg not in seen:
-            seen.add(msg)
-            _typer.echo(f"warning: {msg}", err=True)
+    r = stiffopt.load_robot(robot, tool=tool, joint_compliance=joint_compliance, tip=tip, base=base,
+                            package_dirs=list(package_dirs or ()), geometry=geometry)
     return r
 #: the wrench convention of every command and config: at the TCP, in TCP axes
 WRENCH_AXES = "TCP point, TCP axes"
