@@ -195,8 +195,13 @@ def _pose_job(res: StudyResults, rec: dict):
             (robot, worst["q_best"], cell_boxes(res, rec["placement"]), targets), {"title": title})
 
 
-def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None) -> Path:
-    """Write the report of a results folder; returns the path of ``index.html``."""
+def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None, *,
+                 workers: int | None = None) -> Path:
+    """Write the report of a results folder; returns the path of ``index.html``.
+
+    ``workers``: processes rendering the figures (default: all cores, at most one per figure;
+    1 renders them in this process). The files do not depend on it.
+    """
     res = results if isinstance(results, StudyResults) else load_results(results)
     rep = Path(out_dir) if out_dir is not None else res.out_dir / REPORT_DIR
     from ..fileio import ensure_dir, save_figure
@@ -205,11 +210,11 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
     rec = recommendation(res)
     jobs = figure_jobs(res)
     pose = _pose_job(res, rec)
-    images = []
-    for name, caption, fn, args, kw in jobs + ([pose] if pose else []):
-        fig = fn(*args, **kw)
-        save_figure(fig, rep / name, dpi=110)
-        images.append((name, caption))
+    jobs = jobs + ([pose] if pose else [])
+    from ._render import render_figures
+
+    render_figures(jobs, rep, workers=workers)
+    images = [(name, caption) for name, caption, *_ in jobs]
     _write(rep / "recommended.json", json.dumps(_jsonable(rec), indent=2))
     rec_txt = recommendation_text(rec)
     _write(rep / "recommended.txt", rec_txt + "\n")
@@ -221,7 +226,9 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
                                              "unreachable_reasons": reasons,
                                              "seeding": seeding, "config_sha256": res.meta.config_sha256,
                                              "stiffopt_version": res.meta.stiffopt_version,
-                                             "started_at": res.meta.started_at}, indent=2))
+                                             "started_at": res.meta.started_at,
+                                             "compliance": res.compliance_note or "given",
+                                             "unchecked_links": res.unchecked_links}, indent=2))
     _write(rep / "index.html", _html(res, images, rec, rec_txt, summ, seeding, reasons))
     return rep / "index.html"
 
@@ -273,6 +280,11 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
                                     f"{res.n_targets} targets finished.</p>")
     if res.done.any() and not res.reached[res.done].any():
         note += "<p><b>No target is reachable.</b> Check the robot, tool and target placements.</p>"
+    if res.unchecked_links:
+        note += (f"<p><b>Not checked for collisions</b> (no collision geometry: meshes not found): "
+                 f"{e(', '.join(res.unchecked_links))}.</p>")
+    if res.compliance_note:
+        note += f"<p><b>{e(res.compliance_note)}</b>: the metric values rank configurations and placements, they are not deflections of the real robot.</p>"
     reason_html = ""
     if reasons:
         reason_html = ("<h2>Unreachable targets by reason</h2><table><tr><th>reason</th><th>targets</th></tr>"
