@@ -206,7 +206,7 @@ def _dX_lanes(kinds, cq, frame, point, Ce, L, Rk, ok, Fb, dX):  # pragma: no cov
 def _load(q, start, L, qT, kinds):  # pragma: no cover
     """Load a block of lanes; angles of 1e5 rad or more reduced with libm first (the polynomial
     sine of :mod:`stiffopt._kernels` needs |q| < 1e5 rad), as ``_kernels._libm_lanes``."""
-    if _load_lanes(q, start, L, qT) >= 1e5:
+    if _load_lanes(q, start, L, qT, 0) >= 1e5:  # 0: the block (SIMD) lane family
         for k in range(kinds.shape[0]):
             if kinds[k] == 0:
                 for b in range(L):

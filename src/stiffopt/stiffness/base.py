@@ -32,7 +32,6 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import kinematics as kin
 from ..errors import InputError, ShapeError
-from ._extended_kernels import expected_from_compliance
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -181,6 +180,8 @@ class StiffnessModel(ABC):
         """
         C = self.compliance(robot, q, axes="tcp")
         if kin.use_compiled():
+            from ._extended_kernels import expected_from_compliance  # numba on first use
+
             return expected_from_compliance(np.asarray(C, dtype=float), T_tol, mean, cov)
         m = C @ mean
         CtTC = np.swapaxes(C, -1, -2) @ T_tol @ C
