@@ -11,7 +11,8 @@ import sys
 from pathlib import Path
 
 HERE = Path(__file__).parent
-ORDER = ["bench_kinematics.py", "bench_gchisq.py", "bench_optimise.py", "bench_study.py", "bench_path.py"]
+ORDER = ["bench_kinematics.py", "bench_stiffness.py", "bench_gchisq.py", "bench_optimise.py", "bench_study.py",
+         "bench_path.py"]
 
 
 def main() -> int:

@@ -201,9 +201,10 @@ class Robot:
         import pinocchio as pin
 
         from .description import MissingMesh, drop_mesh, prepare_description, read_srdf, warn_missing
+        from .fileio import check_input_file
         from .fileio import note_input
 
-        p = Path(path).expanduser()
+        p = check_input_file(Path(path).expanduser(), "robot description file")  # missing, folder, FIFO
         prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args)
         try:
             try:
@@ -439,7 +440,12 @@ class Robot:
         Returns:
             q as a float array.
         """
-        q = np.asarray(q, dtype=float)
+        if getattr(q, "dtype", None) is not None and q.dtype.kind in "biuf":
+            q = np.asarray(q, dtype=float)
+        else:  # lists, strings, complex, ragged: one-line errors
+            from .errors import as_real_array
+
+            q = as_real_array(q, name)
         if q.ndim == 0 or q.shape[-1] != self.n:
             raise ShapeError(
                 f"{name} must have shape (..., {self.n}) for the {self.n} joints of {self.name}, "
@@ -757,6 +763,11 @@ def _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh
     return pin.GeometryModel(), xml  # pragma: no cover
 
 
+class PlaceholderComplianceWarning(UserWarning):
+    """Joint compliances were not given: a 1e-4 rad/(N m) placeholder is used. Commands that
+    refuse such a robot (:func:`require_known_compliance`) silence it, their error says it all."""
+
+
 def require_known_compliance(robot: "Robot", where: str = "") -> None:
     """Refuse a robot whose joint compliances are a placeholder (none were given).
 
@@ -783,7 +794,7 @@ def _resolve_compliance(jc, names: tuple[str, ...], all_names: tuple[str, ...] =
         warnings.warn(
             "no joint_compliance given: using 1e-4 rad/(N m) for every joint as a placeholder "
             "(optimise and study refuse it; give joint_compliance, or {assume: 1.0e-4})",
-            stacklevel=4,
+            PlaceholderComplianceWarning, stacklevel=4,
         )
         return np.full(n, 1e-4), "placeholder"
     basis = "given"
