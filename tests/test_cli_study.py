@@ -45,6 +45,7 @@ def test_study_runs_resumes_and_exports(cfg, tmp_path, capsys):
     code, stdout, err = _run(capsys, "study", cfg, "--out", out, "--workers", "1", "--no-progress")
     assert code == 0, err
     assert "tolerance*" in stdout and "* primary metric" in stdout and "reach %" in stdout
+    assert "unit" in stdout and "within" in stdout and max(len(x) for x in stdout.splitlines()) <= 80
     assert "66.7" in stdout  # 2 of 3 targets reachable (the third is 3 m away)
     assert "recommended placement" in stdout
     assert "3 targets computed, 0 resumed" in stdout

@@ -128,14 +128,15 @@ def summary_table(res: StudyResults, title: str | None = None):
     """A rich ``Table`` (fits 80 columns): per metric its unit, reach %, best/median/worst and how
     many reached targets meet the requirement; long metric names abbreviated (legend in the
     caption)."""
+    from rich import box
     from rich.table import Table
 
     done = int(res.done.sum())
-    t = Table(title=title or f"study {res.config.get('name', '')}: {done}/{res.n_targets} targets, "
+    t = Table(box=box.SIMPLE_HEAD, title=title or f"study {res.config.get('name', '')}: {done}/{res.n_targets} targets, "
                              f"{100 * res.reach_fraction:.1f}% reachable", title_justify="left")
-    for c in ("metric", "unit", "better", "reach %", "best", "median", "worst", "within"):
-        t.add_column(c, justify="left" if c in ("metric", "unit", "better") else "right",
-                     overflow="fold", no_wrap=c == "metric")
+    for c in ("metric", "unit", "reach %", "best", "median", "worst", "within"):
+        t.add_column(c, justify="left" if c in ("metric", "unit") else "right",
+                     overflow="fold", no_wrap=True)
     legend = []
     for r in summary_rows(res):
         f = (lambda v: "-" if v is None else f"{v:.3g}")
@@ -145,11 +146,12 @@ def summary_table(res: StudyResults, title: str | None = None):
             legend.append(f"{short} = {name}")
         unit = {"dimensionless": "1", "m/N (force screw)": "m/N"}.get(r["unit"], r["unit"])
         within = "-" if r["within"] is None else f"{r['within']}/{r['reached']}"
-        t.add_row(short + ("*" if name == res.primary else ""), unit, r["better"],
+        t.add_row(short + ("*" if name == res.primary else "") + ("^" if r["better"] == "higher" else ""), unit,
                   f"{r['reach_pct']:.1f}", f(r["best"]), f(r["median"]), f(r["worst"]), within)
     req = [f"{r['metric']}: {r['requirement']}" for r in summary_rows(res) if r["requirement"]]
     reasons = res.reason_counts()
-    cap = ["* primary metric; unit 1 = dimensionless; within = reached targets meeting "
+    cap = ["* primary metric; ^ higher is better (others: lower); unit 1 = dimensionless; "
+           "best/median/worst of the targets' best values; within = reached targets meeting "
            + ("; ".join(req) if req else "the requirement (none for these metrics)")]
     if legend:
         cap.append("; ".join(legend))

@@ -44,6 +44,7 @@ def _placement_entry(res: StudyResults, r, level: float) -> dict:
             "robust_value": r.robust_value, "within": None if v is None else v.within,
             "robust_within": None if vr is None else vr.within,
             "neighbours": [int(x) for x in r.neighbours], "unreachable_neighbours": r.unreachable_neighbours,
+            "missing_neighbours": r.missing_neighbours,
             "margins": {k: _num(x) for k, x in r.margins.items()}, "margins_ok": r.margins_ok}
 
 
@@ -83,13 +84,25 @@ def recommendation(res: StudyResults) -> dict:
               "margins": {k: _num(v) for k, v in (res.margins[t] or {}).items()}} for t in idx]
     out.update(n_targets=best.summary.n_targets, joint_names=list(res.joint_names), targets=holes,
                runners_up=[_placement_entry(res, r, level) for r in ranked[1:6]])
+    sign = 1.0 if out["better"] == "lower" else -1.0
+    nominal = min(ranked, key=lambda r: (sign * r.summary.value, r.summary.placement))
+    out["best_nominal"] = _placement_entry(res, nominal, level)  # the single best cell, for comparison
     tol = ", ".join(f"{x * 1e3:.0f}" for x in res.placement_tolerance())
     why = [f"of {len(ranked)} fully reachable placements, this one has the best worst value over its "
            f"neighbourhood (placements within ({tol}) mm in base x, y, z, i.e. a workpiece up to that "
            f"far off): {best.robust_value:.4g} (nominal {best.summary.value:.4g})"]
-    if best.unreachable_neighbours:
-        why.append(f"but {best.unreachable_neighbours} of its neighbours are not fully reachable "
-                   "(no placement has a fully reachable neighbourhood)")
+    if best.unreachable_neighbours or best.missing_neighbours:
+        why.append(f"but {best.unreachable_neighbours} of its neighbours are not fully reachable and "
+                   f"{best.missing_neighbours} lie outside the study (no placement has a complete, "
+                   "fully reachable neighbourhood)")
+    if nominal is not best:
+        nb = nominal
+        why.append(f"the best single placement, {nb.summary.placement} ({nb.summary.orientation_name} at "
+                   f"x={nb.summary.xyz[0]:.3f} y={nb.summary.xyz[1]:.3f} m, nominal {nb.summary.value:.4g}), "
+                   f"is not chosen: {nb.unreachable_neighbours} of its neighbours are not fully reachable, "
+                   f"{nb.missing_neighbours} lie outside the study, worst reachable neighbour "
+                   f"{nb.robust_value:.4g} (a smaller placement_tolerance in the study file weighs this "
+                   f"trade-off differently)")
     if not best.margins_ok:
         why.append("its best configurations do not keep all required margins (no placement does): "
                    + ", ".join(f"{k} {_fmt_margin(k, best.margins.get(k))} < {_fmt_margin(k, v)}"
@@ -303,11 +316,11 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
             rr = "".join(
                 f"<tr><td>{r['placement']}</td><td>{e(r['orientation_name'])}</td>"
                 f"<td>{r['xyz'][0]:.3f}, {r['xyz'][1]:.3f}, {r['xyz'][2]:.3f}</td><td>{r['value']:.4g}</td>"
-                f"<td>{r['robust_value']:.4g}</td><td>{r['unreachable_neighbours']}</td>"
+                f"<td>{r['robust_value']:.4g}</td><td>{r['unreachable_neighbours']} / {r['missing_neighbours']}</td>"
                 f"<td>{'yes' if r['margins_ok'] else 'no'}</td></tr>" for r in rec["runners_up"])
             rec_html += ("<h3>Runner-up placements</h3><table><tr><th>placement</th><th>orientation</th>"
                          "<th>x, y, z [m]</th><th>nominal</th><th>robust (worst neighbour)</th>"
-                         "<th>unreachable neighbours</th><th>margins kept</th></tr>" + rr + "</table>")
+                         "<th>unreachable / missing neighbours</th><th>margins kept</th></tr>" + rr + "</table>")
         rec_html += pose_img
     out = e(str(res.out_dir))
     return f"""<!doctype html>

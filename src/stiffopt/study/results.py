@@ -91,6 +91,9 @@ class Recommendation:
         neighbours: placement indices of the neighbours (this one excluded).
         unreachable_neighbours: neighbours with an unreachable hole (a workpiece placed there
             could not be drilled).
+        missing_neighbours: grid positions within the tolerance that the study does not hold
+            (outside the grid or its distance limits): unknown, so the placement ranks after
+            those with a complete neighbourhood.
         margins: the smallest margins over the placement's holes' best configurations
             (``joint_limit`` rad, ``singularity`` (task-Jacobian smallest singular value),
             ``clearance`` m).
@@ -105,11 +108,12 @@ class Recommendation:
     margins: dict[str, float]
     margins_ok: bool
     tolerance: np.ndarray
+    missing_neighbours: int = 0
 
     def key(self, better: str) -> tuple:
         sign = 1.0 if better == "lower" else -1.0
-        return (self.unreachable_neighbours > 0, not self.margins_ok, sign * self.robust_value,
-                sign * self.summary.value, self.summary.placement)
+        return (self.unreachable_neighbours + self.missing_neighbours > 0, not self.margins_ok,
+                sign * self.robust_value, sign * self.summary.value, self.summary.placement)
 
 
 @dataclass(frozen=True)
@@ -238,7 +242,8 @@ class StudyResults:
         A workpiece is never exactly where it was planned: each placement is judged by its worst
         aggregated value over its neighbourhood (placements of the same source and orientation
         within :meth:`placement_tolerance` on every axis, itself included). Ranking, in order:
-        placements whose neighbours are all reachable first; then those whose holes' best
+        placements whose neighbourhood is complete (no grid position missing from the study) and
+        fully reachable first; then those whose holes' best
         configurations keep the required ``margins`` (config ``recommend_margins``, default
         :data:`DEFAULT_MARGINS`); then the robust (worst-neighbour) value; then the nominal value.
         """
@@ -247,6 +252,7 @@ class StudyResults:
         need = {**DEFAULT_MARGINS, **(self.config.get("recommend_margins") or {}), **(margins or {})}
         summ = self.placement_summaries(name)
         tol = self.placement_tolerance() + 1e-9
+        step = self._grid_step()
         out = []
         for p in summ:
             if not (p.fully_reachable and np.isfinite(p.value)):
@@ -262,9 +268,31 @@ class StudyResults:
                 for k, v in (self._margins_of(name, t) or {}).items():
                     mg[k] = min(mg.get(k, np.inf), float(v))
             ok = all(mg.get(k, np.inf) >= v for k, v in need.items())
-            out.append(Recommendation(p, robust, [q.placement for q in nb], bad, mg, ok, tol - 1e-9))
+            same = [q for q in summ if q.source == p.source and q.orientation == p.orientation]
+            expected = self._expected_neighbours(same, tol, step)
+            out.append(Recommendation(p, robust, [q.placement for q in nb], bad, mg, ok, tol - 1e-9,
+                                      max(expected - len(nb), 0)))
         out.sort(key=lambda r: r.key(m.better))
         return out
+
+    def _grid_step(self) -> np.ndarray:
+        xyz = np.array([p["xyz"] for p in self.placements], float).reshape(-1, 3)
+        out = np.zeros(3)
+        for a in range(3):
+            d = np.diff(np.unique(np.round(xyz[:, a], 9)))
+            out[a] = float(d.min()) if d.size else 0.0
+        return out
+
+    @staticmethod
+    def _expected_neighbours(group, tol: np.ndarray, step: np.ndarray) -> int:
+        """Lattice positions within ``tol`` of a placement on the axes its group varies along
+        (grid step ``step``), itself excluded: 8 for a plane grid and one grid step."""
+        xyz = np.array([q.xyz for q in group], float).reshape(-1, 3)
+        k = 1
+        for a in range(3):
+            if len(xyz) and np.ptp(xyz[:, a]) > 1e-9 and step[a] > 0:
+                k *= 2 * int(np.floor(tol[a] / step[a] + 1e-6)) + 1
+        return k - 1
 
     def _margins_of(self, metric: str, t: int) -> dict | None:
         if metric == self.primary:
