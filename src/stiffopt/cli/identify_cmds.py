@@ -11,7 +11,7 @@ from rich.console import Console
 from rich.table import Table
 
 from . import app
-from ._common import print_json, tool_from_xyz_rpy
+from ._common import BaseOpt, PackageDirOpt, TipOpt, load_cli_robot, print_json, tool_from_xyz_rpy
 
 @app.command("identify")
 def identify_cmd(
@@ -20,11 +20,17 @@ def identify_cmd(
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Compliance YAML file to write.")] = None,
     robot: Annotated[str, typer.Option("--robot", "-r", help="Robot (joint names, torque limits).")] = "iiwa14",
     fraction: Annotated[float, typer.Option(help="Share of loading points below the line (thesis 0.9).")] = 0.9,
-    rest_time: Annotated[float, typer.Option("--rest-time", help="Initial rest period for the torque offset, s.")] = 1.0,
+    rest_time: Annotated[float, typer.Option("--rest-time", help="Rest needed in total (quiet stretches anywhere "
+                                                                 "in the log give the torque offset), s.")] = 1.0,
+    estimator: Annotated[str, typer.Option("--estimator", help="Value written to --out: thesis (90 % line, "
+                                                               "section 5.4) or noise-corrected (SIMEX).")] = "thesis",
     drop_nan: Annotated[bool, typer.Option("--drop-nan", help="Drop NaN samples (flagged) instead of failing.")] = False,
     fill_from_robot: Annotated[bool, typer.Option(
         "--fill-from-robot", help="Write the robot model's value for joints that could not be identified.")] = False,
     plots: Annotated[Optional[Path], typer.Option("--plots", help="Folder for figures 5.1 and 5.2/D.1 (PNG, SVG).")] = None,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Loading compliance per joint from a hand-loading log (thesis section 5.4, table 5.1).
@@ -33,11 +39,14 @@ def identify_cmd(
     were never loaded, or that cannot be identified, stop the command (exit 2) before --out is
     written, unless --fill-from-robot is given. Flags: not_loaded, low_torque (< 20 % of the
     limit), few_cycles, one_direction, few_points, non_positive, not_at_rest, nan_dropped.
+    The gravity offset is the torque of the quiet stretches wherever they are (the log may start or
+    end under load). Both the thesis' value and the noise-corrected one (with the estimated noise
+    bias of the thesis' value) are printed.
     """
     import stiffopt
     from stiffopt.identify import identify, plot_identification
 
-    r = stiffopt.load_robot(robot)
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False)
     if out is not None and not Path(out).parent.is_dir():
         from stiffopt.errors import InputError
 
@@ -50,14 +59,19 @@ def identify_cmd(
         from stiffopt.errors import InputError
 
         raise InputError(f"--plots {str(plots)!r} is a file; give a folder for the figures")
+    if estimator not in ("thesis", "noise-corrected"):
+        from stiffopt.errors import InputError
+
+        raise InputError(f"--estimator must be thesis or noise-corrected, got {estimator!r}")
+    est = "thesis" if estimator == "thesis" else "noise_corrected"
     res = identify(log, r, fraction=fraction, rest_time=rest_time, nan="drop" if drop_nan else "error")
     files = plot_identification(res, plots) if plots is not None else []
     fill = dict(zip(r.joint_names, map(float, r.joint_compliance))) if fill_from_robot else None
     complete = not res.missing or fill_from_robot
     if out is not None and complete:
-        res.write(out, fill=fill)
+        res.write(out, fill=fill, estimator=est)
     if json_out:
-        print_json({"log": str(log), "robot": r.name, "fraction": fraction,
+        print_json({"log": str(log), "robot": r.name, "fraction": fraction, "estimator": est,
                     "out": str(out) if out is not None and complete else None,
                     "joints": res.table(), "plots": [str(f) for f in files]})
     else:
@@ -65,24 +79,31 @@ def identify_cmd(
 
         t = unit_table(f"loading compliance (thesis table 5.1), {log.name}, {fraction:.0%} below the line",
                        ("joint", "max torque [N m]", "limit [N m]", "min stiffness [kN m/rad]",
-                        "max compliance [urad/(N m)]", "cycles (+/-)", "points", "flags"))
+                        "max compliance [urad/(N m)]", "noise-corrected [urad/(N m)]", "noise bias",
+                        "cycles (+/-)", "points", "flags"))
         for j in res.joints:
+            nc = j.value("noise_corrected")
             t.add_row(j.name, f"{j.max_torque:.3g}", f"{j.torque_limit:g}" if j.torque_limit else "-",
                       f"{j.stiffness / 1e3:.3g}" if j.identified else "-",
                       f"{j.compliance * 1e6:.3g}" if j.identified else "-",
+                      f"{nc * 1e6:.3g}" if np.isfinite(nc) else "-",
+                      f"{j.noise_bias / nc:+.1%}" if np.isfinite(nc) and nc > 0 else "-",
                       f"{j.cycles} ({j.cycles_positive}/{j.cycles_negative})", str(j.points),
                       ", ".join(j.flags))
         con = Console()
         con.print(t)
+        loaded = [j.name for j in res.joints if j.starts_loaded or j.ends_loaded]
+        if loaded:
+            con.print(f"under load at the start or end of the log (offset from the rest stretches): {', '.join(loaded)}")
         if out is not None and complete:
-            con.print(f"wrote {out}")
+            con.print(f"wrote {out} ({estimator} values)")
         for f in files:
             con.print(f"wrote {f}")
     if not complete:
         from stiffopt.errors import InputError
 
         bad = [j for j in res.joints if not j.identified]
-        why = ", ".join(f"{j.name} ({'never loaded' if 'not_loaded' in j.flags else 'compliance <= 0'}, "
+        why = ", ".join(f"{j.name} ({'no rest stretch for the torque offset' if j.rest_stretches == 0 else 'never loaded' if 'not_loaded' in j.flags else 'compliance <= 0'}, "
                         f"max |tau| {j.max_torque:.3g} N m)" for j in bad)
         raise InputError(f"no compliance for joint(s) {why}; "
                          + ("nothing written to --out; " if out is not None else "")
@@ -119,6 +140,9 @@ def validate_cmd(
     confidence: Annotated[float, typer.Option(help="Confidence level of the interval.")] = 0.95,
     seed: Annotated[int, typer.Option(help="Bootstrap seed.")] = 0,
     plots: Annotated[Optional[Path], typer.Option("--plots", help="Folder for figures 6.8, 6.9, F.1 (PNG, SVG).")] = None,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Spearman rank correlation of each metric with each performance measure (thesis table 6.1),
@@ -127,7 +151,8 @@ def validate_cmd(
     from stiffopt.validate import plot_validation, read_samples, validate
 
     vals = read_samples(samples)
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))  # joint columns
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))  # joint columns
     proc = None
     if process is not None:
         missing = [c for c in r.joint_names if c not in vals]
@@ -180,13 +205,17 @@ def tracking_error_cmd(
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="Drill tip in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="Tool rotation in the flange frame (rad).")] = None,
     percentile: Annotated[float, typer.Option(help="Per-hole percentile (thesis 90).")] = 90.0,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Lateral offset from the drill axis and perpendicularity error per hole (thesis section 6.6.1)."""
     import stiffopt
     from stiffopt.validate import read_drilling_log, tracking_error
 
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
     t, hole, qd, qa = read_drilling_log(log, r.n)
     te = tracking_error(r, qd, qa, hole=hole, time=t, percentile=percentile)
     if json_out:
@@ -277,6 +306,9 @@ def identify_cartesian_cmd(
                                                                "(default: the tip origin).")] = None,
     out: Annotated[Optional[Path], typer.Option("--out", "-o", help="Compliance YAML file to write.")] = None,
     tool_compliance: ToolComplianceOpt = "none",
+    link: Annotated[Optional[list[str]], typer.Option(
+        "--link", help="Also identify this URDF link's diagonal compliance (at its frame origin, link axes; "
+                       "the extended_vjm model's format); repeatable.")] = None,
     sigma_d: Annotated[float, typer.Option("--sigma-d", help="Displacement noise (weights), m.")] = 5e-6,
     sigma_r: Annotated[float, typer.Option("--sigma-r", help="Rotation noise (weights), rad.")] = 2e-5,
     confidence: Annotated[float, typer.Option(help="Confidence level of the intervals.")] = 0.95,
@@ -302,7 +334,7 @@ def identify_cartesian_cmd(
     r = _robot_for(robot, tip)
     T = _point(tool)
     m = read_measurements(meas, r.n)
-    res = identify_cartesian(r, m, T_tip_point=T, tool_compliance=tc, sigma_displacement=sigma_d,
+    res = identify_cartesian(r, m, T_tip_point=T, tool_compliance=tc, links=tuple(link or ()), sigma_displacement=sigma_d,
                              sigma_rotation=sigma_r, confidence=confidence, drop_outliers=drop_outliers)
     files = plot_cartesian_identification(res, plots) if plots is not None else []
     fill = dict(zip(r.joint_names, map(float, r.joint_compliance))) if fill_from_robot else None
@@ -315,7 +347,9 @@ def identify_cartesian_cmd(
 
         from ._common import to_jsonable
 
-        Path(report).write_text(json.dumps(to_jsonable(res.to_dict()), indent=2))
+        from stiffopt.fileio import write_text
+
+        write_text(report, json.dumps(to_jsonable(res.to_dict()), indent=2))
     if json_out:
         print_json([p.row(res.confidence) for p in res.joints])
     else:

@@ -144,7 +144,8 @@ def run_study(
                            placements=targets.placements, stiffopt_version=version, new=new,
                            inputs=_relative_inputs(inputs, study.base_dir),
                            extra_meta={"metrics": study.metric_names, "joint_names": joint_names,
-                                       "base_dir": str(study.base_dir)}
+                                       "base_dir": str(study.base_dir),
+                                       "unchecked_links": prepared.unchecked_links}
                            ) as store:
         done = store.finished()
         todo = [i for i in range(len(targets)) if i not in done]
@@ -222,6 +223,7 @@ class _Prepared:
     evaluate: Callable[[Job], dict]
     joint_names: list[str]
     _payload: "Payload | None" = None
+    unchecked_links: list[str] = field(default_factory=list)  # links without collision geometry
 
     def payload(self) -> "Payload":
         """The evaluator pickled for other machines (built on first use)."""
@@ -238,7 +240,8 @@ def _check_buildable(study: Study, evaluator: Factory) -> _Prepared:
     config = json.loads(study.config_json())
     if evaluator is optimise_evaluator:
         ctx = build.StudyContext.from_config(config, str(study.base_dir))
-        return _Prepared(ctx.evaluate, list(ctx.robot.joint_names))
+        return _Prepared(ctx.evaluate, list(ctx.robot.joint_names),
+                         unchecked_links=list(ctx.robot.unchecked_links))
     names = build.joint_names(study.normalised(), str(study.base_dir))
     return _Prepared(evaluator(config, str(study.base_dir)), names)
 
@@ -313,11 +316,11 @@ def _run_pool(chunks, prepared: _Prepared, workers, commit) -> None:
     _INHERITED.clear()
     _INHERITED[key] = prepared.evaluate
     ex = ProcessPoolExecutor(max_workers=min(workers, len(chunks)), mp_context=mp.get_context(method),
-                             initializer=_worker_init, initargs=(_inherited_fds(),))
+                             initializer=_worker_init, initargs=(_inherited_fds(), os.getpid()))
     try:
         # the first submit forks every worker: hold Ctrl-C until they all exist (and ignore it),
         # so that an interrupt never leaves a half-registered worker behind
-        with _sigint_held():
+        with _sigint_deferred():
             pending = {ex.submit(_pool_chunk, key, payload, chunks[0])}
         pending |= {ex.submit(_pool_chunk, key, payload, c) for c in chunks[1:]}
         while pending:
@@ -334,23 +337,32 @@ def _run_pool(chunks, prepared: _Prepared, workers, commit) -> None:
         _INHERITED.clear()
 
 
-class _sigint_held:
-    """Block SIGINT in this (main) thread for a moment; a pending one is delivered on exit."""
+class _sigint_deferred:
+    """Defer Ctrl-C for a moment (main thread only): a SIGINT meanwhile is raised on exit.
+
+    A handler swap, not a signal mask: the process has other (native) threads, to which the
+    kernel would deliver a SIGINT that the main thread blocks."""
 
     def __enter__(self):
         import signal
         import threading
 
+        self.hit = False
         self._on = threading.current_thread() is threading.main_thread()
         if self._on:
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            self._old = signal.signal(signal.SIGINT, self._note)
         return self
 
-    def __exit__(self, *exc):
+    def _note(self, signum, frame) -> None:
+        self.hit = True
+
+    def __exit__(self, exc_type, *exc):
         import signal
 
         if self._on:
-            signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+            signal.signal(signal.SIGINT, self._old)
+            if self.hit and exc_type is None:
+                raise KeyboardInterrupt
         return False
 
 
@@ -360,7 +372,7 @@ def _inherited_fds() -> tuple[int, ...]:
     return tuple(held_lock_fds())
 
 
-def _worker_init(fds: tuple[int, ...]) -> None:
+def _worker_init(fds: tuple[int, ...], parent: int | None = None) -> None:
     """In a forked worker: drop the inherited run-lock descriptors, so that the lock dies with the
     parent even if a worker outlives it (e.g. the parent was SIGKILLed)."""
     import signal
@@ -371,18 +383,18 @@ def _worker_init(fds: tuple[int, ...]) -> None:
         except OSError:
             pass
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the parent
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})  # held while the pool forked
-    _die_with_parent()
+    _die_with_parent(parent)
 
 
-def _die_with_parent() -> None:
+def _die_with_parent(parent: int | None = None) -> None:
     """Ask Linux to kill this worker when its parent dies (PR_SET_PDEATHSIG), so that a study
-    killed with SIGKILL leaves no workers behind. Elsewhere a no-op."""
+    killed with SIGKILL leaves no workers behind. ``parent``: the parent's pid taken before the
+    fork (a parent that died before this call is noticed too). Elsewhere a no-op."""
     import signal
 
     try:
         libc = _libc()
-        ppid = os.getppid()
+        ppid = os.getppid() if parent is None else parent
         libc.prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
         if os.getppid() != ppid:  # the parent died before the request took effect
             os._exit(1)
@@ -537,8 +549,11 @@ def _run_dask(chunks, payload: Payload, scheduler, workers, commit, scratch=None
 
         import dask
 
-        # workers' scratch space (and its lock files) inside the results folder, not in /tmp
-        with dask.config.set({"temporary-directory": None if scratch is None else str(scratch)}):
+        # workers' scratch space (and its lock files) inside the results folder, not in /tmp;
+        # the worker processes start with Ctrl-C ignored (SIG_IGN is inherited), so that Ctrl-C
+        # reaches only this process, which shuts the cluster down (no worker tracebacks)
+        with dask.config.set({"temporary-directory": None if scratch is None else str(scratch)}), \
+                _sigint_ignored():
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, host="127.0.0.1",
                                    silence_logs=logging.ERROR,
@@ -560,12 +575,43 @@ def _run_dask(chunks, payload: Payload, scheduler, workers, commit, scratch=None
         futs = [client.submit(_dask_chunk, pf, c, pure=False) for c in chunks]
         for fut in as_completed(futs):
             commit(fut.result())
+    except KeyboardInterrupt:
+        _quiet_dask()  # the shutdown after Ctrl-C logs connection errors: not for the user
+        raise
     finally:
         for f in futs:
             f.cancel()
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _quiet_dask() -> None:
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+class _sigint_ignored:
+    """Ignore SIGINT while child processes are started (they inherit SIG_IGN); the main thread
+    only (signals cannot be set elsewhere)."""
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self._old = None
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
 
 
 class _Progress:
