@@ -10,8 +10,8 @@ import numpy as np
 import typer
 
 from . import app
-from ._common import (WRENCH_AXES, WRENCH_HELP, parse_vector, print_json, singular_warning, six_numbers,
-                      tool_from_xyz_rpy, verdict_text)
+from ._common import (WRENCH_AXES, WRENCH_HELP, BaseOpt, PackageDirOpt, TipOpt, parse_vector, print_json,
+                      singular_warning, six_numbers, tool_from_xyz_rpy, verdict_text)
 
 
 # --- helpers --------------------------------------------------------------------------------------
@@ -192,16 +192,19 @@ def metrics_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSO
     from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title="installed metrics")
-    for c in ("name", "better", "needs", "from", "description"):
-        t.add_column(c)
+    t = Table(title="installed metrics (unit 1 = dimensionless)", title_justify="left")
+    for c in ("name", "better", "unit", "needs", "from"):
+        t.add_column(c, overflow="fold", no_wrap=c == "name")
     for r in rows:
         better = r["better"] or "?"
         if r["scalar"] is False:
             better = "report"
-        t.add_row(escape(r["name"]), better, escape(_needs(r["requires"])), escape(r["source"]),
-                  escape(r["description"]))
-    Console(width=200).print(t)
+        t.add_row(escape(r["name"]), better, escape(r.get("unit") or "1"), escape(_needs(r["requires"])),
+                  escape(r["source"]))
+    con = Console(width=min(Console().width, 80))
+    con.print(t)
+    for r in rows:
+        con.print(f"[bold]{escape(r['name'])}[/]: {escape(r['description'])}")
 
 
 @app.command("evaluate")
@@ -217,6 +220,9 @@ def evaluate_cmd(
     level: Annotated[float, typer.Option("--level", help="Required probability for probability_within's verdict (P >= level).")] = 0.95,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Compute metrics for joint configurations and a process (tolerance + wrench at the TCP, TCP
@@ -229,7 +235,10 @@ def evaluate_cmd(
     if not 0 < level < 1:
         raise InputError(f"--level must be between 0 and 1, got {level}")
     metric = metric or ["tolerance"]
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
+    from ._common import load_cli_robot
+
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
     qs = [parse_vector(t, "--q", r.n, deg=deg) for t in (q or [])]
     Q = np.array(qs, dtype=float).reshape(-1, r.n)
     if q_file is not None:
