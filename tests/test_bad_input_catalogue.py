@@ -364,7 +364,9 @@ ISSUE15_CLI = [
 
 @pytest.mark.parametrize("argv_fn,fragment", [c[1:] for c in ISSUE15_CLI], ids=[c[0] for c in ISSUE15_CLI])
 def test_cli_issue15_cases(tmp_path, capsys, argv_fn, fragment):
-    test_cli_bad_input(tmp_path, capsys, argv_fn, fragment)
+    argv = argv_fn(tmp_path)
+    capsys.readouterr()  # what setting the case up printed (e.g. a first kernel compilation)
+    test_cli_bad_input(tmp_path, capsys, lambda d: argv, fragment)
     assert not (tmp_path / "o" / "results.sqlite").exists()  # refused before the store
 
 
@@ -568,8 +570,10 @@ def test_runtime_warnings_never_print_next_to_the_error_line(capsys, monkeypatch
         np.float64(1e308) * np.float64(10)  # a real numpy overflow warning
         raise stiffopt.InputError("--robot: the error")
 
-    monkeypatch.setattr(stiffopt, "load_robot", noisy)
-    assert main(["compliance"]) == 2
+    import stiffopt.study
+
+    monkeypatch.setattr(stiffopt.study, "load_study", noisy)
+    assert main(["study", "x.yaml", "--out", "o"]) == 2
     err = capsys.readouterr().err
     assert err == "error: --robot: the error\n", err
 
@@ -581,6 +585,8 @@ def test_other_warnings_print_as_one_line(capsys, monkeypatch):
         warnings.warn("a placeholder\ncompliance", UserWarning)
         raise stiffopt.InputError("the error")
 
-    monkeypatch.setattr(stiffopt, "load_robot", noisy)
-    assert main(["compliance"]) == 2
+    import stiffopt.study
+
+    monkeypatch.setattr(stiffopt.study, "load_study", noisy)
+    assert main(["study", "x.yaml", "--out", "o"]) == 2
     assert capsys.readouterr().err == "warning: a placeholder compliance\nerror: the error\n"
