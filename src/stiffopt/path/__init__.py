@@ -30,7 +30,7 @@ def toolpath_from_setup(setup: PathSetup, checker=None) -> Toolpath:
     return Toolpath(setup.robot, setup.tasks, setup.metric, setup.processes, kind=p.kind,
                     objective=setup.objective, max_joint_step=p.max_joint_step, deviation=p.deviation,
                     axis_deviation=p.axis_deviation, options=setup.options, checker=checker,
-                    reconfiguration_cost=p.reconfiguration_cost)
+                    reconfiguration_cost=p.reconfiguration_cost, retract=p.retract)
 
 
 def plan_path_file(setup: PathSetup, checker=None) -> tuple[Toolpath, PathResult]:

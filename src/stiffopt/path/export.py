@@ -2,16 +2,21 @@
 
 Files written into ``OUT`` (nothing outside it; each written to a temporary name and renamed):
 
-* ``trajectory.csv``: ``waypoint, x, y, z`` (waypoint position, m, base frame), one column per joint
-  (rad, URDF names), ``metric`` (the metric's unit), ``within_tolerance`` (1/0: the deflection
+* ``trajectory.csv``: one row per trajectory point: ``waypoint`` (the waypoint or hole index),
+  ``phase`` (milling: ``path``; drilling: ``approach`` from the retract point, ``feed`` through the
+  stroke, ``retract`` back up), ``offset`` (m along the tool axis from the entry point, + into the
+  material), ``time_from_start`` (s), ``x, y, z`` (TCP position, m, base frame), one column per
+  joint (rad, URDF names), ``metric`` (the metric's unit; milling waypoints and drilling feed points,
+  empty elsewhere), ``within_tolerance`` (at the waypoint / hole entry point: 1/0, the deflection
   under the mean process wrench lies inside the tolerance, ``m = sqrt(dX^T T dX) <= 1`` (eq. 3.11);
-  empty when the process has no tolerance or wrench), ``reconfiguration_before`` (1 where the move
-  from the previous waypoint is a reconfiguration).
+  empty when the process has no tolerance or wrench), ``reconfiguration_before`` (1 on the first
+  row of a waypoint whose move from the previous one is a reconfiguration).
 * ``joint_trajectory.yaml``: the fields of ROS ``trajectory_msgs/JointTrajectory``:
   ``header.frame_id``, ``joint_names``, ``points`` with ``positions`` (rad) and ``time_from_start``
-  ``{sec, nanosec}``. The time between waypoints i and i + 1 is the larger of the segment length
+  ``{sec, nanosec}``, the same points as the CSV. The time between consecutive points is the larger of the segment length
   over ``feed_rate`` and ``max_j |dq_j| / (velocity_scale * v_max_j)`` (URDF velocity limits), so
-  no joint exceeds its limit along the straight joint-space segment.
+  no joint exceeds its limit along the straight joint-space segment (drilling: the stroke at the
+  feed rate, the transfer between holes' retract points limited by the joints).
 * ``metric_along_path.png``, ``joints_along_path.png``: figures.
 * ``path_result.json``: the result, the waypoints and the robot section (for ``stiffopt view OUT``).
 
@@ -148,6 +153,17 @@ def _figures(res: PathResult, out: Path, names) -> list[Path]:
     return paths
 
 
+def trajectory_points(tp: Toolpath, res: PathResult) -> list:
+    """Every point of the executed motion as :class:`~stiffopt.path.drilling.HolePoint` records:
+    milling, one per waypoint (phase "path"); drilling, per hole the approach from the retract
+    point, the feed stroke and the retract back up (:func:`~stiffopt.path.drilling.hole_points`)."""
+    from .drilling import HolePoint, hole_points
+
+    if tp.kind == "drilling":
+        return [p for i in range(tp.W) for p in hole_points(tp, i, res.q[i])]
+    return [HolePoint(i, "path", 0.0, tp.T[i, :3, 3], res.q[i], float(res.metric[i])) for i in range(tp.W)]
+
+
 def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, feed_rate: float = 0.01,
                        velocity_scale: float = 1.0, robot_spec: dict | None = None,
                        base_dir: str | Path | None = None, figures: bool = True) -> list[Path]:
@@ -159,21 +175,35 @@ def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, fe
     recon = np.zeros(tp.W, bool)
     for r in res.reconfigurations:
         recon[r.after + 1] = True
+    pts = trajectory_points(tp, res)
+    Qp = np.array([p.q for p in pts])
+    Pp = np.array([p.xyz for p in pts])
+    times = trajectory_times(Qp, Pp, robot.velocity_limit, feed_rate, velocity_scale)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["waypoint", "x", "y", "z", *robot.joint_names, "metric", "within_tolerance", "reconfiguration_before"])
-    for i in range(tp.W):
-        w.writerow([i, *(repr(float(v)) for v in P[i]), *(repr(float(v)) for v in res.q[i]),
-                    repr(float(res.metric[i])), "" if np.isnan(within[i]) else int(within[i]), int(recon[i])])
+    w.writerow(["waypoint", "phase", "offset", "time_from_start", "x", "y", "z", *robot.joint_names, "metric",
+                "within_tolerance", "reconfiguration_before"])
+    first = {}
+    for k, p in enumerate(pts):
+        i = p.hole
+        entry = p.phase in ("feed", "path") and p.offset == 0.0
+        if entry:
+            first.setdefault(i, k)
+        starts = k == 0 or pts[k - 1].hole != i
+        w.writerow([i, p.phase, repr(float(p.offset)), repr(float(times[k])), *(repr(float(v)) for v in p.xyz),
+                    *(repr(float(v)) for v in p.q), "" if np.isnan(p.metric) else repr(float(p.metric)),
+                    "" if (not entry or np.isnan(within[i])) else int(within[i]), int(recon[i] and starts)])
     written = [out / "trajectory.csv"]
     write_text(written[0], buf.getvalue())
-    times = trajectory_times(res.q, P, robot.velocity_limit, feed_rate, velocity_scale)
-    jt = joint_trajectory(robot.joint_names, res.q, times, frame_id=robot.base)
+    jt = joint_trajectory(robot.joint_names, Qp, times, frame_id=robot.base)
     written.append(out / "joint_trajectory.yaml")
     write_text(written[-1], "# trajectory_msgs/JointTrajectory (positions rad, time_from_start s + ns)\n"
                   + yaml.safe_dump(jt, sort_keys=False, default_flow_style=None))
+    t_way = np.array([times[first.get(i, 0)] for i in range(tp.W)])
     replay = {"result": res.to_dict(), "points": P.tolist(), "axes": tp.T[:, :3, 2].tolist(),
-              "kind": tp.kind, "time_from_start": times.tolist(), "within_tolerance": within.tolist(),
+              "kind": tp.kind, "time_from_start": t_way.tolist(), "within_tolerance": within.tolist(),
+              "trajectory": {"waypoint": [p.hole for p in pts], "phase": [p.phase for p in pts],
+                             "offset": [p.offset for p in pts], "time_from_start": times.tolist()},
               "robot": robot_spec or {"name": robot.name}, "base_dir": str(base_dir) if base_dir else None}
     written.append(out / RESULT_NAME)
     write_text(written[-1], json.dumps(to_jsonable(replay), indent=1))

@@ -162,8 +162,8 @@ def build_graph(tp: Toolpath, *, samples: int = 24, seed: int | None = None) -> 
 def solve_graph(tp: Toolpath, g: PathGraph, max_rounds: int = 50) -> tuple[list[int], int]:
     """The best path through ``g`` with lazy collision checks: ``(index per waypoint, rounds)``.
 
-    The chosen nodes (and, for milling, the interpolations of the chosen continuous joins) are
-    checked; colliding ones are removed from ``g`` and the graph solved again.
+    The chosen nodes (drilling: with their approach/retract lines) and the interpolations of the
+    chosen continuous joins (drilling: the transfer between retract points) are checked; colliding ones are removed from ``g`` and the graph solved again.
 
     Raises:
         UnreachableError: every configuration sequence has a colliding or infeasible node.
@@ -180,7 +180,7 @@ def solve_graph(tp: Toolpath, g: PathGraph, max_rounds: int = 50) -> tuple[list[
         nodes = [(i, k) for i, k in enumerate(path) if k not in g.checked_nodes[i]]
         bad = False
         if nodes:
-            ok = tp.collision_free(np.array([g.q[i][k] for i, k in nodes]))
+            ok = tp.node_free(np.array([g.q[i][k] for i, k in nodes]))
             for (i, k), o in zip(nodes, ok):
                 g.checked_nodes[i].add(k)
                 if not o:
@@ -188,7 +188,7 @@ def solve_graph(tp: Toolpath, g: PathGraph, max_rounds: int = 50) -> tuple[list[
                     bad = True
         edges = [(i, path[i], path[i + 1]) for i in range(W - 1)
                  if g.E[i][path[i], path[i + 1]] and (i, path[i], path[i + 1]) not in g.checked_edges]
-        if edges and tp.kind == "milling" and tp.checker is not None:
+        if edges and (tp.checker is not None or tp.kind == "drilling"):
             ok = tp.segment_collision_free(np.array([g.q[i][a] for i, a, _ in edges]),
                                            np.array([g.q[i + 1][b] for i, _, b in edges]))
             for e, o in zip(edges, ok):

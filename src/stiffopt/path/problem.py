@@ -9,7 +9,10 @@ Two configurations ``q_a`` at waypoint i and ``q_b`` at i + 1 are joined *contin
 ``max_j |q_b - q_a| <= max_joint_step`` and, for milling, the straight joint-space interpolation
 keeps the TCP within ``deviation`` (m) of the straight segment and its axis within
 ``axis_deviation`` (rad) of the interpolated tool axis; otherwise going from one to the other is a
-*reconfiguration* (drilling: between holes the tool is retracted, so only the joint step counts).
+*reconfiguration*. Drilling: between holes the tool is retracted ``retract`` m up its axis and
+moved in a straight joint-space line to the next hole's retract point; a join is continuous when
+the joint step is within the limit and that transfer (and both approach/retract lines) is
+collision free (:mod:`stiffopt.path.drilling`).
 """
 
 from __future__ import annotations
@@ -53,6 +56,9 @@ class Toolpath:
         reconfiguration_cost: None: the fewest reconfigurations first; a number (cost units,
             >= 0): the price of one reconfiguration added to the objective
             (:func:`~stiffopt.path.graph.solve_layers`).
+        retract: drilling: distance above the entry point (m, along the tool axis) the tool
+            retracts to between holes (the stroke's approach start if that is higher; 0: the
+            transfer starts at the entry point).
     """
 
     robot: Any
@@ -67,6 +73,7 @@ class Toolpath:
     options: SearchOptions = field(default_factory=SearchOptions)
     checker: Any = None
     reconfiguration_cost: float | None = None
+    retract: float = 0.0
 
     def __post_init__(self) -> None:
         if len(self.tasks) < 2:
@@ -82,6 +89,9 @@ class Toolpath:
         rc = self.reconfiguration_cost
         if rc is not None and (not np.isfinite(rc) or rc < 0):
             raise InputError(f"reconfiguration_cost = {rc!r}; must be finite and >= 0 (or None)")
+        if not np.isfinite(self.retract) or self.retract < 0:
+            raise InputError(f"retract = {self.retract!r} m; must be finite and >= 0")
+        self._retract_cache: dict[bytes, tuple[Array, bool, str]] = {}
         self.T = np.stack([t.T_base_target for t in self.tasks])  # (W, 4, 4) path frames
         self.free_rotation = self.tasks[0].free_rotation
         self.rows = list(self.tasks[0].constrained_rows)
@@ -179,6 +189,52 @@ class Toolpath:
             return np.ones(Q.shape[0], bool)
         return self.checker.clearance(Q) >= self.options.clearance
 
+    @property
+    def retract_distance(self) -> float:
+        """Drilling: how far above the entry point (m) the tool goes between holes."""
+        st = self.tasks[0].stroke
+        return max(self.retract, st.approach if st is not None else 0.0) if self.kind == "drilling" else 0.0
+
+    def retract_configs(self, Q: Array) -> tuple[Array, NDArray[np.bool_], list[str]]:
+        """Drilling: the retract configurations (B, n) rad of hole configurations Q (B, n), whether
+        the approach/retract line is feasible and collision free (B,), and why not (cached per q)."""
+        from .drilling import retract_line
+
+        Q = np.atleast_2d(np.asarray(Q, float))
+        keys = [q.tobytes() for q in Q]
+        todo = [b for b, k in enumerate(keys) if k not in self._retract_cache]
+        if todo:
+            L, ok, why = retract_line(self, Q[todo])
+            for j, b in enumerate(todo):
+                self._retract_cache[keys[b]] = (L[j, -1], bool(ok[j]), why[j])
+        R = np.array([self._retract_cache[k][0] for k in keys]).reshape(Q.shape)
+        return R, np.array([self._retract_cache[k][1] for k in keys], bool), [self._retract_cache[k][2] for k in keys]
+
+    def node_free(self, Q: Array) -> NDArray[np.bool_]:
+        """(B,): collision free and, for drilling, the approach/retract line feasible and free."""
+        ok = self.collision_free(Q)
+        if self.kind == "drilling" and np.any(ok):
+            r = np.flatnonzero(ok)
+            ok[r] = self.retract_configs(Q[r])[1]
+        return ok
+
+    def transfer_free(self, Qa: Array, Qb: Array) -> NDArray[np.bool_]:
+        """Drilling (P,): the straight joint-space transfer from the retract configuration of
+        hole configuration Qa[p] to that of Qb[p] (next hole) is collision free, both
+        approach/retract lines included."""
+        from .drilling import transfer_samples
+
+        Ra, oka, _ = self.retract_configs(Qa)
+        Rb, okb, _ = self.retract_configs(Qb)
+        ok = oka & okb
+        r = np.flatnonzero(ok)
+        if r.size and self.checker is not None:
+            S = transfer_samples(Ra[r], Rb[r])
+            free = self.collision_free(np.vstack(S))
+            ends = np.cumsum([len(x) for x in S])
+            ok[r] = [bool(np.all(f)) for f in np.split(free, ends[:-1])]
+        return ok
+
     # ------------------------------------------------------------------ joining waypoints
     def continuous(self, i: int, Qa: Array, Qb: Array) -> NDArray[np.bool_]:
         """(Ka, Kb): configurations Qa at waypoint i and Qb at i + 1 are joined continuously
@@ -208,8 +264,13 @@ class Toolpath:
         return (dist <= self.deviation) & (ang <= self.axis_deviation)
 
     def segment_collision_free(self, Qa: Array, Qb: Array) -> NDArray[np.bool_]:
-        """(P,): the interpolation of each pair is collision free (milling; drilling retracts)."""
-        if self.checker is None or Qa.shape[0] == 0 or self.kind != "milling":
+        """(P,): the interpolation of each pair is collision free (milling: between the waypoints;
+        drilling: the transfer between the holes' retract points, :meth:`transfer_free`)."""
+        if Qa.shape[0] == 0:
+            return np.ones(0, bool)
+        if self.kind == "drilling":
+            return self.transfer_free(Qa, Qb)
+        if self.checker is None:
             return np.ones(Qa.shape[0], bool)
         Qi = self.interpolate(Qa, Qb)
         return self.collision_free(Qi.reshape(-1, self.robot.n)).reshape(Qi.shape[:2]).all(axis=1)
@@ -223,6 +284,15 @@ class Toolpath:
                     f"{self.max_joint_step:g} rad")
         if self.kind == "milling" and not self.on_path(i, qa[None], qb[None])[0]:
             return f"the joint interpolation leaves the path (> {self.deviation:g} m or {self.axis_deviation:g} rad)"
+        if self.kind == "drilling":
+            for q, k in ((qa, i), (qb, i + 1)):
+                _, ok, why = self.retract_configs(q[None])
+                if not ok[0]:
+                    return f"hole {k}: {why[0]}"
+            if not self.transfer_free(qa[None], qb[None])[0]:
+                return (f"the transfer (straight joint-space line) from the retract point of hole {i} to that "
+                        f"of hole {i + 1} collides")
+            return ""
         if not self.segment_collision_free(qa[None], qb[None])[0]:
             return "the joint interpolation collides"
         return ""

@@ -89,7 +89,7 @@ def refine_path(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], it
                     f[r] &= joined(tp, ii[r], qt[r], Q[ii[r] + 1])
                 r = np.flatnonzero(f)
                 if r.size:
-                    f[r] &= tp.collision_free(qt[r])
+                    f[r] &= tp.node_free(qt[r])
                 acc = np.flatnonzero(f)
                 Q[ii[acc]], cost[ii[acc]] = qt[acc], ct[acc]
                 moved[todo[acc]] = True

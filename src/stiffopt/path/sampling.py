@@ -146,15 +146,16 @@ def naive_path(tp: Toolpath, q0: Array) -> tuple[Array, str]:
     W, n = tp.W, tp.robot.n
     Q = np.full((W, n), np.nan)
     Q[0] = q0
-    if not tp.collision_free(q0[None])[0]:
-        return Q, "the first waypoint's optimum collides"
+    if not tp.node_free(q0[None])[0]:
+        return Q, "the first waypoint's optimum collides" + (
+            f" ({tp.retract_configs(q0[None])[2][0]})" if tp.kind == "drilling" and tp.collision_free(q0[None])[0] else "")
     for i in range(1, W):
         q, ok = tp.project(np.array([i]), Q[i - 1][None], max_step=tp.max_joint_step / 2, max_iter=40)
         if not tp.feasible(np.array([i]), q, ok)[0]:
             return Q, f"waypoint {i} not reached by continuous IK within the margins"
         why = tp.step_reason(i - 1, Q[i - 1], q[0])
-        if not why and not tp.collision_free(q)[0]:
-            why = "collision"
+        if not why and not tp.node_free(q)[0]:
+            why = "collision" + (f" ({tp.retract_configs(q)[2][0]})" if tp.kind == "drilling" else "")
         if why:
             return Q, f"waypoint {i}: {why}"
         Q[i] = q[0]

@@ -96,6 +96,10 @@ class PathSpec(_Spec):
             objective suffers least; a number (the metric's cost units): the price of one
             reconfiguration, traded against the objective (e.g. drilling, where the tool retracts
             between holes anyway).
+        retract: drilling only: how far above each hole's entry point (m, along the tool axis) the
+            tool retracts before the transfer to the next hole (the stroke's approach start if
+            that is higher); the approach/retract lines and the straight joint-space transfer
+            between retract points are collision checked.
     """
 
     kind: Literal["milling", "drilling"] = "milling"
@@ -112,6 +116,7 @@ class PathSpec(_Spec):
     velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
     stroke: StrokeSpec | None = None
     reconfiguration_cost: Annotated[float, Field(ge=0)] | None = None
+    retract: Annotated[float, Field(ge=0, le=1.0)] = 0.01
 
     @model_validator(mode="after")
     def _check(self):

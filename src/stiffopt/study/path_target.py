@@ -88,7 +88,7 @@ def evaluate_path(ctx, job, spec) -> dict:
         tp = Toolpath(ctx.robot, tasks, metric, processes, kind=spec.path.kind, objective=spec.objective,
                       max_joint_step=spec.path.max_joint_step, deviation=spec.path.deviation,
                       axis_deviation=spec.path.axis_deviation, options=opts, checker=checker,
-                      reconfiguration_cost=spec.path.reconfiguration_cost)
+                      reconfiguration_cost=spec.path.reconfiguration_cost, retract=spec.path.retract)
         return tp, plan_path(tp, samples=spec.path.samples, refine_iters=spec.path.refine_iters)
 
     def unreached(why):
