@@ -95,11 +95,17 @@ def test_bad_input_one_line(capsys, tmp_path, mutate, msg):
 
 
 @pytest.mark.parametrize("text,msg", [
-    ("x,y,z\n0,0,0\n", "header 'x,y,z'; expected x,y,z,ax,ay,az"),
-    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,oops,0,0,-1\n", "row 3, column z: 'oops' is not a finite number"),
+    ("x,y,z\n0,0,0\n", "header line 1 'x,y,z': missing ax,ay,az; expected the columns x,y,z,ax,ay,az"),
+    ("x,y,z,ax,ay,az,w\n0,0,0,0,0,1,0\n", "unknown 'w'"),
+    ("x,y,z,ax,ay,x\n0,0,0,0,0,1\n", "missing az; repeated x"),
+    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,oops,0,0,-1\n", "line 3, column z: 'oops' is not a finite number"),
+    ("# c\nz,x,y,az,ay,ax\n0.2,0.5,0,-1,0,0\n\n0.2,nan,0,-1,0,0\n", "line 5, column x: 'nan' is not a finite number"),
+    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,0.2,inf,0,0\n", "line 3, column ax: 'inf' is not a finite number"),
+    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,0.2,0,0,0\n", "line 3: axis (ax, ay, az) must be non-zero"),
     ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n", "at least 2 waypoints"),
-    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,0.2,0,0\n", "row 3 has 5 values"),
+    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,0.2,0,0\n", "line 3 has 5 values"),
     ("", "empty file"),
+    ("# only a comment\n\n", "no header"),
 ])
 def test_bad_csv_one_line(capsys, tmp_path, text, msg):
     (tmp_path / "wp.csv").write_text(text)

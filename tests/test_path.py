@@ -256,6 +256,23 @@ def test_csv_waypoints_equal_the_list(tmp_path):
     np.testing.assert_allclose([t.T_base_target for t in a.tasks], [t.T_base_target for t in b.tasks], atol=1e-15)
 
 
+
+def test_hand_written_csv_any_column_order_comments_whitespace(tmp_path):
+    """A CSV as a person writes it: a comment, columns in another order and case, spaces, blank lines."""
+    from stiffopt.path.spec import read_waypoint_csv
+
+    d = milling_dict(n=4)
+    wps = d["path"]["waypoints"]
+    lines = ["# my contour, m, base frame", "", " AX , ay,az , X, y ,z "]
+    lines += [f" {w['axis'][0]}, {w['axis'][1]} ,{w['axis'][2]},  {float(w['xyz'][0])!r}, {float(w['xyz'][1])!r} , {float(w['xyz'][2])!r}  "
+              for w in wps]
+    lines.insert(5, "   ")
+    lines.insert(6, "# a comment between rows")
+    (tmp_path / "wp.csv").write_text("\n".join(lines) + "\n")
+    P, A = read_waypoint_csv(tmp_path / "wp.csv")
+    np.testing.assert_allclose(P, [w["xyz"] for w in wps], atol=0)
+    np.testing.assert_allclose(A, [w["axis"] for w in wps], atol=0)
+
 # ---------------------------------------------------------------------- export
 def test_joint_trajectory_parses_back_and_respects_velocity_limits(milling, tmp_path):
     tp, res = milling

@@ -68,7 +68,8 @@ class WaypointSpec(_Spec):
 
 
 class WaypointCSV(_Spec):
-    """Waypoints read from a CSV file with the header ``x,y,z,ax,ay,az`` (m, base frame)."""
+    """Waypoints read from a CSV file with the columns ``x,y,z,ax,ay,az`` (m, base frame; any order,
+    ``#`` comment lines)."""
 
     csv: str
 
@@ -140,10 +141,12 @@ class PathFileSpec(_Spec):
 
 
 def read_waypoint_csv(path: str | Path, name: str = "path.waypoints.csv") -> tuple[np.ndarray, np.ndarray]:
-    """Points (W, 3) m and axes (W, 3) from a CSV file with header ``x,y,z,ax,ay,az``.
+    """Points (W, 3) m and axes (W, 3) from a CSV file with the columns ``x,y,z,ax,ay,az`` (in any
+    order, named in the first non-comment line; lines starting with ``#`` and blank lines are
+    skipped; spaces around values are ignored).
 
     Raises:
-        FileFormatError: missing/unreadable file, wrong header, a bad number (row and column named),
+        FileFormatError: missing/unreadable file, wrong header, a bad number (line and column named),
             fewer than 2 rows.
     """
     from ..fileio import check_input_file, note_input, os_reason
@@ -163,32 +166,45 @@ def read_waypoint_csv(path: str | Path, name: str = "path.waypoints.csv") -> tup
         raise FileFormatError(f"{name}: {p}: not UTF-8 text (a CSV file with the header "
                               f"{','.join(CSV_COLUMNS)})") from None
     note_input(p, data)  # a study refuses to resume when the file changes
-    rows = [r for r in rows if r and any(c.strip() for c in r)]
+    rows = [(ln, r) for ln, r in enumerate(rows, start=1)
+            if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
+    want = ",".join(CSV_COLUMNS)
     if not rows:
-        raise FileFormatError(f"{name}: {p}: empty file; expected the header {','.join(CSV_COLUMNS)}")
-    head = [c.strip().lower() for c in rows[0]]
-    if tuple(head) != CSV_COLUMNS:
-        raise FileFormatError(f"{name}: {p}: header {','.join(head)!r}; expected {','.join(CSV_COLUMNS)}")
-    if len(rows) - 1 > MAX_WAYPOINTS:
-        raise FileFormatError(f"{name}: {p}: {len(rows) - 1} waypoints; at most {MAX_WAYPOINTS}")
-    data = np.empty((len(rows) - 1, 6))
-    for i, r in enumerate(rows[1:]):
+        raise FileFormatError(f"{name}: {p}: empty file (no header); expected the columns {want} (any order; "
+                              "lines starting with # are comments)")
+    head = [c.strip().lower() for c in rows[0][1]]
+    missing = [c for c in CSV_COLUMNS if c not in head]
+    extra = [c for c in head if c not in CSV_COLUMNS]
+    dup = sorted({c for c in head if head.count(c) > 1})
+    if missing or extra or dup:
+        what = "; ".join(x for x in (f"missing {','.join(missing)}" if missing else "",
+                                      f"unknown {','.join(repr(c) for c in extra)}" if extra else "",
+                                      f"repeated {','.join(dup)}" if dup else "") if x)
+        raise FileFormatError(f"{name}: {p}: header line {rows[0][0]} {','.join(head)!r}: {what}; expected the "
+                              f"columns {want} (m, base frame; any order)")
+    col = [head.index(c) for c in CSV_COLUMNS]
+    body = rows[1:]
+    if len(body) > MAX_WAYPOINTS:
+        raise FileFormatError(f"{name}: {p}: {len(body)} waypoints; at most {MAX_WAYPOINTS}")
+    data = np.empty((len(body), 6))
+    for i, (ln, r) in enumerate(body):
         if len(r) != 6:
-            raise FileFormatError(f"{name}: {p}: row {i + 2} has {len(r)} values; expected 6 ({','.join(CSV_COLUMNS)})")
-        for j, c in enumerate(r):
+            raise FileFormatError(f"{name}: {p}: line {ln} has {len(r)} values; expected 6 ({','.join(head)})")
+        for j, c in enumerate(col):
             try:
-                v = float(c)
+                v = float(r[c])
             except ValueError:
                 v = float("nan")
             if not np.isfinite(v):
-                raise FileFormatError(f"{name}: {p}: row {i + 2}, column {CSV_COLUMNS[j]}: {c.strip()!r} "
+                raise FileFormatError(f"{name}: {p}: line {ln}, column {CSV_COLUMNS[j]}: {r[c].strip()!r} "
                                       "is not a finite number")
             data[i, j] = v
+    lines = [ln for ln, _ in body]
     if data.shape[0] < 2:
         raise FileFormatError(f"{name}: {p}: a path needs at least 2 waypoints, got {data.shape[0]}")
     bad = np.flatnonzero(np.linalg.norm(data[:, 3:], axis=1) < 1e-12)
     if bad.size:
-        raise FileFormatError(f"{name}: {p}: row {bad[0] + 2}: axis (ax, ay, az) must be non-zero")
+        raise FileFormatError(f"{name}: {p}: line {lines[bad[0]]}: axis (ax, ay, az) must be non-zero")
     return data[:, :3], data[:, 3:]
 
 
