@@ -84,8 +84,8 @@ class Toolpath:
             raise InputError(f"path kind = {self.kind!r}; valid: 'milling', 'drilling'")
         if self.objective not in ("max", "mean"):
             raise InputError(f"objective = {self.objective!r}; valid: 'max', 'mean'")
-        if not np.isfinite(self.max_joint_step) or self.max_joint_step <= 0:
-            raise InputError(f"max_joint_step = {self.max_joint_step!r} rad; must be > 0")
+        if not np.isfinite(self.max_joint_step) or not 0 < self.max_joint_step <= np.pi:
+            raise InputError(f"max_joint_step = {self.max_joint_step!r} rad; must be in (0, pi]")
         rc = self.reconfiguration_cost
         if rc is not None and (not np.isfinite(rc) or rc < 0):
             raise InputError(f"reconfiguration_cost = {rc!r}; must be finite and >= 0 (or None)")

@@ -59,7 +59,8 @@ class WaypointSpec(_Spec):
     @model_validator(mode="after")
     def _check(self):
         if sum(c * c for c in self.axis) < 1e-24:
-            raise ValueError("axis must be non-zero")
+            raise ValueError(f"axis = {list(self.axis)} is zero; give the tool direction (tool z, base frame), "
+                             "e.g. [0, 0, -1]")
         if self.wrench is not None:
             from ..process.process import wrench_from_spec
 
@@ -84,7 +85,8 @@ class PathSpec(_Spec):
             waypoint with the ``stroke``; the tool retracts between holes; process in TCP axes).
         waypoints: the list, or ``{csv: FILE}``.
         free_rotation: rotation about the tool axis free at every waypoint.
-        max_joint_step: largest change of any joint between consecutive waypoints, rad.
+        max_joint_step: largest change of any joint between consecutive waypoints, rad, in
+            (0, pi] (a larger step would not constrain anything).
         deviation: largest distance of the TCP from the straight segment between two milling
             waypoints along the joint-space interpolation, m.
         axis_deviation: largest angle between the tool axis and the interpolated path axis, rad.
@@ -108,7 +110,7 @@ class PathSpec(_Spec):
                                Annotated[WaypointCSV, Tag("CSV")]],
                          Discriminator(lambda v: "CSV" if isinstance(v, (dict, WaypointCSV)) else "List")]
     free_rotation: bool = True
-    max_joint_step: PosFloat = 0.05
+    max_joint_step: Annotated[float, Field(gt=0, le=np.pi)] = 0.05
     deviation: PosFloat = 1e-4
     axis_deviation: PosFloat = 0.01
     samples: Annotated[int, Field(ge=1, le=1000)] = 24
@@ -284,6 +286,11 @@ def waypoint_task_specs(points: np.ndarray, axes: np.ndarray, path: PathSpec) ->
     (W, 3) in the base frame; for milling the target x axis is the feed direction (path frame)."""
     from .waypoints import feed_directions
 
+    d = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    if np.any(d < 1e-9):
+        i = int(np.argmax(d < 1e-9))
+        raise ConfigError(f"path.waypoints[{i + 1}] = {np.round(points[i + 1], 6).tolist()} m coincides with "
+                          f"waypoint {i}; remove the duplicate (a {path.kind} path needs distinct consecutive points)")
     X = feed_directions(points, axes) if path.kind == "milling" else [None] * len(points)
     return [TaskSpec(name=f"waypoint {i}", xyz=tuple(points[i]), axis=tuple(axes[i]),
                      x_axis=None if X[i] is None else tuple(X[i]), free_rotation=path.free_rotation,
