@@ -77,8 +77,32 @@ def run(name, d):
           f"{res.max_joint_step:.4f} rad (limit {res.step_limit:g})")
 
 
+def clearance(n, name="iiwa14"):
+    """The pruned CollisionChecker.clearance (bounding-sphere lower bounds) against the exhaustive
+    minimum over every pair (``min(distances(q))``) on the same n random configurations within the
+    joint limits, floor + self collision + tool cylinder (mesh pairs)."""
+    from stiffopt.optimise.collision import CollisionChecker, Obstacle
+
+    if name not in stiffopt.robot_names(available_only=True):
+        print(f"clearance {name}: not installed, skipped")
+        return
+    robot = stiffopt.load_robot(name)
+    ch = CollisionChecker(robot, [Obstacle.plane(name="floor")], tool_radius=0.02)
+    Q = np.random.default_rng(0).uniform(robot.lower, robot.upper, (n, robot.n))
+    t0 = time.perf_counter()
+    ref = np.array([np.min(ch.distances(q)) for q in Q])
+    t1 = time.perf_counter()
+    got = ch.clearance(Q)
+    t2 = time.perf_counter()
+    print(f"clearance {name}: {n} configurations, {ch.n_pairs} pairs: pruned {t2 - t1:.3f} s   baseline exhaustive "
+          f"min over pairs {t1 - t0:.3f} s   ratio {(t1 - t0) / max(t2 - t1, 1e-12):.2f}x   "
+          f"largest difference {np.max(np.abs(got - ref)):.2e} m")
+
+
 def main() -> int:
     print(f"stiffopt {stiffopt.__version__}: toolpath benchmark{' (quick)' if QUICK else ''}")
+    for name in ("iiwa14", "ur5"):
+        clearance(50 if QUICK else 200, name)
     run("drilling line", drilling(20 if QUICK else 100))
     run("milling contour", milling(40 if QUICK else 200))
     return 0

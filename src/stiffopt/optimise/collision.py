@@ -274,6 +274,26 @@ class CollisionChecker:
         self.data = model.createData()
         self._n_robot = n_robot
         self.calls = 0
+        # bounding sphere (centre in the geometry frame, radius m; inf: unbounded, e.g. a plane)
+        # of every geometry, for the pruned minimum in clearance()
+        cen, rad, half = [], [], []
+        for go in gm.geometryObjects:
+            if type(go.geometry).__name__ == "Halfspace":  # n . x <= d in the geometry frame
+                half.append((len(cen), np.array(go.geometry.n, float), float(go.geometry.d)))
+            try:
+                go.geometry.computeLocalAABB()
+                c, r = np.array(go.geometry.aabb_center, float), float(go.geometry.aabb_radius)
+            except (AttributeError, RuntimeError):
+                c, r = np.zeros(3), np.inf
+            ok = np.all(np.isfinite(c)) and np.isfinite(r)
+            cen.append(c if ok else np.zeros(3))
+            rad.append(r if ok else np.inf)
+        self._sphere_c = np.array(cen).reshape(-1, 3)
+        self._sphere_r = np.array(rad)
+        self._pair_ids = np.array(pairs, int).reshape(-1, 2)
+        self._halfspaces = half
+        # pruning pays only when exact distances are costly (meshes); primitives: all pairs at once
+        self._prune = any(type(go.geometry).__name__.startswith(("BVH", "Convex")) for go in gm.geometryObjects)
 
     @property
     def n_pairs(self) -> int:
@@ -294,14 +314,47 @@ class CollisionChecker:
         return np.array([r.min_distance for r in self.geom_data.distanceResults])
 
     def clearance(self, q: ArrayLike) -> Array:
-        """Minimum signed distance over the checked pairs, m, for q (B, n) -> (B,) (inf: no pairs)."""
+        """Minimum signed distance over the checked pairs, m, for q (B, n) -> (B,) (inf: no pairs);
+        equal to ``min(distances(q[b]))`` but pruned by bounding spheres (:meth:`_min_distance`)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         out = np.full(q.shape[0], np.inf)
         if not self.pairs:
             return out
         for b in range(q.shape[0]):
-            out[b] = float(np.min(self.distances(q[b])))
+            out[b] = self._min_distance(q[b]) if self._prune else float(np.min(self.distances(q[b])))
         return out
+
+    def _min_distance(self, q: Array) -> float:
+        """min(distances(q)) with the pairs whose bounding spheres are farther apart than the
+        smallest distance found so far skipped (their distance cannot be smaller: it is at least
+        the sphere-centre distance minus both radii); pairs in the order of that bound."""
+        import pinocchio as pin
+
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.robot.n,):
+            raise ShapeError(f"q must have shape ({self.robot.n},), got {q.shape}")
+        self.calls += 1
+        gm, gd = self.geom_model, self.geom_data
+        pin.updateGeometryPlacements(self.robot.model, self.data, gm, gd, self.robot.q_to_pinocchio(q))
+        C = np.array([gd.oMg[i].act(self._sphere_c[i]) for i in range(len(self._sphere_r))])
+        a, b = self._pair_ids[:, 0], self._pair_ids[:, 1]
+        with np.errstate(invalid="ignore"):
+            lb = np.linalg.norm(C[a] - C[b], axis=1) - self._sphere_r[a] - self._sphere_r[b]
+        for i, nl, dl in self._halfspaces:  # a half-space: the other sphere's height above it
+            M = gd.oMg[i]
+            nw = M.rotation @ nl
+            dw = dl + float(nw @ M.translation)
+            for col, other in ((0, 1), (1, 0)):
+                r = np.flatnonzero(self._pair_ids[:, col] == i)
+                o = self._pair_ids[r, other]
+                lb[r] = C[o] @ nw - dw - self._sphere_r[o]
+        lb = np.where(np.isnan(lb), -np.inf, lb)
+        best = np.inf
+        for k in np.argsort(lb, kind="stable"):
+            if lb[k] >= best:
+                break
+            best = min(best, float(pin.computeDistance(gm, gd, int(k)).min_distance))
+        return best
 
     def closest_pair(self, q: ArrayLike) -> tuple[tuple[str, str], float]:
         """The closest checked pair and its distance (m) at q (n,)."""
