@@ -85,7 +85,11 @@ def load_robot(name: str | Path, tool=None, joint_compliance=None, **kwargs) -> 
 
     kwargs = {k: v for k, v in kwargs.items() if v is not None}
     p = Path(str(name)).expanduser()
-    if p.suffix.lower() in _DESCRIPTION_SUFFIXES or str(name).lower().endswith(".xacro") or p.is_file():
+    try:
+        is_file = p.is_file()
+    except OSError:  # e.g. a name longer than the file system allows: not a file
+        is_file = False
+    if p.suffix.lower() in _DESCRIPTION_SUFFIXES or str(name).lower().endswith(".xacro") or is_file:
         return Robot.from_file(p, tool=tool, joint_compliance=joint_compliance, **kwargs)
     factory = ROBOTS.get(str(name))
     return factory(tool=tool, joint_compliance=joint_compliance, **kwargs)

@@ -31,7 +31,8 @@ from .. import screw
 from ..configfile import format_validation_error
 from ..errors import ConfigError, InputError, UnknownNameError, suggest
 from . import _extended_kernels as _xk
-from .base import Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench, tcp_axes_matrix
+from .base import (Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench,
+                   expected_from_tolerance, tcp_axes_matrix)
 from .deflected import distal_points
 from .elements import ComplianceSpec, LinkSpec, axes_change
 
@@ -93,7 +94,7 @@ def _link_frame_offsets(robot: "Robot") -> np.ndarray:
     m = robot.model
     data = m.createData()
     q0 = np.zeros(robot.n)
-    pin.forwardKinematics(m, data, robot.q_to_pinocchio(q0))
+    pin.forwardKinematics(m, data, pin.neutral(m))  # the chain's q = 0 (continuous joints: cos 1, sin 0)
     pin.updateFramePlacements(m, data)
     Rc, pc = kin.joint_frames(robot.chain, q0)
     out = np.empty((robot.n, 3, 3))
@@ -244,6 +245,10 @@ class ExtendedVJM(StiffnessModel):
 
     def expected_tolerance(self, robot: "Robot", q: Array, T_tol: Array, mean: Array, cov: Array) -> Array:
         if kin.use_compiled():
+            # rank(cov) + 1 fused q -> m passes (eq. C.25 factored) are cheaper than C_x up to rank 5
+            e = expected_from_tolerance(self, robot, q, T_tol, mean, cov, max_rank=5)
+            if e is not None:
+                return e
             return _xk.expected(robot.chain, robot.joint_compliance, self.bind(robot),
                                 np.asarray(q, dtype=float), T_tol, mean, cov)
         return StiffnessModel.expected_tolerance(self, robot, q, T_tol, mean, cov)
