@@ -49,6 +49,8 @@ def test_table(capsys, tmp_path):
     code, out, err = _run(capsys, ["path", str(f)])
     assert code == 0, err
     assert "lower bound" in out and "naive path" in out and "one continuous motion" in out
+    # the frame of the milling wrench is stated
+    assert "path frame of each waypoint (x feed direction, y contour normal, z tool axis)" in " ".join(out.split())
 
 
 @pytest.mark.parametrize("example", ["drill_pattern.yaml", "milling_contour.yaml"])

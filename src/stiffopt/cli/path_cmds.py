@@ -73,6 +73,11 @@ def _print(tp, res, written) -> None:
         step = f"{np.max(np.abs(res.q[i] - res.q[i - 1])):.3g}" if i else "-"
         t.add_row(str(i), f"{res.metric[i]:.4g}", f"{res.waypoint_optima[i]:.4g}", step, note)
     con.print(t)
+    con.print("metric at the TCP with the process " + (
+        "wrench and tolerance in the path frame of each waypoint (x feed direction, y contour normal, "
+        "z tool axis)" if tp.kind == "milling" else "in TCP axes (z the drill axis); a hole's metric is its "
+        f"stroke's" if tp.tasks[0].stroke is not None else "in TCP axes (z the drill axis)")
+        + "; step: largest joint change from the previous waypoint, rad")
     if tp.W > 30:
         con.print(f"(first and last 10 of {tp.W} waypoints; every configuration is in --json and --out)")
     naive = f"{res.naive:.4g}" if np.isfinite(res.naive) else f"fails ({res.naive_reason})"
