@@ -28,7 +28,10 @@ path:
   free_rotation: true                    # rotation about the drill axis free at every hole
   max_joint_step: 0.2                    # rad, every joint, from one hole to the next
   stroke: {depth: 5.0e-3, step: 2.5e-3}  # each hole's feed, followed from its start configuration
-  feed_rate: 0.05                        # m/s between holes (trajectory timing)
+  retract: 0.01                          # m above each hole the tool retracts to; the approach/retract
+                                         # lines and the joint-space transfer between holes are collision checked
+  feed_rate: 0.05                        # m/s TCP speed (trajectory timing: the stroke, the transfers
+                                         # are limited by the URDF joint velocities too)
   # reconfiguration_cost: 0.05           # price of one reconfiguration in metric units (default:
   #                                      # the fewest reconfigurations first)
   waypoints:                             # hole entry points, m, base frame; drill axis down
