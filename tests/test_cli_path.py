@@ -49,6 +49,8 @@ def test_table(capsys, tmp_path):
     code, out, err = _run(capsys, ["path", str(f)])
     assert code == 0, err
     assert "lower bound" in out and "naive path" in out and "one continuous motion" in out
+    # the frame of the milling wrench is stated
+    assert "path frame of each waypoint (x feed direction, y contour normal, z tool axis)" in " ".join(out.split())
 
 
 @pytest.mark.parametrize("example", ["drill_pattern.yaml", "milling_contour.yaml"])
@@ -75,7 +77,17 @@ BAD = [
     (lambda d: d["path"].update(stroke={"depth": 0.005}), "stroke applies to kind: drilling only"),
     (lambda d: d.update(objective="median"), "objective"),
     (lambda d: d["path"].update(reconfiguration_cost=-1), "path.reconfiguration_cost"),
-    (lambda d: d["path"]["waypoints"][1].update(axis=[0, 0, 0]), "axis must be non-zero"),
+    (lambda d: d["path"]["waypoints"][1].update(axis=[0, 0, 0]), "path.waypoints[1]: axis = [0.0, 0.0, 0.0] is zero"),
+    (lambda d: d["path"]["waypoints"][1].update(xyz=[float("nan"), 0, 0.2]), "path.waypoints[1].xyz[0]: Input should be a finite number (got nan)"),
+    (lambda d: d["path"]["waypoints"][2].update(axis=[0, float("inf"), -1]), "path.waypoints[2].axis[1]: Input should be a finite number"),
+    (lambda d: d["path"].update(max_joint_step=0), "path.max_joint_step: Input should be greater than 0"),
+    (lambda d: d["path"].update(max_joint_step=1e9), "path.max_joint_step: Input should be less than or equal to 3.14"),
+    (lambda d: d["path"].update(feed_rate=0), "path.feed_rate: Input should be greater than 0"),
+    (lambda d: d["path"].update(kind="drilling", waypoints=[*d["path"]["waypoints"][:2], d["path"]["waypoints"][1]]),
+     "path.waypoints[2] = "),
+    (lambda d: d["path"]["waypoints"].insert(2, {"xyz": [3.0, 0, 0.2], "axis": [0, 0, -1]}),
+     "path waypoint 2 at [3.0, 0.0, 0.2] m is unreachable"),
+    (lambda d: d["path"].update(kind="drilling", retract=-0.01), "path.retract"),
     (lambda d: d["path"]["waypoints"][1].update(wrench={"type": "fixd"}), "wrench"),
     (lambda d: d["path"].update(waypoints={"csv": "missing.csv"}), "missing.csv: file not found"),
     (lambda d: d["path"].update(waypoints=[d["path"]["waypoints"][0]] * 3), "coincides with waypoint 0"),
@@ -95,11 +107,17 @@ def test_bad_input_one_line(capsys, tmp_path, mutate, msg):
 
 
 @pytest.mark.parametrize("text,msg", [
-    ("x,y,z\n0,0,0\n", "header 'x,y,z'; expected x,y,z,ax,ay,az"),
-    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,oops,0,0,-1\n", "row 3, column z: 'oops' is not a finite number"),
+    ("x,y,z\n0,0,0\n", "header line 1 'x,y,z': missing ax,ay,az; expected the columns x,y,z,ax,ay,az"),
+    ("x,y,z,ax,ay,az,w\n0,0,0,0,0,1,0\n", "unknown 'w'"),
+    ("x,y,z,ax,ay,x\n0,0,0,0,0,1\n", "missing az; repeated x"),
+    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,oops,0,0,-1\n", "line 3, column z: 'oops' is not a finite number"),
+    ("# c\nz,x,y,az,ay,ax\n0.2,0.5,0,-1,0,0\n\n0.2,nan,0,-1,0,0\n", "line 5, column x: 'nan' is not a finite number"),
+    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,0.2,inf,0,0\n", "line 3, column ax: 'inf' is not a finite number"),
+    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,0.2,0,0,0\n", "line 3: axis (ax, ay, az) must be non-zero"),
     ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n", "at least 2 waypoints"),
-    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,0.2,0,0\n", "row 3 has 5 values"),
+    ("x,y,z,ax,ay,az\n0.5,0,0.2,0,0,-1\n0.5,0.01,0.2,0,0\n", "line 3 has 5 values"),
     ("", "empty file"),
+    ("# only a comment\n\n", "no header"),
 ])
 def test_bad_csv_one_line(capsys, tmp_path, text, msg):
     (tmp_path / "wp.csv").write_text(text)

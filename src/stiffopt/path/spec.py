@@ -59,7 +59,8 @@ class WaypointSpec(_Spec):
     @model_validator(mode="after")
     def _check(self):
         if sum(c * c for c in self.axis) < 1e-24:
-            raise ValueError("axis must be non-zero")
+            raise ValueError(f"axis = {list(self.axis)} is zero; give the tool direction (tool z, base frame), "
+                             "e.g. [0, 0, -1]")
         if self.wrench is not None:
             from ..process.process import wrench_from_spec
 
@@ -68,7 +69,8 @@ class WaypointSpec(_Spec):
 
 
 class WaypointCSV(_Spec):
-    """Waypoints read from a CSV file with the header ``x,y,z,ax,ay,az`` (m, base frame)."""
+    """Waypoints read from a CSV file with the columns ``x,y,z,ax,ay,az`` (m, base frame; any order,
+    ``#`` comment lines)."""
 
     csv: str
 
@@ -83,7 +85,8 @@ class PathSpec(_Spec):
             waypoint with the ``stroke``; the tool retracts between holes; process in TCP axes).
         waypoints: the list, or ``{csv: FILE}``.
         free_rotation: rotation about the tool axis free at every waypoint.
-        max_joint_step: largest change of any joint between consecutive waypoints, rad.
+        max_joint_step: largest change of any joint between consecutive waypoints, rad, in
+            (0, pi] (a larger step would not constrain anything).
         deviation: largest distance of the TCP from the straight segment between two milling
             waypoints along the joint-space interpolation, m.
         axis_deviation: largest angle between the tool axis and the interpolated path axis, rad.
@@ -96,6 +99,10 @@ class PathSpec(_Spec):
             objective suffers least; a number (the metric's cost units): the price of one
             reconfiguration, traded against the objective (e.g. drilling, where the tool retracts
             between holes anyway).
+        retract: drilling only: how far above each hole's entry point (m, along the tool axis) the
+            tool retracts before the transfer to the next hole (the stroke's approach start if
+            that is higher); the approach/retract lines and the straight joint-space transfer
+            between retract points are collision checked.
     """
 
     kind: Literal["milling", "drilling"] = "milling"
@@ -103,7 +110,7 @@ class PathSpec(_Spec):
                                Annotated[WaypointCSV, Tag("CSV")]],
                          Discriminator(lambda v: "CSV" if isinstance(v, (dict, WaypointCSV)) else "List")]
     free_rotation: bool = True
-    max_joint_step: PosFloat = 0.05
+    max_joint_step: Annotated[float, Field(gt=0, le=np.pi)] = 0.05
     deviation: PosFloat = 1e-4
     axis_deviation: PosFloat = 0.01
     samples: Annotated[int, Field(ge=1, le=1000)] = 24
@@ -112,6 +119,7 @@ class PathSpec(_Spec):
     velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
     stroke: StrokeSpec | None = None
     reconfiguration_cost: Annotated[float, Field(ge=0)] | None = None
+    retract: Annotated[float, Field(ge=0, le=1.0)] = 0.01
 
     @model_validator(mode="after")
     def _check(self):
@@ -135,10 +143,12 @@ class PathFileSpec(_Spec):
 
 
 def read_waypoint_csv(path: str | Path, name: str = "path.waypoints.csv") -> tuple[np.ndarray, np.ndarray]:
-    """Points (W, 3) m and axes (W, 3) from a CSV file with header ``x,y,z,ax,ay,az``.
+    """Points (W, 3) m and axes (W, 3) from a CSV file with the columns ``x,y,z,ax,ay,az`` (in any
+    order, named in the first non-comment line; lines starting with ``#`` and blank lines are
+    skipped; spaces around values are ignored).
 
     Raises:
-        FileFormatError: missing/unreadable file, wrong header, a bad number (row and column named),
+        FileFormatError: missing/unreadable file, wrong header, a bad number (line and column named),
             fewer than 2 rows.
     """
     from ..fileio import check_input_file, note_input, os_reason
@@ -158,32 +168,45 @@ def read_waypoint_csv(path: str | Path, name: str = "path.waypoints.csv") -> tup
         raise FileFormatError(f"{name}: {p}: not UTF-8 text (a CSV file with the header "
                               f"{','.join(CSV_COLUMNS)})") from None
     note_input(p, data)  # a study refuses to resume when the file changes
-    rows = [r for r in rows if r and any(c.strip() for c in r)]
+    rows = [(ln, r) for ln, r in enumerate(rows, start=1)
+            if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
+    want = ",".join(CSV_COLUMNS)
     if not rows:
-        raise FileFormatError(f"{name}: {p}: empty file; expected the header {','.join(CSV_COLUMNS)}")
-    head = [c.strip().lower() for c in rows[0]]
-    if tuple(head) != CSV_COLUMNS:
-        raise FileFormatError(f"{name}: {p}: header {','.join(head)!r}; expected {','.join(CSV_COLUMNS)}")
-    if len(rows) - 1 > MAX_WAYPOINTS:
-        raise FileFormatError(f"{name}: {p}: {len(rows) - 1} waypoints; at most {MAX_WAYPOINTS}")
-    data = np.empty((len(rows) - 1, 6))
-    for i, r in enumerate(rows[1:]):
+        raise FileFormatError(f"{name}: {p}: empty file (no header); expected the columns {want} (any order; "
+                              "lines starting with # are comments)")
+    head = [c.strip().lower() for c in rows[0][1]]
+    missing = [c for c in CSV_COLUMNS if c not in head]
+    extra = [c for c in head if c not in CSV_COLUMNS]
+    dup = sorted({c for c in head if head.count(c) > 1})
+    if missing or extra or dup:
+        what = "; ".join(x for x in (f"missing {','.join(missing)}" if missing else "",
+                                      f"unknown {','.join(repr(c) for c in extra)}" if extra else "",
+                                      f"repeated {','.join(dup)}" if dup else "") if x)
+        raise FileFormatError(f"{name}: {p}: header line {rows[0][0]} {','.join(head)!r}: {what}; expected the "
+                              f"columns {want} (m, base frame; any order)")
+    col = [head.index(c) for c in CSV_COLUMNS]
+    body = rows[1:]
+    if len(body) > MAX_WAYPOINTS:
+        raise FileFormatError(f"{name}: {p}: {len(body)} waypoints; at most {MAX_WAYPOINTS}")
+    data = np.empty((len(body), 6))
+    for i, (ln, r) in enumerate(body):
         if len(r) != 6:
-            raise FileFormatError(f"{name}: {p}: row {i + 2} has {len(r)} values; expected 6 ({','.join(CSV_COLUMNS)})")
-        for j, c in enumerate(r):
+            raise FileFormatError(f"{name}: {p}: line {ln} has {len(r)} values; expected 6 ({','.join(head)})")
+        for j, c in enumerate(col):
             try:
-                v = float(c)
+                v = float(r[c])
             except ValueError:
                 v = float("nan")
             if not np.isfinite(v):
-                raise FileFormatError(f"{name}: {p}: row {i + 2}, column {CSV_COLUMNS[j]}: {c.strip()!r} "
+                raise FileFormatError(f"{name}: {p}: line {ln}, column {CSV_COLUMNS[j]}: {r[c].strip()!r} "
                                       "is not a finite number")
             data[i, j] = v
+    lines = [ln for ln, _ in body]
     if data.shape[0] < 2:
         raise FileFormatError(f"{name}: {p}: a path needs at least 2 waypoints, got {data.shape[0]}")
     bad = np.flatnonzero(np.linalg.norm(data[:, 3:], axis=1) < 1e-12)
     if bad.size:
-        raise FileFormatError(f"{name}: {p}: row {bad[0] + 2}: axis (ax, ay, az) must be non-zero")
+        raise FileFormatError(f"{name}: {p}: line {lines[bad[0]]}: axis (ax, ay, az) must be non-zero")
     return data[:, :3], data[:, 3:]
 
 
@@ -263,6 +286,11 @@ def waypoint_task_specs(points: np.ndarray, axes: np.ndarray, path: PathSpec) ->
     (W, 3) in the base frame; for milling the target x axis is the feed direction (path frame)."""
     from .waypoints import feed_directions
 
+    d = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    if np.any(d < 1e-9):
+        i = int(np.argmax(d < 1e-9))
+        raise ConfigError(f"path.waypoints[{i + 1}] = {np.round(points[i + 1], 6).tolist()} m coincides with "
+                          f"waypoint {i}; remove the duplicate (a {path.kind} path needs distinct consecutive points)")
     X = feed_directions(points, axes) if path.kind == "milling" else [None] * len(points)
     return [TaskSpec(name=f"waypoint {i}", xyz=tuple(points[i]), axis=tuple(axes[i]),
                      x_axis=None if X[i] is None else tuple(X[i]), free_rotation=path.free_rotation,
