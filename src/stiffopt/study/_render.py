@@ -60,15 +60,13 @@ def render_figures(jobs: list, out_dir: str | Path, *, workers: int | None = Non
     order = sorted(range(len(jobs)), key=lambda i: jobs[i][0] != "metric_comparison.png")
     _JOBS[:] = jobs
     _DIR[:] = [out]
-    from .runner import _kill_pool
-
     ex = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("fork"), initializer=_init,
                              initargs=(os.getpid(),))
     try:
         list(ex.map(_render_index, order))
-    except BaseException:  # a failed figure or Ctrl-C: stop the others now
-        ex.shutdown(wait=False, cancel_futures=True)
-        _kill_pool(ex)
+    except BaseException:  # a failed figure or Ctrl-C: start no other figure, but let the ones
+        # being drawn finish (a killed worker would leave its temporary file behind)
+        ex.shutdown(wait=True, cancel_futures=True)
         raise
     else:
         ex.shutdown(wait=True)
