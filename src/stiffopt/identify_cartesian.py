@@ -41,7 +41,6 @@ no moment is applied) are not estimated: they are reported ``identified = False`
 from __future__ import annotations
 
 import math
-import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,27 +50,50 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from .errors import FileFormatError, InputError, ShapeError
-from .geometry import pose
+from .errors import InputError, ShapeError, UnknownNameError, suggest
+from .least_squares import (
+    Identifiability,
+    LinearFit,
+    deletion_test,
+    find_inseparable,
+    identifiability,
+    wls_fit,
+    with_inseparable,
+)
+from .robot import write_compliance_file
+from .stiffness import ExtendedVJM
+from .stiffness.elements import check_compliance_matrix
+from .stiffness.extended import link_names
+from .tracker_data import (
+    DISPLACEMENT_COLUMNS,
+    ROTATION_COLUMNS,
+    WRENCH_COLUMNS,
+    TrackerMeasurements,
+    read_measurements,
+    tool_point,
+    write_measurements,
+)
 
 if TYPE_CHECKING:
     from .robot import Robot
 
 __all__ = [
-    "TrackerMeasurements",
-    "read_measurements",
-    "write_measurements",
     "ToolCompliance",
     "parameter_names",
     "design_matrix",
-    "LinearFit",
-    "wls_fit",
     "ParameterEstimate",
-    "Identifiability",
-    "identifiability",
     "CartesianIdentification",
     "identify_cartesian",
     "plot_cartesian_identification",
+    # re-exported: the measurement data (tracker_data) and the fit (least_squares)
+    "TrackerMeasurements",
+    "read_measurements",
+    "write_measurements",
+    "tool_point",
+    "LinearFit",
+    "wls_fit",
+    "Identifiability",
+    "identifiability",
     "WRENCH_COLUMNS",
     "DISPLACEMENT_COLUMNS",
     "ROTATION_COLUMNS",
@@ -80,138 +102,7 @@ __all__ = [
 Array = NDArray[np.float64]
 ToolCompliance = Literal["none", "diagonal", "full"]
 
-WRENCH_COLUMNS = ("fx", "fy", "fz", "mx", "my", "mz")
-DISPLACEMENT_COLUMNS = ("dx", "dy", "dz")
-ROTATION_COLUMNS = ("drx", "dry", "drz")
 _AXES = ("x", "y", "z", "rx", "ry", "rz")
-_Q = re.compile(r"^q_(\d+)$")
-
-
-# ---------------------------------------------------------------------------------------- data
-@dataclass(frozen=True)
-class TrackerMeasurements:
-    """Tracker measurements of one measured point P under known loads.
-
-    Attributes:
-        q: (m, n) joint configurations, rad.
-        wrench: (m, 6) wrench applied at P, base axes, ``[Fx Fy Fz Mx My Mz]``, N and N m.
-        displacement: (m, 3) measured displacement of P, base axes, m.
-        rotation: (m, 3) measured small rotation of the body at P, base axes, rad; or None.
-        source: where it came from (file name), for messages.
-    """
-
-    q: Array
-    wrench: Array
-    displacement: Array
-    rotation: Array | None = None
-    source: str = "measurements"
-
-    @classmethod
-    def from_arrays(cls, q: ArrayLike, wrench: ArrayLike, displacement: ArrayLike,
-                    rotation: ArrayLike | None = None, source: str = "measurements") -> "TrackerMeasurements":
-        """Validate shapes and finiteness (the message names the array and the first bad row)."""
-        q = np.atleast_2d(np.asarray(q, dtype=float))
-        F = np.atleast_2d(np.asarray(wrench, dtype=float))
-        d = np.atleast_2d(np.asarray(displacement, dtype=float))
-        r = None if rotation is None else np.atleast_2d(np.asarray(rotation, dtype=float))
-        m = q.shape[0]
-        for name, a, k in (("wrench", F, 6), ("displacement", d, 3), ("rotation", r, 3)):
-            if a is None:
-                continue
-            if a.ndim != 2 or a.shape != (m, k):
-                raise ShapeError(f"{source}: {name} must have shape ({m}, {k}), got {a.shape}")
-        if q.ndim != 2 or m == 0:
-            raise ShapeError(f"{source}: q must have shape (m, n) with m >= 1, got {q.shape}")
-        for name, a in (("q", q), ("wrench", F), ("displacement", d), ("rotation", r)):
-            if a is not None and not np.all(np.isfinite(a)):
-                row = int(np.argwhere(~np.isfinite(a))[0][0])
-                raise InputError(f"{source}: {name} is NaN or inf in measurement {row + 1}")
-        return cls(q, F, d, r, source)
-
-    @property
-    def m(self) -> int:
-        """Number of measurements."""
-        return self.q.shape[0]
-
-    @property
-    def n(self) -> int:
-        """Number of joints."""
-        return self.q.shape[1]
-
-    @property
-    def has_rotation(self) -> bool:
-        return self.rotation is not None
-
-    def observations(self) -> Array:
-        """(m, k) measured rows: ``[dx dy dz]`` (m) and, when measured, ``[drx dry drz]`` (rad)."""
-        return self.displacement if self.rotation is None else np.hstack([self.displacement, self.rotation])
-
-    def subset(self, keep: NDArray[np.bool_]) -> "TrackerMeasurements":
-        """The measurements where ``keep`` (m,) is True."""
-        return TrackerMeasurements(self.q[keep], self.wrench[keep], self.displacement[keep],
-                                   None if self.rotation is None else self.rotation[keep], self.source)
-
-
-def read_measurements(path: str | Path, n: int | None = None) -> TrackerMeasurements:
-    """Read tracker measurements from CSV.
-
-    Columns (any order, extra columns ignored): ``q_1..q_n`` (rad), ``fx fy fz mx my mz`` (N, N m,
-    at the measured point, base axes), ``dx dy dz`` (m, base axes), optionally ``drx dry drz``
-    (rad, base axes; all three or none).
-
-    Args:
-        path: CSV file (lines starting with ``#`` are comments).
-        n: the robot's joint count (default: inferred from the ``q_j`` columns).
-
-    Raises:
-        FileFormatError: missing file or columns (named), non-numeric cells.
-        InputError: NaN cells, joint count different from ``n``.
-    """
-    from .identify import _to_float, read_table
-
-    p = Path(path)
-    header, body = read_table(p)
-    joints = sorted(int(mt.group(1)) for c in header if (mt := _Q.match(c)))
-    if n is None:
-        n = max(joints) if joints else 0
-    if n == 0:
-        raise FileFormatError(f"{p.name}: no joint columns q_1..q_n (columns found: {', '.join(header[:12])})")
-    extra = [j for j in joints if j > n]
-    if extra:
-        raise InputError(f"{p.name}: has column q_{extra[0]} but the robot has {n} joints")
-    need = [f"q_{j}" for j in range(1, n + 1)] + list(WRENCH_COLUMNS) + list(DISPLACEMENT_COLUMNS)
-    missing = [c for c in need if c not in header]
-    if missing:
-        raise FileFormatError(f"{p.name}: missing column(s) {', '.join(missing[:8])} (need q_1..q_{n}, "
-                              f"{' '.join(WRENCH_COLUMNS)}, {' '.join(DISPLACEMENT_COLUMNS)}; optional "
-                              f"{' '.join(ROTATION_COLUMNS)})")
-    rot_present = [c for c in ROTATION_COLUMNS if c in header]
-    if rot_present and len(rot_present) != 3:
-        raise FileFormatError(f"{p.name}: rotation columns must be all of drx dry drz or none, found "
-                              f"{' '.join(rot_present)}")
-    if not body:
-        raise FileFormatError(f"{p.name}: no data rows (need one row per measurement)")
-    cols = need + (list(ROTATION_COLUMNS) if rot_present else [])
-    data = _to_float(header, body, p.name, cols)
-    bad = np.argwhere(~np.isfinite(data))
-    if bad.size:
-        i, k = bad[0]
-        raise InputError(f"{p.name}: column {cols[k]!r} row {i + 1} is empty, NaN or inf")
-    q = data[:, :n]
-    F = data[:, n:n + 6]
-    d = data[:, n + 6:n + 9]
-    r = data[:, n + 9:n + 12] if rot_present else None
-    return TrackerMeasurements.from_arrays(q, F, d, r, source=p.name)
-
-
-def write_measurements(path: str | Path, meas: TrackerMeasurements) -> None:
-    """Write measurements as CSV in the :func:`read_measurements` format (SI units)."""
-    cols = [f"q_{j}" for j in range(1, meas.n + 1)] + list(WRENCH_COLUMNS) + list(DISPLACEMENT_COLUMNS)
-    parts = [meas.q, meas.wrench, meas.displacement]
-    if meas.rotation is not None:
-        cols += list(ROTATION_COLUMNS)
-        parts.append(meas.rotation)
-    np.savetxt(path, np.hstack(parts), delimiter=",", header=",".join(cols), comments="", fmt="%.12g")
 
 
 # ---------------------------------------------------------------------------------------- model
@@ -230,15 +121,37 @@ def _tool_unit(a: int, b: int) -> str:
     return {2: "m/N", 1: "1/N", 0: "rad/(N m)"}[lin]
 
 
-def parameter_names(robot: "Robot", tool_compliance: ToolCompliance = "none") -> list[tuple[str, str, str]]:
+def parameter_names(robot: "Robot", tool_compliance: ToolCompliance = "none",
+                    links: Sequence[str] = ()) -> list[tuple[str, str, str]]:
     """``(name, kind, unit)`` of the identified parameters, in the column order of :func:`design_matrix`.
 
     Joint compliances carry the joint names (kind ``"joint"``, rad/(N m)); tool entries are
-    ``tool_<a>_<b>`` with a, b in x, y, z, rx, ry, rz (kind ``"tool"``, tip axes, at the point).
+    ``tool_<a>_<b>`` with a, b in x, y, z, rx, ry, rz (kind ``"tool"``, tip axes, at the point);
+    link entries ``<link>_<a>_<a>`` (kind ``"link"``: the diagonal of the link's compliance at its
+    URDF frame origin, in its frame's axes, as :class:`stiffopt.stiffness.ExtendedVJM` takes it).
     """
     out = [(nm, "joint", "rad/(N m)") for nm in robot.joint_names]
     out += [(f"tool_{_AXES[a]}_{_AXES[b]}", "tool", _tool_unit(a, b)) for a, b in _tool_pairs(tool_compliance)]
+    out += [(f"{ln}_{_AXES[a]}_{_AXES[a]}", "link", _tool_unit(a, a)) for ln in links for a in range(6)]
     return out
+
+
+def _link_columns(robot: "Robot", q: Array, F: Array, links: Sequence[str], k: int) -> list[Array]:
+    """Columns of the link diagonal entries, from :class:`stiffopt.stiffness.ExtendedVJM` itself (the
+    model owns the formula): the TCP deflection with only that entry compliant (unit value)."""
+    valid = link_names(robot)
+    for ln in links:
+        if ln not in valid:
+            raise UnknownNameError(suggest("link (moved by a chain joint)", ln, valid))
+    rigid = robot.with_joint_compliance(np.zeros(robot.n))
+    cols = []
+    for ln in links:
+        for a in range(6):
+            d = [0.0] * 6
+            d[a] = 1.0
+            r = rigid.with_stiffness_model(ExtendedVJM(links={ln: {"diagonal": d}}))
+            cols.append(r.deflection(q, F, check=False)[..., :k])
+    return cols
 
 
 def _point_robot(robot: "Robot", T_tip_point: ArrayLike | None) -> "Robot":
@@ -246,7 +159,8 @@ def _point_robot(robot: "Robot", T_tip_point: ArrayLike | None) -> "Robot":
 
 
 def design_matrix(robot: "Robot", q: ArrayLike, wrench: ArrayLike, *, T_tip_point: ArrayLike | None = None,
-                  tool_compliance: ToolCompliance = "none", rotations: bool = False) -> Array:
+                  tool_compliance: ToolCompliance = "none", rotations: bool = False,
+                  links: Sequence[str] = ()) -> Array:
     """The linear model ``dX_i = A_i theta`` of the module docstring, batched.
 
     Args:
@@ -256,6 +170,7 @@ def design_matrix(robot: "Robot", q: ArrayLike, wrench: ArrayLike, *, T_tip_poin
         tool_compliance: extra tool-compliance parameters (``"none"``, ``"diagonal"``: 6, ``"full"``:
             the 21 entries of a symmetric 6x6), at the point in tip axes.
         rotations: include the three rotation rows (rad) after the three displacement rows (m).
+        links: URDF links whose diagonal compliance (at the link frame origin, link axes) is identified.
 
     Returns:
         A: (..., k, p) with k = 3 (or 6) rows and p parameters (:func:`parameter_names`);
@@ -284,92 +199,10 @@ def design_matrix(robot: "Robot", q: ArrayLike, wrench: ArrayLike, *, T_tip_poin
                 c = c + H[..., :k, b] * G[..., a, None]
             tc.append(c)
         cols.append(np.stack(tc, axis=-1))
+    if links:
+        cols.append(np.stack(_link_columns(r, q, F, links, k), axis=-1))
     return np.concatenate(cols, axis=-1)
 
-
-# ---------------------------------------------------------------------------------------- fit
-@dataclass(frozen=True)
-class LinearFit:
-    """Weighted least squares of ``y = A theta`` (batched over the columns of y).
-
-    Attributes:
-        theta: (p,) or (p, b) estimates.
-        se: standard errors, same shape as theta.
-        ci_low, ci_high: ``confidence`` intervals (Student's t, ``dof`` degrees of freedom).
-        s2: (,) or (b,) residual variance of the *weighted* residuals (1 when the weights are the
-            true noise levels).
-        dof: N - p.
-        cov_unscaled: (p, p) ``(A^T W A)^-1``; the covariance is ``s2 * cov_unscaled``.
-        residual: (N,) or (N, b) unweighted residuals ``y - A theta``.
-        U: (N, p) left singular vectors of the weighted, equilibrated design (hat matrix ``U U^T``).
-        singular_values: (p,) of the weighted, equilibrated design.
-        confidence: level of the intervals.
-    """
-
-    theta: Array
-    se: Array
-    ci_low: Array
-    ci_high: Array
-    s2: Array
-    dof: int
-    cov_unscaled: Array
-    residual: Array
-    U: Array = field(repr=False)
-    singular_values: Array = field(repr=False)
-    confidence: float = 0.95
-
-    @property
-    def condition_number(self) -> float:
-        """Condition number of the weighted, column-equilibrated design (unit-free)."""
-        s = self.singular_values
-        return float(s[0] / s[-1]) if s[-1] > 0 else math.inf
-
-
-def wls_fit(A: ArrayLike, y: ArrayLike, weights: ArrayLike | None = None, confidence: float = 0.95) -> LinearFit:
-    """Weighted least squares ``min sum w_r (y_r - A_r theta)^2`` via the SVD of the equilibrated design.
-
-    Args:
-        A: (N, p) design; y: (N,) or (N, b) (b right-hand sides solved at once, e.g. many seeds).
-        weights: (N,) row weights ``1 / sigma_r^2`` (default 1).
-        confidence: interval level in (0, 1).
-
-    Raises:
-        InputError: N <= p, a zero column or a rank-deficient design (names the column index).
-    """
-    A = np.asarray(A, dtype=float)
-    y = np.asarray(y, dtype=float)
-    if A.ndim != 2 or y.shape[0] != A.shape[0] or y.ndim not in (1, 2):
-        raise ShapeError(f"A must be (N, p) and y (N,) or (N, b); got {A.shape} and {y.shape}")
-    if not 0.0 < confidence < 1.0:
-        raise InputError(f"confidence must be in (0, 1), got {confidence}")
-    N, p = A.shape
-    if N <= p:
-        raise InputError(f"{N} measured rows for {p} parameters; need more rows than parameters")
-    w = np.ones(N) if weights is None else np.asarray(weights, dtype=float)
-    sw = np.sqrt(w)
-    Aw = A * sw[:, None]
-    norms = np.linalg.norm(Aw, axis=0)
-    if np.any(norms == 0):
-        raise InputError(f"design column {int(np.argmax(norms == 0))} is zero: that parameter is not observed")
-    D = 1.0 / norms
-    U, s, Vt = np.linalg.svd(Aw * D, full_matrices=False)
-    if s[-1] <= s[0] * 1e-13:
-        raise InputError(f"the design is rank deficient (condition number {s[0] / max(s[-1], 1e-300):.3g}); "
-                         "some parameters cannot be separated")
-    yw = y * (sw if y.ndim == 1 else sw[:, None])
-    V = Vt.T
-    z = U.T @ yw
-    theta = (D[:, None] * V) @ (z / (s if y.ndim == 1 else s[:, None]))
-    cov = (D[:, None] * V / s**2) @ (V.T * D[None, :])
-    res = y - A @ theta
-    rw = res * (sw if y.ndim == 1 else sw[:, None])
-    dof = N - p
-    s2 = np.sum(rw**2, axis=0) / dof
-    d = np.sqrt(np.diag(cov))
-    se = d * np.sqrt(s2) if y.ndim == 1 else d[:, None] * np.sqrt(s2)[None, :]
-    tq = float(stats.t.ppf(0.5 + confidence / 2, dof))
-    return LinearFit(theta=theta, se=se, ci_low=theta - tq * se, ci_high=theta + tq * se, s2=np.asarray(s2),
-                     dof=dof, cov_unscaled=cov, residual=res, U=U, singular_values=s, confidence=confidence)
 
 
 # ---------------------------------------------------------------------------------------- results
@@ -412,150 +245,23 @@ class ParameterEstimate:
         return d
 
 
-@dataclass(frozen=True)
-class Identifiability:
-    """Identifiability of a design (measurements, or a planned experiment).
 
-    Attributes:
-        condition_number: of the weighted, column-equilibrated design over the observable
-            parameters (unit-free; inf if they are still not separable).
-        log_det: log det of the information matrix ``A^T W A`` in relative parameters
-            (each parameter divided by its nominal value), i.e. the D-criterion.
-        rank: numerical rank; n_params: parameters.
-        names: parameter names; vif, rel_se (predicted from the nominal values and noise when
-            planning), max_load: per parameter.
-        poor: names of poorly observed parameters -> reason.
-        rule: the thresholds used, in words.
-    """
-
-    condition_number: float
-    log_det: float
-    rank: int
-    n_params: int
-    names: tuple[str, ...]
-    vif: Array
-    rel_se: Array
-    max_load: Array
-    poor: dict[str, str]
-    rule: str
-
-    def to_dict(self) -> dict:
-        f = lambda x: float(x) if math.isfinite(x) else None  # noqa: E731
-        return {"condition_number": f(self.condition_number), "log_det": f(self.log_det), "rank": self.rank,
-                "n_params": self.n_params, "rule": self.rule,
-                "parameters": [{"name": nm, "vif": f(v), "rel_se": f(r), "max_load": float(ml),
-                                "poorly_observed": nm in self.poor, "reason": self.poor.get(nm, "")}
-                               for nm, v, r, ml in zip(self.names, self.vif, self.rel_se, self.max_load)]}
-
-
-def _max_loads(robot: "Robot", q: Array, wrench: Array, T_tip_point, tool_compliance) -> Array:
+def _max_loads(robot: "Robot", q: Array, wrench: Array, T_tip_point, tool_compliance, n_link: int = 0) -> Array:
     r = _point_robot(robot, T_tip_point)
     T, J = r.fk_and_jacobian(r.check_q(q, limits="ignore"), check=False)
     tau = np.abs(np.einsum("...rj,...r->...j", J, wrench)).max(axis=0)
     pairs = _tool_pairs(tool_compliance)
-    if not pairs:
-        return tau
-    R = (T @ np.linalg.inv(r.T_tip_tcp))[..., :3, :3]
-    G = np.concatenate([np.einsum("...ra,...r->...a", R, wrench[..., :3]),
-                        np.einsum("...ra,...r->...a", R, wrench[..., 3:])], axis=-1)
-    Gm = np.abs(G).max(axis=0)
-    return np.concatenate([tau, [max(Gm[a], Gm[b]) for a, b in pairs]])
+    out = [tau]
+    if pairs:
+        R = (T @ np.linalg.inv(r.T_tip_tcp))[..., :3, :3]
+        G = np.concatenate([np.einsum("...ra,...r->...a", R, wrench[..., :3]),
+                            np.einsum("...ra,...r->...a", R, wrench[..., 3:])], axis=-1)
+        Gm = np.abs(G).max(axis=0)
+        out.append(np.array([max(Gm[a], Gm[b]) for a, b in pairs]))
+    if n_link:
+        out.append(np.full(n_link, float(np.max(np.linalg.norm(wrench[..., :3], axis=-1)))))
+    return np.concatenate(out)
 
-
-def identifiability(A: ArrayLike, weights: ArrayLike | None = None, *, names: Sequence[str],
-                    nominal: ArrayLike | None = None, max_load: ArrayLike | None = None,
-                    sigma: float | None = None, poor_rel_se: float = 0.05, poor_vif: float = 10.0,
-                    rel_se: ArrayLike | None = None, kinds: Sequence[str] | None = None,
-                    rotations: bool = False) -> Identifiability:
-    """Identifiability report of a stacked design ``A`` (N, p) with row ``weights`` (N,).
-
-    Args:
-        names: (p,) parameter names; kinds: ``"joint"``/``"tool"`` per parameter (for the reasons).
-        nominal: (p,) nominal parameter values (relative parameters for ``log_det`` and the
-            predicted relative SE); default 1.
-        max_load: (p,) largest load per parameter (N m for joints), for the reasons.
-        sigma: noise level the weights are relative to (predicted SE = sigma * sqrt(cov_jj)).
-        rel_se: (p,) relative SE from a fit (overrides the prediction).
-        poor_rel_se, poor_vif: thresholds of the rule.
-        rotations: whether rotations are measured (for the reasons).
-    """
-    A = np.asarray(A, dtype=float)
-    N, p = A.shape
-    names = tuple(names)
-    kinds = tuple(kinds) if kinds is not None else ("joint",) * p
-    w = np.ones(N) if weights is None else np.asarray(weights, float)
-    nom = np.ones(p) if nominal is None else np.abs(np.asarray(nominal, float))
-    nom = np.where(nom > 0, nom, 1.0)
-    ml = np.full(p, math.nan) if max_load is None else np.asarray(max_load, float)
-    Aw = A * np.sqrt(w)[:, None]
-    norms = np.linalg.norm(Aw, axis=0)
-    scale_ref = float(np.max(norms * nom)) if np.any(norms > 0) else 0.0
-    zero = norms * nom <= 1e-9 * max(scale_ref, 1e-300)
-    safe = np.where(zero, 1.0, norms)
-    s = np.linalg.svd(Aw / safe, compute_uv=False)
-    rank = int(np.sum(s > s[0] * 1e-10)) if s.size and s[0] > 0 else 0
-    so = np.linalg.svd(Aw[:, ~zero] / safe[~zero], compute_uv=False) if np.any(~zero) else np.zeros(1)
-    cond = float(so[0] / so[-1]) if so[-1] > 0 else math.inf  # over the observable parameters
-    M = (Aw * nom).T @ (Aw * nom)
-    sign, logdet = np.linalg.slogdet(M)
-    logdet = float(logdet) if sign > 0 else -math.inf
-    vif = np.full(p, math.inf)
-    pred = np.full(p, math.inf)
-    ok = ~zero
-    if np.any(ok):
-        Mo = (Aw[:, ok] / safe[ok]).T @ (Aw[:, ok] / safe[ok])
-        try:
-            inv = np.linalg.inv(Mo)
-            if np.all(np.isfinite(inv)) and np.linalg.cond(Mo) < 1e14:
-                vif[ok] = np.diag(inv)
-                covd = np.diag(inv) / safe[ok] ** 2
-                pred[ok] = (sigma if sigma is not None else 1.0) * np.sqrt(np.maximum(covd, 0)) / nom[ok]
-        except np.linalg.LinAlgError:
-            pass
-    rs = pred if rel_se is None else np.asarray(rel_se, float)
-    poor: dict[str, str] = {}
-    corr = None
-    if np.any(ok) and np.all(np.isfinite(vif[ok])):
-        Mo = (Aw[:, ok] / safe[ok]).T @ (Aw[:, ok] / safe[ok])
-        inv = np.linalg.inv(Mo)
-        d = np.sqrt(np.diag(inv))
-        corr = np.full((p, p), 0.0)
-        corr[np.ix_(ok, ok)] = inv / np.outer(d, d)
-    finite_ml = ml[np.isfinite(ml) & (np.array(kinds) == "joint")]
-    ml_ref = float(np.max(finite_ml)) if finite_ml.size else math.nan
-    for j, nm in enumerate(names):
-        if zero[j]:
-            if kinds[j] == "joint" and np.isfinite(ml[j]) and ml_ref > 0 and ml[j] <= 1e-6 * ml_ref:
-                poor[nm] = ("not observable: no measurement loads it (|J_j^T F| ~ 0 N m in every measurement: "
-                            "every applied wrench passes through its axis, no moment about it); apply moments "
-                            "or measure a point off its axis")
-            elif kinds[j] == "joint":
-                poor[nm] = ("not observable: its deflection does not move the measured point (the point lies on "
-                            "its axis)" + ("" if rotations else "; measure rotations (drx dry drz)"))
-            else:
-                poor[nm] = ("not observable: this tool compliance entry does not move the measured point"
-                            + ("" if rotations else " (a rotation at the point; measure drx dry drz)"))
-            continue
-        why = []
-        if np.isfinite(ml[j]) and kinds[j] == "joint" and ml_ref > 0 and ml[j] < 0.05 * ml_ref:
-            why.append(f"weakly loaded: largest |tau| {ml[j]:.3g} N m ({ml[j] / ml_ref:.1%} of the largest on "
-                       "any joint)")
-        if vif[j] > poor_vif and corr is not None:
-            c = corr[j].copy()
-            c[j] = 0
-            o = int(np.argmax(np.abs(c)))
-            why.append(f"correlated with {names[o]} (r = {corr[j, o]:+.3f}, VIF {vif[j]:.3g} > {poor_vif:g}): "
-                       "the design cannot separate them")
-        elif vif[j] > poor_vif:
-            why.append(f"VIF {vif[j]:.3g} > {poor_vif:g}")
-        if rs[j] > poor_rel_se:
-            why.append(f"relative standard error {rs[j]:.1%} > {poor_rel_se:.0%}")
-        if why:
-            poor[nm] = "; ".join(why)
-    rule = (f"poorly observed: zero sensitivity, or relative standard error > {poor_rel_se:.0%}, or variance "
-            f"inflation factor > {poor_vif:g}; condition number of the column-equilibrated weighted design")
-    return Identifiability(condition_number=cond, log_det=logdet, rank=rank, n_params=p, names=names,
-                           vif=vif, rel_se=np.asarray(rs, float), max_load=ml, poor=poor, rule=rule)
 
 
 @dataclass(frozen=True)
@@ -593,6 +299,7 @@ class CartesianIdentification:
     identifiability: Identifiability
     T_tip_point: Array = field(repr=False)
     tool_compliance: str = "none"
+    links: tuple[str, ...] = ()
     outlier_alpha: float = 0.05
     notes: tuple[str, ...] = ()
 
@@ -662,8 +369,6 @@ class CartesianIdentification:
     def write(self, path: str | Path, fill: Mapping[str, float] | None = None) -> None:
         """Write a compliance YAML file that ``load_robot(..., joint_compliance=path)`` and robot configs
         (``joint_compliance: file``) read; the intervals and tool compliance are extra keys."""
-        from .robot import write_compliance_file
-
         cmap = self.compliance_map(fill)
         meta: dict = {"robot": self.robot,
                       "source": f"stiffopt identify-cartesian {self.source} (weighted least squares, VJM eq. 2.4)"}
@@ -679,7 +384,36 @@ class CartesianIdentification:
                 "point_in_tip_m": self.T_tip_point[:3, 3].tolist(), "axes": "tip",
                 "units": "m/N (linear-linear), 1/N (coupling), rad/(N m) (angular-angular)",
                 "matrix": [[None if not math.isfinite(v) else float(v) for v in row] for row in C]}
+        st = self.stiffness_spec()
+        if st is not None:
+            meta["stiffness"] = st
         write_compliance_file(path, cmap, **meta)
+
+    def stiffness_spec(self) -> dict | None:
+        """The identified link and tool compliances as ``robot: {stiffness: ...}`` parameters of
+        :class:`stiffopt.stiffness.ExtendedVJM` (tool at the TCP = the measured point, TCP axes = tip
+        axes), or None when none were identified. Negative (unphysical) diagonal estimates are set to 0."""
+        if not self.links and self.tool_compliance == "none":
+            return None
+
+        st: dict = {"model": "extended_vjm"}
+        C = self.tool_matrix
+        if C is not None:
+            C = np.where(np.isfinite(C), C, 0.0)
+            if self.tool_compliance == "diagonal":
+                st["tool"] = {"diagonal": [max(float(v), 0.0) for v in np.diag(C)]}
+            else:
+                try:
+                    st["tool"] = {"matrix": check_compliance_matrix(C, "identified tool compliance").tolist()}
+                except InputError:
+                    w, V = np.linalg.eigh(0.5 * (C + C.T))
+                    st["tool"] = {"matrix": ((V * np.maximum(w, 0)) @ V.T).tolist()}  # nearest PSD
+        if self.links:
+            by = {p.name: p for p in self.parameters if p.kind == "link"}
+            st["links"] = {ln: {"diagonal": [max(float(by[f"{ln}_{a}_{a}"].value), 0.0)
+                                             if by[f"{ln}_{a}_{a}"].identified else 0.0 for a in _AXES]}
+                           for ln in self.links}
+        return st
 
 
 def identify_cartesian(
@@ -688,6 +422,7 @@ def identify_cartesian(
     *,
     T_tip_point: ArrayLike | None = None,
     tool_compliance: ToolCompliance = "none",
+    links: Sequence[str] = (),
     sigma_displacement: float = 5e-6,
     sigma_rotation: float = 2e-5,
     confidence: float = 0.95,
@@ -703,6 +438,7 @@ def identify_cartesian(
         measurements: :class:`TrackerMeasurements` or a CSV file (:func:`read_measurements`).
         T_tip_point: (4, 4) the measured point in the tip (flange) frame; default ``robot.T_tip_tcp``.
         tool_compliance: also identify a tool compliance at the point (``"diagonal"`` or ``"full"``).
+        links: also identify these links' diagonal compliances (see :func:`parameter_names`).
         sigma_displacement, sigma_rotation: prior noise levels, m and rad; they set the relative
             weight of displacement and rotation rows (the overall level is estimated).
         confidence: level of the intervals.
@@ -723,18 +459,21 @@ def identify_cartesian(
         raise InputError(f"outlier_alpha must be in (0, 1), got {outlier_alpha}")
     T_pt = robot.T_tip_tcp if T_tip_point is None else np.asarray(T_tip_point, float)
     rot = meas.has_rotation
-    info = parameter_names(robot, tool_compliance)
+    links = tuple(links)
+    info = parameter_names(robot, tool_compliance, links)
     names = [i[0] for i in info]
     kinds = [i[1] for i in info]
     units = [i[2] for i in info]
     k = 6 if rot else 3
-    A3 = design_matrix(robot, meas.q, meas.wrench, T_tip_point=T_pt, tool_compliance=tool_compliance, rotations=rot)
+    A3 = design_matrix(robot, meas.q, meas.wrench, T_tip_point=T_pt, tool_compliance=tool_compliance, rotations=rot,
+                       links=links)
     y3 = meas.observations()
     wrow = np.array([1 / sigma_displacement**2] * 3 + [1 / sigma_rotation**2] * (k - 3))
-    max_load = _max_loads(robot, meas.q, meas.wrench, T_pt, tool_compliance)
+    max_load = _max_loads(robot, meas.q, meas.wrench, T_pt, tool_compliance, 6 * len(links))
     nominal = np.concatenate([np.where(robot.joint_compliance > 0, robot.joint_compliance, 1e-4),
                               np.full(len(names) - robot.n, 1e-7)])
     used = np.ones(meas.m, dtype=bool)
+    inseparable: dict[str, str] = {}
 
     def fit(mask):
         A = A3[mask].reshape(-1, A3.shape[-1])
@@ -743,13 +482,14 @@ def identify_cartesian(
         norms = np.linalg.norm(A * np.sqrt(w)[:, None], axis=0)
         ref = float(np.max(norms * nominal))
         obs = norms * nominal > 1e-9 * ref
+        inseparable.update(find_inseparable(A * np.sqrt(w)[:, None], obs, names))
         if A.shape[0] <= int(obs.sum()):
             raise InputError(f"{meas.source}: {A.shape[0]} measured rows for {int(obs.sum())} parameters; "
                              "need more measurements")
         return A, y, w, obs, wls_fit(A[:, obs], y, w, confidence)
 
     A, y, w, obs, lf = fit(used)
-    stat, pval = _deletion_test(lf, wrow, k, int(used.sum()))
+    stat, pval = deletion_test(lf, wrow, k, int(used.sum()))
     out_mask = np.zeros(meas.m, dtype=bool)
     out_mask[np.flatnonzero(used)] = pval < outlier_alpha / meas.m
     if drop_outliers and out_mask.any():
@@ -761,7 +501,7 @@ def identify_cartesian(
     residual = y3 - np.einsum("mkp,p->mk", A3, theta)
     stat_all = np.full(meas.m, math.nan)
     p_all = np.full(meas.m, math.nan)
-    st, pv = _deletion_test(lf, wrow, k, int(used.sum()))
+    st, pv = deletion_test(lf, wrow, k, int(used.sum()))
     stat_all[used], p_all[used] = st, pv
     if not used.all():  # dropped ones: prediction-error statistic against the final fit
         cov = lf.s2 * lf.cov_unscaled
@@ -774,8 +514,12 @@ def identify_cartesian(
             p_all[idx] = float(stats.f.sf(F, k, lf.dof))
     rel_se = np.full(len(names), math.inf)
     rel_se[obs] = lf.se / np.maximum(np.abs(lf.theta), 1e-300)
-    rep = identifiability(A, w, names=names, nominal=nominal, max_load=max_load, rel_se=rel_se, kinds=kinds,
+    keep = np.array([nm not in inseparable for nm in names])
+    rep = identifiability(A[:, keep], w, names=[nm for nm, k_ in zip(names, keep) if k_], nominal=nominal[keep],
+                          max_load=max_load[keep], rel_se=rel_se[keep], kinds=[kd for kd, k_ in zip(kinds, keep) if k_],
                           poor_rel_se=poor_rel_se, poor_vif=poor_vif, rotations=rot)
+    if inseparable:
+        rep = with_inseparable(rep, names, inseparable)
     params = []
     oi = np.cumsum(obs) - 1
     for j, nm in enumerate(names):
@@ -801,35 +545,21 @@ def identify_cartesian(
         residual=residual, statistic=stat_all, p_value=p_all, outlier=out_mask, used=used,
         sigma_displacement=s * sigma_displacement, sigma_rotation=s * sigma_rotation if rot else None,
         dof=lf.dof, confidence=confidence, identifiability=rep, T_tip_point=T_pt,
-        tool_compliance=tool_compliance, outlier_alpha=outlier_alpha)
+        tool_compliance=tool_compliance, links=links, outlier_alpha=outlier_alpha)
 
-
-def _deletion_test(lf: LinearFit, wrow: Array, k: int, m: int) -> tuple[Array, Array]:
-    """Per measurement (blocks of k rows): studentised residual sqrt(F_i) and its p-value."""
-    e = (lf.residual * np.tile(np.sqrt(wrow), m)).reshape(m, k)
-    U = lf.U.reshape(m, k, -1)
-    H = U @ np.swapaxes(U, -1, -2)  # (m, k, k) hat blocks
-    I = np.eye(k)
-    r = np.einsum("mi,mi->m", e, np.linalg.solve(I - H, e[..., None])[..., 0])
-    rss = float(lf.s2) * lf.dof
-    dof_i = lf.dof - k
-    if dof_i <= 0:
-        return np.full(m, math.nan), np.ones(m)
-    s2_i = np.maximum(rss - r, 1e-300) / dof_i
-    F = r / (k * s2_i)
-    return np.sqrt(F), stats.f.sf(F, k, dof_i)
 
 
 # ---------------------------------------------------------------------------------------- figures
 def plot_cartesian_identification(result: CartesianIdentification, directory: str | Path,
                                   formats: Sequence[str] = ("png", "svg")) -> list[Path]:
     """Figures: ``residuals`` (per measurement, displacement residual norm in um and studentised
-    residual with the outlier threshold) and ``compliance_ci`` (estimates with intervals vs the
-    robot model's nominal values is not known here: estimates and intervals only), urad/(N m)."""
-    from matplotlib.figure import Figure
+    residual with the outlier threshold) and ``compliance_ci`` (joint estimates with their
+    intervals, urad/(N m))."""
+    from matplotlib.figure import Figure  # heavy, only for figures
 
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
+    from .fileio import ensure_dir, save_figure
+
+    d = ensure_dir(directory, "--plots folder")  # a file or a link there is refused
     out: list[Path] = []
     m = result.residual.shape[0]
     fig = Figure(figsize=(8, 5), layout="constrained")
@@ -849,7 +579,7 @@ def plot_cartesian_identification(result: CartesianIdentification, directory: st
     ax2.legend(fontsize=7)
     for fmt in formats:
         p = d / f"residuals.{fmt}"
-        fig.savefig(p, dpi=110)
+        save_figure(fig, p, dpi=110)  # temporary file renamed; a link is replaced
         out.append(p)
     fig = Figure(figsize=(7, 3.5), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
@@ -865,16 +595,6 @@ def plot_cartesian_identification(result: CartesianIdentification, directory: st
     ax.grid(True, alpha=0.3)
     for fmt in formats:
         p = d / f"compliance_ci.{fmt}"
-        fig.savefig(p, dpi=110)
+        save_figure(fig, p, dpi=110)  # temporary file renamed; a link is replaced
         out.append(p)
     return out
-
-
-def tool_point(xyz: ArrayLike | None) -> Array:
-    """``T_tip_point`` (4, 4) for a measured point ``xyz`` (3,) m in the tip frame (identity rotation)."""
-    if xyz is None:
-        return np.eye(4)
-    p = np.asarray(xyz, dtype=float).ravel()
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise InputError(f"measured point must be 3 finite numbers x y z in m, got {np.ravel(xyz).tolist()}")
-    return pose(np.eye(3), p)

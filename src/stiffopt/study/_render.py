@@ -22,7 +22,9 @@ def _save(job, out_dir: Path) -> str:
 
     name, _caption, fn, args, kw = job
     fig = fn(*args, **kw)
-    save_figure(fig, out_dir / name, dpi=DPI)  # a temporary file renamed: never half a picture
+    # a temporary file renamed into place (a reader never sees half a picture; a link at the
+    # name is replaced, never written through; a full disk is one OutputError)
+    save_figure(fig, out_dir / name, dpi=DPI)
     return name
 
 
@@ -67,6 +69,9 @@ def render_figures(jobs: list, out_dir: str | Path, *, workers: int | None = Non
     except BaseException:  # a failed figure or Ctrl-C: start no other figure, but let the ones
         # being drawn finish (a killed worker would leave its temporary file behind)
         ex.shutdown(wait=True, cancel_futures=True)
+        for j in jobs:  # and, should one have died anyway, no temporary file stays
+            for tmp in out.glob(f".{j[0]}.*.tmp*"):
+                tmp.unlink(missing_ok=True)
         raise
     else:
         ex.shutdown(wait=True)

@@ -144,7 +144,8 @@ def run_study(
                            placements=targets.placements, stiffopt_version=version, new=new,
                            inputs=_relative_inputs(inputs, study.base_dir),
                            extra_meta={"metrics": study.metric_names, "joint_names": joint_names,
-                                       "base_dir": str(study.base_dir)}
+                                       "base_dir": str(study.base_dir),
+                                       "unchecked_links": prepared.unchecked_links}
                            ) as store:
         done = store.finished()
         todo = [i for i in range(len(targets)) if i not in done]
@@ -222,6 +223,7 @@ class _Prepared:
     evaluate: Callable[[Job], dict]
     joint_names: list[str]
     _payload: "Payload | None" = None
+    unchecked_links: list[str] = field(default_factory=list)  # links without collision geometry
 
     def payload(self) -> "Payload":
         """The evaluator pickled for other machines (built on first use)."""
@@ -238,7 +240,8 @@ def _check_buildable(study: Study, evaluator: Factory) -> _Prepared:
     config = json.loads(study.config_json())
     if evaluator is optimise_evaluator:
         ctx = build.StudyContext.from_config(config, str(study.base_dir))
-        return _Prepared(ctx.evaluate, list(ctx.robot.joint_names))
+        return _Prepared(ctx.evaluate, list(ctx.robot.joint_names),
+                         unchecked_links=list(ctx.robot.unchecked_links))
     names = build.joint_names(study.normalised(), str(study.base_dir))
     return _Prepared(evaluator(config, str(study.base_dir)), names)
 
@@ -546,8 +549,11 @@ def _run_dask(chunks, payload: Payload, scheduler, workers, commit, scratch=None
 
         import dask
 
-        # workers' scratch space (and its lock files) inside the results folder, not in /tmp
-        with dask.config.set({"temporary-directory": None if scratch is None else str(scratch)}):
+        # workers' scratch space (and its lock files) inside the results folder, not in /tmp;
+        # the worker processes start with Ctrl-C ignored (SIG_IGN is inherited), so that Ctrl-C
+        # reaches only this process, which shuts the cluster down (no worker tracebacks)
+        with dask.config.set({"temporary-directory": None if scratch is None else str(scratch)}), \
+                _sigint_ignored():
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, host="127.0.0.1",
                                    silence_logs=logging.ERROR,
@@ -569,12 +575,43 @@ def _run_dask(chunks, payload: Payload, scheduler, workers, commit, scratch=None
         futs = [client.submit(_dask_chunk, pf, c, pure=False) for c in chunks]
         for fut in as_completed(futs):
             commit(fut.result())
+    except KeyboardInterrupt:
+        _quiet_dask()  # the shutdown after Ctrl-C logs connection errors: not for the user
+        raise
     finally:
         for f in futs:
             f.cancel()
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _quiet_dask() -> None:
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):
+        logging.getLogger(name).setLevel(logging.CRITICAL + 1)
+
+
+class _sigint_ignored:
+    """Ignore SIGINT while child processes are started (they inherit SIG_IGN); the main thread
+    only (signals cannot be set elsewhere)."""
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        self._old = None
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
 
 
 class _Progress:
