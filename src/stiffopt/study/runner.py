@@ -560,7 +560,10 @@ def _run_dask(chunks, payload: Payload, scheduler, workers, commit, scratch=None
                 _sigint_ignored():
             cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                    dashboard_address=None, host="127.0.0.1",
-                                   silence_logs=logging.ERROR,
+                                   # the local cluster's own log lines (e.g. a worker's heartbeat
+                                   # failing while Ctrl-C shuts the scheduler down) are not for the
+                                   # user: task errors reach the client as exceptions
+                                   silence_logs=logging.CRITICAL,
                                    local_directory=None if scratch is None else str(scratch))
         client = Client(cluster)
     else:
