@@ -49,6 +49,8 @@ BLOCK = 64  # configurations per block: structure-of-arrays, so inner loops vect
 # ---------------------------------------------------------------------------------------------
 # compile notice: one line on stderr the first time a kernel has to be compiled in this process
 _notice: dict = {"shown": False, "compiled": []}
+# modules whose entry kernels the notice reports: {module: kernel names}; other kernel modules add theirs
+_WATCHED: dict = {}
 
 
 def _on_compile(name: str) -> None:
@@ -70,7 +72,7 @@ if HAVE_NUMBA:
             d = event.data.get("dispatcher") if isinstance(event.data, dict) else None
             name = getattr(getattr(d, "py_func", None), "__qualname__", "")
             mod = getattr(getattr(d, "py_func", None), "__module__", "")
-            if mod == __name__ and name in KERNELS:
+            if name in (KERNELS if mod == __name__ else _WATCHED.get(mod, ())):
                 _on_compile(name)
 
         def on_end(self, event):  # pragma: no cover
@@ -878,6 +880,12 @@ def solve_lm(chain, T_targets: np.ndarray, seeds: np.ndarray, *, free_rotation: 
     return q, ok, int(it)
 
 
+def _warmup_extended() -> None:
+    from .stiffness import _extended_kernels  # the link/tool/base compliance kernels (ExtendedVJM)
+
+    _extended_kernels.warmup()
+
+
 def warmup(progress=None) -> list[str]:
     """Compile (or load from the disk cache) every kernel with the argument types stiffopt uses.
 
@@ -908,6 +916,7 @@ def warmup(progress=None) -> list[str]:
         ("solve_lm_kernel", lambda: solve_lm(ch, np.eye(4), q, free_rotation=False, axial=(0.0, 0.0),
                                              lo=-np.ones(n), hi=np.ones(n), max_iter=1, tol_pos=1.0,
                                              tol_rot=1.0, max_step=0.1)),
+        ("extended stiffness kernels", _warmup_extended),
     ]
     for i, (name, fn) in enumerate(steps):
         if progress is not None:

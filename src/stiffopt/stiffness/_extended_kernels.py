@@ -21,7 +21,10 @@ if HAVE_NUMBA:
     import numba as _nb
 
     _jit = _nb.njit(cache=True, fastmath=False, nogil=True)
-    from .._kernels import _load_lanes, _sincos
+    from .._kernels import _WATCHED, _load_lanes, _sincos
+
+    # the "compiling kernels, first run only" notice of stiffopt._kernels reports these too
+    _WATCHED[__name__] = ("_expected_from_c", "_tolerance_lanes", "_deflection_lanes", "_compliance_lanes")
 else:  # pragma: no cover - only without numba; callers use the numpy reference then
     def _jit(f):
         return f
