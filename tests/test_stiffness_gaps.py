@@ -39,3 +39,56 @@ def test_compile_notice_reports_the_extended_kernels(monkeypatch, capsys):
     assert _kernels._notice["compiled"] == ["_tolerance_lanes"]
     err = capsys.readouterr().err
     assert "compiling kernels, first run only" in err and "compiling _tolerance_lanes" in err
+
+
+def _spindle_file(tmp_path):
+    import yaml
+
+    f = tmp_path / "spindle.yaml"
+    f.write_text(yaml.safe_dump({"model": "extended_vjm", "tool": {"diagonal": [2e-6, 2e-6, 5e-8, 2e-5, 2e-5, 1e-6]},
+                                 "links": {"iiwa_link_4": {"beam": {"section": {"type": "circle", "outer_diameter": 0.08,
+                                                                                 "inner_diameter": 0.06},
+                                                                     "E": 70e9, "G": 26e9}}}}))
+    return f
+
+
+def test_cli_compliance_and_evaluate_take_a_stiffness_model(tmp_path, capsys):
+    import json
+
+    from stiffopt.cli import main
+    from stiffopt.config import stiffness_from_option
+
+    f = _spindle_file(tmp_path)
+    robot = stiffopt.load_robot("iiwa14").with_stiffness_model(stiffness_from_option(str(f)))
+    q = robot.display_q
+    qs = " ".join(f"{v:.17g}" for v in q)
+    assert main(["compliance", "--q", qs, "--stiffness", str(f), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(np.array(out["compliance"]), robot.compliance(q), rtol=1e-12)
+    assert out["stiffness_model"]["model"] == "extended_vjm" and out["stiffness_model"]["parameters_given"]
+    assert len(out["stiffness_model"]["parameters_hash"]) == 12
+    assert main(["compliance", "--q", qs, "--json"]) == 0  # default VJM differs
+    out = json.loads(capsys.readouterr().out)
+    assert out["stiffness_model"] == {"model": "vjm", "parameters_given": False, "parameters_hash": None}
+    assert not np.allclose(np.array(out["compliance"]), robot.compliance(q), rtol=1e-3)
+    assert main(["compliance", "--q", qs, "--stiffness", str(f)]) == 0
+    assert "stiffness model extended_vjm (parameters given, hash" in capsys.readouterr().out
+
+    wr = "0 0 -50 0 0 0"
+    assert main(["evaluate", "--q", qs, "--tolerance", "cylinder radius=0.5e-3 length=5e-3", "--wrench", wr,
+                 "--stiffness", str(f), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    from stiffopt.process import FixedWrench, Process
+
+    proc = Process(tolerance=stiffopt.tolerances.cylinder(radius=0.5e-3, length=5e-3),
+                   wrench=FixedWrench(force=[0, 0, -50], moment=[0, 0, 0]))
+    m = float(stiffopt.metrics.get_metric("tolerance").evaluate(robot, q, proc))
+    assert out["configurations"][0]["metrics"]["tolerance"] == pytest.approx(m, rel=1e-9)
+    assert out["stiffness_model"]["model"] == "extended_vjm"
+    assert main(["evaluate", "--q", qs, "--tolerance", "cylinder radius=0.5e-3 length=5e-3", "--wrench", wr,
+                 "--stiffness", str(f)]) == 0
+    assert "stiffness model extended_vjm" in capsys.readouterr().out
+    for cmd in (["compliance"], ["evaluate", "--q", qs]):
+        assert main(cmd + ["--stiffness", "vjn"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert "did you mean 'vjm'" in err and len(err.splitlines()) == 1

@@ -115,3 +115,21 @@ def verdict_text(name: str, value, level: float | None = None) -> str:
     v = verdict(name, None if value is None or np.ndim(value) else float(value),
                 DEFAULT_LEVEL if level is None else level)
     return "" if v is None else ("within" if v.within else "NOT within")
+
+
+# ---------------------------------------------------------------------- stiffness model option
+from typing import Annotated, Optional  # noqa: E402
+
+import typer  # noqa: E402
+
+StiffnessOpt = Annotated[Optional[str], typer.Option(
+    "--stiffness", help="Stiffness model: a name (vjm, extended_vjm) or a YAML file with {model: NAME, ...} (docs/stiffness.md).")]
+
+
+def with_stiffness(robot, text):
+    """``robot`` with the stiffness model of a ``--stiffness`` value (unchanged when None)."""
+    if text is None:
+        return robot
+    from ..config import stiffness_from_option
+
+    return robot.with_stiffness_model(stiffness_from_option(text))

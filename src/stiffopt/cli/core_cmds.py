@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from . import app
-from ._common import WRENCH_AXES, check_q, parse_vector, print_json, singular_warning, tool_from_xyz_rpy
+from ._common import WRENCH_AXES, StiffnessOpt, check_q, with_stiffness, parse_vector, print_json, singular_warning, tool_from_xyz_rpy
 
 RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")]
 
@@ -48,6 +48,7 @@ def compliance_cmd(
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
     joint_compliance: Annotated[Optional[str], typer.Option(
         "--joint-compliance", help="Joint compliances, rad/(N m): n numbers, or a compliance YAML file.")] = None,
+    stiffness: StiffnessOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Cartesian compliance C_x = J C_q J^T at the TCP (eq. 2.4), its eigen-decomposition, and the
@@ -61,6 +62,7 @@ def compliance_cmd(
         raise InputError(f"--axes must be 'base' or 'tcp', got {axes!r}")
     r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy),
                             joint_compliance=_joint_compliance(joint_compliance))
+    r = with_stiffness(r, stiffness)
     qv = parse_vector(q, "--q", r.n, deg=deg)
     F = parse_vector(wrench, "--wrench", 6)
     default_q = qv is None
@@ -76,7 +78,7 @@ def compliance_cmd(
     T = r.fk(qv)
     out = {"robot": r.name, "joint_names": list(r.joint_names), "q": qv, "q_default": default_q,
            "axes": axes, "point": "tcp", "T_base_tcp": T, "compliance": C,
-           "eigenvalues": w, "eigenvectors": V.T}
+           "eigenvalues": w, "eigenvectors": V.T, "stiffness_model": r.stiffness_model.describe()}
     if F is not None:
         d_tcp = r.compliance(qv, axes="tcp") @ F
         R = T[:3, :3]
@@ -90,6 +92,7 @@ def compliance_cmd(
     con = Console()
     con.print(f"[bold]{r.name}[/] q = {np.array2string(qv, precision=4)} rad; TCP at "
               f"{np.array2string(T[:3, 3], precision=4)} m (base frame)")
+    con.print(r.stiffness_model.summary())
     con.print(f"C_x at the TCP, {axes} axes  [rows/cols: x y z rx ry rz; m/N, 1/N, rad/(N m)]")
     t = Table(show_header=True)
     labels = ["x", "y", "z", "rx", "ry", "rz"]

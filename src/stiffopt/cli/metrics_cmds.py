@@ -10,7 +10,7 @@ import numpy as np
 import typer
 
 from . import app
-from ._common import (WRENCH_AXES, WRENCH_HELP, parse_vector, print_json, singular_warning, six_numbers,
+from ._common import (WRENCH_AXES, WRENCH_HELP, StiffnessOpt, with_stiffness, parse_vector, print_json, singular_warning, six_numbers,
                       tool_from_xyz_rpy, verdict_text)
 
 
@@ -217,6 +217,7 @@ def evaluate_cmd(
     level: Annotated[float, typer.Option("--level", help="Required probability for probability_within's verdict (P >= level).")] = 0.95,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
+    stiffness: StiffnessOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Compute metrics for joint configurations and a process (tolerance + wrench at the TCP, TCP
@@ -229,7 +230,7 @@ def evaluate_cmd(
     if not 0 < level < 1:
         raise InputError(f"--level must be between 0 and 1, got {level}")
     metric = metric or ["tolerance"]
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
+    r = with_stiffness(stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy)), stiffness)
     qs = [parse_vector(t, "--q", r.n, deg=deg) for t in (q or [])]
     Q = np.array(qs, dtype=float).reshape(-1, r.n)
     if q_file is not None:
@@ -262,6 +263,7 @@ def evaluate_cmd(
         print_json({
             "robot": r.name, "joint_names": list(r.joint_names), "point": "tcp", "axes": "tcp",
             "wrench_axes": WRENCH_AXES, "process": proc.to_spec()["process"], "required_probability": level,
+            "stiffness_model": r.stiffness_model.describe(),
             "metrics": [{"name": m.name, "better": m.better, "unit": m.unit or "dimensionless",
                          "params": m.params(), "scalar": m.scalar} for m in built],
             "configurations": [{"q": Q[k], "metrics": {n: v[k] for n, v in values.items()},
@@ -295,5 +297,5 @@ def evaluate_cmd(
     con.print(t)
     req = [f"{m.name}: {'m <= 1 within tolerance' if m.name == 'tolerance' else f'P >= {level:g}'}"
            for m in built if m.name in ("tolerance", "probability_within")]
-    notes = ["unit 1 = dimensionless"] + req + (["* near a singularity"] if warns else [])
+    notes = ["unit 1 = dimensionless", r.stiffness_model.summary()] + req + (["* near a singularity"] if warns else [])
     con.print("; ".join(notes))

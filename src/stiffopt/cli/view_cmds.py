@@ -9,7 +9,7 @@ import numpy as np
 import typer
 
 from . import app
-from ._common import parse_vector, tool_from_xyz_rpy
+from ._common import StiffnessOpt, parse_vector, tool_from_xyz_rpy, with_stiffness
 
 
 @app.command("view")
@@ -22,7 +22,7 @@ def view_cmd(
     scale: Annotated[Optional[float], typer.Option("--scale", help="Initial exaggeration (default: automatic).")] = None,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
-    stiffness: Annotated[Optional[str], typer.Option("--stiffness", help="Stiffness model: a name (vjm, extended_vjm) or a YAML file with {model: NAME, ...} (docs/stiffness.md).")] = None,
+    stiffness: StiffnessOpt = None,
     host: Annotated[str, typer.Option("--host", help="Address to bind (default loopback only).")] = "127.0.0.1",
     port: Annotated[int, typer.Option("--port", help="Port; if in use a free one is picked.")] = 8080,
     no_browser: Annotated[bool, typer.Option("--no-browser", help="Do not open a browser; print the URL.")] = False,
@@ -56,10 +56,7 @@ def view_cmd(
     from ..viewer.robot_app import run_robot_viewer
 
     r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
-    if stiffness is not None:
-        from ..config import stiffness_from_option
-
-        r = r.with_stiffness_model(stiffness_from_option(stiffness))
+    r = with_stiffness(r, stiffness)
     qv = parse_vector(q, "--q", r.n, deg=deg)
     if qv is not None:
         r.check_q(qv, name="--q")

@@ -131,6 +131,24 @@ class StiffnessModel(ABC):
         """Parameters valid for a conformance check (on the bundled iiwa14)."""
         return {}
 
+    def describe(self) -> dict[str, Any]:
+        """What outputs record of the model: ``{"model": name, "parameters_given": bool,
+        "parameters_hash": first 12 hex digits of the SHA-256 of the canonical JSON of params()}``
+        (the hash is ``None`` when no parameters were given)."""
+        import hashlib
+        import json
+
+        p = self.params()
+        h = (hashlib.sha256(json.dumps(p, sort_keys=True, default=str).encode()).hexdigest()[:12]
+             if p else None)
+        return {"model": self.name, "parameters_given": bool(p), "parameters_hash": h}
+
+    def summary(self) -> str:
+        """One line for printed outputs, e.g. ``stiffness model extended_vjm (parameters given, hash 1a2b3c4d5e6f)``."""
+        d = self.describe()
+        return (f"stiffness model {d['model']} (parameters given, hash {d['parameters_hash']})"
+                if d["parameters_given"] else f"stiffness model {d['model']} (no parameters)")
+
     def check_robot(self, robot: "Robot") -> None:
         """Raise a :class:`stiffopt.StiffoptError` if this model cannot be used with ``robot``
         (e.g. a link name that is not on its chain). Called by ``Robot.with_stiffness_model``."""
