@@ -92,3 +92,30 @@ def test_cli_compliance_and_evaluate_take_a_stiffness_model(tmp_path, capsys):
         assert main(cmd + ["--stiffness", "vjn"]) == 2
         err = capsys.readouterr().err.strip()
         assert "did you mean 'vjm'" in err and len(err.splitlines()) == 1
+
+
+def test_extended_element_deflections_take_a_batch_and_equal_the_compiled_deflection():
+    from conftest import random_q
+    from stiffopt.geometry import pose_from_xyz_rpy
+    from stiffopt.stiffness import ExtendedVJM
+
+    robot = stiffopt.load_robot("iiwa14", tool=pose_from_xyz_rpy([0.02, -0.01, 0.2], [0.0, 0.3, 0.1]))
+    robot = robot.with_stiffness_model(ExtendedVJM(**ExtendedVJM.example_params()))
+    Q = random_q(robot, 12, seed=5).reshape(3, 4, robot.n)
+    rng = np.random.default_rng(7)
+    F = rng.normal(size=(3, 4, 6)) * np.array([50, 50, 50, 5, 5, 5])
+    e = robot.element_deflections(Q, F)
+    assert e.dq.shape == (3, 4, robot.n) and e.links.shape == (3, 4, robot.n, 6)
+    assert e.tool.shape == e.base.shape == e.tcp.shape == (3, 4, 6)
+    C = robot.compliance(Q, axes="base", check=False)  # the compiled kernel when numba is there
+    d = np.einsum("...ij,...j->...i", C, F)
+    np.testing.assert_allclose(e.tcp, d, rtol=0, atol=1e-12 * np.abs(d).max())
+    np.testing.assert_allclose(e.tcp, robot.deflection(Q, F), rtol=0, atol=1e-12 * np.abs(d).max())
+    # every slice equals the single-configuration call; one wrench broadcasts over the batch
+    one = robot.element_deflections(Q[1, 2], F[1, 2])
+    for name in ("dq", "links", "tool", "base", "tcp"):
+        np.testing.assert_allclose(getattr(e, name)[1, 2], getattr(one, name), rtol=1e-13, atol=1e-18)
+    b = robot.element_deflections(Q, F[0, 0])
+    np.testing.assert_allclose(b.tcp, np.einsum("...ij,j->...i", C, F[0, 0]), rtol=0,
+                               atol=1e-12 * np.abs(d).max())
+    assert np.abs(e.links).max() > 0 and np.abs(e.tool).max() > 0
