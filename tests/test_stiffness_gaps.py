@@ -119,3 +119,58 @@ def test_extended_element_deflections_take_a_batch_and_equal_the_compiled_deflec
     np.testing.assert_allclose(b.tcp, np.einsum("...ij,j->...i", C, F[0, 0]), rtol=0,
                                atol=1e-12 * np.abs(d).max())
     assert np.abs(e.links).max() > 0 and np.abs(e.tool).max() > 0
+
+
+def _beam(**kw):
+    b = {"section": {"type": "circle", "outer_diameter": 0.08, "inner_diameter": 0.06}, "E": 70e9, "G": 26e9}
+    return {"beam": {**b, **kw}}
+
+
+def _m(**kw):
+    return {"model": "extended_vjm", **kw}
+
+
+_EYE = np.eye(6) * 1e-7
+_NONSYM = _EYE.copy()
+_NONSYM[0, 1] = 1e-8
+_INDEF = _EYE.copy()
+_INDEF[2, 2] = -1e-7
+
+
+@pytest.mark.parametrize("data, pattern", [
+    (_m(links={"iiwa_link_4": _beam(E=-1.0)}), r"links\.iiwa_link_4\.beam\.E: .*greater than 0 \(got -1\.0\)"),
+    (_m(links={"iiwa_link_4": _beam(E=0.0)}), r"beam\.E: .*greater than 0 \(got 0\.0\)"),
+    (_m(links={"iiwa_link_4": _beam(E=float("nan"))}), r"beam\.E: .*finite number \(got nan\)"),
+    (_m(links={"iiwa_link_4": _beam(G=float("inf"))}), r"beam\.G: .*finite number \(got inf\)"),
+    (_m(links={"iiwa_link_4": _beam(G=0)}), r"beam\.G: .*greater than 0 \(got 0\)"),
+    (_m(links={"iiwa_link_4": _beam(section={"type": "circle", "outer_diameter": 0.08, "inner_diameter": 0.09})}),
+     r"section\.circle: inner_diameter 0\.09 m must be smaller than outer_diameter 0\.08 m"),
+    (_m(links={"iiwa_link_4": _beam(section={"type": "rectangle", "width": 0.08, "height": 0.06, "wall": 0.04})}),
+     r"section\.rectangle: wall 0\.04 m must be less than half of width and height"),
+    (_m(links={"forearm": {"diagonal": [1e-7] * 6}}), r"unknown link .* 'forearm' \(valid: iiwa_link_1, "),
+    (_m(tool={"matrix": _NONSYM.tolist()}), r"tool: matrix must be symmetric: entry \[0,1\] = 1e-08 differs"),
+    (_m(tool={"matrix": _INDEF.tolist()}), r"tool: matrix must be positive semi-definite .*eigenvalue -1e-07"),
+    (_m(tool={"diagonal": [1e-7, float("nan")] + [1e-7] * 4}), r"tool\.diagonal\[1\]: .*finite number \(got nan\)"),
+    (_m(tool={"diagonal": [1e-7] * 6, "rpy": [0, float("nan"), 0]}), r"tool\.rpy\[1\]: .*finite"),
+    # the point and axes are xyz + rpy: a rotation matrix (possibly not rigid) is not accepted at all
+    (_m(tool={"diagonal": [1e-7] * 6, "rotation": [[2, 0, 0], [0, 1, 0], [0, 0, 1]]}),
+     r"tool\.rotation: unknown key \(valid: matrix, diagonal, xyz, rpy\)"),
+    (_m(base={"diagonal": [1e-7] * 6, "frame": np.diag([2.0, 1, 1, 1]).tolist()}), r"base\.frame: unknown key"),
+    ({"model": "beamy"}, r"unknown stiffness model 'beamy' \(valid: extended_vjm, vjm"),
+    ({"model": "vjm", "links": {"iiwa_link_4": {"diagonal": [1e-7] * 6}}},
+     r"stiffness model 'vjm': unknown parameter\(s\) links = \{'iiwa_link_4'.*valid parameters: none "
+     r"\(model 'extended_vjm' takes links\)"),
+])
+def test_bad_stiffness_yaml_is_one_line_naming_field_value_and_valid(tmp_path, capsys, data, pattern):
+    import re
+
+    import yaml
+
+    from stiffopt.cli import main
+
+    f = tmp_path / "bad.yaml"
+    f.write_text(yaml.safe_dump(data))
+    assert main(["compliance", "--stiffness", str(f)]) == 2
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("no --q")]
+    assert len(err) == 1 and err[0].startswith("error: ") and "Traceback" not in err[0]
+    assert re.search(pattern, err[0]), err[0]
