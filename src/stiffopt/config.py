@@ -389,7 +389,7 @@ class SearchSpec(_Spec):
     tip_allowance: NonNegFloat = 0.02
     distinct_tol: PosFloat = 0.5
     refine_iters: Annotated[int, Field(ge=0)] = 40
-    fd_step: PosFloat = 2e-3
+    fd_step: Annotated[float, Field(gt=0, le=0.5)] = 2e-3  # rad; larger steps are not a derivative
     ik_iters: Annotated[int, Field(ge=1)] = 40
     on_singular: Literal["error", "unreachable"] = "error"
 
@@ -497,7 +497,13 @@ class TaskFile:
             except StiffoptError as exc:
                 raise type(exc)(f"{self.name}: {where}: {exc}") from None
 
-        robot = wrap("robot", lambda: s.robot.build(self.base_dir))
+        import warnings
+
+        from .robot import PlaceholderComplianceWarning
+
+        with warnings.catch_warnings():  # refused on the next line, with the error that says it
+            warnings.simplefilter("ignore", PlaceholderComplianceWarning)
+            robot = wrap("robot", lambda: s.robot.build(self.base_dir))
         wrap("robot", robot.require_known_compliance)
         process = wrap("process", s.process.build)
         metric = wrap("metric", s.metric.build)

@@ -198,9 +198,10 @@ class Robot:
         import pinocchio as pin
 
         from .description import MissingMesh, drop_mesh, prepare_description, read_srdf, warn_missing
+        from .fileio import check_input_file
         from .fileio import note_input
 
-        p = Path(path).expanduser()
+        p = check_input_file(Path(path).expanduser(), "robot description file")  # missing, folder, FIFO
         prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args)
         try:
             try:
@@ -237,7 +238,7 @@ class Robot:
 
             # geometry: meshes resolved by prepare_description; a mesh Pinocchio cannot read is
             # dropped with a warning and the build retried
-            missing = list(prep.missing)
+            missing = list(prep.missing) if geometry else []
             geoms = []
             xml = prep.xml
             for gtype in (pin.GeometryType.COLLISION, pin.GeometryType.VISUAL):
@@ -379,6 +380,18 @@ class Robot:
             q[..., c] = (q[..., c] + np.pi) % (2 * np.pi) - np.pi
         return q
 
+    def canonical_q(self, q: ArrayLike) -> Array:
+        """The same configuration(s) with every periodic joint (:attr:`periodic`) moved by a
+        multiple of 2 pi into [-pi, pi) where that stays within its limits (continuous joints
+        always); rad. FK, Jacobian and compliance are unchanged."""
+        q = np.array(q, dtype=float, copy=True)
+        per = self.periodic
+        if np.any(per):
+            w = (q[..., per] + np.pi) % (2 * np.pi) - np.pi
+            ok = (w >= self.lower[per]) & (w <= self.upper[per])
+            q[..., per] = np.where(ok, w, q[..., per])
+        return q
+
     def joint_distance(self, qa: ArrayLike, qb: ArrayLike) -> Array:
         """Joint-space distance (rad; m for prismatic joints), Euclidean over the joints, where
         periodic joints count the shorter way round (``q`` and ``q + 2 pi`` are distance 0);
@@ -424,7 +437,12 @@ class Robot:
         Returns:
             q as a float array.
         """
-        q = np.asarray(q, dtype=float)
+        if getattr(q, "dtype", None) is not None and q.dtype.kind in "biuf":
+            q = np.asarray(q, dtype=float)
+        else:  # lists, strings, complex, ragged: one-line errors
+            from .errors import as_real_array
+
+            q = as_real_array(q, name)
         if q.ndim == 0 or q.shape[-1] != self.n:
             raise ShapeError(
                 f"{name} must have shape (..., {self.n}) for the {self.n} joints of {self.name}, "
@@ -742,6 +760,11 @@ def _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh
     return pin.GeometryModel(), xml  # pragma: no cover
 
 
+class PlaceholderComplianceWarning(UserWarning):
+    """Joint compliances were not given: a 1e-4 rad/(N m) placeholder is used. Commands that
+    refuse such a robot (:func:`require_known_compliance`) silence it, their error says it all."""
+
+
 def require_known_compliance(robot: "Robot", where: str = "") -> None:
     """Refuse a robot whose joint compliances are a placeholder (none were given).
 
@@ -768,7 +791,7 @@ def _resolve_compliance(jc, names: tuple[str, ...], all_names: tuple[str, ...] =
         warnings.warn(
             "no joint_compliance given: using 1e-4 rad/(N m) for every joint as a placeholder "
             "(optimise and study refuse it; give joint_compliance, or {assume: 1.0e-4})",
-            stacklevel=4,
+            PlaceholderComplianceWarning, stacklevel=4,
         )
         return np.full(n, 1e-4), "placeholder"
     basis = "given"

@@ -75,6 +75,39 @@ def check_q(robot, q: np.ndarray, deg: bool, name: str = "--q") -> np.ndarray:
     return robot.check_q(q, name=name)
 
 
+# ---------------------------------------------------------------------- robot options
+# every command that takes --robot also takes --tip, --base and --package-dir (docs/robots.md)
+import typer as _typer  # noqa: E402
+from typing import Annotated as _Annotated, Optional as _Optional  # noqa: E402
+
+TipOpt = _Annotated[_Optional[str], _typer.Option(
+    "--tip", help="Link that ends the chain (default: the robot's flange / deepest link).")]
+BaseOpt = _Annotated[_Optional[str], _typer.Option(
+    "--base", help="Link the chain starts from; results are in its frame (default: the root link).")]
+PackageDirOpt = _Annotated[_Optional[list[str]], _typer.Option(
+    "--package-dir", help="Folder searched first for package:// meshes and $(find PKG) (repeatable).")]
+
+
+def load_cli_robot(robot: str, *, tip: str | None = None, base: str | None = None,
+                   package_dirs: list[str] | None = None, tool=None, joint_compliance=None,
+                   geometry: bool = True):
+    """``stiffopt.load_robot`` for the CLI options ``--robot/--tip/--base/--package-dir``; mesh
+    and compliance warnings are printed as one ``warning: ...`` line each on stderr."""
+    import warnings
+
+    import stiffopt
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        r = stiffopt.load_robot(robot, tool=tool, joint_compliance=joint_compliance, tip=tip, base=base,
+                                package_dirs=list(package_dirs or ()), geometry=geometry)
+    seen = set()
+    for w in caught:
+        msg = str(w.message)
+        if msg not in seen:
+            seen.add(msg)
+            _typer.echo(f"warning: {msg}", err=True)
+    return r
 #: the wrench convention of every command and config: at the TCP, in TCP axes
 WRENCH_AXES = "TCP point, TCP axes"
 WRENCH_HELP = ("Process wrench at the TCP in TCP axes: six numbers 'Fx Fy Fz Mx My Mz' (N, N m), or "
@@ -115,6 +148,19 @@ def verdict_text(name: str, value, level: float | None = None) -> str:
     v = verdict(name, None if value is None or np.ndim(value) else float(value),
                 DEFAULT_LEVEL if level is None else level)
     return "" if v is None else ("within" if v.within else "NOT within")
+
+
+def unit_table(title: str, columns, justify: str = "right", left=("joint", "name", "metric", "hole")):
+    """A rich Table whose titles and headers are literal text (``[unit]`` is not taken for markup)
+    and whose header units go on a second line, so that tables fit 80 columns."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    t = Table(title=escape(title), title_justify="left")
+    for c in columns:
+        head = c.replace(" [", "\n[", 1) if len(c) > 12 else c
+        t.add_column(escape(head), justify="left" if c.split(" ")[0] in left else justify, overflow="fold")
+    return t
 
 
 # ---------------------------------------------------------------------- stiffness model option

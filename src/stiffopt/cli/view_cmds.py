@@ -9,7 +9,7 @@ import numpy as np
 import typer
 
 from . import app
-from ._common import StiffnessOpt, parse_vector, tool_from_xyz_rpy, with_stiffness
+from ._common import StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, load_cli_robot, parse_vector, tool_from_xyz_rpy
 
 
 @app.command("view")
@@ -18,15 +18,18 @@ def view_cmd(
     robot: Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")] = "iiwa14",
     q: Annotated[Optional[str], typer.Option("--q", help="Initial joint configuration, n numbers (rad; degrees with --deg).")] = None,
     deg: Annotated[bool, typer.Option("--deg", help="--q is in degrees.")] = False,
-    wrench: Annotated[str, typer.Option("--wrench", help="Initial wrench at the TCP, base axes: Fx Fy Fz Mx My Mz (N, N m).")] = "0 0 -50 0 0 0",
+    wrench: Annotated[str, typer.Option("--wrench", help="Initial wrench at the TCP in TCP axes (as in every command and config): Fx Fy Fz Mx My Mz (N, N m).")] = "0 0 -50 0 0 0",
     scale: Annotated[Optional[float], typer.Option("--scale", help="Initial exaggeration (default: automatic).")] = None,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
-    stiffness: StiffnessOpt = None,
     host: Annotated[str, typer.Option("--host", help="Address to bind (default loopback only).")] = "127.0.0.1",
     port: Annotated[int, typer.Option("--port", help="Port; if in use a free one is picked.")] = 8080,
     no_browser: Annotated[bool, typer.Option("--no-browser", help="Do not open a browser; print the URL.")] = False,
     exit_after_start: Annotated[bool, typer.Option("--exit-after-start", hidden=True)] = False,
+    tip: TipOpt = None,
+    base: BaseOpt = None,
+    package_dir: PackageDirOpt = None,
+    stiffness: StiffnessOpt = None,
 ) -> None:
     """Open the deflection viewer (figure 4.1), or with RESULTS_DIR a study's results (figure 4.2)."""
     import stiffopt
@@ -55,7 +58,8 @@ def view_cmd(
         return
     from ..viewer.robot_app import run_robot_viewer
 
-    r = stiffopt.load_robot(robot, tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
+    r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir,
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
     r = with_stiffness(r, stiffness)
     qv = parse_vector(q, "--q", r.n, deg=deg)
     if qv is not None:
@@ -63,6 +67,6 @@ def view_cmd(
     F = parse_vector(wrench, "--wrench", 6)
     viewer, _ = run_robot_viewer(r, q=qv, wrench=F, scale=scale, host=host, port=port,
                                  open_browser=not no_browser, echo=typer.echo,
-                                 block=not exit_after_start)
+                                 block=not exit_after_start, wrench_axes="tcp")
     if exit_after_start:
         viewer.server.stop()

@@ -10,7 +10,8 @@ unreachable: ``no IK solution``, ``joint limit margin``, ``singularity margin``,
 ``stroke``, ...; empty where reached), ``within`` (1/0: the primary metric's best value meets the
 process requirement, m <= 1 or P >= the required probability; empty when the primary metric has no
 requirement or the target is unreachable) and ``<metric>_best, <metric>_worst`` for every metric,
-followed by ``<metric>_within`` for every metric with a requirement.
+followed by ``<metric>_within`` for every metric with a requirement; when the joint compliances
+were assumed, a last column ``compliance`` holds "relative ranking only (...)" on every row.
 
 ``reached`` is one fact per target: every ``<metric>_best`` has a value exactly where it is 1.
 Units: positions m, joint angles rad, metric values in each metric's unit (``stiffopt metrics``
@@ -47,7 +48,8 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
               + list(res.joint_names) + ["placement", "source", "position", "orientation", "hole", "done",
                                          "reason", "within"]
               + [f"{m}_{k}" for m in res.metric_names for k in ("best", "worst")]
-              + [f"{m}_within" for m in res.metric_names if has_verdict(m)])
+              + [f"{m}_within" for m in res.metric_names if has_verdict(m)]
+              + (["compliance"] if res.compliance_note else []))
     level = required_level(res)
 
     def within(m: str, t: int) -> str:
@@ -71,6 +73,8 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
                 ok = bool(res.reached[t])  # one feasibility: a value exactly where reached
                 row += [_fmt(res.metrics[m].best[t]) if ok else "", _fmt(res.metrics[m].worst[t]) if ok else ""]
             row += [within(m, t) for m in res.metric_names if has_verdict(m)]
+            if res.compliance_note:
+                row.append(res.compliance_note)
             w.writerow(row)
     return path
 
