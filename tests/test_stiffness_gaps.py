@@ -174,3 +174,89 @@ def test_bad_stiffness_yaml_is_one_line_naming_field_value_and_valid(tmp_path, c
     err = [line for line in capsys.readouterr().err.strip().splitlines() if not line.startswith("no --q")]
     assert len(err) == 1 and err[0].startswith("error: ") and "Traceback" not in err[0]
     assert re.search(pattern, err[0]), err[0]
+
+
+_EXT = {"model": "extended_vjm", "tool": {"diagonal": [2e-6, 2e-6, 5e-8, 2e-5, 2e-5, 1e-6]}}
+
+
+def test_optimise_and_path_outputs_name_the_stiffness_model(tmp_path, capsys):
+    import json
+    from pathlib import Path
+
+    import yaml
+
+    from stiffopt.cli import main
+    from stiffopt.stiffness import ExtendedVJM
+
+    ex = Path(__file__).resolve().parents[1] / "examples"
+    want = ExtendedVJM(tool=_EXT["tool"]).describe()
+    d = yaml.safe_load((ex / "drill_hole.yaml").read_text())
+    d["robot"]["stiffness"] = _EXT
+    p = tmp_path / "drill_ext.yaml"
+    p.write_text(yaml.safe_dump(d))
+    assert main(["optimise", str(p), "--json", "--starts", "8"]) == 0
+    assert json.loads(capsys.readouterr().out)["stiffness_model"] == want
+    assert main(["optimise", str(p), "--starts", "8"]) == 0
+    assert f"stiffness model extended_vjm (parameters given, hash {want['parameters_hash']})" in capsys.readouterr().out
+    d = yaml.safe_load((ex / "milling_contour.yaml").read_text())
+    d["path"]["waypoints"] = d["path"]["waypoints"][:4]
+    d["path"].update(samples=6, refine_iters=2)
+    d["search"]["starts"] = 8
+    p = tmp_path / "path.yaml"
+    p.write_text(yaml.safe_dump(d))
+    assert main(["path", str(p), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["stiffness_model"]["model"] == "vjm"
+    d["robot"]["stiffness"] = _EXT
+    p.write_text(yaml.safe_dump(d))
+    assert main(["path", str(p)]) == 0
+    assert "stiffness model extended_vjm (parameters given" in capsys.readouterr().out
+
+
+def test_study_results_csv_and_summary_name_the_stiffness_model(tmp_path, capsys):
+    import csv
+
+    import yaml
+
+    from stiffopt.cli import main
+    from test_cli_study import TINY
+
+    d = yaml.safe_load(TINY)
+    d.setdefault("robot", {})["stiffness"] = _EXT
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(yaml.safe_dump(d))
+    out = tmp_path / "res"
+    assert main(["study", str(cfg), "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    h = stiffopt.stiffness.ExtendedVJM(tool=_EXT["tool"]).describe()["parameters_hash"]
+    assert f"stiffness model extended_vjm (parameters given, hash {h})" in capsys.readouterr().out
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert {r["stiffness_model"] for r in rows} == {f"extended_vjm {h}"}
+
+
+def test_the_examples_of_docs_stiffness_run_as_written(tmp_path, capsys):
+    import re
+    from pathlib import Path
+
+    import yaml
+
+    from stiffopt.cli import main
+    from stiffopt.config import RobotSpec
+
+    text = (Path(__file__).resolve().parents[1] / "docs" / "stiffness.md").read_text()
+    blocks = re.findall(r"```(yaml|python)\n(.*?)```", text, flags=re.S)
+    assert {k for k, _ in blocks} == {"yaml", "python"}
+    for kind, body in blocks:
+        if kind == "yaml":
+            data = yaml.safe_load(body)
+            robot = RobotSpec.model_validate(data["robot"]).build()
+            assert robot.stiffness_model.name == data["robot"]["stiffness"]["model"]
+            f = tmp_path / "spindle.yaml"
+            f.write_text(yaml.safe_dump(data["robot"]["stiffness"]))
+            assert main(["compliance", "--stiffness", str(f)]) == 0
+            assert main(["evaluate", "--stiffness", str(f), "--q", "0 0.5 0 -1 0 1 0",
+                         "--tolerance", "cylinder radius=0.5e-3 length=5e-3", "--wrench", "0 0 -50 0 0 0"]) == 0
+            assert main(["view", "--stiffness", str(f), "--port", "0", "--no-browser", "--exit-after-start"]) == 0
+        else:
+            ns: dict = {}
+            exec(compile(body, "docs/stiffness.md", "exec"), ns)
+            assert ns["C"].shape == (6, 6) and ns["d"].tcp.shape == (6,)
+    capsys.readouterr()

@@ -54,6 +54,7 @@ def optimise_cmd(
             d["within"] = None if v is None else v.within  # the best meets the requirement
             d["requirement"] = None if v is None else v.requirement
             d["wrench_axes"] = "TCP point, TCP axes"
+            d["stiffness_model"] = robot.stiffness_model.describe()
             out.append(d)
         print_json(out[0] if len(out) == 1 else {"tasks": out,
                                                  "evaluated": int(sum(r.evaluated for r in results))})
@@ -93,6 +94,7 @@ def _print_tables(robot, names, results, source) -> None:
     from ..verdict import has_verdict, verdict
 
     con = Console(width=min(Console().width, 80))
+    con.print(robot.stiffness_model.summary())
     if results and results[0].unchecked_links:
         con.print(f"not checked for collisions (meshes not found): {', '.join(results[0].unchecked_links)}")
     if results and results[0].relative_only:

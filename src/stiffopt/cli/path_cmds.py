@@ -47,11 +47,13 @@ def path_cmd(
                                      robot_spec=pf.spec.robot.model_dump(mode="json"), base_dir=pf.base_dir)
     if json_out:
         d = res.to_dict()
+        d["stiffness_model"] = setup.robot.stiffness_model.describe()
         if out is not None:
             d["files"] = [str(p) for p in written]
         print_json(d)
         return
     _print(tp, res, written)
+    typer.echo(setup.robot.stiffness_model.summary())
 
 
 def _print(tp, res, written) -> None:

@@ -29,6 +29,9 @@ def _finish(out: Path, console, wall: float | None = None, info=None) -> int:
         console.print(f"not checked for collisions (meshes not found): {', '.join(res.unchecked_links)}")
     if res.compliance_note:
         console.print(f"[bold]{res.compliance_note}[/bold]")
+    sm = res.stiffness_model
+    console.print(f"stiffness model {sm['model']}"
+                  + (f" (parameters given, hash {sm['parameters_hash']})" if sm["parameters_given"] else " (no parameters)"))
     if res.seeding:
         import json
 

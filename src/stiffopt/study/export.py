@@ -49,7 +49,9 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
                                          "reason", "within"]
               + [f"{m}_{k}" for m in res.metric_names for k in ("best", "worst")]
               + [f"{m}_within" for m in res.metric_names if has_verdict(m)]
-              + (["compliance"] if res.compliance_note else []))
+              + (["compliance"] if res.compliance_note else []) + ["stiffness_model"])
+    sm = res.stiffness_model
+    sm_text = sm["model"] + (f" {sm['parameters_hash']}" if sm["parameters_given"] else "")
     level = required_level(res)
 
     def within(m: str, t: int) -> str:
@@ -75,6 +77,7 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
             row += [within(m, t) for m in res.metric_names if has_verdict(m)]
             if res.compliance_note:
                 row.append(res.compliance_note)
+            row.append(sm_text)
             w.writerow(row)
     return path
 

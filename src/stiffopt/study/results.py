@@ -178,6 +178,14 @@ class StudyResults:
         return list(self.meta.extra.get("unchecked_links") or [])
 
     @property
+    def stiffness_model(self) -> dict:
+        """The study's stiffness model as outputs record it (``StiffnessModel.describe()``:
+        model name, parameters given, parameters hash), from the stored config."""
+        from ..config import StiffnessSpec
+
+        return StiffnessSpec.model_validate((self.config.get("robot") or {}).get("stiffness", "vjm")).build().describe()
+
+    @property
     def compliance_note(self) -> str:
         """``"relative ranking only (joint compliances assumed: c rad/(N m))"`` when the config
         assumes the compliances (``joint_compliance: {assume: c}``), else ""."""
