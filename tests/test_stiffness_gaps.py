@@ -230,6 +230,10 @@ def test_study_results_csv_and_summary_name_the_stiffness_model(tmp_path, capsys
     assert f"stiffness model extended_vjm (parameters given, hash {h})" in capsys.readouterr().out
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert {r["stiffness_model"] for r in rows} == {f"extended_vjm {h}"}
+    import json
+
+    assert json.loads((out / "report" / "summary.json").read_text())["stiffness_model"]["parameters_hash"] == h
+    assert f"Stiffness model: extended_vjm (parameters given, hash {h})" in (out / "report" / "index.html").read_text()
 
 
 def test_the_examples_of_docs_stiffness_run_as_written(tmp_path, capsys):

@@ -228,6 +228,7 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
                                              "stiffopt_version": res.meta.stiffopt_version,
                                              "started_at": res.meta.started_at,
                                              "compliance": res.compliance_note or "given",
+                                             "stiffness_model": res.stiffness_model,
                                              "unchecked_links": res.unchecked_links}, indent=2))
     _write(rep / "index.html", _html(res, images, rec, rec_txt, summ, seeding, reasons))
     return rep / "index.html"
@@ -283,6 +284,10 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
     if res.unchecked_links:
         note += (f"<p><b>Not checked for collisions</b> (no collision geometry: meshes not found): "
                  f"{e(', '.join(res.unchecked_links))}.</p>")
+    sm = res.stiffness_model
+    note += (f"<p>Stiffness model: {e(sm['model'])}"
+             + (f" (parameters given, hash {e(sm['parameters_hash'])})" if sm["parameters_given"] else " (no parameters)")
+             + ".</p>")
     if res.compliance_note:
         note += f"<p><b>{e(res.compliance_note)}</b>: the metric values rank configurations and placements, they are not deflections of the real robot.</p>"
     reason_html = ""
