@@ -49,6 +49,8 @@ BLOCK = 64  # configurations per block: structure-of-arrays, so inner loops vect
 # ---------------------------------------------------------------------------------------------
 # compile notice: one line on stderr the first time a kernel has to be compiled in this process
 _notice: dict = {"shown": False, "compiled": []}
+# modules whose entry kernels the notice reports: {module: kernel names}; other kernel modules add theirs
+_WATCHED: dict = {}
 
 
 def _on_compile(name: str) -> None:
@@ -1064,6 +1066,12 @@ def task_rows(chain, q: np.ndarray, T_targets: np.ndarray, *, free_rotation: boo
     return r, Jr
 
 
+def _warmup_extended() -> None:
+    from .stiffness import _extended_kernels  # the link/tool/base compliance kernels (ExtendedVJM)
+
+    _extended_kernels.warmup()
+
+
 def warmup(progress=None) -> list[str]:
     """Compile (or load from the disk cache) every kernel with the argument types stiffopt uses.
 
@@ -1100,6 +1108,7 @@ def warmup(progress=None) -> list[str]:
                                              lo=-np.ones(n), hi=np.ones(n), max_iter=1, tol_pos=1.0,
                                              tol_rot=1.0, max_step=0.1)),
         ("task_rows_batch", lambda: task_rows(ch, q, np.eye(4), free_rotation=True, axial=(0.0, 0.0))),
+        ("extended stiffness kernels", _warmup_extended),
     ]
     for i, (name, fn) in enumerate(steps):
         if progress is not None:

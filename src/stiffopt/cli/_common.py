@@ -152,3 +152,21 @@ def unit_table(title: str, columns, justify: str = "right", left=("joint", "name
         head = c.replace(" [", "\n[", 1) if len(c) > 12 else c
         t.add_column(escape(head), justify="left" if c.split(" ")[0] in left else justify, overflow="fold")
     return t
+
+
+# ---------------------------------------------------------------------- stiffness model option
+from typing import Annotated, Optional  # noqa: E402
+
+import typer  # noqa: E402
+
+StiffnessOpt = Annotated[Optional[str], typer.Option(
+    "--stiffness", help="Stiffness model: a name (vjm, extended_vjm) or a YAML file with {model: NAME, ...} (docs/stiffness.md).")]
+
+
+def with_stiffness(robot, text):
+    """``robot`` with the stiffness model of a ``--stiffness`` value (unchanged when None)."""
+    if text is None:
+        return robot
+    from ..config import stiffness_from_option
+
+    return robot.with_stiffness_model(stiffness_from_option(text))

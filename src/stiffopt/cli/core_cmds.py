@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from . import app
-from ._common import (WRENCH_AXES, BaseOpt, PackageDirOpt, TipOpt, check_q, load_cli_robot, parse_vector,
+from ._common import (WRENCH_AXES, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, check_q, load_cli_robot, parse_vector,
                       print_json, singular_warning, tool_from_xyz_rpy, unit_table)
 
 RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")]
@@ -63,6 +63,7 @@ def compliance_cmd(
     tip: TipOpt = None,
     base: BaseOpt = None,
     package_dir: PackageDirOpt = None,
+    stiffness: StiffnessOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Cartesian compliance C_x = J C_q J^T at the TCP (eq. 2.4), its eigen-decomposition, and the
@@ -76,6 +77,7 @@ def compliance_cmd(
         raise InputError(f"--axes must be 'base' or 'tcp', got {axes!r}")
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
                        tool=tool_from_xyz_rpy(tool_xyz, tool_rpy), joint_compliance=_joint_compliance(joint_compliance))
+    r = with_stiffness(r, stiffness)
     qv = parse_vector(q, "--q", r.n, deg=deg)
     F = parse_vector(wrench, "--wrench", 6)
     default_q = qv is None
@@ -91,7 +93,8 @@ def compliance_cmd(
     T = r.fk(qv)
     out = {"robot": r.name, "joint_names": list(r.joint_names), "q": qv, "q_default": default_q,
            "axes": axes, "point": "tcp", "T_base_tcp": T, "compliance": C,
-           "eigenvalues": w, "eigenvectors": V.T}
+           "eigenvalues": w, "eigenvectors": V.T,
+           "stiffness_model": r.stiffness_model.describe()}
     if F is not None:
         d_tcp = r.compliance(qv, axes="tcp") @ F
         R = T[:3, :3]
@@ -105,6 +108,7 @@ def compliance_cmd(
     con = Console()
     con.print(f"[bold]{r.name}[/] q = {np.array2string(qv, precision=4)} rad; TCP at "
               f"{np.array2string(T[:3, 3], precision=4)} m (base frame)")
+    con.print(r.stiffness_model.summary())
     from rich.markup import escape
 
     con.print(escape(f"C_x at the TCP, {axes} axes  [rows/cols: x y z rx ry rz; blocks m/N (x-x), 1/N "

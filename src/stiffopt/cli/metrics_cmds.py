@@ -10,7 +10,7 @@ import numpy as np
 import typer
 
 from . import app
-from ._common import (WRENCH_AXES, WRENCH_HELP, BaseOpt, PackageDirOpt, TipOpt, parse_vector, print_json,
+from ._common import (WRENCH_AXES, WRENCH_HELP, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, parse_vector, print_json,
                       singular_warning, six_numbers, tool_from_xyz_rpy, verdict_text)
 
 
@@ -223,6 +223,7 @@ def evaluate_cmd(
     tip: TipOpt = None,
     base: BaseOpt = None,
     package_dir: PackageDirOpt = None,
+    stiffness: StiffnessOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Compute metrics for joint configurations and a process (tolerance + wrench at the TCP, TCP
@@ -239,6 +240,7 @@ def evaluate_cmd(
 
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
                        tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
+    r = with_stiffness(r, stiffness)
     qs = [parse_vector(t, "--q", r.n, deg=deg) for t in (q or [])]
     Q = np.array(qs, dtype=float).reshape(-1, r.n)
     if q_file is not None:
@@ -271,6 +273,7 @@ def evaluate_cmd(
         print_json({
             "robot": r.name, "joint_names": list(r.joint_names), "point": "tcp", "axes": "tcp",
             "wrench_axes": WRENCH_AXES, "process": proc.to_spec()["process"], "required_probability": level,
+            "stiffness_model": r.stiffness_model.describe(),
             "metrics": [{"name": m.name, "better": m.better, "unit": m.unit or "dimensionless",
                          "params": m.params(), "scalar": m.scalar} for m in built],
             "configurations": [{"q": Q[k], "metrics": {n: v[k] for n, v in values.items()},
@@ -304,5 +307,5 @@ def evaluate_cmd(
     con.print(t)
     req = [f"{m.name}: {'m <= 1 within tolerance' if m.name == 'tolerance' else f'P >= {level:g}'}"
            for m in built if m.name in ("tolerance", "probability_within")]
-    notes = ["unit 1 = dimensionless"] + req + (["* near a singularity"] if warns else [])
+    notes = ["unit 1 = dimensionless", r.stiffness_model.summary()] + req + (["* near a singularity"] if warns else [])
     con.print("; ".join(notes))

@@ -9,7 +9,7 @@ import numpy as np
 import typer
 
 from . import app
-from ._common import BaseOpt, PackageDirOpt, TipOpt, load_cli_robot, parse_vector, tool_from_xyz_rpy
+from ._common import StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, load_cli_robot, parse_vector, tool_from_xyz_rpy
 
 
 @app.command("view")
@@ -22,7 +22,6 @@ def view_cmd(
     scale: Annotated[Optional[float], typer.Option("--scale", help="Initial exaggeration (default: automatic).")] = None,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
-    stiffness: Annotated[Optional[str], typer.Option("--stiffness", help="Stiffness model: a name (vjm, extended_vjm) or a YAML file with {model: NAME, ...} (docs/stiffness.md).")] = None,
     host: Annotated[str, typer.Option("--host", help="Address to bind (default loopback only).")] = "127.0.0.1",
     port: Annotated[int, typer.Option("--port", help="Port; if in use a free one is picked.")] = 8080,
     no_browser: Annotated[bool, typer.Option("--no-browser", help="Do not open a browser; print the URL.")] = False,
@@ -30,6 +29,7 @@ def view_cmd(
     tip: TipOpt = None,
     base: BaseOpt = None,
     package_dir: PackageDirOpt = None,
+    stiffness: StiffnessOpt = None,
 ) -> None:
     """Open the deflection viewer (figure 4.1), or with RESULTS_DIR a study's results (figure 4.2)."""
     import stiffopt
@@ -60,10 +60,7 @@ def view_cmd(
 
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir,
                        tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
-    if stiffness is not None:
-        from ..config import stiffness_from_option
-
-        r = r.with_stiffness_model(stiffness_from_option(stiffness))
+    r = with_stiffness(r, stiffness)
     qv = parse_vector(q, "--q", r.n, deg=deg)
     if qv is not None:
         r.check_q(qv, name="--q")
