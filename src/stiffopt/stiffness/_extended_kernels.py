@@ -21,7 +21,7 @@ if HAVE_NUMBA:
     import numba as _nb
 
     _jit = _nb.njit(cache=True, fastmath=False, nogil=True)
-    from .._kernels import _WATCHED, _load_lanes, _sincos
+    from .._kernels import _WATCHED, _load_lanes, _sincos, fk_frames
 
     # the "compiling kernels, first run only" notice of stiffopt._kernels reports these too
     _WATCHED[__name__] = ("_expected_from_c", "_tolerance_lanes", "_deflection_lanes", "_compliance_lanes")
@@ -71,52 +71,19 @@ def expected_from_compliance(C, T_tol, mu, S) -> np.ndarray:
 # ---------------------------------------------------------------------- lanes (the fused q -> dX, q -> m)
 @_jit
 def _frames_lanes(G, kinds, qT, L, R, p, T, Rk, ok):  # pragma: no cover
-    """As :func:`stiffopt._kernels._fk_lanes` over ``L`` lanes (same packed chain ``G`` and sine),
-    keeping the full rotation of every joint frame: Rk (n + 2, 9, L), ok (n + 2, 3, L); entry n the
-    TCP, n + 1 the base frame (identity, set by the caller)."""
+    """Every joint frame of ``L`` lanes by the kernel family's :func:`stiffopt._kernels.fk_frames`
+    (the one FK implementation): Rk (n + 2, 9, L), ok (n + 2, 3, L); entry n the TCP, n + 1 the
+    robot base frame itself (identity, origin 0: the frame of the base/mounting element)."""
     n = kinds.shape[0]
+    fk_frames(G, kinds, qT, L, Rk, ok, T, 0)
     for b in range(L):
-        for a in range(3):
-            p[a, b] = G[n + 1, 9 + a]
         for i in range(9):
-            R[i, b] = G[n + 1, i]
-    for k in range(n + 1):
-        for j in range(3):
-            f = G[k, 9 + j]
-            if f != 0.0:
-                for a in range(3):
-                    for b in range(L):
-                        p[a, b] += R[3 * a + j, b] * f
-        for c in range(3):
-            g0 = G[k, c]
-            g1 = G[k, 3 + c]
-            g2 = G[k, 6 + c]
-            for a in range(3):
-                for b in range(L):
-                    T[3 * a + c, b] = R[3 * a, b] * g0 + R[3 * a + 1, b] * g1 + R[3 * a + 2, b] * g2
-        if k == n or kinds[k] != 0:
-            for i in range(9):
-                for b in range(L):
-                    R[i, b] = T[i, b]
-            if k < n:
-                for a in range(3):
-                    for b in range(L):
-                        p[a, b] += R[3 * a + 2, b] * qT[k, b]
-        else:
-            for b in range(L):
-                sn, cs = _sincos(qT[k, b])
-                for a in range(3):
-                    x = T[3 * a, b]
-                    y = T[3 * a + 1, b]
-                    R[3 * a, b] = cs * x + sn * y
-                    R[3 * a + 1, b] = cs * y - sn * x
-                    R[3 * a + 2, b] = T[3 * a + 2, b]
-        for i in range(9):
-            for b in range(L):
-                Rk[k, i, b] = R[i, b]
+            Rk[n + 1, i, b] = 0.0
+        Rk[n + 1, 0, b] = 1.0
+        Rk[n + 1, 4, b] = 1.0
+        Rk[n + 1, 8, b] = 1.0
         for a in range(3):
-            for b in range(L):
-                ok[k, a, b] = p[a, b]
+            ok[n + 1, a, b] = 0.0
 
 
 @_jit
