@@ -21,7 +21,7 @@ if HAVE_NUMBA:
     import numba as _nb
 
     _jit = _nb.njit(cache=True, fastmath=False, nogil=True)
-    from .._kernels import _WATCHED, _load_lanes, _sincos, fk_frames
+    from .._kernels import _WATCHED, _load_lanes, fk_frames
 
     # the "compiling kernels, first run only" notice of stiffopt._kernels reports these too
     _WATCHED[__name__] = ("_expected_from_c", "_tolerance_lanes", "_deflection_lanes", "_compliance_lanes")
