@@ -17,9 +17,11 @@ def joint_names(config: dict[str, Any], base_dir: str = ".") -> list[str]:
     """The joint names of a (normalised) config's robot (``q1..q7`` if it cannot be built)."""
     from ..config import RobotSpec
 
+    from pydantic import ValidationError
+
     try:
         return list(RobotSpec.model_validate(config.get("robot", {})).build(base_dir).joint_names)
-    except Exception:
+    except (StiffoptError, ValidationError):  # a robot that cannot be built; nothing else is hidden
         return [f"q{i + 1}" for i in range(7)]
 
 

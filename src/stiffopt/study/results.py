@@ -12,6 +12,8 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ..errors import StiffoptError
+
 from .store import STORE_NAME, StoreMeta, read_rows
 
 __all__ = ["StudyResults", "MetricResults", "PlacementSummary", "Recommendation", "load_results"]
@@ -329,7 +331,7 @@ def _better(name: str) -> str:
         from .. import metrics as _metrics
 
         return str(getattr(_metrics.get_metric(name), "better", "lower"))
-    except Exception:  # metric plugin missing: reports still work, lower-is-better assumed
+    except StiffoptError:  # metric plugin missing: reports still work, lower-is-better assumed
         return "lower"
 
 
