@@ -39,6 +39,8 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=200_000, help="batch size for stiffopt's path")
     ap.add_argument("--baseline-n", type=int, default=3000, help="configurations in the baseline loop")
     ap.add_argument("--million", action="store_true", help="also measure 1,000,000 configurations")
+    ap.add_argument("--single", action="store_true",
+                    help="only the single-configuration and two-step comparisons (quick)")
     args = ap.parse_args()
 
     T_flange_tcp = np.eye(4)
@@ -98,6 +100,10 @@ def main() -> None:
     batch.tolerance_metric(robot, q[:10], T_tol, F)
     robot.compliance(q[:10], axes="tcp", check=False)
 
+    if args.single:
+        bench_single(robot, model, data, fid, c, T_tol, F, T_flange_tcp)
+        bench_two_step(robot, T_tol, F, rng, False)
+        return
     nb, nq = len(qb), len(q)
     print(f"stiffopt {stiffopt.__version__}, compiled kernels: {kin.use_compiled()}, "
           f"batch {nq}, baseline loop {nb} configurations")

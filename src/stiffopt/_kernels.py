@@ -42,7 +42,7 @@ except Exception:  # pragma: no cover - exercised only where numba is missing
 
 __all__ = ["HAVE_NUMBA", "BLOCK", "chain_args", "fk_jacobian", "fk_only", "compliance_tcp",
            "tolerance_metric", "deflection_tcp", "tolerance_from_compliance", "check_q",
-           "solve_lm", "parallel_map", "set_threads", "warmup", "KERNELS"]
+           "solve_lm", "parallel_map", "set_threads", "warmup", "KERNELS", "one_pack", "vjm_one"]
 
 BLOCK = 64  # configurations per block: structure-of-arrays, so inner loops vectorise
 
@@ -385,24 +385,37 @@ if HAVE_NUMBA:
         R = Rk[n]
         p = ok[n]
         J = np.empty((6, n, L0))
-        acc = np.empty(L0)
+        Jc = np.empty((6, n, L0))
+        acc = np.empty((21, L0))  # the upper triangle of C, row by row
         for start in range(lo, hi, STEP):
             L = min(STEP, hi - start)
             if LC > 0:
                 L = LC
             load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
             jac_lanes(kinds, L, Rk, ok, tcp_axes, J, LC)
+            for a in range(6):  # J C_q, once
+                for k in range(n):
+                    ck = cq[k]
+                    for b in range(L):
+                        Jc[a, k, b] = J[a, k, b] * ck
+            e = 0
             for a in range(6):
                 for c in range(a, 6):
                     for b in range(L):
-                        acc[b] = 0.0
+                        acc[e, b] = 0.0
                     for k in range(n):
-                        ck = cq[k]
                         for b in range(L):
-                            acc[b] += J[a, k, b] * ck * J[c, k, b]
-                    for b in range(L):
-                        C_out[start + b, a, c] = acc[b]
-                        C_out[start + b, c, a] = acc[b]
+                            acc[e, b] += Jc[a, k, b] * J[c, k, b]
+                    e += 1
+            for b in range(L):  # one configuration's matrix at a time (contiguous stores)
+                i = start + b
+                e = 0
+                for a in range(6):
+                    for c in range(a, 6):
+                        v = acc[e, b]
+                        C_out[i, a, c] = v
+                        C_out[i, c, a] = v
+                        e += 1
 
     @_jit_inline
     def _wrench_in_base(R, L, F, Fi, Fb, tcp_axes, LC):  # pragma: no cover - compiled
@@ -835,9 +848,45 @@ if HAVE_NUMBA:
                 for k in range(n):
                     Jr_out[i, a, k] = Jr[a, k]
 
+    @_jit
+    def vjm_one(G, kinds, P, q, F, Ttol, mode, out):  # pragma: no cover - compiled
+        """One configuration in one call (public single calls): check, then compute (scalar code).
+
+        q (n,) rad; P = [c_q (n), lower (n), upper (n), tol] (see :func:`one_pack`); F (6,) the
+        wrench and Ttol (6, 6), both at the TCP in the axes chosen by ``mode``. ``mode`` bits:
+        value & 3 = 0 -> C_x into out (6, 6); 1 -> dX into out[:6]; 2 -> m into out[0]; & 4 check
+        the joint limits (q within [lower - tol, upper + tol]); & 8 TCP axes (else base axes).
+        Returns 0 when done, 1 + k when q[k] is NaN/inf, 1 + n + k when q[k] is outside its
+        limits, 1 + 2 n when F has a NaN/inf (nothing computed then).
+        """
+        n = kinds.shape[0]
+        for k in range(n):
+            if not np.isfinite(q[k]):
+                return 1 + k
+        if mode & 4:
+            tol = P[3 * n]
+            for k in range(n):
+                if q[k] < P[n + k] - tol or q[k] > P[2 * n + k] + tol:
+                    return 1 + n + k
+        what = mode & 3
+        if what != 0:
+            for a in range(6):
+                if not np.isfinite(F[a]):
+                    return 1 + 2 * n
+        tcp = (mode & 8) != 0
+        cq = P[:n]
+        q2 = q.reshape((1, n))
+        if what == 0:
+            _compliance_batch(G, kinds, cq, q2, tcp, 0, 1, out.reshape((1, 6, 6)), 1)
+        elif what == 1:
+            _deflection_batch(G, kinds, cq, q2, F.reshape((1, 6)), tcp, 0, 1, out[:6].reshape((1, 6)), 1)
+        else:
+            _tolerance_batch(G, kinds, cq, q2, F.reshape((1, 6)), Ttol, tcp, 0, 1, out[:1], 1)
+        return 0
+
     _FAMILY = ("fk_batch", "fk_jacobian_batch", "compliance_batch", "deflection_batch", "tolerance_batch")
     KERNELS = _FAMILY + tuple(k + "1" for k in _FAMILY) + ("tolerance_from_c", "check_q_batch", "solve_lm_kernel",
-                                                          "task_rows_batch")
+                                                          "task_rows_batch", "vjm_one")
 else:  # pragma: no cover
     KERNELS = ()
 
@@ -1020,6 +1069,15 @@ def tolerance_from_compliance(C: np.ndarray, T_tol: np.ndarray, F: np.ndarray) -
     return m.reshape(batch)
 
 
+def one_pack(c_q: np.ndarray, lower: np.ndarray, upper: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """The packed per-robot constants ``P = [c_q (n), lower (n), upper (n), tol]`` of :func:`vjm_one`."""
+    return np.concatenate([np.asarray(c_q, float), np.asarray(lower, float), np.asarray(upper, float),
+                           [float(tol)]])
+
+
+MODE_C, MODE_DX, MODE_M, MODE_LIMITS, MODE_TCP = 0, 1, 2, 4, 8  # bits of vjm_one's ``mode``
+
+
 def check_q(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, tol: float, limits: bool
             ) -> tuple[int, int]:
     """``(code, flat index)`` of the first NaN/inf (code 1) or limit violation (code 2) in q (..., n)."""
@@ -1066,6 +1124,14 @@ def task_rows(chain, q: np.ndarray, T_targets: np.ndarray, *, free_rotation: boo
     return r, Jr
 
 
+def _warm_one(ch, c: np.ndarray, n: int) -> None:
+    G, kinds = chain_args(ch)
+    P = one_pack(c, -np.ones(n), np.ones(n))
+    q = np.zeros(n)
+    vjm_one(G, kinds, P, q, np.zeros(6), np.eye(6), MODE_C | MODE_LIMITS, np.empty((6, 6)))
+    vjm_one(G, kinds, P, q, np.zeros(6), np.eye(6), MODE_DX | MODE_LIMITS, np.empty(6))
+
+
 def _warmup_extended() -> None:
     from .stiffness import _extended_kernels  # the link/tool/base compliance kernels (ExtendedVJM)
 
@@ -1104,6 +1170,8 @@ def warmup(progress=None) -> list[str]:
     steps += [
         ("tolerance_from_c", lambda: tolerance_from_compliance(np.eye(6)[None], np.eye(6), np.zeros(6))),
         ("check_q_batch", lambda: check_q(q, np.zeros(n), np.zeros(n), 0.0, True)),
+        ("vjm_one", lambda: _warm_one(ch, c, n)),
+
         ("solve_lm_kernel", lambda: solve_lm(ch, np.eye(4), q, free_rotation=False, axial=(0.0, 0.0),
                                              lo=-np.ones(n), hi=np.ones(n), max_iter=1, tol_pos=1.0,
                                              tol_rot=1.0, max_step=0.1)),

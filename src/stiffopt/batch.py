@@ -11,12 +11,14 @@ Everything is at the TCP point; tolerance, wrench and compliance in TCP axes unl
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InputError, ShapeError
+from .errors import InputError, ShapeError, as_real_array
+from .process.tolerance import check_tolerance_matrix, checked_tolerance_matrix_cached
 
 Array = NDArray[np.float64]
 
@@ -35,46 +37,53 @@ def map_chunks(fn: Callable[[Array], Array], q: ArrayLike, n: int, chunk: int = 
         n: number of joints.
         chunk: configurations per block (>= 1).
     """
-    from .errors import as_real_array
-
     q = as_real_array(q, "q")
     if q.shape[-1:] != (n,):
         raise ShapeError(f"q must have shape (..., {n}), got {q.shape}")
-    if not np.all(np.isfinite(q)):
+    if not _finite(q):
         raise InputError("q contains NaN or inf")
     if chunk < 1:
         raise InputError(f"chunk must be >= 1, got {chunk}")
     batch = q.shape[:-1]
     flat = q.reshape(-1, n)
+    if flat.shape[0] <= chunk:  # one chunk: no output copy
+        return np.asarray(fn(flat), dtype=float).reshape(batch + out_shape)
     out = np.empty((flat.shape[0],) + out_shape)
     for s in range(0, flat.shape[0], chunk):
         out[s:s + chunk] = fn(flat[s:s + chunk])
     return out.reshape(batch + out_shape)
 
 
-def _check66(M: ArrayLike, name: str, psd: bool = False) -> Array:
-    """(6, 6), finite; with ``psd`` also symmetric positive semi-definite (tolerances, covariances)."""
-    from .errors import as_real_array
+def _finite(a: Array) -> bool:
+    """True when every entry of the float array ``a`` is finite (small arrays: one dot product,
+    exact unless it overflows, then the entry-wise check)."""
+    if a.size <= 64:
+        f = a.ravel()
+        if math.isfinite(f.dot(f)):
+            return True
+    return bool(np.isfinite(a).all())
 
+
+def _check66(M: ArrayLike, name: str, psd: bool = False) -> Array:
+    """(6, 6), finite; with ``psd`` also symmetric positive semi-definite (tolerances, covariances).
+    A validated psd matrix comes from the check's cache (shared: callers only read it)."""
+    if psd and type(M) is np.ndarray and M.dtype == np.float64 and M.shape == (6, 6):
+        return checked_tolerance_matrix_cached(M, name)
     M = as_real_array(M, name)
     if M.shape != (6, 6):
         raise ShapeError(f"{name} must have shape (6, 6), got {M.shape}")
     if not np.all(np.isfinite(M)):
         raise InputError(f"{name} contains NaN or inf")
     if psd:
-        from .process.tolerance import check_tolerance_matrix
-
         M = check_tolerance_matrix(M, name)
     return M
 
 
 def _check6(v: ArrayLike, name: str) -> Array:
-    from .errors import as_real_array
-
     v = as_real_array(v, name)
     if v.shape != (6,):
         raise ShapeError(f"{name} must have shape (6,), got {v.shape}")
-    if not np.all(np.isfinite(v)):
+    if not _finite(v):
         raise InputError(f"{name} contains NaN or inf")
     return v
 

@@ -137,6 +137,9 @@ def as_real_array(value: object, name: str = "value"):
     """
     import numpy as np
 
+    if type(value) is np.ndarray and value.dtype == np.float64:
+        return value
+
     def shown(v: object) -> str:
         t = repr(v)
         return t if len(t) <= 60 else t[:57] + "..."

@@ -148,6 +148,18 @@ class Robot:
     def __post_init__(self) -> None:
         model = VJM() if self.stiffness_model is None else as_model(self.stiffness_model)
         object.__setattr__(self, "stiffness_model", model)
+        for f in ("lower", "upper", "joint_compliance"):  # immutable (a frozen robot; kernels cache them)
+            a = np.array(getattr(self, f), dtype=float)
+            a.setflags(write=False)
+            object.__setattr__(self, f, a)
+
+    def _one_pack(self) -> Array:
+        """``[c_q, lower, upper, tol]`` packed for the single-configuration kernel (cached)."""
+        P = self.__dict__.get("_one")
+        if P is None:
+            P = np.concatenate([self.joint_compliance, self.lower, self.upper, [1e-9]])
+            self.__dict__["_one"] = P
+        return P
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -544,8 +556,9 @@ class Robot:
             q: (..., n) rad.
             axes: ``"base"`` (default) or ``"tcp"`` axes; the point is always the TCP.
         """
-        q = self.check_q(q) if check else np.asarray(q, dtype=float)
-        return self.stiffness_model.compliance(self, q, axes=axes)
+        if check:  # shape, finite, limits (fused with the computation where the model can)
+            return self.stiffness_model.checked_compliance(self, q, axes=axes)
+        return self.stiffness_model.compliance(self, np.asarray(q, dtype=float), axes=axes)
 
     def stiffness(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True,
                   singular: Literal["error", "inf"] = "error", rcond: float = 1e-10) -> Array:
@@ -584,9 +597,9 @@ class Robot:
         Returns:
             ``[dx dy dz rx ry rz]`` of the TCP, m and rad, in ``axes``.
         """
-        F = check_wrench(wrench)
-        q = self.check_q(q) if check else np.asarray(q, dtype=float)
-        return self.stiffness_model.deflection(self, q, F, axes=axes)
+        if check:  # q: shape, finite, limits; the wrench: shape, finite (fused where the model can)
+            return self.stiffness_model.checked_deflection(self, q, wrench, axes=axes)
+        return self.stiffness_model.deflection(self, np.asarray(q, dtype=float), check_wrench(wrench), axes=axes)
 
     def element_deflections(self, q: ArrayLike, wrench: ArrayLike, *, check: bool = True) -> ElementDeflections:
         """Deflection of every compliant element (joints, links, tool, base) under ``wrench``

@@ -249,7 +249,9 @@ def check_stiffness_model(model: Any, robot: Any = None, rtol: float = 1e-12) ->
     axes = base axes rotated (eq. A.17); a bad ``axes`` refused with a one-line StiffoptError;
     ``deflection`` = ``C_x F`` in both axes, per-configuration wrenches; ``element_deflections`` a
     record whose ``tcp`` is the deflection and whose virtual-joint drawing moves the TCP by it
-    (central finite difference in the exaggeration); every fused path (``tolerance_metric``,
+    (central finite difference in the exaggeration); the checked entry points of ``Robot``
+    (``checked_compliance``, ``checked_deflection``) equal to the unchecked ones and refusing a
+    configuration outside the limits; every fused path (``tolerance_metric``,
     ``expected_tolerance``) equal to the formula from ``compliance`` to ``rtol``; inputs not
     modified; deterministic; ``type(model)(**model.params())`` rebuilds it; the registry entry of
     its name (if any) is its class.
@@ -364,6 +366,28 @@ def check_stiffness_model(model: Any, robot: Any = None, rtol: float = 1e-12) ->
     if not _close(np.concatenate([dp, dth]), d0.tcp, 1e-5):
         _sfail(name, "the drawn deflected robot (deflected_frames of element_deflections) does not move the "
                      "TCP by the model's deflection to first order")
+
+    # checked entry points (Robot.compliance / Robot.deflection): the same numbers, the checks kept
+    for axes, C in (("base", Cb), ("tcp", Ct)):
+        if not _close(np.stack([m.checked_compliance(r, q, axes=axes) for q in Q]), C, rtol):
+            _sfail(name, f"checked_compliance (Robot.compliance) differs from compliance in {axes} axes")
+        if not _close(np.asarray(m.checked_compliance(r, Q, axes=axes)), C, rtol):
+            _sfail(name, f"checked_compliance of a batch differs from compliance in {axes} axes")
+        dXc = np.stack([m.checked_deflection(r, q, F, axes=axes) for q in Q])
+        if not _close(dXc, np.asarray(m.deflection(r, Q, F, axes=axes)), rtol):
+            _sfail(name, f"checked_deflection (Robot.deflection) differs from deflection in {axes} axes")
+    q_bad = Q[0].copy()
+    q_bad[0] = r.upper[0] + 0.5
+    for what, call in (("checked_compliance", lambda: m.checked_compliance(r, q_bad)),
+                       ("checked_deflection", lambda: m.checked_deflection(r, q_bad, F))):
+        try:
+            call()
+        except StiffoptError:
+            pass
+        except Exception as exc:  # noqa: BLE001
+            _sfail(name, f"{what} outside the joint limits must raise a StiffoptError, raised {type(exc).__name__}")
+        else:
+            _sfail(name, f"{what} must refuse a configuration outside the joint limits")
 
     # fused paths ---------------------------------------------------------------------------------
     rng = np.random.default_rng(3)

@@ -14,7 +14,9 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .. import batch
+from .. import kinematics as _kin
 from ..errors import InputError
+from ..process.tolerance import checked_tolerance_matrix_cached
 from .base import (Array, Metric, as_process, batch_shape, check_compliance, covariance_matrix,
                    tolerance_matrix, wrench_vector)
 
@@ -61,18 +63,25 @@ def _tolerance_compiled(C, T, F):
     """:func:`tolerance` in one compiled pass for float64 C (..., 6, 6), one T (6, 6) and F (6,) or
     (..., 6) of C's batch shape; None when not applicable or an entry is NaN/inf (the checked
     path then reports it)."""
-    from .. import kinematics as kin
-
     if not (type(C) is np.ndarray and C.dtype == np.float64 and C.ndim >= 2 and C.shape[-2:] == (6, 6)
-            and kin.use_compiled()):
+            and _kin.use_compiled()):
         return None
-    F = np.asarray(F, dtype=float)
+    if not (type(F) is np.ndarray and F.dtype == np.float64):
+        F = np.asarray(F, dtype=float)
     if not (F.shape == (6,) or F.shape == C.shape[:-1]):
         return None
-    Tm = tolerance_matrix(T)  # validated once per matrix (cached by content)
+    # validated once per matrix (cached by content; the cached array is only read here)
+    Tm = checked_tolerance_matrix_cached(T, "T") if type(T) is np.ndarray else tolerance_matrix(T)
     if Tm.shape != (6, 6):
         return None
-    m = kin.kernels().tolerance_from_compliance(C, Tm, F)
+    K = _kin.kernels()
+    fc, ff = C.flags, F.flags
+    if C.ndim == 2 and F.ndim == 1 and fc.c_contiguous and ff.c_contiguous and fc.writeable and ff.writeable:  # one matrix
+        out = np.empty(1)
+        if K.tolerance_from_c(C.reshape(1, 6, 6), F.reshape(1, 6), Tm, out) >= 0:
+            return None
+        return out[0]
+    m = K.tolerance_from_compliance(C, Tm, F)
     return None if m is None else m[()]
 
 

@@ -67,6 +67,18 @@ def check_tolerance_matrix(M: ArrayLike, name: str = "tolerance matrix") -> Arra
 _CHECKED: dict[bytes, Array] = {}  # validated (6, 6) tolerance matrices by content
 
 
+def checked_tolerance_matrix_cached(M: Any, name: str = "tolerance matrix") -> Array:
+    """:func:`check_tolerance_matrix` for a float64 (6, 6) array, returning the validated matrix
+    shared from the cache (no copy): for internal fast paths that only read it."""
+    if type(M) is np.ndarray and M.shape == (6, 6) and M.dtype == np.float64:
+        hit = _CHECKED.get(M.tobytes())
+        if hit is not None:
+            return hit
+        check_tolerance_matrix(M, name)
+        return _CHECKED[M.tobytes()]
+    return check_tolerance_matrix(M, name)
+
+
 def _check_tolerance_matrix(M: ArrayLike, name: str) -> Array:
     try:
         M = np.array(M, dtype=float)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._kernels import BLOCK, HAVE_NUMBA, chain_args
+from .._kernels import BLOCK, HAVE_NUMBA, _vec, chain_args
 
 __all__ = ["compliance", "deflection", "tolerance", "expected", "expected_from_compliance"]
 
@@ -61,10 +61,10 @@ def _expected_from_c(C, Ttol, mu, S, out):  # pragma: no cover
 def expected_from_compliance(C, T_tol, mu, S) -> np.ndarray:
     """``E[m^2]`` (...,) from C (..., 6, 6) at the TCP in TCP axes (eq. C.25), compiled."""
     batch = C.shape[:-2]
-    Cf = np.ascontiguousarray(C, dtype=np.float64).reshape(-1, 6, 6)
+    Cf = _vec(C).reshape(-1, 6, 6)
     out = np.empty(Cf.shape[0])
-    _expected_from_c(Cf, np.ascontiguousarray(T_tol, dtype=np.float64), np.ascontiguousarray(mu, dtype=np.float64),
-                     np.ascontiguousarray(S, dtype=np.float64), out)
+    _expected_from_c(Cf, _vec(T_tol), _vec(mu),
+                     _vec(S), out)
     return out.reshape(batch)
 
 
@@ -381,7 +381,7 @@ def _compliance_lanes(G, kinds, cq, frame, point, Ce, q, tcp_axes, C_out):  # pr
 
 
 def _flat(q, n):
-    q = np.ascontiguousarray(q, dtype=np.float64)
+    q = _vec(q)
     return q.reshape(-1, n), q.shape[:-1]
 
 
@@ -395,8 +395,8 @@ def compliance(chain, c_q, b, q, tcp_axes: bool) -> np.ndarray:
 
 def _lane_args(chain, c_q, b):
     G, kinds = chain_args(chain)
-    return (G, kinds, np.ascontiguousarray(c_q, dtype=np.float64), b.frame, np.ascontiguousarray(b.point),
-            np.ascontiguousarray(b.C))
+    return (G, kinds, _vec(c_q), b.frame, _vec(b.point),
+            _vec(b.C))
 
 
 def deflection(chain, c_q, b, q, F, tcp_axes: bool) -> np.ndarray:
@@ -406,9 +406,9 @@ def deflection(chain, c_q, b, q, F, tcp_axes: bool) -> np.ndarray:
     batch = np.broadcast_shapes(q.shape[:-1], F.shape[:-1])
     qf, _ = _flat(np.broadcast_to(q, batch + (chain.n,)), chain.n)
     if F.ndim == 1:
-        Ff = np.ascontiguousarray(F, dtype=np.float64).reshape(1, 6)
+        Ff = _vec(F).reshape(1, 6)
     else:
-        Ff = np.ascontiguousarray(np.broadcast_to(F, batch + (6,)).reshape(-1, 6), dtype=np.float64)
+        Ff = _vec(np.broadcast_to(F, batch + (6,)).reshape(-1, 6))
     dX = np.empty((qf.shape[0], 6))
     _deflection_lanes(*_lane_args(chain, c_q, b), qf, Ff, tcp_axes, dX)
     return dX.reshape(batch + (6,))
@@ -418,8 +418,8 @@ def tolerance(chain, c_q, b, q, T_tol, F) -> np.ndarray:
     """Tolerance metric ``m`` (...,); ``T_tol`` (6, 6), ``F`` (6,) at the TCP in TCP axes."""
     qf, batch = _flat(q, chain.n)
     m = np.empty(qf.shape[0])
-    _tolerance_lanes(*_lane_args(chain, c_q, b), qf, np.ascontiguousarray(F, dtype=np.float64),
-                     np.ascontiguousarray(T_tol, dtype=np.float64), m)
+    _tolerance_lanes(*_lane_args(chain, c_q, b), qf, _vec(F),
+                     _vec(T_tol), m)
     return m.reshape(batch)
 
 

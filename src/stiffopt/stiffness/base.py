@@ -96,7 +96,10 @@ class ElementDeflections:
     resolved: bool = True
 
 
-_DERIVED = ("deflection", "element_deflections", "tolerance_metric", "expected_tolerance")
+_DERIVED = ("deflection", "element_deflections", "tolerance_metric", "expected_tolerance",
+            "checked_compliance", "checked_deflection")
+# a checked (validating) entry point falls back to the generic one when its unchecked method is overridden
+_CHECKED_OF = {"checked_compliance": "compliance", "checked_deflection": "deflection"}
 
 
 class StiffnessModel(ABC):
@@ -119,6 +122,9 @@ class StiffnessModel(ABC):
             for name in _DERIVED:
                 if name not in cls.__dict__:
                     setattr(cls, name, StiffnessModel.__dict__[name])
+        for name, plain in _CHECKED_OF.items():
+            if plain in cls.__dict__ and name not in cls.__dict__:
+                setattr(cls, name, StiffnessModel.__dict__[name])
 
     # ------------------------------------------------------------------ parameters
     def params(self) -> dict[str, Any]:
@@ -166,6 +172,18 @@ class StiffnessModel(ABC):
         F = check_wrench(wrench)
         C = self.compliance(robot, q, axes=axes)
         return (C @ F[..., None])[..., 0]
+
+    def checked_compliance(self, robot: "Robot", q: ArrayLike, axes: Axes = "base") -> Array:
+        """:meth:`compliance` of q validated by ``robot.check_q`` (shape, finite, within the joint
+        limits): the entry point of ``Robot.compliance``. Models may fuse the check with the
+        computation (VJM does for one configuration); the result and errors are the same."""
+        return self.compliance(robot, robot.check_q(q), axes=axes)
+
+    def checked_deflection(self, robot: "Robot", q: ArrayLike, wrench: ArrayLike, axes: Axes = "base") -> Array:
+        """:meth:`deflection` with q validated by ``robot.check_q`` and the wrench by
+        :func:`check_wrench`: the entry point of ``Robot.deflection``."""
+        F = check_wrench(wrench)
+        return self.deflection(robot, robot.check_q(q), F, axes=axes)
 
     def element_deflections(self, robot: "Robot", q: Array, wrench: Array) -> ElementDeflections:
         """Per-element deflections (see :class:`ElementDeflections`) under ``wrench`` (..., 6) at

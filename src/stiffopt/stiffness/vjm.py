@@ -16,6 +16,17 @@ if TYPE_CHECKING:
 
 __all__ = ["VJM", "vjm_compliance"]
 
+_AXES_MODE = {"base": 4, "tcp": 12}  # vjm_one mode bits: check the joint limits (4), TCP axes (8)
+_ZERO6 = np.zeros(6)
+
+
+def _plain(a: np.ndarray) -> bool:
+    """C-contiguous and writeable: the array type the compiled kernels are specialised for."""
+    f = a.flags
+    return f.c_contiguous and f.writeable
+
+_EYE6 = np.eye(6)
+
 
 def vjm_compliance(J: Array, c_q: Array) -> Array:
     """``C_x = J C_q J^T`` (eq. 2.4, B.10) with ``C_q = diag(c_q)``.
@@ -50,6 +61,29 @@ class VJM(StiffnessModel):
             return kin.kernels().compliance_tcp(robot.chain, robot.joint_compliance, q, tcp_axes=tcp)
         _, J = kin.fk_and_jacobian(robot.chain, q, tcp_axes=tcp)
         return vjm_compliance(J, robot.joint_compliance)
+
+    def checked_compliance(self, robot: "Robot", q, axes: Axes = "base") -> Array:
+        # one configuration: the check and C_x in one compiled call (issue 16: single calls)
+        if (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == robot.n
+                and axes in _AXES_MODE and _plain(q) and kin.use_compiled()):
+            K = kin.kernels()
+            G, kinds = K.chain_args(robot.chain)
+            C = np.empty((6, 6))
+            if K.vjm_one(G, kinds, robot._one_pack(), q, _ZERO6, _EYE6, _AXES_MODE[axes], C) == 0:
+                return C
+        return self.compliance(robot, robot.check_q(q), axes=axes)  # batches; the one-line errors
+
+    def checked_deflection(self, robot: "Robot", q, wrench, axes: Axes = "base") -> Array:
+        if (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == robot.n
+                and type(wrench) is np.ndarray and wrench.shape == (6,) and wrench.dtype == np.float64
+                and axes in _AXES_MODE and _plain(q) and _plain(wrench) and kin.use_compiled()):
+            K = kin.kernels()
+            G, kinds = K.chain_args(robot.chain)
+            dX = np.empty(6)
+            if K.vjm_one(G, kinds, robot._one_pack(), q, wrench, _EYE6, _AXES_MODE[axes] | 1, dX) == 0:
+                return dX
+        F = check_wrench(wrench)
+        return self.deflection(robot, robot.check_q(q), F, axes=axes)
 
     def deflection(self, robot: "Robot", q: Array, wrench: Array, axes: Axes = "base") -> Array:
         tcp = check_axes(axes)

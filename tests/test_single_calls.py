@@ -1,0 +1,166 @@
+"""One configuration through the public API (issue 16): the fused check-and-compute kernel
+(``_kernels.vjm_one``) behind ``Robot.compliance`` / ``Robot.deflection`` and the one-matrix path of
+``metrics.tolerance`` equal the numpy reference to 1e-12, raise the same one-line errors as the
+checked batch path, and never bypass a stiffness model that overrides the method."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import stiffopt
+from stiffopt import batch, kinematics as kin, metrics
+from stiffopt.errors import InputError, JointLimitError, ShapeError, StiffoptError
+from stiffopt.stiffness import VJM
+from stiffopt.stiffness.vjm import vjm_compliance
+
+pytestmark = pytest.mark.skipif(not kin.use_compiled(), reason="numba not available")
+
+T_TOL = np.diag([2 / 0.5e-3**2] * 2 + [1.0, 1e2, 1e2, 0.0])
+F = np.array([3.0, -4.0, -50.0, 0.5, -0.2, 0.1])
+
+
+@pytest.fixture(scope="module")
+def robot():
+    T = np.array([[0, -1, 0, 0.01], [1, 0, 0, -0.02], [0, 0, 1, 0.2], [0, 0, 0, 1.0]])
+    return stiffopt.load_robot("iiwa14", tool=T)
+
+
+def _qs(robot, k=12, seed=3):
+    rng = np.random.default_rng(seed)
+    return robot.lower + (robot.upper - robot.lower) * rng.random((k, robot.n))
+
+
+def _reference(robot, q, axes):
+    """numpy oracle: C_x = J C_q J^T (eq. 2.4) at the TCP, base or TCP axes."""
+    T, J = kin.fk_and_jacobian_numpy(robot.chain, q)
+    if axes == "tcp":
+        R = T[:3, :3].T
+        J = np.vstack([R @ J[:3], R @ J[3:]])
+    return vjm_compliance(J, robot.joint_compliance)
+
+
+@pytest.mark.parametrize("axes", ["base", "tcp"])
+def test_single_compliance_and_deflection_equal_the_numpy_reference(robot, axes):
+    for q in _qs(robot):
+        C_ref = _reference(robot, q, axes)
+        scale = np.abs(C_ref).max()
+        C = robot.compliance(q, axes=axes)
+        assert C.shape == (6, 6)
+        assert np.abs(C - C_ref).max() <= 1e-12 * scale
+        dX = robot.deflection(q, F, axes=axes)
+        dX_ref = C_ref @ F
+        assert dX.shape == (6,)
+        assert np.abs(dX - dX_ref).max() <= 1e-12 * np.abs(dX_ref).max()
+        # the single call equals the batched (unfused) path too
+        assert np.abs(C - robot.compliance(q[None], axes=axes)[0]).max() <= 1e-12 * scale
+
+
+def test_single_tolerance_metric_equals_the_formula_and_the_fused_batch(robot):
+    for q in _qs(robot, 6):
+        C = robot.compliance(q, axes="tcp")
+        m = metrics.tolerance(C, T_TOL, F)
+        dX = _reference(robot, q, "tcp") @ F
+        m_ref = np.sqrt(dX @ T_TOL @ dX)
+        assert np.ndim(m) == 0
+        assert abs(m - m_ref) <= 1e-12 * m_ref
+        assert abs(batch.tolerance_metric(robot, q, T_TOL, F) - m_ref) <= 1e-12 * m_ref
+        assert abs(batch.tolerance_metric(robot, q[None], T_TOL, F)[0] - m_ref) <= 1e-12 * m_ref
+
+
+def test_views_read_only_and_strided_inputs_give_the_same_numbers(robot):
+    q = _qs(robot, 1)[0]
+    C = robot.compliance(q)
+    ro = q.copy()
+    ro.setflags(write=False)
+    strided = np.repeat(q, 2)[::2]
+    assert not strided.flags.c_contiguous
+    for v in (ro, strided, list(q), tuple(q)):
+        np.testing.assert_allclose(robot.compliance(v), C, rtol=0, atol=1e-12 * np.abs(C).max())
+    Fro = F.copy()
+    Fro.setflags(write=False)
+    np.testing.assert_allclose(robot.deflection(q, Fro), C @ F, rtol=1e-12)
+    Cro = robot.compliance(q, axes="tcp")
+    m = metrics.tolerance(Cro, T_TOL, F)
+    Cro.setflags(write=False)
+    assert metrics.tolerance(Cro, T_TOL, Fro) == pytest.approx(m, rel=1e-14)
+    assert metrics.tolerance(np.asfortranarray(Cro), T_TOL, list(F)) == pytest.approx(m, rel=1e-14)
+
+
+def test_single_call_errors_are_the_checked_paths_one_line_errors(robot):
+    q = robot.display_q.copy()
+    bad = q.copy()
+    bad[3] = np.nan
+    with pytest.raises(InputError, match="q contains NaN or inf"):
+        robot.compliance(bad)
+    with pytest.raises(InputError, match="q contains NaN or inf"):
+        robot.deflection(bad, F)
+    out = q.copy()
+    out[1] = robot.upper[1] + 0.1
+    for call in (lambda: robot.compliance(out, axes="tcp"), lambda: robot.deflection(out, F)):
+        with pytest.raises(JointLimitError) as e:
+            call()
+        msg = str(e.value)
+        assert "\n" not in msg and f"q[1] ({robot.joint_names[1]})" in msg and "outside the joint limits" in msg
+    # within the tolerance of the limit check (1e-9 rad) is accepted, as by check_q
+    edge = q.copy()
+    edge[1] = robot.upper[1] + 5e-10
+    robot.compliance(edge)
+    Fbad = F.copy()
+    Fbad[4] = np.inf
+    with pytest.raises(InputError, match="wrench contains NaN or inf"):
+        robot.deflection(q, Fbad)
+    with pytest.raises(ShapeError):
+        robot.compliance(q[:6])
+    with pytest.raises(ShapeError):
+        robot.deflection(q, F[:5])
+    with pytest.raises(InputError, match="axes"):
+        robot.compliance(q, axes="world")
+    with pytest.raises(StiffoptError):
+        robot.deflection(q, F, axes="flange")
+    # check=False skips the limits (as before)
+    assert np.all(np.isfinite(robot.compliance(out, check=False)))
+
+
+class _DoubledDeflection(VJM):
+    """Overrides only deflection: the fused single-call kernel must not bypass it."""
+
+    name = "doubled_deflection"
+
+    def deflection(self, robot, q, wrench, axes="base"):
+        return 2.0 * VJM.deflection(self, robot, q, wrench, axes=axes)
+
+
+class _ScaledCompliance(VJM):
+    name = "scaled_compliance"
+
+    def compliance(self, robot, q, axes="base"):
+        return 3.0 * VJM.compliance(self, robot, q, axes=axes)
+
+
+def test_a_model_that_overrides_a_method_is_never_bypassed_by_the_fused_single_call(robot):
+    q = robot.display_q.copy()
+    C = robot.compliance(q)
+    r2 = robot.with_stiffness_model(_DoubledDeflection())
+    np.testing.assert_allclose(r2.deflection(q, F), 2 * (C @ F), rtol=1e-12)
+    np.testing.assert_allclose(r2.compliance(q), C, rtol=1e-12)  # compliance is VJM's
+    r3 = robot.with_stiffness_model(_ScaledCompliance())
+    np.testing.assert_allclose(r3.compliance(q), 3 * C, rtol=1e-12)
+    np.testing.assert_allclose(r3.deflection(q, F), 3 * (C @ F), rtol=1e-12)
+    bad = q.copy()
+    bad[0] = np.nan
+    for r in (r2, r3):  # the generic checked entry points still check
+        with pytest.raises(InputError, match="NaN"):
+            r.compliance(bad)
+        with pytest.raises(InputError, match="NaN"):
+            r.deflection(bad, F)
+
+
+def test_robot_limits_and_compliances_are_immutable_so_the_packed_kernel_constants_stay_true(robot):
+    for name in ("lower", "upper", "joint_compliance"):
+        assert not getattr(robot, name).flags.writeable
+    q = robot.display_q.copy()
+    C = robot.compliance(q)  # fills the robot's packed constants
+    r = robot.with_joint_compliance(2 * robot.joint_compliance)
+    np.testing.assert_allclose(r.compliance(q), 2 * C, rtol=1e-12)
+    np.testing.assert_allclose(robot.compliance(q), C, rtol=0, atol=0)
