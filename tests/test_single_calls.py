@@ -164,3 +164,53 @@ def test_robot_limits_and_compliances_are_immutable_so_the_packed_kernel_constan
     r = robot.with_joint_compliance(2 * robot.joint_compliance)
     np.testing.assert_allclose(r.compliance(q), 2 * C, rtol=1e-12)
     np.testing.assert_allclose(robot.compliance(q), C, rtol=0, atol=0)
+
+
+def test_nothing_compiles_after_warmup_whatever_the_array_flags(tmp_path):
+    """Read-only, strided, Fortran-ordered or integer inputs and robots with read-only constants
+    must reuse the kernel specialisations `stiffopt warmup` made: a new one at run time costs
+    seconds in a user's first call and prints the compile notice again. Counted on numba's
+    dispatchers (specialisations compiled or loaded from the disk cache), so it holds whatever
+    the cache already holds."""
+    import subprocess
+    import sys
+
+    script = r'''
+import numpy as np, stiffopt
+from stiffopt import _kernels, batch, metrics
+from stiffopt.stiffness import ExtendedVJM, _extended_kernels
+
+def specialisations():
+    out = {}
+    for mod in (_kernels, _extended_kernels):
+        for k, v in vars(mod).items():
+            if hasattr(v, "signatures") and hasattr(v, "py_func"):
+                out[mod.__name__ + "." + k] = set(map(str, v.signatures))
+    return out
+
+_kernels.warmup()
+before = specialisations()
+robot = stiffopt.load_robot("iiwa14", tool=np.eye(4))
+ext = robot.with_stiffness_model(ExtendedVJM(tool={"diagonal": [1e-7] * 6}))
+q = robot.display_q.copy(); q.setflags(write=False)
+Q = np.asfortranarray(np.tile(robot.display_q, (70, 1)))
+F = np.array([0, 0, -50.0, 0, 0, 0]); F.setflags(write=False)
+T = np.eye(6) * 1e6; T.setflags(write=False)
+for r in (robot, ext):
+    for axes in ("base", "tcp"):
+        C = r.compliance(q, axes=axes); r.compliance(Q, axes=axes); r.compliance(Q[::2], axes=axes)
+        r.compliance(Q[:3], axes=axes); r.compliance(list(q), axes=axes)
+        r.deflection(q, F, axes=axes); r.deflection(Q, F, axes=axes); r.deflection(Q, np.tile(F, (70, 1)), axes=axes)
+        C.setflags(write=False); metrics.tolerance(C, T, F); metrics.tolerance(r.compliance(Q, axes=axes), T, F)
+    batch.tolerance_metric(r, Q, T, F); batch.tolerance_metric(r, q, T, F)
+    batch.expected_tolerance(r, Q, T, F, np.diag([0, 0, 25.0, 0, 0, 0]))
+    r.jacobian(q); r.fk(Q); r.check_q(Q)
+after = specialisations()
+new = {k: sorted(v - before.get(k, set())) for k, v in after.items() if v - before.get(k, set())}
+print("NEW_SPECIALISATIONS", new)
+'''
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=900,
+                         cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    line = [ln for ln in out.stdout.splitlines() if ln.startswith("NEW_SPECIALISATIONS")]
+    assert line == ["NEW_SPECIALISATIONS {}"], out.stdout + out.stderr[-2000:]
