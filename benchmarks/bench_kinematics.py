@@ -182,11 +182,20 @@ def bench_single(robot, model, data, fid, c, T_tol, F, T_flange_tcp) -> None:
         J = pin.computeFrameJacobian(model, data, q, fid, LWA)
         return ((J * c) @ J.T) @ F
 
+    def pin_fk():
+        pin.framesForwardKinematics(model, data, q)
+        return data.oMf[fid].homogeneous
+
+    def pin_j():
+        return pin.computeFrameJacobian(model, data, q, fid, LWA)
+
     print("single configuration through the public API vs the Pinocchio per-configuration loop (goal <= 1.5x):")
     rows = [("robot.compliance(q)", pin_c, lambda: robot.compliance(q)),
             ("metrics.tolerance(robot.compliance(q, axes='tcp'), T, F)", pin_m,
              lambda: metrics.tolerance(robot.compliance(q, axes="tcp"), T_tol, F)),
-            ("robot.deflection(q, F)", pin_d, lambda: robot.deflection(q, F))]
+            ("robot.deflection(q, F)", pin_d, lambda: robot.deflection(q, F)),
+            ("robot.fk(q)  (peer: framesForwardKinematics + oMf)", pin_fk, lambda: robot.fk(q)),
+            ("robot.jacobian(q)  (peer: computeFrameJacobian)", pin_j, lambda: robot.jacobian(q))]
     for name, base, ours in rows:
         tb, to = _interleaved(base, ours)
         print(f"  {name:<58s} Pinocchio {tb * 1e6:6.2f} us   stiffopt {to * 1e6:6.2f} us   ratio {to / tb:5.2f}x")

@@ -214,3 +214,27 @@ print("NEW_SPECIALISATIONS", new)
     assert out.returncode == 0, out.stderr[-2000:]
     line = [ln for ln in out.stdout.splitlines() if ln.startswith("NEW_SPECIALISATIONS")]
     assert line == ["NEW_SPECIALISATIONS {}"], out.stdout + out.stderr[-2000:]
+
+
+@pytest.mark.parametrize("axes", ["base", "tcp"])
+def test_single_fk_and_jacobian_equal_the_numpy_reference_and_check_q(robot, axes):
+    for q in _qs(robot, 6, seed=11):
+        T_ref, J_ref = kin.fk_and_jacobian_numpy(robot.chain, q)
+        if axes == "tcp":
+            R = T_ref[:3, :3].T
+            J_ref = np.vstack([R @ J_ref[:3], R @ J_ref[3:]])
+        T, J = robot.fk_and_jacobian(q, axes=axes)
+        assert np.abs(T - T_ref).max() <= 1e-12 and np.abs(J - J_ref).max() <= 1e-12
+        assert np.abs(robot.jacobian(q, axes=axes) - J_ref).max() <= 1e-12
+        assert np.abs(robot.fk(q) - T_ref).max() <= 1e-12
+        assert T[3].tolist() == [0.0, 0.0, 0.0, 1.0]
+    out = robot.display_q.copy()
+    out[6] = robot.lower[6] - 0.2
+    for call in (lambda: robot.fk(out), lambda: robot.jacobian(out, axes=axes)):
+        with pytest.raises(JointLimitError, match=r"q\[6\]"):
+            call()
+    nan = robot.display_q.copy()
+    nan[0] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        robot.fk(nan)
+    assert robot.fk(out, check=False).shape == (4, 4)

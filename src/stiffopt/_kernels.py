@@ -42,7 +42,7 @@ except Exception:  # pragma: no cover - exercised only where numba is missing
 
 __all__ = ["HAVE_NUMBA", "BLOCK", "chain_args", "fk_jacobian", "fk_only", "compliance_tcp",
            "tolerance_metric", "deflection_tcp", "tolerance_from_compliance", "check_q",
-           "solve_lm", "parallel_map", "set_threads", "warmup", "KERNELS", "one_pack", "vjm_one"]
+           "solve_lm", "parallel_map", "set_threads", "warmup", "KERNELS", "one_pack", "vjm_one", "kin_one"]
 
 BLOCK = 64  # configurations per block: structure-of-arrays, so inner loops vectorise
 
@@ -884,9 +884,31 @@ if HAVE_NUMBA:
             _tolerance_batch(G, kinds, cq, q2, F.reshape((1, 6)), Ttol, tcp, 0, 1, out[:1], 1)
         return 0
 
+    @_jit
+    def kin_one(G, kinds, P, q, mode, T_out, J_out):  # pragma: no cover - compiled
+        """One configuration in one call: check q as :func:`vjm_one` does (mode & 4: the limits),
+        then T_base_tcp into T_out (4, 4) and, with mode & 1, the Jacobian at the TCP into
+        J_out (6, n) (mode & 8: TCP axes, else base axes). Returns 0 or :func:`vjm_one`'s codes."""
+        n = kinds.shape[0]
+        for k in range(n):
+            if not np.isfinite(q[k]):
+                return 1 + k
+        if mode & 4:
+            tol = P[3 * n]
+            for k in range(n):
+                if q[k] < P[n + k] - tol or q[k] > P[2 * n + k] + tol:
+                    return 1 + n + k
+        q2 = q.reshape((1, n))
+        if mode & 1:
+            _fk_jacobian_batch(G, kinds, q2, (mode & 8) != 0, 0, 1, T_out.reshape((1, 4, 4)),
+                               J_out.reshape((1, 6, n)), 1)
+        else:
+            _fk_batch(G, kinds, q2, 0, 1, T_out.reshape((1, 4, 4)), 1)
+        return 0
+
     _FAMILY = ("fk_batch", "fk_jacobian_batch", "compliance_batch", "deflection_batch", "tolerance_batch")
     KERNELS = _FAMILY + tuple(k + "1" for k in _FAMILY) + ("tolerance_from_c", "check_q_batch", "solve_lm_kernel",
-                                                          "task_rows_batch", "vjm_one")
+                                                          "task_rows_batch", "vjm_one", "kin_one")
 else:  # pragma: no cover
     KERNELS = ()
 
@@ -1130,6 +1152,8 @@ def _warm_one(ch, c: np.ndarray, n: int) -> None:
     q = np.zeros(n)
     vjm_one(G, kinds, P, q, np.zeros(6), np.eye(6), MODE_C | MODE_LIMITS, np.empty((6, 6)))
     vjm_one(G, kinds, P, q, np.zeros(6), np.eye(6), MODE_DX | MODE_LIMITS, np.empty(6))
+    kin_one(G, kinds, P, q, MODE_LIMITS, np.empty((4, 4)), np.empty((6, n)))
+    kin_one(G, kinds, P, q, MODE_LIMITS | 1, np.empty((4, 4)), np.empty((6, n)))
 
 
 def _warmup_extended() -> None:

@@ -508,6 +508,10 @@ class Robot:
             q: joint configuration(s), rad.
             check: validate shape, finiteness and joint limits (raises ``JointLimitError``).
         """
+        if check:
+            one = self._kin_one(q, 0)
+            if one is not None:
+                return one[0]
         q = self.check_q(q) if check else np.asarray(q, dtype=float)
         return kin.fk(self._chain, q)
 
@@ -529,10 +533,31 @@ class Robot:
     def fk_and_jacobian(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True
                         ) -> tuple[Array, Array]:
         """``(T_base_tcp (..., 4, 4), J (..., 6, n))`` in one pass; see :meth:`jacobian`."""
+        if check and (axes == "base" or axes == "tcp"):
+            one = self._kin_one(q, 1 if axes == "base" else 9)
+            if one is not None:
+                return one
         q = self.check_q(q) if check else np.asarray(q, dtype=float)
         if axes not in ("base", "tcp"):
             raise InputError(f"axes must be 'base' or 'tcp', got {axes!r}")
         return kin.fk_and_jacobian(self._chain, q, tcp_axes=(axes == "tcp"))
+
+    def _kin_one(self, q, mode: int) -> tuple[Array, Array] | None:
+        """One configuration checked (shape, finite, limits) and its TCP pose (and Jacobian with
+        mode & 1; TCP axes with mode & 8) in one compiled call; None when q is not a plain float
+        vector of n joints, numba is off, or q fails a check (the caller's check_q raises then)."""
+        if not (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == self.n):
+            return None
+        f = q.flags
+        if not (f.c_contiguous and f.writeable and kin.use_compiled()):
+            return None
+        K = kin.kernels()
+        G, kinds = K.chain_args(self._chain)
+        T = np.empty((4, 4))
+        J = np.empty((6, self.n))
+        if K.kin_one(G, kinds, self._one_pack(), q, mode | 4, T, J) != 0:
+            return None
+        return T, J
 
     def joint_frames(self, q: ArrayLike, *, check: bool = True) -> tuple[Array, Array]:
         """Joint origins and axes for drawing: ``(R (..., n+1, 3, 3), p (..., n+1, 3))``.
