@@ -103,6 +103,7 @@ def main() -> None:
     if args.single:
         bench_single(robot, model, data, fid, c, T_tol, F, T_flange_tcp)
         bench_two_step(robot, T_tol, F, rng, False)
+        bench_first_call()
         return
     nb, nq = len(qb), len(q)
     print(f"stiffopt {stiffopt.__version__}, compiled kernels: {kin.use_compiled()}, "
@@ -129,6 +130,7 @@ def main() -> None:
     bench_single(robot, model, data, fid, c, T_tol, F, T_flange_tcp)
     bench_two_step(robot, T_tol, F, rng, args.million)
     bench_threads(robot, T_tol, F, rng)
+    bench_first_call()
 
     if args.million:
         N = 1_000_000
@@ -199,6 +201,34 @@ def bench_single(robot, model, data, fid, c, T_tol, F, T_flange_tcp) -> None:
     for name, base, ours in rows:
         tb, to = _interleaved(base, ours)
         print(f"  {name:<58s} Pinocchio {tb * 1e6:6.2f} us   stiffopt {to * 1e6:6.2f} us   ratio {to / tb:5.2f}x")
+
+
+def bench_first_call() -> None:
+    """A fresh process: import, load the robot, one compliance call (what a user's script pays
+    first), compiled kernels (from the disk cache) against the numpy path, same run."""
+    import subprocess
+    import sys
+
+    ours = ("import time; t = time.perf_counter(); import numpy as np, stiffopt; "
+            "r = stiffopt.load_robot('iiwa14'); t1 = time.perf_counter(); r.compliance(r.display_q); "
+            "print(time.perf_counter() - t, time.perf_counter() - t1)")
+
+    def run(code, env=None):
+        best = (float("inf"), 0.0)
+        for _ in range(3):
+            out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+            a, b = map(float, out.stdout.split()[-2:])
+            best = min(best, (a, b))
+        return best
+
+    import os
+
+    tot, call = run(ours)
+    env = dict(os.environ, STIFFOPT_NO_NUMBA="1")
+    tot_np, call_np = run(ours, env)
+    print(f"first call in a fresh process (import + load_robot + robot.compliance(q)): compiled {tot:.2f} s "
+          f"(the call {call:.2f} s: numba start-up and loading the cached kernel), numpy path {tot_np:.2f} s "
+          f"(the call {call_np * 1e3:.1f} ms)")
 
 
 def _peak(fn):
