@@ -177,7 +177,7 @@ def test_nothing_compiles_after_warmup_whatever_the_array_flags(tmp_path):
 
     script = r'''
 import numpy as np, stiffopt
-from stiffopt import _kernels, batch, metrics
+from stiffopt import _kernels, batch, metrics, tolerances
 from stiffopt.stiffness import ExtendedVJM, _extended_kernels
 
 def specialisations():
@@ -202,6 +202,7 @@ for r in (robot, ext):
         r.compliance(Q[:3], axes=axes); r.compliance(list(q), axes=axes)
         r.deflection(q, F, axes=axes); r.deflection(Q, F, axes=axes); r.deflection(Q, np.tile(F, (70, 1)), axes=axes)
         C.setflags(write=False); metrics.tolerance(C, T, F); metrics.tolerance(r.compliance(Q, axes=axes), T, F)
+        metrics.tolerance(r.compliance(q, axes=axes), tolerances.cylinder(radius=5e-4, length=5e-3), F)
     batch.tolerance_metric(r, Q, T, F); batch.tolerance_metric(r, q, T, F)
     batch.expected_tolerance(r, Q, T, F, np.diag([0, 0, 25.0, 0, 0, 0]))
     r.jacobian(q); r.fk(Q); r.check_q(Q)
@@ -238,3 +239,72 @@ def test_single_fk_and_jacobian_equal_the_numpy_reference_and_check_q(robot, axe
     with pytest.raises(InputError, match="NaN"):
         robot.fk(nan)
     assert robot.fk(out, check=False).shape == (4, 4)
+
+
+def test_hostile_review_findings_stay_fixed(robot):
+    """Found by a differential review of the single-call paths against the previous release."""
+    import dataclasses
+
+    from stiffopt import tolerances
+    from stiffopt.robot import Robot
+
+    q = robot.display_q.copy()
+    C = robot.compliance(q, axes="tcp")
+    tol = tolerances.cylinder(radius=0.5e-3, length=5e-3)
+    m = metrics.tolerance(C, tol.matrix.copy(), F)
+
+    # 1. a model that writes into the tolerance matrix it is given cannot poison the shared cache
+    class Scaling(VJM):
+        name = "scaling"
+
+        def tolerance_metric(self, robot, q, T_tol, wrench):
+            T_tol = T_tol * 4.0
+            return VJM.tolerance_metric(self, robot, q, T_tol, wrench)
+
+    class Writer(VJM):
+        name = "writer"
+
+        def tolerance_metric(self, robot, q, T_tol, wrench):
+            T_tol *= 4.0
+            return VJM.tolerance_metric(self, robot, q, T_tol, wrench)
+
+    Tm = tol.matrix.copy()
+    rs = robot.with_stiffness_model(Scaling())
+    assert batch.tolerance_metric(rs, q, Tm, F) == pytest.approx(2 * m, rel=1e-12)
+    with pytest.raises(ValueError):  # the shared validated matrix is read-only
+        batch.tolerance_metric(robot.with_stiffness_model(Writer()), q, Tm, F)
+    assert batch.tolerance_metric(robot, q, Tm, F) == pytest.approx(m, rel=1e-12)
+    assert metrics.tolerance(C, Tm, F) == pytest.approx(m, rel=1e-12)
+    # 2. unhashable or array axes: the one-line error / the right answer, as before
+    with pytest.raises(InputError, match="axes must be 'base' or 'tcp'"):
+        robot.compliance(q, axes=["base"])
+    with pytest.raises(InputError, match="axes must be 'base' or 'tcp'"):
+        robot.deflection(q, F, axes=["base"])
+    np.testing.assert_allclose(robot.compliance(q, axes=np.array("tcp")), C, rtol=1e-12)
+    # 3. map_chunks broadcasts a function's scalar result and never calls it on no configurations
+    np.testing.assert_array_equal(batch.map_chunks(lambda b: 0.0, np.full((3, 7), 0.3), 7), np.zeros(3))
+    assert batch.map_chunks(lambda b: b[0, 0] * np.ones(len(b)), np.zeros((0, 7)), 7).shape == (0,)
+    # 4. a Tolerance object (its matrix is read-only) on the one-matrix path
+    assert metrics.tolerance(C, tol, F) == pytest.approx(m, rel=1e-12)
+
+    # 5. a Robot subclass with its own check_q is not bypassed by the fused single calls
+    class Strict(Robot):
+        def check_q(self, q, limits="error", tol=1e-9, name="q"):
+            raise InputError("q refused by Strict")
+
+    strict = Strict(**{f.name: getattr(robot, f.name) for f in dataclasses.fields(robot)})
+    for call in (lambda: strict.compliance(q), lambda: strict.deflection(q, F), lambda: strict.fk(q),
+                 lambda: strict.jacobian(q)):
+        with pytest.raises(InputError, match="Strict"):
+            call()
+    # 7. a large finite wrench: no overflow warning from the finiteness check
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        batch.tolerance_metric(robot, q, T_TOL, np.full(6, 1e200))
+    # 8. bad robot constants are one-line StiffoptErrors at construction
+    with pytest.raises(InputError, match="joint_compliance"):
+        dataclasses.replace(robot, joint_compliance="abc")
+    with pytest.raises(ShapeError, match="one value per joint"):
+        dataclasses.replace(robot, joint_compliance=[1e-6, 2e-6])

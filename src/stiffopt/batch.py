@@ -46,8 +46,6 @@ def map_chunks(fn: Callable[[Array], Array], q: ArrayLike, n: int, chunk: int = 
         raise InputError(f"chunk must be >= 1, got {chunk}")
     batch = q.shape[:-1]
     flat = q.reshape(-1, n)
-    if flat.shape[0] <= chunk:  # one chunk: no output copy
-        return np.asarray(fn(flat), dtype=float).reshape(batch + out_shape)
     out = np.empty((flat.shape[0],) + out_shape)
     for s in range(0, flat.shape[0], chunk):
         out[s:s + chunk] = fn(flat[s:s + chunk])
@@ -55,18 +53,16 @@ def map_chunks(fn: Callable[[Array], Array], q: ArrayLike, n: int, chunk: int = 
 
 
 def _finite(a: Array) -> bool:
-    """True when every entry of the float array ``a`` is finite (small arrays: one dot product,
-    exact unless it overflows, then the entry-wise check)."""
-    if a.size <= 64:
-        f = a.ravel()
-        if math.isfinite(f.dot(f)):
-            return True
+    """True when every entry of the float array ``a`` is finite (small arrays: a finite sum has no
+    NaN/inf term; a sum that overflows falls back to the entry-wise check)."""
+    if a.size <= 64 and math.isfinite(sum(a.ravel().tolist())):  # Python floats: no overflow warning
+        return True
     return bool(np.isfinite(a).all())
 
 
 def _check66(M: ArrayLike, name: str, psd: bool = False) -> Array:
     """(6, 6), finite; with ``psd`` also symmetric positive semi-definite (tolerances, covariances).
-    A validated psd matrix comes from the check's cache (shared: callers only read it)."""
+    A validated psd matrix comes from the check's cache (shared, read-only)."""
     if psd and type(M) is np.ndarray and M.dtype == np.float64 and M.shape == (6, 6):
         return checked_tolerance_matrix_cached(M, name)
     M = as_real_array(M, name)

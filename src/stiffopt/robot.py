@@ -21,7 +21,7 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,6 +36,7 @@ from .errors import (
     ShapeError,
     SingularityError,
     UnknownNameError,
+    as_real_array,
     suggest,
 )
 from .stiffness.base import ElementDeflections, StiffnessModel, as_model, check_wrench
@@ -149,9 +150,21 @@ class Robot:
         model = VJM() if self.stiffness_model is None else as_model(self.stiffness_model)
         object.__setattr__(self, "stiffness_model", model)
         for f in ("lower", "upper", "joint_compliance"):  # immutable (a frozen robot; kernels cache them)
-            a = np.array(getattr(self, f), dtype=float)
+            a = np.array(as_real_array(getattr(self, f), f), dtype=float)
+            if a.shape != (len(self.joint_names),):
+                raise ShapeError(f"{f} must have one value per joint ({len(self.joint_names)}: "
+                                 f"{', '.join(self.joint_names)}), got shape {a.shape}")
             a.setflags(write=False)
             object.__setattr__(self, f, a)
+
+    # the compiled single-configuration calls check q themselves; a subclass with its own
+    # check_q gets the generic path, which calls it
+    _fused_checks: ClassVar[bool] = True
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if "check_q" in cls.__dict__:
+            cls._fused_checks = False
 
     def _one_pack(self) -> Array:
         """``[c_q, lower, upper, tol]`` packed for the single-configuration kernel (cached)."""
@@ -549,7 +562,7 @@ class Robot:
         if not (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == self.n):
             return None
         f = q.flags
-        if not (f.c_contiguous and f.writeable and kin.use_compiled()):
+        if not (f.c_contiguous and f.writeable and self._fused_checks and kin.use_compiled()):
             return None
         K = kin.kernels()
         G, kinds = K.chain_args(self._chain)

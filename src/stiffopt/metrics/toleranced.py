@@ -71,8 +71,8 @@ def _tolerance_compiled(C, T, F):
     if not (F.shape == (6,) or F.shape == C.shape[:-1]):
         return None
     # validated once per matrix (cached by content; the cached array is only read here)
-    Tm = checked_tolerance_matrix_cached(T, "T") if type(T) is np.ndarray else tolerance_matrix(T)
-    if Tm.shape != (6, 6):
+    Tm = checked_tolerance_matrix_cached(T, "T", kernel=True)
+    if Tm.shape != (6, 6) or not Tm.flags.writeable:
         return None
     K = _kin.kernels()
     fc, ff = C.flags, F.flags

@@ -45,37 +45,43 @@ def check_tolerance_matrix(M: ArrayLike, name: str = "tolerance matrix") -> Arra
     """Validate and return a tolerance matrix: shape (..., 6, 6), finite, symmetric, PSD.
 
     Symmetry is judged to a relative tolerance of 1e-9 of the largest entry, positive
-    semi-definiteness by ``min eig >= -1e-9 max |eig|``. The returned matrix is symmetrised exactly.
+    semi-definiteness by ``min eig >= -1e-9 max |eig|``. The returned matrix is symmetrised exactly
+    (a new array the caller may modify).
 
     Raises:
         ShapeError: not (..., 6, 6).
         InputError: NaN/inf, not symmetric, or indefinite.
     """
     if type(M) is np.ndarray and M.shape == (6, 6) and M.dtype == np.float64:
-        key = M.tobytes()  # the same matrix is checked on every metric call: validate it once
-        hit = _CHECKED.get(key)
-        if hit is not None:
-            return hit.copy()
-        out = _check_tolerance_matrix(M, name)
-        if len(_CHECKED) >= 256:
-            _CHECKED.clear()
-        _CHECKED[key] = out.copy()
-        return out
+        return _cached(M, name)[0].copy()
     return _check_tolerance_matrix(M, name)
 
 
-_CHECKED: dict[bytes, Array] = {}  # validated (6, 6) tolerance matrices by content
+# validated (6, 6) tolerance matrices by content: (read-only, writeable) copies of the symmetrised matrix
+_CHECKED: dict[bytes, tuple[Array, Array]] = {}
 
 
-def checked_tolerance_matrix_cached(M: Any, name: str = "tolerance matrix") -> Array:
-    """:func:`check_tolerance_matrix` for a float64 (6, 6) array, returning the validated matrix
-    shared from the cache (no copy): for internal fast paths that only read it."""
+def _cached(M: Array, name: str) -> tuple[Array, Array]:
+    key = M.tobytes()  # the same matrix is checked on every metric call: validate it once
+    hit = _CHECKED.get(key)
+    if hit is None:
+        ro = _check_tolerance_matrix(M, name)
+        ro.setflags(write=False)
+        hit = (ro, ro.copy())
+        if len(_CHECKED) >= 256:
+            _CHECKED.clear()
+        _CHECKED[key] = hit
+    return hit
+
+
+def checked_tolerance_matrix_cached(M: Any, name: str = "tolerance matrix", *, kernel: bool = False) -> Array:
+    """:func:`check_tolerance_matrix` without the copy, for internal fast paths: the validated
+    matrix shared from the cache, read-only (``kernel=True``: a writeable twin for compiled
+    kernels, which never write it; numba specialises on the write flag)."""
+    if hasattr(M, "matrix") and not isinstance(M, np.ndarray):  # a Tolerance
+        M = M.matrix
     if type(M) is np.ndarray and M.shape == (6, 6) and M.dtype == np.float64:
-        hit = _CHECKED.get(M.tobytes())
-        if hit is not None:
-            return hit
-        check_tolerance_matrix(M, name)
-        return _CHECKED[M.tobytes()]
+        return _cached(M, name)[1 if kernel else 0]
     return check_tolerance_matrix(M, name)
 
 

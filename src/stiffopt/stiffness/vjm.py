@@ -16,7 +16,15 @@ if TYPE_CHECKING:
 
 __all__ = ["VJM", "vjm_compliance"]
 
-_AXES_MODE = {"base": 4, "tcp": 12}  # vjm_one mode bits: check the joint limits (4), TCP axes (8)
+
+
+def _axes_mode(axes) -> int:
+    """vjm_one's mode bits for ``axes``: check the joint limits (4), TCP axes (8); 0 for anything
+    but 'base' or 'tcp' (the checked generic path then reports it)."""
+    if type(axes) is str:
+        return 4 if axes == "base" else 12 if axes == "tcp" else 0
+    return 0
+
 _ZERO6 = np.zeros(6)
 
 
@@ -65,22 +73,24 @@ class VJM(StiffnessModel):
     def checked_compliance(self, robot: "Robot", q, axes: Axes = "base") -> Array:
         # one configuration: the check and C_x in one compiled call (issue 16: single calls)
         if (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == robot.n
-                and axes in _AXES_MODE and _plain(q) and kin.use_compiled()):
+                and _plain(q) and robot._fused_checks and kin.use_compiled()):
+            mode = _axes_mode(axes)
             K = kin.kernels()
             G, kinds = K.chain_args(robot.chain)
             C = np.empty((6, 6))
-            if K.vjm_one(G, kinds, robot._one_pack(), q, _ZERO6, _EYE6, _AXES_MODE[axes], C) == 0:
+            if mode and K.vjm_one(G, kinds, robot._one_pack(), q, _ZERO6, _EYE6, mode, C) == 0:
                 return C
         return self.compliance(robot, robot.check_q(q), axes=axes)  # batches; the one-line errors
 
     def checked_deflection(self, robot: "Robot", q, wrench, axes: Axes = "base") -> Array:
         if (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == robot.n
                 and type(wrench) is np.ndarray and wrench.shape == (6,) and wrench.dtype == np.float64
-                and axes in _AXES_MODE and _plain(q) and _plain(wrench) and kin.use_compiled()):
+                and _plain(q) and _plain(wrench) and robot._fused_checks and kin.use_compiled()):
+            mode = _axes_mode(axes)
             K = kin.kernels()
             G, kinds = K.chain_args(robot.chain)
             dX = np.empty(6)
-            if K.vjm_one(G, kinds, robot._one_pack(), q, wrench, _EYE6, _AXES_MODE[axes] | 1, dX) == 0:
+            if mode and K.vjm_one(G, kinds, robot._one_pack(), q, wrench, _EYE6, mode | 1, dX) == 0:
                 return dX
         F = check_wrench(wrench)
         return self.deflection(robot, robot.check_q(q), F, axes=axes)
