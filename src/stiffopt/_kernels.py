@@ -848,6 +848,20 @@ if HAVE_NUMBA:
                 for k in range(n):
                     Jr_out[i, a, k] = Jr[a, k]
 
+    @_jit_inline
+    def _check_one(P, q, n, mode):  # pragma: no cover - compiled
+        """0, or 1 + k when q[k] is NaN/inf, or (mode & 4) 1 + n + k when q[k] is outside
+        [lower - tol, upper + tol]; P = [c_q (n), lower (n), upper (n), tol]."""
+        for k in range(n):
+            if not np.isfinite(q[k]):
+                return 1 + k
+        if mode & 4:
+            tol = P[3 * n]
+            for k in range(n):
+                if q[k] < P[n + k] - tol or q[k] > P[2 * n + k] + tol:
+                    return 1 + n + k
+        return 0
+
     @_jit
     def vjm_one(G, kinds, P, q, F, Ttol, mode, out):  # pragma: no cover - compiled
         """One configuration in one call (public single calls): check, then compute (scalar code).
@@ -860,14 +874,9 @@ if HAVE_NUMBA:
         limits, 1 + 2 n when F has a NaN/inf (nothing computed then).
         """
         n = kinds.shape[0]
-        for k in range(n):
-            if not np.isfinite(q[k]):
-                return 1 + k
-        if mode & 4:
-            tol = P[3 * n]
-            for k in range(n):
-                if q[k] < P[n + k] - tol or q[k] > P[2 * n + k] + tol:
-                    return 1 + n + k
+        code = _check_one(P, q, n, mode)
+        if code != 0:
+            return code
         what = mode & 3
         if what != 0:
             for a in range(6):
@@ -890,14 +899,9 @@ if HAVE_NUMBA:
         then T_base_tcp into T_out (4, 4) and, with mode & 1, the Jacobian at the TCP into
         J_out (6, n) (mode & 8: TCP axes, else base axes). Returns 0 or :func:`vjm_one`'s codes."""
         n = kinds.shape[0]
-        for k in range(n):
-            if not np.isfinite(q[k]):
-                return 1 + k
-        if mode & 4:
-            tol = P[3 * n]
-            for k in range(n):
-                if q[k] < P[n + k] - tol or q[k] > P[2 * n + k] + tol:
-                    return 1 + n + k
+        code = _check_one(P, q, n, mode)
+        if code != 0:
+            return code
         q2 = q.reshape((1, n))
         if mode & 1:
             _fk_jacobian_batch(G, kinds, q2, (mode & 8) != 0, 0, 1, T_out.reshape((1, 4, 4)),
