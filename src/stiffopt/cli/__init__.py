@@ -2,30 +2,52 @@
 
 Errors of the stiffopt family print one line ``error: ...`` on stderr and exit with code 2; there
 is never a traceback for bad input.
+
+Start-up: :func:`main` imports only the module of the command being run (:data:`COMMANDS`), so
+``stiffopt optimise`` never imports the study, identification, viewer or plotting code; ``--help``,
+no command, an unknown command and ``from stiffopt.cli import app`` load every command module.
 """
 
 from __future__ import annotations
 
-import typer
+#: the command modules, in the order their commands are listed by ``stiffopt --help``
+MODULES = ("core_cmds", "metrics_cmds", "optimise_cmds", "study_cmds", "identify_cmds", "view_cmds",
+           "plot_cmds", "path_cmds", "kernel_cmds")
 
-app = typer.Typer(
-    name="stiffopt",
-    help="Stiffness-optimal joint configurations, tools and cell layouts for serial robots.",
-    no_args_is_help=True,
-    add_completion=False,
-    pretty_exceptions_enable=False,
-)
+#: command name -> the module that registers it (tests check this against every module)
+COMMANDS = {
+    "robots": "core_cmds", "compliance": "core_cmds", "small-angle": "core_cmds",
+    "metrics": "metrics_cmds", "evaluate": "metrics_cmds",
+    "optimise": "optimise_cmds",
+    "study": "study_cmds", "study-export": "study_cmds", "study-check": "study_cmds",
+    "identify": "identify_cmds", "validate": "identify_cmds", "tracking-error": "identify_cmds",
+    "synthetic-log": "identify_cmds", "identify-cartesian": "identify_cmds",
+    "design-measurements": "identify_cmds", "synthetic-measurements": "identify_cmds",
+    "view": "view_cmds",
+    "plot": "plot_cmds",
+    "path": "path_cmds",
+    "warmup": "kernel_cmds",
+}
 
-# command modules register themselves on `app`
-from . import core_cmds  # noqa: E402,F401
 
-for _mod in ("metrics_cmds", "optimise_cmds", "study_cmds", "identify_cmds", "view_cmds",
-             "plot_cmds", "path_cmds", "kernel_cmds"):
-    try:
-        __import__(f"{__name__}.{_mod}")
-    except ModuleNotFoundError as _exc:  # a command family not built yet
-        if _exc.name != f"{__name__}.{_mod}":
-            raise
+def load_commands(command: str | None = None):
+    """Import the module registering ``command`` (every command module when ``command`` is None
+    or not in :data:`COMMANDS`) and return the typer app."""
+    import importlib
+
+    from ._app import app
+
+    mods = (COMMANDS[command],) if command in COMMANDS else MODULES
+    for mod in mods:
+        importlib.import_module(f"{__name__}.{mod}")
+    return app
+
+
+def __getattr__(name: str):
+    # `from stiffopt.cli import app`: the app with every command registered
+    if name == "app":
+        return load_commands()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -36,6 +58,13 @@ def main(argv: list[str] | None = None) -> int:
     from ..errors import StiffoptError
 
     args = list(sys.argv[1:] if argv is None else argv)
+    if args == ["--version"]:  # answered before typer and the command modules are imported
+        from .. import __version__
+
+        sys.stdout.write(f"stiffopt {__version__}\n")
+        return 0
+    import typer
+
     try:
         _check_paths(args)
         args, raised = _limit_options(args)
@@ -48,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
             warnings.showwarning = _show_warning
             # in non-standalone mode click *returns* the code of a `typer.Exit(code)` (and the
             # command's own return value otherwise), so an int result is the exit code
+            app = load_commands(args[0] if args else None)
             rv = app(args=args, standalone_mode=False)
     except StiffoptError as exc:
         typer.echo(f"error: {_clip(str(exc))}", err=True)
@@ -84,6 +114,8 @@ def _clip(msg: str) -> str:
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    import typer
+
     typer.echo(f"warning: {' '.join(str(message).split())}", err=True)
 
 

@@ -9,7 +9,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from . import app
+from ._app import app
 from ._common import (WRENCH_AXES, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, check_q, load_cli_robot, parse_vector,
                       print_json, singular_warning, tool_from_xyz_rpy, unit_table)
 

@@ -10,7 +10,7 @@ import typer
 from rich.console import Console
 from rich.table import Table
 
-from . import app
+from ._app import app
 from ._common import BaseOpt, PackageDirOpt, TipOpt, load_cli_robot, print_json, tool_from_xyz_rpy
 
 @app.command("identify")

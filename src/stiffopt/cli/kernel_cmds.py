@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 import time
 
-from . import app
+from ._app import app
 
 
 @app.command("warmup")

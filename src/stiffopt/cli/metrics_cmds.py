@@ -9,7 +9,7 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
-from . import app
+from ._app import app
 from ._common import (WRENCH_AXES, WRENCH_HELP, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, parse_vector, print_json,
                       singular_warning, six_numbers, tool_from_xyz_rpy, verdict_text)
 

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
-from . import app
+from ._app import app
 from ._common import print_json
 
 SMALL_JOB = 4  # tasks up to which `optimise` runs the numpy path in a fresh process

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
-from . import app
+from ._app import app
 from ._common import print_json
 
 

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
-from . import app
+from ._app import app
 from ._common import check_q, parse_vector, tool_from_xyz_rpy
 
 plot_app = typer.Typer(help="Write figures (PNG or SVG, chosen by the --out suffix).",

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from . import app
+from ._app import app
 
 
 def _finish(out: Path, console, wall: float | None = None, info=None) -> int:

@@ -8,7 +8,7 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
-from . import app
+from ._app import app
 from ._common import StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, load_cli_robot, parse_vector, tool_from_xyz_rpy
 
 

@@ -1,0 +1,73 @@
+"""CLI start-up (issue 16): a command imports only its own module; --help lists every command;
+--version. Times are measured in benchmarks/bench_cli.py, never asserted here."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import stiffopt
+from stiffopt.cli import COMMANDS, MODULES, main
+
+HOLE = str(Path(__file__).resolve().parents[1] / "examples" / "drill_hole.yaml")
+
+
+def test_command_map_matches_the_modules():
+    """Every registered command is in COMMANDS under the module that registers it, and back."""
+    import typer
+
+    from stiffopt.cli import app  # every command module loaded
+
+    assert set(typer.main.get_command(app).commands) == set(COMMANDS)
+    for c in app.registered_commands:
+        assert COMMANDS[c.name] == c.callback.__module__.rsplit(".", 1)[1], c.name
+    assert {g.name for g in app.registered_groups} == {"plot"}
+    assert set(COMMANDS.values()) == set(MODULES)
+
+
+def _run(code: str) -> str:
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    return r.stdout
+
+
+def test_one_command_imports_only_its_module():
+    """`stiffopt optimise` in a fresh process: no other command module, no numba, scipy,
+    matplotlib, dask, study or viewer code."""
+    out = _run(
+        "import sys, io, contextlib\n"
+        "from stiffopt.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        f"    rc = main(['optimise', {HOLE!r}, '--starts', '8'])\n"
+        "assert rc == 0, rc\n"
+        "print(' '.join(sorted(sys.modules)))\n")
+    mods = set(out.split())
+    loaded = {m.rsplit(".", 1)[1] for m in mods if m.startswith("stiffopt.cli.") and m.endswith("_cmds")}
+    assert loaded == {"optimise_cmds"}
+    for heavy in ("numba", "scipy", "matplotlib", "dask", "stiffopt.study", "stiffopt.viewer"):
+        assert heavy not in mods, heavy
+
+
+def test_help_lists_every_command(capsys):
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    for name in COMMANDS:
+        assert name in out, name
+    assert "--version" in out
+
+
+@pytest.mark.parametrize("args", [["--version"], ["--limit", "targets=10", "--version"]])
+def test_version(capsys, args):
+    assert main(args) == 0
+    assert capsys.readouterr().out.strip() == f"stiffopt {stiffopt.__version__}"
+
+
+def test_version_needs_no_command_module():
+    out = _run("import sys\nfrom stiffopt.cli import main\nassert main(['--version']) == 0\n"
+               "print(json.dumps(sorted(m for m in sys.modules if m.startswith(('typer', 'stiffopt.cli.')))))"
+               .replace("import sys", "import sys, json"))
+    assert json.loads(out.splitlines()[-1]) == []
