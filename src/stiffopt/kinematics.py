@@ -103,16 +103,30 @@ def chain_from_pinocchio(model, joint_ids: list[int], axes: list[Array], kinds: 
 def _step(chain: Chain, R: Array, p: Array, k: int, qk: Array) -> tuple[Array, Array]:
     """Advance the running pose (R, p) through fixed placement k and joint motion qk."""
     p = p + R @ chain.p_fixed[k]
-    R = R @ chain.R_fixed[k]
+    R = R @ chain.R_fixed[k]  # a new array: its columns 0 and 1 are rotated in place
     if chain.kinds[k] == REVOLUTE:
         c = np.cos(qk)[..., None]
         s = np.sin(qk)[..., None]
         x = R[..., :, 0]
         y = R[..., :, 1]
-        R = np.stack([c * x + s * y, c * y - s * x, R[..., :, 2]], axis=-1)
+        x_new = c * x + s * y
+        R[..., :, 1] = c * y - s * x
+        R[..., :, 0] = x_new
     else:
         p = p + R[..., :, 2] * qk[..., None]
     return R, p
+
+
+def _cross(a: Array, b: Array) -> Array:
+    """``np.cross(a, b)`` over the last axis (length 3), the same products and differences
+    (bit-identical) without ``np.cross``'s per-call overhead."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
 
 
 def fk(chain: Chain, q: Array) -> Array:
@@ -259,7 +273,7 @@ def fk_and_jacobian_numpy(chain: Chain, q: Array) -> tuple[Array, Array]:
     R_tcp = R @ chain.R_fixed[-1]
     J = np.zeros(batch + (6, n))
     rev = chain.kinds == REVOLUTE
-    lin = np.cross(z, p_tcp[..., None, :] - o)  # (..., n, 3)
+    lin = _cross(z, p_tcp[..., None, :] - o)  # (..., n, 3)
     J[..., :3, :] = np.swapaxes(np.where(rev[:, None], lin, z), -1, -2)
     J[..., 3:, :] = np.swapaxes(np.where(rev[:, None], z, 0.0), -1, -2)
     T = np.zeros(batch + (4, 4))

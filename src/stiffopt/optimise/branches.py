@@ -83,9 +83,18 @@ def _measure(J: Array) -> Array:
     den = np.maximum(d[:, :, None] * d[:, None, :], 1e-300)
     sin = np.sqrt(np.clip(num, 0, None) / den)
     n = J.shape[2]
-    iu = np.triu_indices(n, 1)
+    iu = _triu(n)
     pair = sin[:, iu[0], iu[1]].min(axis=1) if n > 1 else np.ones(J.shape[0])
     return np.minimum(rank, pair)
+
+
+_TRIU: dict[int, tuple[Array, Array]] = {}
+
+
+def _triu(n: int) -> tuple[Array, Array]:
+    if n not in _TRIU:
+        _TRIU[n] = np.triu_indices(n, 1)
+    return _TRIU[n]
 
 
 def branch_joints(robot: "Robot", samples: int = 6, seed: int = 12345, grid: int = 73
@@ -124,7 +133,9 @@ def branch_joints(robot: "Robot", samples: int = 6, seed: int = 12345, grid: int
         def inside(th: float) -> bool:  # a branch boundary the joint can cross (th or th +- pi)
             return any(lo[j] < t < hi[j] for t in (th, th + np.pi, th - np.pi))
 
-        fixed = [th for th in (0.0, np.pi / 2) if inside(th) and np.all(meas(j, np.array([th])) < 1e-7)]
+        cand = [th for th in (0.0, np.pi / 2) if inside(th)]
+        sing = np.all(meas(j, np.array(cand)) < 1e-7, axis=0) if cand else []  # one batch for both
+        fixed = [th for th, ok in zip(cand, sing) if ok]
         if fixed:  # singular at 0 or pi/2 whatever the other joints: no scan needed
             out.append((j, fixed[0]))
             continue
@@ -140,7 +151,8 @@ def branch_joints(robot: "Robot", samples: int = 6, seed: int = 12345, grid: int
         g = (np.sqrt(5) - 1) / 2
         for _ in range(60):
             c, d = b - g * (b - a), a + g * (b - a)
-            if meas(j, np.array([c])).max() < meas(j, np.array([d])).max():
+            mc, md = meas(j, np.array([c, d])).max(axis=0)  # both points in one batch
+            if mc < md:
                 b = d
             else:
                 a = c
