@@ -293,6 +293,11 @@ def note_input(path: str | Path, data: bytes | None = None) -> None:
         rec[p] = digest
 
 
+def recording() -> bool:
+    """True inside a :func:`record_inputs` block."""
+    return bool(_RECORDS)
+
+
 def note_version(key: str, version: str) -> None:
     """Report the version of something a computation used (e.g. a plugin's distribution)."""
     for rec in _RECORDS:

@@ -53,17 +53,14 @@ class Registry:
     def _discover(self) -> dict[str, metadata.EntryPoint]:
         if self._eps is None:
             found: dict[str, metadata.EntryPoint] = {}
-            sources: dict[str, str] = {}
             for ep in metadata.entry_points(group=self.group):
-                dist = getattr(getattr(ep, "dist", None), "name", "?")
                 if ep.name in found and found[ep.name].value != ep.value:
                     raise PluginError(
                         f"{self.kind} plugin name {ep.name!r} is declared twice in entry-point "
-                        f"group {self.group!r}: by {sources[ep.name]} ({found[ep.name].value}) and "
-                        f"by {dist} ({ep.value}); uninstall one"
+                        f"group {self.group!r}: by {_dist_name(found[ep.name])} "
+                        f"({found[ep.name].value}) and by {_dist_name(ep)} ({ep.value}); uninstall one"
                     )
                 found[ep.name] = ep
-                sources[ep.name] = dist
             self._eps = found
         return self._eps
 
@@ -133,10 +130,10 @@ class Registry:
     def _note(self, name: str) -> None:
         """Report the plugin's distribution and version to an active input record (a study store
         refuses to resume with another plugin version)."""
-        ep = (self._eps or {}).get(name)
-        if ep is not None:
-            from .fileio import note_version
+        from .fileio import note_version, recording
 
+        ep = (self._eps or {}).get(name)
+        if ep is not None and recording():  # the distribution's metadata is read only for a record
             dist = getattr(ep, "dist", None)
             note_version(f"plugin {self.group} {name}",
                          f"{getattr(dist, 'name', '?')} {getattr(dist, 'version', '?')}")
@@ -153,6 +150,11 @@ class Registry:
 
     def __repr__(self) -> str:
         return f"Registry({self.group!r})"
+
+
+def _dist_name(ep: metadata.EntryPoint) -> str:
+    """The distribution declaring ``ep`` (reads its metadata: only for messages)."""
+    return getattr(getattr(ep, "dist", None), "name", "?")
 
 
 ROBOTS = Registry("stiffopt.robots", "robot")

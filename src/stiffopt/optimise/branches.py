@@ -140,6 +140,10 @@ def branch_joints(robot: "Robot", samples: int = 6, seed: int = 12345, grid: int
             out.append((j, fixed[0]))
             continue
         m = meas(j, ths)
+        if np.all(m == m[:, :1]):
+            # q_j changes nothing the measure sees (a last joint turning the TCP about its own
+            # axis): the samples are not singular (checked above) at any q_j, so never a branch
+            continue
         arg = ths[np.argmin(m, axis=1)]
         # the same angle modulo pi in every sample
         ref = arg[0]
