@@ -71,3 +71,34 @@ def test_version_needs_no_command_module():
                "print(json.dumps(sorted(m for m in sys.modules if m.startswith(('typer', 'stiffopt.cli.')))))"
                .replace("import sys", "import sys, json"))
     assert json.loads(out.splitlines()[-1]) == []
+
+
+def test_collision_only_geometry_reads_no_visual_mesh(tmp_path):
+    """geometry="collision" (what `stiffopt optimise` loads): the same collision model, no
+    visual geometry and no warning about missing visual meshes; anything else is refused."""
+    import re
+    import shutil
+    import warnings
+
+    from stiffopt.description import MissingMeshWarning
+
+    src = Path(__file__).parent / "data" / "menagerie_iiwa14" / "iiwa14.xml"  # visual meshes absent
+    kw = dict(tip="link7", joint_compliance={"assume": 1e-4})
+    with pytest.warns(MissingMeshWarning, match="visual mesh"):
+        stiffopt.Robot.from_file(src, **kw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", MissingMeshWarning)  # the visual meshes are not looked for
+        coll = stiffopt.Robot.from_file(src, geometry="collision", **kw)
+    assert coll.visual_model.ngeoms == 0 and coll.collision_model.ngeoms == 46
+    shutil.copy(src, tmp_path / "iiwa14.xml")  # with readable visual meshes
+    (tmp_path / "assets").mkdir()
+    cube = "v 0 0 0\nv 0.05 0 0\nv 0 0.05 0\nv 0 0 0.05\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+    for f in re.findall(r'mesh file="([^"]+)"', src.read_text()):
+        (tmp_path / "assets" / f).write_text(cube)
+    full = stiffopt.Robot.from_file(tmp_path / "iiwa14.xml", **kw)
+    coll = stiffopt.Robot.from_file(tmp_path / "iiwa14.xml", geometry="collision", **kw)
+    assert full.visual_model.ngeoms >= 13 and coll.visual_model.ngeoms == 0
+    assert [(g.name, g.placement.homogeneous.tolist()) for g in coll.collision_model.geometryObjects] == \
+        [(g.name, g.placement.homogeneous.tolist()) for g in full.collision_model.geometryObjects]
+    with pytest.raises(stiffopt.InputError, match="geometry"):
+        stiffopt.Robot.from_file(src, geometry="visual", **kw)

@@ -133,9 +133,10 @@ class RobotSpec(_Spec):
                 raise ValueError(f"joint_compliance.assume = {jc['assume']!r}; must be > 0 rad/(N m)")
         return self
 
-    def build(self, base_dir: str | Path | None = None, package_dirs=()):
+    def build(self, base_dir: str | Path | None = None, package_dirs=(), geometry: bool | str = True):
         """The :class:`~stiffopt.Robot` (relative paths resolved against ``base_dir``; the
-        ``package_dirs`` given here are searched before the config's own)."""
+        ``package_dirs`` given here are searched before the config's own; ``geometry`` as in
+        :meth:`~stiffopt.Robot.from_file`, e.g. ``"collision"``: no visual meshes)."""
         import stiffopt
 
         base = Path(base_dir) if base_dir is not None else None
@@ -145,7 +146,8 @@ class RobotSpec(_Spec):
         kw = dict(tip=self.tip, base=self.base, locked=dict(self.locked) or None,
                   package_dirs=[*package_dirs, *(_resolve(d, base) for d in self.package_dirs)],
                   xacro_args=dict(self.xacro_args) or None,
-                  srdf=_resolve(self.srdf, base) if self.srdf else None)
+                  srdf=_resolve(self.srdf, base) if self.srdf else None,
+                  geometry=None if geometry is True else geometry)
         source = _resolve(self.urdf, base) if self.urdf is not None else self.name
         robot = stiffopt.load_robot(source, tool=self.tool.build(), joint_compliance=jc, **kw)
         spec = self.stiffness
@@ -482,8 +484,9 @@ class TaskFile:
     source: Path | None = None
     name: str = field(default="task file")
 
-    def build(self, **search_overrides) -> TaskSetup:
-        """Build robot, process, metric, obstacles, tasks and search options.
+    def build(self, *, geometry: bool | str = True, **search_overrides) -> TaskSetup:
+        """Build robot, process, metric, obstacles, tasks and search options (``geometry``:
+        ``"collision"`` reads no visual meshes, see :meth:`~stiffopt.Robot.from_file`).
 
         Raises:
             StiffoptError: one line prefixed with the file name and the field (e.g. an unknown
@@ -503,7 +506,7 @@ class TaskFile:
 
         with warnings.catch_warnings():  # refused on the next line, with the error that says it
             warnings.simplefilter("ignore", PlaceholderComplianceWarning)
-            robot = wrap("robot", lambda: s.robot.build(self.base_dir))
+            robot = wrap("robot", lambda: s.robot.build(self.base_dir, geometry=geometry))
         wrap("robot", robot.require_known_compliance)
         process = wrap("process", s.process.build)
         metric = wrap("metric", s.metric.build)

@@ -165,7 +165,7 @@ class Robot:
         locked: Mapping[str, float] | None = None,
         xacro_args: Mapping[str, str] | None = None,
         srdf: str | Path | None = None,
-        geometry: bool = True,
+        geometry: bool | Literal["collision"] = True,
     ) -> "Robot":
         """Load a robot from a URDF, xacro or MJCF file (see :mod:`stiffopt.description`).
 
@@ -191,7 +191,9 @@ class Robot:
                 locked too and leaves the chain.
             xacro_args: ``$(arg NAME)`` values for a xacro file.
             srdf: SRDF file whose ``disable_collisions`` pairs the collision checker skips.
-            geometry: load collision and visual geometry (meshes); False loads kinematics only.
+            geometry: load collision and visual geometry (meshes); ``"collision"`` the collision
+                geometry only (no visual meshes read: ``visual_model`` is empty); False
+                kinematics only.
 
         Raises:
             FileFormatError: missing, empty or malformed file (Pinocchio's errors included).
@@ -241,11 +243,13 @@ class Robot:
 
             # geometry: meshes resolved by prepare_description; a mesh Pinocchio cannot read is
             # dropped with a warning and the build retried
-            missing = list(prep.missing) if geometry else []
+            if geometry not in (True, False, "collision"):
+                raise InputError(f"geometry = {geometry!r}; give True, False or 'collision'")
+            missing = [m for m in prep.missing if geometry is True or (geometry and m.kind == "collision")]
             geoms = []
             xml = prep.xml
             for gtype in (pin.GeometryType.COLLISION, pin.GeometryType.VISUAL):
-                if not geometry:
+                if not geometry or (geometry == "collision" and gtype == pin.GeometryType.VISUAL):
                     geoms.append(pin.GeometryModel())
                     continue
                 g, xml = _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh)

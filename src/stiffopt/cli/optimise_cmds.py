@@ -35,7 +35,7 @@ def optimise_cmd(
     if starts is not None and starts < 1:
         raise InputError(f"--starts must be >= 1, got {starts}")
     tf = load_task_file(task_file)
-    setup = tf.build(seed=seed, starts=starts)
+    setup = tf.build(seed=seed, starts=starts, geometry="collision")  # no visual meshes: nothing is drawn
     robot = setup.robot
     from .. import kinematics as kin
 
