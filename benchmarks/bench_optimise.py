@@ -174,7 +174,9 @@ def _wall(cmd, env=None, reps=3) -> float:
     best = float("inf")
     for _ in range(reps):
         t = time.perf_counter()
-        r = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, **(env or {})})
+        # bytecode writing allowed, as after any install (else each run recompiles stiffopt's sources)
+        full = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+        r = subprocess.run(cmd, capture_output=True, text=True, env={**full, **(env or {})})
         best = min(best, time.perf_counter() - t)
         if r.returncode != 0:
             raise RuntimeError(f"{cmd} failed: {r.stderr[-400:]}")
@@ -187,12 +189,25 @@ def bench_cli() -> None:
 
     exe = [sys.executable, "-c", "from stiffopt.cli import run; run()"]  # the console script's body
     hole = str(HERE.parent / "examples" / "drill_hole.yaml")
-    t_imp = _wall([sys.executable, "-c", "import stiffopt"])
     _wall([*exe, "optimise", hole], reps=1)
-    t_warm = _wall([*exe, "optimise", hole])
+    t_imp = t_warm = float("inf")
+    for _ in range(5):  # interleaved with its peer: the same machine load for both
+        t_imp = min(t_imp, _wall([sys.executable, "-c", "import stiffopt"], reps=1))
+        t_warm = min(t_warm, _wall([*exe, "optimise", hole], reps=1))
+    t_help = _wall([*exe, "--help"])
+    try:
+        t_ver = _wall([*exe, "--version"])
+    except RuntimeError:  # older checkouts have no --version
+        t_ver = float("nan")
+    t_cold = float("inf")
+    for _ in range(3):  # each with its own empty cache
+        tmp = tempfile.mkdtemp(prefix="stiffopt-cold-")
+        try:
+            t_cold = min(t_cold, _wall([*exe, "optimise", hole], env={"NUMBA_CACHE_DIR": tmp}, reps=1))
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
     tmp = tempfile.mkdtemp(prefix="stiffopt-cold-")
     try:
-        t_cold = _wall([*exe, "optimise", hole], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
         try:
             t_wu_cold = _wall([*exe, "warmup"], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
             t_wu_warm = _wall([*exe, "warmup"], env={"NUMBA_CACHE_DIR": tmp}, reps=1)
@@ -204,6 +219,8 @@ def bench_cli() -> None:
     print(f"  warm {t_warm:.2f} s   bare python -c 'import stiffopt' {t_imp:.2f} s   ratio {t_warm / t_imp:.2f}x "
           f"(goal <= 2.5x)")
     print(f"  empty kernel cache {t_cold:.2f} s   warm {t_warm:.2f} s   ratio {t_cold / t_warm:.2f}x (goal <= 3x)")
+    print(f"  stiffopt --help {t_help:.2f} s ({t_help / t_imp:.2f}x), stiffopt --version {t_ver:.2f} s "
+          f"({t_ver / t_imp:.2f}x) against the bare import; breakdown: benchmarks/bench_cli.py")
     print(f"  stiffopt warmup: empty cache {t_wu_cold:.1f} s (compiles every kernel), cached {t_wu_warm:.2f} s")
 
 
