@@ -54,17 +54,23 @@ def _env() -> dict[str, str]:
     return env
 
 
-def _time(cmd: list[str], env: dict[str, str]) -> float:
+def _time(cmd: list[str], env: dict[str, str]) -> tuple[float, float]:
+    """Wall time and CPU time (user + system) of one run of ``cmd``, s."""
     t = time.perf_counter()
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
+    err = p.stderr.read()
+    _, status, ru = os.wait4(p.pid, 0)
     dt = time.perf_counter() - t
-    if r.returncode != 0:
-        raise RuntimeError(f"{cmd} failed: {r.stderr[-600:]}")
-    return dt
+    p.returncode = os.waitstatus_to_exitcode(status)
+    p.stderr.close()
+    if p.returncode != 0:
+        raise RuntimeError(f"{cmd} failed: {err[-600:].decode(errors='replace')}")
+    return dt, ru.ru_utime + ru.ru_stime
 
 
-def measure(reps: int = 5) -> dict[str, float]:
-    """Best wall time (s) of every stage and command, ``reps`` interleaved rounds."""
+def measure(reps: int = 5) -> tuple[dict[str, float], dict[str, float]]:
+    """Best wall time and best CPU time (s) of every stage and command, ``reps`` interleaved
+    rounds."""
     env = _env()
     py = sys.executable
     cmds = {label: [py, "-c", code] for label, code in STAGES}
@@ -75,30 +81,35 @@ def measure(reps: int = 5) -> dict[str, float]:
     for c in cmds.values():  # bytecode written, caches warm
         _time(c, env)
     best = {k: float("inf") for k in cmds}
+    cpu = dict(best)
     for _ in range(reps):
         for k, c in cmds.items():
-            best[k] = min(best[k], _time(c, env))
-    return best
+            w, u = _time(c, env)
+            best[k], cpu[k] = min(best[k], w), min(cpu[k], u)
+    return best, cpu
 
 
 def main() -> int:
     reps = int(sys.argv[sys.argv.index("--reps") + 1]) if "--reps" in sys.argv else 5
-    best = measure(reps)
-    peer = best["import stiffopt  [the peer]"]
-    print(f"stiffopt optimise examples/drill_hole.yaml: where the time goes (best of {reps}, fresh "
-          f"processes; load {os.getloadavg()[0]:.1f})")
-    prev = 0.0
+    wall, cpu = measure(reps)
+    peer = "import stiffopt  [the peer]"
+    hole, js = "stiffopt optimise drill_hole.yaml  (table)", "stiffopt optimise drill_hole.yaml --json"
+    print(f"stiffopt optimise examples/drill_hole.yaml: where the time goes (best of {reps} interleaved "
+          f"fresh processes; load {os.getloadavg()[0]:.1f}); CPU time (user + system) is steadier "
+          "than wall time on a loaded machine")
+    print(f"  {'stage (each does all of the previous ones, then more)':66s} {'CPU':>8s} {'wall':>8s}")
+    prev_c = prev_w = 0.0
     for label, _ in STAGES:
-        t = best[label]
-        print(f"  {label:66s} +{(t - prev) * 1e3:6.0f} ms  (total {t:.3f} s)")
-        prev = t
-    for k in ("stiffopt optimise drill_hole.yaml  (table)", "stiffopt optimise drill_hole.yaml --json"):
-        print(f"  {k:66s} +{(best[k] - prev) * 1e3:6.0f} ms  (total {best[k]:.3f} s: typer parsing, output)")
-    print(f"peer: python -c 'import stiffopt' {peer:.3f} s")
-    for k, goal in (("stiffopt optimise drill_hole.yaml  (table)", " (goal <= 2.5x)"),
-                    ("stiffopt optimise drill_hole.yaml --json", ""), ("stiffopt --help", ""),
-                    ("stiffopt --version", "")):
-        print(f"  {k:44s} {best[k]:.3f} s = {best[k] / peer:.2f}x the peer{goal}")
+        print(f"  {label:66s} +{(cpu[label] - prev_c) * 1e3:5.0f} ms +{(wall[label] - prev_w) * 1e3:5.0f} ms"
+              f"   (total CPU {cpu[label]:.3f} s)")
+        prev_c, prev_w = cpu[label], wall[label]
+    for k in (hole, js):
+        print(f"  {k + ': parsing, output':66s} +{(cpu[k] - prev_c) * 1e3:5.0f} ms +{(wall[k] - prev_w) * 1e3:5.0f} ms"
+              f"   (total CPU {cpu[k]:.3f} s)")
+    print(f"peer: python -c 'import stiffopt': wall {wall[peer]:.3f} s, CPU {cpu[peer]:.3f} s")
+    for k, goal in ((hole, " (goal <= 2.5x)"), (js, ""), ("stiffopt --help", ""), ("stiffopt --version", "")):
+        print(f"  {k:44s} wall {wall[k]:.3f} s = {wall[k] / wall[peer]:.2f}x the peer, "
+              f"CPU {cpu[k]:.3f} s = {cpu[k] / cpu[peer]:.2f}x{goal}")
     return 0
 
 
