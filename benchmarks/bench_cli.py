@@ -68,6 +68,32 @@ def _time(cmd: list[str], env: dict[str, str]) -> tuple[float, float]:
     return dt, ru.ru_utime + ru.ru_stime
 
 
+def _time_tty(cmd: list[str], env: dict[str, str]) -> tuple[float, float]:
+    """:func:`_time` with stdout on a pseudo-terminal (rich prints the coloured tables)."""
+    import pty
+
+    master, slave = pty.openpty()
+    t = time.perf_counter()
+    p = subprocess.Popen(cmd, stdout=slave, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, env=env)
+    os.close(slave)
+    while True:
+        try:
+            if not os.read(master, 1 << 16):
+                break
+        except OSError:  # the terminal closed with the process
+            break
+    _, status, ru = os.wait4(p.pid, 0)
+    dt = time.perf_counter() - t
+    os.close(master)
+    p.returncode = os.waitstatus_to_exitcode(status)
+    if p.returncode != 0:
+        raise RuntimeError(f"{cmd} failed on a terminal")
+    return dt, ru.ru_utime + ru.ru_stime
+
+
+TTY = "stiffopt optimise drill_hole.yaml  (table, on a terminal)"
+
+
 def measure(reps: int = 5) -> tuple[dict[str, float], dict[str, float]]:
     """Best wall time and best CPU time (s) of every stage and command, ``reps`` interleaved
     rounds."""
@@ -78,13 +104,14 @@ def measure(reps: int = 5) -> tuple[dict[str, float], dict[str, float]]:
     cmds["stiffopt optimise drill_hole.yaml --json"] = [py, "-c", CLI, "optimise", HOLE, "--json"]
     cmds["stiffopt --help"] = [py, "-c", CLI, "--help"]
     cmds["stiffopt --version"] = [py, "-c", CLI, "--version"]
+    cmds[TTY] = cmds["stiffopt optimise drill_hole.yaml  (table)"]
     for c in cmds.values():  # bytecode written, caches warm
         _time(c, env)
     best = {k: float("inf") for k in cmds}
     cpu = dict(best)
     for _ in range(reps):
         for k, c in cmds.items():
-            w, u = _time(c, env)
+            w, u = (_time_tty if k == TTY else _time)(c, env)
             best[k], cpu[k] = min(best[k], w), min(cpu[k], u)
     return best, cpu
 
@@ -107,7 +134,10 @@ def main() -> int:
         print(f"  {k + ': parsing, output':66s} +{(cpu[k] - prev_c) * 1e3:5.0f} ms +{(wall[k] - prev_w) * 1e3:5.0f} ms"
               f"   (total CPU {cpu[k]:.3f} s)")
     print(f"peer: python -c 'import stiffopt': wall {wall[peer]:.3f} s, CPU {cpu[peer]:.3f} s")
-    for k, goal in ((hole, " (goal <= 2.5x)"), (js, ""), ("stiffopt --help", ""), ("stiffopt --version", "")):
+    floor = "pinocchio (+ coal)"
+    print(f"  {'the floor: imports the command needs before any work (to pinocchio)':44s} wall {wall[floor]:.3f} s = "
+          f"{wall[floor] / wall[peer]:.2f}x the peer, CPU {cpu[floor]:.3f} s = {cpu[floor] / cpu[peer]:.2f}x")
+    for k, goal in ((hole, " (goal <= 2.5x)"), (TTY, ""), (js, ""), ("stiffopt --help", ""), ("stiffopt --version", "")):
         print(f"  {k:44s} wall {wall[k]:.3f} s = {wall[k] / wall[peer]:.2f}x the peer, "
               f"CPU {cpu[k]:.3f} s = {cpu[k] / cpu[peer]:.2f}x{goal}")
     return 0
