@@ -1,4 +1,4 @@
-"""Command-line start-up (issue 16): ``python benchmarks/bench_cli.py [--reps N]``.
+"""Command-line start-up (issue 16): ``python benchmarks/bench_cli.py [--reps N | --quick]``.
 
 Where the wall time of ``stiffopt optimise examples/drill_hole.yaml`` goes, as a staircase of
 fresh processes that each do a little more of what the command does (same order). Every stage is
@@ -117,7 +117,8 @@ def measure(reps: int = 5) -> tuple[dict[str, float], dict[str, float]]:
 
 
 def main() -> int:
-    reps = int(sys.argv[sys.argv.index("--reps") + 1]) if "--reps" in sys.argv else 5
+    reps = (int(sys.argv[sys.argv.index("--reps") + 1]) if "--reps" in sys.argv
+            else 3 if "--quick" in sys.argv else 7)
     wall, cpu = measure(reps)
     peer = "import stiffopt  [the peer]"
     hole, js = "stiffopt optimise drill_hole.yaml  (table)", "stiffopt optimise drill_hole.yaml --json"
