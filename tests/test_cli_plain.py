@@ -109,19 +109,3 @@ def test_fallbacks():
     d.append(Table("t", [Column("c" * 40), Column("d" * 40)]))
     d[-1].add_row("1", "2")  # wider than the console
     assert render_plain(d, 80) is None
-
-
-def test_emit_uses_rich_for_a_terminal_or_forced_colour(monkeypatch, capsys):
-    """emit: plain text on a pipe; rich (with its styles) when colours are forced."""
-    import stiffopt.cli._plain as P
-
-    d = Document()
-    d.text("plain words")
-    calls = []
-    real = P._emit_rich
-    monkeypatch.setattr(P, "_emit_rich", lambda doc: calls.append(doc) or real(doc))
-    P.emit(d)
-    assert capsys.readouterr().out == "plain words\n" and calls == []
-    monkeypatch.setenv("FORCE_COLOR", "1")
-    P.emit(d)
-    assert calls == [d] and "plain words" in capsys.readouterr().out

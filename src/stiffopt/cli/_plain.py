@@ -104,7 +104,7 @@ _PLAIN_CHARS = re.compile(r"[ -~\n]*")  # printable ASCII and newlines
 def _plain_width() -> int | None:
     """The width rich would use for ``Console(width=min(Console().width, 80))`` writing to
     stdout, or None when rich would print styles or behave otherwise (a terminal, a notebook,
-    FORCE_COLOR / TTY_COMPATIBLE set, an encoding other than UTF, Windows)."""
+    FORCE_COLOR / TTY_COMPATIBLE set, Windows)."""
     env = os.environ
     if os.name != "posix" or "IPython" in sys.modules or "idlelib" in sys.modules:
         return None
@@ -115,8 +115,6 @@ def _plain_width() -> int | None:
             return None
     except (AttributeError, ValueError):
         return None
-    if not (getattr(sys.stdout, "encoding", "utf-8") or "utf-8").lower().startswith("utf"):
-        return None  # rich draws ASCII boxes then
     cols = env.get("COLUMNS")
     if cols is not None and cols.isdigit():
         width = int(cols)
