@@ -37,7 +37,7 @@ def _run(code: str) -> str:
 
 def test_one_command_imports_only_its_module():
     """`stiffopt optimise` in a fresh process: no other command module, no numba, scipy,
-    matplotlib, dask, study or viewer code; no rich when the output is not a terminal."""
+    matplotlib, dask, study or viewer code."""
     out = _run(
         "import sys, io, contextlib\n"
         "from stiffopt.cli import main\n"
@@ -48,7 +48,7 @@ def test_one_command_imports_only_its_module():
     mods = set(out.split())
     loaded = {m.rsplit(".", 1)[1] for m in mods if m.startswith("stiffopt.cli.") and m.endswith("_cmds")}
     assert loaded == {"optimise_cmds"}
-    for heavy in ("numba", "scipy", "matplotlib", "dask", "rich", "stiffopt.study", "stiffopt.viewer"):
+    for heavy in ("numba", "scipy", "matplotlib", "dask", "stiffopt.study", "stiffopt.viewer"):
         assert heavy not in mods, heavy
 
 

@@ -94,22 +94,23 @@ def verdict_line(res, level: float = 0.95) -> str:
 
 
 def _print_tables(robot, names, results, source) -> None:
-    from ..verdict import has_verdict, verdict
-    from ._plain import Column, Document, Table, emit
+    from rich.console import Console
+    from rich.markup import escape
+    from rich.table import Table
 
-    doc = Document()
-    doc.text(robot.stiffness_model.summary())
+    from ..verdict import has_verdict, verdict
+
+    con = Console(width=min(Console().width, 80))
+    con.print(robot.stiffness_model.summary())
     if results and results[0].unchecked_links:
-        doc.text(f"not checked for collisions (meshes not found): {', '.join(results[0].unchecked_links)}")
+        con.print(f"not checked for collisions (meshes not found): {', '.join(results[0].unchecked_links)}")
     if results and results[0].relative_only:
-        rest = ": joint compliances assumed (joint_compliance: {assume: ...}); metric values are not the real robot's"
-        doc.text("[bold]relative ranking only[/bold]" + rest, plain="relative ranking only" + rest)
+        con.print("[bold]relative ranking only[/bold]: joint compliances assumed "
+                  "(joint_compliance: {assume: ...}); metric values are not the real robot's")
     for name, res in zip(names, results):
         if not res.reachable:
-            tail = f" ({res.reason}); {res.evaluated} configurations evaluated"
-            doc.text(lambda name=name, res=res: (
-                f"[bold]{_esc(name)}[/bold]: [red]unreachable[/red] ({_esc(res.reason)}); "
-                f"{res.evaluated} configurations evaluated"), plain=f"{name}: unreachable" + tail)
+            con.print(f"[bold]{escape(name)}[/bold]: [red]unreachable[/red] ({escape(res.reason)}); "
+                      f"{res.evaluated} configurations evaluated")
             continue
         stroke = res.best.stroke is not None
         rows = [(str(i + 1), s) for i, s in enumerate(res.solutions)]
@@ -117,11 +118,13 @@ def _print_tables(robot, names, results, source) -> None:
             rows.append(("worst", res.worst))
         unit = _unit(res.metric_name)
         vcol = has_verdict(res.metric_name)
+        t = Table(title=escape(f"{name}: metric {res.metric_name!r} [{unit}] (lower is better)"),
+                  title_justify="left")
         cols = (["rank", f"metric\n[{unit}]"] + (["stroke\n[" + unit + "]"] if stroke else ["x best\n[1]"])
                 + (["ok"] if vcol else [])
                 + ["branch", "rot\n[deg]", "limit\n[deg]", "sigma\nmin [1]", "clear.\n[mm]"])
-        t = Table(f"{name}: metric {res.metric_name!r} [{unit}] (lower is better)",
-                  [Column(c, "left" if c in ("rank", "branch", "ok") else "right") for c in cols])
+        for c in cols:
+            t.add_column(escape(c), justify="left" if c in ("rank", "branch", "ok") else "right")
         for label, s in rows:
             cells = [label, f"{s.metric:.4g}"]
             if stroke:
@@ -137,38 +140,32 @@ def _print_tables(robot, names, results, source) -> None:
                       f"{np.degrees(s.margins['joint_limit']):.1f}", f"{s.margins['singularity']:.3f}",
                       "inf" if not np.isfinite(clr) else f"{clr * 1e3:.0f}"]
             t.add_row(*cells, style="bold green" if s is res.best else ("red" if label == "worst" else None))
-        doc.append(t)
-        doc.text(("stroke = value over the feed stroke (ranks the solutions)" if stroke else
-                  "x best = metric / best metric")
-                 + ("; ok = meets the requirement (" + ("m <= 1" if res.metric_name == "tolerance" else
-                                                        "P >= 0.95") + ")" if vcol else "")
-                 + "; limit = distance to the nearest joint limit; sigma min = "
-                 "smallest singular value of the task Jacobian (m/rad mixed); clear. = clearance to "
-                 "obstacles; branch = signs of q2 q4 q6")
-        tq = Table("joint configurations [deg]",
-                   [Column("rank", escape=False)]
-                   + [Column(f"q{j + 1}", "right", escape=False) for j in range(robot.n)])
+        con.print(t)
+        con.print(("stroke = value over the feed stroke (ranks the solutions)" if stroke else
+                   "x best = metric / best metric")
+                  + ("; ok = meets the requirement (" + ("m <= 1" if res.metric_name == "tolerance" else
+                                                         "P >= 0.95") + ")" if vcol else "")
+                  + "; limit = distance to the nearest joint limit; sigma min = "
+                  "smallest singular value of the task Jacobian (m/rad mixed); clear. = clearance to "
+                  "obstacles; branch = signs of q2 q4 q6")
+        tq = Table(title=escape("joint configurations [deg]"), title_justify="left")
+        tq.add_column("rank")
+        for j in range(robot.n):
+            tq.add_column(f"q{j + 1}", justify="right")
         for label, s in rows:
             tq.add_row(label, *(f"{v:.1f}" for v in np.degrees(s.q)))
-        doc.append(tq)
-        doc.text(f"joints q1..q{robot.n}: {', '.join(robot.joint_names)}")
+        con.print(tq)
+        con.print(f"joints q1..q{robot.n}: {', '.join(robot.joint_names)}")
         if res.branch_joints:
-            doc.text(f"branch: signs of sin(q) for {', '.join(res.branch_joints)}")
+            con.print(f"branch: signs of sin(q) for {', '.join(res.branch_joints)}")
         msg = f"{res.evaluated} configurations evaluated in {res.stats.get('seconds', 0):.2f} s"
         if res.worst is not None:
             msg += (f"; best {res.best.metric:.4g}, worst {res.worst.metric:.4g}: the worst "
                     f"configuration found is {res.ratio:.1f}x the best")
-        doc.text(msg)
+        con.print(msg)
         line = verdict_line(res)
         if line:
-            doc.literal(line, style="bold" if "NO configuration" in line else None)
-    emit(doc)
-
-
-def _esc(text: str) -> str:
-    from rich.markup import escape
-
-    return escape(text)
+            con.print(escape(line), style="bold" if "NO configuration" in line else None)
 
 
 def _unit(name: str) -> str:
