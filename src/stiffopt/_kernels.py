@@ -1072,6 +1072,12 @@ def _warmup_extended() -> None:
     _extended_kernels.warmup()
 
 
+def _warmup_refine() -> None:
+    from .optimise import _refine_kernels  # the search's refinement steps
+
+    _refine_kernels.warmup()
+
+
 def warmup(progress=None) -> list[str]:
     """Compile (or load from the disk cache) every kernel with the argument types stiffopt uses.
 
@@ -1109,6 +1115,7 @@ def warmup(progress=None) -> list[str]:
                                              tol_rot=1.0, max_step=0.1)),
         ("task_rows_batch", lambda: task_rows(ch, q, np.eye(4), free_rotation=True, axial=(0.0, 0.0))),
         ("extended stiffness kernels", _warmup_extended),
+        ("refinement kernels", _warmup_refine),
     ]
     for i, (name, fn) in enumerate(steps):
         if progress is not None:

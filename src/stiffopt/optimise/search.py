@@ -164,6 +164,7 @@ class _Problem:
         self.axial = task.axial_offset
         # rows constraining the manifold (axial offset free -> z not a constraint)
         self.rows = list(task.constrained_rows)
+        self.rows_i64 = np.asarray(self.rows, dtype=np.int64)
         self.k = len(self.rows)
         self.d = robot.n - self.k
         self.bounds = joint_bounds(robot, margin)
@@ -229,87 +230,142 @@ def _fd_grad_hess(c0: Array, cp: Array, d: int, h: float) -> tuple[Array, Array]
 
 
 def _refine(prob: _Problem, ev: _Evaluator, checker, opts: SearchOptions, q: Array, T_c: Array,
-            c: Array, stats: dict) -> tuple[Array, Array]:
-    """Trust-region Newton descent on the constraint manifold, batched over candidates."""
+            c: Array, stats: dict, compiled: bool | None = None) -> tuple[Array, Array]:
+    """Trust-region Newton descent on the constraint manifold, batched over candidates.
+
+    Each iteration computes the trial steps of every active candidate (:func:`_trials_numpy`, the
+    reference, or :func:`_trials_compiled`, the same arithmetic in two compiled calls with the
+    metric called in between) and then accepts, per candidate, the best collision-free trial
+    that lowers the cost (:func:`_accept`). ``compiled``: None picks the compiled steps where
+    they apply (numba, null-space dimension 1 or 2)."""
     K, n = q.shape
     d = prob.d
     if d <= 0 or opts.refine_iters == 0:
         return q, c
+    if compiled is None:
+        compiled = _compiled_refine(prob)
+    trials = _trials_compiled if compiled else _trials_numpy
     q, c = q.copy(), c.copy()
     alpha = np.full(K, 0.3)
     active = np.ones(K, dtype=bool)
     P = _probe_set(d)
-    p = P.shape[0]
-    h = opts.fd_step
     for _ in range(opts.refine_iters):
         A = np.flatnonzero(active)
         if A.size == 0:
             break
         stats["refine_iterations"] = stats.get("refine_iterations", 0) + 1
-        qa, Ta = q[A], T_c[A]
-        Jk = prob.jacobian_rows(qa, Ta)
-        _, _, Vt = np.linalg.svd(Jk)  # (Ka, n, n)
-        N = np.swapaxes(Vt[:, prob.k:, :], 1, 2)  # (Ka, n, d)
-        # probes re-projected onto the manifold (no bound clipping: tiny steps past a limit are fine)
-        Q = qa[:, None, :] + h * np.einsum("knd,pd->kpn", N, P)
-        Tq = Ta[0] if prob.free_rotation else np.repeat(Ta, p, axis=0)
-        Qp, okp = prob.project(Q.reshape(-1, n), Tq, bounded=False, max_iter=6)
-        cp = ev.cost(Qp).reshape(-1, p)
-        cp = np.where(okp.reshape(-1, p), cp, np.inf)
-        g, H = _fd_grad_hess(c[A], cp, d, h)
-        badfd = ~np.all(np.isfinite(cp), axis=1)
-        gn = np.linalg.norm(g, axis=1)
-        # Newton step where H is positive definite
-        w, V = np.linalg.eigh(np.where(np.isfinite(H), H, 0.0))
-        pd = (w[:, 0] > 1e-12 * np.maximum(np.abs(w[:, -1]), 1e-300)) & ~badfd
-        winv = np.where(pd[:, None], 1.0 / np.where(pd[:, None], w, 1.0), 0.0)
-        dN = -np.einsum("kij,kj,klj,kl->ki", V, winv, V, g)
-        lN = np.linalg.norm(dN, axis=1)
-        aA = alpha[A]
-        ghat = -g / np.maximum(gn, 1e-300)[:, None]
-        ghat = np.where(np.isfinite(ghat), ghat, 0.0)
-        tN = np.where(pd[:, None], dN * np.minimum(1.0, aA / np.maximum(lN, 1e-300))[:, None], aA[:, None] * ghat)
-        trials = np.stack([tN, aA[:, None] * ghat, 0.25 * aA[:, None] * ghat], axis=1)  # (Ka, 3, d)
-        nt = trials.shape[1]
-        Qt = qa[:, None, :] + np.einsum("knd,ktd->ktn", N, trials)
-        Tt = Ta[0] if prob.free_rotation else np.repeat(Ta, nt, axis=0)
-        Qtp, okt = prob.project(Qt.reshape(-1, n), Tt, bounded=True, max_iter=10)
-        ct = ev.cost(Qtp)
-        sig = prob.sigma_min(Qtp, Tt)
-        feas = okt & (sig >= opts.singularity_margin) & np.isfinite(ct)
-        ct = np.where(feas, ct, np.inf).reshape(-1, nt)
-        Qtp = Qtp.reshape(-1, nt, n)
-        order = np.argsort(ct, axis=1)
-        improved = np.zeros(A.size, dtype=bool)
-        step_len = np.zeros(A.size)
-        for a_i, k in enumerate(A):
-            c_old = c[k]
-            for t in order[a_i]:
-                ctk = ct[a_i, t]
-                if not ctk < c_old - 1e-13 * abs(c_old):
-                    break
-                if checker is not None:
-                    stats["collision_checks"] = stats.get("collision_checks", 0) + 1
-                    if checker.clearance(Qtp[a_i, t][None])[0] < opts.clearance:
-                        continue
-                step_len[a_i] = np.linalg.norm(Qtp[a_i, t] - q[k])
-                rel = (c_old - ctk) / max(abs(c_old), 1e-300)
-                q[k], c[k] = Qtp[a_i, t], ctk
-                improved[a_i] = True
-                if t == 0 and pd[a_i] and lN[a_i] <= aA[a_i]:
-                    alpha[k] = min(max(aA[a_i], 2 * lN[a_i]), 1.0)
-                elif t in (0, 1):
-                    alpha[k] = min(2 * aA[a_i], 1.0)
-                else:
-                    alpha[k] = 0.5 * aA[a_i]
-                if rel < 1e-10 or step_len[a_i] < 1e-6:
-                    active[k] = False
-                break
-            if not improved[a_i]:
-                alpha[k] = 0.25 * aA[a_i]
-                if alpha[k] < 1e-5:
-                    active[k] = False
+        Qtp, ct, pd, lN = trials(prob, ev, opts, q[A], T_c[A], c[A], alpha[A], P)
+        _accept(checker, opts, stats, A, q, c, alpha, active, Qtp, ct, pd, lN)
     return q, c
+
+
+def _compiled_refine(prob: _Problem) -> bool:
+    """The compiled refinement steps apply: numba in use, a kinematic chain, d in (1, 2)."""
+    from .. import kinematics as kin
+
+    if not (kin.use_compiled() and hasattr(prob.robot, "chain")):
+        return False
+    from ._refine_kernels import HAVE_NUMBA, SUPPORTED_D
+
+    return HAVE_NUMBA and prob.d in SUPPORTED_D
+
+
+def _trials_numpy(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Array, Ta: Array, ca: Array,
+                  aA: Array, P: Array) -> tuple[Array, Array, Array, Array]:
+    """The reference step: ``(Qtp (Ka, 3, n), ct (Ka, 3), pd (Ka,), lN (Ka,))``: the projected trials
+    (Newton or steepest-descent step capped at the trust radius, steepest descent at it and at a
+    quarter of it), their costs (inf where infeasible), Newton step taken, Newton step length."""
+    n, d, h = qa.shape[1], prob.d, opts.fd_step
+    p = P.shape[0]
+    Jk = prob.jacobian_rows(qa, Ta)
+    _, _, Vt = np.linalg.svd(Jk)  # (Ka, n, n)
+    N = np.swapaxes(Vt[:, prob.k:, :], 1, 2)  # (Ka, n, d)
+    # probes re-projected onto the manifold (no bound clipping: tiny steps past a limit are fine)
+    Q = qa[:, None, :] + h * np.einsum("knd,pd->kpn", N, P)
+    Tq = Ta[0] if prob.free_rotation else np.repeat(Ta, p, axis=0)
+    Qp, okp = prob.project(Q.reshape(-1, n), Tq, bounded=False, max_iter=6)
+    cp = ev.cost(Qp).reshape(-1, p)
+    cp = np.where(okp.reshape(-1, p), cp, np.inf)
+    g, H = _fd_grad_hess(ca, cp, d, h)
+    badfd = ~np.all(np.isfinite(cp), axis=1)
+    gn = np.linalg.norm(g, axis=1)
+    # Newton step where H is positive definite
+    w, V = np.linalg.eigh(np.where(np.isfinite(H), H, 0.0))
+    pd = (w[:, 0] > 1e-12 * np.maximum(np.abs(w[:, -1]), 1e-300)) & ~badfd
+    winv = np.where(pd[:, None], 1.0 / np.where(pd[:, None], w, 1.0), 0.0)
+    dN = -np.einsum("kij,kj,klj,kl->ki", V, winv, V, g)
+    lN = np.linalg.norm(dN, axis=1)
+    ghat = -g / np.maximum(gn, 1e-300)[:, None]
+    ghat = np.where(np.isfinite(ghat), ghat, 0.0)
+    tN = np.where(pd[:, None], dN * np.minimum(1.0, aA / np.maximum(lN, 1e-300))[:, None], aA[:, None] * ghat)
+    trials = np.stack([tN, aA[:, None] * ghat, 0.25 * aA[:, None] * ghat], axis=1)  # (Ka, 3, d)
+    nt = trials.shape[1]
+    Qt = qa[:, None, :] + np.einsum("knd,ktd->ktn", N, trials)
+    Tt = Ta[0] if prob.free_rotation else np.repeat(Ta, nt, axis=0)
+    Qtp, okt = prob.project(Qt.reshape(-1, n), Tt, bounded=True, max_iter=10)
+    ct = ev.cost(Qtp)
+    sig = prob.sigma_min(Qtp, Tt)
+    feas = okt & (sig >= opts.singularity_margin) & np.isfinite(ct)
+    ct = np.where(feas, ct, np.inf).reshape(-1, nt)
+    return Qtp.reshape(-1, nt, n), ct, pd, lN
+
+
+def _trials_compiled(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Array, Ta: Array, ca: Array,
+                     aA: Array, P: Array) -> tuple[Array, Array, Array, Array]:
+    """:func:`_trials_numpy` with everything but the metric in two compiled calls
+    (:mod:`stiffopt.optimise._refine_kernels`); the same values bit for bit."""
+    from . import _refine_kernels as rk
+
+    n, p, h = qa.shape[1], P.shape[0], opts.fd_step
+    chain, task = prob.robot.chain, prob.task
+    rows = prob.rows_i64
+    N, Qp, okp = rk.probes(chain, Ta, prob.free_rotation, prob.axial, rows, qa, P, h, prob.proj)
+    cp = ev.cost(Qp).reshape(-1, p)
+    cp = np.where(okp.reshape(-1, p), cp, np.inf)
+    Qtp, okt, Jt, pd, lN = rk.trials(chain, Ta, task.free_rotation, prob.axial, rows, qa, ca, cp, aA, N, h,
+                                     prob.bounds, prob.proj)
+    ct = ev.cost(Qtp)
+    sig = np.linalg.svd(Jt, compute_uv=False)[:, -1]
+    feas = okt & (sig >= opts.singularity_margin) & np.isfinite(ct)
+    ct = np.where(feas, ct, np.inf).reshape(-1, 3)
+    return Qtp.reshape(-1, 3, n), ct, pd, lN
+
+
+def _accept(checker, opts: SearchOptions, stats: dict, A: Array, q: Array, c: Array, alpha: Array,
+            active: Array, Qtp: Array, ct: Array, pd: Array, lN: Array) -> None:
+    """Per active candidate ``A[i]``: take the cheapest trial that lowers its cost and is
+    collision-free (trials in cost order, the checker called only until one passes), and adapt
+    its trust radius; candidates that stop improving become inactive. Updates q, c, alpha, active."""
+    aA = alpha[A]
+    order = np.argsort(ct, axis=1)
+    for a_i, k in enumerate(A.tolist()):
+        c_old = c[k]
+        improved = False
+        for t in order[a_i].tolist():
+            ctk = ct[a_i, t]
+            if not ctk < c_old - 1e-13 * abs(c_old):
+                break
+            if checker is not None:
+                stats["collision_checks"] = stats.get("collision_checks", 0) + 1
+                if checker.clearance(Qtp[a_i, t][None])[0] < opts.clearance:
+                    continue
+            step_len = np.linalg.norm(Qtp[a_i, t] - q[k])
+            rel = (c_old - ctk) / max(abs(c_old), 1e-300)
+            q[k], c[k] = Qtp[a_i, t], ctk
+            improved = True
+            if t == 0 and pd[a_i] and lN[a_i] <= aA[a_i]:
+                alpha[k] = min(max(aA[a_i], 2 * lN[a_i]), 1.0)
+            elif t in (0, 1):
+                alpha[k] = min(2 * aA[a_i], 1.0)
+            else:
+                alpha[k] = 0.5 * aA[a_i]
+            if rel < 1e-10 or step_len < 1e-6:
+                active[k] = False
+            break
+        if not improved:
+            alpha[k] = 0.25 * aA[a_i]
+            if alpha[k] < 1e-5:
+                active[k] = False
 
 
 def _make_checker(robot, obstacles, opts: SearchOptions):

@@ -1,0 +1,253 @@
+"""Compiled (numba) steps of the local refinement of :mod:`stiffopt.optimise.search` (``_refine``).
+
+One refinement iteration of the reference (numpy) loop is, per candidate: the null-space basis
+``N`` of the task Jacobian rows (SVD), the finite-difference probes ``q + h N P`` re-projected onto
+the manifold by IK, their costs (the metric), the gradient and Hessian from those costs, the
+trust-region trial steps re-projected by IK, their costs and singularity margins, and the
+acceptance (collision checks). The metric and the collision checks stay in Python (any metric
+plugin works); everything between them is compiled here, in two calls per iteration:
+
+* :func:`probes` -- task Jacobian rows, null-space basis and projected probes of every active
+  candidate;
+* :func:`trials` -- gradient, Hessian, trust-region steps, projected trials and their task
+  Jacobian rows (for the singularity margin).
+
+The arithmetic reproduces the numpy reference operation by operation (the same SVD and
+eigen-decomposition LAPACK routines, the same summation orders, no fast-math contraction) and
+the projections call the same compiled IK loop (:func:`stiffopt._kernels.solve_lm_kernel`), so
+both paths give the same iterates bit for bit; ``tests/test_refine_kernels.py`` holds them to it.
+Only null-space dimensions 1 and 2 are compiled (the 4-operand contraction of the Newton step is
+matched for those); others use the reference.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._kernels import HAVE_NUMBA
+
+__all__ = ["HAVE_NUMBA", "probes", "trials", "warmup", "SUPPORTED_D"]
+
+SUPPORTED_D = (1, 2)
+
+if HAVE_NUMBA:
+    import numba as _nb
+
+    from .._kernels import _WATCHED, _eval_one, solve_lm_kernel, workspace
+
+    # no fastmath: every operation rounds as numpy's does
+    _jit = _nb.njit(cache=True, nogil=True, error_model="numpy")
+    _WATCHED[__name__] = ("probe_kernel", "trial_kernel")
+
+    @_jit
+    def _npmax(a, b):  # pragma: no cover - compiled
+        """np.maximum: NaN if either is NaN."""
+        if np.isnan(a) or np.isnan(b):
+            return np.nan
+        return a if a >= b else b
+
+    @_jit
+    def _npmin(a, b):  # pragma: no cover - compiled
+        """np.minimum: NaN if either is NaN."""
+        if np.isnan(a) or np.isnan(b):
+            return np.nan
+        return a if a <= b else b
+
+    @_jit
+    def _rows_at(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T, J, r, Jr, E, out):  # pragma: no cover
+        """out (k, n) = the task Jacobian rows ``rows`` at qv (as ``_Problem.jacobian_rows``)."""
+        _eval_one(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, r, Jr, E)
+        n = kinds.shape[0]
+        for a in range(rows.shape[0]):
+            for j in range(n):
+                out[a, j] = Jr[rows[a], j]
+
+    @_jit
+    def probe_kernel(G, kinds, Ta, free_rot, ax_lo, ax_hi, rows, q, P, h, lo, hi, max_iter,
+                     tol_pos, tol_rot, max_step, N_out, Qp_out, okp_out):  # pragma: no cover
+        """For every candidate q[a] (Ka, n) with constraint frame Ta[a]: N_out[a] (n, d) = the
+        null space of the task Jacobian rows (last rows of V^T of the full SVD), and the probes
+        ``q + h N P[j]`` (rows a * p + j of Qp_out) projected by IK (``max_iter`` iterations,
+        bounds lo/hi); okp_out their convergence."""
+        Ka, n = q.shape
+        p, d = P.shape
+        k = rows.shape[0]
+        qT, Rk, ok, T = workspace(n, 1, 1)
+        J = np.empty((6, n, 1))
+        E = np.empty((3, 3))
+        r = np.empty(6)
+        Jr = np.empty((6, n))
+        Jk = np.empty((k, n))
+        Q = np.empty((p, n))
+        its = np.empty(p, dtype=np.int64)
+        for a in range(Ka):
+            Tt = Ta[a]
+            _rows_at(G, kinds, q[a], Tt, free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T, J, r, Jr, E, Jk)
+            _, _, Vt = np.linalg.svd(Jk)
+            for i in range(n):
+                for e in range(d):
+                    N_out[a, i, e] = Vt[k + e, i]
+            for j in range(p):
+                for i in range(n):
+                    s = 0.0
+                    for e in range(d):
+                        s += N_out[a, i, e] * P[j, e]
+                    Q[j, i] = q[a, i] + h * s
+            solve_lm_kernel(G, kinds, Ta[a:a + 1], True, free_rot, ax_lo, ax_hi, Q, lo, hi, max_iter,
+                            tol_pos, tol_rot, max_step, 0, Qp_out[a * p:(a + 1) * p],
+                            okp_out[a * p:(a + 1) * p], its)
+
+    @_jit
+    def trial_kernel(G, kinds, Ta, free_rot, ax_lo, ax_hi, rows, q, c0, cp, alpha, N, h2, h_sq,
+                     lo, hi, max_iter, tol_pos, tol_rot, max_step, Qt_out, okt_out, Jt_out, pd_out,
+                     lN_out):  # pragma: no cover
+        """Gradient and Hessian from the probe costs cp (Ka, p) (laid out as ``_probe_set``), the
+        three trust-region trials (Newton or steepest descent step capped at alpha, steepest
+        descent at alpha and alpha / 4) of every candidate, projected by IK into the bounds
+        (rows a * 3 + t of Qt_out), and the task Jacobian rows at them (Jt_out); pd_out / lN_out:
+        Newton step taken / its length. ``h2`` = 2 h, ``h_sq`` = h ** 2 (as Python computes them)."""
+        Ka, n = q.shape
+        d = N.shape[2]
+        k = rows.shape[0]
+        nt = 3
+        qT, Rk, ok, T = workspace(n, 1, 1)
+        J = np.empty((6, n, 1))
+        E = np.empty((3, 3))
+        r = np.empty(6)
+        Jr = np.empty((6, n))
+        g = np.empty(d)
+        H = np.empty((d, d))
+        ghat = np.empty(d)
+        tr = np.empty((nt, d))
+        winv = np.empty(d)
+        dN = np.empty(d)
+        Qt = np.empty((nt, n))
+        its = np.empty(nt, dtype=np.int64)
+        for a in range(Ka):
+            c = c0[a]
+            badfd = False
+            for j in range(cp.shape[1]):
+                if not np.isfinite(cp[a, j]):
+                    badfd = True
+            # _fd_grad_hess
+            for i in range(d):
+                cpl = cp[a, 2 * i]
+                cmi = cp[a, 2 * i + 1]
+                g[i] = (cpl - cmi) / h2
+                H[i, i] = (cpl - 2 * c + cmi) / h_sq
+            m = 2 * d
+            for i in range(d):
+                for j in range(i + 1, d):
+                    v = (cp[a, m] - cp[a, 2 * i] - cp[a, 2 * j] + c) / h_sq
+                    H[i, j] = v
+                    H[j, i] = v
+                    m += 1
+            s = 0.0
+            for i in range(d):
+                s += g[i] * g[i]
+            gn = np.sqrt(s)
+            for i in range(d):
+                for j in range(d):
+                    if not np.isfinite(H[i, j]):
+                        H[i, j] = 0.0
+            w, V = np.linalg.eigh(H)
+            pd = (w[0] > 1e-12 * _npmax(abs(w[d - 1]), 1e-300)) and not badfd
+            for j in range(d):
+                winv[j] = 1.0 / w[j] if pd else 0.0
+            # dN_i = -sum_l sum_j V_ij winv_j V_lj g_l (numpy's einsum order for d <= 2)
+            for i in range(d):
+                acc = 0.0
+                for ll in range(d):
+                    t = 0.0
+                    for j in range(d):
+                        t += V[i, j] * winv[j] * V[ll, j] * g[ll]
+                    acc += t
+                dN[i] = -acc
+            s = 0.0
+            for i in range(d):
+                s += dN[i] * dN[i]
+            lN = np.sqrt(s)
+            aA = alpha[a]
+            gm = _npmax(gn, 1e-300)
+            for i in range(d):
+                v = -g[i] / gm
+                ghat[i] = v if np.isfinite(v) else 0.0
+            sc = _npmin(1.0, aA / _npmax(lN, 1e-300))
+            for i in range(d):
+                tr[0, i] = dN[i] * sc if pd else aA * ghat[i]
+                tr[1, i] = aA * ghat[i]
+                tr[2, i] = 0.25 * aA * ghat[i]
+            pd_out[a] = pd
+            lN_out[a] = lN
+            for t in range(nt):
+                for i in range(n):
+                    s = 0.0
+                    for e in range(d):
+                        s += N[a, i, e] * tr[t, e]
+                    Qt[t, i] = q[a, i] + s
+            sl = slice(a * nt, (a + 1) * nt)
+            solve_lm_kernel(G, kinds, Ta[a:a + 1], True, free_rot, ax_lo, ax_hi, Qt, lo, hi, max_iter,
+                            tol_pos, tol_rot, max_step, 0, Qt_out[sl], okt_out[sl], its)
+            for t in range(nt):
+                _rows_at(G, kinds, Qt_out[a * nt + t], Ta[a], free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T,
+                         J, r, Jr, E, Jt_out[a * nt + t])
+
+
+def probes(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, P, h: float, proj):
+    """``(N (Ka, n, d), Qp (Ka * p, n), okp (Ka * p,))``; ``proj`` the projection IK (its tolerances
+    and step; 6 iterations, no bounds, as the reference's probes)."""
+    from .._kernels import _vec, chain_args
+
+    G, kinds = chain_args(chain)
+    Ka, n = q.shape
+    p, d = P.shape
+    N = np.empty((Ka, n, d))
+    Qp = np.empty((Ka * p, n))
+    okp = np.zeros(Ka * p, dtype=np.bool_)
+    inf = np.full(n, np.inf)
+    probe_kernel(G, kinds, _vec(Ta), bool(free_rotation), float(axial[0]), float(axial[1]), rows, _vec(q),
+                 P, float(h), -inf, inf, 6, float(proj.tol_pos), float(proj.tol_rot), float(proj.max_step),
+                 N, Qp, okp)
+    return N, Qp, okp
+
+
+def trials(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, c0, cp, alpha, N,
+           h: float, bounds, proj):
+    """``(Qt (Ka * 3, n), okt (Ka * 3,), Jt (Ka * 3, k, n), pd (Ka,), lN (Ka,))``: the projected
+    trust-region trials (10 iterations, within ``bounds``) and what the acceptance needs."""
+    from .._kernels import _vec, chain_args
+
+    G, kinds = chain_args(chain)
+    Ka, n = q.shape
+    nt = 3
+    Qt = np.empty((Ka * nt, n))
+    okt = np.zeros(Ka * nt, dtype=np.bool_)
+    Jt = np.empty((Ka * nt, rows.shape[0], n))
+    pd = np.zeros(Ka, dtype=np.bool_)
+    lN = np.empty(Ka)
+    lo, hi = bounds
+    trial_kernel(G, kinds, _vec(Ta), bool(free_rotation), float(axial[0]), float(axial[1]), rows, _vec(q),
+                 _vec(c0), _vec(cp), _vec(alpha), N, float(2 * h), float(h ** 2), _vec(lo), _vec(hi), 10,
+                 float(proj.tol_pos), float(proj.tol_rot), float(proj.max_step), Qt, okt, Jt, pd, lN)
+    return Qt, okt, Jt, pd, lN
+
+
+def warmup() -> None:
+    """Compile (or load) both kernels with the argument types the search uses."""
+    if not HAVE_NUMBA:
+        return
+    from types import SimpleNamespace
+
+    from ..kinematics import Chain
+
+    n = 3
+    R = np.broadcast_to(np.eye(3), (n + 1, 3, 3)).copy()
+    ch = Chain(R, np.zeros((n + 1, 3)), np.zeros(n, dtype=np.int8), np.eye(3), np.zeros(3))
+    proj = SimpleNamespace(tol_pos=1e-9, tol_rot=1e-8, max_step=0.2)
+    rows = np.array([0, 1], dtype=np.int64)
+    q = np.zeros((1, n))
+    Ta = np.eye(4)[None]
+    P = np.array([[1.0], [-1.0]])
+    N, Qp, _ = probes(ch, Ta, True, (0.0, 0.0), rows, q, P, 1e-3, proj)
+    trials(ch, Ta, True, (0.0, 0.0), rows, q, np.zeros(1), np.zeros((1, 2)), np.ones(1), N, 1e-3,
+           (-np.ones(n), np.ones(n)), proj)

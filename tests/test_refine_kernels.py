@@ -1,0 +1,112 @@
+"""The compiled refinement steps (stiffopt.optimise._refine_kernels) against the numpy reference
+of optimise/search.py: the same trial steps from the same iterates, the same optimum, for the
+stiffopt tolerance metric and for a duck-typed metric plugin without any compiled path."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import stiffopt
+from stiffopt import metrics
+from stiffopt.geometry import pose_from_xyz_rpy
+from stiffopt.optimise import SearchOptions, Stroke, Task, optimise, search_pool
+from stiffopt.optimise import search as S
+from stiffopt.optimise.collision import Obstacle
+from stiffopt.config import load_task_file
+
+from local_metric import LocalProcess, LocalToleranceMetric
+
+pytest.importorskip("numba")
+
+HOLES = [([0.55, 0.10, 0.25], [0, 0, -1]), ([0.70, 0.20, 0.10], [0, 0.5, -1]),
+         ([0.50, -0.40, 0.40], [0, -1, 0]), ([0.80, -0.10, 0.45], [1, 0, -0.3])]
+FLOOR = Obstacle.plane(name="floor")
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+@pytest.fixture(scope="module")
+def drill():
+    return stiffopt.load_robot("iiwa14", tool=pose_from_xyz_rpy([0, 0, 0.2]))
+
+
+@pytest.fixture(scope="module")
+def tol_process():
+    """examples/drill_hole.yaml's process: cylindrical tolerance, 50 N along the tool."""
+    return load_task_file(EXAMPLES / "drill_hole.yaml").build().process
+
+
+def _both(monkeypatch, fn):
+    """fn() with the numpy reference steps, then with the compiled ones."""
+    out = []
+    for compiled in (False, True):
+        monkeypatch.setattr(S, "_compiled_refine", lambda prob, c=compiled: c)
+        out.append(fn())
+    return out
+
+
+def _same(r0, r1):
+    assert r0.reachable and r1.reachable
+    assert r0.evaluated == r1.evaluated
+    assert r0.stats["refine_iterations"] == r1.stats["refine_iterations"]
+    assert r0.stats.get("collision_checks") == r1.stats.get("collision_checks")
+    assert len(r0.solutions) == len(r1.solutions)
+    for a, b in zip(r0.solutions, r1.solutions):
+        np.testing.assert_allclose(b.q, a.q, rtol=0, atol=1e-12)
+        assert abs(b.cost - a.cost) <= 1e-12 * abs(a.cost)
+
+
+def test_compiled_steps_apply_to_a_drilling_task(drill):
+    prob = S._Problem(drill, Task.drill(*HOLES[0]), 0.02)
+    assert prob.d == 2 and S._compiled_refine(prob)
+    prob3 = S._Problem(drill, Task.drill(*HOLES[0], axial_offset=(0.0, 0.01)), 0.02)
+    assert prob3.d == 3 and not S._compiled_refine(prob3)  # the reference steps there
+
+
+@pytest.mark.parametrize("metric_kind", ["stiffopt", "plugin"])
+def test_trial_steps_equal_the_reference(drill, tol_process, metric_kind):
+    """The same trials, costs and step data from the same iterates (every candidate of a pool)."""
+    metric, process = ((metrics.get_metric("tolerance"), tol_process) if metric_kind == "stiffopt"
+                       else (LocalToleranceMetric(), LocalProcess()))
+    opts = SearchOptions(seed=3)
+    pool = search_pool(drill, Task.drill(*HOLES[1]), opts)
+    ev = S._Evaluator(drill, metric, process)
+    qa, Ta = pool.q[:12], pool.T_c[:12]
+    ca = ev.cost(qa)
+    aA = np.linspace(0.05, 0.6, qa.shape[0])
+    P = S._probe_set(pool.prob.d)
+    ref = S._trials_numpy(pool.prob, ev, opts, qa, Ta, ca, aA, P)
+    n_ref = ev.count
+    got = S._trials_compiled(pool.prob, ev, opts, qa, Ta, ca, aA, P)
+    assert ev.count - n_ref == n_ref - qa.shape[0]  # the same number of metric evaluations
+    for a, b in zip(ref, got):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(np.where(np.isfinite(b), b, 0.0), np.where(np.isfinite(a), a, 0.0),
+                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(np.isfinite(b), np.isfinite(a))
+
+
+@pytest.mark.parametrize("hole", HOLES)
+def test_same_optimum_with_collisions(drill, tol_process, monkeypatch, hole):
+    metric = metrics.get_metric("tolerance")
+    task = Task.drill(*hole)
+    r0, r1 = _both(monkeypatch, lambda: optimise(drill, task, metric, tol_process, [FLOOR],
+                                                 SearchOptions(seed=1, tool_radius=0.02)))
+    _same(r0, r1)
+
+
+def test_plugin_metric_without_a_compiled_path(drill, monkeypatch):
+    """A duck-typed metric (no stiffopt Metric, no fused kernel): the generic path, same optimum."""
+    task = Task.drill(*HOLES[2], stroke=Stroke(depth=0.004))
+    r0, r1 = _both(monkeypatch, lambda: optimise(drill, task, LocalToleranceMetric(), LocalProcess(),
+                                                 [FLOOR], SearchOptions(seed=2)))
+    _same(r0, r1)
+
+
+def test_fixed_rotation_task(drill, tol_process, monkeypatch):
+    """Allowed rotations (per-candidate constraint frames, d = 1 with the rotation fixed)."""
+    task = Task.drill(*HOLES[0], free_rotation=False, allowed_rotations=(0.0, 1.5, -2.0))
+    metric = metrics.get_metric("tolerance")
+    r0, r1 = _both(monkeypatch, lambda: optimise(drill, task, metric, tol_process, (),
+                                                 SearchOptions(seed=0, self_collision=False, tool_radius=None)))
+    _same(r0, r1)
