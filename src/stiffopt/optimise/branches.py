@@ -36,12 +36,30 @@ Array = NDArray[np.float64]
 _CACHE: "weakref.WeakKeyDictionary[Robot, tuple[tuple[int, float], ...]]" = weakref.WeakKeyDictionary()
 
 
+_PERIODIC: "weakref.WeakKeyDictionary[Robot, NDArray[np.bool_] | None]" = weakref.WeakKeyDictionary()
+
+
+def _periodic(robot, n: int) -> NDArray[np.bool_] | None:
+    """``robot.periodic`` (None when no joint is periodic), looked up once per robot."""
+    try:
+        return _PERIODIC[robot]
+    except (KeyError, TypeError):
+        pass
+    per = np.asarray(getattr(robot, "periodic", np.zeros(n, bool)))
+    out = per.copy() if np.any(per) else None
+    try:
+        _PERIODIC[robot] = out
+    except TypeError:  # not weak-referenceable: looked up every time
+        pass
+    return out
+
+
 def distance(robot: "Robot", qa: Array, qb: Array, mask: NDArray[np.bool_] | None = None) -> Array:
     """Joint-space distance between ``qa`` (..., n) and ``qb`` (..., n) over the joints in
     ``mask`` (default all), periodic joints the shorter way round; rad (m for prismatic)."""
     d = np.asarray(qa, dtype=float) - np.asarray(qb, dtype=float)
-    per = np.asarray(getattr(robot, "periodic", np.zeros(d.shape[-1], bool)))
-    if np.any(per):
+    per = _periodic(robot, d.shape[-1])
+    if per is not None:
         d = d.copy()
         d[..., per] = (d[..., per] + np.pi) % (2 * np.pi) - np.pi
     if mask is not None:

@@ -315,14 +315,30 @@ class CollisionChecker:
 
     def clearance(self, q: ArrayLike) -> Array:
         """Minimum signed distance over the checked pairs, m, for q (B, n) -> (B,) (inf: no pairs);
-        equal to ``min(distances(q[b]))`` but pruned by bounding spheres (:meth:`_min_distance`)."""
+        equal to ``min(distances(q[b]))``: for meshes pruned by bounding spheres
+        (:meth:`_min_distance`), for primitives the minimum that ``pinocchio.computeDistances``
+        returns the index of (every pair computed, no per-pair Python loop)."""
         q = np.atleast_2d(np.asarray(q, dtype=float))
         out = np.full(q.shape[0], np.inf)
         if not self.pairs:
             return out
         for b in range(q.shape[0]):
-            out[b] = self._min_distance(q[b]) if self._prune else float(np.min(self.distances(q[b])))
+            out[b] = self._min_distance(q[b]) if self._prune else self._min_all(q[b])
         return out
+
+    def _min_all(self, q: Array) -> float:
+        """min(distances(q)) from the index of the closest pair that computeDistances returns."""
+        if q.shape != (self.robot.n,):
+            raise ShapeError(f"q must have shape ({self.robot.n},), got {q.shape}")
+        import pinocchio as pin
+
+        self.calls += 1
+        i = pin.computeDistances(self.robot.model, self.data, self.geom_model, self.geom_data,
+                                       self.robot.q_to_pinocchio(q))
+        res = self.geom_data.distanceResults
+        if i >= len(res):  # no finite distance below inf (or NaN everywhere): as np.min would say
+            return float(np.min([r.min_distance for r in res]))
+        return float(res[i].min_distance)
 
     def _min_distance(self, q: Array) -> float:
         """min(distances(q)) with the pairs whose bounding spheres are farther apart than the

@@ -126,7 +126,12 @@ class SearchOptions:
 
 
 class _Evaluator:
-    """Counts metric evaluations; all calls are batched (B, n)."""
+    """Counts metric evaluations; all calls are batched (B, n).
+
+    For the stiffopt metrics whose evaluation is a fixed chain of the stiffness model's functions
+    (see :func:`_direct_value`), the chain is called directly, with the process inputs
+    validated once here instead of on every call (same functions, same values); any other metric
+    (plugins, duck-typed objects) is called through its ``cost`` / ``evaluate``."""
 
     def __init__(self, robot, metric, process):
         import inspect
@@ -141,18 +146,88 @@ class _Evaluator:
                 p.kind is p.VAR_KEYWORD for p in params.values()) else {}
         except (TypeError, ValueError):
             self.kw = {}
+        self.direct = _direct_value(robot, metric, process) if self.kw else None
+        self.sign = -1.0 if getattr(metric, "better", "lower") == "higher" else 1.0
 
     def cost(self, q: Array) -> Array:
         q = np.asarray(q, dtype=float)
         if q.shape[0] == 0:
             return np.empty(0)
         self.count += q.shape[0]
-        c = np.asarray(self.metric.cost(self.robot, q, self.process, **self.kw), dtype=float).reshape(q.shape[0])
+        if self.direct is not None:
+            v = np.asarray(self.direct(q), dtype=float).reshape(q.shape[0])
+            c = v if self.sign > 0 else -v
+        else:
+            c = np.asarray(self.metric.cost(self.robot, q, self.process, **self.kw), dtype=float).reshape(q.shape[0])
         return np.where(np.isfinite(c), c, np.inf)
 
     def value(self, q: Array) -> Array:
         q = np.atleast_2d(np.asarray(q, dtype=float))
+        if self.direct is not None:
+            return np.asarray(self.direct(q), dtype=float).reshape(q.shape[0])
         return np.asarray(self.metric.evaluate(self.robot, q, self.process, **self.kw), dtype=float).reshape(q.shape[0])
+
+
+def _direct_value(robot, metric, process):
+    """``q (B, n) -> value (B,)`` equal to ``metric.evaluate(robot, q, process, check=False)`` for the
+    stiffopt metrics whose evaluation is known, without its per-call checks; None otherwise.
+
+    * the tolerance metric, relative and expected tolerance of the VJM model (compiled): the fused
+      kernels that :mod:`stiffopt.batch` calls, with the tolerance matrix and wrenches validated
+      once (:func:`stiffopt.batch.tolerance_metric`, :func:`stiffopt.batch.expected_tolerance`);
+    * any metric that keeps :meth:`Metric.evaluate` and :meth:`Metric.cost`: its ``compute`` of
+      the model's ``C_x`` at the TCP in TCP axes (what ``evaluate`` does after its checks).
+    """
+    from ..errors import StiffoptError
+    from ..metrics.base import Metric, as_process
+
+    if not isinstance(metric, Metric) or not getattr(metric, "scalar", True):
+        return None
+    try:
+        p = as_process(process)
+        metric.check_compatible(robot, p)
+    except StiffoptError:
+        return None  # the plain call raises it where it is made
+    cls = type(metric)
+    if cls.cost is not Metric.cost:
+        return None
+    model = getattr(robot, "stiffness_model", None)
+    from .. import kinematics as kin
+    from ..metrics import toleranced as tm
+    from ..stiffness.vjm import VJM
+
+    if type(model) is VJM and kin.use_compiled() and cls in (tm.ToleranceMetric, tm.RelativeToleranceMetric,
+                                                            tm.ExpectedToleranceMetric):
+        from .. import batch
+        from ..stiffness.base import wrench_factors
+
+        K = kin.kernels()
+        chain, cq = robot.chain, robot.joint_compliance
+        F = p.wrench.mean if cls is not tm.RelativeToleranceMetric else metric.wrench_direction(p)
+        if cls is tm.ExpectedToleranceMetric:
+            if not (tm._single(p, F) and np.shape(p.wrench.cov) == (6, 6)):
+                return None
+            T_tol = batch._check66(p.tolerance.matrix, "T_tol", psd=True)
+            mu = batch._check6(F, "mean")
+            Sf = wrench_factors(np.asarray(batch._check66(p.wrench.cov, "cov", psd=True), dtype=float))
+            if Sf.shape[0] > 2:  # VJM forms C_x then (stiffness/vjm.py)
+                return None
+
+            def expected(q):
+                out = K.tolerance_metric(chain, cq, q, T_tol, mu, True) ** 2
+                for sj in Sf:
+                    out = out + K.tolerance_metric(chain, cq, q, T_tol, sj, True) ** 2
+                return out
+
+            return expected
+        if not tm._single(p, F):
+            return None
+        T_tol = batch._check66(p.tolerance.matrix, "T_tol", psd=True)
+        Fv = batch._check6(F, "wrench")
+        return lambda q: K.tolerance_metric(chain, cq, q, T_tol, Fv, True)
+    if cls.evaluate is Metric.evaluate and model is not None:
+        return lambda q: metric.compute(model.compliance(robot, q, axes="tcp"), p)
+    return None
 
 
 class _Problem:
@@ -230,14 +305,16 @@ def _fd_grad_hess(c0: Array, cp: Array, d: int, h: float) -> tuple[Array, Array]
 
 
 def _refine(prob: _Problem, ev: _Evaluator, checker, opts: SearchOptions, q: Array, T_c: Array,
-            c: Array, stats: dict, compiled: bool | None = None) -> tuple[Array, Array]:
+            c: Array, stats: dict, compiled: bool | None = None, clear: Array | None = None
+            ) -> tuple[Array, Array]:
     """Trust-region Newton descent on the constraint manifold, batched over candidates.
 
     Each iteration computes the trial steps of every active candidate (:func:`_trials_numpy`, the
     reference, or :func:`_trials_compiled`, the same arithmetic in two compiled calls with the
     metric called in between) and then accepts, per candidate, the best collision-free trial
     that lowers the cost (:func:`_accept`). ``compiled``: None picks the compiled steps where
-    they apply (numba, null-space dimension 1 or 2)."""
+    they apply (numba, null-space dimension 1 or 2). ``clear`` (K,): the candidates' clearances,
+    updated to those of the accepted steps (the checker's values when it accepted them)."""
     K, n = q.shape
     d = prob.d
     if d <= 0 or opts.refine_iters == 0:
@@ -255,7 +332,7 @@ def _refine(prob: _Problem, ev: _Evaluator, checker, opts: SearchOptions, q: Arr
             break
         stats["refine_iterations"] = stats.get("refine_iterations", 0) + 1
         Qtp, ct, pd, lN = trials(prob, ev, opts, q[A], T_c[A], c[A], alpha[A], P)
-        _accept(checker, opts, stats, A, q, c, alpha, active, Qtp, ct, pd, lN)
+        _accept(checker, opts, stats, A, q, c, alpha, active, Qtp, ct, pd, lN, clear)
     return q, c
 
 
@@ -332,7 +409,7 @@ def _trials_compiled(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Ar
 
 
 def _accept(checker, opts: SearchOptions, stats: dict, A: Array, q: Array, c: Array, alpha: Array,
-            active: Array, Qtp: Array, ct: Array, pd: Array, lN: Array) -> None:
+            active: Array, Qtp: Array, ct: Array, pd: Array, lN: Array, clear: Array | None = None) -> None:
     """Per active candidate ``A[i]``: take the cheapest trial that lowers its cost and is
     collision-free (trials in cost order, the checker called only until one passes), and adapt
     its trust radius; candidates that stop improving become inactive. Updates q, c, alpha, active."""
@@ -347,8 +424,11 @@ def _accept(checker, opts: SearchOptions, stats: dict, A: Array, q: Array, c: Ar
                 break
             if checker is not None:
                 stats["collision_checks"] = stats.get("collision_checks", 0) + 1
-                if checker.clearance(Qtp[a_i, t][None])[0] < opts.clearance:
+                cl = checker.clearance(Qtp[a_i, t][None])[0]
+                if cl < opts.clearance:
                     continue
+                if clear is not None:
+                    clear[k] = cl
             step_len = np.linalg.norm(Qtp[a_i, t] - q[k])
             rel = (c_old - ctk) / max(abs(c_old), 1e-300)
             q[k], c[k] = Qtp[a_i, t], ctk
@@ -585,18 +665,25 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
 
     # ---- 4. local refinement on the manifold
     keep = np.asarray(keep)
-    q_ref, c_ref = _refine(prob, ev, checker, opts, qc[keep], T_c[keep], cost[keep], stats)
+    cl_ref = np.array([clearance_of(int(i)) for i in keep])  # checked by the clustering
+    q_ref, c_ref = _refine(prob, ev, checker, opts, qc[keep], T_c[keep], cost[keep], stats, clear=cl_ref)
 
     # ---- 5. results
-    sols = []
+    canon = robot.canonical_q(q_ref) if hasattr(robot, "canonical_q") else q_ref
+    picked: list[int] = []
     for j in np.argsort(c_ref, kind="stable"):
-        if sols and min(float(distance(robot, s.q, q_ref[j], arm)) for s in sols) < 0.5 * opts.distinct_tol:
+        if picked and float(np.min(distance(robot, canon[picked], q_ref[j], arm))) < 0.5 * opts.distinct_tol:
             continue
-        sols.append(_solution(prob, ev, checker, q_ref[j], float(c_ref[j]), T_c[keep[j]][None]))
-    worst = _solution(prob, ev, checker, qc[worst_i], float(cost[worst_i]), T_c[worst_i][None]) \
-        if worst_i is not None else None
+        picked.append(int(j))
+    Q = np.concatenate([canon[picked], robot.canonical_q(qc[[worst_i]]) if hasattr(robot, "canonical_q")
+                        else qc[[worst_i]]]) if worst_i is not None else canon[picked]
+    Ts = np.concatenate([T_c[keep[picked]], T_c[[worst_i]]]) if worst_i is not None else T_c[keep[picked]]
+    costs = [float(c_ref[j]) for j in picked] + ([float(cost[worst_i])] if worst_i is not None else [])
+    clears = [float(cl_ref[j]) for j in picked] + ([clearance_of(worst_i)] if worst_i is not None else [])
+    every = _solutions(prob, ev, Q, costs, Ts, clears)
+    sols = every[:len(picked)]
+    worst = every[-1] if worst_i is not None else None
     if task.stroke is not None:
-        every = sols + ([worst] if worst else [])
         for s, (st_res, st_cost) in zip(every, _strokes(prob, ev, opts, checker, np.array([s.q for s in every]))):
             s.stroke, s._stroke_cost = st_res, st_cost
         sols = [s for s in sols if s.stroke.feasible]
@@ -638,6 +725,28 @@ def _solution(prob: _Problem, ev: _Evaluator, checker, q: Array, cost: float, T_
     }
     return Solution(q=q.copy(), metric=float(ev.value(qq)[0]), cost=cost, margins=margins,
                     rotation=float(phi[0]), axial_offset=float(s[0]), branch=branch_label(robot, q))
+
+
+def _solutions(prob: _Problem, ev: _Evaluator, Q: Array, costs: list, T_c: Array, clears: list
+               ) -> list[Solution]:
+    """:func:`_solution` of every row of ``Q`` (S, n) (already canonical), batched: FK, the task
+    Jacobian's margin and the metric in one call each (row for row the values of one-row calls);
+    the clearances are the ones the checker gave when the configurations were accepted."""
+    robot, task = prob.robot, prob.task
+    if Q.shape[0] == 0:
+        return []
+    T = robot.fk(Q, check=False)
+    sig = prob.sigma_min(Q, T_c)
+    val = ev.value(Q)
+    out = []
+    for i in range(Q.shape[0]):
+        qq = Q[i:i + 1]
+        phi, s = task.pose_parameters(T[i:i + 1])
+        margins = {"joint_limit": float(robot.limit_margin(qq)[0]), "singularity": float(sig[i]),
+                   "clearance": float(clears[i])}
+        out.append(Solution(q=Q[i].copy(), metric=float(val[i]), cost=float(costs[i]), margins=margins,
+                            rotation=float(phi[0]), axial_offset=float(s[0]), branch=branch_label(robot, Q[i])))
+    return out
 
 
 def evaluate_stroke(robot: "Robot", task: Task, q_start, metric, process,
