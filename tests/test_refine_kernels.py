@@ -110,3 +110,44 @@ def test_fixed_rotation_task(drill, tol_process, monkeypatch):
     r0, r1 = _both(monkeypatch, lambda: optimise(drill, task, metric, tol_process, (),
                                                  SearchOptions(seed=0, self_collision=False, tool_radius=None)))
     _same(r0, r1)
+
+
+@pytest.fixture(scope="module")
+def gaussian_process():
+    """examples/drilling.yaml's process: cylindrical tolerance, Gaussian 50 +- 5 N axial wrench."""
+    import yaml
+
+    from stiffopt.study import study_from_dict
+
+    data = yaml.safe_load((EXAMPLES / "drilling.yaml").read_text())
+    return study_from_dict(data, base_dir=EXAMPLES).spec.process.build()
+
+
+@pytest.mark.parametrize("name", ["tolerance", "relative_tolerance", "expected_tolerance", "axial_compliance",
+                                  "translational_isometry", "isometry", "determinant", "screw_compliance"])
+def test_direct_metric_calls_equal_the_metric(drill, gaussian_process, name):
+    """The search's direct metric calls (process inputs validated once) give the metric's own
+    values and costs bit for bit."""
+    metric = metrics.get_metric(name)
+    ev = S._Evaluator(drill, metric, gaussian_process)
+    assert ev.direct is not None
+    rng = np.random.default_rng(5)
+    lo, hi = drill.lower + 0.05, drill.upper - 0.05
+    for B in (1, 3, 40):
+        q = lo + (hi - lo) * rng.random((B, drill.n))
+        ref_v = np.asarray(metric.evaluate(drill, q, gaussian_process, check=False), float)
+        ref_c = np.asarray(metric.cost(drill, q, gaussian_process, check=False), float)
+        np.testing.assert_array_equal(ev.value(q), ref_v)
+        np.testing.assert_array_equal(ev.cost(q), np.where(np.isfinite(ref_c), ref_c, np.inf))
+
+
+def test_plugin_and_duck_typed_metrics_are_called_as_they_are(drill, gaussian_process):
+    class Scaled(metrics.get_metric("tolerance").__class__):  # a plugin overriding evaluate
+        def evaluate(self, robot, q, process=None, *, check=True):
+            return 2.0 * super().evaluate(robot, q, process, check=check)
+
+    ev = S._Evaluator(drill, Scaled(), gaussian_process)
+    assert ev.direct is None
+    q = drill.display_q[None]
+    np.testing.assert_array_equal(ev.value(q), 2.0 * metrics.get_metric("tolerance").evaluate(drill, q, gaussian_process))
+    assert S._Evaluator(drill, LocalToleranceMetric(), LocalProcess()).direct is None

@@ -50,7 +50,7 @@ if TYPE_CHECKING:
     from ..robot import Robot
 
 __all__ = ["SearchOptions", "Pool", "search_pool", "optimise", "optimise_many", "evaluate_stroke",
-           "evaluate_strokes", "MultiResult"]
+           "evaluate_strokes", "stroke_for_metric", "MultiResult"]
 
 Array = NDArray[np.float64]
 
@@ -134,20 +134,16 @@ class _Evaluator:
     (plugins, duck-typed objects) is called through its ``cost`` / ``evaluate``."""
 
     def __init__(self, robot, metric, process):
-        import inspect
-
         self.robot, self.metric, self.process = robot, metric, process
         self.count = 0
-        # stiffopt metrics take check=False (no joint-limit validation: FD probes may step a hair
-        # past a limit); duck-typed metrics without the keyword are called plainly
-        try:
-            params = inspect.signature(metric.cost).parameters
-            self.kw = {"check": False} if "check" in params or any(
-                p.kind is p.VAR_KEYWORD for p in params.values()) else {}
-        except (TypeError, ValueError):
-            self.kw = {}
-        self.direct = _direct_value(robot, metric, process) if self.kw else None
-        self.sign = -1.0 if getattr(metric, "better", "lower") == "higher" else 1.0
+        key = (id(robot), id(metric), id(process))
+        hit = _EVAL_SETUP.get(key)
+        if hit is None or hit[0] is not robot or hit[1] is not metric or hit[2] is not process:
+            hit = (robot, metric, process) + _evaluator_setup(robot, metric, process)
+            if len(_EVAL_SETUP) >= 64:
+                _EVAL_SETUP.clear()
+            _EVAL_SETUP[key] = hit
+        self.kw, self.direct, self.sign = hit[3:]
 
     def cost(self, q: Array) -> Array:
         q = np.asarray(q, dtype=float)
@@ -166,6 +162,26 @@ class _Evaluator:
         if self.direct is not None:
             return np.asarray(self.direct(q), dtype=float).reshape(q.shape[0])
         return np.asarray(self.metric.evaluate(self.robot, q, self.process, **self.kw), dtype=float).reshape(q.shape[0])
+
+
+_EVAL_SETUP: dict = {}  # (id robot, id metric, id process) -> (robot, metric, process, kw, direct, sign)
+
+
+def _evaluator_setup(robot, metric, process) -> tuple:
+    """``(kw, direct, sign)`` of an :class:`_Evaluator` (built once per robot, metric and process:
+    the many searches and strokes of a study share it)."""
+    import inspect
+
+    # stiffopt metrics take check=False (no joint-limit validation: FD probes may step a hair
+    # past a limit); duck-typed metrics without the keyword are called plainly
+    try:
+        params = inspect.signature(metric.cost).parameters
+        kw = {"check": False} if "check" in params or any(
+            p.kind is p.VAR_KEYWORD for p in params.values()) else {}
+    except (TypeError, ValueError):
+        kw = {}
+    direct = _direct_value(robot, metric, process) if kw else None
+    return kw, direct, (-1.0 if getattr(metric, "better", "lower") == "higher" else 1.0)
 
 
 def _direct_value(robot, metric, process):
@@ -762,6 +778,27 @@ def evaluate_stroke(robot: "Robot", task: Task, q_start, metric, process,
     res, _ = _strokes(_Problem(robot, task, opts.limit_margin), _Evaluator(robot, metric, process), opts,
                       checker, q)[0]
     return res
+
+
+def stroke_for_metric(robot: "Robot", task: Task, stroke: StrokeResult, metric, process) -> StrokeResult:
+    """The :class:`StrokeResult` of ``metric`` along a stroke already followed (for another
+    metric) from the same start: the waypoints and their feasibility do not depend on the metric,
+    so only the metric is evaluated on them; equal to :func:`evaluate_stroke` from that start."""
+    if task.stroke is None:
+        raise InputError("task has no stroke to evaluate")
+    w = stroke.offsets.size
+    if not stroke.feasible:
+        return StrokeResult(False, stroke.offsets, stroke.q, np.full(w, np.nan), float("nan"), stroke.reason)
+    ev = _Evaluator(robot, metric, process)
+    Q = np.asarray(stroke.q, dtype=float)
+    c = ev.cost(Q)
+    m = ev.value(Q)
+    if task.stroke.aggregate == "worst":
+        kk = int(np.argmax(c))
+        value = float(m[kk])
+    else:
+        value = float(np.mean(m))
+    return StrokeResult(True, stroke.offsets, Q, m, value)
 
 
 def _strokes(prob: _Problem, ev: _Evaluator, opts: SearchOptions, checker, Q0: Array

@@ -257,13 +257,17 @@ class StudyContext:
         has one; the stroke's aggregate of the waypoints), best and worst among them; None if the
         metric is undefined on all of them."""
         from ..optimise import evaluate_stroke
+        from ..optimise.search import stroke_for_metric
 
         cands = []
         for r in donors:
             for s in list(r.solutions)[:3] + ([r.worst] if r.worst is not None else []):
                 if task.stroke is not None:
-                    st = evaluate_stroke(self.robot, task, s.q, metric, self.process, options=opts,
-                                         checker=checker)
+                    # the donor followed this stroke already: only the metric is new on its waypoints
+                    st = (stroke_for_metric(self.robot, task, s.stroke, metric, self.process)
+                          if getattr(s, "stroke", None) is not None else
+                          evaluate_stroke(self.robot, task, s.q, metric, self.process, options=opts,
+                                          checker=checker))
                     if not st.feasible or not np.isfinite(st.value):
                         continue
                     v = float(st.value)
