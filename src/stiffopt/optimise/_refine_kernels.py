@@ -54,6 +54,51 @@ if HAVE_NUMBA:
         return a if a <= b else b
 
     @_jit
+    def _sigma_min_gram(Jk, A):  # pragma: no cover - compiled
+        """Smallest singular value of Jk (k, n), k <= n, from the cyclic Jacobi eigenvalues of the
+        Gram matrix ``Jk Jk^T`` (A (k, k) work space); accurate to ~1e-15 |Jk|^2 / sigma_min."""
+        k, n = Jk.shape
+        for i in range(k):
+            for j in range(i + 1):
+                t = 0.0
+                for m in range(n):
+                    t += Jk[i, m] * Jk[j, m]
+                A[i, j] = t
+                A[j, i] = t
+        for _sweep in range(30):
+            off = 0.0
+            dia = 0.0
+            for i in range(k):
+                dia += A[i, i] * A[i, i]
+                for j in range(i + 1, k):
+                    off += A[i, j] * A[i, j]
+            if off <= 1e-34 * dia:
+                break
+            for p_ in range(k - 1):
+                for q_ in range(p_ + 1, k):
+                    apq = A[p_, q_]
+                    if apq == 0.0:
+                        continue
+                    theta = (A[q_, q_] - A[p_, p_]) / (2.0 * apq)
+                    t = (1.0 if theta >= 0 else -1.0) / (abs(theta) + np.sqrt(theta * theta + 1.0))
+                    c = 1.0 / np.sqrt(t * t + 1.0)
+                    sn = t * c
+                    for r in range(k):
+                        arp = A[r, p_]
+                        arq = A[r, q_]
+                        A[r, p_] = c * arp - sn * arq
+                        A[r, q_] = sn * arp + c * arq
+                    for r in range(k):
+                        apr = A[p_, r]
+                        aqr = A[q_, r]
+                        A[p_, r] = c * apr - sn * aqr
+                        A[q_, r] = sn * apr + c * aqr
+        lam = A[0, 0]
+        for i in range(1, k):
+            lam = min(lam, A[i, i])
+        return np.sqrt(max(lam, 0.0))
+
+    @_jit
     def _rows_at(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T, J, r, Jr, E, out):  # pragma: no cover
         """out (k, n) = the task Jacobian rows ``rows`` at qv (as ``_Problem.jacobian_rows``)."""
         _eval_one(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, r, Jr, E)
@@ -100,12 +145,15 @@ if HAVE_NUMBA:
     @_jit
     def trial_kernel(G, kinds, Ta, free_rot, ax_lo, ax_hi, rows, q, c0, cp, alpha, N, h2, h_sq,
                      lo, hi, max_iter, tol_pos, tol_rot, max_step, Qt_out, okt_out, Jt_out, pd_out,
-                     lN_out):  # pragma: no cover
+                     lN_out, sig_out):  # pragma: no cover
         """Gradient and Hessian from the probe costs cp (Ka, p) (laid out as ``_probe_set``), the
         three trust-region trials (Newton or steepest descent step capped at alpha, steepest
         descent at alpha and alpha / 4) of every candidate, projected by IK into the bounds
         (rows a * 3 + t of Qt_out), and the task Jacobian rows at them (Jt_out); pd_out / lN_out:
-        Newton step taken / its length. ``h2`` = 2 h, ``h_sq`` = h ** 2 (as Python computes them)."""
+        Newton step taken / its length; sig_out the trials' smallest singular values of the task
+        Jacobian rows (:func:`_sigma_min_gram`, for the singularity-margin test; the caller takes
+        LAPACK's value where it is too close to the margin to decide). ``h2`` = 2 h, ``h_sq`` = h ** 2
+        (as Python computes them)."""
         Ka, n = q.shape
         d = N.shape[2]
         k = rows.shape[0]
@@ -123,6 +171,7 @@ if HAVE_NUMBA:
         dN = np.empty(d)
         Qt = np.empty((nt, n))
         its = np.empty(nt, dtype=np.int64)
+        Ag = np.empty((k, k))
         for a in range(Ka):
             c = c0[a]
             badfd = False
@@ -191,6 +240,7 @@ if HAVE_NUMBA:
             for t in range(nt):
                 _rows_at(G, kinds, Qt_out[a * nt + t], Ta[a], free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T,
                          J, r, Jr, E, Jt_out[a * nt + t])
+                sig_out[a * nt + t] = _sigma_min_gram(Jt_out[a * nt + t], Ag)
 
 
 def probes(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, P, h: float, proj):
@@ -213,8 +263,9 @@ def probes(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, 
 
 def trials(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, c0, cp, alpha, N,
            h: float, bounds, proj):
-    """``(Qt (Ka * 3, n), okt (Ka * 3,), Jt (Ka * 3, k, n), pd (Ka,), lN (Ka,))``: the projected
-    trust-region trials (10 iterations, within ``bounds``) and what the acceptance needs."""
+    """``(Qt (Ka * 3, n), okt (Ka * 3,), Jt (Ka * 3, k, n), pd (Ka,), lN (Ka,), sig (Ka * 3,))``: the
+    projected trust-region trials (10 iterations, within ``bounds``) and what the acceptance needs
+    (sig: approximate smallest singular values, see :func:`_sigma_min_gram`)."""
     from .._kernels import _vec, chain_args
 
     G, kinds = chain_args(chain)
@@ -225,11 +276,12 @@ def trials(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, 
     Jt = np.empty((Ka * nt, rows.shape[0], n))
     pd = np.zeros(Ka, dtype=np.bool_)
     lN = np.empty(Ka)
+    sig = np.empty(Ka * nt)
     lo, hi = bounds
     trial_kernel(G, kinds, _vec(Ta), bool(free_rotation), float(axial[0]), float(axial[1]), rows, _vec(q),
                  _vec(c0), _vec(cp), _vec(alpha), N, float(2 * h), float(h ** 2), _vec(lo), _vec(hi), 10,
-                 float(proj.tol_pos), float(proj.tol_rot), float(proj.max_step), Qt, okt, Jt, pd, lN)
-    return Qt, okt, Jt, pd, lN
+                 float(proj.tol_pos), float(proj.tol_rot), float(proj.max_step), Qt, okt, Jt, pd, lN, sig)
+    return Qt, okt, Jt, pd, lN, sig
 
 
 def warmup() -> None:

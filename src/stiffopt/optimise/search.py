@@ -415,10 +415,15 @@ def _trials_compiled(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Ar
     N, Qp, okp = rk.probes(chain, Ta, prob.free_rotation, prob.axial, rows, qa, P, h, prob.proj)
     cp = ev.cost(Qp).reshape(-1, p)
     cp = np.where(okp.reshape(-1, p), cp, np.inf)
-    Qtp, okt, Jt, pd, lN = rk.trials(chain, Ta, task.free_rotation, prob.axial, rows, qa, ca, cp, aA, N, h,
-                                     prob.bounds, prob.proj)
+    Qtp, okt, Jt, pd, lN, sig = rk.trials(chain, Ta, task.free_rotation, prob.axial, rows, qa, ca, cp, aA, N,
+                                          h, prob.bounds, prob.proj)
     ct = ev.cost(Qtp)
-    sig = np.linalg.svd(Jt, compute_uv=False)[:, -1]
+    # the margin test on the kernel's smallest singular values (error below 1e-15 |J|^2 / sigma);
+    # LAPACK's (the reference's) where they are too close to the margin to decide: same decisions
+    band = 1e-10 + 1e-13 * np.einsum("kij,kij->k", Jt, Jt) / np.maximum(sig, 1e-300)
+    near = np.abs(sig - opts.singularity_margin) <= band
+    if np.any(near):
+        sig[near] = np.linalg.svd(Jt[near], compute_uv=False)[:, -1]
     feas = okt & (sig >= opts.singularity_margin) & np.isfinite(ct)
     ct = np.where(feas, ct, np.inf).reshape(-1, 3)
     return Qtp.reshape(-1, 3, n), ct, pd, lN
