@@ -26,7 +26,7 @@ import numpy as np
 
 from .._kernels import HAVE_NUMBA
 
-__all__ = ["HAVE_NUMBA", "probes", "trials", "warmup", "SUPPORTED_D"]
+__all__ = ["HAVE_NUMBA", "probes", "trials", "sigma_rows", "margin_met", "warmup", "SUPPORTED_D"]
 
 SUPPORTED_D = (1, 2)
 
@@ -37,7 +37,7 @@ if HAVE_NUMBA:
 
     # no fastmath: every operation rounds as numpy's does
     _jit = _nb.njit(cache=True, nogil=True, error_model="numpy")
-    _WATCHED[__name__] = ("probe_kernel", "trial_kernel")
+    _WATCHED[__name__] = ("probe_kernel", "trial_kernel", "sigma_kernel")
 
     @_jit
     def _npmax(a, b):  # pragma: no cover - compiled
@@ -243,6 +243,53 @@ if HAVE_NUMBA:
                 sig_out[a * nt + t] = _sigma_min_gram(Jt_out[a * nt + t], Ag)
 
 
+if HAVE_NUMBA:
+    @_jit
+    def sigma_kernel(G, kinds, q, Tts, shared, free_rot, ax_lo, ax_hi, rows, J_out, sig_out):  # pragma: no cover
+        """J_out[i] (k, n) = the task Jacobian rows at q[i] (target Tts[0] if shared, else Tts[i]) and
+        sig_out[i] their approximate smallest singular value (:func:`_sigma_min_gram`)."""
+        N, n = q.shape
+        k = rows.shape[0]
+        qT, Rk, ok, T = workspace(n, 1, 1)
+        J = np.empty((6, n, 1))
+        E = np.empty((3, 3))
+        r = np.empty(6)
+        Jr = np.empty((6, n))
+        Ag = np.empty((k, k))
+        for i in range(N):
+            Tt = Tts[0] if shared else Tts[i]
+            _rows_at(G, kinds, q[i], Tt, free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T, J, r, Jr, E, J_out[i])
+            sig_out[i] = _sigma_min_gram(J_out[i], Ag)
+
+
+def margin_met(sig, J, margin: float):
+    """``sig >= margin`` for approximate smallest singular values ``sig`` (N,) of ``J`` (N, k, n)
+    (:func:`_sigma_min_gram`, error below 1e-15 |J|^2 / sigma); where they are too close to the
+    margin to decide, LAPACK's values (numpy's SVD, the reference) decide."""
+    band = 1e-10 + 1e-13 * np.einsum("kij,kij->k", J, J) / np.maximum(sig, 1e-300)
+    near = np.abs(sig - margin) <= band
+    if np.any(near):
+        sig = sig.copy()
+        sig[near] = np.linalg.svd(J[near], compute_uv=False)[:, -1]
+    return sig >= margin
+
+
+def sigma_rows(chain, q, T_targets, free_rotation: bool, axial: tuple[float, float], rows):
+    """``(J (N, k, n), sig (N,))``: task Jacobian rows and approximate smallest singular values."""
+    from .._kernels import _vec, chain_args
+
+    G, kinds = chain_args(chain)
+    qf = _vec(q)
+    T = _vec(T_targets)
+    shared = T.ndim == 2
+    N, n = qf.shape
+    J = np.empty((N, rows.shape[0], n))
+    sig = np.empty(N)
+    sigma_kernel(G, kinds, qf, T[None] if shared else T, shared, bool(free_rotation), float(axial[0]),
+                 float(axial[1]), rows, J, sig)
+    return J, sig
+
+
 def probes(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, P, h: float, proj):
     """``(N (Ka, n, d), Qp (Ka * p, n), okp (Ka * p,))``; ``proj`` the projection IK (its tolerances
     and step; 6 iterations, no bounds, as the reference's probes)."""
@@ -303,3 +350,5 @@ def warmup() -> None:
     N, Qp, _ = probes(ch, Ta, True, (0.0, 0.0), rows, q, P, 1e-3, proj)
     trials(ch, Ta, True, (0.0, 0.0), rows, q, np.zeros(1), np.zeros((1, 2)), np.ones(1), N, 1e-3,
            (-np.ones(n), np.ones(n)), proj)
+    sigma_rows(ch, q, np.eye(4), True, (0.0, 0.0), rows)
+    sigma_rows(ch, q, Ta, True, (0.0, 0.0), rows)

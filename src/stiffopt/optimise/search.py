@@ -278,6 +278,28 @@ class _Problem:
         Jk = self.jacobian_rows(q, T_c)
         return np.linalg.svd(Jk, compute_uv=False)[:, -1]
 
+    def margin_ok(self, q: Array, T_c: Array, margin: float) -> NDArray[np.bool_]:
+        """``sigma_min(q, T_c) >= margin`` (the singularity-margin test), compiled where it can
+        be (an approximate smallest singular value; numpy's SVD decides where it is within its
+        error of the margin, so the answer is the reference's)."""
+        if q.shape[0] == 0:
+            return np.empty(0, dtype=bool)
+        if self._fast_sigma():
+            from . import _refine_kernels as rk
+
+            J, sig = rk.sigma_rows(self.robot.chain, q, T_c, self.free_rotation, self.axial, self.rows_i64)
+            return rk.margin_met(sig, J, margin)
+        return self.sigma_min(q, T_c) >= margin
+
+    def _fast_sigma(self) -> bool:
+        from .. import kinematics as kin
+
+        if not (kin.use_compiled() and hasattr(self.robot, "chain")):
+            return False
+        from ._refine_kernels import HAVE_NUMBA
+
+        return HAVE_NUMBA
+
     def spin_joints(self, q: Array, T_c: Array) -> NDArray[np.bool_]:
         """Joints that only spin the TCP about the free task axis at every q (e.g. the iiwa's joint 7
         with a drill on its axis): they change the free rotation, not the arm, so they are left
@@ -418,13 +440,8 @@ def _trials_compiled(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Ar
     Qtp, okt, Jt, pd, lN, sig = rk.trials(chain, Ta, task.free_rotation, prob.axial, rows, qa, ca, cp, aA, N,
                                           h, prob.bounds, prob.proj)
     ct = ev.cost(Qtp)
-    # the margin test on the kernel's smallest singular values (error below 1e-15 |J|^2 / sigma);
-    # LAPACK's (the reference's) where they are too close to the margin to decide: same decisions
-    band = 1e-10 + 1e-13 * np.einsum("kij,kij->k", Jt, Jt) / np.maximum(sig, 1e-300)
-    near = np.abs(sig - opts.singularity_margin) <= band
-    if np.any(near):
-        sig[near] = np.linalg.svd(Jt[near], compute_uv=False)[:, -1]
-    feas = okt & (sig >= opts.singularity_margin) & np.isfinite(ct)
+    # the margin test on the kernel's smallest singular values, LAPACK's where too close to decide
+    feas = okt & rk.margin_met(sig, Jt, opts.singularity_margin) & np.isfinite(ct)
     ct = np.where(feas, ct, np.inf).reshape(-1, 3)
     return Qtp.reshape(-1, 3, n), ct, pd, lN
 
@@ -590,10 +607,10 @@ def search_pool(robot: "Robot", task: Task, options: SearchOptions | None = None
         else task.targets(phi[within], 0.0)
 
     # ---- 2. screening: singularity margin
-    sig = prob.sigma_min(qc, T_c)
-    feas = sig >= opts.singularity_margin
+    feas = prob.margin_ok(qc, T_c, opts.singularity_margin)
     if not np.any(feas):
         if opts.on_singular == "error":
+            sig = prob.sigma_min(qc, T_c)
             raise SingularityError(
                 f"target is only reached at singular configurations: smallest singular value of the "
                 f"task Jacobian {float(np.max(sig)):.3g} < singularity_margin {opts.singularity_margin:g} "
@@ -841,14 +858,14 @@ def _strokes(prob: _Problem, ev: _Evaluator, opts: SearchOptions, checker, Q0: A
             T[:, :3, 3] += (offs[i] - offs[i0]) * z
             qi, ok, _ = solver.solve_task(robot, T, Q[a, prev])
             step = np.max(np.abs(qi - Q[a, prev]), axis=1)
-            sig = prob.sigma_min(qi, task.T_base_target)
+            sig_ok = prob.margin_ok(qi, task.T_base_target, opts.singularity_margin)
             for k_i, k in enumerate(a):
                 why = ""
                 if not ok[k_i]:
                     why = f"waypoint {offs[i] * 1e3:.3g} mm not reached"
                 elif step[k_i] > st.max_joint_step:
                     why = f"branch flip at waypoint {offs[i] * 1e3:.3g} mm (joint step {step[k_i]:.3g} rad)"
-                elif sig[k_i] < opts.singularity_margin:
+                elif not sig_ok[k_i]:
                     why = f"singularity margin at waypoint {offs[i] * 1e3:.3g} mm"
                 elif checker is not None and checker.clearance(qi[k_i][None])[0] < opts.clearance:
                     why = f"collision at waypoint {offs[i] * 1e3:.3g} mm"
