@@ -151,3 +151,16 @@ def test_plugin_and_duck_typed_metrics_are_called_as_they_are(drill, gaussian_pr
     q = drill.display_q[None]
     np.testing.assert_array_equal(ev.value(q), 2.0 * metrics.get_metric("tolerance").evaluate(drill, q, gaussian_process))
     assert S._Evaluator(drill, LocalToleranceMetric(), LocalProcess()).direct is None
+
+
+def test_margin_test_equals_the_svd_one(drill):
+    """The compiled singularity-margin test decides as numpy's SVD does, also at the margin itself
+    (configurations whose smallest singular value is the margin: LAPACK decides those)."""
+    prob = S._Problem(drill, Task.drill(*HOLES[0]), 0.02)
+    rng = np.random.default_rng(11)
+    q = drill.lower + (drill.upper - drill.lower) * rng.random((300, drill.n))
+    q[:20, 3] = 1e-7  # near the stretched elbow: tiny singular values
+    T = np.broadcast_to(prob.task.T_base_target, (300, 4, 4)).copy()
+    sig = prob.sigma_min(q, T)
+    for margin in (0.0, 0.01, 0.05, float(sig[7]), float(np.nextafter(sig[9], 1.0))):
+        np.testing.assert_array_equal(prob.margin_ok(q, T, margin), sig >= margin)

@@ -99,6 +99,19 @@ if HAVE_NUMBA:
         return np.sqrt(max(lam, 0.0))
 
     @_jit
+    def _decide(Jk, sig, margin):  # pragma: no cover - compiled
+        """1: sig >= margin, 0: below, 2: within the error of :func:`_sigma_min_gram` of the margin
+        (1e-10 + 1e-13 |Jk|_F^2 / sig): undecided, LAPACK decides."""
+        tr = 0.0
+        for i in range(Jk.shape[0]):
+            for j in range(Jk.shape[1]):
+                tr += Jk[i, j] * Jk[i, j]
+        band = 1e-10 + 1e-13 * tr / max(sig, 1e-300)
+        if abs(sig - margin) <= band:
+            return 2
+        return 1 if sig >= margin else 0
+
+    @_jit
     def _rows_at(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T, J, r, Jr, E, out):  # pragma: no cover
         """out (k, n) = the task Jacobian rows ``rows`` at qv (as ``_Problem.jacobian_rows``)."""
         _eval_one(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, r, Jr, E)
@@ -144,15 +157,14 @@ if HAVE_NUMBA:
 
     @_jit
     def trial_kernel(G, kinds, Ta, free_rot, ax_lo, ax_hi, rows, q, c0, cp, alpha, N, h2, h_sq,
-                     lo, hi, max_iter, tol_pos, tol_rot, max_step, Qt_out, okt_out, Jt_out, pd_out,
-                     lN_out, sig_out):  # pragma: no cover
+                     lo, hi, max_iter, tol_pos, tol_rot, max_step, margin, Qt_out, okt_out, Jt_out,
+                     pd_out, lN_out, dec_out):  # pragma: no cover
         """Gradient and Hessian from the probe costs cp (Ka, p) (laid out as ``_probe_set``), the
         three trust-region trials (Newton or steepest descent step capped at alpha, steepest
         descent at alpha and alpha / 4) of every candidate, projected by IK into the bounds
         (rows a * 3 + t of Qt_out), and the task Jacobian rows at them (Jt_out); pd_out / lN_out:
-        Newton step taken / its length; sig_out the trials' smallest singular values of the task
-        Jacobian rows (:func:`_sigma_min_gram`, for the singularity-margin test; the caller takes
-        LAPACK's value where it is too close to the margin to decide). ``h2`` = 2 h, ``h_sq`` = h ** 2
+        Newton step taken / its length; dec_out the trials' singularity-margin test (:func:`_decide`;
+        the caller takes LAPACK's value where it is undecided). ``h2`` = 2 h, ``h_sq`` = h ** 2
         (as Python computes them)."""
         Ka, n = q.shape
         d = N.shape[2]
@@ -240,14 +252,15 @@ if HAVE_NUMBA:
             for t in range(nt):
                 _rows_at(G, kinds, Qt_out[a * nt + t], Ta[a], free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T,
                          J, r, Jr, E, Jt_out[a * nt + t])
-                sig_out[a * nt + t] = _sigma_min_gram(Jt_out[a * nt + t], Ag)
+                dec_out[a * nt + t] = _decide(Jt_out[a * nt + t], _sigma_min_gram(Jt_out[a * nt + t], Ag),
+                                              margin)
 
 
 if HAVE_NUMBA:
     @_jit
-    def sigma_kernel(G, kinds, q, Tts, shared, free_rot, ax_lo, ax_hi, rows, J_out, sig_out):  # pragma: no cover
+    def sigma_kernel(G, kinds, q, Tts, shared, free_rot, ax_lo, ax_hi, rows, margin, J_out, dec_out):  # pragma: no cover
         """J_out[i] (k, n) = the task Jacobian rows at q[i] (target Tts[0] if shared, else Tts[i]) and
-        sig_out[i] their approximate smallest singular value (:func:`_sigma_min_gram`)."""
+        dec_out[i] the singularity-margin test of their smallest singular value (:func:`_decide`)."""
         N, n = q.shape
         k = rows.shape[0]
         qT, Rk, ok, T = workspace(n, 1, 1)
@@ -259,23 +272,21 @@ if HAVE_NUMBA:
         for i in range(N):
             Tt = Tts[0] if shared else Tts[i]
             _rows_at(G, kinds, q[i], Tt, free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T, J, r, Jr, E, J_out[i])
-            sig_out[i] = _sigma_min_gram(J_out[i], Ag)
+            dec_out[i] = _decide(J_out[i], _sigma_min_gram(J_out[i], Ag), margin)
 
 
-def margin_met(sig, J, margin: float):
-    """``sig >= margin`` for approximate smallest singular values ``sig`` (N,) of ``J`` (N, k, n)
-    (:func:`_sigma_min_gram`, error below 1e-15 |J|^2 / sigma); where they are too close to the
-    margin to decide, LAPACK's values (numpy's SVD, the reference) decide."""
-    band = 1e-10 + 1e-13 * np.einsum("kij,kij->k", J, J) / np.maximum(sig, 1e-300)
-    near = np.abs(sig - margin) <= band
-    if np.any(near):
-        sig = sig.copy()
-        sig[near] = np.linalg.svd(J[near], compute_uv=False)[:, -1]
-    return sig >= margin
+def margin_met(dec, J, margin: float):
+    """``sigma_min(J) >= margin`` from the kernels' decisions ``dec`` (N,) (1 met, 0 not, 2 too
+    close to decide: numpy's SVD, the reference, decides those) for J (N, k, n)."""
+    ok = dec == 1
+    und = dec == 2
+    if und.any():
+        ok[und] = np.linalg.svd(J[und], compute_uv=False)[:, -1] >= margin
+    return ok
 
 
-def sigma_rows(chain, q, T_targets, free_rotation: bool, axial: tuple[float, float], rows):
-    """``(J (N, k, n), sig (N,))``: task Jacobian rows and approximate smallest singular values."""
+def sigma_rows(chain, q, T_targets, free_rotation: bool, axial: tuple[float, float], rows, margin: float):
+    """``(J (N, k, n), dec (N,))``: task Jacobian rows and the singularity-margin decisions."""
     from .._kernels import _vec, chain_args
 
     G, kinds = chain_args(chain)
@@ -284,10 +295,10 @@ def sigma_rows(chain, q, T_targets, free_rotation: bool, axial: tuple[float, flo
     shared = T.ndim == 2
     N, n = qf.shape
     J = np.empty((N, rows.shape[0], n))
-    sig = np.empty(N)
+    dec = np.empty(N, dtype=np.int8)
     sigma_kernel(G, kinds, qf, T[None] if shared else T, shared, bool(free_rotation), float(axial[0]),
-                 float(axial[1]), rows, J, sig)
-    return J, sig
+                 float(axial[1]), rows, float(margin), J, dec)
+    return J, dec
 
 
 def probes(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, P, h: float, proj):
@@ -309,10 +320,10 @@ def probes(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, 
 
 
 def trials(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, c0, cp, alpha, N,
-           h: float, bounds, proj):
-    """``(Qt (Ka * 3, n), okt (Ka * 3,), Jt (Ka * 3, k, n), pd (Ka,), lN (Ka,), sig (Ka * 3,))``: the
+           h: float, bounds, proj, margin: float):
+    """``(Qt (Ka * 3, n), okt (Ka * 3,), Jt (Ka * 3, k, n), pd (Ka,), lN (Ka,), dec (Ka * 3,))``: the
     projected trust-region trials (10 iterations, within ``bounds``) and what the acceptance needs
-    (sig: approximate smallest singular values, see :func:`_sigma_min_gram`)."""
+    (dec: singularity-margin decisions, see :func:`margin_met`)."""
     from .._kernels import _vec, chain_args
 
     G, kinds = chain_args(chain)
@@ -323,12 +334,13 @@ def trials(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, 
     Jt = np.empty((Ka * nt, rows.shape[0], n))
     pd = np.zeros(Ka, dtype=np.bool_)
     lN = np.empty(Ka)
-    sig = np.empty(Ka * nt)
+    dec = np.empty(Ka * nt, dtype=np.int8)
     lo, hi = bounds
     trial_kernel(G, kinds, _vec(Ta), bool(free_rotation), float(axial[0]), float(axial[1]), rows, _vec(q),
                  _vec(c0), _vec(cp), _vec(alpha), N, float(2 * h), float(h ** 2), _vec(lo), _vec(hi), 10,
-                 float(proj.tol_pos), float(proj.tol_rot), float(proj.max_step), Qt, okt, Jt, pd, lN, sig)
-    return Qt, okt, Jt, pd, lN, sig
+                 float(proj.tol_pos), float(proj.tol_rot), float(proj.max_step), float(margin), Qt, okt, Jt, pd,
+                 lN, dec)
+    return Qt, okt, Jt, pd, lN, dec
 
 
 def warmup() -> None:
@@ -349,6 +361,5 @@ def warmup() -> None:
     P = np.array([[1.0], [-1.0]])
     N, Qp, _ = probes(ch, Ta, True, (0.0, 0.0), rows, q, P, 1e-3, proj)
     trials(ch, Ta, True, (0.0, 0.0), rows, q, np.zeros(1), np.zeros((1, 2)), np.ones(1), N, 1e-3,
-           (-np.ones(n), np.ones(n)), proj)
-    sigma_rows(ch, q, np.eye(4), True, (0.0, 0.0), rows)
-    sigma_rows(ch, q, Ta, True, (0.0, 0.0), rows)
+           (-np.ones(n), np.ones(n)), proj, 0.01)
+    sigma_rows(ch, q, np.eye(4), True, (0.0, 0.0), rows, 0.01)

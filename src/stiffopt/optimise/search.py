@@ -287,8 +287,8 @@ class _Problem:
         if self._fast_sigma():
             from . import _refine_kernels as rk
 
-            J, sig = rk.sigma_rows(self.robot.chain, q, T_c, self.free_rotation, self.axial, self.rows_i64)
-            return rk.margin_met(sig, J, margin)
+            J, dec = rk.sigma_rows(self.robot.chain, q, T_c, self.free_rotation, self.axial, self.rows_i64, margin)
+            return rk.margin_met(dec, J, margin)
         return self.sigma_min(q, T_c) >= margin
 
     def _fast_sigma(self) -> bool:
@@ -437,11 +437,11 @@ def _trials_compiled(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Ar
     N, Qp, okp = rk.probes(chain, Ta, prob.free_rotation, prob.axial, rows, qa, P, h, prob.proj)
     cp = ev.cost(Qp).reshape(-1, p)
     cp = np.where(okp.reshape(-1, p), cp, np.inf)
-    Qtp, okt, Jt, pd, lN, sig = rk.trials(chain, Ta, task.free_rotation, prob.axial, rows, qa, ca, cp, aA, N,
-                                          h, prob.bounds, prob.proj)
+    Qtp, okt, Jt, pd, lN, dec = rk.trials(chain, Ta, task.free_rotation, prob.axial, rows, qa, ca, cp, aA, N,
+                                          h, prob.bounds, prob.proj, opts.singularity_margin)
     ct = ev.cost(Qtp)
     # the margin test on the kernel's smallest singular values, LAPACK's where too close to decide
-    feas = okt & rk.margin_met(sig, Jt, opts.singularity_margin) & np.isfinite(ct)
+    feas = okt & rk.margin_met(dec, Jt, opts.singularity_margin) & np.isfinite(ct)
     ct = np.where(feas, ct, np.inf).reshape(-1, 3)
     return Qtp.reshape(-1, 3, n), ct, pd, lN
 
