@@ -164,3 +164,15 @@ def test_margin_test_equals_the_svd_one(drill):
     sig = prob.sigma_min(q, T)
     for margin in (0.0, 0.01, 0.05, float(sig[7]), float(np.nextafter(sig[9], 1.0))):
         np.testing.assert_array_equal(prob.margin_ok(q, T, margin), sig >= margin)
+
+
+def test_compiled_translational_isometry_equals_numpy():
+    from stiffopt.metrics.spectral import RCOND, translational_isometry
+    from stiffopt.optimise._refine_kernels import translational_isometry as compiled
+
+    rng = np.random.default_rng(8)
+    J = rng.standard_normal((3000, 6, 7)) * rng.uniform(0.05, 1.5, (3000, 6, 1))
+    C = (J * rng.uniform(1e-7, 1e-5, (3000, 1, 7))) @ np.swapaxes(J, 1, 2)
+    C[:5] = 0.0  # singular: inf
+    C[5:10, :, 5] = C[5:10, 5, :] = 0.0
+    np.testing.assert_array_equal(compiled(C, RCOND), translational_isometry(C))

@@ -37,7 +37,7 @@ if HAVE_NUMBA:
 
     # no fastmath: every operation rounds as numpy's does
     _jit = _nb.njit(cache=True, nogil=True, error_model="numpy")
-    _WATCHED[__name__] = ("probe_kernel", "trial_kernel", "sigma_kernel")
+    _WATCHED[__name__] = ("probe_kernel", "trial_kernel", "sigma_kernel", "trans_isometry_kernel")
 
     @_jit
     def _npmax(a, b):  # pragma: no cover - compiled
@@ -275,6 +275,37 @@ if HAVE_NUMBA:
             dec_out[i] = _decide(J_out[i], _sigma_min_gram(J_out[i], Ag), margin)
 
 
+if HAVE_NUMBA:
+    @_jit
+    def trans_isometry_kernel(C, rcond, out):  # pragma: no cover - compiled
+        """out[b] = :func:`stiffopt.metrics.spectral.translational_isometry` of C[b] (6, 6), the same
+        operations (eigen-decomposition, inverse from it, eigenvalues of its translational block)
+        through the same LAPACK / BLAS routines."""
+        winv = np.empty((1, 6))
+        for b in range(C.shape[0]):
+            M = 0.5 * (C[b] + C[b].T)
+            w, V = np.linalg.eigh(M)
+            sing = w[0] <= rcond * max(w[5], 1e-300)
+            for j in range(6):
+                winv[0, j] = 1.0 / (1.0 if sing else max(w[j], 1e-300))
+            if sing:
+                out[b] = np.inf
+                continue
+            K = np.dot(V * winv, V.T)
+            w2 = np.linalg.eigvalsh(np.ascontiguousarray(K[:3, :3]))
+            out[b] = w2[2] / max(w2[0], 1e-300)
+
+
+def translational_isometry(C, rcond: float):
+    """:func:`stiffopt.metrics.spectral.translational_isometry` of finite C (..., 6, 6), compiled."""
+    from .._kernels import _vec
+
+    Cf = _vec(C).reshape(-1, 6, 6)
+    out = np.empty(Cf.shape[0])
+    trans_isometry_kernel(Cf, float(rcond), out)
+    return out.reshape(np.shape(C)[:-2])
+
+
 def margin_met(dec, J, margin: float):
     """``sigma_min(J) >= margin`` from the kernels' decisions ``dec`` (N,) (1 met, 0 not, 2 too
     close to decide: numpy's SVD, the reference, decides those) for J (N, k, n)."""
@@ -363,3 +394,4 @@ def warmup() -> None:
     trials(ch, Ta, True, (0.0, 0.0), rows, q, np.zeros(1), np.zeros((1, 2)), np.ones(1), N, 1e-3,
            (-np.ones(n), np.ones(n)), proj, 0.01)
     sigma_rows(ch, q, np.eye(4), True, (0.0, 0.0), rows, 0.01)
+    translational_isometry(np.eye(6)[None], 1e-12)

@@ -242,6 +242,18 @@ def _direct_value(robot, metric, process):
         Fv = batch._check6(F, "wrench")
         return lambda q: K.tolerance_metric(chain, cq, q, T_tol, Fv, True)
     if cls.evaluate is Metric.evaluate and model is not None:
+        from ..metrics import spectral
+
+        if cls is spectral.TranslationalIsometryMetric and kin.use_compiled():  # the same, compiled
+            from ._refine_kernels import translational_isometry
+
+            def trans_iso(q):
+                C = model.compliance(robot, q, axes="tcp")
+                if not np.all(np.isfinite(C)):
+                    return metric.compute(C, p)  # it says what is wrong
+                return translational_isometry(C, spectral.RCOND)
+
+            return trans_iso
         return lambda q: metric.compute(model.compliance(robot, q, axes="tcp"), p)
     return None
 
