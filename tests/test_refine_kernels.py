@@ -176,3 +176,19 @@ def test_compiled_translational_isometry_equals_numpy():
     C[:5] = 0.0  # singular: inf
     C[5:10, :, 5] = C[5:10, 5, :] = 0.0
     np.testing.assert_array_equal(compiled(C, RCOND), translational_isometry(C))
+
+
+def test_collision_test_agrees_with_the_clearance(drill):
+    """CollisionChecker.collides(q, c) == (clearance(q) < c) (coal's collision test with the margin
+    as security margin), on random configurations against a floor and a box, self-collision on."""
+    from stiffopt.optimise.collision import CollisionChecker
+
+    box = Obstacle.box([0.4, 0.4, 0.3], np.array([[1, 0, 0, 0.5], [0, 1, 0, 0.0], [0, 0, 1, 0.3], [0, 0, 0, 1.0]]))
+    ch = CollisionChecker(drill, [FLOOR, box], self_collision=True, tool_radius=0.03)
+    rng = np.random.default_rng(4)
+    Q = drill.lower + (drill.upper - drill.lower) * rng.random((400, drill.n))
+    d = ch.clearance(Q)
+    for c in (0.0, 0.02):
+        got = np.array([ch.collides(q, c) for q in Q])
+        np.testing.assert_array_equal(got, d < c)
+    assert (d < 0).any() and (d > 0.02).any()

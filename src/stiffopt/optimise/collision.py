@@ -326,6 +326,25 @@ class CollisionChecker:
             out[b] = self._min_distance(q[b]) if self._prune else self._min_all(q[b])
         return out
 
+    def collides(self, q: Array, clearance: float = 0.0) -> bool:
+        """``clearance(q[None])[0] < clearance`` for one configuration q (n,), from coal's collision
+        test with ``clearance`` as its security margin (stops at the first pair in contact;
+        several times cheaper than the distances). The two agree except within the solvers'
+        tolerance (~1e-9 m) of the threshold."""
+        import pinocchio as pin
+
+        if not self.pairs:
+            return False
+        if self._prune:  # meshes: the pruned distance is the cheaper test
+            return self._min_distance(np.asarray(q, dtype=float)) < clearance
+        if getattr(self, "_margin", None) != clearance:
+            for req in self.geom_data.collisionRequests:
+                req.security_margin = float(clearance)
+            self._margin = clearance
+        self.calls += 1
+        return bool(pin.computeCollisions(self.robot.model, self.data, self.geom_model, self.geom_data,
+                                          self.robot.q_to_pinocchio(np.asarray(q, dtype=float)), True))
+
     def _min_all(self, q: Array) -> float:
         """min(distances(q)) from the index of the closest pair that computeDistances returns."""
         if q.shape != (self.robot.n,):

@@ -458,6 +458,15 @@ def _trials_compiled(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Ar
     return Qtp.reshape(-1, 3, n), ct, pd, lN
 
 
+def _collides(checker, q: Array, clearance: float) -> bool:
+    """``checker.clearance(q[None])[0] < clearance``, by the checker's cheaper collision test where
+    it has one (:meth:`~stiffopt.optimise.collision.CollisionChecker.collides`)."""
+    test = getattr(checker, "collides", None)
+    if test is not None:
+        return bool(test(q, clearance))
+    return bool(checker.clearance(q[None])[0] < clearance)
+
+
 def _accept(checker, opts: SearchOptions, stats: dict, A: Array, q: Array, c: Array, alpha: Array,
             active: Array, Qtp: Array, ct: Array, pd: Array, lN: Array, clear: Array | None = None) -> None:
     """Per active candidate ``A[i]``: take the cheapest trial that lowers its cost and is
@@ -474,11 +483,10 @@ def _accept(checker, opts: SearchOptions, stats: dict, A: Array, q: Array, c: Ar
                 break
             if checker is not None:
                 stats["collision_checks"] = stats.get("collision_checks", 0) + 1
-                cl = checker.clearance(Qtp[a_i, t][None])[0]
-                if cl < opts.clearance:
+                if _collides(checker, Qtp[a_i, t], opts.clearance):
                     continue
                 if clear is not None:
-                    clear[k] = cl
+                    clear[k] = np.nan  # not measured (a collision test): the results measure it
             step_len = np.linalg.norm(Qtp[a_i, t] - q[k])
             rel = (c_old - ctk) / max(abs(c_old), 1e-300)
             q[k], c[k] = Qtp[a_i, t], ctk
@@ -730,7 +738,7 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
     Ts = np.concatenate([T_c[keep[picked]], T_c[[worst_i]]]) if worst_i is not None else T_c[keep[picked]]
     costs = [float(c_ref[j]) for j in picked] + ([float(cost[worst_i])] if worst_i is not None else [])
     clears = [float(cl_ref[j]) for j in picked] + ([clearance_of(worst_i)] if worst_i is not None else [])
-    every = _solutions(prob, ev, Q, costs, Ts, clears)
+    every = _solutions(prob, ev, checker, Q, costs, Ts, clears)
     sols = every[:len(picked)]
     worst = every[-1] if worst_i is not None else None
     if task.stroke is not None:
@@ -777,14 +785,18 @@ def _solution(prob: _Problem, ev: _Evaluator, checker, q: Array, cost: float, T_
                     rotation=float(phi[0]), axial_offset=float(s[0]), branch=branch_label(robot, q))
 
 
-def _solutions(prob: _Problem, ev: _Evaluator, Q: Array, costs: list, T_c: Array, clears: list
+def _solutions(prob: _Problem, ev: _Evaluator, checker, Q: Array, costs: list, T_c: Array, clears: list
                ) -> list[Solution]:
     """:func:`_solution` of every row of ``Q`` (S, n) (already canonical), batched: FK, the task
     Jacobian's margin and the metric in one call each (row for row the values of one-row calls);
-    the clearances are the ones the checker gave when the configurations were accepted."""
+    clearances measured where ``clears`` has none (NaN), else the ones already measured."""
     robot, task = prob.robot, prob.task
     if Q.shape[0] == 0:
         return []
+    clears = list(clears)
+    for i, v in enumerate(clears):
+        if v != v:  # NaN: accepted by a collision test only
+            clears[i] = float(checker.clearance(Q[i:i + 1])[0])
     T = robot.fk(Q, check=False)
     sig = prob.sigma_min(Q, T_c)
     val = ev.value(Q)
@@ -879,7 +891,7 @@ def _strokes(prob: _Problem, ev: _Evaluator, opts: SearchOptions, checker, Q0: A
                     why = f"branch flip at waypoint {offs[i] * 1e3:.3g} mm (joint step {step[k_i]:.3g} rad)"
                 elif not sig_ok[k_i]:
                     why = f"singularity margin at waypoint {offs[i] * 1e3:.3g} mm"
-                elif checker is not None and checker.clearance(qi[k_i][None])[0] < opts.clearance:
+                elif checker is not None and _collides(checker, qi[k_i], opts.clearance):
                     why = f"collision at waypoint {offs[i] * 1e3:.3g} mm"
                 if why:
                     reason[k], alive[k] = why, False
