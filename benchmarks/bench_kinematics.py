@@ -39,6 +39,8 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=200_000, help="batch size for stiffopt's path")
     ap.add_argument("--baseline-n", type=int, default=3000, help="configurations in the baseline loop")
     ap.add_argument("--million", action="store_true", help="also measure 1,000,000 configurations")
+    ap.add_argument("--single", action="store_true",
+                    help="only the single-configuration and two-step comparisons (quick)")
     args = ap.parse_args()
 
     T_flange_tcp = np.eye(4)
@@ -98,6 +100,11 @@ def main() -> None:
     batch.tolerance_metric(robot, q[:10], T_tol, F)
     robot.compliance(q[:10], axes="tcp", check=False)
 
+    if args.single:
+        bench_single(robot, model, data, fid, c, T_tol, F, T_flange_tcp)
+        bench_two_step(robot, T_tol, F, rng, False)
+        bench_first_call()
+        return
     nb, nq = len(qb), len(q)
     print(f"stiffopt {stiffopt.__version__}, compiled kernels: {kin.use_compiled()}, "
           f"batch {nq}, baseline loop {nb} configurations")
@@ -123,6 +130,7 @@ def main() -> None:
     bench_single(robot, model, data, fid, c, T_tol, F, T_flange_tcp)
     bench_two_step(robot, T_tol, F, rng, args.million)
     bench_threads(robot, T_tol, F, rng)
+    bench_first_call()
 
     if args.million:
         N = 1_000_000
@@ -176,14 +184,51 @@ def bench_single(robot, model, data, fid, c, T_tol, F, T_flange_tcp) -> None:
         J = pin.computeFrameJacobian(model, data, q, fid, LWA)
         return ((J * c) @ J.T) @ F
 
+    def pin_fk():
+        pin.framesForwardKinematics(model, data, q)
+        return data.oMf[fid].homogeneous
+
+    def pin_j():
+        return pin.computeFrameJacobian(model, data, q, fid, LWA)
+
     print("single configuration through the public API vs the Pinocchio per-configuration loop (goal <= 1.5x):")
     rows = [("robot.compliance(q)", pin_c, lambda: robot.compliance(q)),
             ("metrics.tolerance(robot.compliance(q, axes='tcp'), T, F)", pin_m,
              lambda: metrics.tolerance(robot.compliance(q, axes="tcp"), T_tol, F)),
-            ("robot.deflection(q, F)", pin_d, lambda: robot.deflection(q, F))]
+            ("robot.deflection(q, F)", pin_d, lambda: robot.deflection(q, F)),
+            ("robot.fk(q)  (peer: framesForwardKinematics + oMf)", pin_fk, lambda: robot.fk(q)),
+            ("robot.jacobian(q)  (peer: computeFrameJacobian)", pin_j, lambda: robot.jacobian(q))]
     for name, base, ours in rows:
         tb, to = _interleaved(base, ours)
         print(f"  {name:<58s} Pinocchio {tb * 1e6:6.2f} us   stiffopt {to * 1e6:6.2f} us   ratio {to / tb:5.2f}x")
+
+
+def bench_first_call() -> None:
+    """A fresh process: import, load the robot, one compliance call (what a user's script pays
+    first), compiled kernels (from the disk cache) against the numpy path, same run."""
+    import subprocess
+    import sys
+
+    ours = ("import time; t = time.perf_counter(); import numpy as np, stiffopt; "
+            "r = stiffopt.load_robot('iiwa14'); t1 = time.perf_counter(); r.compliance(r.display_q); "
+            "print(time.perf_counter() - t, time.perf_counter() - t1)")
+
+    def run(code, env=None):
+        best = (float("inf"), 0.0)
+        for _ in range(3):
+            out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+            a, b = map(float, out.stdout.split()[-2:])
+            best = min(best, (a, b))
+        return best
+
+    import os
+
+    tot, call = run(ours)
+    env = dict(os.environ, STIFFOPT_NO_NUMBA="1")
+    tot_np, call_np = run(ours, env)
+    print(f"first call in a fresh process (import + load_robot + robot.compliance(q)): compiled {tot:.2f} s "
+          f"(the call {call:.2f} s: numba start-up and loading the cached kernel), numpy path {tot_np:.2f} s "
+          f"(the call {call_np * 1e3:.1f} ms)")
 
 
 def _peak(fn):

@@ -11,12 +11,14 @@ Everything is at the TCP point; tolerance, wrench and compliance in TCP axes unl
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InputError, ShapeError
+from .errors import InputError, ShapeError, as_real_array
+from .process.tolerance import check_tolerance_matrix, checked_tolerance_matrix_cached
 
 Array = NDArray[np.float64]
 
@@ -35,12 +37,10 @@ def map_chunks(fn: Callable[[Array], Array], q: ArrayLike, n: int, chunk: int = 
         n: number of joints.
         chunk: configurations per block (>= 1).
     """
-    from .errors import as_real_array
-
     q = as_real_array(q, "q")
     if q.shape[-1:] != (n,):
         raise ShapeError(f"q must have shape (..., {n}), got {q.shape}")
-    if not np.all(np.isfinite(q)):
+    if not _finite(q):
         raise InputError("q contains NaN or inf")
     if chunk < 1:
         raise InputError(f"chunk must be >= 1, got {chunk}")
@@ -52,29 +52,34 @@ def map_chunks(fn: Callable[[Array], Array], q: ArrayLike, n: int, chunk: int = 
     return out.reshape(batch + out_shape)
 
 
-def _check66(M: ArrayLike, name: str, psd: bool = False) -> Array:
-    """(6, 6), finite; with ``psd`` also symmetric positive semi-definite (tolerances, covariances)."""
-    from .errors import as_real_array
+def _finite(a: Array) -> bool:
+    """True when every entry of the float array ``a`` is finite (small arrays: a finite sum has no
+    NaN/inf term; a sum that overflows falls back to the entry-wise check)."""
+    if a.size <= 64 and math.isfinite(sum(a.ravel().tolist())):  # Python floats: no overflow warning
+        return True
+    return bool(np.isfinite(a).all())
 
+
+def _check66(M: ArrayLike, name: str, psd: bool = False) -> Array:
+    """(6, 6), finite; with ``psd`` also symmetric positive semi-definite (tolerances, covariances).
+    A validated psd matrix comes from the check's cache (shared, read-only)."""
+    if psd and type(M) is np.ndarray and M.dtype == np.float64 and M.shape == (6, 6):
+        return checked_tolerance_matrix_cached(M, name)
     M = as_real_array(M, name)
     if M.shape != (6, 6):
         raise ShapeError(f"{name} must have shape (6, 6), got {M.shape}")
     if not np.all(np.isfinite(M)):
         raise InputError(f"{name} contains NaN or inf")
     if psd:
-        from .process.tolerance import check_tolerance_matrix
-
         M = check_tolerance_matrix(M, name)
     return M
 
 
 def _check6(v: ArrayLike, name: str) -> Array:
-    from .errors import as_real_array
-
     v = as_real_array(v, name)
     if v.shape != (6,):
         raise ShapeError(f"{name} must have shape (6,), got {v.shape}")
-    if not np.all(np.isfinite(v)):
+    if not _finite(v):
         raise InputError(f"{name} contains NaN or inf")
     return v
 

@@ -21,7 +21,7 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,6 +36,7 @@ from .errors import (
     ShapeError,
     SingularityError,
     UnknownNameError,
+    as_real_array,
     suggest,
 )
 from .stiffness.base import ElementDeflections, StiffnessModel, as_model, check_wrench
@@ -148,6 +149,30 @@ class Robot:
     def __post_init__(self) -> None:
         model = VJM() if self.stiffness_model is None else as_model(self.stiffness_model)
         object.__setattr__(self, "stiffness_model", model)
+        for f in ("lower", "upper", "joint_compliance"):  # immutable (a frozen robot; kernels cache them)
+            a = np.array(as_real_array(getattr(self, f), f), dtype=float)
+            if a.shape != (len(self.joint_names),):
+                raise ShapeError(f"{f} must have one value per joint ({len(self.joint_names)}: "
+                                 f"{', '.join(self.joint_names)}), got shape {a.shape}")
+            a.setflags(write=False)
+            object.__setattr__(self, f, a)
+
+    # the compiled single-configuration calls check q themselves; a subclass with its own
+    # check_q gets the generic path, which calls it
+    _fused_checks: ClassVar[bool] = True
+
+    def __init_subclass__(cls, **kwargs) -> None:
+        super().__init_subclass__(**kwargs)
+        if "check_q" in cls.__dict__:
+            cls._fused_checks = False
+
+    def _one_pack(self) -> Array:
+        """``[c_q, lower, upper, tol]`` packed for the single-configuration kernel (cached)."""
+        P = self.__dict__.get("_one")
+        if P is None:
+            P = np.concatenate([self.joint_compliance, self.lower, self.upper, [1e-9]])
+            self.__dict__["_one"] = P
+        return P
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -496,6 +521,10 @@ class Robot:
             q: joint configuration(s), rad.
             check: validate shape, finiteness and joint limits (raises ``JointLimitError``).
         """
+        if check:
+            one = self._kin_one(q, 0)
+            if one is not None:
+                return one[0]
         q = self.check_q(q) if check else np.asarray(q, dtype=float)
         return kin.fk(self._chain, q)
 
@@ -517,10 +546,31 @@ class Robot:
     def fk_and_jacobian(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True
                         ) -> tuple[Array, Array]:
         """``(T_base_tcp (..., 4, 4), J (..., 6, n))`` in one pass; see :meth:`jacobian`."""
+        if check and (axes == "base" or axes == "tcp"):
+            one = self._kin_one(q, 1 if axes == "base" else 9)
+            if one is not None:
+                return one
         q = self.check_q(q) if check else np.asarray(q, dtype=float)
         if axes not in ("base", "tcp"):
             raise InputError(f"axes must be 'base' or 'tcp', got {axes!r}")
         return kin.fk_and_jacobian(self._chain, q, tcp_axes=(axes == "tcp"))
+
+    def _kin_one(self, q, mode: int) -> tuple[Array, Array] | None:
+        """One configuration checked (shape, finite, limits) and its TCP pose (and Jacobian with
+        mode & 1; TCP axes with mode & 8) in one compiled call; None when q is not a plain float
+        vector of n joints, numba is off, or q fails a check (the caller's check_q raises then)."""
+        if not (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == self.n):
+            return None
+        f = q.flags
+        if not (f.c_contiguous and f.writeable and self._fused_checks and kin.use_compiled()):
+            return None
+        K = kin.kernels()
+        G, kinds = K.chain_args(self._chain)
+        T = np.empty((4, 4))
+        J = np.empty((6, self.n))
+        if K.kin_one(G, kinds, self._one_pack(), q, mode | 4, T, J) != 0:
+            return None
+        return T, J
 
     def joint_frames(self, q: ArrayLike, *, check: bool = True) -> tuple[Array, Array]:
         """Joint origins and axes for drawing: ``(R (..., n+1, 3, 3), p (..., n+1, 3))``.
@@ -544,8 +594,9 @@ class Robot:
             q: (..., n) rad.
             axes: ``"base"`` (default) or ``"tcp"`` axes; the point is always the TCP.
         """
-        q = self.check_q(q) if check else np.asarray(q, dtype=float)
-        return self.stiffness_model.compliance(self, q, axes=axes)
+        if check:  # shape, finite, limits (fused with the computation where the model can)
+            return self.stiffness_model.checked_compliance(self, q, axes=axes)
+        return self.stiffness_model.compliance(self, np.asarray(q, dtype=float), axes=axes)
 
     def stiffness(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True,
                   singular: Literal["error", "inf"] = "error", rcond: float = 1e-10) -> Array:
@@ -584,9 +635,9 @@ class Robot:
         Returns:
             ``[dx dy dz rx ry rz]`` of the TCP, m and rad, in ``axes``.
         """
-        F = check_wrench(wrench)
-        q = self.check_q(q) if check else np.asarray(q, dtype=float)
-        return self.stiffness_model.deflection(self, q, F, axes=axes)
+        if check:  # q: shape, finite, limits; the wrench: shape, finite (fused where the model can)
+            return self.stiffness_model.checked_deflection(self, q, wrench, axes=axes)
+        return self.stiffness_model.deflection(self, np.asarray(q, dtype=float), check_wrench(wrench), axes=axes)
 
     def element_deflections(self, q: ArrayLike, wrench: ArrayLike, *, check: bool = True) -> ElementDeflections:
         """Deflection of every compliant element (joints, links, tool, base) under ``wrench``
