@@ -10,7 +10,8 @@ Prints, all measured in this run:
   warm-up call (numba compilation, imports).
 * Scaling with the number of starts: time and best metric vs a dense brute force.
 * Quality: best metric found / best of a dense brute-force search (free rotation x IK seeds),
-  printed with the relative difference (goal: within 1e-6) and the CPU time per hole (goal <= 10 ms).
+  printed with the relative difference (goal: at most +1e-6; a negative difference means the
+  search found a lower metric than the brute force) and the CPU time per hole (goal <= 10 ms).
 * Command line (issue 16): ``stiffopt optimise examples/drill_hole.yaml`` warm against a bare
   ``python -c "import stiffopt"`` (goal <= 2.5x), and with an empty kernel cache (a fresh
   ``NUMBA_CACHE_DIR``) against the warm run (goal <= 3x); ``stiffopt warmup`` cold and warm.
@@ -149,7 +150,7 @@ def bench_scaling_and_quality(s, run):
         ratio = r.best.cost / bf[k][0]
         worst_ratio = max(worst_ratio, ratio)
         print(f"  hole {p} axis {a}: optimise {r.best.metric:.7f} in {cpu * 1e3:5.1f} ms CPU  brute force "
-              f"{bf[k][0]:.7f}  relative difference {ratio - 1:+.1e} (goal |.| <= 1e-6; "
+              f"{bf[k][0]:.7f}  relative difference {ratio - 1:+.1e} (goal <= +1e-6; negative: lower than brute force; "
               f"{bf[k][3]} feasible brute-force samples)")
     print(f"  worst ratio best/brute-force over {len(holes)} holes: {worst_ratio:.7f} (goal <= 1 + 1e-6)")
     print("scaling with the number of starts (examples/drill_hole.yaml, median over seeds):")
@@ -210,7 +211,10 @@ def bench_cli() -> None:
 def main() -> int:
     robot = stiffopt.load_robot("iiwa14", tool=np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.2],
                                                          [0, 0, 0, 1.0]]))
-    print(f"stiffopt {stiffopt.__version__}: configuration search benchmark{' (quick)' if QUICK else ''}")
+    import os
+
+    print(f"stiffopt {stiffopt.__version__}: configuration search benchmark{' (quick)' if QUICK else ''}; "
+          f"load average {' '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()} cores")
     bench_ik(robot)
     s, run = bench_holes()
     bench_scaling_and_quality(s, run)
