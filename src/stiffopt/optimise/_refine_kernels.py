@@ -366,9 +366,9 @@ def trials(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, 
     pd = np.zeros(Ka, dtype=np.bool_)
     lN = np.empty(Ka)
     dec = np.empty(Ka * nt, dtype=np.int8)
-    lo, hi = bounds
+    lo, hi = (_vec(b) for b in bounds)
     trial_kernel(G, kinds, _vec(Ta), bool(free_rotation), float(axial[0]), float(axial[1]), rows, _vec(q),
-                 _vec(c0), _vec(cp), _vec(alpha), N, float(2 * h), float(h ** 2), _vec(lo), _vec(hi), 10,
+                 _vec(c0), _vec(cp), _vec(alpha), N, float(2 * h), float(h ** 2), lo, hi, 10,
                  float(proj.tol_pos), float(proj.tol_rot), float(proj.max_step), float(margin), Qt, okt, Jt, pd,
                  lN, dec)
     return Qt, okt, Jt, pd, lN, dec

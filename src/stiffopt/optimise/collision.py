@@ -35,6 +35,7 @@ Obstacles are given in the robot's base frame; when the base link is not the des
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -161,6 +162,117 @@ class Obstacle:
         return bvh
 
 
+def _sphere(go, cen: list, rad: list, half: list) -> None:
+    """Append the bounding sphere (centre in the geometry frame, radius m; inf: unbounded, e.g. a
+    plane) of geometry object ``go`` to cen/rad, and its half-space (n . x <= d) to half."""
+    if type(go.geometry).__name__ == "Halfspace":  # n . x <= d in the geometry frame
+        half.append((len(cen), np.array(go.geometry.n, float), float(go.geometry.d)))
+    try:
+        go.geometry.computeLocalAABB()
+        c, r = np.array(go.geometry.aabb_center, float), float(go.geometry.aabb_radius)
+    except (AttributeError, RuntimeError):
+        c, r = np.zeros(3), np.inf
+    ok = np.all(np.isfinite(c)) and np.isfinite(r)
+    cen.append(c if ok else np.zeros(3))
+    rad.append(r if ok else np.inf)
+
+
+@dataclass
+class _RobotPart:
+    """The robot's and the tool's part of a checker: geometry model, link names and chain
+    positions per geometry, self-collision pairs, bounding spheres (see CollisionChecker)."""
+
+    gm: object
+    link_of: list
+    chain_pos: list
+    n_robot: int
+    tool_id: int | None
+    self_pairs: list
+    cen: list
+    rad: list
+    half: list
+    keep: tuple = ()  # objects its key refers to by identity (kept alive)
+
+
+_PARTS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _robot_part(robot, self_collision, tool_radius, tip_allowance, tool_mesh, excl, srdf) -> _RobotPart:
+    """The robot part of a checker, built once per robot, tool and pair settings (a study builds
+    a checker per target with the same robot and tool: only its obstacles differ)."""
+    key = (bool(self_collision), tool_radius, tip_allowance,
+           tool_mesh if isinstance(tool_mesh, (str, Path, type(None))) else id(tool_mesh),
+           frozenset(excl), srdf)
+    try:
+        per = _PARTS.setdefault(robot, {})
+    except TypeError:  # not weak-referenceable: built every time
+        per = {}
+    hit = per.get(key)
+    if hit is not None:
+        return hit
+    import pinocchio as pin
+
+    model = robot.model
+    gm = pin.GeometryModel()
+    link_of: list[str] = []  # link (parent frame) name per geometry
+    chain_pos: list[int] = []  # position along the chain: 0 = base, j = after joint j
+    for go in robot.collision_model.geometryObjects:
+        g = pin.GeometryObject(go)
+        gm.addGeometryObject(g)
+        link_of.append(model.frames[go.parentFrame].name if go.parentFrame < len(model.frames) else go.name)
+        chain_pos.append(int(go.parentJoint))
+    n_robot = len(link_of)
+    tool_id = None
+    fid_tip = model.getFrameId(robot.tip, pin.FrameType.BODY)
+    if tool_mesh is not None:
+        tm = Obstacle.mesh(tool_mesh, name="tool") if isinstance(tool_mesh, (str, Path)) else tool_mesh
+        if tm.kind != "mesh":
+            raise InputError(f"tool_mesh must be a mesh, got a {tm.kind}")
+        fr = model.frames[fid_tip]
+        M = fr.placement.homogeneous @ tm.T_base_obstacle
+        g = pin.GeometryObject("tool", int(fr.parentJoint), int(fid_tip),
+                               pin.SE3(M[:3, :3].copy(), M[:3, 3].copy()), tm.geometry())
+        tool_id = gm.addGeometryObject(g)
+        link_of.append("tool")
+        chain_pos.append(int(fr.parentJoint) + 1)
+    elif tool_radius is not None:
+        if not np.isfinite(tool_radius) or tool_radius <= 0:
+            raise InputError(f"tool_radius = {tool_radius!r} m; must be > 0")
+        import coal
+
+        p = robot.T_tip_tcp[:3, 3]
+        L = float(np.linalg.norm(p)) - tip_allowance
+        if L > 1e-6:
+            fid = fid_tip
+            fr = model.frames[fid]
+            R = frame_from_z_axis(p)
+            T_tip_cyl = pose(R, p / np.linalg.norm(p) * (L / 2))
+            M = fr.placement.homogeneous @ T_tip_cyl
+            g = pin.GeometryObject("tool", int(fr.parentJoint), int(fid),
+                                   pin.SE3(M[:3, :3].copy(), M[:3, 3].copy()),
+                                   coal.Cylinder(float(tool_radius), L))
+            tool_id = gm.addGeometryObject(g)
+            link_of.append("tool")
+            chain_pos.append(int(fr.parentJoint) + 1)
+    pairs = []
+    n_all = len(link_of)
+    apart = 2 if srdf else 3  # joints between two checked links (adjacent links: never)
+    if self_collision:
+        for i in range(n_all):
+            for j in range(i + 1, n_all):
+                if abs(chain_pos[i] - chain_pos[j]) >= apart and link_of[i] != link_of[j] \
+                        and frozenset((link_of[i], link_of[j])) not in excl:
+                    pairs.append((i, j))
+    cen, rad, half = [], [], []
+    for go in gm.geometryObjects:
+        _sphere(go, cen, rad, half)
+    part = _RobotPart(gm, link_of, chain_pos, n_robot, tool_id, pairs, cen, rad, half, (tool_mesh,))
+    if len(per) >= 16:
+        per.clear()
+    per[key] = part
+    return part
+
+
 class CollisionChecker:
     """Clearance of robot configurations against itself, a tool and obstacles.
 
@@ -193,49 +305,13 @@ class CollisionChecker:
         self.robot = robot
         self.obstacles = tuple(obstacles)
         model = robot.model
-        gm = pin.GeometryModel()
-        link_of: list[str] = []  # link (parent frame) name per geometry
-        chain_pos: list[int] = []  # position along the chain: 0 = base, j = after joint j
-        for go in robot.collision_model.geometryObjects:
-            g = pin.GeometryObject(go)
-            gm.addGeometryObject(g)
-            link_of.append(model.frames[go.parentFrame].name if go.parentFrame < len(model.frames) else go.name)
-            chain_pos.append(int(go.parentJoint))
-        n_robot = len(link_of)
-        self.tool_id = None
-        fid_tip = model.getFrameId(robot.tip, pin.FrameType.BODY)
-        if tool_mesh is not None:
-            import coal
-
-            tm = Obstacle.mesh(tool_mesh, name="tool") if isinstance(tool_mesh, (str, Path)) else tool_mesh
-            if tm.kind != "mesh":
-                raise InputError(f"tool_mesh must be a mesh, got a {tm.kind}")
-            fr = model.frames[fid_tip]
-            M = fr.placement.homogeneous @ tm.T_base_obstacle
-            g = pin.GeometryObject("tool", int(fr.parentJoint), int(fid_tip),
-                                   pin.SE3(M[:3, :3].copy(), M[:3, 3].copy()), tm.geometry())
-            self.tool_id = gm.addGeometryObject(g)
-            link_of.append("tool")
-            chain_pos.append(int(fr.parentJoint) + 1)
-        elif tool_radius is not None:
-            if not np.isfinite(tool_radius) or tool_radius <= 0:
-                raise InputError(f"tool_radius = {tool_radius!r} m; must be > 0")
-            import coal
-
-            p = robot.T_tip_tcp[:3, 3]
-            L = float(np.linalg.norm(p)) - tip_allowance
-            if L > 1e-6:
-                fid = fid_tip
-                fr = model.frames[fid]
-                R = frame_from_z_axis(p)
-                T_tip_cyl = pose(R, p / np.linalg.norm(p) * (L / 2))
-                M = fr.placement.homogeneous @ T_tip_cyl
-                g = pin.GeometryObject("tool", int(fr.parentJoint), int(fid),
-                                       pin.SE3(M[:3, :3].copy(), M[:3, 3].copy()),
-                                       coal.Cylinder(float(tool_radius), L))
-                self.tool_id = gm.addGeometryObject(g)
-                link_of.append("tool")
-                chain_pos.append(int(fr.parentJoint) + 1)
+        srdf = frozenset(getattr(robot, "disabled_collision_pairs", frozenset()))
+        excl = {frozenset(p) for p in exclude} | set(srdf)
+        tpl = _robot_part(robot, self_collision, tool_radius, tip_allowance, tool_mesh, excl, srdf)
+        gm = tpl.gm.copy()  # the robot's and the tool's geometry, built once per robot and tool
+        link_of, chain_pos = list(tpl.link_of), list(tpl.chain_pos)
+        n_robot = tpl.n_robot
+        self.tool_id = tpl.tool_id
         known = set(link_of)
         obs_ids = []
         for ob in self.obstacles:
@@ -246,18 +322,9 @@ class CollisionChecker:
             g = pin.GeometryObject(f"obstacle:{ob.name}", 0, 0,
                                    pin.SE3(T[:3, :3].copy(), T[:3, 3].copy()), ob.geometry())
             obs_ids.append(gm.addGeometryObject(g))
-        srdf = frozenset(getattr(robot, "disabled_collision_pairs", frozenset()))
-        excl = {frozenset(p) for p in exclude} | set(srdf)
         names = link_of + [ob.name for ob in self.obstacles]
-        pairs = []
+        pairs = list(tpl.self_pairs)
         n_all = len(link_of)
-        apart = 2 if srdf else 3  # joints between two checked links (adjacent links: never)
-        if self_collision:
-            for i in range(n_all):
-                for j in range(i + 1, n_all):
-                    if abs(chain_pos[i] - chain_pos[j]) >= apart and names[i] != names[j] \
-                            and frozenset((names[i], names[j])) not in excl:
-                        pairs.append((i, j))
         for k, ob in enumerate(self.obstacles):
             oid = obs_ids[k]
             for i in range(n_all):
@@ -276,24 +343,16 @@ class CollisionChecker:
         self.calls = 0
         # bounding sphere (centre in the geometry frame, radius m; inf: unbounded, e.g. a plane)
         # of every geometry, for the pruned minimum in clearance()
-        cen, rad, half = [], [], []
-        for go in gm.geometryObjects:
-            if type(go.geometry).__name__ == "Halfspace":  # n . x <= d in the geometry frame
-                half.append((len(cen), np.array(go.geometry.n, float), float(go.geometry.d)))
-            try:
-                go.geometry.computeLocalAABB()
-                c, r = np.array(go.geometry.aabb_center, float), float(go.geometry.aabb_radius)
-            except (AttributeError, RuntimeError):
-                c, r = np.zeros(3), np.inf
-            ok = np.all(np.isfinite(c)) and np.isfinite(r)
-            cen.append(c if ok else np.zeros(3))
-            rad.append(r if ok else np.inf)
+        cen, rad, half = list(tpl.cen), list(tpl.rad), list(tpl.half)
+        gos = gm.geometryObjects
+        for i in range(len(tpl.cen), len(gos)):  # the obstacles (the robot's part comes with the template)
+            _sphere(gos[i], cen, rad, half)
         self._sphere_c = np.array(cen).reshape(-1, 3)
         self._sphere_r = np.array(rad)
         self._pair_ids = np.array(pairs, int).reshape(-1, 2)
         self._halfspaces = half
         # pruning pays only when exact distances are costly (meshes); primitives: all pairs at once
-        self._prune = any(type(go.geometry).__name__.startswith(("BVH", "Convex")) for go in gm.geometryObjects)
+        self._prune = any(type(go.geometry).__name__.startswith(("BVH", "Convex")) for go in gos)
 
     @property
     def n_pairs(self) -> int:

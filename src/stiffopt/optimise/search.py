@@ -218,16 +218,18 @@ def _direct_value(robot, metric, process):
         from ..stiffness.base import wrench_factors
 
         K = kin.kernels()
-        chain, cq = robot.chain, robot.joint_compliance
+        chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)  # writeable: not copied per call
         F = p.wrench.mean if cls is not tm.RelativeToleranceMetric else metric.wrench_direction(p)
         if cls is tm.ExpectedToleranceMetric:
             if not (tm._single(p, F) and np.shape(p.wrench.cov) == (6, 6)):
                 return None
-            T_tol = batch._check66(p.tolerance.matrix, "T_tol", psd=True)
-            mu = batch._check6(F, "mean")
+            # validated once; writeable contiguous copies, so the kernel wrappers copy nothing per call
+            T_tol = np.array(batch._check66(p.tolerance.matrix, "T_tol", psd=True), dtype=float)
+            mu = np.array(batch._check6(F, "mean"), dtype=float)
             Sf = wrench_factors(np.asarray(batch._check66(p.wrench.cov, "cov", psd=True), dtype=float))
             if Sf.shape[0] > 2:  # VJM forms C_x then (stiffness/vjm.py)
                 return None
+            Sf = [np.array(sj, dtype=float) for sj in Sf]
 
             def expected(q):
                 out = K.tolerance_metric(chain, cq, q, T_tol, mu, True) ** 2
@@ -238,23 +240,33 @@ def _direct_value(robot, metric, process):
             return expected
         if not tm._single(p, F):
             return None
-        T_tol = batch._check66(p.tolerance.matrix, "T_tol", psd=True)
-        Fv = batch._check6(F, "wrench")
+        T_tol = np.array(batch._check66(p.tolerance.matrix, "T_tol", psd=True), dtype=float)
+        Fv = np.array(batch._check6(F, "wrench"), dtype=float)
         return lambda q: K.tolerance_metric(chain, cq, q, T_tol, Fv, True)
     if cls.evaluate is Metric.evaluate and model is not None:
         from ..metrics import spectral
+
+        if type(model) is VJM and kin.use_compiled():  # VJM.compliance's kernel, its inputs prepared once
+            K = kin.kernels()
+            chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)
+
+            def compliance(q):
+                return K.compliance_tcp(chain, cq, np.asarray(q, dtype=float), tcp_axes=True)
+        else:
+            def compliance(q):
+                return model.compliance(robot, q, axes="tcp")
 
         if cls is spectral.TranslationalIsometryMetric and kin.use_compiled():  # the same, compiled
             from ._refine_kernels import translational_isometry
 
             def trans_iso(q):
-                C = model.compliance(robot, q, axes="tcp")
+                C = compliance(q)
                 if not np.all(np.isfinite(C)):
                     return metric.compute(C, p)  # it says what is wrong
                 return translational_isometry(C, spectral.RCOND)
 
             return trans_iso
-        return lambda q: metric.compute(model.compliance(robot, q, axes="tcp"), p)
+        return lambda q: metric.compute(compliance(q), p)
     return None
 
 
