@@ -157,6 +157,16 @@ class _Evaluator:
             c = np.asarray(self.metric.cost(self.robot, q, self.process, **self.kw), dtype=float).reshape(q.shape[0])
         return np.where(np.isfinite(c), c, np.inf)
 
+    def cost_and_value(self, q: Array) -> tuple[Array, Array]:
+        """``(cost(q), value(q))``; one metric evaluation where the value gives the cost."""
+        q = np.asarray(q, dtype=float)
+        if self.direct is None or q.shape[0] == 0:
+            return self.cost(q), self.value(q) if q.shape[0] else np.empty(0)
+        self.count += q.shape[0]
+        v = np.asarray(self.direct(q), dtype=float).reshape(q.shape[0])
+        c = v if self.sign > 0 else -v
+        return np.where(np.isfinite(c), c, np.inf), v
+
     def value(self, q: Array) -> Array:
         q = np.atleast_2d(np.asarray(q, dtype=float))
         if self.direct is not None:
@@ -849,8 +859,7 @@ def stroke_for_metric(robot: "Robot", task: Task, stroke: StrokeResult, metric, 
         return StrokeResult(False, stroke.offsets, stroke.q, np.full(w, np.nan), float("nan"), stroke.reason)
     ev = _Evaluator(robot, metric, process)
     Q = np.asarray(stroke.q, dtype=float)
-    c = ev.cost(Q)
-    m = ev.value(Q)
+    c, m = ev.cost_and_value(Q)
     if task.stroke.aggregate == "worst":
         kk = int(np.argmax(c))
         value = float(m[kk])
@@ -880,6 +889,7 @@ def _strokes(prob: _Problem, ev: _Evaluator, opts: SearchOptions, checker, Q0: A
     Q[:, i0] = Q0
     T0 = robot.fk(Q0, check=False)
     z = task.T_base_target[:3, 2]
+    bounds = joint_bounds(robot, opts.limit_margin)  # the solver's own (its margin), once
     solver = NumericIK(max_iter=30, tol_pos=1e-9, tol_rot=1e-8, max_step=st.max_joint_step,
                        margin=opts.limit_margin)
     reason = [""] * K
@@ -892,7 +902,7 @@ def _strokes(prob: _Problem, ev: _Evaluator, opts: SearchOptions, checker, Q0: A
                 break
             T = T0[a].copy()
             T[:, :3, 3] += (offs[i] - offs[i0]) * z
-            qi, ok, _ = solver.solve_task(robot, T, Q[a, prev])
+            qi, ok, _ = solver.solve_task(robot, T, Q[a, prev], bounds=bounds)
             step = np.max(np.abs(qi - Q[a, prev]), axis=1)
             sig_ok = prob.margin_ok(qi, task.T_base_target, opts.singularity_margin)
             for k_i, k in enumerate(a):
@@ -913,8 +923,8 @@ def _strokes(prob: _Problem, ev: _Evaluator, opts: SearchOptions, checker, Q0: A
     out: list[tuple[StrokeResult, float]] = [None] * K  # type: ignore[list-item]
     a = np.flatnonzero(alive)
     if a.size:
-        c = ev.cost(Q[a].reshape(-1, n)).reshape(a.size, w)
-        m = ev.value(Q[a].reshape(-1, n)).reshape(a.size, w)
+        c, m = ev.cost_and_value(Q[a].reshape(-1, n))
+        c, m = c.reshape(a.size, w), m.reshape(a.size, w)
     for k in range(K):
         if not alive[k]:
             out[k] = (StrokeResult(False, offs, Q[k], np.full(w, np.nan), float("nan"), reason[k]), float("inf"))
