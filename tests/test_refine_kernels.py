@@ -19,6 +19,12 @@ from local_metric import LocalProcess, LocalToleranceMetric
 
 pytest.importorskip("numba")
 
+from stiffopt.kinematics import use_compiled  # noqa: E402
+
+# the compiled steps against the reference: only where the compiled kernels are in use (not with
+# STIFFOPT_NO_NUMBA, where the reference's IK is the numpy one)
+compiled_only = pytest.mark.skipif(not use_compiled(), reason="compiled kernels switched off")
+
 HOLES = [([0.55, 0.10, 0.25], [0, 0, -1]), ([0.70, 0.20, 0.10], [0, 0.5, -1]),
          ([0.50, -0.40, 0.40], [0, -1, 0]), ([0.80, -0.10, 0.45], [1, 0, -0.3])]
 FLOOR = Obstacle.plane(name="floor")
@@ -56,6 +62,7 @@ def _same(r0, r1):
         assert abs(b.cost - a.cost) <= 1e-12 * abs(a.cost)
 
 
+@compiled_only
 def test_compiled_steps_apply_to_a_drilling_task(drill):
     prob = S._Problem(drill, Task.drill(*HOLES[0]), 0.02)
     assert prob.d == 2 and S._compiled_refine(prob)
@@ -63,6 +70,7 @@ def test_compiled_steps_apply_to_a_drilling_task(drill):
     assert prob3.d == 3 and not S._compiled_refine(prob3)  # the reference steps there
 
 
+@compiled_only
 @pytest.mark.parametrize("metric_kind", ["stiffopt", "plugin"])
 def test_trial_steps_equal_the_reference(drill, tol_process, metric_kind):
     """The same trials, costs and step data from the same iterates (every candidate of a pool)."""
@@ -86,6 +94,7 @@ def test_trial_steps_equal_the_reference(drill, tol_process, metric_kind):
         np.testing.assert_array_equal(np.isfinite(b), np.isfinite(a))
 
 
+@compiled_only
 @pytest.mark.parametrize("hole", HOLES)
 def test_same_optimum_with_collisions(drill, tol_process, monkeypatch, hole):
     metric = metrics.get_metric("tolerance")
@@ -95,6 +104,7 @@ def test_same_optimum_with_collisions(drill, tol_process, monkeypatch, hole):
     _same(r0, r1)
 
 
+@compiled_only
 def test_plugin_metric_without_a_compiled_path(drill, monkeypatch):
     """A duck-typed metric (no stiffopt Metric, no fused kernel): the generic path, same optimum."""
     task = Task.drill(*HOLES[2], stroke=Stroke(depth=0.004))
@@ -103,6 +113,7 @@ def test_plugin_metric_without_a_compiled_path(drill, monkeypatch):
     _same(r0, r1)
 
 
+@compiled_only
 def test_fixed_rotation_task(drill, tol_process, monkeypatch):
     """Allowed rotations (per-candidate constraint frames, d = 1 with the rotation fixed)."""
     task = Task.drill(*HOLES[0], free_rotation=False, allowed_rotations=(0.0, 1.5, -2.0))
@@ -130,7 +141,7 @@ def test_direct_metric_calls_equal_the_metric(drill, gaussian_process, name):
     values and costs bit for bit."""
     metric = metrics.get_metric(name)
     ev = S._Evaluator(drill, metric, gaussian_process)
-    assert ev.direct is not None
+    assert ev.direct is not None or not use_compiled()
     rng = np.random.default_rng(5)
     lo, hi = drill.lower + 0.05, drill.upper - 0.05
     for B in (1, 3, 40):
@@ -166,6 +177,7 @@ def test_margin_test_equals_the_svd_one(drill):
         np.testing.assert_array_equal(prob.margin_ok(q, T, margin), sig >= margin)
 
 
+@compiled_only
 def test_compiled_translational_isometry_equals_numpy():
     from stiffopt.metrics.spectral import RCOND, translational_isometry
     from stiffopt.optimise._refine_kernels import translational_isometry as compiled
