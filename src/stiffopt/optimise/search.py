@@ -50,7 +50,7 @@ if TYPE_CHECKING:
     from ..robot import Robot
 
 __all__ = ["SearchOptions", "Pool", "search_pool", "optimise", "optimise_many", "evaluate_stroke",
-           "evaluate_strokes", "MultiResult"]
+           "evaluate_strokes", "stroke_for_metric", "MultiResult"]
 
 Array = NDArray[np.float64]
 
@@ -126,33 +126,158 @@ class SearchOptions:
 
 
 class _Evaluator:
-    """Counts metric evaluations; all calls are batched (B, n)."""
+    """Counts metric evaluations; all calls are batched (B, n).
+
+    For the stiffopt metrics whose evaluation is a fixed chain of the stiffness model's functions
+    (see :func:`_direct_value`), the chain is called directly, with the process inputs
+    validated once here instead of on every call (same functions, same values); any other metric
+    (plugins, duck-typed objects) is called through its ``cost`` / ``evaluate``."""
 
     def __init__(self, robot, metric, process):
-        import inspect
-
         self.robot, self.metric, self.process = robot, metric, process
         self.count = 0
-        # stiffopt metrics take check=False (no joint-limit validation: FD probes may step a hair
-        # past a limit); duck-typed metrics without the keyword are called plainly
-        try:
-            params = inspect.signature(metric.cost).parameters
-            self.kw = {"check": False} if "check" in params or any(
-                p.kind is p.VAR_KEYWORD for p in params.values()) else {}
-        except (TypeError, ValueError):
-            self.kw = {}
+        key = (id(robot), id(metric), id(process))
+        hit = _EVAL_SETUP.get(key)
+        if hit is None or hit[0] is not robot or hit[1] is not metric or hit[2] is not process:
+            hit = (robot, metric, process) + _evaluator_setup(robot, metric, process)
+            if len(_EVAL_SETUP) >= 64:
+                _EVAL_SETUP.clear()
+            _EVAL_SETUP[key] = hit
+        self.kw, self.direct, self.sign = hit[3:]
 
     def cost(self, q: Array) -> Array:
         q = np.asarray(q, dtype=float)
         if q.shape[0] == 0:
             return np.empty(0)
         self.count += q.shape[0]
-        c = np.asarray(self.metric.cost(self.robot, q, self.process, **self.kw), dtype=float).reshape(q.shape[0])
+        if self.direct is not None:
+            v = np.asarray(self.direct(q), dtype=float).reshape(q.shape[0])
+            c = v if self.sign > 0 else -v
+        else:
+            c = np.asarray(self.metric.cost(self.robot, q, self.process, **self.kw), dtype=float).reshape(q.shape[0])
         return np.where(np.isfinite(c), c, np.inf)
+
+    def cost_and_value(self, q: Array) -> tuple[Array, Array]:
+        """``(cost(q), value(q))``; one metric evaluation where the value gives the cost."""
+        q = np.asarray(q, dtype=float)
+        if self.direct is None or q.shape[0] == 0:
+            return self.cost(q), self.value(q) if q.shape[0] else np.empty(0)
+        self.count += q.shape[0]
+        v = np.asarray(self.direct(q), dtype=float).reshape(q.shape[0])
+        c = v if self.sign > 0 else -v
+        return np.where(np.isfinite(c), c, np.inf), v
 
     def value(self, q: Array) -> Array:
         q = np.atleast_2d(np.asarray(q, dtype=float))
+        if self.direct is not None:
+            return np.asarray(self.direct(q), dtype=float).reshape(q.shape[0])
         return np.asarray(self.metric.evaluate(self.robot, q, self.process, **self.kw), dtype=float).reshape(q.shape[0])
+
+
+_EVAL_SETUP: dict = {}  # (id robot, id metric, id process) -> (robot, metric, process, kw, direct, sign)
+
+
+def _evaluator_setup(robot, metric, process) -> tuple:
+    """``(kw, direct, sign)`` of an :class:`_Evaluator` (built once per robot, metric and process:
+    the many searches and strokes of a study share it)."""
+    import inspect
+
+    # stiffopt metrics take check=False (no joint-limit validation: FD probes may step a hair
+    # past a limit); duck-typed metrics without the keyword are called plainly
+    try:
+        params = inspect.signature(metric.cost).parameters
+        kw = {"check": False} if "check" in params or any(
+            p.kind is p.VAR_KEYWORD for p in params.values()) else {}
+    except (TypeError, ValueError):
+        kw = {}
+    direct = _direct_value(robot, metric, process) if kw else None
+    return kw, direct, (-1.0 if getattr(metric, "better", "lower") == "higher" else 1.0)
+
+
+def _direct_value(robot, metric, process):
+    """``q (B, n) -> value (B,)`` equal to ``metric.evaluate(robot, q, process, check=False)`` for the
+    stiffopt metrics whose evaluation is known, without its per-call checks; None otherwise.
+
+    * the tolerance metric, relative and expected tolerance of the VJM model (compiled): the fused
+      kernels that :mod:`stiffopt.batch` calls, with the tolerance matrix and wrenches validated
+      once (:func:`stiffopt.batch.tolerance_metric`, :func:`stiffopt.batch.expected_tolerance`);
+    * any metric that keeps :meth:`Metric.evaluate` and :meth:`Metric.cost`: its ``compute`` of
+      the model's ``C_x`` at the TCP in TCP axes (what ``evaluate`` does after its checks).
+    """
+    from ..errors import StiffoptError
+    from ..metrics.base import Metric, as_process
+
+    if not isinstance(metric, Metric) or not getattr(metric, "scalar", True):
+        return None
+    try:
+        p = as_process(process)
+        metric.check_compatible(robot, p)
+    except StiffoptError:
+        return None  # the plain call raises it where it is made
+    cls = type(metric)
+    if cls.cost is not Metric.cost:
+        return None
+    model = getattr(robot, "stiffness_model", None)
+    from .. import kinematics as kin
+    from ..metrics import toleranced as tm
+    from ..stiffness.vjm import VJM
+
+    if type(model) is VJM and kin.use_compiled() and cls in (tm.ToleranceMetric, tm.RelativeToleranceMetric,
+                                                            tm.ExpectedToleranceMetric):
+        from .. import batch
+        from ..stiffness.base import wrench_factors
+
+        K = kin.kernels()
+        chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)  # writeable: not copied per call
+        F = p.wrench.mean if cls is not tm.RelativeToleranceMetric else metric.wrench_direction(p)
+        if cls is tm.ExpectedToleranceMetric:
+            if not (tm._single(p, F) and np.shape(p.wrench.cov) == (6, 6)):
+                return None
+            # validated once; writeable contiguous copies, so the kernel wrappers copy nothing per call
+            T_tol = np.array(batch._check66(p.tolerance.matrix, "T_tol", psd=True), dtype=float)
+            mu = np.array(batch._check6(F, "mean"), dtype=float)
+            Sf = wrench_factors(np.asarray(batch._check66(p.wrench.cov, "cov", psd=True), dtype=float))
+            if Sf.shape[0] > 2:  # VJM forms C_x then (stiffness/vjm.py)
+                return None
+            Sf = [np.array(sj, dtype=float) for sj in Sf]
+
+            def expected(q):
+                out = K.tolerance_metric(chain, cq, q, T_tol, mu, True) ** 2
+                for sj in Sf:
+                    out = out + K.tolerance_metric(chain, cq, q, T_tol, sj, True) ** 2
+                return out
+
+            return expected
+        if not tm._single(p, F):
+            return None
+        T_tol = np.array(batch._check66(p.tolerance.matrix, "T_tol", psd=True), dtype=float)
+        Fv = np.array(batch._check6(F, "wrench"), dtype=float)
+        return lambda q: K.tolerance_metric(chain, cq, q, T_tol, Fv, True)
+    if cls.evaluate is Metric.evaluate and model is not None:
+        from ..metrics import spectral
+
+        if type(model) is VJM and kin.use_compiled():  # VJM.compliance's kernel, its inputs prepared once
+            K = kin.kernels()
+            chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)
+
+            def compliance(q):
+                return K.compliance_tcp(chain, cq, np.asarray(q, dtype=float), tcp_axes=True)
+        else:
+            def compliance(q):
+                return model.compliance(robot, q, axes="tcp")
+
+        if cls is spectral.TranslationalIsometryMetric and kin.use_compiled():  # the same, compiled
+            from ._refine_kernels import translational_isometry
+
+            def trans_iso(q):
+                C = compliance(q)
+                if not np.all(np.isfinite(C)):
+                    return metric.compute(C, p)  # it says what is wrong
+                return translational_isometry(C, spectral.RCOND)
+
+            return trans_iso
+        return lambda q: metric.compute(compliance(q), p)
+    return None
 
 
 class _Problem:
@@ -164,6 +289,7 @@ class _Problem:
         self.axial = task.axial_offset
         # rows constraining the manifold (axial offset free -> z not a constraint)
         self.rows = list(task.constrained_rows)
+        self.rows_i64 = np.asarray(self.rows, dtype=np.int64)
         self.k = len(self.rows)
         self.d = robot.n - self.k
         self.bounds = joint_bounds(robot, margin)
@@ -185,6 +311,28 @@ class _Problem:
             return np.empty(0)
         Jk = self.jacobian_rows(q, T_c)
         return np.linalg.svd(Jk, compute_uv=False)[:, -1]
+
+    def margin_ok(self, q: Array, T_c: Array, margin: float) -> NDArray[np.bool_]:
+        """``sigma_min(q, T_c) >= margin`` (the singularity-margin test), compiled where it can
+        be (an approximate smallest singular value; numpy's SVD decides where it is within its
+        error of the margin, so the answer is the reference's)."""
+        if q.shape[0] == 0:
+            return np.empty(0, dtype=bool)
+        if self._fast_sigma():
+            from . import _refine_kernels as rk
+
+            J, dec = rk.sigma_rows(self.robot.chain, q, T_c, self.free_rotation, self.axial, self.rows_i64, margin)
+            return rk.margin_met(dec, J, margin)
+        return self.sigma_min(q, T_c) >= margin
+
+    def _fast_sigma(self) -> bool:
+        from .. import kinematics as kin
+
+        if not (kin.use_compiled() and hasattr(self.robot, "chain")):
+            return False
+        from ._refine_kernels import HAVE_NUMBA
+
+        return HAVE_NUMBA
 
     def spin_joints(self, q: Array, T_c: Array) -> NDArray[np.bool_]:
         """Joints that only spin the TCP about the free task axis at every q (e.g. the iiwa's joint 7
@@ -229,87 +377,155 @@ def _fd_grad_hess(c0: Array, cp: Array, d: int, h: float) -> tuple[Array, Array]
 
 
 def _refine(prob: _Problem, ev: _Evaluator, checker, opts: SearchOptions, q: Array, T_c: Array,
-            c: Array, stats: dict) -> tuple[Array, Array]:
-    """Trust-region Newton descent on the constraint manifold, batched over candidates."""
+            c: Array, stats: dict, compiled: bool | None = None, clear: Array | None = None
+            ) -> tuple[Array, Array]:
+    """Trust-region Newton descent on the constraint manifold, batched over candidates.
+
+    Each iteration computes the trial steps of every active candidate (:func:`_trials_numpy`, the
+    reference, or :func:`_trials_compiled`, the same arithmetic in two compiled calls with the
+    metric called in between) and then accepts, per candidate, the best collision-free trial
+    that lowers the cost (:func:`_accept`). ``compiled``: None picks the compiled steps where
+    they apply (numba, null-space dimension 1 or 2). ``clear`` (K,): the candidates' clearances,
+    updated to those of the accepted steps (the checker's values when it accepted them)."""
     K, n = q.shape
     d = prob.d
     if d <= 0 or opts.refine_iters == 0:
         return q, c
+    if compiled is None:
+        compiled = _compiled_refine(prob)
+    trials = _trials_compiled if compiled else _trials_numpy
     q, c = q.copy(), c.copy()
     alpha = np.full(K, 0.3)
     active = np.ones(K, dtype=bool)
     P = _probe_set(d)
-    p = P.shape[0]
-    h = opts.fd_step
     for _ in range(opts.refine_iters):
         A = np.flatnonzero(active)
         if A.size == 0:
             break
         stats["refine_iterations"] = stats.get("refine_iterations", 0) + 1
-        qa, Ta = q[A], T_c[A]
-        Jk = prob.jacobian_rows(qa, Ta)
-        _, _, Vt = np.linalg.svd(Jk)  # (Ka, n, n)
-        N = np.swapaxes(Vt[:, prob.k:, :], 1, 2)  # (Ka, n, d)
-        # probes re-projected onto the manifold (no bound clipping: tiny steps past a limit are fine)
-        Q = qa[:, None, :] + h * np.einsum("knd,pd->kpn", N, P)
-        Tq = Ta[0] if prob.free_rotation else np.repeat(Ta, p, axis=0)
-        Qp, okp = prob.project(Q.reshape(-1, n), Tq, bounded=False, max_iter=6)
-        cp = ev.cost(Qp).reshape(-1, p)
-        cp = np.where(okp.reshape(-1, p), cp, np.inf)
-        g, H = _fd_grad_hess(c[A], cp, d, h)
-        badfd = ~np.all(np.isfinite(cp), axis=1)
-        gn = np.linalg.norm(g, axis=1)
-        # Newton step where H is positive definite
-        w, V = np.linalg.eigh(np.where(np.isfinite(H), H, 0.0))
-        pd = (w[:, 0] > 1e-12 * np.maximum(np.abs(w[:, -1]), 1e-300)) & ~badfd
-        winv = np.where(pd[:, None], 1.0 / np.where(pd[:, None], w, 1.0), 0.0)
-        dN = -np.einsum("kij,kj,klj,kl->ki", V, winv, V, g)
-        lN = np.linalg.norm(dN, axis=1)
-        aA = alpha[A]
-        ghat = -g / np.maximum(gn, 1e-300)[:, None]
-        ghat = np.where(np.isfinite(ghat), ghat, 0.0)
-        tN = np.where(pd[:, None], dN * np.minimum(1.0, aA / np.maximum(lN, 1e-300))[:, None], aA[:, None] * ghat)
-        trials = np.stack([tN, aA[:, None] * ghat, 0.25 * aA[:, None] * ghat], axis=1)  # (Ka, 3, d)
-        nt = trials.shape[1]
-        Qt = qa[:, None, :] + np.einsum("knd,ktd->ktn", N, trials)
-        Tt = Ta[0] if prob.free_rotation else np.repeat(Ta, nt, axis=0)
-        Qtp, okt = prob.project(Qt.reshape(-1, n), Tt, bounded=True, max_iter=10)
-        ct = ev.cost(Qtp)
-        sig = prob.sigma_min(Qtp, Tt)
-        feas = okt & (sig >= opts.singularity_margin) & np.isfinite(ct)
-        ct = np.where(feas, ct, np.inf).reshape(-1, nt)
-        Qtp = Qtp.reshape(-1, nt, n)
-        order = np.argsort(ct, axis=1)
-        improved = np.zeros(A.size, dtype=bool)
-        step_len = np.zeros(A.size)
-        for a_i, k in enumerate(A):
-            c_old = c[k]
-            for t in order[a_i]:
-                ctk = ct[a_i, t]
-                if not ctk < c_old - 1e-13 * abs(c_old):
-                    break
-                if checker is not None:
-                    stats["collision_checks"] = stats.get("collision_checks", 0) + 1
-                    if checker.clearance(Qtp[a_i, t][None])[0] < opts.clearance:
-                        continue
-                step_len[a_i] = np.linalg.norm(Qtp[a_i, t] - q[k])
-                rel = (c_old - ctk) / max(abs(c_old), 1e-300)
-                q[k], c[k] = Qtp[a_i, t], ctk
-                improved[a_i] = True
-                if t == 0 and pd[a_i] and lN[a_i] <= aA[a_i]:
-                    alpha[k] = min(max(aA[a_i], 2 * lN[a_i]), 1.0)
-                elif t in (0, 1):
-                    alpha[k] = min(2 * aA[a_i], 1.0)
-                else:
-                    alpha[k] = 0.5 * aA[a_i]
-                if rel < 1e-10 or step_len[a_i] < 1e-6:
-                    active[k] = False
-                break
-            if not improved[a_i]:
-                alpha[k] = 0.25 * aA[a_i]
-                if alpha[k] < 1e-5:
-                    active[k] = False
+        Qtp, ct, pd, lN = trials(prob, ev, opts, q[A], T_c[A], c[A], alpha[A], P)
+        _accept(checker, opts, stats, A, q, c, alpha, active, Qtp, ct, pd, lN, clear)
     return q, c
+
+
+def _compiled_refine(prob: _Problem) -> bool:
+    """The compiled refinement steps apply: numba in use, a kinematic chain, d in (1, 2)."""
+    from .. import kinematics as kin
+
+    if not (kin.use_compiled() and hasattr(prob.robot, "chain")):
+        return False
+    from ._refine_kernels import HAVE_NUMBA, SUPPORTED_D
+
+    return HAVE_NUMBA and prob.d in SUPPORTED_D
+
+
+def _trials_numpy(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Array, Ta: Array, ca: Array,
+                  aA: Array, P: Array) -> tuple[Array, Array, Array, Array]:
+    """The reference step: ``(Qtp (Ka, 3, n), ct (Ka, 3), pd (Ka,), lN (Ka,))``: the projected trials
+    (Newton or steepest-descent step capped at the trust radius, steepest descent at it and at a
+    quarter of it), their costs (inf where infeasible), Newton step taken, Newton step length."""
+    n, d, h = qa.shape[1], prob.d, opts.fd_step
+    p = P.shape[0]
+    Jk = prob.jacobian_rows(qa, Ta)
+    _, _, Vt = np.linalg.svd(Jk)  # (Ka, n, n)
+    N = np.swapaxes(Vt[:, prob.k:, :], 1, 2)  # (Ka, n, d)
+    # probes re-projected onto the manifold (no bound clipping: tiny steps past a limit are fine)
+    Q = qa[:, None, :] + h * np.einsum("knd,pd->kpn", N, P)
+    Tq = Ta[0] if prob.free_rotation else np.repeat(Ta, p, axis=0)
+    Qp, okp = prob.project(Q.reshape(-1, n), Tq, bounded=False, max_iter=6)
+    cp = ev.cost(Qp).reshape(-1, p)
+    cp = np.where(okp.reshape(-1, p), cp, np.inf)
+    g, H = _fd_grad_hess(ca, cp, d, h)
+    badfd = ~np.all(np.isfinite(cp), axis=1)
+    gn = np.linalg.norm(g, axis=1)
+    # Newton step where H is positive definite
+    w, V = np.linalg.eigh(np.where(np.isfinite(H), H, 0.0))
+    pd = (w[:, 0] > 1e-12 * np.maximum(np.abs(w[:, -1]), 1e-300)) & ~badfd
+    winv = np.where(pd[:, None], 1.0 / np.where(pd[:, None], w, 1.0), 0.0)
+    dN = -np.einsum("kij,kj,klj,kl->ki", V, winv, V, g)
+    lN = np.linalg.norm(dN, axis=1)
+    ghat = -g / np.maximum(gn, 1e-300)[:, None]
+    ghat = np.where(np.isfinite(ghat), ghat, 0.0)
+    tN = np.where(pd[:, None], dN * np.minimum(1.0, aA / np.maximum(lN, 1e-300))[:, None], aA[:, None] * ghat)
+    trials = np.stack([tN, aA[:, None] * ghat, 0.25 * aA[:, None] * ghat], axis=1)  # (Ka, 3, d)
+    nt = trials.shape[1]
+    Qt = qa[:, None, :] + np.einsum("knd,ktd->ktn", N, trials)
+    Tt = Ta[0] if prob.free_rotation else np.repeat(Ta, nt, axis=0)
+    Qtp, okt = prob.project(Qt.reshape(-1, n), Tt, bounded=True, max_iter=10)
+    ct = ev.cost(Qtp)
+    sig = prob.sigma_min(Qtp, Tt)
+    feas = okt & (sig >= opts.singularity_margin) & np.isfinite(ct)
+    ct = np.where(feas, ct, np.inf).reshape(-1, nt)
+    return Qtp.reshape(-1, nt, n), ct, pd, lN
+
+
+def _trials_compiled(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Array, Ta: Array, ca: Array,
+                     aA: Array, P: Array) -> tuple[Array, Array, Array, Array]:
+    """:func:`_trials_numpy` with everything but the metric in two compiled calls
+    (:mod:`stiffopt.optimise._refine_kernels`); the same values bit for bit."""
+    from . import _refine_kernels as rk
+
+    n, p, h = qa.shape[1], P.shape[0], opts.fd_step
+    chain, task = prob.robot.chain, prob.task
+    rows = prob.rows_i64
+    N, Qp, okp = rk.probes(chain, Ta, prob.free_rotation, prob.axial, rows, qa, P, h, prob.proj)
+    cp = ev.cost(Qp).reshape(-1, p)
+    cp = np.where(okp.reshape(-1, p), cp, np.inf)
+    Qtp, okt, Jt, pd, lN, dec = rk.trials(chain, Ta, task.free_rotation, prob.axial, rows, qa, ca, cp, aA, N,
+                                          h, prob.bounds, prob.proj, opts.singularity_margin)
+    ct = ev.cost(Qtp)
+    # the margin test on the kernel's smallest singular values, LAPACK's where too close to decide
+    feas = okt & rk.margin_met(dec, Jt, opts.singularity_margin) & np.isfinite(ct)
+    ct = np.where(feas, ct, np.inf).reshape(-1, 3)
+    return Qtp.reshape(-1, 3, n), ct, pd, lN
+
+
+def _collides(checker, q: Array, clearance: float) -> bool:
+    """``checker.clearance(q[None])[0] < clearance``, by the checker's cheaper collision test where
+    it has one (:meth:`~stiffopt.optimise.collision.CollisionChecker.collides`)."""
+    test = getattr(checker, "collides", None)
+    if test is not None:
+        return bool(test(q, clearance))
+    return bool(checker.clearance(q[None])[0] < clearance)
+
+
+def _accept(checker, opts: SearchOptions, stats: dict, A: Array, q: Array, c: Array, alpha: Array,
+            active: Array, Qtp: Array, ct: Array, pd: Array, lN: Array, clear: Array | None = None) -> None:
+    """Per active candidate ``A[i]``: take the cheapest trial that lowers its cost and is
+    collision-free (trials in cost order, the checker called only until one passes), and adapt
+    its trust radius; candidates that stop improving become inactive. Updates q, c, alpha, active."""
+    aA = alpha[A]
+    order = np.argsort(ct, axis=1)
+    for a_i, k in enumerate(A.tolist()):
+        c_old = c[k]
+        improved = False
+        for t in order[a_i].tolist():
+            ctk = ct[a_i, t]
+            if not ctk < c_old - 1e-13 * abs(c_old):
+                break
+            if checker is not None:
+                stats["collision_checks"] = stats.get("collision_checks", 0) + 1
+                if _collides(checker, Qtp[a_i, t], opts.clearance):
+                    continue
+                if clear is not None:
+                    clear[k] = np.nan  # not measured (a collision test): the results measure it
+            step_len = np.linalg.norm(Qtp[a_i, t] - q[k])
+            rel = (c_old - ctk) / max(abs(c_old), 1e-300)
+            q[k], c[k] = Qtp[a_i, t], ctk
+            improved = True
+            if t == 0 and pd[a_i] and lN[a_i] <= aA[a_i]:
+                alpha[k] = min(max(aA[a_i], 2 * lN[a_i]), 1.0)
+            elif t in (0, 1):
+                alpha[k] = min(2 * aA[a_i], 1.0)
+            else:
+                alpha[k] = 0.5 * aA[a_i]
+            if rel < 1e-10 or step_len < 1e-6:
+                active[k] = False
+            break
+        if not improved:
+            alpha[k] = 0.25 * aA[a_i]
+            if alpha[k] < 1e-5:
+                active[k] = False
 
 
 def _make_checker(robot, obstacles, opts: SearchOptions):
@@ -433,10 +649,10 @@ def search_pool(robot: "Robot", task: Task, options: SearchOptions | None = None
         else task.targets(phi[within], 0.0)
 
     # ---- 2. screening: singularity margin
-    sig = prob.sigma_min(qc, T_c)
-    feas = sig >= opts.singularity_margin
+    feas = prob.margin_ok(qc, T_c, opts.singularity_margin)
     if not np.any(feas):
         if opts.on_singular == "error":
+            sig = prob.sigma_min(qc, T_c)
             raise SingularityError(
                 f"target is only reached at singular configurations: smallest singular value of the "
                 f"task Jacobian {float(np.max(sig)):.3g} < singularity_margin {opts.singularity_margin:g} "
@@ -529,18 +745,25 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
 
     # ---- 4. local refinement on the manifold
     keep = np.asarray(keep)
-    q_ref, c_ref = _refine(prob, ev, checker, opts, qc[keep], T_c[keep], cost[keep], stats)
+    cl_ref = np.array([clearance_of(int(i)) for i in keep])  # checked by the clustering
+    q_ref, c_ref = _refine(prob, ev, checker, opts, qc[keep], T_c[keep], cost[keep], stats, clear=cl_ref)
 
     # ---- 5. results
-    sols = []
+    canon = robot.canonical_q(q_ref) if hasattr(robot, "canonical_q") else q_ref
+    picked: list[int] = []
     for j in np.argsort(c_ref, kind="stable"):
-        if sols and min(float(distance(robot, s.q, q_ref[j], arm)) for s in sols) < 0.5 * opts.distinct_tol:
+        if picked and float(np.min(distance(robot, canon[picked], q_ref[j], arm))) < 0.5 * opts.distinct_tol:
             continue
-        sols.append(_solution(prob, ev, checker, q_ref[j], float(c_ref[j]), T_c[keep[j]][None]))
-    worst = _solution(prob, ev, checker, qc[worst_i], float(cost[worst_i]), T_c[worst_i][None]) \
-        if worst_i is not None else None
+        picked.append(int(j))
+    Q = np.concatenate([canon[picked], robot.canonical_q(qc[[worst_i]]) if hasattr(robot, "canonical_q")
+                        else qc[[worst_i]]]) if worst_i is not None else canon[picked]
+    Ts = np.concatenate([T_c[keep[picked]], T_c[[worst_i]]]) if worst_i is not None else T_c[keep[picked]]
+    costs = [float(c_ref[j]) for j in picked] + ([float(cost[worst_i])] if worst_i is not None else [])
+    clears = [float(cl_ref[j]) for j in picked] + ([clearance_of(worst_i)] if worst_i is not None else [])
+    every = _solutions(prob, ev, checker, Q, costs, Ts, clears)
+    sols = every[:len(picked)]
+    worst = every[-1] if worst_i is not None else None
     if task.stroke is not None:
-        every = sols + ([worst] if worst else [])
         for s, (st_res, st_cost) in zip(every, _strokes(prob, ev, opts, checker, np.array([s.q for s in every]))):
             s.stroke, s._stroke_cost = st_res, st_cost
         sols = [s for s in sols if s.stroke.feasible]
@@ -584,6 +807,32 @@ def _solution(prob: _Problem, ev: _Evaluator, checker, q: Array, cost: float, T_
                     rotation=float(phi[0]), axial_offset=float(s[0]), branch=branch_label(robot, q))
 
 
+def _solutions(prob: _Problem, ev: _Evaluator, checker, Q: Array, costs: list, T_c: Array, clears: list
+               ) -> list[Solution]:
+    """:func:`_solution` of every row of ``Q`` (S, n) (already canonical), batched: FK, the task
+    Jacobian's margin and the metric in one call each (row for row the values of one-row calls);
+    clearances measured where ``clears`` has none (NaN), else the ones already measured."""
+    robot, task = prob.robot, prob.task
+    if Q.shape[0] == 0:
+        return []
+    clears = list(clears)
+    for i, v in enumerate(clears):
+        if v != v:  # NaN: accepted by a collision test only
+            clears[i] = float(checker.clearance(Q[i:i + 1])[0])
+    T = robot.fk(Q, check=False)
+    sig = prob.sigma_min(Q, T_c)
+    val = ev.value(Q)
+    out = []
+    for i in range(Q.shape[0]):
+        qq = Q[i:i + 1]
+        phi, s = task.pose_parameters(T[i:i + 1])
+        margins = {"joint_limit": float(robot.limit_margin(qq)[0]), "singularity": float(sig[i]),
+                   "clearance": float(clears[i])}
+        out.append(Solution(q=Q[i].copy(), metric=float(val[i]), cost=float(costs[i]), margins=margins,
+                            rotation=float(phi[0]), axial_offset=float(s[0]), branch=branch_label(robot, Q[i])))
+    return out
+
+
 def evaluate_stroke(robot: "Robot", task: Task, q_start, metric, process,
                     options: SearchOptions | None = None, checker=None) -> StrokeResult:
     """Follow ``task.stroke`` from the start configuration ``q_start`` (n,) (at axial offset 0).
@@ -597,6 +846,26 @@ def evaluate_stroke(robot: "Robot", task: Task, q_start, metric, process,
     res, _ = _strokes(_Problem(robot, task, opts.limit_margin), _Evaluator(robot, metric, process), opts,
                       checker, q)[0]
     return res
+
+
+def stroke_for_metric(robot: "Robot", task: Task, stroke: StrokeResult, metric, process) -> StrokeResult:
+    """The :class:`StrokeResult` of ``metric`` along a stroke already followed (for another
+    metric) from the same start: the waypoints and their feasibility do not depend on the metric,
+    so only the metric is evaluated on them; equal to :func:`evaluate_stroke` from that start."""
+    if task.stroke is None:
+        raise InputError("task has no stroke to evaluate")
+    w = stroke.offsets.size
+    if not stroke.feasible:
+        return StrokeResult(False, stroke.offsets, stroke.q, np.full(w, np.nan), float("nan"), stroke.reason)
+    ev = _Evaluator(robot, metric, process)
+    Q = np.asarray(stroke.q, dtype=float)
+    c, m = ev.cost_and_value(Q)
+    if task.stroke.aggregate == "worst":
+        kk = int(np.argmax(c))
+        value = float(m[kk])
+    else:
+        value = float(np.mean(m))
+    return StrokeResult(True, stroke.offsets, Q, m, value)
 
 
 def _strokes(prob: _Problem, ev: _Evaluator, opts: SearchOptions, checker, Q0: Array
@@ -620,6 +889,7 @@ def _strokes(prob: _Problem, ev: _Evaluator, opts: SearchOptions, checker, Q0: A
     Q[:, i0] = Q0
     T0 = robot.fk(Q0, check=False)
     z = task.T_base_target[:3, 2]
+    bounds = joint_bounds(robot, opts.limit_margin)  # the solver's own (its margin), once
     solver = NumericIK(max_iter=30, tol_pos=1e-9, tol_rot=1e-8, max_step=st.max_joint_step,
                        margin=opts.limit_margin)
     reason = [""] * K
@@ -632,18 +902,18 @@ def _strokes(prob: _Problem, ev: _Evaluator, opts: SearchOptions, checker, Q0: A
                 break
             T = T0[a].copy()
             T[:, :3, 3] += (offs[i] - offs[i0]) * z
-            qi, ok, _ = solver.solve_task(robot, T, Q[a, prev])
+            qi, ok, _ = solver.solve_task(robot, T, Q[a, prev], bounds=bounds)
             step = np.max(np.abs(qi - Q[a, prev]), axis=1)
-            sig = prob.sigma_min(qi, task.T_base_target)
+            sig_ok = prob.margin_ok(qi, task.T_base_target, opts.singularity_margin)
             for k_i, k in enumerate(a):
                 why = ""
                 if not ok[k_i]:
                     why = f"waypoint {offs[i] * 1e3:.3g} mm not reached"
                 elif step[k_i] > st.max_joint_step:
                     why = f"branch flip at waypoint {offs[i] * 1e3:.3g} mm (joint step {step[k_i]:.3g} rad)"
-                elif sig[k_i] < opts.singularity_margin:
+                elif not sig_ok[k_i]:
                     why = f"singularity margin at waypoint {offs[i] * 1e3:.3g} mm"
-                elif checker is not None and checker.clearance(qi[k_i][None])[0] < opts.clearance:
+                elif checker is not None and _collides(checker, qi[k_i], opts.clearance):
                     why = f"collision at waypoint {offs[i] * 1e3:.3g} mm"
                 if why:
                     reason[k], alive[k] = why, False
@@ -653,8 +923,8 @@ def _strokes(prob: _Problem, ev: _Evaluator, opts: SearchOptions, checker, Q0: A
     out: list[tuple[StrokeResult, float]] = [None] * K  # type: ignore[list-item]
     a = np.flatnonzero(alive)
     if a.size:
-        c = ev.cost(Q[a].reshape(-1, n)).reshape(a.size, w)
-        m = ev.value(Q[a].reshape(-1, n)).reshape(a.size, w)
+        c, m = ev.cost_and_value(Q[a].reshape(-1, n))
+        c, m = c.reshape(a.size, w), m.reshape(a.size, w)
     for k in range(K):
         if not alive[k]:
             out[k] = (StrokeResult(False, offs, Q[k], np.full(w, np.nan), float("nan"), reason[k]), float("inf"))
