@@ -308,3 +308,32 @@ def test_hostile_review_findings_stay_fixed(robot):
         dataclasses.replace(robot, joint_compliance="abc")
     with pytest.raises(ShapeError, match="one value per joint"):
         dataclasses.replace(robot, joint_compliance=[1e-6, 2e-6])
+
+
+def test_the_sparse_quadratic_form_equals_the_dense_one_and_still_catches_nan(robot):
+    """tolerance_from_c sums T's non-zero upper-triangle entries only: equal to dX^T T dX for a
+    sparse, a dense and a non-symmetric T, and a NaN/inf in C where the wrench or T is zero is
+    still an error (never a finite m)."""
+    from stiffopt import _kernels as K
+    from stiffopt import tolerances
+
+    rng = np.random.default_rng(5)
+    C = robot.compliance(_qs(robot, 40, seed=9), axes="tcp")
+    A = rng.normal(size=(6, 6))
+    for T in (tolerances.cylinder(radius=5e-4, length=5e-3).matrix.copy(), A @ A.T, A):
+        m = np.empty(len(C))
+        assert K.tolerance_from_c(C, F[None], T, m) == -1
+        dX = C @ F
+        ref = np.sqrt(np.maximum(np.einsum("ni,ij,nj->n", dX, T, dX), 0))
+        np.testing.assert_allclose(m, ref, rtol=1e-12)
+    T = np.diag([1e6, 1e6, 0, 0, 0, 0.0])
+    Fz = np.array([0, 0, -50.0, 0, 0, 0])
+    for bad in (np.nan, np.inf):
+        Cb = C[:3].copy()
+        Cb[1, 5, 0] = bad  # multiplied by F[0] = 0, in a row T ignores
+        m = np.empty(3)
+        assert K.tolerance_from_c(Cb, Fz[None], T, m) == 1
+        with pytest.raises(InputError, match="NaN or inf"):
+            metrics.tolerance(Cb, T, Fz)
+        with pytest.raises(InputError, match="NaN or inf"):
+            metrics.tolerance(Cb[1], T, Fz)

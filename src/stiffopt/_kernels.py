@@ -569,22 +569,40 @@ if HAVE_NUMBA:
     @_jit
     def tolerance_from_c(C, F, Ttol, m_out):  # pragma: no cover - compiled
         """m_out[i] = sqrt(dX^T T dX), dX = C[i] F; C (N, 6, 6), F (M, 6) (M = 1 or N).
-        Returns -1, or the index of the first matrix or wrench with a NaN/inf."""
+        Returns -1, or the index of the first matrix or wrench with a NaN/inf.
+
+        The quadratic form runs over the non-zero entries of T's upper triangle only
+        (``T[a, c] + T[c, a]`` off the diagonal: exact for any T), so a sparse tolerance (a
+        cylinder has 10 non-zero entries of 36) costs a fraction; NaN/inf in C or F are still
+        caught through dX."""
         N = C.shape[0]
         shared = F.shape[0] == 1
+        ia = np.empty(21, dtype=np.int64)
+        ic = np.empty(21, dtype=np.int64)
+        w = np.empty(21)
+        nz = 0
+        for a in range(6):
+            for c in range(a, 6):
+                t = Ttol[a, c] if a == c else Ttol[a, c] + Ttol[c, a]
+                if t != 0.0:
+                    ia[nz] = a
+                    ic[nz] = c
+                    w[nz] = t
+                    nz += 1
         dX = np.empty(6)
         for i in range(N):
             r = 0 if shared else i
+            f0, f1, f2, f3, f4, f5 = F[r, 0], F[r, 1], F[r, 2], F[r, 3], F[r, 4], F[r, 5]
+            tot = 0.0
             for a in range(6):
-                s = 0.0
-                for c in range(6):
-                    s += C[i, a, c] * F[r, c]
-                dX[a] = s
+                v = (C[i, a, 0] * f0 + C[i, a, 1] * f1 + C[i, a, 2] * f2 + C[i, a, 3] * f3
+                     + C[i, a, 4] * f4 + C[i, a, 5] * f5)
+                dX[a] = v
+                tot += v
             acc = 0.0
-            for a in range(6):
-                for c in range(6):
-                    acc += dX[a] * Ttol[a, c] * dX[c]
-            if not np.isfinite(acc):
+            for e in range(nz):
+                acc += w[e] * dX[ia[e]] * dX[ic[e]]
+            if not (np.isfinite(acc) and np.isfinite(tot)):
                 for a in range(6):
                     if not np.isfinite(F[r, a]):
                         return i
