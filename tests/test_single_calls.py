@@ -337,3 +337,32 @@ def test_the_sparse_quadratic_form_equals_the_dense_one_and_still_catches_nan(ro
             metrics.tolerance(Cb, T, Fz)
         with pytest.raises(InputError, match="NaN or inf"):
             metrics.tolerance(Cb[1], T, Fz)
+
+
+def test_unchecked_single_calls_take_the_same_one_call_path_and_keep_their_semantics(robot):
+    """check=False: no limit check (a configuration outside the limits is computed), NaN
+    propagates (no error), numbers equal to the checked call and the numpy reference."""
+    q = robot.display_q.copy()
+    for axes in ("base", "tcp"):
+        np.testing.assert_array_equal(robot.compliance(q, axes=axes, check=False), robot.compliance(q, axes=axes))
+        np.testing.assert_array_equal(robot.deflection(q, F, axes=axes, check=False),
+                                      robot.deflection(q, F, axes=axes))
+        T1, J1 = robot.fk_and_jacobian(q, axes=axes, check=False)
+        T2, J2 = robot.fk_and_jacobian(q, axes=axes)
+        np.testing.assert_array_equal(T1, T2)
+        np.testing.assert_array_equal(J1, J2)
+    np.testing.assert_array_equal(robot.fk(q, check=False), robot.fk(q))
+    out = q.copy()
+    out[3] = robot.upper[3] + 0.3
+    T_ref, J_ref = kin.fk_and_jacobian_numpy(robot.chain, out)
+    assert np.abs(robot.fk(out, check=False) - T_ref).max() <= 1e-12
+    assert np.abs(robot.jacobian(out, check=False) - J_ref).max() <= 1e-12
+    C_ref = vjm_compliance(J_ref, robot.joint_compliance)
+    assert np.abs(robot.compliance(out, check=False) - C_ref).max() <= 1e-12 * np.abs(C_ref).max()
+    nan = q.copy()
+    nan[2] = np.nan
+    assert np.isnan(robot.compliance(nan, check=False)).any()
+    assert np.isnan(robot.deflection(nan, F, check=False)).any()
+    assert np.isnan(robot.fk(nan, check=False)).any()
+    with pytest.raises(InputError, match="wrench"):
+        robot.deflection(q, "x")

@@ -525,10 +525,9 @@ class Robot:
             q: joint configuration(s), rad.
             check: validate shape, finiteness and joint limits (raises ``JointLimitError``).
         """
-        if check:
-            one = self._kin_one(q, 0)
-            if one is not None:
-                return one[0]
+        one = self._kin_one(q, 4 if check else 0)
+        if one is not None:
+            return one[0]
         q = self.check_q(q) if check else np.asarray(q, dtype=float)
         return kin.fk(self._chain, q)
 
@@ -550,8 +549,8 @@ class Robot:
     def fk_and_jacobian(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True
                         ) -> tuple[Array, Array]:
         """``(T_base_tcp (..., 4, 4), J (..., 6, n))`` in one pass; see :meth:`jacobian`."""
-        if check and (axes == "base" or axes == "tcp"):
-            one = self._kin_one(q, 1 if axes == "base" else 9)
+        if type(axes) is str and (axes == "base" or axes == "tcp"):
+            one = self._kin_one(q, (1 if axes == "base" else 9) | (4 if check else 0))
             if one is not None:
                 return one
         q = self.check_q(q) if check else np.asarray(q, dtype=float)
@@ -560,19 +559,20 @@ class Robot:
         return kin.fk_and_jacobian(self._chain, q, tcp_axes=(axes == "tcp"))
 
     def _kin_one(self, q, mode: int) -> tuple[Array, Array] | None:
-        """One configuration checked (shape, finite, limits) and its TCP pose (and Jacobian with
-        mode & 1; TCP axes with mode & 8) in one compiled call; None when q is not a plain float
-        vector of n joints, numba is off, or q fails a check (the caller's check_q raises then)."""
+        """One configuration checked (finite; limits with mode & 4) and its TCP pose (and Jacobian
+        with mode & 1; TCP axes with mode & 8) in one compiled call; None when q is not a plain
+        float vector of n joints, numba is off, or q fails a check (the caller's check_q raises
+        then, or the unchecked path computes with the NaN)."""
         if not (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == self.n):
             return None
         f = q.flags
-        if not (f.c_contiguous and f.writeable and self._fused_checks and kin.use_compiled()):
+        if not (f.c_contiguous and f.writeable and (self._fused_checks or not mode & 4) and kin.use_compiled()):
             return None
         K = kin.kernels()
         G, kinds = K.chain_args(self._chain)
         T = np.empty((4, 4))
         J = np.empty((6, self.n))
-        if K.kin_one(G, kinds, self._one_pack(), q, mode | 4, T, J) != 0:
+        if K.kin_one(G, kinds, self._one_pack(), q, mode, T, J) != 0:
             return None
         return T, J
 
@@ -641,7 +641,8 @@ class Robot:
         """
         if check:  # q: shape, finite, limits; the wrench: shape, finite (fused where the model can)
             return self.stiffness_model.checked_deflection(self, q, wrench, axes=axes)
-        return self.stiffness_model.deflection(self, np.asarray(q, dtype=float), check_wrench(wrench), axes=axes)
+        F = wrench if type(wrench) is np.ndarray and wrench.dtype == np.float64 else check_wrench(wrench)
+        return self.stiffness_model.deflection(self, np.asarray(q, dtype=float), F, axes=axes)  # it checks F
 
     def element_deflections(self, q: ArrayLike, wrench: ArrayLike, *, check: bool = True) -> ElementDeflections:
         """Deflection of every compliant element (joints, links, tool, base) under ``wrench``

@@ -96,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
         if hasattr(exc, "format_message") and hasattr(exc, "exit_code"):
             # a usage error: one line (no "Usage:" / "Try --help" lines)
             msg = " ".join(str(exc.format_message()).split())
-            typer.echo(f"error: {_clip(msg)} (see --help)", err=True)
+            if msg:  # no message: the help was printed (no command given)
+                typer.echo(f"error: {_clip(msg)} (see --help)", err=True)
             return int(exc.exit_code)
         if type(exc).__name__ == "Abort":
             typer.echo("aborted", err=True)

@@ -19,7 +19,7 @@ RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot na
 @app.command("robots")
 def robots_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False) -> None:
     """List the installed robot models (the bundled iiwa14 and, with the optional package
-    example-robot-data, its arms: pip install 'stiffopt[robots]')."""
+    example-robot-data, its arms: pip install 'stiffopt\\[robots]')."""
     import warnings
 
     import stiffopt
@@ -46,7 +46,7 @@ def robots_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSON
     from stiffopt.robots.example_robot_data import available
 
     if not available():
-        Console().print("more arms (ur5, ur10, panda, ...): pip install 'stiffopt[robots]'")
+        Console().print("more arms (ur5, ur10, panda, ...): pip install 'stiffopt\\[robots]'")
 
 
 @app.command("compliance")

@@ -27,7 +27,7 @@ def optimise_cmd(
     "solutions": [...], "reachable", "reason", "joint_names", "ratio", "within", "requirement"}
     (q in URDF joint order, rad; ``within``: the best configuration meets the requirement, m <= 1
     for the tolerance metric, None for metrics without one);
-    a file with several ``tasks`` prints {"tasks": [one such object per task], "evaluated": N}."""
+    a file with several ``tasks`` prints {"tasks": \\[one such object per task], "evaluated": N}."""
     from ..config import load_task_file
     from ..errors import InputError
     from ..optimise import optimise, optimise_many
@@ -58,6 +58,8 @@ def optimise_cmd(
             from ..verdict import verdict
 
             v = verdict(res.metric_name, res.best.metric if res.reachable and res.best is not None else None)
+            if res.relative_only:  # assumed joint compliances: no verdict
+                v = None
             d["within"] = None if v is None else v.within  # the best meets the requirement
             d["requirement"] = None if v is None else v.requirement
             d["wrench_axes"] = "TCP point, TCP axes"
@@ -77,6 +79,9 @@ def verdict_line(res, level: float = 0.95) -> str:
 
     if not res.reachable or res.best is None:
         return ""
+    if res.relative_only:  # assumed joint compliances: the values rank, they do not meet or miss a tolerance
+        return ("verdict: none (joint compliances assumed: the metric values rank the configurations "
+                "but are not the real robot's)")
     st = res.best.stroke
     value = float(st.value) if st is not None and st.feasible else float(res.best.metric)
     where = " over its feed stroke" if st is not None and st.feasible else ""
@@ -117,7 +122,7 @@ def _print_tables(robot, names, results, source) -> None:
         if res.worst is not None:
             rows.append(("worst", res.worst))
         unit = _unit(res.metric_name)
-        vcol = has_verdict(res.metric_name)
+        vcol = has_verdict(res.metric_name) and not res.relative_only  # no verdict from assumed compliances
         t = Table(title=escape(f"{name}: metric {res.metric_name!r} [{unit}] (lower is better)"),
                   title_justify="left")
         cols = (["rank", f"metric\n[{unit}]"] + (["stroke\n[" + unit + "]"] if stroke else ["x best\n[1]"])
@@ -147,7 +152,8 @@ def _print_tables(robot, names, results, source) -> None:
                                                          "P >= 0.95") + ")" if vcol else "")
                   + "; limit = distance to the nearest joint limit; sigma min = "
                   "smallest singular value of the task Jacobian (m/rad mixed); clear. = clearance to "
-                  "obstacles; branch = signs of q2 q4 q6")
+                  "obstacles" + ("; branch = signs of sin(q) for " + ", ".join(res.branch_joints)
+                                 if res.branch_joints else ""))
         tq = Table(title=escape("joint configurations [deg]"), title_justify="left")
         tq.add_column("rank")
         for j in range(robot.n):

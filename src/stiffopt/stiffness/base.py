@@ -52,7 +52,9 @@ def check_axes(axes: Any) -> bool:
 
 def check_wrench(wrench: ArrayLike, name: str = "wrench") -> Array:
     """A wrench ``[Fx Fy Fz Mx My Mz]`` (..., 6), N and N m, finite."""
-    F = np.asarray(wrench, dtype=float)
+    from ..errors import as_real_array
+
+    F = np.asarray(as_real_array(wrench, name), dtype=float)
     if F.shape[-1:] != (6,):
         raise ShapeError(f"{name} must have shape (..., 6) [Fx Fy Fz Mx My Mz], got {F.shape}")
     if not np.all(np.isfinite(F)):

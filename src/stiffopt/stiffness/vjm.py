@@ -19,11 +19,11 @@ __all__ = ["VJM", "vjm_compliance"]
 
 
 def _axes_mode(axes) -> int:
-    """vjm_one's mode bits for ``axes``: check the joint limits (4), TCP axes (8); 0 for anything
+    """vjm_one's mode bits for ``axes``: check the joint limits (4), TCP axes (8); -1 for anything
     but 'base' or 'tcp' (the checked generic path then reports it)."""
     if type(axes) is str:
-        return 4 if axes == "base" else 12 if axes == "tcp" else 0
-    return 0
+        return 4 if axes == "base" else 12 if axes == "tcp" else -1
+    return -1
 
 _ZERO6 = np.zeros(6)
 
@@ -63,6 +63,15 @@ class VJM(StiffnessModel):
     linear: ClassVar[bool] = True
 
     def compliance(self, robot: "Robot", q: Array, axes: Axes = "base") -> Array:
+        if (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == robot.n
+                and _plain(q) and kin.use_compiled()):  # one configuration, unchecked: one call
+            mode = _axes_mode(axes)
+            mode = mode & ~4 if mode > 0 else -1
+            K = kin.kernels()
+            G, kinds = K.chain_args(robot.chain)
+            C = np.empty((6, 6))
+            if mode >= 0 and K.vjm_one(G, kinds, robot._one_pack(), q, _ZERO6, _EYE6, mode, C) == 0:
+                return C
         tcp = check_axes(axes)
         q = np.asarray(q, dtype=float)
         if kin.use_compiled():
@@ -78,7 +87,7 @@ class VJM(StiffnessModel):
             K = kin.kernels()
             G, kinds = K.chain_args(robot.chain)
             C = np.empty((6, 6))
-            if mode and K.vjm_one(G, kinds, robot._one_pack(), q, _ZERO6, _EYE6, mode, C) == 0:
+            if mode >= 0 and K.vjm_one(G, kinds, robot._one_pack(), q, _ZERO6, _EYE6, mode, C) == 0:
                 return C
         return self.compliance(robot, robot.check_q(q), axes=axes)  # batches; the one-line errors
 
@@ -90,12 +99,22 @@ class VJM(StiffnessModel):
             K = kin.kernels()
             G, kinds = K.chain_args(robot.chain)
             dX = np.empty(6)
-            if mode and K.vjm_one(G, kinds, robot._one_pack(), q, wrench, _EYE6, mode | 1, dX) == 0:
+            if mode >= 0 and K.vjm_one(G, kinds, robot._one_pack(), q, wrench, _EYE6, mode | 1, dX) == 0:
                 return dX
         F = check_wrench(wrench)
         return self.deflection(robot, robot.check_q(q), F, axes=axes)
 
     def deflection(self, robot: "Robot", q: Array, wrench: Array, axes: Axes = "base") -> Array:
+        if (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == robot.n
+                and type(wrench) is np.ndarray and wrench.shape == (6,) and wrench.dtype == np.float64
+                and _plain(q) and _plain(wrench) and kin.use_compiled()):  # one configuration: one call
+            mode = _axes_mode(axes)
+            mode = mode & ~4 if mode > 0 else -1
+            K = kin.kernels()
+            G, kinds = K.chain_args(robot.chain)
+            dX = np.empty(6)
+            if mode >= 0 and K.vjm_one(G, kinds, robot._one_pack(), q, wrench, _EYE6, mode | 1, dX) == 0:
+                return dX
         tcp = check_axes(axes)
         F = check_wrench(wrench)
         q = np.asarray(q, dtype=float)
