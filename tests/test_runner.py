@@ -349,9 +349,29 @@ def test_ctrl_c_exits_130_keeps_results_and_leaves_no_workers(killable):
     assert "run the same command again to resume" in err
     rows = _rows(out)
     assert rows and all(r in ref for r in rows)
-    time.sleep(0.5)
-    with pytest.raises(ProcessLookupError):  # no worker of the interrupted run is left
-        os.killpg(p.pid, 0)
+    # no worker of the interrupted run is left running: they die with their parent, which can
+    # take a moment on a loaded machine (an exited, not yet reaped process is not running)
+    deadline = time.monotonic() + 15
+    while _running_in_group(p.pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _running_in_group(p.pid) == []
+
+
+def _running_in_group(pgid: int) -> list[int]:
+    """PIDs of the processes of group ``pgid`` that are not zombies (from /proc; os.killpg(pgid, 0)
+    also counts exited processes that are not reaped yet)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(d))
+    return out
 
 
 def test_load_results_while_the_study_runs(tmp_path):
