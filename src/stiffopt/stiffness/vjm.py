@@ -28,6 +28,33 @@ def _axes_mode(axes) -> int:
 _ZERO6 = np.zeros(6)
 
 
+def _one(robot: "Robot", q, wrench, axes, checked: bool) -> Array | None:
+    """One configuration in one compiled call (``_kernels.vjm_one``): C_x (wrench None) or dX,
+    with ``checked`` also the joint-limit check; None when the inputs are not a plain float64
+    q (n,) (and wrench (6,)), numba is off, a Robot subclass checks q itself, or a check fails
+    (the caller's checked path then raises the one-line error, or computes with the NaN)."""
+    if not (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == robot.n
+            and _plain(q) and kin.use_compiled()):
+        return None
+    if wrench is not None and not (type(wrench) is np.ndarray and wrench.shape == (6,)
+                                   and wrench.dtype == np.float64 and _plain(wrench)):
+        return None
+    mode = _axes_mode(axes)
+    if mode < 0 or (checked and not robot._fused_checks):
+        return None
+    if not checked:
+        mode &= ~4
+    K = kin.kernels()
+    G, kinds = K.chain_args(robot.chain)
+    if wrench is None:
+        out = np.empty((6, 6))
+        code = K.vjm_one(G, kinds, robot._one_pack(), q, _ZERO6, _EYE6, mode, out)
+    else:
+        out = np.empty(6)
+        code = K.vjm_one(G, kinds, robot._one_pack(), q, wrench, _EYE6, mode | 1, out)
+    return out if code == 0 else None
+
+
 def _plain(a: np.ndarray) -> bool:
     """C-contiguous and writeable: the array type the compiled kernels are specialised for."""
     f = a.flags
@@ -63,15 +90,9 @@ class VJM(StiffnessModel):
     linear: ClassVar[bool] = True
 
     def compliance(self, robot: "Robot", q: Array, axes: Axes = "base") -> Array:
-        if (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == robot.n
-                and _plain(q) and kin.use_compiled()):  # one configuration, unchecked: one call
-            mode = _axes_mode(axes)
-            mode = mode & ~4 if mode > 0 else -1
-            K = kin.kernels()
-            G, kinds = K.chain_args(robot.chain)
-            C = np.empty((6, 6))
-            if mode >= 0 and K.vjm_one(G, kinds, robot._one_pack(), q, _ZERO6, _EYE6, mode, C) == 0:
-                return C
+        C = _one(robot, q, None, axes, checked=False)
+        if C is not None:
+            return C
         tcp = check_axes(axes)
         q = np.asarray(q, dtype=float)
         if kin.use_compiled():
@@ -80,41 +101,22 @@ class VJM(StiffnessModel):
         return vjm_compliance(J, robot.joint_compliance)
 
     def checked_compliance(self, robot: "Robot", q, axes: Axes = "base") -> Array:
-        # one configuration: the check and C_x in one compiled call (issue 16: single calls)
-        if (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == robot.n
-                and _plain(q) and robot._fused_checks and kin.use_compiled()):
-            mode = _axes_mode(axes)
-            K = kin.kernels()
-            G, kinds = K.chain_args(robot.chain)
-            C = np.empty((6, 6))
-            if mode >= 0 and K.vjm_one(G, kinds, robot._one_pack(), q, _ZERO6, _EYE6, mode, C) == 0:
-                return C
+        C = _one(robot, q, None, axes, checked=True)  # one configuration: check and C_x in one call
+        if C is not None:
+            return C
         return self.compliance(robot, robot.check_q(q), axes=axes)  # batches; the one-line errors
 
     def checked_deflection(self, robot: "Robot", q, wrench, axes: Axes = "base") -> Array:
-        if (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == robot.n
-                and type(wrench) is np.ndarray and wrench.shape == (6,) and wrench.dtype == np.float64
-                and _plain(q) and _plain(wrench) and robot._fused_checks and kin.use_compiled()):
-            mode = _axes_mode(axes)
-            K = kin.kernels()
-            G, kinds = K.chain_args(robot.chain)
-            dX = np.empty(6)
-            if mode >= 0 and K.vjm_one(G, kinds, robot._one_pack(), q, wrench, _EYE6, mode | 1, dX) == 0:
-                return dX
+        dX = _one(robot, q, wrench, axes, checked=True)
+        if dX is not None:
+            return dX
         F = check_wrench(wrench)
         return self.deflection(robot, robot.check_q(q), F, axes=axes)
 
     def deflection(self, robot: "Robot", q: Array, wrench: Array, axes: Axes = "base") -> Array:
-        if (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == robot.n
-                and type(wrench) is np.ndarray and wrench.shape == (6,) and wrench.dtype == np.float64
-                and _plain(q) and _plain(wrench) and kin.use_compiled()):  # one configuration: one call
-            mode = _axes_mode(axes)
-            mode = mode & ~4 if mode > 0 else -1
-            K = kin.kernels()
-            G, kinds = K.chain_args(robot.chain)
-            dX = np.empty(6)
-            if mode >= 0 and K.vjm_one(G, kinds, robot._one_pack(), q, wrench, _EYE6, mode | 1, dX) == 0:
-                return dX
+        dX = _one(robot, q, wrench, axes, checked=False)
+        if dX is not None:
+            return dX
         tcp = check_axes(axes)
         F = check_wrench(wrench)
         q = np.asarray(q, dtype=float)
