@@ -96,6 +96,10 @@ class StudyContext:
             warnings.simplefilter("ignore", PlaceholderComplianceWarning)
             robot = wrap("robot", lambda: spec.robot.build(base_dir))
         wrap("robot", robot.require_known_compliance)
+        if spec.task.home_q is not None:
+            from ..optimise.nearest import home_configuration
+
+            wrap("task.home_q", lambda: home_configuration(robot, spec.task.home_q))
         if spec.search.strict_collision:
             from ..optimise.collision import CollisionChecker
 

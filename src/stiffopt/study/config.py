@@ -212,10 +212,32 @@ class SeedingSpec(_Spec):
 class TaskOptions(_Spec):
     """How every target is treated: ``free_rotation`` about the tool axis (drilling), and an
     optional feed ``stroke`` (``stiffopt.config.StrokeSpec``: depth, approach, exit, step,
-    aggregate) followed from each solution by continuous IK; the stroke's metric then ranks them."""
+    aggregate) followed from each solution by continuous IK; the stroke's metric then ranks them.
+    ``home_q``: the robot's home configuration (rad, URDF joint order; default the zero
+    configuration, clipped into the joint limits): the report's *naive* configuration of a hole is
+    the IK solution nearest to it (``docs/study.md``, :mod:`stiffopt.optimise.nearest`)."""
 
     free_rotation: bool = True
     stroke: StrokeSpec | None = None
+    home_q: Annotated[list[float], Field(min_length=1, max_length=64)] | None = None
+
+
+class ProgramSpec(_Spec):
+    """The recommended placement's holes as one ``stiffopt path`` drilling program, written to
+    ``OUT/recommended/`` (``docs/study.md``, ``docs/path.md``): ``max_joint_step`` (rad, every
+    joint, between consecutive holes and along the transfer), ``retract`` (m above each hole the
+    tool retracts to), ``feed_rate`` (m/s TCP speed), ``velocity_scale`` (fraction of the URDF
+    joint velocity limits), ``samples`` and ``refine_iters`` (the path optimiser's), and
+    ``reconfiguration_cost`` (None: the fewest reconfigurations first). ``enabled: false`` skips it."""
+
+    enabled: bool = True
+    max_joint_step: Annotated[float, Field(gt=0, le=math.pi)] = 0.2
+    retract: Annotated[float, Field(ge=0, le=1.0)] = 0.01
+    feed_rate: Annotated[float, Field(gt=0)] = 0.05
+    velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
+    samples: Annotated[int, Field(ge=1, le=1000)] = 24
+    refine_iters: Annotated[int, Field(ge=0, le=1000)] = 15
+    reconfiguration_cost: Annotated[float, Field(ge=0)] | None = None
 
 
 class MarginsSpec(_Spec):
@@ -231,7 +253,8 @@ class StudySpec(_Spec):
     """A whole study (see the module docstring). ``placement_tolerance`` (m): how far a workpiece
     may sit from its planned placement (the recommendation maximises the worst value over that
     neighbourhood; default the grid step); ``required_probability``: the level P(m^2 <= 1) must
-    reach for a verdict "within"."""
+    reach for a verdict "within"; ``program``: the recommended placement's drilling program
+    (:class:`ProgramSpec`)."""
 
     name: Annotated[str, Field(max_length=200)] = "study"
     seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
@@ -250,6 +273,7 @@ class StudySpec(_Spec):
     recommend_margins: MarginsSpec = MarginsSpec()
     required_probability: Annotated[float, Field(gt=0, lt=1)] = 0.95
     limits: LimitsSpec = LimitsSpec()
+    program: ProgramSpec = ProgramSpec()
 
     @model_validator(mode="before")
     @classmethod

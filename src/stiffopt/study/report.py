@@ -18,9 +18,10 @@ import numpy as np
 from .export import summary_rows
 from .results import StudyResults, load_results
 
-__all__ = ["write_report", "REPORT_DIR", "recommendation", "recommendation_text"]
+__all__ = ["write_report", "REPORT_DIR", "recommendation", "recommendation_text", "recommended_program"]
 
 REPORT_DIR = "report"
+PROGRAM_FIGURES = ("program_joints.png", "program_metric.png")
 
 
 def _safe(name: str) -> str:
@@ -208,12 +209,81 @@ def _pose_job(res: StudyResults, rec: dict):
             (robot, worst["q_best"], cell_boxes(res, rec["placement"]), targets), {"title": title})
 
 
+def recommended_program(res: StudyResults, rec: dict, program_dir: str | Path) -> tuple[dict, dict | None, list]:
+    """The recommended placement's program and physical numbers (``docs/study.md``).
+
+    Plans the placement ``rec["placement"]`` of the recommendation record as one drilling program
+    (:func:`stiffopt.study.program.program_for_placement`), writes it to ``program_dir``
+    (``OUT/recommended/``), checks it (:func:`~stiffopt.study.program.check_program`) and computes
+    the physical numbers (:func:`stiffopt.study.physical.physical_summary`). It reads only the
+    record's ``placement``, so it follows whatever rule chose it.
+
+    Returns:
+        ``(program, physical, figure jobs)``: ``program`` is the program's summary with
+        ``files``, ``duration_s`` and ``check``, or ``{"skipped": reason}`` /
+        ``{"error": message}`` (then no stale program is left in ``program_dir``); ``physical``
+        is None without a program.
+    """
+    from ..errors import StiffoptError
+    from .evaluate import factory_name, optimise_evaluator
+    from .program import (check_program, program_for_placement, program_settings, remove_program,
+                          study_context, trajectory_rows, write_program)
+
+    def without(key: str, why: str):
+        remove_program(program_dir)
+        return {key: why}, None, []
+
+    if rec.get("placement") is None:
+        return without("skipped", "no recommended placement")
+    try:
+        st = program_settings(res)
+    except ValueError as exc:  # pydantic: a stored program section this version does not accept
+        return without("error", f"program: {exc}")
+    if not st.enabled:
+        return without("skipped", "program.enabled is false in the study file")
+    ev = res.meta.extra.get("evaluator")
+    if ev is not None and ev != factory_name(optimise_evaluator):
+        return without("skipped", f"the results come from the evaluator {ev}, not the optimiser")
+    if any(str(t.get("type")) == "path" for t in res.config.get("targets", []) or []):
+        return without("skipped", "path targets are programs already (see the store's path records)")
+    try:
+        ctx = study_context(res)
+        program = program_for_placement(res, int(rec["placement"]), settings=st, context=ctx)
+    except StiffoptError as exc:
+        return without("error", f"no program for placement {rec['placement']}: {exc}")
+    files = write_program(program, program_dir)
+    pts, times = trajectory_rows(program)
+    out = program.summary()
+    out.update(files=[f.name for f in files], duration_s=float(times[-1]), points=len(pts),
+               check=check_program(program, res.T_base_target), settings=st.model_dump())
+    from .physical import physical_summary
+
+    phys = physical_summary(res, program, ctx)
+    from ..figures.program import hole_metric_figure, program_joints_figure
+
+    robot = program.toolpath.robot
+    Q = np.array([p.q for p in pts])
+    jobs = [("program_joints.png",
+             f"the program of placement {program.placement}: joint angles against time "
+             f"({len(program.targets)} holes, {times[-1]:.1f} s; grey = feed strokes)",
+             program_joints_figure, (times, Q, list(robot.joint_names), [p.hole for p in pts],
+                                     [p.phase for p in pts], robot.lower, robot.upper), {}),
+            ("program_metric.png",
+             f"{res.primary} per hole: the program, each hole's own study optimum and the naive configuration",
+             hole_metric_figure, ([h["hole"] for h in phys["holes"]], [h["program"]["m"] for h in phys["holes"]],
+                                  [h["study_best_m"] for h in phys["holes"]], [h["naive"]["m"] for h in phys["holes"]]),
+             {"metric": res.primary, "limit": 1.0 if res.primary == "tolerance" else None})]
+    return out, phys, jobs
+
+
 def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None, *,
-                 workers: int | None = None) -> Path:
+                 workers: int | None = None, program_dir: str | Path | None = None) -> Path:
     """Write the report of a results folder; returns the path of ``index.html``.
 
     ``workers``: processes rendering the figures (default: all cores, at most one per figure;
-    1 renders them in this process). The files do not depend on it.
+    1 renders them in this process). The files do not depend on it. ``program_dir``: where the
+    recommended placement's program goes (default ``OUT/recommended/``, see
+    :func:`recommended_program`).
     """
     res = results if isinstance(results, StudyResults) else load_results(results)
     rep = Path(out_dir) if out_dir is not None else res.out_dir / REPORT_DIR
@@ -221,9 +291,15 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
 
     ensure_dir(rep, "report folder")  # refuses a link or a file at report/
     rec = recommendation(res)
+    from .program import PROGRAM_DIR
+
+    prog, phys, prog_jobs = recommended_program(res, rec, program_dir if program_dir is not None
+                                                else res.out_dir / PROGRAM_DIR)
+    rec["program"] = prog
+    rec["physical"] = phys
     jobs = figure_jobs(res)
     pose = _pose_job(res, rec)
-    jobs = jobs + ([pose] if pose else [])
+    jobs = jobs + ([pose] if pose else []) + prog_jobs
     from ._render import render_figures
 
     render_figures(jobs, rep, workers=workers)
@@ -281,8 +357,9 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
         for r in summ)
     pose_img = "".join(f'<figure><img src="{e(f)}" alt="{e(c)}"><figcaption>{e(c)}</figcaption></figure>'
                        for f, c in images if f == "recommended_pose.png")
+    own = ("recommended_pose.png",) + PROGRAM_FIGURES
     imgs = "".join(f'<figure><img src="{e(f)}" alt="{e(c)}"><figcaption>{e(c)}</figcaption></figure>'
-                   for f, c in images if f != "recommended_pose.png")
+                   for f, c in images if f not in own)
     seed_html = ""
     if seeding:
         seed_html = (f"<h2>Neighbour seeding</h2><p>{seeding['processed']} targets re-optimised from "
@@ -339,6 +416,7 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
                          "<th>x, y, z [m]</th><th>nominal</th><th>robust (worst neighbour)</th>"
                          "<th>unreachable / missing neighbours</th><th>margins kept</th></tr>" + rr + "</table>")
         rec_html += pose_img
+        rec_html += physical_html(rec) + program_html(rec, images, str(res.out_dir)) + tradeoff_html(rec)
     out = e(str(res.out_dir))
     return f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>stiffopt study: {name}</title>
@@ -376,3 +454,154 @@ def required_level_text(res: StudyResults) -> str:
     from .export import required_level
 
     return f"{required_level(res):g}"
+
+
+# ---------------------------------------------------------------------- record -> HTML sections
+# Each reads the recommendation record only (recommended.json), so it keeps working whatever rule
+# chose the placement.
+def _n(v, fmt: str = ".4g", none: str = "-") -> str:
+    return none if v is None else format(v, fmt)
+
+
+def _vec(v, fmt: str = ".3g") -> str:
+    return "(" + ", ".join(format(float(x), fmt) for x in v) + ")"
+
+
+def process_text(proc: dict) -> str:
+    """The process in one sentence with units (from ``physical.process`` of the record)."""
+    t, w, tool = proc["tolerance"], proc["wrench"], proc["tool"]
+    if t.get("type") == "cylinder":
+        tol = (f"cylinder tolerance: radius {t['radius_mm']:.3g} mm, length {t['length_mm']:.3g} mm "
+               f"(the tool axis within {t['radius_mm']:.3g} mm of the hole axis at the entry and at "
+               f"{t['length_mm']:.3g} mm depth)")
+    else:
+        extra = ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in t.items()
+                          if k not in ("type", "description"))
+        tol = f"{t.get('type') or 'matrix'} tolerance" + (f": {extra}" if extra else "")
+    std = w["std_force_N"]
+    unc = (f", std {_vec(std)} N" if any(x > 0 for x in std) else "") + (
+        f", mean moment {_vec(w['mean_moment_Nm'])} N m" if any(abs(x) > 0 for x in w["mean_moment_Nm"]) else "")
+    return (f"Process: {tol}; wrench {w.get('type') or ''} mean force {_vec(w['mean_force_N'])} N "
+            f"(|F| = {w['force_magnitude_N']:.3g} N){unc}; tool offset (TCP in the flange frame) "
+            f"{_vec(tool['xyz_mm'])} mm, rpy {_vec(tool['rpy_deg'])} deg. All at the TCP in TCP axes "
+            "(z = drill axis).")
+
+
+def physical_html(rec: dict) -> str:
+    """The process and, per hole, the predicted deflection (um) next to the tolerance, E[m^2] and
+    the naive configuration's values and gain (record key ``physical``)."""
+    e = html.escape
+    ph = rec.get("physical")
+    prog = rec.get("program") or {}
+    if not ph:
+        why = prog.get("error") or prog.get("skipped") or "not computed"
+        return f"<h3>Process and deflections</h3><p>No deflections: {e(str(why))}.</p>"
+    proc = ph["process"]
+    out = f"<h3>Process and predicted deflections</h3><p>{e(process_text(proc))}</p>"
+    t = proc["tolerance"]
+    eps = t.get("radius_mm")
+    cyl = t.get("type") == "cylinder"
+    head = ("<tr><th>hole</th><th>m (program)</th><th>E[m&sup2;] (program)</th>"
+            "<th>radial at entry [&micro;m]</th>" + ("<th>radial at depth l [&micro;m]</th>" if cyl else "")
+            + "<th>axial [&micro;m]</th>" + (f"<th>tolerance radius [&micro;m]</th>" if eps is not None else "")
+            + "<th>feed point [mm]</th><th>m (hole's own optimum)</th><th>m (naive)</th>"
+            "<th>naive radial at entry [&micro;m]</th><th>gain m(naive) / m(program)</th></tr>")
+    rows = ""
+    for h in ph["holes"]:
+        p, nv = h["program"], h["naive"]
+        ok = p.get("m") is not None and p["m"] <= 1.0 if rec.get("metric") == "tolerance" else True
+        style = "" if ok else ' style="color:#b00"'
+        rows += (f"<tr{style}><td>{h['hole']}</td><td>{_n(p.get('m'))}</td><td>{_n(p.get('expected_m2'))}</td>"
+                 f"<td>{_n(p.get('radial_entry_um'), '.1f')}</td>"
+                 + (f"<td>{_n(p.get('radial_depth_um'), '.1f')}</td>" if cyl else "")
+                 + f"<td>{_n(p.get('axial_um'), '.1f')}</td>"
+                 + (f"<td>{eps * 1e3:.0f}</td>" if eps is not None else "")
+                 + f"<td>{_n(p.get('offset_mm'), '.1f')}</td><td>{_n(h['study_best_m'])}</td>"
+                 f"<td>{_n(nv.get('m'))}{' (' + e(nv['error']) + ')' if nv.get('error') else ''}</td>"
+                 f"<td>{_n(nv.get('radial_entry_um'), '.1f')}</td><td>{_n(h.get('gain'), '.3g')}</td></tr>")
+    wst = ph["worst"]
+    out += f"<table>{head}{rows}</table>"
+    note = ("Deflection dX = C<sub>x</sub> w of the drill tip under the mean process wrench, C<sub>x</sub> "
+            "at the TCP in TCP axes (z = drill axis): <i>radial</i> = across the hole axis, <i>axial</i> = "
+            "along it (+ into the material), at the feed point with the largest m (offset from the entry, "
+            "+ into the material).")
+    if cyl:
+        note += (" The cylinder tolerance limits the tool axis' radial displacement at the entry and at depth "
+                 f"l = {t['length_mm']:.3g} mm together: m = &radic;(radial<sub>entry</sub>&sup2; + "
+                 f"radial<sub>depth</sub>&sup2;) / {t['radius_mm'] * 1e3:.0f} &micro;m, m &le; 1 is within "
+                 "tolerance; it does not limit the axial displacement.")
+    note += (" E[m&sup2;] is the expected squared tolerance metric over the wrench distribution (thesis eq. C.25, "
+             "the <code>expected_tolerance</code> metric). The naive configuration of a hole is the IK solution "
+             f"nearest the home configuration ({e(ph['home_q_source'])}: "
+             f"{e(_vec(np.degrees(ph['home_q_rad']), '.1f'))} deg); gain = m(naive) / m(program), "
+             "&gt; 1 where the program is better (docs/study.md).")
+    out += f"<p>{note}</p>"
+    out += (f"<p><b>Worst hole: m = {_n(wst['program_m'])} with the program"
+            f" (each hole's own optimum: {_n(wst['study_best_m'])}), {_n(wst['naive_m'])} with the naive "
+            f"configurations: gain {_n(wst['gain'], '.3g')}.</b></p>")
+    return out
+
+
+def program_html(rec: dict, images, results_dir: str = "OUT") -> str:
+    """The program section: what it is, where its files are, its check, its figures."""
+    e = html.escape
+    prog = rec.get("program") or {}
+    if "error" in prog or "skipped" in prog:
+        return ('<h3>Program</h3><p><b style="color:#b00">No program written: '
+                f"{e(str(prog.get('error') or prog.get('skipped')))}.</b></p>")
+    if not prog:
+        return ""
+    ck = prog["check"]
+    st = prog["settings"]
+    verdict = "<b>passed</b>" if ck["ok"] else '<b style="color:#b00">FAILED</b>'
+    cont = ("one continuous motion" if prog["continuous"] else
+            f'<b style="color:#b00">{len(prog["reconfigurations"])} reconfiguration(s): '
+            + e("; ".join(f"after hole {r.get('after')}: {r.get('reason')}" for r in prog["reconfigurations"]))
+            + "</b>")
+    files = ", ".join(f'<a href="../{PROGRAM_DIR_NAME}/{e(f)}">{e(f)}</a>' for f in prog["files"])
+    out = (f"<h3>Program: the holes as one drilling sequence</h3><p>Holes {e(str(prog['holes']))} in this order, "
+           f"{cont}: per hole the approach down the drill axis from {st['retract'] * 1e3:.0f} mm above, the feed "
+           f"stroke and the retract; between holes a straight joint-space transfer. Largest joint step between "
+           f"consecutive points {np.degrees(ck['max_joint_step_rad']):.2f} deg (limit "
+           f"{np.degrees(prog['step_limit_rad']):.2f} deg = max_joint_step {prog['step_limit_rad']:g} rad); "
+           f"{prog['points']} points, {prog['duration_s']:.1f} s (feed {st['feed_rate'] * 1e3:.0f} mm/s, joints "
+           f"at most {st['velocity_scale']:g} of their URDF velocity limits). Worst hole {e(prog['metric_name'])} "
+           f"= {prog['objective']:.4g}.</p>"
+           f"<p>Check against the study's targets: TCP position error at most {ck['position_error_max_m']:.1e} m, "
+           f"tool axis error at most {ck['axis_error_max_rad']:.1e} rad over every point; "
+           f"{'within' if ck['within_joint_limits'] else '<b>outside</b>'} the joint limits (closest "
+           f"{np.degrees(ck['joint_limit_margin_min_rad']):.1f} deg); "
+           f"{verdict}.</p>"
+           f"<p>Files: {files} (<code>trajectory.csv</code>: every point with its phase, time, TCP and joints; "
+           f"<code>joint_trajectory.yaml</code>: ROS trajectory_msgs/JointTrajectory). Play it: "
+           f"<code>stiffopt view {e(str(results_dir))}/{PROGRAM_DIR_NAME}</code>.</p>")
+    out += "".join(f'<figure><img src="{e(f)}" alt="{e(c)}"><figcaption>{e(c)}</figcaption></figure>'
+                   for f, c in images if f in PROGRAM_FIGURES)
+    return out
+
+
+def tradeoff_html(rec: dict) -> str:
+    """The margin trade-off (issue 22 item 1): the best value without the margins next to the best
+    with them, from the record's ``margin_tradeoff`` when the recommendation provides it."""
+    e = html.escape
+    t = rec.get("margin_tradeoff")
+    if not t:
+        return ("<h3>Margin trade-off</h3><p>The best value without the margins next to the best with them: "
+                "not provided by this recommendation record (field <code>margin_tradeoff</code>).</p>")
+    if isinstance(t, dict):
+        rows = "".join(f"<tr><td>{e(str(k))}</td><td>{e(_fmt_any(v))}</td></tr>" for k, v in t.items())
+        return f"<h3>Margin trade-off</h3><table>{rows}</table>"
+    return f"<h3>Margin trade-off</h3><p>{e(str(t))}</p>"
+
+
+def _fmt_any(v) -> str:
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, dict):
+        return ", ".join(f"{k} {_fmt_any(x)}" for k, x in v.items())
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_fmt_any(x) for x in v) + "]"
+    return str(v)
+
+
+PROGRAM_DIR_NAME = "recommended"

@@ -28,7 +28,7 @@ from typing import Any
 
 from ..errors import InputError
 from .config import Study
-from .evaluate import Factory, Job, optimise_evaluator, target_seed
+from .evaluate import Factory, Job, factory_name, optimise_evaluator, target_seed
 from .store import ResultsStore
 
 __all__ = ["RunInfo", "run_study", "default_workers", "make_jobs", "Payload"]
@@ -145,7 +145,8 @@ def run_study(
                            inputs=_relative_inputs(inputs, study.base_dir),
                            extra_meta={"metrics": study.metric_names, "joint_names": joint_names,
                                        "base_dir": str(study.base_dir),
-                                       "unchecked_links": prepared.unchecked_links}
+                                       "unchecked_links": prepared.unchecked_links,
+                                       "evaluator": factory_name(evaluator)}
                            ) as store:
         done = store.finished()
         todo = [i for i in range(len(targets)) if i not in done]
