@@ -166,8 +166,12 @@ def trajectory_points(tp: Toolpath, res: PathResult) -> list:
 
 def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, feed_rate: float = 0.01,
                        velocity_scale: float = 1.0, robot_spec: dict | None = None,
-                       base_dir: str | Path | None = None, figures: bool = True) -> list[Path]:
-    """Write the files of the module docstring into ``out_dir`` (created); returns their paths."""
+                       base_dir: str | Path | None = None, figures: bool = True,
+                       cell_boxes: list | None = None) -> list[Path]:
+    """Write the files of the module docstring into ``out_dir`` (created); returns their paths.
+
+    ``cell_boxes``: box obstacles ``(name, size (3,) m, T_base_box (4, 4))`` recorded in
+    ``path_result.json`` for the viewer to draw (e.g. a study's table and vice)."""
     out = ensure_dir(out_dir, "--out folder")
     robot = tp.robot
     P = tp.T[:, :3, 3]
@@ -204,7 +208,9 @@ def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, fe
               "kind": tp.kind, "time_from_start": t_way.tolist(), "within_tolerance": within.tolist(),
               "trajectory": {"waypoint": [p.hole for p in pts], "phase": [p.phase for p in pts],
                              "offset": [p.offset for p in pts], "time_from_start": times.tolist()},
-              "robot": robot_spec or {"name": robot.name}, "base_dir": str(base_dir) if base_dir else None}
+              "robot": robot_spec or {"name": robot.name}, "base_dir": str(base_dir) if base_dir else None,
+              "cell_boxes": [{"name": str(n), "size": [float(x) for x in sz], "T_base_box": np.asarray(T, float).tolist()}
+                             for n, sz, T in (cell_boxes or [])]}
     written.append(out / RESULT_NAME)
     write_text(written[-1], json.dumps(to_jsonable(replay), indent=1))
     if figures:

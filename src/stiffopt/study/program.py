@@ -57,6 +57,8 @@ class Program:
         settings: the study's ``program`` section (a :class:`~stiffopt.study.config.ProgramSpec`).
         robot_spec, base_dir: the robot section and the folder it is resolved against (replay).
         checker, options: the collision checker and search options the holes were planned with.
+        cell_boxes: the cell's box obstacles ``(name, size (3,) m, T_base_box (4, 4))`` with the
+            placement's vice (drawn by ``stiffopt view``).
     """
 
     placement: int
@@ -69,6 +71,7 @@ class Program:
     base_dir: str | None = None
     checker: Any = None
     options: Any = None
+    cell_boxes: list = field(default_factory=list)
 
     def summary(self) -> dict:
         """The program as JSON data for ``recommended.json`` (units in the key names or stated)."""
@@ -157,8 +160,11 @@ def program_for_placement(results: StudyResults | str | Path, placement: int, *,
                   max_joint_step=st.max_joint_step, options=opts, checker=checker,
                   reconfiguration_cost=st.reconfiguration_cost, retract=st.retract)
     result = plan_path(tp, samples=st.samples, refine_iters=st.refine_iters)
+    from .report import cell_boxes
+
     return Program(int(placement), targets, res.hole[targets].astype(int), tp, result, st,
-                   dict(res.config.get("robot") or {}), res.meta.extra.get("base_dir"), checker, opts)
+                   dict(res.config.get("robot") or {}), res.meta.extra.get("base_dir"), checker, opts,
+                   cell_boxes(res, int(placement)))
 
 
 def write_program(program: Program, out_dir: str | Path) -> list[Path]:
@@ -169,7 +175,7 @@ def write_program(program: Program, out_dir: str | Path) -> list[Path]:
     st = program.settings
     return write_path_outputs(out_dir, program.toolpath, program.result, feed_rate=st.feed_rate,
                               velocity_scale=st.velocity_scale, robot_spec=program.robot_spec,
-                              base_dir=program.base_dir)
+                              base_dir=program.base_dir, cell_boxes=program.cell_boxes)
 
 
 def remove_program(out_dir: str | Path) -> list[Path]:

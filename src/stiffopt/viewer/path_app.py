@@ -123,6 +123,11 @@ class PathViewer:
                 self.show(int(ev.instance_index))
 
         self.nodes["/path/axes"] = h
+        for k, b in enumerate(self.data.get("cell_boxes") or []):  # the cell (e.g. a study's table and vice)
+            T = np.asarray(b["T_base_box"], float)
+            self.nodes[f"/cell/{k}"] = sc.add_box(f"/cell/{k}", dimensions=tuple(float(x) for x in b["size"]),
+                                                  color=(150, 140, 125), opacity=0.35, wxyz=wxyz(T[:3, :3]),
+                                                  position=tuple(float(x) for x in T[:3, 3]), cast_shadow=False)
         poses = geometry_poses(self.robot, self.q[0])
         add_robot(self.server, "/robot/path", poses, nodes=self.nodes)
         add_tool(self.server, "/robot/path", self.robot, nodes=self.nodes)
