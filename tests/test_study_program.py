@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from stiffopt.errors import ConfigError, InputError, OutputError
+from stiffopt.errors import InputError, OutputError
 from stiffopt.study import load_results, study_from_dict, write_report
 from stiffopt.study.runner import run_study
 
@@ -170,10 +170,10 @@ def test_home_q_is_checked():
     from stiffopt.study.build import StudyContext
 
     cfg = {**CONFIG, "task": {**CONFIG["task"], "home_q": [0.0] * 6}}
-    with pytest.raises(ConfigError, match=r"task.home_q: 6 values; the robot .* has 7 joints"):
+    with pytest.raises(InputError, match=r"task.home_q: 6 values; the robot .* has 7 joints"):
         StudyContext.from_config(study_from_dict(cfg).normalised(), ".")
     cfg = {**CONFIG, "task": {**CONFIG["task"], "home_q": [0.0, 0, 0, 3.0, 0, 0, 0]}}
-    with pytest.raises(ConfigError, match=r"task.home_q: iiwa_joint_4 = 3.0 rad is outside its limits"):
+    with pytest.raises(InputError, match=r"task.home_q: iiwa_joint_4 = 3.0 rad is outside its limits"):
         StudyContext.from_config(study_from_dict(cfg).normalised(), ".")
 
 
@@ -199,10 +199,14 @@ def test_report_states_the_process_deflections_and_program(study):
 def test_margin_tradeoff_slot_reads_the_record():
     from stiffopt.study.report import tradeoff_html
 
-    t = tradeoff_html({"margin_tradeoff": {"without_margins": {"placement": 28, "value": 0.076},
-                                           "with_margins": {"placement": 28, "value": 0.526}}})
-    assert "without_margins" in t and "0.526" in t and "not provided" not in t
+    t = tradeoff_html({"metric": "tolerance", "margin_tradeoff": {
+        "with_margins": {"value": 0.526, "margins": {"joint_limit": 0.1746}, "required": {"joint_limit": 0.1745}},
+        "without_margins": {"value": 0.076, "margins": {"joint_limit": 0.03}, "required": {"joint_limit": 0.02}}}})
+    assert "<td>with the margins (the recommendation)</td><td>0.526</td><td>joint_limit 10.0 deg</td>" in t
+    assert "<td>without the margins</td><td>0.076</td><td>joint_limit 1.1 deg</td><td>joint_limit 1.7 deg</td>" in t
+    assert "not provided" not in t
     assert "not provided" in tradeoff_html({})
+    assert "0.3" in tradeoff_html({"margin_tradeoff": {"other_layout": 0.3}})  # any other layout: shown as is
 
 
 def test_no_stale_program_and_no_writing_through_a_link(study, tmp_path):

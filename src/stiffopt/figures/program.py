@@ -22,7 +22,7 @@ def program_joints_figure(times, q, joint_names, hole, phase, lower=None, upper=
     t = np.asarray(times, float)
     Q = np.degrees(np.asarray(q, float))
     hole = np.asarray(hole)
-    fig = new_figure(7.0, 3.8)
+    fig = new_figure(7.5, 3.8)
     ax = fig.add_subplot()
     colours = [f"C{j % 10}" for j in range(Q.shape[1])]
     for j, nm in enumerate(joint_names):
@@ -32,8 +32,8 @@ def program_joints_figure(times, q, joint_names, hole, phase, lower=None, upper=
         k = np.flatnonzero((hole == h) & feed)
         if k.size:
             ax.axvspan(t[k[0]], t[k[-1]], color="0.85", lw=0, zorder=0)
-            ax.text(0.5 * (t[k[0]] + t[k[-1]]), 1.0, f"hole {int(h)}", transform=ax.get_xaxis_transform(),
-                    ha="center", va="bottom", fontsize=7)
+            ax.text(0.5 * (t[k[0]] + t[k[-1]]), 0.98, f"hole {int(h)}", transform=ax.get_xaxis_transform(),
+                    ha="center", va="top", fontsize=7)
     if lower is not None and upper is not None:
         lo, hi = np.degrees(np.asarray(lower, float)), np.degrees(np.asarray(upper, float))
         span = (np.nanmin(Q), np.nanmax(Q))
@@ -43,8 +43,9 @@ def program_joints_figure(times, q, joint_names, hole, phase, lower=None, upper=
                     ax.axhline(v, color=colours[j], lw=0.7, ls=":")
     ax.set_xlabel("time from start [s]")
     ax.set_ylabel("joint angle [deg]")
-    ax.set_title(title or "joint angles along the program (grey: feed strokes; dotted: joint limits near the motion)")
-    ax.legend(ncol=4, fontsize=6, loc="lower right")
+    ax.set_title(title or "joint angles along the program", loc="left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              title="grey: feed\ndotted: limits", title_fontsize=7)
     return fig
 
 
@@ -54,7 +55,7 @@ def hole_metric_figure(holes, program, study_best, naive=None, *, metric: str = 
     (optional) of the naive configuration; ``limit``: the requirement (m <= 1) as a line."""
     h = np.asarray(holes, int)
     x = np.arange(h.size)
-    fig = new_figure(6.0, 3.2)
+    fig = new_figure(7.0, 3.2)
     ax = fig.add_subplot()
     series = [("program (one continuous motion)", program, "C0"), ("study optimum of the hole alone", study_best, "C2")]
     if naive is not None:
@@ -70,6 +71,6 @@ def hole_metric_figure(holes, program, study_best, naive=None, *, metric: str = 
     if naive is not None and np.nanmax(np.array([np.nan if a is None else a for a in naive], float)) > 20 * max(
             np.nanmax(np.array(program, float)), 1e-12):
         ax.set_yscale("log")
-    ax.set_title(title or f"{metric} per hole")
-    ax.legend(fontsize=7)
+    ax.set_title(title or f"{metric} per hole", loc="left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return fig

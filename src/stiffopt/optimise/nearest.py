@@ -48,7 +48,7 @@ def home_configuration(robot, home_q: ArrayLike | None = None) -> Array:
     bad = np.flatnonzero(~np.isfinite(q) | (q < robot.lower - 1e-12) | (q > robot.upper + 1e-12))
     if bad.size:
         j = int(bad[0])
-        raise InputError(f"{robot.joint_names[j]} = {q[j]!r} rad is outside its limits "
+        raise InputError(f"{robot.joint_names[j]} = {float(q[j])!r} rad is outside its limits "
                          f"[{robot.lower[j]:.4g}, {robot.upper[j]:.4g}] rad")
     return q
 

@@ -389,6 +389,7 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
     if rec.get("placement") is not None:
         unit = "" if rec["unit"] == "dimensionless" else " " + rec["unit"]
         rec_html += f"<p>Why: {e(rec['why'])}.</p>"
+        rec_html += physical_html(rec) + program_html(rec, images, str(res.out_dir))
         mg = rec["margins"]
         need = rec["required_margins"]
 
@@ -404,7 +405,7 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
         jrows = "".join(
             f"<tr><td>{h['hole']}</td><td>{h['best_metric']:.4g}</td>"
             + "".join(f"<td>{np.degrees(v):.1f}</td>" for v in h["q_best"]) + "</tr>" for h in rec["targets"])
-        rec_html += (f"<h3>Best configuration per hole</h3><table><tr><th>hole</th>"
+        rec_html += (f"<h3>Best configuration per hole (each hole's own study optimum)</h3><table><tr><th>hole</th>"
                      f"<th>{e(rec['metric'])}{e(unit and ' [' + unit.strip() + ']')}</th>{head}</tr>{jrows}</table>")
         if rec["runners_up"]:
             rr = "".join(
@@ -416,8 +417,10 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
                          "<th>x, y, z [m]</th><th>nominal</th><th>robust (worst neighbour)</th>"
                          "<th>unreachable / missing neighbours</th><th>margins kept</th></tr>" + rr + "</table>")
         rec_html += pose_img
-        rec_html += physical_html(rec) + program_html(rec, images, str(res.out_dir)) + tradeoff_html(rec)
+        rec_html += tradeoff_html(rec)
     out = e(str(res.out_dir))
+    ph = rec.get("physical")
+    process_p = f"<p><b>{e(process_text(ph['process']))}</b></p>" if ph else ""
     return f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>stiffopt study: {name}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}}
@@ -427,7 +430,7 @@ td:first-child,th:first-child{{text-align:left}}img{{max-width:100%}}figure{{mar
 <h1>stiffopt study: {name}</h1>
 <p>{res.n_targets} targets, {int(res.done.sum())} finished, {100 * res.reach_fraction:.1f} % reachable.
 Config sha256 <code>{e(res.meta.config_sha256[:16])}</code>, stiffopt {e(res.meta.stiffopt_version)},
-started {e(res.meta.started_at)}.</p>{note}
+started {e(res.meta.started_at)}.</p>{process_p}{note}
 <p>Per-target results: <a href="../results.csv">results.csv</a> (one row per target; <code>reached</code>,
 <code>reason</code>, <code>within</code>, every metric's best and worst value). Interactive: <code>stiffopt view {out}</code>.</p>
 <h2>Recommended placement</h2>{rec_html}<p>(<a href="recommended.json">recommended.json</a>)</p>
@@ -497,7 +500,7 @@ def physical_html(rec: dict) -> str:
         why = prog.get("error") or prog.get("skipped") or "not computed"
         return f"<h3>Process and deflections</h3><p>No deflections: {e(str(why))}.</p>"
     proc = ph["process"]
-    out = f"<h3>Process and predicted deflections</h3><p>{e(process_text(proc))}</p>"
+    out = "<h3>Predicted deflection per hole (the program's configurations)</h3>"
     t = proc["tolerance"]
     eps = t.get("radius_mm")
     cyl = t.get("type") == "cylinder"
@@ -521,7 +524,7 @@ def physical_html(rec: dict) -> str:
                  f"<td>{_n(nv.get('radial_entry_um'), '.1f')}</td><td>{_n(h.get('gain'), '.3g')}</td></tr>")
     wst = ph["worst"]
     out += f"<table>{head}{rows}</table>"
-    note = ("Deflection dX = C<sub>x</sub> w of the drill tip under the mean process wrench, C<sub>x</sub> "
+    note = ("Red: m &gt; 1, outside the tolerance. Deflection dX = C<sub>x</sub> w of the drill tip under the mean process wrench, C<sub>x</sub> "
             "at the TCP in TCP axes (z = drill axis): <i>radial</i> = across the hole axis, <i>axial</i> = "
             "along it (+ into the material), at the feed point with the largest m (offset from the entry, "
             "+ into the material).")
@@ -575,6 +578,13 @@ def program_html(rec: dict, images, results_dir: str = "OUT") -> str:
            f"<p>Files: {files} (<code>trajectory.csv</code>: every point with its phase, time, TCP and joints; "
            f"<code>joint_trajectory.yaml</code>: ROS trajectory_msgs/JointTrajectory). Play it: "
            f"<code>stiffopt view {e(str(results_dir))}/{PROGRAM_DIR_NAME}</code>.</p>")
+    jn = rec.get("joint_names") or [f"q{j + 1}" for j in range(len(prog["q_rad"][0]))]
+    head = "".join(f"<th>{e(j)} [deg]</th>" for j in jn)
+    jrows = "".join(f"<tr><td>{h}</td><td>{m:.4g}</td>" + "".join(f"<td>{np.degrees(v):.1f}</td>" for v in q) + "</tr>"
+                    for h, m, q in zip(prog["holes"], prog["metric_per_hole"], prog["q_rad"]))
+    out += (f"<table><tr><th>hole</th><th>{e(prog['metric_name'])}</th>{head}</tr>{jrows}</table>"
+            "<p>The program's configuration at each hole's entry point (one IK branch; the per-hole optima "
+            "below are each hole's own and need not be).</p>")
     out += "".join(f'<figure><img src="{e(f)}" alt="{e(c)}"><figcaption>{e(c)}</figcaption></figure>'
                    for f, c in images if f in PROGRAM_FIGURES)
     return out
@@ -588,6 +598,21 @@ def tradeoff_html(rec: dict) -> str:
     if not t:
         return ("<h3>Margin trade-off</h3><p>The best value without the margins next to the best with them: "
                 "not provided by this recommendation record (field <code>margin_tradeoff</code>).</p>")
+    if isinstance(t, dict) and isinstance(t.get("with_margins"), dict) and isinstance(t.get("without_margins"), dict):
+        metric = e(str(rec.get("metric", "value")))
+        rows = ""
+        for label, key in (("with the margins (the recommendation)", "with_margins"),
+                           ("without the margins", "without_margins")):
+            d = t[key]
+            req = d.get("required") or {}
+            got = d.get("margins") or {}
+            rows += (f"<tr><td>{label}</td><td>{_n(d.get('value'))}</td><td>"
+                     + e(", ".join(f"{k} {_fmt_margin(k, v)}" for k, v in req.items())) + "</td><td>"
+                     + e(", ".join(f"{k} {_fmt_margin(k, got.get(k))}" for k in req)) + "</td></tr>")
+        return ("<h3>Margin trade-off</h3><p>The recommended placement's holes optimised with and without the "
+                "margins (thesis 7.7: optima on a joint limit or near a singularity make motion planning fail):</p>"
+                f"<table><tr><th>holes optimised</th><th>worst hole {metric}</th><th>required margins</th>"
+                f"<th>smallest margins kept</th></tr>{rows}</table>")
     if isinstance(t, dict):
         rows = "".join(f"<tr><td>{e(str(k))}</td><td>{e(_fmt_any(v))}</td></tr>" for k, v in t.items())
         return f"<h3>Margin trade-off</h3><table>{rows}</table>"
