@@ -192,6 +192,10 @@ def test_report_states_the_process_deflections_and_program(study):
     assert 'src="program_joints.png"' in html and 'src="program_metric.png"' in html
     for h in rec["physical"]["holes"]:  # the numbers in the table are the record's
         assert f"<td>{h['program']['radial_entry_um']:.1f}</td>" in html
+    txt = (out / "report" / "recommended.txt").read_text().splitlines()
+    assert txt[1].startswith("Process: cylinder tolerance: radius 0.5 mm, length 5 mm")
+    assert "um radial at the entry" in txt[2] and "(tolerance radius 500 um)" in txt[2]
+    assert txt[3].startswith(f"program: {out}/recommended/ (3 holes, one continuous motion") and "check passed" in txt[3]
     for f in ("program_joints.png", "program_metric.png"):
         assert (out / "report" / f).read_bytes()[:4] == b"\x89PNG"
 

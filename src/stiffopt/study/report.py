@@ -306,7 +306,7 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
     images = [(name, caption) for name, caption, *_ in jobs]
     _write(rep / "recommended.json", json.dumps(_jsonable(rec), indent=2))
     rec_txt = recommendation_text(rec)
-    _write(rep / "recommended.txt", rec_txt + "\n")
+    _write(rep / "recommended.txt", rec_txt + "\n" + program_text(rec, res.out_dir))
     summ = summary_rows(res)
     seeding = _seeding_summary(res)
     reasons = res.reason_counts()
@@ -490,6 +490,40 @@ def process_text(proc: dict) -> str:
             "(z = drill axis).")
 
 
+def program_text(rec: dict, results_dir="OUT") -> str:
+    """The process, the limiting hole's deflection and the program in a few lines (for
+    ``recommended.txt`` and the end of ``stiffopt study``); "" without a recommendation."""
+    ph, prog = rec.get("physical"), rec.get("program") or {}
+    lines = []
+    if ph:
+        lines.append(process_text(ph["process"]))
+        holes = [h for h in ph["holes"] if h["program"].get("m") is not None]
+        if holes:
+            w = max(holes, key=lambda h: h["program"]["m"])
+            p = w["program"]
+            eps = ph["process"]["tolerance"].get("radius_mm")
+            depth = (f", {p['radial_depth_um']:.0f} um at {ph['process']['tolerance']['length_mm']:g} mm depth"
+                     if p.get("radial_depth_um") is not None else "")
+            tol = f" (tolerance radius {eps * 1e3:.0f} um)" if eps is not None else ""
+            em = f", E[m^2] = {p['expected_m2']:.3g}" if p.get("expected_m2") is not None else ""
+            gain = (f"; naive configuration (IK nearest home) m = {w['naive']['m']:.4g}, gain {w['gain']:.3g}"
+                    if w.get("gain") is not None else "")
+            lines.append(f"limiting hole {w['hole']}: m = {p['m']:.4g}{em}; predicted deflection under the mean "
+                         f"wrench (TCP axes) {p['radial_entry_um']:.0f} um radial at the entry{depth}{tol}, "
+                         f"{p['axial_um']:.0f} um axial{gain}")
+    if "error" in prog or "skipped" in prog:
+        lines.append(f"no program: {prog.get('error') or prog.get('skipped')}")
+    elif prog:
+        ck = prog["check"]
+        lines.append(f"program: {results_dir}/{PROGRAM_DIR_NAME}/ ({len(prog['holes'])} holes, "
+                     + ("one continuous motion" if prog["continuous"] else
+                        f"{len(prog['reconfigurations'])} RECONFIGURATION(S)")
+                     + f", {prog['duration_s']:.1f} s, joint steps <= {np.degrees(ck['max_joint_step_rad']):.1f} deg "
+                     f"(limit {np.degrees(prog['step_limit_rad']):.1f} deg), check "
+                     f"{'passed' if ck['ok'] else 'FAILED'}); play it: stiffopt view {results_dir}/{PROGRAM_DIR_NAME}")
+    return "".join(line + "\n" for line in lines)
+
+
 def physical_html(rec: dict) -> str:
     """The process and, per hole, the predicted deflection (um) next to the tolerance, E[m^2] and
     the naive configuration's values and gain (record key ``physical``)."""
@@ -520,7 +554,8 @@ def physical_html(rec: dict) -> str:
                  + f"<td>{_n(p.get('axial_um'), '.1f')}</td>"
                  + (f"<td>{eps * 1e3:.0f}</td>" if eps is not None else "")
                  + f"<td>{_n(p.get('offset_mm'), '.1f')}</td><td>{_n(h['study_best_m'])}</td>"
-                 f"<td>{_n(nv.get('m'))}{' (' + e(nv['error']) + ')' if nv.get('error') else ''}</td>"
+                 f"<td>{_n(nv.get('m'))}{' (' + e(nv['error']) + ')' if nv.get('error') else ''}"
+                 f"{' (stroke not feasible from it: ' + e(nv.get('reason') or '') + ')' if nv.get('feasible') is False else ''}</td>"
                  f"<td>{_n(nv.get('radial_entry_um'), '.1f')}</td><td>{_n(h.get('gain'), '.3g')}</td></tr>")
     wst = ph["worst"]
     out += f"<table>{head}{rows}</table>"
