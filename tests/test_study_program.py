@@ -186,7 +186,12 @@ def test_report_states_the_process_deflections_and_program(study):
     assert "tolerance radius [&micro;m]</th>" in html and "<td>500</td>" in html
     assert "E[m&sup2;]" in html and "expected_tolerance" in html
     assert "gain m(naive) / m(program)" in html and "IK solution nearest the home configuration" in html
-    assert "Margin trade-off" in html and "margin_tradeoff" in html  # the slot until the record has it
+    assert "<h3>Margin trade-off</h3>" in html
+    tr = rec.get("margin_tradeoff")
+    if tr and isinstance(tr.get("with_margins"), dict):  # the recommendation provides it: shown
+        assert "<td>with the margins (the recommendation)</td>" in html
+    else:  # the named slot until the record has it
+        assert "not provided by this recommendation record (field <code>margin_tradeoff</code>)" in html
     assert "one continuous motion" in html and "<b>passed</b>" in html
     assert f"stiffopt view {out}/recommended" in html
     assert 'src="program_joints.png"' in html and 'src="program_metric.png"' in html
