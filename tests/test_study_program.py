@@ -249,3 +249,28 @@ def test_program_for_any_placement_and_bad_placement(study):
     assert prog.placement == other and prog.result.q.shape == (3, 7)
     with pytest.raises(InputError, match="placement = 99"):
         program_for_placement(res, 99)
+
+
+def test_process_statement_other_tolerances_and_wrenches(iiwa):
+    from stiffopt.geometry import pose_from_xyz_rpy
+    from stiffopt.process import Process
+    from stiffopt.study.physical import deflection_components, process_statement
+    from stiffopt.study.report import process_text
+
+    robot = iiwa.with_tool(pose_from_xyz_rpy([0.01, 0, 0.15], [0, 0, np.pi / 2]))
+    cfg = {"process": {"tolerance": {"type": "sphere", "radius": 2e-4},
+                       "wrench": {"type": "fixed", "force": [10, 0, -30], "moment": [0, 0, 1.5]}}}
+    st = process_statement(robot, Process.from_spec(cfg["process"]), cfg)
+    assert st["tolerance"] == {"type": "sphere", "description": st["tolerance"]["description"], "radius_mm": 0.2}
+    assert st["wrench"]["mean_force_N"] == [10, 0, -30] and st["wrench"]["mean_moment_Nm"] == [0, 0, 1.5]
+    assert st["wrench"]["std_force_N"] == [0, 0, 0] and st["wrench"]["force_magnitude_N"] == pytest.approx(np.hypot(10, 30))
+    np.testing.assert_allclose(st["tool"]["xyz_mm"], [10, 0, 150], atol=1e-9)
+    np.testing.assert_allclose(st["tool"]["rpy_deg"], [0, 0, 90], atol=1e-9)
+    txt = process_text(st)
+    assert "sphere tolerance: radius_mm 0.2" in txt and "mean force (10, 0, -30) N" in txt and "std" not in txt
+    assert "mean moment (0, 0, 1.5) N m" in txt
+    # components of a displacement by hand: radial across z, at depth l with the rotation's lever
+    c = deflection_components([3e-6, -4e-6, 7e-6, 1e-4, 2e-4, 0.0], 0.005)
+    assert c["radial_entry_um"] == pytest.approx(5.0) and c["axial_um"] == pytest.approx(7.0)
+    assert c["radial_depth_um"] == pytest.approx(np.hypot(3 + 0.005 * 200, -4 - 0.005 * 100))
+    assert deflection_components(np.zeros(6), None)["radial_depth_um"] is None
