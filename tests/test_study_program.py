@@ -274,3 +274,29 @@ def test_process_statement_other_tolerances_and_wrenches(iiwa):
     assert c["radial_entry_um"] == pytest.approx(5.0) and c["axial_um"] == pytest.approx(7.0)
     assert c["radial_depth_um"] == pytest.approx(np.hypot(3 + 0.005 * 200, -4 - 0.005 * 100))
     assert deflection_components(np.zeros(6), None)["radial_depth_um"] is None
+
+
+def test_hole_physics_without_a_tolerance_and_with_the_naive_configuration(iiwa):
+    from stiffopt.config import MetricSpec
+    from stiffopt.geometry import pose_from_xyz_rpy
+    from stiffopt.optimise import SearchOptions, Stroke, Task
+    from stiffopt.optimise.nearest import nearest_configuration
+    from stiffopt.process import Process
+    from stiffopt.study.physical import hole_physics
+
+    robot = iiwa.with_tool(pose_from_xyz_rpy([0, 0, 0.2]))
+    task = Task.drill([0.6, 0.1, 0.15], [0, 0, -1], stroke=Stroke(depth=0.004, step=0.002))
+    q = nearest_configuration(robot, task).q
+    w = [0, 0, -50.0, 0, 0, 0]
+    bare = Process.from_spec({"wrench": {"type": "fixed", "force": w[:3]}})
+    opts = SearchOptions(seed=0)
+    p = hole_physics(robot, task, q, bare, {}, None, opts)
+    assert p["m"] is None and p["radial_depth_um"] is None and p["stroke_points"] == 3
+    # the largest deflection along the feed decides; every number is C_x w at that configuration
+    dX = robot.deflection(np.array(p["q_deciding_rad"]), w, axes="tcp")
+    assert p["radial_entry_um"] == pytest.approx(np.hypot(dX[0], dX[1]) * 1e6, rel=1e-9)
+    tol = Process.from_spec({"tolerance": {"type": "cylinder", "radius": 5e-4, "length": 5e-3},
+                             "wrench": {"type": "fixed", "force": w[:3]}})
+    cfg = {"process": {"tolerance": {"type": "cylinder", "radius": 5e-4, "length": 5e-3}}}
+    pt = hole_physics(robot, task, q, tol, cfg, MetricSpec(name="tolerance").build(), opts)
+    assert pt["m"] == pytest.approx(np.hypot(pt["radial_entry_um"], pt["radial_depth_um"]) * 1e-6 / 5e-4, rel=1e-6)

@@ -57,7 +57,9 @@ def hole_metric_figure(holes, program, study_best, naive=None, *, metric: str = 
     x = np.arange(h.size)
     fig = new_figure(7.0, 3.2)
     ax = fig.add_subplot()
-    series = [("program (one continuous motion)", program, "C0"), ("study optimum of the hole alone", study_best, "C2")]
+    series = [("program (one continuous motion)", program, "C0")]
+    if study_best is not None and all(v is not None for v in study_best):
+        series.append(("study optimum of the hole alone", study_best, "C2"))
     if naive is not None:
         series.append(("naive (IK nearest home)", naive, "C3"))
     w = 0.8 / len(series)
@@ -69,7 +71,7 @@ def hole_metric_figure(holes, program, study_best, naive=None, *, metric: str = 
     ax.set_xticks(x, [f"hole {int(v)}" for v in h])
     ax.set_ylabel(f"{metric} (worst along the feed)")
     if naive is not None and np.nanmax(np.array([np.nan if a is None else a for a in naive], float)) > 20 * max(
-            np.nanmax(np.array(program, float)), 1e-12):
+            np.nanmax(np.array([np.nan if a is None else a for a in program], float)), 1e-12):
         ax.set_yscale("log")
     ax.set_title(title or f"{metric} per hole", loc="left")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))

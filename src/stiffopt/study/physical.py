@@ -12,14 +12,16 @@ the entry point without a stroke):
   the hole axis at depth ``l`` (the tolerance's length, eq. C.14; cylinder tolerances only);
 * ``axial_um``: ``dz``, along the drill axis (+ = along tool z, into the material); a cylinder
   tolerance does not limit it (shown for information);
-* ``m``: the tolerance metric ``sqrt(dX^T T dX)`` (eq. 3.11); for the cylinder of eq. C.17
+* ``m``: the tolerance metric ``sqrt(dX^T T dX)`` (eq. 3.11; whatever the study's primary metric;
+  None without a tolerance, the largest translation then decides the point); for the cylinder of eq. C.17
   ``m = sqrt(radial_entry^2 + radial_depth^2) / radius``, so m <= 1 is the tolerance;
 * ``expected_m2``: E[m^2] over the wrench distribution (eq. C.25; the ``expected_tolerance``
   metric), at the same configurations (its worst point along the feed).
 
 The *naive* configuration of a hole (:func:`stiffopt.optimise.nearest.nearest_configuration`) is
 the IK solution nearest to the home configuration ``task.home_q``; the gain is
-``m_naive / m`` per hole (and for the worst hole), > 1 when the optimised program is better.
+``m_naive / m`` per hole (and for the worst hole, tolerance metric m), > 1 when the optimised
+program is better.
 """
 
 from __future__ import annotations
@@ -113,17 +115,29 @@ def hole_physics(robot, task, q, process, config: dict, metric, options, checker
     """One hole's numbers at configuration q (n,) rad (see the module docstring): the feed from q
     (``stroke_points``), the deciding point's ``offset_mm``, ``m``, deflections in um, ``expected_m2``
     and the ``dX`` (m, rad; TCP axes) behind them."""
-    offs, Q, m, feasible, reason = _feed(robot, task, q, metric, process, options, checker)
-    ok = np.all(np.isfinite(Q), axis=1) & np.isfinite(m)
+    w = np.asarray(process.wrench.mean, float) if process.wrench is not None else np.zeros(6)
+    if metric is None:  # no tolerance: the feed followed with a stand-in metric, the largest deflection decides
+        from ..config import MetricSpec
+
+        offs, Q, _, feasible, reason = _feed(robot, task, q, MetricSpec(name="translational_isometry").build(),
+                                             process, options, checker)
+        ok = np.all(np.isfinite(Q), axis=1)
+        D = np.full((len(Q), 6), np.nan)
+        if ok.any():
+            D[ok] = np.asarray(robot.deflection(Q[ok], np.broadcast_to(w, (int(ok.sum()), 6)), axes="tcp"), float)
+        m = np.linalg.norm(D[:, :3], axis=1)
+    else:
+        offs, Q, m, feasible, reason = _feed(robot, task, q, metric, process, options, checker)
+        ok = np.all(np.isfinite(Q), axis=1) & np.isfinite(m)
     out: dict[str, Any] = {"q_rad": np.asarray(q, float).tolist(), "feasible": feasible, "reason": reason,
                            "stroke_points": int(offs.size)}
     if not ok.any():
         return {**out, "m": None}
     k = int(np.flatnonzero(ok)[np.argmax(m[ok])])
-    w = np.asarray(process.wrench.mean, float)
     dX = np.asarray(robot.deflection(Q[k], w, axes="tcp"), float)
     comp = deflection_components(dX, _length(config))
-    out.update(offset_mm=float(offs[k] * 1e3), m=float(m[k]), q_deciding_rad=Q[k].tolist(), dX_tcp=dX.tolist(),
+    out.update(offset_mm=float(offs[k] * 1e3), m=float(m[k]) if metric is not None else None,
+               q_deciding_rad=Q[k].tolist(), dX_tcp=dX.tolist(),
                radial_entry_um=float(comp["radial_entry_um"]), axial_um=float(comp["axial_um"]),
                radial_depth_um=None if comp["radial_depth_um"] is None else float(comp["radial_depth_um"]))
     if expected_metric is not None:
@@ -148,19 +162,27 @@ def naive_hole(robot, task, process, config: dict, metric, options, checker=None
     return out
 
 
-def _expected_metric(ctx, robot, process):
-    """The ``expected_tolerance`` metric (E[m^2], eq. C.25): the study's own if it lists it, else
-    built; None when the process has no tolerance or wrench."""
-    if "expected_tolerance" in ctx.metric_names:
-        return ctx.metrics[ctx.metric_names.index("expected_tolerance")]
+def _named_metric(ctx, robot, process, name: str):
+    """The metric ``name`` (the study's own if it lists it, else built); None when the process does
+    not fit it (e.g. no tolerance)."""
+    if name in ctx.metric_names:
+        return ctx.metrics[ctx.metric_names.index(name)]
     from ..config import MetricSpec
 
+    if process.tolerance is None or process.wrench is None:
+        return None
     try:
-        m = MetricSpec(name="expected_tolerance").build()
+        m = MetricSpec(name=name).build()
         m.check_compatible(robot, process)
     except StiffoptError:
         return None
     return m
+
+
+def _expected_metric(ctx, robot, process):
+    """The ``expected_tolerance`` metric (E[m^2], eq. C.25): the study's own if it lists it, else
+    built; None when the process has no tolerance or wrench."""
+    return _named_metric(ctx, robot, process, "expected_tolerance")
 
 
 def physical_summary(res, program, ctx) -> dict:
@@ -171,7 +193,8 @@ def physical_summary(res, program, ctx) -> dict:
     worst hole of each and the worst-hole gain), and the conventions in words."""
     from ..optimise.nearest import home_configuration
 
-    robot, process, metric = ctx.robot, ctx.process, ctx.metrics[0]
+    robot, process = ctx.robot, ctx.process
+    metric = _named_metric(ctx, robot, process, "tolerance")  # m, whatever the primary metric
     tp, r = program.toolpath, program.result
     home_cfg = (res.config.get("task") or {}).get("home_q")
     home = home_configuration(robot, home_cfg)
@@ -183,7 +206,8 @@ def physical_summary(res, program, ctx) -> dict:
         ph = hole_physics(robot, task, r.q[i], process, res.config, metric, program.options, program.checker, em)
         nv = naive_hole(robot, task, process, res.config, metric, program.options, program.checker, home, em)
         gain = (nv["m"] / ph["m"]) if (nv.get("m") is not None and ph.get("m")) else None
-        holes.append({"hole": int(program.holes[i]), "target": int(t), "study_best_m": float(prim.best[t]),
+        best = float(prim.best[t]) if res.primary == "tolerance" else None
+        holes.append({"hole": int(program.holes[i]), "target": int(t), "study_best_m": best,
                       "program": ph, "naive": nv, "gain": gain})
 
     def worst(key):
@@ -195,7 +219,8 @@ def physical_summary(res, program, ctx) -> dict:
             "home_q_source": "task.home_q" if home_cfg is not None else "default: zero configuration clipped into the joint limits",
             "holes": holes,
             "worst": {"program_m": wp, "naive_m": wn, "gain": (wn / wp) if (wp and wn is not None) else None,
-                      "study_best_m": float(max(h["study_best_m"] for h in holes))},
+                      "study_best_m": (float(max(h["study_best_m"] for h in holes))
+                                       if all(h["study_best_m"] is not None for h in holes) else None)},
             "deflection_axes": "TCP (drill tip), TCP axes (z = drill axis); radial = across the hole axis, "
                                "axial = along it; under the mean process wrench, at the stroke point with "
                                "the largest m",

@@ -269,10 +269,12 @@ def recommended_program(res: StudyResults, rec: dict, program_dir: str | Path) -
              program_joints_figure, (times, Q, list(robot.joint_names), [p.hole for p in pts],
                                      [p.phase for p in pts], robot.lower, robot.upper), {}),
             ("program_metric.png",
-             f"{res.primary} per hole: the program, each hole's own study optimum and the naive configuration",
+             "tolerance metric m per hole: the program, each hole's own study optimum and the naive configuration",
              hole_metric_figure, ([h["hole"] for h in phys["holes"]], [h["program"]["m"] for h in phys["holes"]],
                                   [h["study_best_m"] for h in phys["holes"]], [h["naive"]["m"] for h in phys["holes"]]),
-             {"metric": res.primary, "limit": 1.0 if res.primary == "tolerance" else None})]
+             {"metric": "tolerance m", "limit": 1.0})]
+    if all(h["program"].get("m") is None for h in phys["holes"]):
+        jobs = jobs[:1]  # no tolerance: no m to compare
     return out, phys, jobs
 
 
@@ -546,7 +548,7 @@ def physical_html(rec: dict) -> str:
     rows = ""
     for h in ph["holes"]:
         p, nv = h["program"], h["naive"]
-        ok = p.get("m") is not None and p["m"] <= 1.0 if rec.get("metric") == "tolerance" else True
+        ok = p.get("m") is None or p["m"] <= 1.0
         style = "" if ok else ' style="color:#b00"'
         rows += (f"<tr{style}><td>{h['hole']}</td><td>{_n(p.get('m'))}</td><td>{_n(p.get('expected_m2'))}</td>"
                  f"<td>{_n(p.get('radial_entry_um'), '.1f')}</td>"
