@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from stiffopt.errors import InputError, OutputError
+from stiffopt.errors import InputError
 from stiffopt.study import load_results, study_from_dict, write_report
 from stiffopt.study.runner import run_study
 
@@ -235,9 +235,13 @@ def test_no_stale_program_and_no_writing_through_a_link(study, tmp_path):
     target.mkdir()
     link = tmp_path / "link"
     os.symlink(target, link)
-    with pytest.raises(OutputError, match="symbolic link"):
-        recommended_program(res, rec, link)
+    prog, phys, _ = recommended_program(res, rec, link)
+    assert "symbolic link" in prog["error"] and phys is None  # said in the report, which is still written
     assert list(target.iterdir()) == []
+    # a file of the user's named like the folder is left alone
+    (tmp_path / "afile").write_text("mine")
+    prog, _, _ = recommended_program(res, rec, tmp_path / "afile")
+    assert "is a file" in prog["error"] and (tmp_path / "afile").read_text() == "mine"
 
 
 def test_program_for_any_placement_and_bad_placement(study):

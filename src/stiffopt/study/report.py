@@ -251,7 +251,12 @@ def recommended_program(res: StudyResults, rec: dict, program_dir: str | Path) -
         program = program_for_placement(res, int(rec["placement"]), settings=st, context=ctx)
     except StiffoptError as exc:
         return without("error", f"no program for placement {rec['placement']}: {exc}")
-    files = write_program(program, program_dir)
+    from ..errors import OutputError
+
+    try:
+        files = write_program(program, program_dir)
+    except OutputError as exc:  # e.g. a link or a file of the user's at recommended/: refused, said in the report
+        return without("error", f"the program was not written: {exc}")
     pts, times = trajectory_rows(program)
     out = program.summary()
     out.update(files=[f.name for f in files], duration_s=float(times[-1]), points=len(pts),
