@@ -50,6 +50,8 @@ def view_cmd(
         from ..viewer.results_app import check_results_dir, run_results_viewer
 
         check_results_dir(results_dir)
+        if (results_dir / "recommended" / "path_result.json").is_file():
+            typer.echo(f"the recommended placement's drilling program plays with: stiffopt view {results_dir / 'recommended'}")
         viewer, _ = run_results_viewer(results_dir, host=host, port=port,
                                        open_browser=not no_browser, echo=typer.echo,
                                        block=not exit_after_start)
