@@ -304,3 +304,15 @@ def test_hole_physics_without_a_tolerance_and_with_the_naive_configuration(iiwa)
     cfg = {"process": {"tolerance": {"type": "cylinder", "radius": 5e-4, "length": 5e-3}}}
     pt = hole_physics(robot, task, q, tol, cfg, MetricSpec(name="tolerance").build(), opts)
     assert pt["m"] == pytest.approx(np.hypot(pt["radial_entry_um"], pt["radial_depth_um"]) * 1e-6 / 5e-4, rel=1e-6)
+
+
+def test_view_plays_the_program(study, capsys):
+    from stiffopt.cli import main
+
+    out = study[0]
+    assert main(["view", str(out / "recommended"), "--port", "0", "--no-browser", "--exit-after-start"]) == 0
+    assert "stiffopt path viewer for" in capsys.readouterr().out
+    assert main(["view", str(out), "--port", "0", "--no-browser", "--exit-after-start"]) == 0
+    assert f"plays with: stiffopt view {out / 'recommended'}" in capsys.readouterr().out
+    d = json.loads((out / "recommended" / "path_result.json").read_text())
+    assert [b["name"] for b in d["cell_boxes"]] == ["table", "vice"]  # the cell drawn with the motion
