@@ -316,3 +316,13 @@ def test_view_plays_the_program(study, capsys):
     assert f"plays with: stiffopt view {out / 'recommended'}" in capsys.readouterr().out
     d = json.loads((out / "recommended" / "path_result.json").read_text())
     assert [b["name"] for b in d["cell_boxes"]] == ["table", "vice"]  # the cell drawn with the motion
+
+
+def test_cli_prints_the_deflection_and_program_lines(study, capsys):
+    from stiffopt.cli import main
+
+    out = study[0]
+    assert main(["study-export", str(out)]) == 0
+    text = " ".join(capsys.readouterr().out.split())  # rich wraps long lines
+    assert "E[m^2] = " in text and "um radial at the entry" in text  # no rich markup eaten
+    assert f"program: {out}/recommended/ (3 holes, one continuous motion" in text

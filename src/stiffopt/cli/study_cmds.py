@@ -24,7 +24,7 @@ def _finish(out: Path, console, wall: float | None = None, info=None) -> int:
     console.print(f"placements: {sum(p.fully_reachable for p in summ)} of {len(summ)} fully reachable "
                   f"(every target of the placement)")
     rec = (index.parent / "recommended.txt").read_text().strip()
-    console.print(rec)
+    console.print(rec, markup=False)  # plain text: "E[m^2]" is not a rich tag
     if res.unchecked_links:
         console.print(f"not checked for collisions (meshes not found): {', '.join(res.unchecked_links)}")
     if res.compliance_note:
