@@ -133,7 +133,7 @@ def test_deflections_are_C_x_w_by_hand(study):
 
 
 def test_naive_gain_definition(study):
-    _, res, rec, _ = study
+    rec = study[2]
     ph = rec["physical"]
     assert ph["home_q_rad"] == [0.0] * 7 and "zero configuration" in ph["home_q_source"]
     for h in ph["holes"]:
@@ -178,7 +178,7 @@ def test_home_q_is_checked():
 
 
 def test_report_states_the_process_deflections_and_program(study):
-    out, res, rec, html = study
+    out, _, rec, html = study
     assert "radius 0.5 mm, length 5 mm" in html
     assert "mean force (0, 0, -50) N (|F| = 50 N), std (0, 0, 5) N" in html
     assert "tool offset (TCP in the flange frame) (0, 0, 200) mm" in html
@@ -219,7 +219,7 @@ def test_margin_tradeoff_slot_reads_the_record():
 
 
 def test_no_stale_program_and_no_writing_through_a_link(study, tmp_path):
-    out, res, rec, _ = study
+    _, res, rec, _ = study
     from stiffopt.study.report import recommended_program
 
     # a skipped program removes the earlier one (it belonged to another recommendation)

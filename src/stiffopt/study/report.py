@@ -226,8 +226,15 @@ def recommended_program(res: StudyResults, rec: dict, program_dir: str | Path) -
     """
     from ..errors import StiffoptError
     from .evaluate import factory_name, optimise_evaluator
-    from .program import (check_program, program_for_placement, program_settings, remove_program,
-                          study_context, trajectory_rows, write_program)
+    from .program import (
+        check_program,
+        program_for_placement,
+        program_settings,
+        remove_program,
+        study_context,
+        trajectory_rows,
+        write_program,
+    )
 
     def without(key: str, why: str):
         remove_program(program_dir)
@@ -269,8 +276,8 @@ def recommended_program(res: StudyResults, rec: dict, program_dir: str | Path) -
     robot = program.toolpath.robot
     Q = np.array([p.q for p in pts])
     jobs = [("program_joints.png",
-             f"the program of placement {program.placement}: joint angles against time "
-             f"({len(program.targets)} holes, {times[-1]:.1f} s; grey = feed strokes)",
+             (f"the program of placement {program.placement}: joint angles against time "
+              f"({len(program.targets)} holes, {times[-1]:.1f} s; grey = feed strokes)"),
              program_joints_figure, (times, Q, list(robot.joint_names), [p.hole for p in pts],
                                      [p.phase for p in pts], robot.lower, robot.upper), {}),
             ("program_metric.png",
@@ -547,7 +554,7 @@ def physical_html(rec: dict) -> str:
     cyl = t.get("type") == "cylinder"
     head = ("<tr><th>hole</th><th>m (program)</th><th>E[m&sup2;] (program)</th>"
             "<th>radial at entry [&micro;m]</th>" + ("<th>radial at depth l [&micro;m]</th>" if cyl else "")
-            + "<th>axial [&micro;m]</th>" + (f"<th>tolerance radius [&micro;m]</th>" if eps is not None else "")
+            + "<th>axial [&micro;m]</th>" + ("<th>tolerance radius [&micro;m]</th>" if eps is not None else "")
             + "<th>feed point [mm]</th><th>m (hole's own optimum)</th><th>m (naive)</th>"
             "<th>naive radial at entry [&micro;m]</th><th>gain m(naive) / m(program)</th></tr>")
     rows = ""
