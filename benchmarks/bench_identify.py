@@ -4,7 +4,7 @@ joint-log identification with its noise correction.
 Run: ``python benchmarks/bench_identify.py [--m 1000] [--quick]``.
 
 Tracker identification, iiwa14, measured point (0.1, 0.05, 0.15) m in the flange frame, m
-measurements of 50-200 N forces with 5 um noise (``stiffopt.synthetic_tracker``):
+measurements of 50-200 N forces with 5 um noise (``stiffopt.identify.synthetic_tracker``):
 
 * stiffopt: ``identify_cartesian`` end to end (batched design matrix, SVD weighted least squares,
   standard errors and intervals, per-measurement deletion outlier test, identifiability report),
@@ -41,10 +41,10 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _timing import best_time, line  # noqa: E402
 
 import stiffopt  # noqa: E402
-from stiffopt.identify import identify  # noqa: E402
-from stiffopt.identify_cartesian import design_matrix, identify_cartesian, tool_point, wls_fit  # noqa: E402
-from stiffopt.synthetic_log import synthetic_log  # noqa: E402
-from stiffopt.synthetic_tracker import synthetic_measurements  # noqa: E402
+from stiffopt.identify.joint_logs import identify  # noqa: E402
+from stiffopt.identify.cartesian import design_matrix, identify_cartesian, tool_point, wls_fit  # noqa: E402
+from stiffopt.identify.synthetic_log import synthetic_log  # noqa: E402
+from stiffopt.identify.synthetic_tracker import synthetic_measurements  # noqa: E402
 
 
 def pinocchio_rows(robot, T_tip_point, q, F):

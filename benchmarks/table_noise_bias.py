@@ -13,8 +13,8 @@ import argparse
 import numpy as np
 
 import stiffopt
-from stiffopt.identify import identify
-from stiffopt.synthetic_log import synthetic_log
+from stiffopt.identify.joint_logs import identify
+from stiffopt.identify.synthetic_log import synthetic_log
 
 
 def main() -> int:

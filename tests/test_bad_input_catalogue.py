@@ -219,7 +219,7 @@ EXTRA_CLI = [
 
 
 def _synthetic_log(d: Path) -> Path:
-    from stiffopt.synthetic_log import synthetic_log
+    from stiffopt.identify.synthetic_log import synthetic_log
 
     p = d / "log.csv"
     synthetic_log(seed=0).write_csv(p)
@@ -466,8 +466,8 @@ def test_csv_log_reader_memory_is_about_the_file_size(tmp_path):
     (the old reader peaked at ~10x: every cell a Python string in a list of lists)."""
     import tracemalloc
 
-    from stiffopt.identify import read_log
-    from stiffopt.synthetic_log import synthetic_log
+    from stiffopt.identify.joint_logs import read_log
+    from stiffopt.identify.synthetic_log import synthetic_log
 
     p = tmp_path / "log.csv"
     synthetic_log(seed=0).write_csv(p)
@@ -500,7 +500,7 @@ ISSUE15_API = [
     ("cylinder-1e308", lambda r: stiffopt.tolerances.cylinder(radius=1e308, length=5e-3), stiffopt.InputError, "range"),
     ("search-seed-negative", lambda r: __import__("stiffopt.optimise").optimise.SearchOptions(seed=-1),
      stiffopt.InputError, "seed"),
-    ("bootstrap-limit", lambda r: __import__("stiffopt.validate").validate.spearman(
+    ("bootstrap-limit", lambda r: __import__("stiffopt.identify.validation").identify.validation.spearman(
         np.arange(3000.0), np.arange(3000.0) % 7, n_boot=10_000), stiffopt.errors.LimitError, "bootstrap size"),
     ("fixed-wrench-1e308", lambda r: stiffopt.process.FixedWrench(force=[0, 0, -1e308]), stiffopt.InputError,
      "not a process load"),

@@ -7,8 +7,8 @@ import pytest
 
 import stiffopt
 from stiffopt.cli import main
-from stiffopt.identify import LoadLog, write_log
-from stiffopt.synthetic_log import synthetic_log
+from stiffopt.identify.joint_logs import LoadLog, write_log
+from stiffopt.identify.synthetic_log import synthetic_log
 
 
 def run(capsys, *args):
@@ -124,7 +124,7 @@ def table_e1_path():
 def test_validate_table_e1_json(capsys):
     from scipy import stats
 
-    from stiffopt.validate import table_e1
+    from stiffopt.identify.validation import table_e1
 
     code, out, err = run(capsys, "validate", table_e1_path(), "--performance", "tolerance_metric",
                          "--group", "workpiece_position", "--exclude", "sample_number", "--boot", "300",

@@ -138,8 +138,8 @@ def test_design_bad_input_one_line(capsys, args, text):
 # ------------------------------------------------------------------ stiffopt identify on logs that start loaded
 def test_identify_log_starting_under_load_exit0(capsys, tmp_path):
     """The issue's failure ('no compliance for joint(s) iiwa_joint_1 (never loaded, max |tau| 195 N m)')."""
-    from stiffopt.identify import LoadLog, write_log
-    from stiffopt.synthetic_log import synthetic_log
+    from stiffopt.identify.joint_logs import LoadLog, write_log
+    from stiffopt.identify.synthetic_log import synthetic_log
 
     s = synthetic_log(seed=11, n_pulses=8, rate=100)
     p0 = s.pulses[0]

@@ -7,7 +7,7 @@ import pytest
 
 import stiffopt
 from stiffopt.errors import FileFormatError, InputError
-from stiffopt.identify import (
+from stiffopt.identify.joint_logs import (
     LoadLog,
     identify,
     loading_compliance,
@@ -16,7 +16,7 @@ from stiffopt.identify import (
     read_log,
     write_log,
 )
-from stiffopt.synthetic_log import THESIS_COMPLIANCE, synthetic_log
+from stiffopt.identify.synthetic_log import THESIS_COMPLIANCE, synthetic_log
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ from scipy import stats
 
 import stiffopt
 from stiffopt.errors import FileFormatError, InputError
-from stiffopt.identify_cartesian import (
+from stiffopt.identify.cartesian import (
     TrackerMeasurements,
     design_matrix,
     identify_cartesian,
@@ -17,7 +17,7 @@ from stiffopt.identify_cartesian import (
     wls_fit,
     write_measurements,
 )
-from stiffopt.synthetic_tracker import synthetic_measurements
+from stiffopt.identify.synthetic_tracker import synthetic_measurements
 
 DATA = Path(__file__).parent / "data"
 POINT = (0.1, 0.05, 0.15)  # tracker reflector off the flange axis, m in the flange frame

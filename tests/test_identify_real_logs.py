@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import stiffopt
-from stiffopt.identify import LoadLog, identify, loading_compliance, read_log
-from stiffopt.identify_noise import difference_sigma, rest_level, simex_loading_compliance
-from stiffopt.synthetic_log import synthetic_log
+from stiffopt.identify.joint_logs import LoadLog, identify, loading_compliance, read_log
+from stiffopt.identify.noise import difference_sigma, rest_level, simex_loading_compliance
+from stiffopt.identify.synthetic_log import synthetic_log
 
 
 @pytest.fixture(scope="module")

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import stiffopt
-from stiffopt.identify_cartesian import design_matrix, identify_cartesian, tool_point
-from stiffopt.measurement_design import _greedy_fedorov, design_measurements, load_directions
+from stiffopt.identify.cartesian import design_matrix, identify_cartesian, tool_point
+from stiffopt.identify.design import _greedy_fedorov, design_measurements, load_directions
 from stiffopt.optimise.collision import CollisionChecker, Obstacle
-from stiffopt.synthetic_tracker import synthetic_measurements
+from stiffopt.identify.synthetic_tracker import synthetic_measurements
 
 DATA = Path(__file__).parent / "data"
 T_PT = tool_point((0.1, 0.05, 0.15))

@@ -10,7 +10,7 @@ from scipy import stats
 import stiffopt
 from stiffopt.errors import FileFormatError, InputError
 from stiffopt.geometry import pose, pose_from_xyz_rpy, rotation_from_rpy
-from stiffopt.validate import (
+from stiffopt.identify.validation import (
     _spans_decades,
     correlate,
     lateral_and_perpendicularity,
@@ -228,7 +228,7 @@ def test_validate_reads_columns_by_role():
     # declared labels, and a float column named like an id is still a metric (values decide too)
     res = validate(e, "tolerance_metric", labels=["distance_to_workpiece"], n_boot=100)
     assert "distance_to_workpiece" in res.labels and "distance_to_workpiece" not in res.metrics
-    from stiffopt.validate import label_columns
+    from stiffopt.identify.validation import label_columns
 
     assert label_columns({"hole_id": np.array([1.0, 2.0]), "hole_depth": np.array([1.5, 2.0]),
                           "wpp": np.array(["a", "b"], dtype=object)}) == ["hole_id", "wpp"]

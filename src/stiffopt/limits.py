@@ -4,7 +4,7 @@ A study of 10^12 targets, a search with 10^9 IK starts, a feed stroke of 10^9 wa
 bootstrap of 2 million samples would hang or run out of memory long after it started. Each size
 has a documented default limit (:data:`DEFAULTS`, see ``docs/study.md``, "Trust"), checked where
 the size is known (config validation, :class:`~stiffopt.optimise.SearchOptions`, the runner,
-:func:`~stiffopt.validate.spearman`) and refused with a one-line
+:func:`~stiffopt.identify.validation.spearman`) and refused with a one-line
 :class:`~stiffopt.errors.LimitError` that says how to raise it:
 
 - in a study or task file: ``limits: {targets: 2000000}``;

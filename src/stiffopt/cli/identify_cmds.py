@@ -44,7 +44,7 @@ def identify_cmd(
     bias of the thesis' value) are printed.
     """
     import stiffopt
-    from stiffopt.identify import identify, plot_identification
+    from stiffopt.identify.joint_logs import identify, plot_identification
 
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False)
     if out is not None and not Path(out).parent.is_dir():
@@ -148,7 +148,7 @@ def validate_cmd(
     """Spearman rank correlation of each metric with each performance measure (thesis table 6.1),
     with a bootstrap confidence interval and the p-value, overall and per --group."""
     import stiffopt
-    from stiffopt.validate import plot_validation, read_samples, validate
+    from stiffopt.identify.validation import plot_validation, read_samples, validate
 
     vals = read_samples(samples)
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
@@ -212,7 +212,7 @@ def tracking_error_cmd(
 ) -> None:
     """Lateral offset from the drill axis and perpendicularity error per hole (thesis section 6.6.1)."""
     import stiffopt
-    from stiffopt.validate import read_drilling_log, tracking_error
+    from stiffopt.identify.validation import read_drilling_log, tracking_error
 
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
                        tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
@@ -244,7 +244,7 @@ def synthetic_log_cmd(
 ) -> None:
     """Write a synthetic iiwa14 loading log (PI joint controllers with inertia under hand loads) and
     print its true loading compliances, to try `stiffopt identify` on."""
-    from stiffopt.synthetic_log import synthetic_log
+    from stiffopt.identify.synthetic_log import synthetic_log
 
     s = synthetic_log(seed=seed, n_pulses=pulses, rate=rate, starts_loaded=starts_loaded, ends_loaded=ends_loaded)
     s.write_csv(out)
@@ -265,7 +265,7 @@ def _robot_for(robot: str, tip: Optional[str], base: Optional[str] = None, packa
 
 
 def _point(tool: Optional[str]):
-    from stiffopt.identify_cartesian import tool_point
+    from stiffopt.identify.cartesian import tool_point
 
     from ._common import parse_vector
 
@@ -325,7 +325,7 @@ def identify_cartesian_cmd(
     test) and an identifiability report. Joints that cannot be identified stop the command (exit 2)
     before --out is written, unless --fill-from-robot is given."""
     from stiffopt.errors import InputError
-    from stiffopt.identify_cartesian import identify_cartesian, plot_cartesian_identification, read_measurements
+    from stiffopt.identify.cartesian import identify_cartesian, plot_cartesian_identification, read_measurements
 
     tc = _tool_compliance(tool_compliance)
     _check_out_dir(out)
@@ -421,7 +421,7 @@ def design_measurements_cmd(
     """Plan tracker measurements (configurations within the limits, collision-free, measured point in
     --box; load directions) that maximise identifiability (D-optimal: greedy + Fedorov exchange), and
     compare log det and condition number with a random design of the same size."""
-    from stiffopt.measurement_design import design_measurements, write_design
+    from stiffopt.identify.design import design_measurements, write_design
 
     from ._common import parse_vector
 
@@ -482,8 +482,8 @@ def synthetic_measurements_cmd(
 ) -> None:
     """Write synthetic tracker measurements (the robot's joint compliances, random configurations and
     loads, Gaussian noise) and print the true compliances, to try `stiffopt identify-cartesian` on."""
-    from stiffopt.measurement_design import read_design
-    from stiffopt.synthetic_tracker import synthetic_measurements
+    from stiffopt.identify.design import read_design
+    from stiffopt.identify.synthetic_tracker import synthetic_measurements
 
     from ._common import parse_vector
 

@@ -1,4 +1,4 @@
-"""Synthetic laser-tracker measurements with a known compliance (input of :mod:`stiffopt.identify_cartesian`).
+"""Synthetic laser-tracker measurements with a known compliance (input of :mod:`stiffopt.identify.cartesian`).
 
 Each measurement: a configuration ``q`` drawn uniformly inside the joint limits (minus ``margin``),
 a force of random direction (uniform on the sphere) and magnitude (uniform in ``force``, N) plus
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InputError, ShapeError
+from ..errors import InputError, ShapeError
 from .tracker_data import TrackerMeasurements, tool_point, write_measurements
 
 __all__ = ["SyntheticMeasurements", "synthetic_measurements", "random_configurations"]

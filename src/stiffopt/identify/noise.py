@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import InputError, ShapeError
+from ..errors import InputError, ShapeError
 
 __all__ = ["RestLevel", "rest_level", "difference_sigma", "simex_loading_compliance", "SimexResult"]
 
@@ -182,7 +182,7 @@ def simex_loading_compliance(error: ArrayLike, torque: ArrayLike, sigma_error: f
         fraction: in (0, 1) (thesis 0.9).
         lambdas: added-noise levels (> 0); replicates: draws per level; seed: random seed.
     """
-    from .identify import loading_compliance  # identify imports this module
+    from .joint_logs import loading_compliance  # identify imports this module
 
     e = np.asarray(error, dtype=float).ravel()
     tau = np.asarray(torque, dtype=float).ravel()

@@ -6,7 +6,7 @@ The position error is ``e = q_msr - q_cmd``. The pipeline per joint is:
 
 1. Gravity/offset removal: the rest level of the torque is taken as zero (section 5.1). The thesis
    used the first readings; here the rest samples are the *quiet stretches wherever they are*
-   (start, between loads, end; :func:`stiffopt.identify_noise.rest_level`), so a log that starts
+   (start, between loads, end; :func:`stiffopt.identify.noise.rest_level`), so a log that starts
    or ends under load works. Less than ``rest_time`` seconds of rest in total is flagged.
 2. Loading phases: a light moving average of the torque is split into loads wherever it rises
    above an activity threshold (``noise_sigmas`` times the rest-window noise, and at least
@@ -20,7 +20,7 @@ The position error is ``e = q_msr - q_cmd``. The pipeline per joint is:
    ``e / tau`` over the loading points of both directions pooled.
 5. Noise-corrected loading compliance: the same line corrected for the upward bias that sensor
    noise gives it (SIMEX with the noise levels measured on the rest stretches,
-   :func:`stiffopt.identify_noise.simex_loading_compliance`); reported next to the thesis' value with
+   :func:`stiffopt.identify.noise.simex_loading_compliance`); reported next to the thesis' value with
    the estimated bias. The thesis' value stays the default written to files.
 
 Each joint's result carries table 5.1's columns (maximum torque seen, minimum stiffness ``1/c``,
@@ -42,8 +42,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import FileFormatError, InputError, ShapeError
-from .identify_noise import difference_sigma, rest_level, simex_loading_compliance
+from ..errors import FileFormatError, InputError, ShapeError
+from .noise import difference_sigma, rest_level, simex_loading_compliance
 
 __all__ = [
     "LoadLog",
@@ -186,7 +186,7 @@ def _csv_rows(p: Path):
     """Stream ``(file line number, row)`` of the non-blank, non-comment rows of a CSV file, with
     one-line errors (an unterminated quote, a field over :data:`MAX_CSV_FIELD` characters, not
     UTF-8). The file is read line by line, never whole."""
-    from .fileio import check_input_file
+    from ..fileio import check_input_file
 
     check_input_file(p, "file")
     line_no = 0
@@ -217,7 +217,7 @@ def _csv_rows(p: Path):
     except UnicodeDecodeError:
         raise FileFormatError(f"{p.name}: not a text CSV file (not UTF-8, near line {line_no + 1})") from None
     except OSError as exc:
-        from .fileio import os_reason
+        from ..fileio import os_reason
 
         raise FileFormatError(f"{p.name}: cannot be read: {os_reason(exc)}") from None
     finally:
@@ -369,7 +369,7 @@ def write_log(path: str | Path, log: LoadLog) -> None:
     data[:, 1::3] = log.q_cmd
     data[:, 2::3] = log.q_msr
     data[:, 3::3] = log.tau_ext
-    from .fileio import replacing
+    from ..fileio import replacing
 
     with replacing(path, "w") as fh:  # atomic; a link at the name is replaced, never followed
         np.savetxt(fh, data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
@@ -551,7 +551,7 @@ class IdentificationResult:
     def write(self, path: str | Path, fill: dict[str, float] | None = None, estimator: Estimator = "thesis") -> None:
         """Write a compliance YAML file that ``load_robot(..., joint_compliance=path)`` reads, with the
         ``estimator``'s values (the other estimator's values and the noise bias as extra keys)."""
-        from .robot import write_compliance_file
+        from ..robot import write_compliance_file
 
         cmap = self.compliance_map(fill, estimator)
         how = "thesis 5.4" if estimator == "thesis" else "thesis 5.4 corrected for noise (SIMEX)"
@@ -809,7 +809,7 @@ def _save(fig, directory: Path, stem: str, formats: Sequence[str]) -> list[Path]
     out = []
     for fmt in formats:
         p = directory / f"{stem}.{fmt}"
-        from .fileio import save_figure
+        from ..fileio import save_figure
 
         save_figure(fig, p, dpi=110)
         out.append(p)
@@ -833,7 +833,7 @@ def plot_identification(result: IdentificationResult, directory: str | Path, *,
     """
     from matplotlib.figure import Figure
 
-    from .fileio import ensure_dir
+    from ..fileio import ensure_dir
 
     d = ensure_dir(directory, "--plots folder", allow_link=True)
     joints = result.joints

@@ -52,7 +52,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from .errors import InputError, ShapeError, UnknownNameError, suggest
+from ..errors import InputError, ShapeError, UnknownNameError, suggest
 from .least_squares import (
     Identifiability,
     LinearFit,
@@ -62,10 +62,10 @@ from .least_squares import (
     wls_fit,
     with_inseparable,
 )
-from .robot import write_compliance_file
-from .stiffness import ExtendedVJM
-from .stiffness.elements import check_compliance_matrix
-from .stiffness.extended import link_names
+from ..robot import write_compliance_file
+from ..stiffness import ExtendedVJM
+from ..stiffness.elements import check_compliance_matrix
+from ..stiffness.extended import link_names
 from .tracker_data import (
     DISPLACEMENT_COLUMNS,
     ROTATION_COLUMNS,
@@ -77,7 +77,7 @@ from .tracker_data import (
 )
 
 if TYPE_CHECKING:
-    from .robot import Robot
+    from ..robot import Robot
 
 __all__ = [
     "ToolCompliance",
@@ -559,7 +559,7 @@ def plot_cartesian_identification(result: CartesianIdentification, directory: st
     intervals, urad/(N m))."""
     from matplotlib.figure import Figure  # heavy, only for figures
 
-    from .fileio import ensure_dir, save_figure
+    from ..fileio import ensure_dir, save_figure
 
     d = ensure_dir(directory, "--plots folder", allow_link=True)  # a file or a link there is refused
     out: list[Path] = []

@@ -1,5 +1,5 @@
 """Laser-tracker measurements: one measured point P under known loads (input of
-:mod:`stiffopt.identify_cartesian` and output of :mod:`stiffopt.synthetic_tracker`).
+:mod:`stiffopt.identify.cartesian` and output of :mod:`stiffopt.identify.synthetic_tracker`).
 
 CSV columns (any order, others ignored, ``#`` comments): ``q_1..q_n`` (rad, URDF joint order),
 ``fx fy fz mx my mz`` (the wrench applied at P, base axes, N and N m), ``dx dy dz`` (the measured
@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import FileFormatError, InputError, ShapeError
-from .geometry import pose
-from .identify import _to_float, read_table
+from ..errors import FileFormatError, InputError, ShapeError
+from ..geometry import pose
+from .joint_logs import _to_float, read_table
 
 __all__ = ["TrackerMeasurements", "read_measurements", "write_measurements", "tool_point",
            "WRENCH_COLUMNS", "DISPLACEMENT_COLUMNS", "ROTATION_COLUMNS"]
@@ -151,7 +151,7 @@ def write_measurements(path: str | Path, meas: TrackerMeasurements) -> None:
     if meas.rotation is not None:
         cols += list(ROTATION_COLUMNS)
         parts.append(meas.rotation)
-    from .fileio import replacing
+    from ..fileio import replacing
 
     with replacing(path, "w") as fh:  # atomic; a link at the name is replaced, never followed
         np.savetxt(fh, np.hstack(parts), delimiter=",", header=",".join(cols), comments="", fmt="%.12g")

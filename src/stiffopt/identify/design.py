@@ -1,4 +1,4 @@
-"""D-optimal design of tracker measurements for :mod:`stiffopt.identify_cartesian`.
+"""D-optimal design of tracker measurements for :mod:`stiffopt.identify.cartesian`.
 
 Candidates: ``candidates`` configurations drawn uniformly inside the joint limits minus ``margin``
 (rad), kept when the measured point P lies in the workspace ``box`` (base frame, m) and the
@@ -6,7 +6,7 @@ configuration is collision-free (:class:`stiffopt.optimise.collision.CollisionCh
 collision and, by default, the floor plane z = 0, with at least ``clearance`` m), times a set of load
 directions (forces of magnitude ``force`` N along the 6 axis and 8 cube-diagonal directions; with
 ``moment`` > 0 also the 6 axis moments of that magnitude, N m). A measurement is one (configuration,
-load) pair; its rows of the linear model are ``A_i`` (3, p) (:func:`~stiffopt.identify_cartesian.design_matrix`,
+load) pair; its rows of the linear model are ``A_i`` (3, p) (:func:`~stiffopt.identify.cartesian.design_matrix`,
 parameters relative to their nominal values).
 
 Selection maximises ``log det M``, ``M = sum_i A_i^T W A_i`` (D-optimal): a greedy start (each step
@@ -25,11 +25,11 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import FileFormatError, InputError, ShapeError
-from .identify import _to_float, read_table
-from .optimise.collision import CollisionChecker, Obstacle
+from ..errors import FileFormatError, InputError, ShapeError
+from .joint_logs import _to_float, read_table
+from ..optimise.collision import CollisionChecker, Obstacle
 from .synthetic_tracker import random_configurations
-from .identify_cartesian import ToolCompliance, design_matrix, parameter_names
+from .cartesian import ToolCompliance, design_matrix, parameter_names
 from .least_squares import Identifiability, identifiability
 
 __all__ = ["MeasurementDesign", "design_measurements", "load_directions", "write_design", "read_design"]
@@ -55,7 +55,7 @@ class MeasurementDesign:
     Attributes:
         q: (m, n) configurations, rad; wrench: (m, 6) loads at the measured point, base axes, N / N m.
         point: (m, 3) position of the measured point, base frame, m.
-        names: parameter names (see :func:`~stiffopt.identify_cartesian.parameter_names`).
+        names: parameter names (see :func:`~stiffopt.identify.cartesian.parameter_names`).
         report: identifiability of the design (predicted relative SE at noise ``sigma``).
         random_log_det, random_condition_number: medians over ``n_random`` random designs of the
             same size from the same candidates.
@@ -100,7 +100,7 @@ def write_design(path: str | Path, design: MeasurementDesign) -> None:
     (planned point position, base frame, m); add the measured ``dx dy dz`` columns to identify."""
     n = design.q.shape[1]
     cols = [f"q_{j}" for j in range(1, n + 1)] + ["fx", "fy", "fz", "mx", "my", "mz", "px", "py", "pz"]
-    from .fileio import replacing
+    from ..fileio import replacing
 
     with replacing(path, "w") as fh:  # atomic; a link at the name is replaced, never followed
         np.savetxt(fh, np.hstack([design.q, design.wrench, design.point]), delimiter=",",

@@ -2,8 +2,8 @@
 Student-t intervals (:func:`wls_fit`, batched over right-hand sides), the block deletion test for
 outlying measurements, and the identifiability report (:func:`identifiability`).
 
-Used by :mod:`stiffopt.identify_cartesian` (tracker identification) and
-:mod:`stiffopt.measurement_design` (D-optimal planning); see their docstrings for the rules.
+Used by :mod:`stiffopt.identify.cartesian` (tracker identification) and
+:mod:`stiffopt.identify.design` (D-optimal planning); see their docstrings for the rules.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from .errors import InputError, ShapeError
+from ..errors import InputError, ShapeError
 
 __all__ = ["LinearFit", "wls_fit", "Identifiability", "identifiability", "deletion_test", "find_inseparable"]
 

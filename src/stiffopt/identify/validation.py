@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import FileFormatError, IncompatibleError, InputError, ShapeError, StiffoptError
+from ..errors import FileFormatError, IncompatibleError, InputError, ShapeError, StiffoptError
 
 __all__ = [
     "TrackingError",
@@ -152,7 +152,7 @@ def read_drilling_log(path: str | Path, n: int) -> tuple[Array, NDArray, Array, 
     Returns:
         ``(time (N,), hole (N,) str, q_desired (N, n), q_actual (N, n))``.
     """
-    from .identify import _to_float, read_table
+    from .joint_logs import _to_float, read_table
 
     p = Path(path)
     header, body = read_table(p)
@@ -181,7 +181,7 @@ def read_samples(path: str | Path) -> dict[str, NDArray]:
 
     Empty cells in numeric columns become NaN. Lines starting with ``#`` are comments.
     """
-    from .identify import read_table
+    from .joint_logs import read_table
 
     p = Path(path)
     header, body = read_table(p)
@@ -310,7 +310,7 @@ def spearman(x: ArrayLike, y: ArrayLike, *, n_boot: int = 2000, confidence: floa
     lo = hi = math.nan
     nb = 0
     if n_boot > 0:
-        from .limits import check
+        from ..limits import check
 
         # refused before the (n_boot, n) resample matrices are allocated (~40 bytes per entry)
         check("bootstrap", n_boot * n, f"bootstrap size ({n_boot} resamples x {n} samples)")
@@ -415,7 +415,7 @@ def compute_metrics(robot, q: ArrayLike, process, names: Sequence[str] | None = 
         ``(values {name: (N,)}, better {name: "lower"|"higher"}, skipped {name: reason})``:
         metrics that are incompatible with the process or not scalar (report-only) are skipped.
     """
-    from . import metrics as M
+    from .. import metrics as M
 
     qv = robot.check_q(np.asarray(q, dtype=float), name="joint configuration")
     if qv.ndim != 2:
@@ -494,7 +494,7 @@ def validate(samples: Mapping[str, ArrayLike] | str | Path, performance: Sequenc
     cols = list(vals)
     for c in perfs + ([group] if group else []) + list(metrics or []):
         if c not in vals:
-            from .errors import suggest
+            from ..errors import suggest
 
             raise InputError(suggest("column", c, cols))
     for c in perfs:
@@ -515,7 +515,7 @@ def validate(samples: Mapping[str, ArrayLike] | str | Path, performance: Sequenc
                 vals[k] = v
     for c in labels:
         if c not in vals:
-            from .errors import suggest
+            from ..errors import suggest
 
             raise InputError(suggest("label column", c, cols))
     labs = [c for c in label_columns(vals, labels) if c not in perfs and c not in (metrics or [])]
@@ -575,7 +575,7 @@ def plot_validation(result: ValidationResult, directory: str | Path, *,
     """
     from matplotlib.figure import Figure
 
-    from .fileio import ensure_dir, save_figure
+    from ..fileio import ensure_dir, save_figure
 
     d = ensure_dir(directory, "plots folder", allow_link=True)
     groups = (np.asarray([_label(v) for v in result.values[result.group]], dtype=object)
