@@ -157,7 +157,7 @@ def test_task_targets_roundtrip(phi, s, ax):
 @pytest.mark.parametrize("free,axial", [(False, (0.0, 0.0)), (True, (0.0, 0.0)), (True, (-0.01, 0.02)),
                                         (False, (0.003, 0.003))])
 def test_compiled_equals_numpy_path(drill, free, axial):
-    from stiffopt.optimise._ik_kernel import HAVE_NUMBA
+    from stiffopt._kernels import HAVE_NUMBA
 
     if not HAVE_NUMBA:
         pytest.skip("numba not installed")

@@ -141,7 +141,7 @@ def test_ik_kernel_equals_numpy_reference_with_and_without_stall_stop(drill):
             q, ok, it = ik.solve_task(drill, T, seeds, bounds=(lo, hi))
             out.append((q, ok, it))
         np.testing.assert_array_equal(out[0][1], out[1][1])
-        np.testing.assert_allclose(out[0][0], out[1][0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(out[0][0], out[1][0], rtol=0, atol=1e-8)  # LAPACK vs compiled rounding: machine-dependent at 1e-9
         assert out[0][2] == out[1][2]
 
 

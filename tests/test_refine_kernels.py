@@ -1,4 +1,4 @@
-"""The compiled refinement steps (stiffopt.optimise._refine_kernels) against the numpy reference
+"""The compiled refinement steps (stiffopt._kernels.refine) against the numpy reference
 of optimise/search.py: the same trial steps from the same iterates, the same optimum, for the
 stiffopt tolerance metric and for a duck-typed metric plugin without any compiled path."""
 
@@ -180,7 +180,7 @@ def test_margin_test_equals_the_svd_one(drill):
 @compiled_only
 def test_compiled_translational_isometry_equals_numpy():
     from stiffopt.metrics.spectral import RCOND, translational_isometry
-    from stiffopt.optimise._refine_kernels import translational_isometry as compiled
+    from stiffopt._kernels.refine import translational_isometry as compiled
 
     rng = np.random.default_rng(8)
     J = rng.standard_normal((3000, 6, 7)) * rng.uniform(0.05, 1.5, (3000, 6, 1))

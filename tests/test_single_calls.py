@@ -178,7 +178,8 @@ def test_nothing_compiles_after_warmup_whatever_the_array_flags(tmp_path):
     script = r'''
 import numpy as np, stiffopt
 from stiffopt import _kernels, batch, metrics, tolerances
-from stiffopt.stiffness import ExtendedVJM, _extended_kernels
+from stiffopt.stiffness import ExtendedVJM
+from stiffopt._kernels import extended as _extended_kernels
 
 def specialisations():
     out = {}

@@ -11,7 +11,7 @@ import pytest
 
 import stiffopt
 from stiffopt import _kernels, kinematics as kin
-from stiffopt.stiffness import _extended_kernels
+from stiffopt._kernels import extended as _extended_kernels
 
 
 def test_warmup_includes_the_extended_kernels(monkeypatch):

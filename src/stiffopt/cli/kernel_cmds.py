@@ -22,7 +22,7 @@ def warmup_cmd() -> None:
     K = kin.kernels()
     xk = None
     try:
-        from ..stiffness import _extended_kernels as xk  # the extended stiffness model's kernels
+        from .._kernels import extended as xk  # the extended stiffness model's kernels
     except ImportError:  # pragma: no cover - older layouts
         xk = None
 

@@ -15,6 +15,8 @@ from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 
+from ..metrics import metric_unit
+
 __all__ = ["placement_heatmap_figure", "metric_comparison_figure", "spearman_rho", "color_scale",
            "colormap_name", "view_axes", "recommended_pose_figure"]
 
@@ -70,8 +72,6 @@ def _norm(values):
 
 def unit_label(name: str) -> str:
     """``[unit]`` of a metric for axis labels (``[dimensionless]`` when it has none)."""
-    from ..study.export import metric_unit
-
     return f"[{metric_unit(name)}]"
 
 

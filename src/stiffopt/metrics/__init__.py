@@ -65,6 +65,7 @@ __all__ = [
     "get_metric",
     "metric_names",
     "metric_class",
+    "metric_unit",
     "ToleranceMetric",
     "RelativeToleranceMetric",
     "ExpectedToleranceMetric",
@@ -95,6 +96,18 @@ def metric_class(name: str) -> Any:
     from ..plugins import METRICS
 
     return METRICS.get(name)
+
+
+def metric_unit(name: str) -> str:
+    """The unit of a metric's values: ``"dimensionless"`` when it has none, ``"?"`` when the metric
+    is not installed or cannot be built without parameters (tables and figures still work)."""
+    from ..errors import StiffoptError
+
+    try:
+        u = str(getattr(get_metric(name), "unit", ""))
+    except StiffoptError:
+        return "?"
+    return u or "dimensionless"
 
 
 def get_metric(name: str | Metric, **params: Any) -> Metric:

@@ -267,7 +267,7 @@ def _direct_value(robot, metric, process):
                 return model.compliance(robot, q, axes="tcp")
 
         if cls is spectral.TranslationalIsometryMetric and kin.use_compiled():  # the same, compiled
-            from ._refine_kernels import translational_isometry
+            from .._kernels.refine import translational_isometry
 
             def trans_iso(q):
                 C = compliance(q)
@@ -319,7 +319,7 @@ class _Problem:
         if q.shape[0] == 0:
             return np.empty(0, dtype=bool)
         if self._fast_sigma():
-            from . import _refine_kernels as rk
+            from .._kernels import refine as rk
 
             J, dec = rk.sigma_rows(self.robot.chain, q, T_c, self.free_rotation, self.axial, self.rows_i64, margin)
             return rk.margin_met(dec, J, margin)
@@ -330,7 +330,7 @@ class _Problem:
 
         if not (kin.use_compiled() and hasattr(self.robot, "chain")):
             return False
-        from ._refine_kernels import HAVE_NUMBA
+        from .._kernels.refine import HAVE_NUMBA
 
         return HAVE_NUMBA
 
@@ -414,7 +414,7 @@ def _compiled_refine(prob: _Problem) -> bool:
 
     if not (kin.use_compiled() and hasattr(prob.robot, "chain")):
         return False
-    from ._refine_kernels import HAVE_NUMBA, SUPPORTED_D
+    from .._kernels.refine import HAVE_NUMBA, SUPPORTED_D
 
     return HAVE_NUMBA and prob.d in SUPPORTED_D
 
@@ -462,8 +462,8 @@ def _trials_numpy(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Array
 def _trials_compiled(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Array, Ta: Array, ca: Array,
                      aA: Array, P: Array) -> tuple[Array, Array, Array, Array]:
     """:func:`_trials_numpy` with everything but the metric in two compiled calls
-    (:mod:`stiffopt.optimise._refine_kernels`); the same values bit for bit."""
-    from . import _refine_kernels as rk
+    (:mod:`stiffopt._kernels.refine`); the same values bit for bit."""
+    from .._kernels import refine as rk
 
     n, p, h = qa.shape[1], P.shape[0], opts.fd_step
     chain, task = prob.robot.chain, prob.task

@@ -218,7 +218,7 @@ class StiffnessModel(ABC):
         """
         C = self.compliance(robot, q, axes="tcp")
         if kin.use_compiled():
-            from ._extended_kernels import expected_from_compliance  # numba on first use
+            from .._kernels.extended import expected_from_compliance  # numba on first use
 
             return expected_from_compliance(np.asarray(C, dtype=float), T_tol, mean, cov)
         m = C @ mean

@@ -43,7 +43,7 @@ class _LazyKernels:
     """The compiled kernels module, imported on first use (numba is not loaded by ``import stiffopt``)."""
 
     def __getattr__(self, name):
-        from . import _extended_kernels
+        from .._kernels import extended as _extended_kernels
 
         return getattr(_extended_kernels, name)
 

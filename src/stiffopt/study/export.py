@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import quat_from_rotation
+from ..metrics import metric_unit
 from ..verdict import DEFAULT_LEVEL, has_verdict, verdict
 from .results import StudyResults, load_results
 
@@ -85,17 +86,6 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
 def required_level(res: StudyResults) -> float:
     """The probability P(m^2 <= 1) must reach for a verdict "within" (config ``required_probability``)."""
     return float(res.config.get("required_probability", DEFAULT_LEVEL))
-
-
-def metric_unit(name: str) -> str:
-    """The unit of a metric's values (``"dimensionless"`` when it has none; ``"?"`` if unknown)."""
-    try:
-        from .. import metrics as _metrics
-
-        u = str(getattr(_metrics.get_metric(name), "unit", ""))
-    except Exception:  # metric plugin missing: reports still work without its unit
-        return "?"
-    return u or "dimensionless"
 
 
 def summary_rows(res: StudyResults) -> list[dict]:

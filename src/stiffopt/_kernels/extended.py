@@ -2,7 +2,7 @@
 ``q -> m`` of the tolerance metric (eq. 3.11) and its expected value (eq. C.25).
 
 ``BLOCK`` configurations at a time in lanes (structure of arrays, lane index last, so the inner
-loops vectorise), on the packed chain and the polynomial sine of :mod:`stiffopt._kernels`; the
+loops vectorise), on the packed chain and the polynomial sine of :mod:`stiffopt._kernels.lanes`; the
 forward kinematics keeps every joint frame's full rotation (the link elements ride on them), then ``C_x = sum_k c_k J_k J_k^T + sum_e X_e C_e X_e^T`` with the twist transform
 ``X_e = [[R, -[r]x R], [0, R]]`` from the element's point and axes to the TCP in base axes
 (eq. A.27, A.37); ``dX`` uses ``X_e C_e X_e^T F`` without forming ``C_x``. The numpy reference is
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._kernels import BLOCK, HAVE_NUMBA, _vec, chain_args
+from .lanes import BLOCK, HAVE_NUMBA, _vec, chain_args
 
 __all__ = ["compliance", "deflection", "tolerance", "expected", "expected_from_compliance"]
 
@@ -21,7 +21,7 @@ if HAVE_NUMBA:
     import numba as _nb
 
     _jit = _nb.njit(cache=True, fastmath=False, nogil=True)
-    from .._kernels import _WATCHED, _load_lanes, fk_frames
+    from .lanes import _WATCHED, _load_lanes, fk_frames
 
     # the "compiling kernels, first run only" notice of stiffopt._kernels reports these too
     _WATCHED[__name__] = ("_expected_from_c", "_tolerance_lanes", "_deflection_lanes", "_compliance_lanes")
@@ -71,7 +71,7 @@ def expected_from_compliance(C, T_tol, mu, S) -> np.ndarray:
 # ---------------------------------------------------------------------- lanes (the fused q -> dX, q -> m)
 @_jit
 def _frames_lanes(G, kinds, qT, L, R, p, T, Rk, ok):  # pragma: no cover
-    """Every joint frame of ``L`` lanes by the kernel family's :func:`stiffopt._kernels.fk_frames`
+    """Every joint frame of ``L`` lanes by the kernel family's :func:`stiffopt._kernels.lanes.fk_frames`
     (the one FK implementation): Rk (n + 2, 9, L), ok (n + 2, 3, L); entry n the TCP, n + 1 the
     robot base frame itself (identity, origin 0: the frame of the base/mounting element)."""
     n = kinds.shape[0]
@@ -175,7 +175,7 @@ def _dX_lanes(kinds, cq, frame, point, Ce, L, Rk, ok, Fb, dX):  # pragma: no cov
 @_jit
 def _load(q, start, L, qT, kinds):  # pragma: no cover
     """Load a block of lanes; angles of 1e5 rad or more reduced with libm first (the polynomial
-    sine of :mod:`stiffopt._kernels` needs |q| < 1e5 rad), as ``_kernels._libm_lanes``."""
+    sine of :mod:`stiffopt._kernels.lanes` needs |q| < 1e5 rad), as ``_kernels.lanes._libm_lanes``."""
     if _load_lanes(q, start, L, qT, 0) >= 1e5:  # 0: the block (SIMD) lane family
         for k in range(kinds.shape[0]):
             if kinds[k] == 0:
@@ -454,3 +454,8 @@ def warmup() -> None:
     tolerance(ch, c, b, q, T, F)
     expected(ch, c, b, q, T, F, T)
     expected_from_compliance(np.eye(6)[None], T, F, T)
+
+
+def warmup_steps() -> list[tuple[str, object]]:
+    """``(name, call)`` pairs that compile (or load) this family's kernels (see ``warmup``)."""
+    return [("extended stiffness kernels", lambda: warmup())]

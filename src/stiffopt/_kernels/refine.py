@@ -14,7 +14,7 @@ plugin works); everything between them is compiled here, in two calls per iterat
 
 The arithmetic reproduces the numpy reference operation by operation (the same SVD and
 eigen-decomposition LAPACK routines, the same summation orders, no fast-math contraction) and
-the projections call the same compiled IK loop (:func:`stiffopt._kernels.solve_lm_kernel`), so
+the projections call the same compiled IK loop (:func:`stiffopt._kernels.ik.solve_lm_kernel`), so
 both paths give the same iterates bit for bit; ``tests/test_refine_kernels.py`` holds them to it.
 Only null-space dimensions 1 and 2 are compiled (the 4-operand contraction of the Newton step is
 matched for those); others use the reference.
@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._kernels import HAVE_NUMBA
+from .lanes import HAVE_NUMBA
 
 __all__ = ["HAVE_NUMBA", "probes", "trials", "sigma_rows", "margin_met", "warmup", "SUPPORTED_D"]
 
@@ -33,7 +33,8 @@ SUPPORTED_D = (1, 2)
 if HAVE_NUMBA:
     import numba as _nb
 
-    from .._kernels import _WATCHED, _eval_one, solve_lm_kernel, workspace
+    from .ik import _eval_one, solve_lm_kernel
+    from .lanes import _WATCHED, workspace
 
     # no fastmath: every operation rounds as numpy's does
     _jit = _nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -298,7 +299,7 @@ if HAVE_NUMBA:
 
 def translational_isometry(C, rcond: float):
     """:func:`stiffopt.metrics.spectral.translational_isometry` of finite C (..., 6, 6), compiled."""
-    from .._kernels import _vec
+    from .lanes import _vec
 
     Cf = _vec(C).reshape(-1, 6, 6)
     out = np.empty(Cf.shape[0])
@@ -318,7 +319,7 @@ def margin_met(dec, J, margin: float):
 
 def sigma_rows(chain, q, T_targets, free_rotation: bool, axial: tuple[float, float], rows, margin: float):
     """``(J (N, k, n), dec (N,))``: task Jacobian rows and the singularity-margin decisions."""
-    from .._kernels import _vec, chain_args
+    from .lanes import _vec, chain_args
 
     G, kinds = chain_args(chain)
     qf = _vec(q)
@@ -335,7 +336,7 @@ def sigma_rows(chain, q, T_targets, free_rotation: bool, axial: tuple[float, flo
 def probes(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, P, h: float, proj):
     """``(N (Ka, n, d), Qp (Ka * p, n), okp (Ka * p,))``; ``proj`` the projection IK (its tolerances
     and step; 6 iterations, no bounds, as the reference's probes)."""
-    from .._kernels import _vec, chain_args
+    from .lanes import _vec, chain_args
 
     G, kinds = chain_args(chain)
     Ka, n = q.shape
@@ -355,7 +356,7 @@ def trials(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, 
     """``(Qt (Ka * 3, n), okt (Ka * 3,), Jt (Ka * 3, k, n), pd (Ka,), lN (Ka,), dec (Ka * 3,))``: the
     projected trust-region trials (10 iterations, within ``bounds``) and what the acceptance needs
     (dec: singularity-margin decisions, see :func:`margin_met`)."""
-    from .._kernels import _vec, chain_args
+    from .lanes import _vec, chain_args
 
     G, kinds = chain_args(chain)
     Ka, n = q.shape
@@ -395,3 +396,8 @@ def warmup() -> None:
            (-np.ones(n), np.ones(n)), proj, 0.01)
     sigma_rows(ch, q, np.eye(4), True, (0.0, 0.0), rows, 0.01)
     translational_isometry(np.eye(6)[None], 1e-12)
+
+
+def warmup_steps() -> list[tuple[str, object]]:
+    """``(name, call)`` pairs that compile (or load) this family's kernels (see ``warmup``)."""
+    return [("refinement kernels", lambda: warmup())]
