@@ -125,8 +125,9 @@ def plot_ellipsoid(
         T = cylinder_tolerance_matrix(tolerance_radius, tolerance_length)  # TCP axes
         if axes == "base":
             R = r.fk(qv)[:3, :3]
-            Ad = np.zeros((6, 6))
-            Ad[:3, :3] = Ad[3:, 3:] = R
+            from ..screw import frame_change
+
+            Ad = frame_change(R)  # diag(R, R), eq. A.17
             T = Ad @ T @ Ad.T  # same point, base axes: x_tcp = R^T x_base
     p = save_figure(compliance_ellipsoid_figure(C, T, force=force, axes_name=axes), out)
     typer.echo(f"wrote {p}")

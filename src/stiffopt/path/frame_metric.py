@@ -16,6 +16,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..screw import frame_change
+
 __all__ = ["PathFrameMetric"]
 
 Array = NDArray[np.float64]
@@ -50,9 +52,7 @@ class PathFrameMetric:
         T = robot.fk(q, check=check)
         C = robot.compliance(q, axes="tcp", check=False)
         R = np.swapaxes(self.R, -1, -2) @ T[..., :3, :3]  # R_W_tcp
-        A = np.zeros(q.shape[:-1] + (6, 6))
-        A[..., :3, :3] = R
-        A[..., 3:, 3:] = R
+        A = frame_change(R)  # diag(R_W_tcp, R_W_tcp), eq. A.17
         return A @ C @ np.swapaxes(A, -1, -2)
 
     def evaluate(self, robot, q: ArrayLike, process: Any = None, *, check: bool = True) -> Array:

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
+from ..screw import frame_change
 
 __all__ = [
     "Tolerance",
@@ -329,9 +330,7 @@ def ellipsoid(semi_axes: ArrayLike, rotation: ArrayLike | None = None) -> Tolera
             raise ShapeError(f"rotation must have shape (3, 3), got {R.shape}")
         if not np.all(np.isfinite(R)) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise InputError("rotation must be a finite rotation matrix (R^T R = I, det R = +1)")
-    H = np.zeros((6, 6))
-    H[:3, :3] = R
-    H[3:, 3:] = R
+    H = frame_change(R)
     M = H @ np.diag(w) @ H.T
     return Tolerance(M, "tcp", f"ellipsoid(semi_axes={np.round(a, 12).tolist()})")
 

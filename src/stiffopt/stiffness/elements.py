@@ -34,6 +34,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from ..errors import InputError, ShapeError
 from ..geometry import rotation_from_rpy
+from ..screw import frame_change
 
 __all__ = ["ComplianceSpec", "LinkSpec", "BeamSpec", "CircleSection", "RectangleSection",
            "SectionProperties", "beam_compliance", "check_compliance_matrix", "axes_change"]
@@ -73,8 +74,7 @@ def check_compliance_matrix(M, name: str = "compliance") -> np.ndarray:
 
 def axes_change(C: np.ndarray, R_new_old: np.ndarray) -> np.ndarray:
     """A compliance at one point re-expressed in other axes: ``H C H^T``, ``H = diag(R, R)`` (A.17)."""
-    H = np.zeros((6, 6))
-    H[:3, :3] = H[3:, 3:] = R_new_old
+    H = frame_change(R_new_old)
     return H @ C @ H.T
 
 
