@@ -204,3 +204,40 @@ def test_collision_test_agrees_with_the_clearance(drill):
         got = np.array([ch.collides(q, c) for q in Q])
         np.testing.assert_array_equal(got, d < c)
     assert (d < 0).any() and (d > 0.02).any()
+
+
+@pytest.mark.parametrize("model", ["vjm", "extended_vjm"])
+@pytest.mark.parametrize("compiled", [True, False])
+def test_prepared_paths_equal_evaluate_for_every_metric_and_model(drill, gaussian_process, model, compiled):
+    """``Metric.prepare`` (the stiffness model's prepared path, inputs validated once) gives
+    ``evaluate(check=False)`` bit for bit, for every registered scalar metric, on VJM and on the
+    extended model, compiled and numpy; report metrics have none."""
+    from stiffopt import kinematics as kin
+    from stiffopt.stiffness import ExtendedVJM
+
+    robot = drill if model == "vjm" else drill.with_stiffness_model(ExtendedVJM(**ExtendedVJM.example_params()))
+    rng = np.random.default_rng(11)
+    lo, hi = robot.lower + 0.05, robot.upper - 0.05
+    q = lo + (hi - lo) * rng.random((7, robot.n))
+    from stiffopt import StiffoptError
+
+    kin.set_compiled(compiled)
+    checked = 0
+    try:
+        for name in metrics.metric_names():
+            try:
+                metric = metrics.get_metric(name)
+            except StiffoptError:  # metrics that need parameters (desired_stiffness): not here
+                continue
+            fast = metric.prepare(robot, gaussian_process)
+            if not metric.scalar:
+                assert fast is None, name
+                continue
+            if fast is None:
+                continue
+            ref = np.asarray(metric.evaluate(robot, q, gaussian_process, check=False), float)
+            np.testing.assert_array_equal(np.asarray(fast(q), float), ref, err_msg=name)
+            checked += 1
+    finally:
+        kin.set_compiled(None)
+    assert checked >= 6  # tolerance, relative and expected tolerance, axial compliance, isometries, ...

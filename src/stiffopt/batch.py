@@ -22,7 +22,8 @@ from .process.tolerance import check_tolerance_matrix, checked_tolerance_matrix_
 
 Array = NDArray[np.float64]
 
-__all__ = ["map_chunks", "tolerance_metric", "expected_tolerance", "compliance", "DEFAULT_CHUNK"]
+__all__ = ["map_chunks", "tolerance_metric", "expected_tolerance", "compliance", "DEFAULT_CHUNK", "check_matrix66",
+           "check_vector6"]
 
 DEFAULT_CHUNK = 65536
 
@@ -60,7 +61,7 @@ def _finite(a: Array) -> bool:
     return bool(np.isfinite(a).all())
 
 
-def _check66(M: ArrayLike, name: str, psd: bool = False) -> Array:
+def check_matrix66(M: ArrayLike, name: str, psd: bool = False) -> Array:
     """(6, 6), finite; with ``psd`` also symmetric positive semi-definite (tolerances, covariances).
     A validated psd matrix comes from the check's cache (shared, read-only)."""
     if psd and type(M) is np.ndarray and M.dtype == np.float64 and M.shape == (6, 6):
@@ -75,13 +76,17 @@ def _check66(M: ArrayLike, name: str, psd: bool = False) -> Array:
     return M
 
 
-def _check6(v: ArrayLike, name: str) -> Array:
+def check_vector6(v: ArrayLike, name: str) -> Array:
+    """(6,), real and finite (a wrench or a 6-vector), or a one-line error naming ``name``."""
     v = as_real_array(v, name)
     if v.shape != (6,):
         raise ShapeError(f"{name} must have shape (6,), got {v.shape}")
     if not _finite(v):
         raise InputError(f"{name} contains NaN or inf")
     return v
+
+
+_check66, _check6 = check_matrix66, check_vector6  # the names used inside this module
 
 
 def compliance(robot, q: ArrayLike, axes: str = "tcp", chunk: int = DEFAULT_CHUNK) -> Array:

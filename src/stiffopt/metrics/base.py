@@ -19,7 +19,7 @@ through the ``stiffopt.metrics`` entry point and can test themselves with
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
@@ -219,6 +219,36 @@ class Metric(ABC):
         self.check_compatible(robot, p)
         C = robot.compliance(q, axes="tcp", check=check)
         return self.compute(C, p)
+
+    def prepare(self, robot: "Robot", process: Any = None) -> "Callable[[Array], Array] | None":
+        """``q (B, n) -> value (B,)`` equal to ``evaluate(robot, q, process, check=False)``, with the
+        process validated once here and no per-call checks (the search's inner loop), through the
+        stiffness model's prepared path (``StiffnessModel.prepare_compliance``); None when there is
+        none (a report metric, an incompatible process, a metric that overrides ``evaluate`` or
+        ``cost`` without overriding this too): the caller then uses :meth:`cost` / :meth:`evaluate`."""
+        p = self._prepared_process(robot, process, Metric)
+        if p is None:
+            return None
+        compliance = robot.stiffness_model.prepare_compliance(robot)
+        return lambda q: self.compute(compliance(q), p)
+
+    def _prepared_process(self, robot: "Robot", process: Any, owner: type) -> Any:
+        """The validated process when ``owner``'s :meth:`prepare` describes this metric (scalar,
+        ``evaluate`` and ``cost`` not overridden below ``owner``, a stiffness model, a compatible
+        process); None otherwise."""
+        from ..errors import StiffoptError
+
+        cls = type(self)
+        if not self.scalar or cls.cost is not Metric.cost or cls.evaluate is not owner.evaluate:
+            return None
+        if getattr(robot, "stiffness_model", None) is None:
+            return None
+        try:
+            p = as_process(process)
+            self.check_compatible(robot, p)
+        except StiffoptError:
+            return None  # the plain call raises it where it is made
+        return p
 
     def cost(self, robot: "Robot", q: ArrayLike, process: Any = None, *, check: bool = True) -> Array:
         """Lower-is-better cost: the value, or minus the value for ``better == "higher"``."""

@@ -163,6 +163,25 @@ class TranslationalIsometryMetric(Metric):
     def compute(self, C, process):
         return translational_isometry(C)
 
+    def prepare(self, robot, process=None):
+        """The model's prepared ``C_x`` then the compiled eigenvalue ratio (the same LAPACK calls)."""
+        from .. import kinematics as kin
+
+        p = self._prepared_process(robot, process, TranslationalIsometryMetric)
+        if p is None or not kin.use_compiled():
+            return super().prepare(robot, process)
+        from .._kernels.refine import translational_isometry as compiled
+
+        compliance = robot.stiffness_model.prepare_compliance(robot)
+
+        def trans_iso(q):
+            C = compliance(q)
+            if not np.all(np.isfinite(C)):
+                return self.compute(C, p)  # it says what is wrong
+            return compiled(C, RCOND)
+
+        return trans_iso
+
 
 class DeterminantMetric(Metric):
     """Determinant of the stiffness matrix (thesis 3.1.3); higher is stiffer."""

@@ -187,6 +187,15 @@ def _fused(robot, q, check: bool, fn) -> Array:
     return fn(qa)
 
 
+def _prepare_fused(robot, process, F):
+    """The stiffness model's prepared ``q -> m`` for one tolerance (6, 6) and one wrench (6,), validated
+    once; None for batches of tolerances or wrenches (the metric's own evaluation handles those)."""
+    if not _single(process, F):
+        return None
+    T_tol = batch.check_matrix66(process.tolerance.matrix, "T_tol", psd=True)
+    return robot.stiffness_model.prepare_tolerance(robot, T_tol, batch.check_vector6(F, "wrench"))
+
+
 def _single(process, *vectors) -> bool:
     """True when the tolerance is one (6, 6) and the wrench vectors one (6,) each (not batches)."""
     return np.shape(process.tolerance.matrix) == (6, 6) and all(np.shape(v) == (6,) for v in vectors)
@@ -217,6 +226,11 @@ class ToleranceMetric(Metric):
             return super().evaluate(robot, q, p, check=check)
         return _fused(robot, q, check, lambda qa: batch.tolerance_metric(robot, qa, p.tolerance.matrix,
                                                                        p.wrench.mean))
+
+    def prepare(self, robot, process=None):
+        """The model's fused ``q -> m`` (``StiffnessModel.prepare_tolerance``), inputs validated once."""
+        p = self._prepared_process(robot, process, ToleranceMetric)
+        return None if p is None else _prepare_fused(robot, p, p.wrench.mean)
 
 
 class RelativeToleranceMetric(Metric):
@@ -255,6 +269,11 @@ class RelativeToleranceMetric(Metric):
             return super().evaluate(robot, q, p, check=check)
         return _fused(robot, q, check, lambda qa: batch.tolerance_metric(robot, qa, p.tolerance.matrix, u))
 
+    def prepare(self, robot, process=None):
+        """The model's fused ``q -> m`` for the unit direction (``StiffnessModel.prepare_tolerance``)."""
+        p = self._prepared_process(robot, process, RelativeToleranceMetric)
+        return None if p is None else _prepare_fused(robot, p, self.wrench_direction(p))
+
 
 class ExpectedToleranceMetric(Metric):
     """``E[m^2] = tr(T S_dX) + mu_dX^T T mu_dX`` (eq. C.25) for a Gaussian (or fixed) wrench."""
@@ -283,6 +302,16 @@ class ExpectedToleranceMetric(Metric):
             return super().evaluate(robot, q, p, check=check)
         return _fused(robot, q, check, lambda qa: batch.expected_tolerance(robot, qa, p.tolerance.matrix,
                                                                          w.mean, w.cov))
+
+    def prepare(self, robot, process=None):
+        """The model's prepared ``q -> E[m^2]`` (``StiffnessModel.prepare_expected_tolerance``)."""
+        p = self._prepared_process(robot, process, ExpectedToleranceMetric)
+        if p is None or not (_single(p, p.wrench.mean) and np.shape(p.wrench.cov) == (6, 6)):
+            return None
+        T_tol = batch.check_matrix66(p.tolerance.matrix, "T_tol", psd=True)
+        mu = batch.check_vector6(p.wrench.mean, "mean")
+        cov = batch.check_matrix66(p.wrench.cov, "cov", psd=True)
+        return robot.stiffness_model.prepare_expected_tolerance(robot, T_tol, mu, cov)
 
 
 class ProbabilityWithinMetric(Metric):

@@ -128,10 +128,10 @@ class SearchOptions:
 class _Evaluator:
     """Counts metric evaluations; all calls are batched (B, n).
 
-    For the stiffopt metrics whose evaluation is a fixed chain of the stiffness model's functions
-    (see :func:`_direct_value`), the chain is called directly, with the process inputs
-    validated once here instead of on every call (same functions, same values); any other metric
-    (plugins, duck-typed objects) is called through its ``cost`` / ``evaluate``."""
+    Metrics with a prepared path (:meth:`~stiffopt.metrics.base.Metric.prepare`: the stiffness
+    model's compiled ``q -> m`` or ``q -> C_x`` with the process validated once) are called through
+    it (same values); any other metric (duck-typed objects, metrics that override ``cost``) through
+    its ``cost`` / ``evaluate``."""
 
     def __init__(self, robot, metric, process):
         self.robot, self.metric, self.process = robot, metric, process
@@ -195,89 +195,14 @@ def _evaluator_setup(robot, metric, process) -> tuple:
 
 
 def _direct_value(robot, metric, process):
-    """``q (B, n) -> value (B,)`` equal to ``metric.evaluate(robot, q, process, check=False)`` for the
-    stiffopt metrics whose evaluation is known, without its per-call checks; None otherwise.
+    """``q (B, n) -> value (B,)`` equal to ``metric.evaluate(robot, q, process, check=False)``, the
+    process validated once: the metric's :meth:`~stiffopt.metrics.base.Metric.prepare` (through the
+    stiffness model's prepared path); None for duck-typed metrics and where there is none."""
+    from ..metrics.base import Metric
 
-    * the tolerance metric, relative and expected tolerance of the VJM model (compiled): the fused
-      kernels that :mod:`stiffopt.batch` calls, with the tolerance matrix and wrenches validated
-      once (:func:`stiffopt.batch.tolerance_metric`, :func:`stiffopt.batch.expected_tolerance`);
-    * any metric that keeps :meth:`Metric.evaluate` and :meth:`Metric.cost`: its ``compute`` of
-      the model's ``C_x`` at the TCP in TCP axes (what ``evaluate`` does after its checks).
-    """
-    from ..errors import StiffoptError
-    from ..metrics.base import Metric, as_process
-
-    if not isinstance(metric, Metric) or not getattr(metric, "scalar", True):
+    if not isinstance(metric, Metric):
         return None
-    try:
-        p = as_process(process)
-        metric.check_compatible(robot, p)
-    except StiffoptError:
-        return None  # the plain call raises it where it is made
-    cls = type(metric)
-    if cls.cost is not Metric.cost:
-        return None
-    model = getattr(robot, "stiffness_model", None)
-    from .. import kinematics as kin
-    from ..metrics import toleranced as tm
-    from ..stiffness.vjm import VJM
-
-    if type(model) is VJM and kin.use_compiled() and cls in (tm.ToleranceMetric, tm.RelativeToleranceMetric,
-                                                            tm.ExpectedToleranceMetric):
-        from .. import batch
-        from ..stiffness.base import wrench_factors
-
-        K = kin.kernels()
-        chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)  # writeable: not copied per call
-        F = p.wrench.mean if cls is not tm.RelativeToleranceMetric else metric.wrench_direction(p)
-        if cls is tm.ExpectedToleranceMetric:
-            if not (tm._single(p, F) and np.shape(p.wrench.cov) == (6, 6)):
-                return None
-            # validated once; writeable contiguous copies, so the kernel wrappers copy nothing per call
-            T_tol = np.array(batch._check66(p.tolerance.matrix, "T_tol", psd=True), dtype=float)
-            mu = np.array(batch._check6(F, "mean"), dtype=float)
-            Sf = wrench_factors(np.asarray(batch._check66(p.wrench.cov, "cov", psd=True), dtype=float))
-            if Sf.shape[0] > 2:  # VJM forms C_x then (stiffness/vjm.py)
-                return None
-            Sf = [np.array(sj, dtype=float) for sj in Sf]
-
-            def expected(q):
-                out = K.tolerance_metric(chain, cq, q, T_tol, mu, True) ** 2
-                for sj in Sf:
-                    out = out + K.tolerance_metric(chain, cq, q, T_tol, sj, True) ** 2
-                return out
-
-            return expected
-        if not tm._single(p, F):
-            return None
-        T_tol = np.array(batch._check66(p.tolerance.matrix, "T_tol", psd=True), dtype=float)
-        Fv = np.array(batch._check6(F, "wrench"), dtype=float)
-        return lambda q: K.tolerance_metric(chain, cq, q, T_tol, Fv, True)
-    if cls.evaluate is Metric.evaluate and model is not None:
-        from ..metrics import spectral
-
-        if type(model) is VJM and kin.use_compiled():  # VJM.compliance's kernel, its inputs prepared once
-            K = kin.kernels()
-            chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)
-
-            def compliance(q):
-                return K.compliance_tcp(chain, cq, np.asarray(q, dtype=float), tcp_axes=True)
-        else:
-            def compliance(q):
-                return model.compliance(robot, q, axes="tcp")
-
-        if cls is spectral.TranslationalIsometryMetric and kin.use_compiled():  # the same, compiled
-            from .._kernels.refine import translational_isometry
-
-            def trans_iso(q):
-                C = compliance(q)
-                if not np.all(np.isfinite(C)):
-                    return metric.compute(C, p)  # it says what is wrong
-                return translational_isometry(C, spectral.RCOND)
-
-            return trans_iso
-        return lambda q: metric.compute(compliance(q), p)
-    return None
+    return metric.prepare(robot, process)
 
 
 class _Problem:

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
@@ -32,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import kinematics as kin
 from ..errors import InputError, ShapeError
+from ..screw import frame_change
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -64,11 +66,7 @@ def check_wrench(wrench: ArrayLike, name: str = "wrench") -> Array:
 
 def tcp_axes_matrix(R_base_tcp: Array) -> Array:
     """``H = diag(R, R)`` (..., 6, 6) (eq. A.17) with ``v_base = H v_tcp`` for 6-vectors at one point."""
-    R = np.asarray(R_base_tcp, dtype=float)
-    H = np.zeros(R.shape[:-2] + (6, 6))
-    H[..., :3, :3] = R
-    H[..., 3:, 3:] = R
-    return H
+    return frame_change(R_base_tcp)
 
 
 @dataclass(frozen=True)
@@ -210,6 +208,23 @@ class StiffnessModel(ABC):
         """
         dX = self.deflection(robot, q, wrench, axes="tcp")
         return np.sqrt(np.maximum(np.einsum("...i,ij,...j->...", dX, T_tol, dX), 0.0))
+
+    # prepared paths: inputs validated once, then q -> value with no per-call checks (the search) --
+    def prepare_compliance(self, robot: "Robot") -> "Callable[[Array], Array]":
+        """``q (B, n) -> C_x (B, 6, 6)`` at the TCP point in TCP axes, unchecked (the caller checked
+        q); models may return a compiled path with its inputs packed once."""
+        return lambda q: self.compliance(robot, q, axes="tcp")
+
+    def prepare_tolerance(self, robot: "Robot", T_tol: Array, wrench: Array) -> "Callable[[Array], Array]":
+        """``q (B, n) -> m (B,)`` of :meth:`tolerance_metric` for validated ``T_tol`` (6, 6) and
+        ``wrench`` (6,) at the TCP in TCP axes."""
+        return lambda q: self.tolerance_metric(robot, q, T_tol, wrench)
+
+    def prepare_expected_tolerance(self, robot: "Robot", T_tol: Array, mean: Array,
+                                   cov: Array) -> "Callable[[Array], Array] | None":
+        """``q (B, n) -> E[m^2] (B,)`` (eq. C.25) for validated inputs at the TCP in TCP axes, or
+        None when the model has no prepared path for them (the caller evaluates the metric)."""
+        return None
 
     def expected_tolerance(self, robot: "Robot", q: Array, T_tol: Array, mean: Array, cov: Array) -> Array:
         """``E[m^2] = tr(T S_dX) + mu_dX^T T mu_dX`` (eq. C.25), ``mu_dX = C mu``, ``S_dX = C S C^T``.

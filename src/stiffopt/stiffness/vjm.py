@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import kinematics as kin
 from .base import (Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench,
-                   expected_from_tolerance)
+                   expected_from_tolerance, wrench_factors)
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -145,6 +145,45 @@ class VJM(StiffnessModel):
         if kin.use_compiled():
             return kin.kernels().tolerance_metric(robot.chain, robot.joint_compliance, q, T_tol, wrench, True)
         return StiffnessModel.tolerance_metric(self, robot, q, T_tol, wrench)
+
+    def prepare_compliance(self, robot: "Robot"):
+        if not kin.use_compiled():
+            return StiffnessModel.prepare_compliance(self, robot)
+        K = kin.kernels()  # C_x's kernel, its inputs prepared once
+        chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)  # writeable: no per-call copy
+
+        def compliance(q):
+            return K.compliance_tcp(chain, cq, np.asarray(q, dtype=float), tcp_axes=True)
+
+        return compliance
+
+    def prepare_tolerance(self, robot: "Robot", T_tol: Array, wrench: Array):
+        if not kin.use_compiled():
+            return StiffnessModel.prepare_tolerance(self, robot, T_tol, wrench)
+        K = kin.kernels()
+        chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)
+        T_tol, F = np.array(T_tol, dtype=float), np.array(wrench, dtype=float)  # writeable contiguous copies
+        return lambda q: K.tolerance_metric(chain, cq, q, T_tol, F, True)
+
+    def prepare_expected_tolerance(self, robot: "Robot", T_tol: Array, mean: Array, cov: Array):
+        # m(mu)^2 + sum_j m(s_j)^2 with cov = sum_j s_j s_j^T: rank <= 2 beats forming C_x
+        if not kin.use_compiled():
+            return None
+        Sf = wrench_factors(np.asarray(cov, dtype=float))
+        if Sf.shape[0] > 2:
+            return None
+        K = kin.kernels()
+        chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)
+        T_tol, mu = np.array(T_tol, dtype=float), np.array(mean, dtype=float)
+        Sf = [np.array(sj, dtype=float) for sj in Sf]
+
+        def expected(q):
+            out = K.tolerance_metric(chain, cq, q, T_tol, mu, True) ** 2
+            for sj in Sf:
+                out = out + K.tolerance_metric(chain, cq, q, T_tol, sj, True) ** 2
+            return out
+
+        return expected
 
     def expected_tolerance(self, robot: "Robot", q: Array, T_tol: Array, mean: Array, cov: Array) -> Array:
         # rank(cov) <= 2: r + 1 fused q -> m passes beat forming C_x (bench_stiffness.py)
