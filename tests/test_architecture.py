@@ -165,3 +165,38 @@ def function_local_imports() -> int:
                           "the goal is at most 100", strict=False)
 def test_at_most_100_function_local_imports_of_stiffopt_modules():
     assert function_local_imports() <= 100
+
+
+def _model_class_tests(text: str, where: str = "") -> list[str]:
+    """``x is VJM`` / ``isinstance(x, ExtendedVJM)`` / ``type(x) in (...)`` tests of a concrete
+    stiffness model class in the module source ``text``."""
+    names = {"VJM", "ExtendedVJM"}
+
+    def used(node) -> set[str]:
+        return {m.id for m in ast.walk(node) if isinstance(m, ast.Name)} | {
+            m.attr for m in ast.walk(node) if isinstance(m, ast.Attribute)}
+
+    out = []
+    for n in ast.walk(ast.parse(text)):
+        if isinstance(n, ast.Compare) and any(isinstance(op, (ast.Is, ast.IsNot, ast.In, ast.NotIn, ast.Eq))
+                                              for op in n.ops):
+            hit = used(n) & names
+        elif isinstance(n, ast.Call) and getattr(n.func, "id", "") in ("isinstance", "issubclass") and len(n.args) > 1:
+            hit = used(n.args[1]) & names
+        else:
+            continue
+        if hit:
+            out.append(f"{where}:{n.lineno}")
+    return out
+
+
+def test_no_test_of_a_concrete_model_class_outside_stiffness():
+    bad = [hit for p in _modules() if _layer(_module_name(p)) != "stiffness"
+           for hit in _model_class_tests(p.read_text(), str(p.relative_to(SRC)))]
+    assert not bad, bad
+
+
+def test_the_model_class_test_finder_finds_one():
+    text = "def f(model):\n    return type(model) is VJM or isinstance(model, (ExtendedVJM, int))\n"
+    assert _model_class_tests(text) == [":2", ":2"]
+    assert _model_class_tests("def f(model):\n    return model.linear\n") == []
