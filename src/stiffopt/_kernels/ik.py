@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .lanes import HAVE_NUMBA, _vec, chain_args
+from .lanes import HAVE_NUMBA, _vec, chain_args, warm_chain
 
 if HAVE_NUMBA:
     from .lanes import _jit, _jit_inline, jac_lanes, workspace, fk_frames  # noqa: F401
@@ -296,11 +296,8 @@ def warmup_steps() -> list[tuple[str, object]]:
     """``(name, call)`` pairs that compile (or load) this family's kernels (see ``warmup``)."""
     if not HAVE_NUMBA:
         return []
-    from ..kinematics import Chain
-
     n = 2
-    R = np.broadcast_to(np.eye(3), (n + 1, 3, 3)).copy()
-    ch = Chain(R, np.zeros((n + 1, 3)), np.zeros(n, dtype=np.int8), np.eye(3), np.zeros(3))
+    ch = warm_chain(n)
     q = np.zeros((1, n))
     return [
         ("solve_lm_kernel", lambda: solve_lm(ch, np.eye(4), q, free_rotation=False, axial=(0.0, 0.0),

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import lanes as _lanes
-from .lanes import BLOCK, HAVE_NUMBA, _flat, _vec, chain_args, parallel_map
+from .lanes import BLOCK, HAVE_NUMBA, _flat, _vec, chain_args, parallel_map, warm_chain
 
 if HAVE_NUMBA:
     from numba import literally
@@ -534,11 +534,8 @@ def warmup_steps() -> list[tuple[str, object]]:
     """``(name, call)`` pairs that compile (or load) this family's kernels (see ``warmup``)."""
     if not HAVE_NUMBA:
         return []
-    from ..kinematics import Chain
-
     n = 2
-    R = np.broadcast_to(np.eye(3), (n + 1, 3, 3)).copy()
-    ch = Chain(R, np.zeros((n + 1, 3)), np.zeros(n, dtype=np.int8), np.eye(3), np.zeros(3))
+    ch = warm_chain(n)
     q = np.zeros((1, n))
     c = np.ones(n)
     qb = np.zeros((SMALL + 1, n))
