@@ -308,8 +308,11 @@ def identify_cartesian_cmd(
     link: Annotated[Optional[list[str]], typer.Option(
         "--link", help="Also identify this URDF link's diagonal compliance (at its frame origin, link axes; "
                        "the extended_vjm model's format); repeatable.")] = None,
-    sigma_d: Annotated[float, typer.Option("--sigma-d", help="Displacement noise (weights), m.")] = 5e-6,
-    sigma_r: Annotated[float, typer.Option("--sigma-r", help="Rotation noise (weights), rad.")] = 2e-5,
+    sigma_d: Annotated[Optional[float], typer.Option(
+        "--sigma-d", help="Displacement noise, m. With --sigma-r: fixes the weight ratio (one common scale "
+                          "estimated); default: each level estimated from its own residuals.")] = None,
+    sigma_r: Annotated[Optional[float], typer.Option(
+        "--sigma-r", help="Rotation noise, rad (see --sigma-d).")] = None,
     confidence: Annotated[float, typer.Option(help="Confidence level of the intervals.")] = 0.95,
     drop_outliers: Annotated[bool, typer.Option("--drop-outliers", help="Refit once without the outliers.")] = False,
     fill_from_robot: Annotated[bool, typer.Option(

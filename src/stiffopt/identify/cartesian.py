@@ -56,6 +56,7 @@ from ..errors import InputError, ShapeError, UnknownNameError, suggest
 from .least_squares import (
     Identifiability,
     LinearFit,
+    block_fit,
     deletion_test,
     find_inseparable,
     identifiability,
@@ -235,6 +236,8 @@ class ParameterEstimate:
     rel_se: float
     vif: float
     max_load: float
+    at_bound: bool = False
+    lower_bound: float = -math.inf
 
     def row(self, confidence: float = 0.95) -> dict:
         """JSON-ready (SI units); joints use the key ``joint`` and ``compliance``."""
@@ -243,7 +246,8 @@ class ParameterEstimate:
              "compliance" if self.kind == "joint" else "value": f(self.value), "se": f(self.se),
              "ci_low": f(self.ci_low), "ci_high": f(self.ci_high), "confidence": confidence,
              "identified": self.identified, "poorly_observed": self.poorly_observed, "reason": self.reason,
-             "rel_se": f(self.rel_se), "vif": f(self.vif), "max_load": self.max_load}
+             "rel_se": f(self.rel_se), "vif": f(self.vif), "max_load": self.max_load,
+             "lower_bound": f(self.lower_bound), "at_bound": self.at_bound}
         return d
 
 
@@ -279,6 +283,9 @@ class CartesianIdentification:
         used: (m,) bool, measurements used in the final fit (all, unless outliers were dropped).
         sigma_displacement, sigma_rotation: estimated noise level of the displacement rows (m) and
             of the rotation rows (rad; None without rotations).
+        noise_estimated: both levels were estimated separately (no ``sigma_*`` given).
+        covariance: (p, p) covariance of the estimates (unconstrained fit, the units of the
+            parameters; nan rows and columns for parameters not identified), in parameter order.
         dof: degrees of freedom; confidence: interval level; condition_number: see the module.
         identifiability: the report; T_tip_point: (4, 4) the measured point in the tip frame.
         tool_compliance: ``"none"``, ``"diagonal"`` or ``"full"``.
@@ -304,6 +311,8 @@ class CartesianIdentification:
     links: tuple[str, ...] = ()
     outlier_alpha: float = 0.05
     notes: tuple[str, ...] = ()
+    covariance: Array | None = field(default=None, repr=False)
+    noise_estimated: bool = False
 
     @property
     def joints(self) -> tuple[ParameterEstimate, ...]:
@@ -425,8 +434,8 @@ def identify_cartesian(
     T_tip_point: ArrayLike | None = None,
     tool_compliance: ToolCompliance = "none",
     links: Sequence[str] = (),
-    sigma_displacement: float = 5e-6,
-    sigma_rotation: float = 2e-5,
+    sigma_displacement: float | None = None,
+    sigma_rotation: float | None = None,
     confidence: float = 0.95,
     outlier_alpha: float = 0.05,
     drop_outliers: bool = False,
@@ -441,8 +450,11 @@ def identify_cartesian(
         T_tip_point: (4, 4) the measured point in the tip (flange) frame; default ``robot.T_tip_tcp``.
         tool_compliance: also identify a tool compliance at the point (``"diagonal"`` or ``"full"``).
         links: also identify these links' diagonal compliances (see :func:`parameter_names`).
-        sigma_displacement, sigma_rotation: prior noise levels, m and rad; they set the relative
-            weight of displacement and rotation rows (the overall level is estimated).
+        sigma_displacement, sigma_rotation: noise levels of the displacement (m) and rotation (rad)
+            rows. Both given: they fix the relative weight and one common scale is estimated from
+            the residuals. Either None (default): each level is estimated from its own residuals
+            (REML, :func:`~stiffopt.identify.least_squares.block_fit`), so the weights and the
+            standard errors are right whatever the ratio.
         confidence: level of the intervals.
         outlier_alpha: family-wise level of the outlier test (Bonferroni, module docstring).
         drop_outliers: refit once without the flagged measurements.
@@ -455,7 +467,7 @@ def identify_cartesian(
     if meas.n != robot.n:
         raise InputError(f"{meas.source} has {meas.n} joint columns but robot {robot.name} has {robot.n} joints")
     for nm, v in (("sigma_displacement", sigma_displacement), ("sigma_rotation", sigma_rotation)):
-        if not (np.isfinite(v) and v > 0):
+        if v is not None and not (np.isfinite(v) and v > 0):
             raise InputError(f"{nm} must be > 0, got {v!r}")
     if not 0.0 < outlier_alpha < 1.0:
         raise InputError(f"outlier_alpha must be in (0, 1), got {outlier_alpha}")
@@ -470,17 +482,21 @@ def identify_cartesian(
     A3 = design_matrix(robot, meas.q, meas.wrench, T_tip_point=T_pt, tool_compliance=tool_compliance, rotations=rot,
                        links=links)
     y3 = meas.observations()
-    wrow = np.array([1 / sigma_displacement**2] * 3 + [1 / sigma_rotation**2] * (k - 3))
     max_load = _max_loads(robot, meas.q, meas.wrench, T_pt, tool_compliance, 6 * len(links))
     nominal = np.concatenate([np.where(robot.joint_compliance > 0, robot.joint_compliance, 1e-4),
                               np.full(len(names) - robot.n, 1e-7)])
     used = np.ones(meas.m, dtype=bool)
     inseparable: dict[str, str] = {}
+    estimate_blocks = sigma_displacement is None or sigma_rotation is None
+    sig0 = np.array([5e-6 if sigma_displacement is None else sigma_displacement,
+                     2e-5 if sigma_rotation is None else sigma_rotation])
+    block_row = np.array([0, 0, 0, 1, 1, 1][:k])
+    lower_all = np.where(_bounded(info, tool_compliance), 0.0, -np.inf)
 
     def fit(mask):
         A = A3[mask].reshape(-1, A3.shape[-1])
         y = y3[mask].reshape(-1)
-        w = np.tile(wrow, int(mask.sum()))
+        w = np.tile(1.0 / sig0[block_row] ** 2, int(mask.sum()))
         norms = np.linalg.norm(A * np.sqrt(w)[:, None], axis=0)
         ref = float(np.max(norms * nominal))
         obs = norms * nominal > 1e-9 * ref
@@ -488,18 +504,24 @@ def identify_cartesian(
         if A.shape[0] <= int(obs.sum()):
             raise InputError(f"{meas.source}: {A.shape[0]} measured rows for {int(obs.sum())} parameters; "
                              "need more measurements")
-        return A, y, w, obs, wls_fit(A[:, obs], y, w, confidence)
+        bf = block_fit(A[:, obs], y, np.tile(block_row, int(mask.sum())), sig0, estimate_blocks=estimate_blocks,
+                       lower=lower_all[obs], confidence=confidence)
+        return A, y, bf.weights, obs, bf
 
-    A, y, w, obs, lf = fit(used)
+    A, y, w, obs, bf = fit(used)
+    lf = bf.linear
+    wrow = 1.0 / bf.sigma[block_row] ** 2
     stat, pval = deletion_test(lf, wrow, k, int(used.sum()))
     out_mask = np.zeros(meas.m, dtype=bool)
     out_mask[np.flatnonzero(used)] = pval < outlier_alpha / meas.m
     if drop_outliers and out_mask.any():
         used = ~out_mask
-        A, y, w, obs, lf = fit(used)
-    # full residuals (all measurements) from the final estimate
+        A, y, w, obs, bf = fit(used)
+        lf = bf.linear
+        wrow = 1.0 / bf.sigma[block_row] ** 2
+    # full residuals (all measurements) from the final (bounded) estimate
     theta = np.zeros(len(names))
-    theta[obs] = lf.theta
+    theta[obs] = bf.theta
     residual = y3 - np.einsum("mkp,p->mk", A3, theta)
     stat_all = np.full(meas.m, math.nan)
     p_all = np.full(meas.m, math.nan)
@@ -527,27 +549,51 @@ def identify_cartesian(
     for j, nm in enumerate(names):
         if obs[j]:
             i = oi[j]
-            params.append(ParameterEstimate(nm, kinds[j], units[j], float(lf.theta[i]), float(lf.se[i]),
-                                            float(lf.ci_low[i]), float(lf.ci_high[i]), True, nm in rep.poor,
+            params.append(ParameterEstimate(nm, kinds[j], units[j], float(bf.theta[i]), float(lf.se[i]),
+                                            float(bf.ci_low[i]), float(bf.ci_high[i]), True, nm in rep.poor,
                                             rep.poor.get(nm, ""), float(rel_se[j]), float(rep.vif[j]),
-                                            float(max_load[j])))
+                                            float(max_load[j]), at_bound=bool(bf.at_bound[i]),
+                                            lower_bound=float(lower_all[j])))
         else:
             params.append(ParameterEstimate(nm, kinds[j], units[j], math.nan, math.nan, math.nan, math.nan, False,
                                             True, rep.poor.get(nm, "not observable"), math.inf, math.inf,
-                                            float(max_load[j])))
-    s = math.sqrt(float(lf.s2))
+                                            float(max_load[j]), lower_bound=float(lower_all[j])))
+    cov = np.full((len(names), len(names)), math.nan)
+    cov[np.ix_(obs, obs)] = float(lf.s2) * lf.cov_unscaled
     notes = []
+    s = float(bf.sigma[0] / sig0[0])
     if s > 3.0:
-        notes.append(f"the residuals are {s:.3g} times the assumed noise (sigma_displacement = "
-                     f"{sigma_displacement:.3g} m): the measured point (--tool), the robot model or the data "
-                     "may be wrong, or the noise is larger than assumed")
+        notes.append(f"the displacement residuals are {s:.3g} times the "
+                     + ("assumed noise (sigma_displacement = " if sigma_displacement is not None else
+                        "noise of a laser tracker (")
+                     + f"{sig0[0]:.3g} m): the measured point (--tool), the robot model or the data may be "
+                     "wrong, or the noise is larger than assumed")
+    bounded = [p.name for p in params if p.at_bound]
+    if bounded:
+        notes.append("at the bound 0 (the unconstrained estimate was negative; the constrained fit holds it at 0, "
+                     "its interval is the unconstrained one cut at 0): " + ", ".join(bounded))
     return CartesianIdentification(
         notes=tuple(notes),
         parameters=tuple(params), joint_names=tuple(robot.joint_names), robot=robot.name, source=meas.source,
         residual=residual, statistic=stat_all, p_value=p_all, outlier=out_mask, used=used,
-        sigma_displacement=s * sigma_displacement, sigma_rotation=s * sigma_rotation if rot else None,
+        sigma_displacement=float(bf.sigma[0]), sigma_rotation=float(bf.sigma[1]) if rot else None,
         dof=lf.dof, confidence=confidence, identifiability=rep, T_tip_point=T_pt,
-        tool_compliance=tool_compliance, links=links, outlier_alpha=outlier_alpha)
+        tool_compliance=tool_compliance, links=links, outlier_alpha=outlier_alpha, covariance=cov,
+        noise_estimated=bool(estimate_blocks and rot))
+
+
+def _bounded(info, tool_compliance) -> NDArray[np.bool_]:
+    """Which parameters are compliances >= 0: joints, link diagonals, tool diagonal entries."""
+    pairs = _tool_pairs(tool_compliance)
+    out, t = [], 0
+    for _, kind, _ in info:
+        if kind == "tool":
+            a, b = pairs[t]
+            t += 1
+            out.append(a == b)
+        else:
+            out.append(True)
+    return np.array(out, dtype=bool)
 
 
 

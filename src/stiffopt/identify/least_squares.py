@@ -305,3 +305,108 @@ def deletion_test(lf: LinearFit, wrow: Array, k: int, m: int) -> tuple[Array, Ar
     s2_i = np.maximum(rss - r, 1e-300) / dof_i
     F = r / (k * s2_i)
     return np.sqrt(F), stats.f.sf(F, k, dof_i)
+
+
+@dataclass(frozen=True)
+class BlockFit:
+    """Weighted least squares with one noise level per block of rows and lower bounds.
+
+    Attributes:
+        linear: the unconstrained fit with the final weights (its ``se``, ``cov_unscaled`` and
+            ``s2``: the standard errors are ``linear.se``).
+        theta: (p,) the bounded estimate (``min sum w_r (y_r - A_r theta)^2`` subject to
+            ``theta >= lower``; equal to ``linear.theta`` when no bound is active).
+        ci_low, ci_high: (p,) the ``confidence`` interval of the bounded problem: the Student-t
+            interval of the unconstrained estimate intersected with the feasible set
+            ``[lower, inf)`` (its coverage is the nominal one whenever the truth is feasible),
+            widened to contain ``theta`` when a bound elsewhere moved it.
+        at_bound: (p,) bool, the lower bound is active (theta equals it).
+        sigma: (B,) noise standard deviation of each block, in the unit of its rows (estimated,
+            or the given ones times the estimated common scale).
+        weights: (N,) final row weights ``1 / sigma_block^2``.
+        estimated_blocks: True when every block's level was estimated separately.
+    """
+
+    linear: LinearFit
+    theta: Array
+    ci_low: Array
+    ci_high: Array
+    at_bound: NDArray[np.bool_]
+    sigma: Array
+    weights: Array
+    estimated_blocks: bool
+
+
+def block_fit(A: ArrayLike, y: ArrayLike, block: ArrayLike, sigma: ArrayLike, *, estimate_blocks: bool = True,
+              lower: ArrayLike | None = None, confidence: float = 0.95, max_iter: int = 100,
+              tol: float = 1e-8) -> BlockFit:
+    """Weighted least squares whose rows fall in noise blocks (e.g. tracker displacements, m, and
+    rotations, rad) of unknown levels, with lower bounds on the parameters.
+
+    Noise levels: with ``estimate_blocks`` each block's variance is estimated by the REML fixed
+    point ``sigma_b^2 = sum_{r in b} e_r^2 / sum_{r in b} (1 - h_rr)`` (``e`` the residuals, ``h`` the
+    leverages of the weighted design; the denominators add up to N - p), iterated with the weights
+    ``1 / sigma_b^2`` to convergence; a single pooled scale with a fixed ratio (``estimate_blocks``
+    False: the ratio of ``sigma``) gives wrong standard errors whenever that ratio is wrong, because
+    the parameters learn from the blocks in other proportions than the residuals do. Otherwise
+    ``sigma`` fixes the ratio and one common scale is estimated from the residuals.
+
+    Bounds: the estimate minimises the weighted sum of squares subject to ``theta >= lower``
+    (``scipy.optimize.lsq_linear`` on the equilibrated design); the interval is the one of
+    :class:`BlockFit`.
+
+    Args:
+        A: (N, p); y: (N,); block: (N,) int block index per row (0 .. B-1); sigma: (B,) prior levels.
+        lower: (p,) lower bounds (-inf: none); default none.
+    """
+    from scipy.optimize import lsq_linear
+
+    A = np.asarray(A, float)
+    y = np.asarray(y, float)
+    block = np.asarray(block, int)
+    sig = np.asarray(sigma, float).copy()
+    B = sig.size
+    present = np.array([np.any(block == b) for b in range(B)])
+    lf = wls_fit(A, y, 1.0 / sig[block] ** 2, confidence)
+    if estimate_blocks and B > 1 and np.sum(present) > 1:
+        for _ in range(max_iter):
+            h = np.sum(lf.U ** 2, axis=1)
+            new = sig.copy()
+            for b in np.flatnonzero(present):
+                rows = block == b
+                den = float(np.sum(1.0 - h[rows]))
+                if den > 0.5:  # at least half a residual degree of freedom in the block
+                    new[b] = math.sqrt(max(float(np.sum(lf.residual[rows] ** 2)) / den, 1e-300))
+            change = float(np.max(np.abs(np.log(new[present] / sig[present]))))
+            sig = new
+            lf = wls_fit(A, y, 1.0 / sig[block] ** 2, confidence)
+            if change < tol:
+                break
+        # fold the (converged: ~1) remaining common scale into the levels
+        sig = sig * math.sqrt(float(lf.s2))
+        lf = wls_fit(A, y, 1.0 / sig[block] ** 2, confidence)
+        est = True
+    else:
+        sig = sig * math.sqrt(float(lf.s2))
+        lf = wls_fit(A, y, 1.0 / sig[block] ** 2, confidence)  # the same fit, weights on the estimated scale
+        est = False
+    w = 1.0 / sig[block] ** 2
+    p = A.shape[1]
+    lo = np.full(p, -np.inf) if lower is None else np.asarray(lower, float)
+    theta = lf.theta.copy()
+    at = np.zeros(p, dtype=bool)
+    if np.any(theta < lo):
+        sw = np.sqrt(w)
+        Aw = A * sw[:, None]
+        D = 1.0 / np.linalg.norm(Aw, axis=0)
+        sol = lsq_linear(Aw * D, y * sw, bounds=(np.where(np.isfinite(lo), lo / D, -np.inf), np.inf),
+                         method="bvls", tol=1e-14)
+        theta = sol.x * D
+        at = np.isfinite(lo) & (sol.active_mask == -1)
+        theta[at] = lo[at]
+    cl = np.maximum(lf.ci_low, lo)
+    ch = np.maximum(lf.ci_high, lo)
+    cl = np.minimum(cl, theta)
+    ch = np.maximum(ch, theta)
+    return BlockFit(linear=lf, theta=theta, ci_low=cl, ci_high=ch, at_bound=at, sigma=sig, weights=w,
+                    estimated_blocks=est)
