@@ -62,15 +62,29 @@ def test_identify_table_plots_and_tool_compliance(capsys, tmp_path, meas_csv):
         "compliance_ci.png", "compliance_ci.svg", "residuals.png", "residuals.svg"]
 
 
-def test_identify_unobservable_joint_exit2_then_fill(capsys, tmp_path, meas_csv):
+def test_identify_unobservable_joint_writes_the_rest_then_fill(capsys, tmp_path, meas_csv):
+    """Joint 7 unobservable (point on its axis): the other joints are written with their covariance,
+    joint 7 is listed under 'unobservable' (the file refuses to load until it is added); with
+    --fill-from-robot the file is complete."""
+    import yaml
+
+    import stiffopt
+
     yml = tmp_path / "c.yaml"
     code, out, err = run(capsys, "identify-cartesian", meas_csv, "--out", yml)  # point on the joint 7 axis
-    assert code == 2
-    line = one_error_line(err)
-    assert "iiwa_joint_7" in line and "nothing written to --out" in line and not yml.exists()
+    assert code == 0, err
+    assert "iiwa_joint_7" in err and "warning: no compliance" in err
     assert "residuals are" in out  # wrong measured point: misfit warned
+    data = yaml.safe_load(yml.read_text())
+    assert "iiwa_joint_7" in data["unobservable"] and "iiwa_joint_7" not in data["joint_compliance"]
+    assert len(data["joint_compliance"]) >= 5 and len(data["joint_compliance"]) + len(data["unobservable"]) == 7
+    assert set(data["covariance"]["parameters"]) == set(data["joint_compliance"])
+    with pytest.raises(stiffopt.errors.StiffoptError, match="missing joint"):
+        stiffopt.load_robot("iiwa14", joint_compliance=yml)
     code, out, err = run(capsys, "identify-cartesian", meas_csv, "--out", yml, "--fill-from-robot")
     assert code == 0 and yml.exists()
+    r = stiffopt.load_robot("iiwa14", joint_compliance=yml)
+    assert r.joint_compliance_covariance is not None and r.joint_compliance_covariance[6, 6] == 0
 
 
 @pytest.mark.parametrize("args, text", [

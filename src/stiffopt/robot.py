@@ -42,7 +42,7 @@ from .errors import (
 from .stiffness.base import ElementDeflections, StiffnessModel, as_model, check_wrench
 from .stiffness.vjm import VJM
 
-__all__ = ["Robot", "Axes", "read_compliance_file", "write_compliance_file"]
+__all__ = ["Robot", "Axes", "read_compliance_file", "read_compliance_covariance", "write_compliance_file"]
 
 Array = NDArray[np.float64]
 Axes = Literal["base", "tcp"]
@@ -77,6 +77,40 @@ def read_compliance_file(path: str | Path) -> dict[str, float]:
             raise FileFormatError(
                 f"compliance file {str(p)!r}: joint_compliance.{k} = {v!r} is not a number"
             ) from exc
+    return out
+
+
+def read_compliance_covariance(path: str | Path, names: tuple[str, ...]) -> Array | None:
+    """The identification covariance of the joint compliances ``names`` (n, n), rad^2/(N m)^2,
+    from a compliance file's ``covariance`` key (written by ``stiffopt identify-cartesian``), or None
+    when the file has none. Joints the file has no covariance for (filled from a model) get zero rows.
+
+    Raises:
+        FileFormatError: a malformed ``covariance`` entry.
+    """
+    from .configfile import read_yaml_file
+
+    p = Path(path)
+    data = read_yaml_file(p, "compliance file", f"compliance file {str(p)!r} is not valid YAML")
+    cv = data.get("covariance") if isinstance(data, dict) else None
+    if cv is None:
+        return None
+    try:
+        pn = [str(x) for x in cv["parameters"]]
+        M = np.asarray(cv["matrix"], dtype=float)
+    except (TypeError, KeyError, ValueError) as exc:
+        raise FileFormatError(f"compliance file {str(p)!r}: covariance must have 'parameters' (names) and "
+                              "'matrix' (square, numbers)") from exc
+    if M.shape != (len(pn), len(pn)) or not np.all(np.isfinite(M)) or not np.allclose(M, M.T, rtol=1e-9, atol=0):
+        raise FileFormatError(f"compliance file {str(p)!r}: covariance.matrix must be a symmetric finite "
+                              f"{len(pn)} x {len(pn)} matrix (one row per name in covariance.parameters)")
+    idx = {nm: i for i, nm in enumerate(pn)}
+    out = np.zeros((len(names), len(names)))
+    have = [k for k, nm in enumerate(names) if nm in idx]
+    sel = [idx[names[k]] for k in have]
+    out[np.ix_(have, have)] = M[np.ix_(sel, sel)]
+    if np.min(np.linalg.eigvalsh(out)) < -1e-9 * max(float(np.max(np.abs(out))), 1e-300):
+        raise FileFormatError(f"compliance file {str(p)!r}: covariance.matrix is not positive semidefinite")
     return out
 
 
@@ -120,6 +154,8 @@ class Robot:
             ``joint_compliance: {assume: c}``: relative ranking only) or ``"placeholder"`` (none
             given; refused by optimisation commands).
         locked: (joint, value) of every joint of the file held fixed (rad or m).
+        joint_compliance_covariance: (n, n) covariance of the joint compliances, rad^2/(N m)^2,
+            when they come from a compliance file that has one (tracker identification), else None.
     """
 
     name: str
@@ -145,6 +181,7 @@ class Robot:
     compliance_basis: Literal["given", "assumed", "placeholder"] = "given"
     locked: tuple[tuple[str, float], ...] = field(default=(), repr=False)
     package_dirs: tuple[str, ...] = field(default=(), repr=False)
+    joint_compliance_covariance: Array | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         model = VJM() if self.stiffness_model is None else as_model(self.stiffness_model)
@@ -318,6 +355,8 @@ class Robot:
                                           np.linalg.inv(T_world_base))
         T_tool = check_pose(tool, "tool (T_tip_tcp)")
         c, basis = _resolve_compliance(joint_compliance, tuple(names), tuple(joint_names_all))
+        cov = (read_compliance_covariance(joint_compliance, tuple(names))
+               if isinstance(joint_compliance, (str, Path)) else None)
         pairs = frozenset()
         if srdf is not None:
             pairs = read_srdf(srdf, links)
@@ -338,6 +377,7 @@ class Robot:
             compliance_basis=basis,
             locked=tuple((full.names[j], float(_q_value(full, q0, j))) for j in lock_ids),
             package_dirs=tuple(str(Path(d).expanduser().resolve()) for d in package_dirs),
+            joint_compliance_covariance=cov,
         )
         assert robot.n == n
         return robot
@@ -354,7 +394,21 @@ class Robot:
         """Same robot with other joint compliances (list, mapping by name, file, or
         ``{"assume": c}``)."""
         c, basis = _resolve_compliance(joint_compliance, self.joint_names)
-        return _replace(self, joint_compliance=c, compliance_basis=basis)
+        cov = (read_compliance_covariance(joint_compliance, self.joint_names)
+               if isinstance(joint_compliance, (str, Path)) else None)
+        return _replace(self, joint_compliance=c, compliance_basis=basis, joint_compliance_covariance=cov)
+
+    def with_compliance_covariance(self, cov: ArrayLike | None) -> "Robot":
+        """Same robot with a covariance (n, n) of its joint compliances, rad^2/(N m)^2 (None: none)."""
+        if cov is None:
+            return _replace(self, joint_compliance_covariance=None)
+        M = np.array(as_real_array(cov, "joint_compliance_covariance"), dtype=float)
+        if M.shape != (self.n, self.n) or not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) < -1e-12 * max(
+                float(np.max(np.abs(M))), 1e-300):
+            raise ShapeError(f"joint_compliance_covariance must be a symmetric PSD ({self.n}, {self.n}) matrix, "
+                             f"got shape {M.shape}")
+        M.setflags(write=False)
+        return _replace(self, joint_compliance_covariance=M)
 
     def require_known_compliance(self, where: str = "") -> None:
         """Raise a one-line :class:`~stiffopt.errors.ConfigError` if the compliances are a

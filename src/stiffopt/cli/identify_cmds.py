@@ -325,8 +325,10 @@ def identify_cartesian_cmd(
 ) -> None:
     """Joint compliances (rad/(N m)) from laser-tracker measurements by weighted least squares
     (VJM, thesis eq. 2.4), with standard errors, confidence intervals, outliers (Bonferroni deletion
-    test) and an identifiability report. Joints that cannot be identified stop the command (exit 2)
-    before --out is written, unless --fill-from-robot is given."""
+    test) and an identifiability report. Compliances are >= 0 (a constrained fit; the active bound is
+    reported). Joints that cannot be identified are warned about and left out of --out (listed there
+    under 'unobservable'), or take the robot model's value with --fill-from-robot; the identified
+    parameters and their covariance are written either way."""
     from stiffopt.errors import InputError
     from stiffopt.identify.cartesian import identify_cartesian, plot_cartesian_identification, read_measurements
 
@@ -342,8 +344,8 @@ def identify_cartesian_cmd(
     fill = dict(zip(r.joint_names, map(float, r.joint_compliance))) if fill_from_robot else None
     bad = [p for p in res.joints if not (p.identified and p.value > 0)]
     complete = not bad or fill_from_robot
-    if out is not None and complete:
-        res.write(out, fill=fill)
+    if out is not None:
+        res.write(out, fill=fill)  # the observable ones; the others marked (unobservable) or filled
     if report is not None:
         import json
 
@@ -386,14 +388,15 @@ def identify_cartesian_cmd(
                   + (", ".join(f"#{i + 1} (studentised {res.statistic[i]:.2f}, p {res.p_value[i]:.2g})"
                                for i in res.outliers) or "none")
                   + (" - dropped and refitted" if drop_outliers and res.outliers else ""))
-        if out is not None and complete:
-            con.print(f"wrote {out}")
+        if out is not None:
+            con.print(f"wrote {out}" + ("" if complete else " (without " + ", ".join(p.name for p in bad)
+                                         + ": listed under 'unobservable'; the file loads once they are added)"))
         for f in ([report] if report is not None else []) + files:
             con.print(f"wrote {f}")
     if not complete:
         why = "; ".join(f"{p.name} ({p.reason or 'estimate <= 0'})" for p in bad)
-        raise InputError(f"no compliance for joint(s) {why}; " + ("nothing written to --out; " if out is not None else "")
-                         + "change the measurements or use --fill-from-robot")
+        typer.echo(f"warning: no compliance for joint(s) {why}; change the measurements, or use --fill-from-robot "
+                   "to write the robot model's value for them", err=True)
 
 
 @app.command("design-measurements")

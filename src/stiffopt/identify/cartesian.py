@@ -379,23 +379,53 @@ class CartesianIdentification:
 
     def write(self, path: str | Path, fill: Mapping[str, float] | None = None) -> None:
         """Write a compliance YAML file that ``load_robot(..., joint_compliance=path)`` and robot configs
-        (``joint_compliance: file``) read; the intervals and tool compliance are extra keys."""
-        cmap = self.compliance_map(fill)
+        (``joint_compliance: file``) read; the intervals, the covariance and the tool compliance are
+        extra keys. Every number appears once with one value: the bounded estimate (a compliance at
+        its bound 0 is 0 in ``joint_compliance``, ``tool_compliance`` and ``stiffness`` alike).
+
+        Joints that were not identified (not observable, or at the bound 0) take ``fill``'s value and
+        are listed under ``filled_from_model``; without a fill they are left out of
+        ``joint_compliance`` and listed under ``unobservable`` with the reason (the file then loads
+        only after they are added: the loader names the missing joints)."""
+        usable = lambda p: p.identified and p.value > 0  # noqa: E731
+        cmap = {p.name: float(p.value) for p in self.joints if usable(p)}
+        filled = [p.name for p in self.joints if not usable(p) and fill is not None and p.name in fill]
+        cmap.update({nm: float(fill[nm]) for nm in filled})  # type: ignore[index]
+        cmap = {nm: cmap[nm] for nm in self.joint_names if nm in cmap}  # joint order
         meta: dict = {"robot": self.robot,
                       "source": f"stiffopt identify-cartesian {self.source} (weighted least squares, VJM eq. 2.4)"}
         meta["confidence"] = self.confidence
-        meta["ci"] = {p.name: [float(p.ci_low), float(p.ci_high)] for p in self.joints if p.identified}
-        meta["standard_error"] = {p.name: float(p.se) for p in self.joints if p.identified}
-        filled = [p.name for p in self.joints if not (p.identified and p.value > 0)]
+        meta["ci"] = {p.name: [float(p.ci_low), float(p.ci_high)] for p in self.joints if usable(p)}
+        meta["standard_error"] = {p.name: float(p.se) for p in self.joints if usable(p)}
         if filled:
             meta["filled_from_model"] = filled
+        missing = {p.name: (p.reason or ("at the bound 0" if p.at_bound else "not identified"))
+                   for p in self.joints if not usable(p) and p.name not in filled}
+        if missing:
+            meta["unobservable"] = missing
+        at = [p.name for p in self.parameters if p.at_bound]
+        if at:
+            meta["at_bound"] = at
+        if self.covariance is not None:
+            ids = [j for j, p in enumerate(self.parameters) if p.identified and (p.kind != "joint" or usable(p))]
+            meta["covariance"] = {
+                "parameters": [self.parameters[j].name for j in ids],
+                "units": [f"({self.parameters[j].unit})" for j in ids],
+                "note": "covariance of the estimates (unconstrained weighted least squares; entry (i, j) in the "
+                        "product of the units of parameters i and j)",
+                "matrix": [[float(self.covariance[i, j]) for j in ids] for i in ids]}
+        st = self.stiffness_spec()
         if self.tool_compliance != "none":
             C = self.tool_matrix
+            if st is not None and "matrix" in st.get("tool", {}):
+                C = np.asarray(st["tool"]["matrix"])  # the PSD matrix the model uses, one value everywhere
+            un = [p.name for p in self.parameters if p.kind == "tool" and not p.identified]
             meta["tool_compliance"] = {
                 "point_in_tip_m": self.T_tip_point[:3, 3].tolist(), "axes": "tip",
                 "units": "m/N (linear-linear), 1/N (coupling), rad/(N m) (angular-angular)",
-                "matrix": [[None if not math.isfinite(v) else float(v) for v in row] for row in C]}
-        st = self.stiffness_spec()
+                "matrix": [[float(v) if math.isfinite(v) else 0.0 for v in row] for row in C]}
+            if un:
+                meta["tool_compliance"]["unobservable_set_to_0"] = un
         if st is not None:
             meta["stiffness"] = st
         write_compliance_file(path, cmap, **meta)
