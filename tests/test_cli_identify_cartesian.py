@@ -129,10 +129,31 @@ def test_design_measurements_json_and_csv(capsys, tmp_path):
     assert len(m_csv.read_text().splitlines()) == 13
     code, out, err = run(capsys, "design-measurements", "--n", "10", "--candidates", "60")
     assert code == 0, err
-    code, _, err = run(capsys, "design-measurements", "--n", "10", "--candidates", "60", "--tool", TOOL,
-                       "--tool-radius", "0.03")
+    # default point: off the joint 7 axis (the iiwa's TCP is on it), said so; the plan is printed
+    assert "0.05 m off the" in out and "iiwa_joint_7: not observable" not in out
+    assert "measurement plan" in out and "give --out" in out
+    assert "D-optimal" in out and "random median" in out
+    code, out, err = run(capsys, "design-measurements", "--n", "10", "--candidates", "60", "--tool", TOOL,
+                         "--tool-radius", "0.03")
     assert code == 0, err
-    assert "D-optimal" in out and "random median" in out and "iiwa_joint_7: not observable" in out
+    code, out, err = run(capsys, "design-measurements", "--n", "10", "--candidates", "60", "--tool", "0 0 0.1")
+    assert code == 0, err
+    assert "warning: the measured point (0 0 0.1) m in the tip frame is on the axis of iiwa_joint_7" in err
+    assert "--tool" in err.split("on the axis of")[1] and "iiwa_joint_7: not observable" in out
+
+
+def test_synthetic_measurements_default_point_off_axis(capsys, tmp_path):
+    """synthetic-measurements: the default point is off the last axis and named for identify-cartesian;
+    a point on the axis is warned about with a suggested offset."""
+    import json
+
+    m_csv = tmp_path / "m.csv"
+    code, out, err = run(capsys, "synthetic-measurements", m_csv, "--n", "20")
+    assert code == 0, err
+    assert "0.05 m off the" in out and 'identify with --tool "0 0.05 0"' in out
+    code, out, err = run(capsys, "synthetic-measurements", m_csv, "--n", "20", "--tool", "0 0 0.2", "--json")
+    assert code == 0 and "on the axis of iiwa_joint_7" in err and 'e.g. --tool "' in err
+    assert json.loads(out)["measured_point_in_tip_m"] == [0, 0, 0.2]
 
 
 @pytest.mark.parametrize("args, text", [

@@ -272,6 +272,25 @@ def _point(tool: Optional[str]):
     return None if tool is None else tool_point(parse_vector(tool, "--tool", 3))
 
 
+def _measured_point(r, tool: Optional[str]):
+    """``T_tip_point`` for design-measurements and synthetic-measurements: the --tool point, warned
+    about when it lies on the last joint's axis; by default a point off that axis (the robot's
+    TCP when it is off the axis already)."""
+    from stiffopt.identify.cartesian import tool_point
+    from stiffopt.identify.design import last_axis_check
+
+    T = _point(tool)
+    chk = last_axis_check(r, T)
+    if not chk.on_axis:
+        return T, None
+    if tool is not None:
+        typer.echo("warning: " + chk.warning(T[:3, 3]), err=True)
+        return T, None
+    note = (f"measured point (default, --tool): {' '.join(f'{v:.4g}' for v in chk.suggested)} m in the tip frame, "
+            f"0.05 m off the {chk.joint} axis (the TCP lies on it: that joint would not be observable)")
+    return tool_point(chk.suggested), note
+
+
 def _check_out_dir(out: Optional[Path], opt: str = "--out") -> None:
     if out is not None and not Path(out).parent.is_dir():
         from stiffopt.errors import InputError
@@ -433,25 +452,39 @@ def design_measurements_cmd(
 
     _check_out_dir(out)
     r = _robot_for(robot, tip, base, package_dir)
-    d = design_measurements(r, n, T_tip_point=_point(tool), box=parse_vector(box, "--box", 6), force=force,
+    T_pt, point_note = _measured_point(r, tool)
+    d = design_measurements(r, n, T_tip_point=T_pt, box=parse_vector(box, "--box", 6), force=force,
                             moment=moment, margin=margin, candidates=candidates, floor=not no_floor,
                             tool_radius=tool_radius,
                             tool_compliance=_tool_compliance(tool_compliance), sigma=sigma, rotations=rotations,
                             sigma_rotation=sigma_r, seed=seed)
     if out is not None:
         write_design(out, d)
+    pt = (r.T_tip_tcp if T_pt is None else T_pt)[:3, 3]
     if json_out:
         js = d.to_dict()
+        js["measured_point_in_tip_m"] = pt.tolist()
         js["out"] = str(out) if out is not None else None
         js["design"] = [{"q": q.tolist(), "wrench": w.tolist(), "point": p.tolist()}
                         for q, w, p in zip(d.q, d.wrench, d.point)]
         print_json(js)
         return
     con = Console()
+    if point_note:
+        con.print(point_note)
+    plan = Table(title=f"measurement plan, {r.name}: configuration (deg, joint order), load at the measured point "
+                       f"(base axes), point position (base frame)")
+    for c in ("#", "q [deg]", "force [N]", "moment [N m]", "point [m]"):
+        plan.add_column(c, justify="right" if c == "#" else "left", overflow="fold")
+    for i, (qq, ww, pp) in enumerate(zip(d.q, d.wrench, d.point)):
+        plan.add_row(str(i + 1), " ".join(f"{v:.1f}" for v in np.degrees(qq)), " ".join(f"{v:.4g}" for v in ww[:3]),
+                     " ".join(f"{v:.4g}" for v in ww[3:]), " ".join(f"{v:.4f}" for v in pp))
+    con.print(plan)
     t = Table(title=f"measurement design, {r.name}, {n} measurements ({d.configurations} feasible configurations "
                     f"x loads; rejected: {d.rejected['box']} outside the box, {d.rejected['collision']} in collision)")
     for c in ("parameter", "predicted rel. SE (D-optimal)", "predicted rel. SE (random)", "note"):
         t.add_column(c, justify="right")
+    t.columns[0].overflow = "fold"
     for k, nm in enumerate(d.names):
         a, b = d.report.rel_se[k], d.random_report.rel_se[k]
         t.add_row(nm, f"{a:.3%}" if np.isfinite(a) else "not observable",
@@ -459,11 +492,15 @@ def design_measurements_cmd(
     con.print(t)
     con.print(f"log det (information, relative parameters, noise {sigma * 1e6:g} um): D-optimal {d.log_det:.4g}, "
               f"random median {d.random_log_det:.4g} (difference {d.log_det - d.random_log_det:+.3g})")
-    con.print(f"condition number: D-optimal {d.condition_number:.4g}, random median {d.random_condition_number:.4g}")
+    con.print(f"condition number: D-optimal {d.condition_number:.4g}, random median {d.random_condition_number:.4g}; "
+              f"rank: D-optimal {d.report.rank}, random median {d.random_report.rank} of {len(d.names)}")
     for nm, why in d.report.poor.items():
         con.print(f"poorly observed {nm}: {why}")
     if out is not None:
-        con.print(f"wrote {out}")
+        con.print(f"wrote {out} (the plan: q_j rad, fx..mz N / N m, px py pz m; measure and add dx dy dz"
+                  f"{' drx dry drz' if rotations else ''} for identify-cartesian --tool \"{' '.join(f'{v:.4g}' for v in pt)}\")")
+    else:
+        con.print("the plan is not saved: give --out FILE.csv to write it")
 
 
 @app.command("synthetic-measurements")
@@ -495,7 +532,7 @@ def synthetic_measurements_cmd(
 
     _check_out_dir(out, "OUT")
     r = _robot_for(robot, tip, base, package_dir)
-    T = _point(tool)
+    T, point_note = _measured_point(r, tool)
     q = w = None
     if design is not None:
         q, w = read_design(design, r.n)
@@ -513,5 +550,8 @@ def synthetic_measurements_cmd(
     if json_out:
         print_json(truth)
         return
+    if point_note:
+        typer.echo(point_note)
     typer.echo(f"wrote {out}: {s.measurements.m} measurements; true joint compliance [urad/(N m)]: "
-               + " ".join(f"{c * 1e6:.4g}" for c in s.true_compliance))
+               + " ".join(f"{c * 1e6:.4g}" for c in s.true_compliance)
+               + f"; identify with --tool \"{' '.join(f'{v:.4g}' for v in s.T_tip_point[:3, 3])}\"")

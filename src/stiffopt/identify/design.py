@@ -32,7 +32,8 @@ from .synthetic_tracker import random_configurations
 from .cartesian import ToolCompliance, design_matrix, parameter_names
 from .least_squares import Identifiability, identifiability
 
-__all__ = ["MeasurementDesign", "design_measurements", "load_directions", "write_design", "read_design"]
+__all__ = ["MeasurementDesign", "design_measurements", "load_directions", "write_design", "read_design",
+           "last_axis_check", "AxisCheck"]
 
 Array = NDArray[np.float64]
 
@@ -125,20 +126,68 @@ def read_design(path: str | Path, n: int) -> tuple[Array, Array]:
     return data[:, :n], data[:, n:]
 
 
+@dataclass(frozen=True)
+class AxisCheck:
+    """Whether the measured point lies on the last joint's axis (then that joint's compliance, and a
+    tool rotation about the axis, do not move it: not observable from displacements).
+
+    Attributes:
+        on_axis: distance below ``tolerance``; distance: from the axis, m.
+        joint: the last joint's name; suggested: (3,) a point 0.05 m off the axis, tip frame, m.
+    """
+
+    on_axis: bool
+    distance: float
+    joint: str
+    suggested: Array
+
+    def warning(self, point: ArrayLike) -> str:
+        p = np.asarray(point, float)
+        return (f"the measured point ({' '.join(f'{v:.4g}' for v in p)}) m in the tip frame is on the axis of "
+                f"{self.joint} (distance {self.distance * 1e3:.3g} mm): its compliance is not observable from "
+                f"displacements; measure a point off the axis, e.g. --tool \"{' '.join(f'{v:.4g}' for v in self.suggested)}\"")
+
+
+def last_axis_check(robot, T_tip_point: ArrayLike | None = None, tolerance: float = 1e-3,
+                    offset: float = 0.05) -> AxisCheck:
+    """Distance of the measured point (``T_tip_point``, default the TCP) from the last joint's axis,
+    and a point ``offset`` m off that axis (perpendicular to it, tip frame) to suggest."""
+    rp = robot if T_tip_point is None else robot.with_tool(T_tip_point)
+    q0 = np.clip(np.zeros(rp.n), rp.lower, rp.upper)
+    T, J = rp.fk_and_jacobian(q0, check=False)
+    w = J[3:, -1]
+    dist = float(np.linalg.norm(J[:3, -1]) / max(np.linalg.norm(w), 1e-300)) if np.linalg.norm(w) > 0 else math.inf
+    R_base_tip = (T @ np.linalg.inv(rp.T_tip_tcp))[:3, :3]
+    a = R_base_tip.T @ (w / max(np.linalg.norm(w), 1e-300))  # the axis in tip axes
+    e = np.eye(3)[int(np.argmin(np.abs(a)))]
+    u = np.cross(a, e)
+    u /= np.linalg.norm(u)
+    p = rp.T_tip_tcp[:3, 3]
+    return AxisCheck(on_axis=dist < tolerance, distance=dist, joint=robot.joint_names[-1],
+                     suggested=np.round(p + offset * u, 6))
+
+
 def _logdet(M: Array) -> float:
     s, v = np.linalg.slogdet(M)
     return float(v) if s > 0 else -math.inf
 
 
-def _greedy_fedorov(A: Array, m: int, passes: int = 10) -> NDArray[np.int64]:
-    """Indices of m rows-blocks A (C, k, p) maximising log det(sum A_i^T A_i) (greedy + exchange)."""
+def _greedy_fedorov(A: Array, m: int, passes: int = 10, start: NDArray[np.int64] | None = None
+                    ) -> NDArray[np.int64]:
+    """Indices of m rows-blocks A (C, k, p) maximising log det(sum A_i^T A_i): greedy from a
+    ridge-regularised start (columns equilibrated over all candidates first, so that the ridge is
+    small for every parameter alike), or from ``start``, then Fedorov exchange."""
     C, k, p = A.shape
     info = np.einsum("ckp,ckq->cpq", A, A)
-    eps = 1e-8 * float(np.trace(info.sum(axis=0))) / p
-    chosen: list[int] = []
-    M = eps * np.eye(p)
+    scale = np.sqrt(np.maximum(np.einsum("cpp->p", info), 1e-300))
+    A = A / scale  # D-optimality is invariant to column scaling (log det moves by a constant)
+    info = info / np.outer(scale, scale)
+    eps = 1e-6 * float(np.trace(info.sum(axis=0))) / p / max(C / max(m, 1), 1.0)
+    chosen: list[int] = [] if start is None else [int(i) for i in start]
+    M = eps * np.eye(p) + (info[chosen].sum(axis=0) if chosen else 0.0)
     avail = np.ones(C, dtype=bool)
-    for _ in range(m):
+    avail[chosen] = False
+    for _ in range(m - len(chosen)):
         Minv = np.linalg.inv(M)
         S = np.eye(k) + np.einsum("ckp,pq,cjq->ckj", A, Minv, A)
         gain = np.linalg.slogdet(S)[1]
@@ -258,6 +307,15 @@ def design_measurements(
     srow = np.array([sigma] * 3 + [sigma_rotation] * (A.shape[1] - 3))
     Ar = A * nominal / srow[:, None]  # relative parameters, unit noise
     sel = _greedy_fedorov(Ar, n)
+    # never worse than random: the exchange is also run from the best of the random designs, and
+    # the better of the two (log det of the information, relative parameters) is kept
+    rand_ix = [rng.choice(qc.shape[0], size=n, replace=False) for _ in range(n_random)]
+    Ir = np.einsum("ckp,ckq->cpq", Ar, Ar)
+    ld_r = np.array([_logdet(Ir[ix].sum(axis=0)) for ix in rand_ix])
+    if n_random:
+        alt = _greedy_fedorov(Ar, n, start=rand_ix[int(np.argmax(ld_r))])
+        if _logdet(Ir[alt].sum(axis=0)) > _logdet(Ir[sel].sum(axis=0)):
+            sel = alt
 
     def report(ix):
         Ai = A[ix].reshape(-1, A.shape[-1])
@@ -267,10 +325,7 @@ def design_measurements(
                                max_load=ml, sigma=1.0, kinds=kinds, rotations=rotations)
 
     rep = report(sel)
-    rand = []
-    for _ in range(n_random):
-        ix = rng.choice(qc.shape[0], size=n, replace=False)
-        rand.append((report(ix), ix))
+    rand = [(report(ix), ix) for ix in rand_ix]
     ld = np.array([r.log_det for r, _ in rand])
     cn = np.array([r.condition_number for r, _ in rand])
     med = int(np.argsort(ld)[len(ld) // 2])
