@@ -900,8 +900,8 @@ def require_known_compliance(robot: "Robot", where: str = "") -> None:
     if robot.compliance_basis == "placeholder":
         raise ConfigError(
             f"{where + ': ' if where else ''}{robot.name} has no known joint compliances; give robot.joint_compliance "
-            "(a list in joint order, a mapping by joint name, or a compliance file from "
-            "`stiffopt identify`; CLI --joint-compliance), or joint_compliance: {assume: 1.0e-4} "
+            "in the task or study YAML (a list in joint order, a mapping by joint name, or a compliance file from "
+            "`stiffopt identify` or `stiffopt identify-cartesian`), or joint_compliance: {assume: 1.0e-4} "
             "for a relative ranking only")
 
 
