@@ -379,9 +379,13 @@ def identify_cartesian_cmd(
         con = Console()
         t = Table(title=f"joint compliance from tracker measurements, {meas.name} ({m.m} measurements, "
                         f"{res.confidence:.0%} intervals)")
+        wname = max(len(p.name) for p in res.parameters)
         for c in ("parameter", "value [joints: urad/(N m)]", f"{res.confidence:.0%} interval", "rel. SE", "VIF",
                   "max load [N m | N]", "note"):
-            t.add_column(c, justify="right")
+            if c == "parameter":  # names in full: the other cells wrap, never the name
+                t.add_column(c, justify="left", no_wrap=True, min_width=wname)
+            else:
+                t.add_column(c, justify="right", overflow="fold")
         for p in res.parameters:
             scale = 1e6 if p.kind == "joint" else 1.0
             fmt = (lambda v: f"{v * scale:.4g}") if p.identified else (lambda v: "-")
@@ -389,7 +393,9 @@ def identify_cartesian_cmd(
             t.add_row(p.name, (f"{fmt(p.value)}" + ("" if p.kind == "joint" else f" {p.unit}")) if p.identified else "-",
                       f"[{fmt(p.ci_low)}, {fmt(p.ci_high)}]" if p.identified else "-",
                       f"{p.rel_se:.2%}" if p.identified else "-", f"{p.vif:.3g}" if p.identified else "-",
-                      f"{p.max_load:.3g}{load_unit}", "poorly observed" if p.poorly_observed else "")
+                      f"{p.max_load:.3g}{load_unit}",
+                      "; ".join(x for x in ("at bound 0" if p.at_bound else "",
+                                            "poorly observed" if p.poorly_observed else "") if x))
         con.print(t)
         idn = res.identifiability
         con.print(f"noise estimate: {res.sigma_displacement * 1e6:.3g} um per axis"

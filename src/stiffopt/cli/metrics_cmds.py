@@ -220,6 +220,10 @@ def evaluate_cmd(
     level: Annotated[float, typer.Option("--level", help="Required probability for probability_within's verdict (P >= level).")] = 0.95,
     tool_xyz: Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")] = None,
     tool_rpy: Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation in the flange frame (rad).")] = None,
+    joint_compliance: Annotated[Optional[str], typer.Option(
+        "--joint-compliance", help="Joint compliances, rad/(N m): n numbers, or a compliance YAML file (one with "
+                                   "a covariance, from identify-cartesian, adds P(within) and E[m^2] with the "
+                                   "compliance uncertainty).")] = None,
     tip: TipOpt = None,
     base: BaseOpt = None,
     package_dir: PackageDirOpt = None,
@@ -238,8 +242,10 @@ def evaluate_cmd(
     metric = metric or ["tolerance"]
     from ._common import load_cli_robot
 
+    from .core_cmds import _joint_compliance
+
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
-                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy), joint_compliance=_joint_compliance(joint_compliance))
     r = with_stiffness(r, stiffness)
     qs = [parse_vector(t, "--q", r.n, deg=deg) for t in (q or [])]
     Q = np.array(qs, dtype=float).reshape(-1, r.n)
@@ -260,12 +266,22 @@ def evaluate_cmd(
         m.check_compatible(r, proc)
         built.append(m)
     values = {m.name: np.asarray(m.evaluate(r, Q, proc)) for m in built}
+    relative = r.compliance_basis != "given"  # placeholder or assumed: no verdict (as optimise)
+    from ..metrics.uncertainty import EXPECTATION_METRICS, with_compliance_uncertainty
+
+    with_unc = {}
+    if r.joint_compliance_covariance is not None and not relative:
+        for m in built:
+            if m.name in EXPECTATION_METRICS:
+                with_unc[m.name] = np.asarray(with_compliance_uncertainty(m, r, Q, proc, check=False))
     warns = singular_warning(r, Q)
     for w in warns:
         typer.echo(w, err=True)
     from ..verdict import verdict
 
     def within(name, v):
+        if relative:
+            return None
         vd = verdict(name, None if np.ndim(v) else float(v), level)
         return None if vd is None else vd.within
 
@@ -274,11 +290,13 @@ def evaluate_cmd(
             "robot": r.name, "joint_names": list(r.joint_names), "point": "tcp", "axes": "tcp",
             "wrench_axes": WRENCH_AXES, "process": proc.to_spec()["process"], "required_probability": level,
             "stiffness_model": r.stiffness_model.describe(),
+            "compliance_basis": r.compliance_basis, "relative_ranking_only": relative,
             "metrics": [{"name": m.name, "better": m.better, "unit": m.unit or "dimensionless",
                          "params": m.params(), "scalar": m.scalar} for m in built],
             "configurations": [{"q": Q[k], "metrics": {n: v[k] for n, v in values.items()},
                                 "within": {n: within(n, v[k]) for n, v in values.items()
                                            if within(n, v[k]) is not None},
+                                "with_compliance_uncertainty": {n: v[k] for n, v in with_unc.items()},
                                 "near_singular": any(w.startswith(f"warning: configuration #{k} ") for w in warns)}
                                for k in range(Q.shape[0])],
         })
@@ -301,7 +319,8 @@ def evaluate_cmd(
             t.add_row(f"{k}{'*' if k in near else ''}" if i == 0 else "",
                       " ".join(f"{x:.1f}" for x in np.degrees(Q[k])) if i == 0 else "",
                       escape(m.name), escape(m.unit or "1"),
-                      np.array2string(v, precision=3) if np.ndim(v) else f"{float(v):.4g}",
+                      (np.array2string(v, precision=3) if np.ndim(v) else f"{float(v):.4g}")
+                      + (f" ({float(with_unc[m.name][k]):.4g} with c uncertainty)" if m.name in with_unc else ""),
                       "-" if w is None else ("within" if w else "NOT within"))
     con = Console(width=80)
     con.print(t)
@@ -309,3 +328,10 @@ def evaluate_cmd(
            for m in built if m.name in ("tolerance", "probability_within")]
     notes = ["unit 1 = dimensionless", r.stiffness_model.summary()] + req + (["* near a singularity"] if warns else [])
     con.print("; ".join(notes))
+    if relative:
+        con.print("[bold]relative ranking only[/bold]: joint compliances "
+                  + ("are a placeholder (none given)" if r.compliance_basis == "placeholder" else "assumed")
+                  + "; metric values are not the real robot's, no verdict")
+    if with_unc:
+        con.print("with c uncertainty: the expectation also over the identified joint compliances ~ N(c, covariance of "
+                  "the compliance file), 1024 Sobol samples")
