@@ -90,3 +90,25 @@ def test_design_with_tool_compliance_names_what_cannot_be_separated(iiwa14):
 def test_design_with_rotations_observes_the_last_joint_on_its_axis(iiwa14):
     d = design_measurements(iiwa14, 15, candidates=60, seed=0, moment=20.0, rotations=True, sigma_rotation=5e-6)
     assert "iiwa_joint_7" not in d.report.poor and np.isfinite(d.report.rel_se[-1])
+
+
+def test_design_with_rotations_and_tool_full_rank_not_below_random():
+    """The issue's case (moments 20 N m, rotations, diagonal tool compliance) from the default point,
+    now off the flange axis: full rank, and log det not below the best random design (the exchange
+    also starts from it)."""
+    import stiffopt
+    from stiffopt.identify.design import _greedy_fedorov, design_measurements, last_axis_check
+
+    r = stiffopt.load_robot("iiwa14")
+    chk = last_axis_check(r)
+    assert chk.on_axis and not last_axis_check(r, tool_point(chk.suggested)).on_axis
+    d = design_measurements(r, 20, T_tip_point=tool_point(chk.suggested), moment=20.0, rotations=True,
+                            tool_compliance="diagonal", candidates=40, n_random=8, seed=1)
+    assert d.report.rank == d.report.n_params == 13
+    assert np.isfinite(d.log_det) and d.log_det >= d.random_log_det
+    # a singular start with columns of very different scales: the equilibrated ridge still makes progress
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(200, 3, 6)) * np.array([1e6, 1e6, 1e6, 1e-3, 1e-3, 1e-3])
+    sel = _greedy_fedorov(A, 4)
+    M = np.einsum("ckp,ckq->pq", A[sel], A[sel])
+    assert np.linalg.matrix_rank(M / np.sqrt(np.outer(np.diag(M), np.diag(M)))) == 6
