@@ -1190,6 +1190,12 @@ def _warmup_refine() -> None:
     _refine_kernels.warmup()
 
 
+def _warmup_gravity() -> None:
+    from . import _gravity_kernels  # the gravity torque and sag (stiffopt.gravity)
+
+    _gravity_kernels.warmup()
+
+
 def warmup(progress=None) -> list[str]:
     """Compile (or load from the disk cache) every kernel with the argument types stiffopt uses.
 
@@ -1230,6 +1236,7 @@ def warmup(progress=None) -> list[str]:
         ("task_rows_batch", lambda: task_rows(ch, q, np.eye(4), free_rotation=True, axial=(0.0, 0.0))),
         ("extended stiffness kernels", _warmup_extended),
         ("refinement kernels", _warmup_refine),
+        ("gravity kernel", _warmup_gravity),
     ]
     for i, (name, fn) in enumerate(steps):
         if progress is not None:

@@ -120,6 +120,10 @@ class Robot:
             ``joint_compliance: {assume: c}``: relative ranking only) or ``"placeholder"`` (none
             given; refused by optimisation commands).
         locked: (joint, value) of every joint of the file held fixed (rad or m).
+        payload: a :class:`stiffopt.gravity.Payload` fixed to the TCP (mass kg, centre of mass in
+            the TCP frame m), or None.
+        gravity: (3,) gravity acceleration in base axes, m/s^2; default ``-9.80665`` along the
+            description root's z (a level floor mount); see :meth:`with_mount`.
     """
 
     name: str
@@ -145,6 +149,8 @@ class Robot:
     compliance_basis: Literal["given", "assumed", "placeholder"] = "given"
     locked: tuple[tuple[str, float], ...] = field(default=(), repr=False)
     package_dirs: tuple[str, ...] = field(default=(), repr=False)
+    payload: "Payload | None" = field(default=None, repr=False)
+    gravity: Array = field(default=None, repr=False)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         model = VJM() if self.stiffness_model is None else as_model(self.stiffness_model)
@@ -156,6 +162,18 @@ class Robot:
                                  f"{', '.join(self.joint_names)}), got shape {a.shape}")
             a.setflags(write=False)
             object.__setattr__(self, f, a)
+        from .gravity import Payload, gravity_in_base
+
+        if self.gravity is None:
+            g = gravity_in_base(self.T_world_base)
+        else:
+            g = np.array(as_real_array(self.gravity, "gravity"), dtype=float)
+            if g.shape != (3,) or not np.all(np.isfinite(g)):
+                raise ShapeError(f"gravity must be 3 finite numbers (m/s^2, base axes), got {g.tolist()}")
+        g.setflags(write=False)
+        object.__setattr__(self, "gravity", g)
+        if self.payload is not None and not isinstance(self.payload, Payload):
+            object.__setattr__(self, "payload", _as_payload(self.payload))
 
     # the compiled single-configuration calls check q themselves; a subclass with its own
     # check_q gets the generic path, which calls it
@@ -355,6 +373,31 @@ class Robot:
         ``{"assume": c}``)."""
         c, basis = _resolve_compliance(joint_compliance, self.joint_names)
         return _replace(self, joint_compliance=c, compliance_basis=basis)
+
+    def with_payload(self, payload) -> "Robot":
+        """Same robot carrying a payload at the TCP: a :class:`stiffopt.gravity.Payload`, a mapping
+        ``{mass: kg, com: [x, y, z] m in the TCP frame, inertia: ...}``, or None (no payload)."""
+        return _replace(self, payload=None if payload is None else _as_payload(payload))
+
+    def with_mount(self, mount) -> "Robot":
+        """Same robot mounted differently: ``mount`` is ``T_world_base`` (4, 4), the base's pose in a
+        world frame whose z is up, or a name (``floor``, ``ceiling``, ``wall``) or mapping
+        (``{rpy: [...]}``) of :func:`stiffopt.gravity.mount_pose`. Sets :attr:`gravity` to
+        ``R_world_base^T [0, 0, -9.80665]`` m/s^2; kinematics and results stay in the base frame."""
+        from .gravity import gravity_in_base, mount_pose
+
+        return _replace(self, gravity=gravity_in_base(mount_pose(mount)))
+
+    def with_gravity(self, gravity: ArrayLike) -> "Robot":
+        """Same robot with another gravity acceleration (3,) m/s^2 in base axes."""
+        return _replace(self, gravity=np.asarray(gravity, dtype=float))
+
+    @property
+    def has_inertials(self) -> bool:
+        """True when the description gives a moving link a mass (gravity can be computed)."""
+        from .gravity import link_inertials
+
+        return bool(np.any(link_inertials(self)[0] > 0))
 
     def require_known_compliance(self, where: str = "") -> None:
         """Raise a one-line :class:`~stiffopt.errors.ConfigError` if the compliances are a
@@ -665,6 +708,30 @@ class Robot:
                 "use deflection() for the TCP displacement")
         return d.dq
 
+    # ------------------------------------------------------------------ gravity (stiffopt.gravity)
+    def gravity_torque(self, q: ArrayLike, *, check: bool = True) -> Array:
+        """Generalised gravity torque ``g(q)`` (..., n) N m (N for prismatic joints) of the links and
+        the payload, with Pinocchio's sign (``computeGeneralizedGravity``: the torque that holds
+        the arm against gravity). Gravity is :attr:`gravity` (base axes).
+
+        Raises:
+            ConfigError: the description has no link inertials (one line; never zeros).
+        """
+        from .gravity import gravity_torque
+
+        q = self.check_q(q) if check else np.asarray(q, dtype=float)
+        return gravity_torque(self, q)
+
+    def gravity_deflection(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True) -> Array:
+        """Gravity sag of the TCP (..., 6) ``[dx dy dz rx ry rz]`` m and rad, TCP point, in ``axes``,
+        from the stiffness model (VJM: ``J C_q (-g(q))``, first order; see :mod:`stiffopt.gravity`)."""
+        q = self.check_q(q) if check else np.asarray(q, dtype=float)
+        return self.stiffness_model.gravity_deflection(self, q, axes=axes)
+
+    def gravity_joint_deflection(self, q: ArrayLike, *, check: bool = True) -> Array:
+        """Joint sag ``dq = -C_q g(q)`` (..., n) rad (links relative to the commanded joints)."""
+        return -self.joint_compliance * self.gravity_torque(q, check=check)
+
     # ------------------------------------------------------------------ pinocchio bridge
     def q_to_pinocchio(self, q: ArrayLike) -> Array:
         """Configuration in Pinocchio's representation (continuous joints as cos/sin), (model.nq,)."""
@@ -682,6 +749,21 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, n={self.n}, tip={self.tip!r}, joints={list(self.joint_names)})"
+
+
+def _as_payload(p):
+    from pydantic import ValidationError
+
+    from .configfile import format_validation_error
+    from .errors import ConfigError
+    from .gravity import Payload
+
+    if isinstance(p, Payload):
+        return p
+    try:
+        return Payload.model_validate(p)
+    except ValidationError as exc:
+        raise ConfigError(f"payload: {format_validation_error(exc, Payload)}") from None
 
 
 def _replace(robot: Robot, **changes) -> Robot:

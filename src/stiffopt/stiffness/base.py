@@ -99,7 +99,7 @@ class ElementDeflections:
 
 
 _DERIVED = ("deflection", "element_deflections", "tolerance_metric", "expected_tolerance",
-            "checked_compliance", "checked_deflection")
+            "checked_compliance", "checked_deflection", "gravity_deflection")
 # a checked (validating) entry point falls back to the generic one when its unchecked method is overridden
 _CHECKED_OF = {"checked_compliance": "compliance", "checked_deflection": "deflection"}
 
@@ -200,6 +200,33 @@ class StiffnessModel(ABC):
         return ElementDeflections(dq=np.zeros(batch + (robot.n,)), links=np.zeros(batch + (robot.n, 6)),
                                   tool=np.broadcast_to(dX, batch + (6,)).copy(), base=z6,
                                   tcp=np.broadcast_to(dX, batch + (6,)).copy(), resolved=False)
+
+    def gravity_deflection(self, robot: "Robot", q: Array, axes: Axes = "base") -> Array:
+        """Gravity sag of the TCP ``[dx dy dz rx ry rz]`` (..., 6), m and rad, TCP point, in
+        ``axes``, for q (..., n) rad (first order; see :mod:`stiffopt.gravity`).
+
+        This generic version: the links' own weight through the joints, ``J C_q (-g_links(q))``
+        (links, tool and base elements are not loaded by the links' weight: no beam self-weight),
+        plus the payload's weight as a wrench on the tool through the whole model,
+        ``deflection(q, W_payload)``. Models may override with a fused kernel.
+
+        Raises:
+            ConfigError: the robot has no link inertials.
+        """
+        from .. import gravity as grav
+
+        tcp = check_axes(axes)
+        q = np.asarray(q, dtype=float)
+        no_payload = robot.payload is None or robot.payload.mass == 0
+        links = robot if no_payload else robot.with_payload(None)
+        _, dX = grav.gravity_deflection(links, q)  # J C_q (-g_links)
+        if not no_payload:
+            dX = dX + self.deflection(robot, q, grav.payload_wrench(robot, q), axes="base")
+        if tcp:
+            R = kin.fk(robot.chain, q)[..., :3, :3]
+            dX = np.concatenate([np.einsum("...ji,...j->...i", R, dX[..., :3]),
+                                 np.einsum("...ji,...j->...i", R, dX[..., 3:])], axis=-1)
+        return dX
 
     # ------------------------------------------------------------------ fused q -> m paths
     def tolerance_metric(self, robot: "Robot", q: Array, T_tol: Array, wrench: Array) -> Array:

@@ -141,6 +141,20 @@ class VJM(StiffnessModel):
         return ElementDeflections(dq=dq, links=np.zeros(batch + (robot.n, 6)), tool=np.zeros(batch + (6,)),
                                   base=np.zeros(batch + (6,)), tcp=(J @ dq[..., None])[..., 0])
 
+    def gravity_deflection(self, robot: "Robot", q: Array, axes: Axes = "base") -> Array:
+        """Gravity sag ``dX = J C_q (-g(q))`` (..., 6) at the TCP (links and payload; first order,
+        see :mod:`stiffopt.gravity`), m and rad, in ``axes``; one fused kernel pass."""
+        from .. import gravity as grav
+
+        tcp = check_axes(axes)
+        q = np.asarray(q, dtype=float)
+        _, dX = grav.gravity_deflection(robot, q)
+        if tcp:
+            R = kin.fk(robot.chain, q)[..., :3, :3]
+            dX = np.concatenate([np.einsum("...ji,...j->...i", R, dX[..., :3]),
+                                 np.einsum("...ji,...j->...i", R, dX[..., 3:])], axis=-1)
+        return dX
+
     def tolerance_metric(self, robot: "Robot", q: Array, T_tol: Array, wrench: Array) -> Array:
         if kin.use_compiled():
             return kin.kernels().tolerance_metric(robot.chain, robot.joint_compliance, q, T_tol, wrench, True)
