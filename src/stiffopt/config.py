@@ -47,6 +47,7 @@ __all__ = [
     "TaskSpec",
     "SearchSpec",
     "LimitsSpec",
+    "CompensateSpec",
     "TaskFileSpec",
     "TaskFile",
     "TaskSetup",
@@ -108,7 +109,10 @@ class RobotSpec(_Spec):
     joint values), where meshes are (``package_dirs``, relative to the config file), ``xacro_args``,
     an ``srdf`` (disabled collision pairs), the tool, and joint compliances (rad/(N m): a list in
     joint order, a mapping by joint name, a compliance file, or ``{assume: 1.0e-4}`` for a
-    relative ranking only)."""
+    relative ranking only), the ``payload`` at the TCP (``{mass: kg, com: [x, y, z] m in the TCP
+    frame, inertia: [ixx, ixy, ixz, iyy, iyz, izz] kg m^2}``) and the ``mount`` that sets gravity
+    (``floor`` (default), ``ceiling``, ``wall``, ``{rpy: [r, p, y]}`` or ``{matrix: 4x4}``:
+    ``T_world_base`` with world z up); see docs/user_guide.md, "Gravity sag and compensation"."""
 
     name: str = "iiwa14"
     urdf: str | None = None
@@ -120,6 +124,8 @@ class RobotSpec(_Spec):
     srdf: str | None = None
     tool: ToolSpec = ToolSpec()
     joint_compliance: list[float] | dict[str, float] | str | None = None
+    payload: "Payload | None" = None
+    mount: "MountSpec | None" = None
     stiffness: "StiffnessSpec" = Field(default_factory=lambda: StiffnessSpec.model_construct(model="vjm"))
 
     @model_validator(mode="after")
@@ -153,6 +159,10 @@ class RobotSpec(_Spec):
         spec = self.stiffness
         if spec.model != "vjm" or spec.params():
             robot = robot.with_stiffness_model(spec.build())
+        if self.payload is not None:
+            robot = robot.with_payload(self.payload)
+        if self.mount is not None:
+            robot = robot.with_mount(self.mount)
         return robot
 
 
@@ -196,7 +206,23 @@ class StiffnessSpec(BaseModel):
             raise ConfigError(str(exc)) from None
 
 
+from .gravity import MountSpec, Payload  # noqa: E402  (the schemas of the gravity concept)
+
 RobotSpec.model_rebuild()
+
+
+class CompensateSpec(_Spec):
+    """Deflection compensation of exported joint commands (``compensate:`` in optimise, path and
+    study configs): ``gravity`` (the arm's and the payload's weight; needs link inertials) and
+    ``process`` (the process wrench's mean). The commanded joints ``q_command = q + C_q (g(q) -
+    J^T F)`` (:func:`stiffopt.gravity.compensate`) are written next to the nominal ones."""
+
+    gravity: bool = False
+    process: bool = False
+
+    @property
+    def active(self) -> bool:
+        return self.gravity or self.process
 
 
 def stiffness_from_option(text: str):

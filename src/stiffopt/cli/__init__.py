@@ -11,12 +11,13 @@ no command, an unknown command and ``from stiffopt.cli import app`` load every c
 from __future__ import annotations
 
 #: the command modules, in the order their commands are listed by ``stiffopt --help``
-MODULES = ("core_cmds", "metrics_cmds", "optimise_cmds", "study_cmds", "identify_cmds", "view_cmds",
+MODULES = ("core_cmds", "compensate_cmds", "metrics_cmds", "optimise_cmds", "study_cmds", "identify_cmds", "view_cmds",
            "plot_cmds", "path_cmds", "kernel_cmds")
 
 #: command name -> the module that registers it (tests check this against every module)
 COMMANDS = {
     "robots": "core_cmds", "compliance": "core_cmds", "small-angle": "core_cmds",
+    "compensate": "compensate_cmds",
     "metrics": "metrics_cmds", "evaluate": "metrics_cmds",
     "optimise": "optimise_cmds",
     "study": "study_cmds", "study-export": "study_cmds", "study-check": "study_cmds",

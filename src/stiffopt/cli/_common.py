@@ -170,3 +170,31 @@ def with_stiffness(robot, text):
     from ..config import stiffness_from_option
 
     return robot.with_stiffness_model(stiffness_from_option(text))
+
+
+# ---------------------------------------------------------------------- gravity options
+PayloadOpt = Annotated[Optional[str], typer.Option(
+    "--payload", help="Payload at the TCP: 'MASS X Y Z' (kg; centre of mass in the TCP frame, m).")]
+MountOpt = Annotated[Optional[str], typer.Option(
+    "--mount", help="How the base is mounted (sets gravity): floor (default), ceiling, wall, or 'R P Y' (rad).")]
+
+
+def with_gravity_options(robot, payload: str | None, mount: str | None, gravity: bool, flag: str):
+    """``robot`` with ``--payload`` and ``--mount``; with ``gravity`` the robot must have inertials
+    (a one-line ConfigError otherwise). ``--payload``/``--mount`` without the gravity flag is an
+    InputError (they would change nothing)."""
+    from ..gravity import parse_payload, require_inertials
+
+    if (payload is not None or mount is not None) and not gravity:
+        raise InputError(f"--payload and --mount act through gravity: add {flag}")
+    if payload is not None:
+        robot = robot.with_payload(parse_payload(payload))
+    if mount is not None:
+        m = mount.strip()
+        if m in ("floor", "ceiling", "wall"):
+            robot = robot.with_mount(m)
+        else:
+            robot = robot.with_mount({"rpy": tuple(parse_vector(m, "--mount", 3))})
+    if gravity:
+        require_inertials(robot, flag)
+    return robot

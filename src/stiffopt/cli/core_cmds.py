@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ._app import app
-from ._common import (WRENCH_AXES, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, check_q, load_cli_robot, parse_vector,
+from ._common import (WRENCH_AXES, MountOpt, PayloadOpt, with_gravity_options, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, check_q, load_cli_robot, parse_vector,
                       print_json, singular_warning, tool_from_xyz_rpy, unit_table)
 
 RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")]
@@ -64,12 +64,16 @@ def compliance_cmd(
     base: BaseOpt = None,
     package_dir: PackageDirOpt = None,
     stiffness: StiffnessOpt = None,
+    gravity: Annotated[bool, typer.Option("--gravity", help="Add the gravity sag of the arm and its payload (needs link inertials).")] = False,
+    payload: PayloadOpt = None,
+    mount: MountOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Cartesian compliance C_x = J C_q J^T at the TCP (eq. 2.4), its eigen-decomposition, and the
     deflection dX = C_x F under --wrench (given at the TCP in TCP axes, like every process wrench;
-    the deflection is printed in --axes). Without --q the robot's display configuration is used
-    (and said so)."""
+    the deflection is printed in --axes). With --gravity also the gravity torque g(q) and the
+    gravity sag dX_g = J C_q (-g(q)) of the arm and --payload (TCP point, base axes), and the total
+    with the wrench. Without --q the robot's display configuration is used (and said so)."""
     import stiffopt
     from stiffopt.errors import InputError
 
@@ -78,6 +82,7 @@ def compliance_cmd(
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
                        tool=tool_from_xyz_rpy(tool_xyz, tool_rpy), joint_compliance=_joint_compliance(joint_compliance))
     r = with_stiffness(r, stiffness)
+    r = with_gravity_options(r, payload, mount, gravity, "--gravity")
     qv = parse_vector(q, "--q", r.n, deg=deg)
     F = parse_vector(wrench, "--wrench", 6)
     default_q = qv is None
@@ -102,6 +107,17 @@ def compliance_cmd(
         out["wrench_axes"] = "tcp"
         out["deflection_tcp"] = d_tcp
         out["deflection"] = d_tcp if axes == "tcp" else np.concatenate([R @ d_tcp[:3], R @ d_tcp[3:]])
+    if gravity:
+        tau_g = r.gravity_torque(qv)
+        d_g = r.gravity_deflection(qv, axes="base")
+        d_w = np.zeros(6) if F is None else np.concatenate([R @ d_tcp[:3], R @ d_tcp[3:]])
+        out.update({"gravity": r.gravity, "gravity_axes": "base", "gravity_unit": "m/s^2",
+                    "payload": None if r.payload is None else r.payload.describe(),
+                    "gravity_torque": tau_g, "gravity_torque_unit": "N m (N for prismatic joints); "
+                    "the torque that holds the arm (Pinocchio's g(q))",
+                    "deflection_gravity": d_g, "deflection_gravity_axes": "base",
+                    "deflection_total": d_g + d_w, "deflection_total_axes": "base",
+                    "deflection_model": "first order: J C_q (J^T F - g(q)) at q"})
     if json_out:
         print_json(out)
         return
@@ -131,6 +147,16 @@ def compliance_cmd(
         con.print(f"wrench F = {np.array2string(F, precision=4)} N, N m ({WRENCH_AXES})")
         con.print(f"deflection dX = C_x F ({axes} axes): dx = {np.array2string(d[:3] * 1e3, precision=4)} mm, "
                   f"rotation = {np.array2string(d[3:] * 1e3, precision=4)} mrad")
+    if gravity:
+        pl = r.payload
+        con.print(f"gravity {np.array2string(r.gravity, precision=4)} m/s^2 (base axes); payload "
+                  + ("none" if pl is None else f"{pl.mass:g} kg at {list(pl.com)} m (TCP frame)"))
+        con.print(f"gravity torque g(q) = {np.array2string(out['gravity_torque'], precision=2)} N m (holds the arm)")
+        for key, what in (("deflection_gravity", "gravity sag dX_g = J C_q (-g)"),
+                          ("deflection_total", "total (gravity + wrench)")):
+            d = out[key]
+            con.print(f"{what} (base axes): {np.array2string(d[:3] * 1e6, precision=1)} um, "
+                      f"{np.array2string(d[3:] * 1e6, precision=1)} urad")
 
 
 def _joint_compliance(text: str | None):

@@ -1,11 +1,17 @@
 <?xml version="1.0"?>
 <!-- Kuka LBR iiwa 14 R820 for stiffopt. Kinematics as in iiwa_stack / Drake iiwa14 descriptions
      (same joint axes, signs and zero pose). Limits from the KUKA datasheet. Primitive geometry only.
+     Inertials (mass, centre of mass, inertia) from Drake's iiwa14_no_collision.urdf (see README.md).
      See README.md in this folder for the source of every number. -->
 <robot name="iiwa14">
   <material name="Orange"><color rgba="1.0 0.4235 0.0392 1.0"/></material>
   <material name="Grey"><color rgba="0.4 0.4 0.4 1.0"/></material>
   <link name="iiwa_link_0">
+    <inertial>
+      <origin xyz="-0.1 0 0.07" rpy="0 0 0"/>
+      <mass value="5"/>
+      <inertia ixx="0.05" ixy="0" ixz="0" iyy="0.06" iyz="0" izz="0.03"/>
+    </inertial>
     <visual>
       <origin xyz="0 0 0.07875" rpy="0 0 0"/>
       <geometry><cylinder radius="0.11" length="0.1575"/></geometry>
@@ -24,6 +30,11 @@
     <limit lower="-2.967059728390" upper="2.967059728390" effort="320" velocity="1.483529864195"/>
   </joint>
   <link name="iiwa_link_1">
+    <inertial>
+      <origin xyz="0 -0.03 0.12" rpy="0 0 0"/>
+      <mass value="5.76"/>
+      <inertia ixx="0.033" ixy="0" ixz="0" iyy="0.0333" iyz="0" izz="0.0123"/>
+    </inertial>
     <visual>
       <origin xyz="0 0 0.10125" rpy="0 0 0"/>
       <geometry><cylinder radius="0.075" length="0.2025"/></geometry>
@@ -42,6 +53,11 @@
     <limit lower="-2.094395102393" upper="2.094395102393" effort="320" velocity="1.483529864195"/>
   </joint>
   <link name="iiwa_link_2">
+    <inertial>
+      <origin xyz="0.0003 0.059 0.042" rpy="0 0 0"/>
+      <mass value="6.35"/>
+      <inertia ixx="0.0305" ixy="0" ixz="0" iyy="0.0304" iyz="0" izz="0.011"/>
+    </inertial>
     <visual>
       <origin xyz="0 0.10225 0" rpy="-1.5707963267948966 0 0"/>
       <geometry><cylinder radius="0.075" length="0.2045"/></geometry>
@@ -60,6 +76,11 @@
     <limit lower="-2.967059728390" upper="2.967059728390" effort="176" velocity="1.745329251994"/>
   </joint>
   <link name="iiwa_link_3">
+    <inertial>
+      <origin xyz="0 0.03 0.13" rpy="0 0 0"/>
+      <mass value="3.5"/>
+      <inertia ixx="0.025" ixy="0" ixz="0" iyy="0.0238" iyz="0" izz="0.0076"/>
+    </inertial>
     <visual>
       <origin xyz="0 0 0.10775" rpy="0 0 0"/>
       <geometry><cylinder radius="0.07" length="0.2155"/></geometry>
@@ -78,6 +99,11 @@
     <limit lower="-2.094395102393" upper="2.094395102393" effort="176" velocity="1.308996938996"/>
   </joint>
   <link name="iiwa_link_4">
+    <inertial>
+      <origin xyz="0 0.067 0.034" rpy="0 0 0"/>
+      <mass value="3.5"/>
+      <inertia ixx="0.017" ixy="0" ixz="0" iyy="0.0164" iyz="0" izz="0.006"/>
+    </inertial>
     <visual>
       <origin xyz="0 0.09225 0" rpy="-1.5707963267948966 0 0"/>
       <geometry><cylinder radius="0.07" length="0.1845"/></geometry>
@@ -96,6 +122,11 @@
     <limit lower="-2.967059728390" upper="2.967059728390" effort="110" velocity="2.268928027593"/>
   </joint>
   <link name="iiwa_link_5">
+    <inertial>
+      <origin xyz="0.0001 0.021 0.076" rpy="0 0 0"/>
+      <mass value="3.5"/>
+      <inertia ixx="0.01" ixy="0" ixz="0" iyy="0.0087" iyz="0" izz="0.00449"/>
+    </inertial>
     <visual>
       <origin xyz="0 0 0.10775" rpy="0 0 0"/>
       <geometry><cylinder radius="0.065" length="0.2155"/></geometry>
@@ -114,6 +145,11 @@
     <limit lower="-2.094395102393" upper="2.094395102393" effort="40" velocity="2.356194490192"/>
   </joint>
   <link name="iiwa_link_6">
+    <inertial>
+      <origin xyz="0 0.0006 0.0004" rpy="0 0 0"/>
+      <mass value="1.8"/>
+      <inertia ixx="0.0049" ixy="0" ixz="0" iyy="0.0047" iyz="0" izz="0.0036"/>
+    </inertial>
     <visual>
       <origin xyz="0 0.0405 0" rpy="-1.5707963267948966 0 0"/>
       <geometry><cylinder radius="0.06" length="0.081"/></geometry>
@@ -132,6 +168,11 @@
     <limit lower="-3.054326190990" upper="3.054326190990" effort="40" velocity="2.356194490192"/>
   </joint>
   <link name="iiwa_link_7">
+    <inertial>
+      <origin xyz="0 0 0.02" rpy="0 0 0"/>
+      <mass value="1.2"/>
+      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.001" iyz="0" izz="0.001"/>
+    </inertial>
     <visual>
       <origin xyz="0 0 0.0225" rpy="0 0 0"/>
       <geometry><cylinder radius="0.05" length="0.045"/></geometry>
