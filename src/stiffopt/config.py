@@ -475,6 +475,7 @@ class TaskFileSpec(_Spec):
     tasks: list[TaskSpec] | None = None
     search: SearchSpec = SearchSpec()
     limits: LimitsSpec = LimitsSpec()
+    compensate: CompensateSpec = CompensateSpec()
 
     @model_validator(mode="after")
     def _one_task_key(self):
@@ -541,6 +542,11 @@ class TaskFile:
         specs = [s.task] if s.task is not None else list(s.tasks)
         where = (lambda i: "task") if s.task is not None else (lambda i: f"tasks[{i}]")
         tasks = [wrap(where(i), t.build) for i, t in enumerate(specs)]
+        if s.compensate.active:
+            from .gravity import check_compensation
+
+            wrap("compensate", lambda: check_compensation(robot, s.compensate.gravity, s.compensate.process,
+                                                          process, "compensate"))
         options = wrap("search", lambda: s.search.build(base_dir=self.base_dir, **search_overrides))
         return TaskSetup(robot, process, metric, obstacles, tasks, options)
 

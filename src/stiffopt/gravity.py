@@ -51,7 +51,8 @@ if TYPE_CHECKING:
 
 __all__ = ["STANDARD_GRAVITY", "Payload", "MountSpec", "mount_pose", "gravity_in_base", "link_inertials",
            "gravity_torque", "gravity_torque_numpy", "gravity_deflection", "payload_wrench",
-           "Equilibrium", "solve_equilibrium", "Compensation", "compensate", "parse_payload", "MOUNTS"]
+           "Equilibrium", "solve_equilibrium", "Compensation", "compensate", "parse_payload", "MOUNTS",
+           "check_compensation", "process_wrench"]
 
 Array = NDArray[np.float64]
 STANDARD_GRAVITY = 9.80665  # m/s^2 (CGPM 1901)
@@ -363,22 +364,24 @@ class Equilibrium:
 
 
 def _joint_load(robot: "Robot", q: Array, F_base: Array | None, gravity: bool) -> Array:
-    """``g(q) - J(q)^T F`` (n,) N m at one configuration."""
-    t = gravity_torque(robot, q) if gravity else np.zeros(robot.n)
+    """``g(q) - J(q)^T F`` (..., n) N m; F (6,) or (..., 6) on the tool at the TCP, base axes."""
+    q = np.asarray(q, dtype=float)
+    t = gravity_torque(robot, q) if gravity else np.zeros(q.shape)
     if F_base is not None:
         J = robot.jacobian(q, check=False)
-        t = t - J.T @ F_base
+        t = t - np.einsum("...ji,...j->...i", J, np.broadcast_to(F_base, q.shape[:-1] + (6,)))
     return t
 
 
 def solve_equilibrium(robot: "Robot", theta: ArrayLike, wrench: ArrayLike | None = None, *,
                       gravity: bool = True, tol: float = 1e-13, max_iter: int = 200) -> Equilibrium:
-    """Solve ``K_q (theta - q) = g(q) - J(q)^T F`` for the links' configuration q (one configuration).
+    """Solve ``K_q (theta - q) = g(q) - J(q)^T F`` for the links' configuration q; theta (n,) or a
+    batch (..., n) rad (then every field of the result has that batch; ``residual`` is the largest).
 
     Fixed-point iteration ``q <- theta - C_q (g(q) - J(q)^T F)``: a contraction where the joint
     stiffness dominates the gravity and wrench stiffness (``|C_q d(g - J^T F)/dq| < 1``), linear
-    rate about that ratio (1e-2 for typical arms). ``wrench`` (6,) N, N m on the tool at the TCP
-    point in base axes, held fixed in base axes while the arm deflects.
+    rate about that ratio (1e-2 for typical arms). ``wrench`` (6,) or (..., 6) N, N m on the tool at
+    the TCP point in base axes, held fixed in base axes while the arm deflects.
 
     Raises:
         IncompatibleError: no convergence (the arm buckles under its load: gravity is stiffer
@@ -391,22 +394,27 @@ def solve_equilibrium(robot: "Robot", theta: ArrayLike, wrench: ArrayLike | None
     step = np.inf
     for it in range(1, max_iter + 1):
         q_new = th - c * _joint_load(robot, q, F, gravity)
-        step = float(np.max(np.abs(q_new - q)))
+        step = float(np.max(np.abs(q_new - q))) if q.size else 0.0
         q = q_new
-        if step <= tol * max(1.0, float(np.max(np.abs(q)))):
+        if not np.isfinite(step):
+            break
+        if step <= tol * max(1.0, float(np.max(np.abs(q))) if q.size else 1.0):
             break
     else:
+        step = np.inf
+    if not np.isfinite(step):
         raise IncompatibleError(f"{robot.name}: the elastic-joint equilibrium did not converge in {max_iter} "
-                                f"iterations (last step {step:.3g} rad): the load is too large for the joint stiffness")
+                                "iterations: the load is too large for the joint stiffness (the arm would buckle)")
     t = _joint_load(robot, q, F, gravity)
     k = np.where(c > 0, 1.0 / np.where(c > 0, c, 1.0), 0.0)
-    res = float(np.max(np.abs(np.where(c > 0, k * (th - q) - t, 0.0)))) if robot.n else 0.0
+    res = float(np.max(np.abs(np.where(c > 0, k * (th - q) - t, 0.0)))) if q.size else 0.0
     return Equilibrium(q=q, theta=th, torque=t, residual=res, iterations=it)
 
 
 @dataclass(frozen=True)
 class Compensation:
-    """A compensated joint command and the TCP error it removes (one configuration).
+    """A compensated joint command and the TCP error it removes, for one configuration (n,) or a
+    batch (N, n) (every field then has the batch; the residuals are (N,)).
 
     Attributes:
         q_nominal: (n,) rad, the configuration the program asks for (links' target).
@@ -423,6 +431,8 @@ class Compensation:
         exact: True when the compensation is exact within the model (VJM); False for models with
             compliant links/tool/base (first order there).
         iterations: fixed-point iterations of the equilibrium solve.
+        load_ratio: (n,) ``|torque| / effort_limit`` (the joint-torque check of thesis table 5.2
+            with the real load; > 1: the joint cannot hold it); NaN where no limit is known.
     """
 
     q_nominal: Array
@@ -431,21 +441,40 @@ class Compensation:
     error_uncompensated: Array
     error_uncompensated_exact: Array
     error_compensated: Array
-    residual_position: float
-    residual_rotation: float
+    residual_position: float | Array
+    residual_rotation: float | Array
     gravity: bool
     process: bool
     exact: bool
     iterations: int
+    load_ratio: Array
+
+    def describe(self) -> dict[str, Any]:
+        """What outputs record: the flags, the largest correction (rad), the largest uncompensated
+        error and the largest residual (m, rad; TCP point, base axes), the largest load ratio."""
+        e = np.asarray(self.error_uncompensated_exact).reshape(-1, 6)
+        return {"gravity": self.gravity, "process": self.process, "exact": self.exact,
+                "model": "VJM elastic joints: q_command = q + C_q (g(q) - J^T F)"
+                         + ("" if self.exact else " - J^+ dX_rest (first order for link/tool/base compliances)"),
+                "max_correction": float(np.max(np.abs(np.asarray(self.q_command) - np.asarray(self.q_nominal)))),
+                "max_error_uncompensated_position": float(np.max(np.linalg.norm(e[:, :3], axis=-1))),
+                "max_error_uncompensated_rotation": float(np.max(np.linalg.norm(e[:, 3:], axis=-1))),
+                "max_residual_position": float(np.max(self.residual_position)),
+                "max_residual_rotation": float(np.max(self.residual_rotation)),
+                "max_load_ratio": float(np.nanmax(self.load_ratio)) if np.any(np.isfinite(self.load_ratio)) else None,
+                "units": "rad, m, rad, 1", "point": "tcp", "axes": "base"}
 
 
 def _pose_error(T: Array, T0: Array) -> Array:
-    """``[p - p0, rotvec(R R0^T)]`` (6,) in base axes (m, rad)."""
+    """``[p - p0, rotvec(R R0^T)]`` (..., 6) in base axes (m, rad)."""
     from scipy.spatial.transform import Rotation
 
-    d = np.empty(6)
-    d[:3] = T[:3, 3] - T0[:3, 3]
-    d[3:] = Rotation.from_matrix(T[:3, :3] @ T0[:3, :3].T).as_rotvec()
+    T = np.asarray(T, float)
+    T0 = np.broadcast_to(T0, T.shape)
+    d = np.empty(T.shape[:-2] + (6,))
+    d[..., :3] = T[..., :3, 3] - T0[..., :3, 3]
+    Rr = np.einsum("...ij,...kj->...ik", T[..., :3, :3], T0[..., :3, :3]).reshape(-1, 3, 3)
+    d[..., 3:] = Rotation.from_matrix(Rr).as_rotvec().reshape(T.shape[:-2] + (3,))
     return d
 
 
@@ -459,14 +488,15 @@ def compensate(robot: "Robot", q_nominal: ArrayLike, wrench: ArrayLike | None = 
     redundant arms), and the reported residual is the first-order prediction's.
 
     Args:
-        q_nominal: (n,) rad, within the joint limits.
-        wrench: process wrench on the tool (6,) N, N m at the TCP, in ``wrench_axes`` at the nominal
-            pose (``"tcp"``, the convention of every command and config, or ``"base"``); None: none.
+        q_nominal: (n,) or (N, n) rad, within the joint limits.
+        wrench: process wrench on the tool (6,) or (N, 6) N, N m at the TCP, in ``wrench_axes`` at
+            the nominal pose (``"tcp"``, the convention of every command and config, or
+            ``"base"``); None: none.
         gravity: include the gravity load (links and payload); needs inertials.
     """
     q = robot.check_q(q_nominal)
-    if q.ndim != 1:
-        raise InputError(f"compensate takes one configuration (n,), got shape {q.shape}")
+    if q.ndim not in (1, 2):
+        raise InputError(f"compensate takes one configuration (n,) or a batch (N, n), got shape {q.shape}")
     if gravity:
         require_inertials(robot, "gravity compensation")
     T0 = robot.fk(q)
@@ -474,35 +504,60 @@ def compensate(robot: "Robot", q_nominal: ArrayLike, wrench: ArrayLike | None = 
     if wrench is not None:
         from .stiffness.base import check_wrench
 
-        F = check_wrench(wrench).astype(float)
+        F = np.broadcast_to(check_wrench(wrench).astype(float), q.shape[:-1] + (6,)).copy()
         if wrench_axes == "tcp":
-            R = T0[:3, :3]
-            F = np.concatenate([R @ F[:3], R @ F[3:]])
+            R = T0[..., :3, :3]
+            F = np.concatenate([np.einsum("...ij,...j->...i", R, F[..., :3]),
+                                np.einsum("...ij,...j->...i", R, F[..., 3:])], axis=-1)
         elif wrench_axes != "base":
             raise InputError(f"wrench_axes must be 'base' or 'tcp', got {wrench_axes!r}")
     tau = _joint_load(robot, q, F, gravity)
     theta = q + robot.joint_compliance * tau
     J = robot.jacobian(q, check=False)
-    dX_joint = J @ (-robot.joint_compliance * tau)
+    dX_joint = np.einsum("...ij,...j->...i", J, -robot.joint_compliance * tau)
     model = robot.stiffness_model
     exact = model.name == "vjm"
-    dX_model = dX_joint
+    rest = np.zeros(q.shape[:-1] + (6,))
     if not exact:
         # the whole model's first-order deflection: gravity (its own method) plus the wrench
-        dX_model = model.gravity_deflection(robot, q, axes="base") if gravity else np.zeros(6)
+        dX_model = model.gravity_deflection(robot, q, axes="base") if gravity else np.zeros_like(rest)
         if F is not None:
             dX_model = dX_model + model.deflection(robot, q, F, axes="base")
-        theta = theta - np.linalg.pinv(J) @ (dX_model - dX_joint)
+        rest = dX_model - dX_joint
+        theta = theta - np.einsum("...ij,...j->...i", np.linalg.pinv(J), rest)
     eq0 = solve_equilibrium(robot, q, F, gravity=gravity)
-    err0 = _pose_error(robot.fk(eq0.q, check=False), T0)
+    err0 = _pose_error(robot.fk(eq0.q, check=False), T0) + rest
     eq1 = solve_equilibrium(robot, theta, F, gravity=gravity)
-    if exact:
-        err1 = _pose_error(robot.fk(eq1.q, check=False), T0)
-    else:  # the joints land on theta - C_q tau(q) exactly; the rest is the model's first order
-        err1 = _pose_error(robot.fk(eq1.q, check=False), T0) + (dX_model - dX_joint)
-    return Compensation(q_nominal=q, q_command=theta, torque=tau, error_uncompensated=dX_model,
-                        error_uncompensated_exact=err0 + (dX_model - dX_joint), error_compensated=err1,
-                        residual_position=float(np.linalg.norm(err1[:3])),
-                        residual_rotation=float(np.linalg.norm(err1[3:])),
+    # the joints land exactly (VJM); the rest of a richer model is its first-order prediction
+    err1 = _pose_error(robot.fk(eq1.q, check=False), T0) + rest
+    lim = np.asarray(robot.effort_limit, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(np.isfinite(lim) & (lim > 0), np.abs(tau) / np.where(lim > 0, lim, 1.0), np.nan)
+    rp = np.linalg.norm(err1[..., :3], axis=-1)
+    rr = np.linalg.norm(err1[..., 3:], axis=-1)
+    return Compensation(q_nominal=q, q_command=theta, torque=tau, error_uncompensated=dX_joint + rest,
+                        error_uncompensated_exact=err0, error_compensated=err1,
+                        residual_position=float(rp) if q.ndim == 1 else rp,
+                        residual_rotation=float(rr) if q.ndim == 1 else rr,
                         gravity=bool(gravity), process=F is not None, exact=exact,
-                        iterations=eq1.iterations)
+                        iterations=eq1.iterations, load_ratio=ratio)
+
+
+def process_wrench(process) -> Array | None:
+    """The mean process wrench (6,) N, N m at the TCP in TCP axes, or None without one."""
+    w = getattr(process, "wrench", None)
+    return None if w is None else np.asarray(w.mean, dtype=float)
+
+
+def check_compensation(robot: "Robot", gravity: bool, process_flag: bool, process, where: str = "compensate") -> None:
+    """Refuse a ``compensate:`` section that cannot be honoured, in one line: gravity without link
+    inertials, process without a process wrench.
+
+    Raises:
+        ConfigError: naming the field.
+    """
+    if gravity:
+        require_inertials(robot, f"{where}.gravity")
+    if process_flag and process_wrench(process) is None:
+        raise ConfigError(f"{where}.process: the process has no wrench to compensate; give process.wrench "
+                          "or set compensate.process: false")

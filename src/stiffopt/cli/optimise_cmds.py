@@ -48,10 +48,20 @@ def optimise_cmd(
         results = optimise_many(robot, setup.tasks, setup.metric, setup.process, setup.obstacles,
                                 setup.options).results
     names = [t.name or f"task {i}" for i, t in enumerate(setup.tasks)]
+    comps = _compensations(robot, results, tf.spec.compensate, setup.process)
     if json_out:
         out = []
-        for name, res in zip(names, results):
+        for name, res, comp in zip(names, results, comps):
             d = res.to_dict()
+            if comp is not None:  # commanded joints next to the nominal ones (compensate: in the task file)
+                d["best"]["q_command"] = comp.q_command[0].tolist()
+                for k, sd in enumerate(d["solutions"]):
+                    sd["q_command"] = comp.q_command[k + 1].tolist()
+                d["compensation"] = {**comp.describe(),
+                                     "best_error_uncompensated": comp.error_uncompensated_exact[0].tolist(),
+                                     "best_residual_position": float(comp.residual_position[0]),
+                                     "best_residual_rotation": float(comp.residual_rotation[0]),
+                                     "best_load_ratio": comp.load_ratio[0].tolist()}
             d["task"] = name
             d["joint_names"] = list(robot.joint_names)
             d["ratio"] = res.ratio
@@ -69,6 +79,43 @@ def optimise_cmd(
                                                  "evaluated": int(sum(r.evaluated for r in results))})
         return
     _print_tables(robot, names, results, tf.source)
+    _print_compensation(robot, names, comps)
+
+
+def _compensations(robot, results, spec, process) -> list:
+    """Per result, the :class:`~stiffopt.gravity.Compensation` of its best and ranked solutions
+    (``compensate:`` of the task file), or None (inactive, unreachable)."""
+    if not spec.active:
+        return [None] * len(results)
+    from ..gravity import compensate, process_wrench
+
+    F = process_wrench(process) if spec.process else None
+    out = []
+    for res in results:
+        if not res.reachable or res.best is None:
+            out.append(None)
+            continue
+        Q = np.array([res.best.q] + [s.q for s in res.solutions])
+        out.append(compensate(robot, Q, F, gravity=spec.gravity, wrench_axes="tcp"))
+    return out
+
+
+def _print_compensation(robot, names, comps) -> None:
+    from rich.console import Console
+
+    con = Console(width=min(Console().width, 80))
+    for name, c in zip(names, comps):
+        if c is None:
+            continue
+        what = " and ".join(k for k, v in (("gravity", c.gravity), ("process wrench", c.process)) if v)
+        e = c.error_uncompensated_exact[0]
+        con.print(f"{name}: compensated command of the best configuration ({what}): q_command = "
+                  f"{np.array2string(np.degrees(c.q_command[0]), precision=3)} deg; TCP error without it "
+                  f"{np.linalg.norm(e[:3]) * 1e6:.1f} um, {np.linalg.norm(e[3:]) * 1e6:.1f} urad; residual "
+                  f"{c.residual_position[0] * 1e6:.2g} um" + ("" if c.exact else " (first order)"))
+        if np.nanmax(c.load_ratio[0]) > 1:
+            j = int(np.nanargmax(c.load_ratio[0]))
+            con.print(f"[red]joint {robot.joint_names[j]} carries {c.load_ratio[0][j]:.2f} x its torque limit[/red]")
 
 
 def verdict_line(res, level: float = 0.95) -> str:

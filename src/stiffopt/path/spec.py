@@ -32,7 +32,7 @@ from typing import Annotated, Any, Literal, Union
 import numpy as np
 from pydantic import Discriminator, Field, Tag, ValidationError, model_validator
 
-from ..config import (MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, StrokeSpec, TaskFile,
+from ..config import (CompensateSpec, MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, StrokeSpec, TaskFile,
                       TaskFileSpec, TaskSpec, _Spec, format_validation_error)
 from ..configfile import read_yaml_file
 from ..errors import ConfigError, FileFormatError, StiffoptError
@@ -140,6 +140,7 @@ class PathFileSpec(_Spec):
     search: SearchSpec = SearchSpec()
     path: PathSpec
     objective: Literal["max", "mean"] = "max"
+    compensate: CompensateSpec = CompensateSpec()
 
 
 def read_waypoint_csv(path: str | Path, name: str = "path.waypoints.csv") -> tuple[np.ndarray, np.ndarray]:
@@ -266,7 +267,7 @@ class PathFile:
         try:
             tasks = waypoint_task_specs(P, A, s.path)
             tspec = TaskFileSpec(robot=s.robot, process=s.process, metric=s.metric, obstacles=s.obstacles,
-                                 tasks=tasks, search=s.search)
+                                 tasks=tasks, search=s.search, compensate=s.compensate)
         except ValidationError as exc:
             raise ConfigError(f"{self.name}: path.waypoints: {format_validation_error(exc, TaskFileSpec)}") from None
         except StiffoptError as exc:

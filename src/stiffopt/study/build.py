@@ -101,6 +101,11 @@ class StudyContext:
 
             wrap("search.strict_collision", lambda: CollisionChecker(robot, (), self_collision=False, strict=True))
         process = wrap("process", spec.process.build)
+        if spec.compensate.active:  # refused before any work: gravity without inertials, process without wrench
+            from ..gravity import check_compensation
+
+            wrap("compensate", lambda: check_compensation(robot, spec.compensate.gravity, spec.compensate.process,
+                                                          process, "compensate"))
         mets, names = [], []
         for i, m in enumerate(spec.metrics):
             metric = wrap(f"metrics[{i}]", m.build)

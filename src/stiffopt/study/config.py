@@ -54,7 +54,7 @@ class _Spec(BaseModel):
 # ---------------------------------------------------------------------- shared pieces
 # robot/process/metric/obstacle/search schemas are shared with task files
 from ..config import MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, StrokeSpec  # noqa: E402
-from ..config import LimitsSpec, check_search_limits  # noqa: E402
+from ..config import CompensateSpec, LimitsSpec, check_search_limits  # noqa: E402
 from ..path.spec import PathSpec  # noqa: E402
 
 
@@ -250,6 +250,7 @@ class StudySpec(_Spec):
     recommend_margins: MarginsSpec = MarginsSpec()
     required_probability: Annotated[float, Field(gt=0, lt=1)] = 0.95
     limits: LimitsSpec = LimitsSpec()
+    compensate: CompensateSpec = CompensateSpec()
 
     @model_validator(mode="before")
     @classmethod
