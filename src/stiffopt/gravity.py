@@ -431,6 +431,8 @@ class Compensation:
         exact: True when the compensation is exact within the model (VJM); False for models with
             compliant links/tool/base (first order there).
         iterations: fixed-point iterations of the equilibrium solve.
+        outside_limits: () or (N,) bool, ``q_command`` beyond a joint limit (by more than 1e-9):
+            the controller will refuse or clip that command.
         load_ratio: (n,) ``|torque| / effort_limit`` (the joint-torque check of thesis table 5.2
             with the real load; > 1: the joint cannot hold it); NaN where no limit is known.
     """
@@ -448,6 +450,7 @@ class Compensation:
     exact: bool
     iterations: int
     load_ratio: Array
+    outside_limits: Array = None  # type: ignore[assignment]
 
     def describe(self) -> dict[str, Any]:
         """What outputs record: the flags, the largest correction (rad), the largest uncompensated
@@ -462,6 +465,7 @@ class Compensation:
                 "max_residual_position": float(np.max(self.residual_position)),
                 "max_residual_rotation": float(np.max(self.residual_rotation)),
                 "max_load_ratio": float(np.nanmax(self.load_ratio)) if np.any(np.isfinite(self.load_ratio)) else None,
+                "commands_outside_limits": int(np.count_nonzero(self.outside_limits)),
                 "units": "rad, m, rad, 1", "point": "tcp", "axes": "base"}
 
 
@@ -540,7 +544,8 @@ def compensate(robot: "Robot", q_nominal: ArrayLike, wrench: ArrayLike | None = 
                         residual_position=float(rp) if q.ndim == 1 else rp,
                         residual_rotation=float(rr) if q.ndim == 1 else rr,
                         gravity=bool(gravity), process=F is not None, exact=exact,
-                        iterations=eq1.iterations, load_ratio=ratio)
+                        iterations=eq1.iterations, load_ratio=ratio,
+                        outside_limits=np.any((theta < robot.lower - 1e-9) | (theta > robot.upper + 1e-9), axis=-1))
 
 
 def process_wrench(process) -> Array | None:

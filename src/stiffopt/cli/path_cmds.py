@@ -48,16 +48,33 @@ def path_cmd(
     if out is not None:
         written = write_path_outputs(out, tp, res, feed_rate=setup.path.feed_rate,
                                      velocity_scale=setup.path.velocity_scale,
-                                     robot_spec=pf.spec.robot.model_dump(mode="json"), base_dir=pf.base_dir)
+                                     robot_spec=pf.spec.robot.model_dump(mode="json"), base_dir=pf.base_dir,
+                                     compensation=pf.spec.compensate)
     if json_out:
         d = res.to_dict()
         d["stiffness_model"] = setup.robot.stiffness_model.describe()
+        if pf.spec.compensate.active:  # the waypoints' commanded joints (entry points; every point: --out)
+            from ..path.export import compensate_points, trajectory_points
+
+            pts = [p for p in trajectory_points(tp, res) if p.phase in ("feed", "path") and p.offset == 0.0]
+            c = compensate_points(tp, pts, pf.spec.compensate)
+            d["q_command"] = c.q_command.tolist()
+            d["compensation"] = c.describe()
         if out is not None:
             d["files"] = [str(p) for p in written]
         print_json(d)
         return
     _print(tp, res, written)
     typer.echo(setup.robot.stiffness_model.summary())
+    if pf.spec.compensate.active:
+        from ..path.export import compensate_points, trajectory_points
+
+        d = compensate_points(tp, trajectory_points(tp, res), pf.spec.compensate).describe()
+        typer.echo(f"compensated ({'+'.join(k for k in ('gravity', 'process') if d[k])}): largest TCP error "
+                   f"without it {d['max_error_uncompensated_position'] * 1e6:.1f} um, "
+                   f"{d['max_error_uncompensated_rotation'] * 1e6:.1f} urad; largest joint correction "
+                   f"{d['max_correction'] * 1e3:.3g} mrad; residual {d['max_residual_position'] * 1e6:.2g} um"
+                   + (" (joint_trajectory.yaml holds the commanded joints)" if written else ""))
 
 
 def _print(tp, res, written) -> None:

@@ -124,6 +124,10 @@ def to_jsonable(obj: Any) -> Any:
     return obj
 
 
+def _comp_flag(spec) -> str:
+    return "+".join(k for k in ("gravity", "process") if getattr(spec, k))
+
+
 def _figures(res: PathResult, out: Path, names) -> list[Path]:
     from ..figures._common import new_figure, save_figure
 
@@ -164,10 +168,33 @@ def trajectory_points(tp: Toolpath, res: PathResult) -> list:
     return [HolePoint(i, "path", 0.0, tp.T[i, :3, 3], res.q[i], float(res.metric[i])) for i in range(tp.W)]
 
 
+def compensate_points(tp: Toolpath, pts: list, spec) -> "Any":
+    """The :class:`~stiffopt.gravity.Compensation` of every trajectory point (``compensate:`` of
+    the path file, ``spec.gravity`` / ``spec.process``): gravity at every point, the waypoint's mean
+    process wrench (TCP axes) where the tool is in the material (milling points, drilling feed)."""
+    from ..gravity import compensate, process_wrench
+
+    Q = np.array([p.q for p in pts])
+    F = None
+    if spec.process:
+        F = np.zeros((len(pts), 6))
+        for k, p in enumerate(pts):
+            w = process_wrench(tp.processes[p.hole]) if p.phase in ("feed", "path") else None
+            if w is not None:
+                F[k] = w
+    return compensate(tp.robot, Q, F, gravity=spec.gravity, wrench_axes="tcp")
+
+
 def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, feed_rate: float = 0.01,
                        velocity_scale: float = 1.0, robot_spec: dict | None = None,
-                       base_dir: str | Path | None = None, figures: bool = True) -> list[Path]:
-    """Write the files of the module docstring into ``out_dir`` (created); returns their paths."""
+                       base_dir: str | Path | None = None, figures: bool = True,
+                       compensation=None) -> list[Path]:
+    """Write the files of the module docstring into ``out_dir`` (created); returns their paths.
+
+    ``compensation``: the path file's ``compensate:`` section (``gravity``, ``process``); when
+    active, ``trajectory.csv`` gains ``<joint>_command`` columns (rad) and ``compensated``,
+    ``joint_trajectory.yaml`` holds the commanded positions (flagged in its header comment) and
+    ``path_result.json`` a ``compensation`` section with the residual (see :mod:`stiffopt.gravity`)."""
     out = ensure_dir(out_dir, "--out folder")
     robot = tp.robot
     P = tp.T[:, :3, 3]
@@ -179,10 +206,12 @@ def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, fe
     Qp = np.array([p.q for p in pts])
     Pp = np.array([p.xyz for p in pts])
     times = trajectory_times(Qp, Pp, robot.velocity_limit, feed_rate, velocity_scale)
+    comp = compensate_points(tp, pts, compensation) if compensation is not None and compensation.active else None
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["waypoint", "phase", "offset", "time_from_start", "x", "y", "z", *robot.joint_names, "metric",
-                "within_tolerance", "reconfiguration_before"])
+                "within_tolerance", "reconfiguration_before"]
+               + ([f"{j}_command" for j in robot.joint_names] + ["compensated"] if comp is not None else []))
     first = {}
     for k, p in enumerate(pts):
         i = p.hole
@@ -192,19 +221,30 @@ def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, fe
         starts = k == 0 or pts[k - 1].hole != i
         w.writerow([i, p.phase, repr(float(p.offset)), repr(float(times[k])), *(repr(float(v)) for v in p.xyz),
                     *(repr(float(v)) for v in p.q), "" if np.isnan(p.metric) else repr(float(p.metric)),
-                    "" if (not entry or np.isnan(within[i])) else int(within[i]), int(recon[i] and starts)])
+                    "" if (not entry or np.isnan(within[i])) else int(within[i]), int(recon[i] and starts)]
+                   + ([*(repr(float(v)) for v in comp.q_command[k]), _comp_flag(compensation)] if comp is not None else []))
     written = [out / "trajectory.csv"]
     write_text(written[0], buf.getvalue())
-    jt = joint_trajectory(robot.joint_names, Qp, times, frame_id=robot.base)
+    jt = joint_trajectory(robot.joint_names, Qp if comp is None else comp.q_command, times, frame_id=robot.base)
     written.append(out / "joint_trajectory.yaml")
-    write_text(written[-1], "# trajectory_msgs/JointTrajectory (positions rad, time_from_start s + ns)\n"
-                  + yaml.safe_dump(jt, sort_keys=False, default_flow_style=None))
+    head = "# trajectory_msgs/JointTrajectory (positions rad, time_from_start s + ns)\n"
+    if comp is not None:
+        d = comp.describe()
+        head += (f"# COMPENSATED ({_comp_flag(compensation)}): positions are the commanded joints q_command = "
+                 "q + C_q (g(q) - J^T F) that put the TCP on the planned path (planned q: trajectory.csv); "
+                 f"largest correction {d['max_correction']:.6g} rad, residual {d['max_residual_position']:.3g} m\n")
+    write_text(written[-1], head + yaml.safe_dump(jt, sort_keys=False, default_flow_style=None))
     t_way = np.array([times[first.get(i, 0)] for i in range(tp.W)])
     replay = {"result": res.to_dict(), "points": P.tolist(), "axes": tp.T[:, :3, 2].tolist(),
               "kind": tp.kind, "time_from_start": t_way.tolist(), "within_tolerance": within.tolist(),
               "trajectory": {"waypoint": [p.hole for p in pts], "phase": [p.phase for p in pts],
                              "offset": [p.offset for p in pts], "time_from_start": times.tolist()},
               "robot": robot_spec or {"name": robot.name}, "base_dir": str(base_dir) if base_dir else None}
+    if comp is not None:
+        replay["compensation"] = {**comp.describe(), "q_command": comp.q_command.tolist(),
+                                  "error_uncompensated": comp.error_uncompensated_exact.tolist(),
+                                  "residual_position": np.asarray(comp.residual_position).tolist(),
+                                  "residual_rotation": np.asarray(comp.residual_rotation).tolist()}
     written.append(out / RESULT_NAME)
     write_text(written[-1], json.dumps(to_jsonable(replay), indent=1))
     if figures:

@@ -114,6 +114,65 @@ def recommendation(res: StudyResults) -> dict:
     return out
 
 
+def gravity_at_recommendation(res: StudyResults, rec: dict) -> dict | None:
+    """The gravity sag of the arm and its payload at the recommended placement (each hole's best
+    configuration; VJM first order, TCP point, base axes) and, with the study's ``compensate:``
+    section, the commanded joints; None without a recommendation. ``computed: False`` with a
+    ``reason`` when the robot has no link inertials or its files are gone."""
+    if rec.get("placement") is None:
+        return None
+    from ..config import ProcessSpec, RobotSpec
+    from ..errors import StiffoptError
+
+    try:
+        robot = RobotSpec.model_validate(res.config.get("robot", {})).build(res.meta.extra.get("base_dir"),
+                                                                            geometry=False)
+    except StiffoptError as exc:
+        return {"computed": False, "reason": f"the robot could not be loaded: {exc}"}
+    if not robot.has_inertials:
+        return {"computed": False, "reason": f"{robot.name} has no link inertials (give <inertial> in its description)"}
+    Q = np.array([h["q_best"] for h in rec["targets"]], float)
+    dX = robot.gravity_deflection(Q, check=False)
+    pos, rot = np.linalg.norm(dX[:, :3], axis=1), np.linalg.norm(dX[:, 3:], axis=1)
+    k = int(np.argmax(pos))
+    out = {"computed": True, "model": "VJM first order: dX_g = J C_q (-g(q)) at each hole's best configuration",
+           "point": "tcp", "axes": "base", "gravity": robot.gravity.tolist(), "gravity_unit": "m/s^2",
+           "payload": None if robot.payload is None else robot.payload.describe(),
+           "max_sag_um": float(pos[k] * 1e6), "max_sag_urad": float(rot.max() * 1e6),
+           "limiting_hole": int(rec["targets"][k]["hole"]),
+           "targets": [{"target": h["target"], "hole": h["hole"], "sag": dX[i].tolist(), "sag_um": float(pos[i] * 1e6),
+                        "sag_urad": float(rot[i] * 1e6)} for i, h in enumerate(rec["targets"])]}
+    comp = res.config.get("compensate") or {}
+    if comp.get("gravity") or comp.get("process"):
+        from ..gravity import compensate, process_wrench
+
+        F = process_wrench(ProcessSpec.model_validate(res.config["process"]).build()) if comp.get("process") else None
+        c = compensate(robot, Q, F, gravity=bool(comp.get("gravity")), wrench_axes="tcp")
+        out["compensation"] = c.describe()
+        for i, t in enumerate(out["targets"]):
+            t["q_command"] = c.q_command[i].tolist()
+    return out
+
+
+def gravity_text(g: dict | None) -> str:
+    """The gravity section in one line ("" without a recommendation)."""
+    if g is None:
+        return ""
+    if not g["computed"]:
+        return f"gravity sag not computed: {g['reason']}"
+    pl = g["payload"]
+    line = (f"gravity sag at the recommended placement: up to {g['max_sag_um']:.0f} um and "
+            f"{g['max_sag_urad']:.0f} urad (hole {g['limiting_hole']}; TCP, base axes; payload "
+            + ("none" if pl is None else f"{pl['mass']:g} kg") + ")")
+    c = g.get("compensation")
+    if c is not None:
+        line += (f"; compensated ({'+'.join(k for k in ('gravity', 'process') if c[k])}): residual "
+                 f"{c['max_residual_position'] * 1e6:.2g} um, commands in recommended.json")
+    else:
+        line += "; not compensated (compensate: {gravity: true} in the study file gives the commanded joints)"
+    return line
+
+
 def _fmt_margin(k: str, v) -> str:
     if v is None or not np.isfinite(v):
         return "unbounded"
@@ -221,6 +280,9 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
 
     ensure_dir(rep, "report folder")  # refuses a link or a file at report/
     rec = recommendation(res)
+    grav = gravity_at_recommendation(res, rec)
+    if grav is not None:
+        rec["gravity"] = grav
     jobs = figure_jobs(res)
     pose = _pose_job(res, rec)
     jobs = jobs + ([pose] if pose else [])
@@ -230,7 +292,8 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
     images = [(name, caption) for name, caption, *_ in jobs]
     _write(rep / "recommended.json", json.dumps(_jsonable(rec), indent=2))
     rec_txt = recommendation_text(rec)
-    _write(rep / "recommended.txt", rec_txt + "\n")
+    gtxt = gravity_text(grav)
+    _write(rep / "recommended.txt", rec_txt + "\n" + (gtxt + "\n" if gtxt else ""))
     summ = summary_rows(res)
     seeding = _seeding_summary(res)
     reasons = res.reason_counts()
@@ -340,6 +403,8 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
                          "<th>unreachable / missing neighbours</th><th>margins kept</th></tr>" + rr + "</table>")
         rec_html += pose_img
     out = e(str(res.out_dir))
+    gtxt = gravity_text(rec.get("gravity"))
+    grav_html = f"<p>{e(gtxt)}</p>" if gtxt else ""
     return f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>stiffopt study: {name}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}}
@@ -352,7 +417,7 @@ Config sha256 <code>{e(res.meta.config_sha256[:16])}</code>, stiffopt {e(res.met
 started {e(res.meta.started_at)}.</p>{note}
 <p>Per-target results: <a href="../results.csv">results.csv</a> (one row per target; <code>reached</code>,
 <code>reason</code>, <code>within</code>, every metric's best and worst value). Interactive: <code>stiffopt view {out}</code>.</p>
-<h2>Recommended placement</h2>{rec_html}<p>(<a href="recommended.json">recommended.json</a>)</p>
+<h2>Recommended placement</h2>{rec_html}<p>(<a href="recommended.json">recommended.json</a>)</p>{grav_html}
 <h2>Summary</h2>
 <table><tr><th>metric</th><th>unit</th><th>better</th><th>reach %</th><th>best</th><th>median</th><th>worst</th><th>meets the requirement</th></tr>
 {rows}</table>
