@@ -382,3 +382,144 @@ def test_generic_model_path_equals_the_vjm_kernel(iiwa):
     np.testing.assert_allclose(r.gravity_deflection(Q, axes="tcp"),
                                r.with_stiffness_model(Plain()).gravity_deflection(Q, axes="tcp"), rtol=0,
                                atol=1e-12 * np.abs(a).max())
+
+
+# ------------------------------------------------------------------ configs, exports, report, viewer
+def test_batched_compensation_equals_single_and_extended_model_first_order(iiwa):
+    r = iiwa.with_payload({"mass": 2.0, "com": [0, 0, 0.05]})
+    Q = _rand_q(r, 4, seed=12) * 0.8
+    F = np.array([0, 0, -40.0, 0, 0, 0])
+    cb = compensate(r, Q, F)
+    for i in range(4):
+        c1 = compensate(r, Q[i], F)
+        np.testing.assert_allclose(cb.q_command[i], c1.q_command, rtol=0, atol=1e-15)
+        assert c1.residual_position < 1e-12
+    # a model with a compliant tool: the joint part exact, the tool's part removed to first order
+    from stiffopt.stiffness import get_model
+
+    ext = r.with_stiffness_model(get_model("extended_vjm", tool={"diagonal": [2e-7, 2e-7, 1e-7, 2e-6, 2e-6, 1e-6]}))
+    c = compensate(ext, Q[0], F)
+    assert not c.exact
+    rest = c.error_uncompensated - compensate(r, Q[0], F).error_uncompensated
+    assert np.linalg.norm(rest[:3]) > 1e-6  # the tool's own deflection under payload + wrench
+    assert c.residual_position < 1e-3 * np.linalg.norm(c.error_uncompensated[:3])
+
+
+def test_optimise_with_compensate_section(capsys, tmp_path):
+    import yaml
+
+    cfg = {"robot": {"name": "iiwa14", "tool": {"xyz": [0, 0, 0.2]}, "payload": {"mass": 2.5, "com": [0, 0, -0.08]}},
+           "process": {"tolerance": {"type": "cylinder", "radius": 5e-4, "length": 5e-3},
+                       "wrench": {"type": "fixed", "force": [0, 0, -50]}},
+           "metric": "tolerance", "task": {"xyz": [0.55, 0.1, 0.25], "axis": [0, 0, -1]},
+           "search": {"starts": 8, "seed": 0}, "compensate": {"gravity": True, "process": True}}
+    f = tmp_path / "hole.yaml"
+    f.write_text(yaml.safe_dump(cfg))
+    assert main(["optimise", str(f), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    r = stiffopt.load_robot("iiwa14", geometry=False, tool=np.array([[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0.2],
+                                                                      [0, 0, 0, 1.0]])).with_payload(
+        {"mass": 2.5, "com": [0, 0, -0.08]})
+    q = np.array(out["best"]["q"])
+    T0 = r.fk(q)
+    Fb = np.concatenate([T0[:3, :3] @ [0, 0, -50.0], np.zeros(3)])
+    eq = solve_equilibrium(r, np.array(out["best"]["q_command"]), Fb)
+    assert np.linalg.norm(r.fk(eq.q)[:3, 3] - T0[:3, 3]) < 1e-9
+    assert out["compensation"]["max_error_uncompensated_position"] > 1e-4
+    assert all("q_command" in s for s in out["solutions"])
+    # a process section without a wrench cannot be compensated: one line, exit 2
+    cfg["process"] = {"tolerance": {"type": "cylinder", "radius": 5e-4, "length": 5e-3}}
+    cfg["metric"] = "translational_isometry"
+    f.write_text(yaml.safe_dump(cfg))
+    assert main(["optimise", str(f)]) == 2
+    assert "compensate.process" in capsys.readouterr().err
+
+
+def test_path_export_writes_commanded_joints(tmp_path):
+    """Every point of joint_trajectory.yaml, put through the elastic-joint equilibrium (gravity
+    everywhere, the feed wrench during the feed), lands the TCP on the planned x, y, z."""
+    import csv
+
+    from stiffopt.path import path_file_from_dict, plan_path, toolpath_from_setup
+    from stiffopt.path.export import read_joint_trajectory, write_path_outputs
+
+    d = {"robot": {"name": "iiwa14", "tool": {"xyz": [0, 0, 0.2]}, "payload": {"mass": 1.5, "com": [0, 0, -0.05]}},
+         "process": {"tolerance": {"type": "cylinder", "radius": 5e-4, "length": 5e-3},
+                     "wrench": {"type": "fixed", "force": [0, 0, -50]}},
+         "metric": "tolerance", "search": {"starts": 8, "seed": 0},
+         "path": {"kind": "drilling", "max_joint_step": 0.3, "samples": 4, "refine_iters": 2,
+                  "stroke": {"depth": 4e-3, "step": 2e-3}, "retract": 0.01,
+                  "waypoints": [{"xyz": [0.50 + 0.03 * k, 0.10, 0.25], "axis": [0, 0, -1]} for k in range(2)]},
+         "compensate": {"gravity": True, "process": True}}
+    pf = path_file_from_dict(d)
+    setup = pf.build()
+    tp = toolpath_from_setup(setup)
+    res = plan_path(tp, samples=4, refine_iters=2)
+    write_path_outputs(tmp_path, tp, res, figures=False, compensation=pf.spec.compensate)
+    rows = list(csv.DictReader(open(tmp_path / "trajectory.csv")))
+    names, Qc, _ = read_joint_trajectory(tmp_path / "joint_trajectory.yaml")
+    assert "COMPENSATED" in (tmp_path / "joint_trajectory.yaml").read_text().splitlines()[1]
+    r = setup.robot
+    for row, qc in zip(rows, Qc):
+        assert row["compensated"] == "gravity+process"
+        np.testing.assert_array_equal(qc, [float(row[f"{j}_command"]) for j in names])
+        qn = np.array([float(row[j]) for j in names])
+        assert np.abs(qc - qn).max() > 1e-5  # a real correction
+        T0 = r.fk(qn, check=False)
+        F = np.concatenate([T0[:3, :3] @ [0, 0, -50.0], np.zeros(3)]) if row["phase"] == "feed" else None
+        eq = solve_equilibrium(r, qc, F)
+        assert np.linalg.norm(r.fk(eq.q, check=False)[:3, 3] - [float(row[k]) for k in "xyz"]) < 1e-9
+    rep = json.loads((tmp_path / "path_result.json").read_text())
+    assert rep["compensation"]["max_residual_position"] < 1e-9
+
+
+def test_study_report_states_the_sag_at_the_recommended_placement(tmp_path):
+    from stiffopt.study import load_results, run_study, study_from_dict, write_report
+    from stiffopt.study.evaluate import synthetic_evaluator
+    from stiffopt.study.report import gravity_at_recommendation, recommendation
+
+    cfg = {"name": "sag", "seed": 1, "robot": {"name": "iiwa14", "payload": {"mass": 2.0, "com": [0, 0, 0.1]}},
+           "process": {"tolerance": {"type": "cylinder", "radius": 5e-4, "length": 5e-3},
+                       "wrench": {"type": "fixed", "force": [0, 0, -50]}},
+           "metrics": ["tolerance"], "compensate": {"gravity": True},
+           "targets": [{"type": "workpiece", "holes": {"count": 2, "spacing": 0.01},
+                        "positions": {"x": [0.4, 0.6], "y": [0.0]},
+                        "orientations": [{"name": "horizontal", "xyz": [0, 0, 0.1]}]}]}
+    run_study(study_from_dict(cfg), tmp_path, workers=1, evaluator=synthetic_evaluator, progress=False)
+    res = load_results(tmp_path)
+    index = write_report(res)
+    rec = json.loads((index.parent / "recommended.json").read_text())
+    g = rec["gravity"]
+    r = stiffopt.load_robot("iiwa14", geometry=False).with_payload({"mass": 2.0, "com": [0, 0, 0.1]})
+    Q = np.array([t["q_best"] for t in rec["targets"]])
+    dX = r.gravity_deflection(Q, check=False)
+    np.testing.assert_allclose([t["sag"] for t in g["targets"]], dX, rtol=0, atol=1e-15)
+    assert g["max_sag_um"] == pytest.approx(np.linalg.norm(dX[:, :3], axis=1).max() * 1e6)
+    assert all("q_command" in t for t in g["targets"])
+    txt = (index.parent / "recommended.txt").read_text()
+    assert f"up to {g['max_sag_um']:.0f} um" in txt and "gravity sag" in index.read_text()
+    assert gravity_at_recommendation(res, recommendation(res))["computed"]
+
+
+def test_viewer_draws_sag_and_command(iiwa):
+    from stiffopt.viewer._compute import compute_state
+    from stiffopt.viewer._server import start_server
+    from stiffopt.viewer.robot_app import RobotViewer
+
+    r = iiwa.with_payload({"mass": 2.0})
+    q = r.display_q
+    st = compute_state(r, q, [0, 0, -50, 0, 0, 0], 10.0, gravity=True)
+    g = st.gravity
+    np.testing.assert_allclose(g.dX, r.gravity_deflection(q), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(g.q_sag, q + 10.0 * r.gravity_joint_deflection(q), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(g.q_command, compensate(r, q, [0, 0, -50, 0, 0, 0], wrench_axes="base").q_command,
+                               rtol=0, atol=1e-15)
+    server, _ = start_server("127.0.0.1", 0, echo=None)
+    try:
+        v = RobotViewer(server, r, q=q, scale=10.0, gravity=True)
+        assert "/tcp/sag" in v.nodes and any(n.startswith("/robot/sag/") for n in v.nodes)
+        assert any(n.startswith("/robot/command/") for n in v.nodes)
+        np.testing.assert_allclose(v.nodes["/tcp/sag"].position, r.fk(v.state.gravity.q_sag)[:3, 3])
+        assert "gravity sag" in v.readout.content and "um" in v.readout.content
+    finally:
+        server.stop()

@@ -9,7 +9,7 @@ import numpy as np
 import typer
 
 from ._app import app
-from ._common import StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, load_cli_robot, parse_vector, tool_from_xyz_rpy
+from ._common import MountOpt, PayloadOpt, with_gravity_options, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, load_cli_robot, parse_vector, tool_from_xyz_rpy
 
 
 @app.command("view")
@@ -30,6 +30,9 @@ def view_cmd(
     base: BaseOpt = None,
     package_dir: PackageDirOpt = None,
     stiffness: StiffnessOpt = None,
+    gravity: Annotated[bool, typer.Option("--gravity", help="Also draw the gravity sag (orange) and the compensated command (grey); needs link inertials.")] = False,
+    payload: PayloadOpt = None,
+    mount: MountOpt = None,
 ) -> None:
     """Open the deflection viewer (figure 4.1), or with RESULTS_DIR a study's results (figure 4.2)."""
     import stiffopt
@@ -61,12 +64,13 @@ def view_cmd(
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir,
                        tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
     r = with_stiffness(r, stiffness)
+    r = with_gravity_options(r, payload, mount, gravity, "--gravity")
     qv = parse_vector(q, "--q", r.n, deg=deg)
     if qv is not None:
         r.check_q(qv, name="--q")
     F = parse_vector(wrench, "--wrench", 6)
     viewer, _ = run_robot_viewer(r, q=qv, wrench=F, scale=scale, host=host, port=port,
                                  open_browser=not no_browser, echo=typer.echo,
-                                 block=not exit_after_start, wrench_axes="tcp")
+                                 block=not exit_after_start, wrench_axes="tcp", gravity=gravity)
     if exit_after_start:
         viewer.server.stop()

@@ -200,6 +200,41 @@ def compliance_ellipsoid(C, force: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 @dataclass(frozen=True)
+class GravityState:
+    """The gravity sag and the compensated command the robot viewer draws (VJM joints, first
+    order; see :mod:`stiffopt.gravity`), base frame.
+
+    Attributes:
+        tau: (n,) gravity torque ``g(q)`` of the links and the payload, N m.
+        dq: (n,) joint sag ``-C_q g(q)``, rad; q_sag: (n,) ``q + scale * dq`` (drawn).
+        dX: (6,) TCP sag ``J dq`` (m, rad; TCP point, base axes), not exaggerated.
+        T_base_tcp_sag: (4, 4) the exaggerated sagged TCP pose.
+        q_command: (n,) compensated command ``q + C_q (g(q) - J^T F)`` (gravity and the wrench),
+            rad; q_command_drawn: ``q + scale * (q_command - q)`` (drawn: the arm bent the other way).
+    """
+
+    tau: np.ndarray
+    dq: np.ndarray
+    q_sag: np.ndarray
+    dX: np.ndarray
+    T_base_tcp_sag: np.ndarray
+    q_command: np.ndarray
+    q_command_drawn: np.ndarray
+
+
+def compute_gravity_state(robot, q, F_base, scale: float) -> GravityState:
+    """:class:`GravityState` for q (n,) rad, the wrench F_base (6,) at the TCP in base axes (N, N m)
+    and the exaggeration ``scale``; refuses (one line) a robot without link inertials."""
+    tau = robot.gravity_torque(q, check=False)
+    dq = -robot.joint_compliance * tau
+    J = robot.jacobian(q, check=False)
+    q_sag = q + scale * dq
+    q_cmd = q + robot.joint_compliance * (tau - J.T @ np.asarray(F_base, float))
+    return GravityState(tau=tau, dq=dq, q_sag=q_sag, dX=J @ dq, T_base_tcp_sag=robot.fk(q_sag, check=False),
+                        q_command=q_cmd, q_command_drawn=q + scale * (q_cmd - q))
+
+
+@dataclass(frozen=True)
 class DeflectionState:
     """Everything the robot viewer draws for one (q, wrench, scale), base frame unless noted.
 
@@ -237,10 +272,11 @@ class DeflectionState:
     tolerance_R: np.ndarray | None
     deflections: ElementDeflections | None = None
     frames: DeflectedFrames | None = None
+    gravity: GravityState | None = None
 
 
 def compute_state(robot, q, wrench, scale: float, tolerance=None, wrench_axes: str = "base",
-                  free_extent: float = 0.05) -> DeflectionState:
+                  free_extent: float = 0.05, gravity: bool = False) -> DeflectionState:
     """Compute the viewer state for one configuration and wrench.
 
     Args:
@@ -253,6 +289,7 @@ def compute_state(robot, q, wrench, scale: float, tolerance=None, wrench_axes: s
         wrench_axes: ``"base"`` or ``"tcp"``.
         free_extent: drawn half-length (m, before exaggeration is irrelevant: it is in metres of
             the scene) of tolerance directions that are not constrained.
+        gravity: also the gravity sag and the compensated command (:class:`GravityState`).
     """
     q = robot.check_q(q)
     if q.shape != (robot.n,):
@@ -291,4 +328,5 @@ def compute_state(robot, q, wrench, scale: float, tolerance=None, wrench_axes: s
         T_base_tcp=T_base_tcp, T_base_tcp_deflected=T_def, dX_tcp=dX_tcp, C_tcp=C_tcp,
         metric=metric, compliance_radii=scale * radii_c, compliance_R=R @ Rc,
         tolerance_radii=radii_t, tolerance_R=Rt, deflections=parts, frames=frames,
+        gravity=compute_gravity_state(robot, q, F_base, scale) if gravity else None,
     )

@@ -29,6 +29,8 @@ COMPLIANCE_COLOR = (220, 40, 40)
 TOLERANCE_COLOR = (40, 170, 60)
 FORCE_COLOR = (230, 180, 0)
 MOMENT_COLOR = (150, 60, 200)
+SAG_COLOR = (240, 120, 20)  # the gravity sag
+COMMAND_COLOR = (120, 120, 120)  # the compensated command (motor side)
 #: the largest drawn ellipsoid semi-axis, m: both ellipsoids are shrunk together to fit the scene
 ELLIPSOID_MAX = 0.2
 
@@ -45,13 +47,22 @@ class RobotViewer:
         scale: initial exaggeration; None picks one that makes the drawn TCP deflection ~15 cm.
         tolerance_radius, tolerance_length: cylinder (drilling) tolerance of eq. C.17, m.
         wrench_axes: ``"base"`` or ``"tcp"``.
+        gravity: also draw the gravity sag of the arm and its payload (``/robot/sag``, orange,
+            same exaggeration) and the compensated command (``/robot/command``, grey ghost: the
+            joints to command so that the links land on the nominal pose under gravity and the
+            wrench); needs link inertials.
     """
 
     def __init__(self, server, robot, q=None, wrench=(0.0, 0.0, -50.0, 0.0, 0.0, 0.0),
                  scale: float | None = None, tolerance_radius: float = 0.5e-3,
-                 tolerance_length: float = 5e-3, wrench_axes: str = "base"):
+                 tolerance_length: float = 5e-3, wrench_axes: str = "base", gravity: bool = False):
         self.server = server
         self.robot = robot
+        self.gravity = bool(gravity)
+        if self.gravity:
+            from ..gravity import require_inertials
+
+            require_inertials(robot, "viewer gravity")
         if q is None:
             q = robot.display_q
         self._q = robot.check_q(np.asarray(q, dtype=float).copy())
@@ -96,6 +107,11 @@ class RobotViewer:
         add_tool(self.server, "/robot/nominal", self.robot, nodes=self.nodes)
         add_tool(self.server, "/robot/deflected", self.robot, color=DEFLECTED_COLOR, opacity=0.55,
                  nodes=self.nodes)
+        if self.gravity:
+            self._add_geometry("/robot/sag", poses, color=SAG_COLOR, opacity=0.5)
+            self._add_geometry("/robot/command", poses, color=COMMAND_COLOR, opacity=0.3)
+            add_tool(self.server, "/robot/sag", self.robot, color=SAG_COLOR, opacity=0.5, nodes=self.nodes)
+            self._add("/tcp/sag", sc.add_frame("/tcp/sag", axes_length=0.06, axes_radius=0.003))
         self._add("/tcp/nominal", sc.add_frame("/tcp/nominal", axes_length=0.08, axes_radius=0.004))
         self._add("/tcp/deflected", sc.add_frame("/tcp/deflected", axes_length=0.06,
                                                  axes_radius=0.003))
@@ -217,13 +233,20 @@ class RobotViewer:
         """Recompute the deflection and move every scene node; returns the new state."""
         with self._lock:
             st = compute_state(self.robot, self._q, self._wrench, self._scale, self._tolerance,
-                               self._wrench_axes)
+                               self._wrench_axes, gravity=self.gravity)
             self.state = st
-            for prefix, q, fr in (("/robot/nominal", st.q, None), ("/robot/deflected", st.q_deflected, st.frames)):
+            drawn = [("/robot/nominal", st.q, None), ("/robot/deflected", st.q_deflected, st.frames)]
+            if st.gravity is not None:
+                drawn += [("/robot/sag", st.gravity.q_sag, None), ("/robot/command", st.gravity.q_command_drawn, None)]
+                self.nodes["/tcp/sag"].wxyz = wxyz(st.gravity.T_base_tcp_sag[:3, :3])
+                self.nodes["/tcp/sag"].position = tuple(st.gravity.T_base_tcp_sag[:3, 3])
+            for prefix, q, fr in drawn:
                 move_robot(self.nodes, prefix, geometry_poses(self.robot, q, frames=fr))
-                move_tool(self.nodes, prefix, self.robot, q, frames=fr)
+                if prefix != "/robot/command":
+                    move_tool(self.nodes, prefix, self.robot, q, frames=fr)
                 if self._skeleton:
-                    color = (60, 60, 60) if prefix.endswith("nominal") else DEFLECTED_COLOR
+                    color = {"/robot/nominal": (60, 60, 60), "/robot/sag": SAG_COLOR,
+                             "/robot/command": COMMAND_COLOR}.get(prefix, DEFLECTED_COLOR)
                     set_skeleton(self.server, f"{prefix}/skeleton", self.robot, q, color, self.nodes,
                                  frames=fr)
             for name, T in (("/tcp/nominal", st.T_base_tcp), ("/tcp/deflected", st.T_base_tcp_deflected)):
@@ -262,13 +285,20 @@ class RobotViewer:
         warn = (f"\n\n**warning: near a singularity** (smallest singular value of the Jacobian "
                 f"{smin:.2g} < 0.01): the metric is not meaningful here" if smin < 0.01 else "")
         ell = f"ellipsoids x{st.scale * f:.3g}" + (" (shrunk to fit)" if f < 1 else "")
+        g = st.gravity
+        grav = "" if g is None else (
+            f"\n\ngravity sag (orange, x{st.scale:g}) |dx| = {np.linalg.norm(g.dX[:3]) * 1e6:.4g} um, "
+            f"|dtheta| = {np.linalg.norm(g.dX[3:]) * 1e6:.4g} urad (TCP, base axes; payload "
+            + ("none" if self.robot.payload is None else f"{self.robot.payload.mass:g} kg")
+            + f"); compensated command (grey, x{st.scale:g}): correction "
+            f"{np.abs(g.q_command - st.q).max() * 1e3:.3g} mrad max")
         return (
             f"**tolerance metric m = {st.metric:.4g}** (dimensionless; {ok} tolerance; m <= 1 passes, "
             f"eq. 3.11)\n\n"
             f"TCP deflection |dx| = {np.linalg.norm(d) * 1e3:.4g} mm, "
             f"|dtheta| = {np.linalg.norm(r) * 1e3:.4g} mrad; wrench in {self._wrench_axes} axes\n\n"
             f"tolerance: cylinder r = {self._tol[0] * 1e3:g} mm, l = {self._tol[1] * 1e3:g} mm; "
-            f"drawn x{st.scale:g}, {ell}{warn}"
+            f"drawn x{st.scale:g}, {ell}{grav}{warn}"
         )
 
     def node_names(self) -> list[str]:
