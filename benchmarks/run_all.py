@@ -14,7 +14,7 @@ from pathlib import Path
 
 HERE = Path(__file__).parent
 ORDER = ["bench_kinematics.py", "bench_stiffness.py", "bench_gchisq.py", "bench_optimise.py", "bench_study.py",
-         "bench_path.py"]
+         "bench_path.py", "bench_gravity.py"]
 
 
 def _accepted(script: Path, args: list[str]) -> list[str]:

@@ -119,22 +119,28 @@ if HAVE_NUMBA:
 _ZF = np.zeros((1, 6))
 
 
-def gravity_sag(chain, c_q, M, Mtot, grav, q, F=None, want_dx: bool = True):
+def gravity_sag(chain, pack, q, F=None, want_dx: bool = True):
     """``(g(q) (..., n) N m, dX (..., 6) m/rad or None)``: the gravity torque and, with ``want_dx``,
-    ``dX = J C_q (J^T F - g(q))`` at the TCP point in base axes. ``F`` (6,) or (..., 6) on the tool
-    at the TCP in base axes, N and N m (None: gravity alone). q (..., n) rad."""
+    ``dX = J C_q (J^T F - g(q))`` at the TCP point in base axes. ``pack`` = ``(M, Mtot, c_q, g_vec)``
+    of :func:`stiffopt.gravity._pack` (C-contiguous float64); ``F`` (6,) or (..., 6) on the tool at
+    the TCP in base axes, N and N m (None: gravity alone). q (..., n) rad."""
     G, kinds = chain_args(chain)
-    qf, batch = _flat(q, chain.n)
+    M, Mtot, cq, grav = pack
+    n = chain.n
+    if type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.flags.c_contiguous:
+        qf, batch = q.reshape(1, n), ()
+    else:
+        qf, batch = _flat(q, n)
     N = qf.shape[0]
     if F is None:
         Ff = _ZF
     else:
         F = np.asarray(F, dtype=float)
         Ff = _vec(F).reshape(1, 6) if F.ndim == 1 else _vec(np.broadcast_to(F, batch + (6,)).reshape(-1, 6))
-    tau = np.empty((N, chain.n))
-    dX = np.empty((N, 6)) if want_dx else np.empty((0, 6))
-    gravity_sag_batch(G, kinds, _vec(c_q), _vec(M), _vec(Mtot), _vec(grav), qf, Ff, bool(want_dx), 0, N, tau, dX)
-    return tau.reshape(batch + (chain.n,)), (dX.reshape(batch + (6,)) if want_dx else None)
+    tau = np.empty((N, n))
+    dX = np.empty((N, 6)) if want_dx else _ZF
+    gravity_sag_batch(G, kinds, cq, M, Mtot, grav, qf, Ff, bool(want_dx), 0, N, tau, dX)
+    return tau.reshape(batch + (n,)), (dX.reshape(batch + (6,)) if want_dx else None)
 
 
 def warmup() -> None:
@@ -147,6 +153,7 @@ def warmup() -> None:
     n = 2
     ch = Chain(np.broadcast_to(np.eye(3), (n + 1, 3, 3)).copy(), np.zeros((n + 1, 3)), np.zeros(n, dtype=np.int8),
                np.eye(3), np.zeros(3))
-    M = np.zeros((n + 1, 4))
-    gravity_sag(ch, np.ones(n), M, np.zeros(n), np.array([0.0, 0.0, -9.81]), np.zeros((1, n)), None)
-    gravity_sag(ch, np.ones(n), M, np.zeros(n), np.array([0.0, 0.0, -9.81]), np.zeros((1, n)), None, want_dx=False)
+    pack = (np.zeros((n + 1, 4)), np.zeros(n), np.ones(n), np.array([0.0, 0.0, -9.81]))
+    gravity_sag(ch, pack, np.zeros((1, n)), None)
+    gravity_sag(ch, pack, np.zeros(n), np.zeros(6))
+    gravity_sag(ch, pack, np.zeros((1, n)), None, want_dx=False)

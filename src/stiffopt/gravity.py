@@ -44,6 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from . import kinematics as kin
 from .errors import ConfigError, IncompatibleError, InputError
 
 if TYPE_CHECKING:
@@ -244,13 +245,16 @@ def require_inertials(robot: "Robot", where: str = "") -> None:
             "description (URDF/xacro <inertial>, MJCF <inertial> or geom masses), or leave gravity off")
 
 
-def _pack(robot: "Robot") -> tuple[Array, Array]:
-    """The kernel's inertial constants ``(M (n + 1, 4), Mtot (n,))``: rows ``[m, m cx, m cy, m cz]``
-    per joint body (centre of mass in its joint frame), row n the payload (TCP frame), and the mass
-    carried by each joint (its body and every one after it, payload included). Cached."""
+def _pack(robot: "Robot") -> tuple[Array, Array, Array, Array]:
+    """The kernel's constants ``(M (n + 1, 4), Mtot (n,), c_q (n,), g_vec (3,))``, C-contiguous:
+    rows ``[m, m cx, m cy, m cz]`` per joint body (centre of mass in its joint frame), row n the
+    payload (TCP frame); the mass carried by each joint (its body and every one after it, payload
+    included); the joint compliances; gravity in base axes. Cached on the robot; refuses (one line)
+    a robot without link inertials."""
     cached = robot.__dict__.get("_gravity_pack")
     if cached is not None:
         return cached
+    require_inertials(robot)
     mass, com = link_inertials(robot)
     n = robot.n
     M = np.zeros((n + 1, 4))
@@ -261,7 +265,8 @@ def _pack(robot: "Robot") -> tuple[Array, Array]:
         M[n, 0] = pl.mass
         M[n, 1:] = pl.mass * np.asarray(pl.com, float)
     Mtot = np.cumsum(M[::-1, 0])[::-1][:n].copy()
-    out = (np.ascontiguousarray(M), Mtot)
+    out = (np.ascontiguousarray(M), Mtot, np.array(robot.joint_compliance, dtype=float),
+           np.array(robot.gravity, dtype=float))
     robot.__dict__["_gravity_pack"] = out
     return out
 
@@ -272,8 +277,7 @@ def gravity_torque_numpy(robot: "Robot", q: ArrayLike) -> Array:
     from . import kinematics as kin
 
     q = np.asarray(q, dtype=float)
-    M, Mtot = _pack(robot)
-    g = np.asarray(robot.gravity, float)
+    M, Mtot, _, g = _pack(robot)
     n = robot.n
     R, p = kin.joint_frames(robot.chain, q)
     S = M[n, 0] * p[..., n, :] + np.einsum("...ij,j->...i", R[..., n, :, :], M[n, 1:])
@@ -292,15 +296,11 @@ def gravity_torque_numpy(robot: "Robot", q: ArrayLike) -> Array:
 def gravity_torque(robot: "Robot", q: ArrayLike) -> Array:
     """Generalised gravity torque ``g(q)`` (..., n) N m (N for prismatic joints) of the links and
     the payload, Pinocchio's sign (the torque that holds the arm); q (..., n) rad, unchecked."""
-    from . import kinematics as kin
-
-    require_inertials(robot)
+    pack = _pack(robot)
     if kin.use_compiled():
         from . import _gravity_kernels as gk
 
-        M, Mtot = _pack(robot)
-        tau, _ = gk.gravity_sag(robot.chain, robot.joint_compliance, M, Mtot, robot.gravity, q, None, want_dx=False)
-        return tau
+        return gk.gravity_sag(robot.chain, pack, q, None, want_dx=False)[0]
     return gravity_torque_numpy(robot, q)
 
 
@@ -324,15 +324,12 @@ def gravity_deflection(robot: "Robot", q: ArrayLike, wrench: ArrayLike | None = 
     """VJM gravity sag at the TCP, first order: ``(g(q) (..., n) N m, dX (..., 6))`` with
     ``dX = J C_q (J^T F - g(q))`` (m, rad; TCP point, base axes); ``wrench`` F (..., 6) N, N m at
     the TCP in base axes (None: gravity alone). q (..., n) rad, unchecked."""
-    from . import kinematics as kin
-
-    require_inertials(robot)
+    pack = _pack(robot)
     q = np.asarray(q, dtype=float)
     if kin.use_compiled():
         from . import _gravity_kernels as gk
 
-        M, Mtot = _pack(robot)
-        return gk.gravity_sag(robot.chain, robot.joint_compliance, M, Mtot, robot.gravity, q, wrench)
+        return gk.gravity_sag(robot.chain, pack, q, wrench)
     tau = gravity_torque_numpy(robot, q)
     J = robot.jacobian(q, check=False)
     t = -tau

@@ -177,14 +177,43 @@ def small_angle_cmd(
     tip: TipOpt = None,
     base: BaseOpt = None,
     package_dir: PackageDirOpt = None,
+    q: Annotated[Optional[str], typer.Option("--q", help="Check the real joint load at this configuration (rad) instead of tau_max.")] = None,
+    gravity: Annotated[bool, typer.Option("--gravity", help="With --q: include the gravity load of the arm and --payload.")] = False,
+    payload: PayloadOpt = None,
+    mount: MountOpt = None,
+    wrench: Annotated[Optional[str], typer.Option(help="With --q: process wrench at the TCP in TCP axes 'Fx Fy Fz Mx My Mz' (N, N m).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
-    """Table 5.2: maximum expected joint deflection dq = c_q tau_max and the small-angle error."""
+    """Table 5.2: maximum expected joint deflection dq = c_q tau_max and the small-angle error.
+    With --q: the joint-torque check with the real load |g(q) - J^T F| (gravity with --gravity,
+    the process --wrench) against tau_max, its deflection and small-angle error."""
     import stiffopt
     from stiffopt.errors import InputError
     from stiffopt.small_angle import small_angle_table
 
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False)
+    r = with_gravity_options(r, payload, mount, gravity, "--gravity")
+    if q is not None or gravity or wrench is not None:
+        if q is None:
+            raise InputError("--gravity and --wrench check the load at a configuration: give --q")
+        from stiffopt.small_angle import joint_load_table
+
+        rows = joint_load_table(r, check_q(r, parse_vector(q, "--q", r.n), False), parse_vector(wrench, "--wrench", 6),
+                                gravity=gravity)
+        if json_out:
+            print_json([row.__dict__ for row in rows])
+            return
+        t = unit_table(f"joint load check (table 5.2 with the real load), {r.name}",
+                       ("joint", "load [N m]", "gravity [N m]", "max torque [N m]", "load / max [1]",
+                        "deflection [mrad]", "error [per mille]"))
+        for row in rows:
+            t.add_row(row.joint, f"{row.load:.3g}", f"{row.gravity:.3g}", f"{row.max_torque:g}", f"{row.ratio:.3f}",
+                      f"{row.deflection * 1e3:.3g}", f"{abs(row.relative_error) * 1e3:.2g}")
+        Console().print(t)
+        over = [row.joint for row in rows if row.ratio > 1]
+        if over:
+            Console().print(f"[red]over the torque limit: {', '.join(over)}[/red]")
+        return
     tau = None
     if thesis_torque:
         if r.name != "iiwa14":
