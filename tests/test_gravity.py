@@ -523,3 +523,68 @@ def test_viewer_draws_sag_and_command(iiwa):
         assert "gravity sag" in v.readout.content and "um" in v.readout.content
     finally:
         server.stop()
+
+
+# ------------------------------------------------------------------ description formats and the load check
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.mark.parametrize("path, kw", [
+    (DATA / "menagerie_iiwa14" / "iiwa14.xml", {}),  # MJCF <inertial>
+    (DATA / "ur_description" / "urdf" / "ur5.xacro", {"tip": "tool0"}),  # xacro-generated URDF
+])
+def test_inertials_from_mjcf_and_xacro_equal_pinocchio(path, kw):
+    r = _load(str(path), joint_compliance={"assume": 1e-4}, **kw)
+    assert r.has_inertials
+    m = r.model.copy()
+    m.gravity.linear = r.T_world_base[:3, :3] @ r.gravity
+    d = m.createData()
+    Q = _rand_q(r, 8, seed=13)
+    ref = np.array([pin.computeGeneralizedGravity(m, d, r.q_to_pinocchio(q)) for q in Q])
+    assert np.abs(ref).max() > 1.0
+    assert np.abs(r.gravity_torque(Q) - ref).max() <= 1e-12 * np.abs(ref).max()
+    if path.suffix == ".xml":  # the MJCF file read by Pinocchio itself, no stiffopt chain
+        full = pin.buildModelFromMJCF(str(path))
+        full.gravity.linear = np.array([0, 0, -9.80665])
+        assert full.nq == r.n
+        ref2 = np.array([pin.computeGeneralizedGravity(full, full.createData(), q) for q in Q])
+        assert np.abs(r.gravity_torque(Q) - ref2).max() <= 1e-12 * np.abs(ref2).max()
+
+
+@needs_erd
+def test_joint_load_check_includes_gravity(ur10, capsys):
+    from stiffopt.small_angle import joint_load_table
+
+    q = np.array([0.3, -1.2, 1.4, -0.9, 1.2, 0.4])
+    F = np.array([0, 0, -50.0, 0, 0, 0])
+    rows = joint_load_table(ur10, q, F)
+    T = ur10.fk(q)
+    Fb = np.concatenate([T[:3, :3] @ F[:3], np.zeros(3)])
+    load = np.abs(_pin_gravity(ur10, q)[0] - ur10.jacobian(q).T @ Fb)
+    np.testing.assert_allclose([r.load for r in rows], load, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose([r.ratio for r in rows], load / ur10.effort_limit, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose([r.deflection for r in rows], ur10.joint_compliance * load, rtol=1e-12, atol=1e-18)
+    assert max(r.ratio for r in rows) > 0.1  # the shoulder carries a real share of its limit
+    c = compensate(ur10, q, F)
+    np.testing.assert_allclose(c.load_ratio, load / ur10.effort_limit, rtol=1e-12, atol=1e-15)
+    assert main(["small-angle", "iiwa14", "--q", "0 0.8 0 -1 0 0.5 0", "--gravity", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out[1]["load"] > 10 and out[1]["max_torque"] == 320
+
+
+def test_compensate_section_refused_without_inertials(tmp_path):
+    from stiffopt.config import task_file_from_dict
+
+    f = tmp_path / "bare.urdf"
+    f.write_text(NO_INERTIA)
+    cfg = {"robot": {"urdf": str(f), "joint_compliance": [1e-4, 1e-4]},
+           "process": {"wrench": {"type": "fixed", "force": [0, 0, -10]}},
+           "metric": "translational_isometry", "task": {"xyz": [0.0, 0.0, 0.3], "axis": [0, 0, 1]},
+           "compensate": {"gravity": True}}
+    with pytest.raises(ConfigError) as e:
+        task_file_from_dict(cfg, name="bare.yaml").build(geometry=False)
+    msg = str(e.value)
+    assert msg.startswith("bare.yaml: compensate: compensate.gravity:") and "no link inertials" in msg
+    assert "\n" not in msg
+    with pytest.raises(ConfigError, match="unknown key|extra"):
+        task_file_from_dict({**cfg, "compensate": {"gravity": True, "tool": True}}).build(geometry=False)
