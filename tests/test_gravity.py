@@ -588,3 +588,13 @@ def test_compensate_section_refused_without_inertials(tmp_path):
     assert "\n" not in msg
     with pytest.raises(ConfigError, match="unknown key|extra"):
         task_file_from_dict({**cfg, "compensate": {"gravity": True, "tool": True}}).build(geometry=False)
+
+
+@needs_erd
+def test_equilibrium_refuses_an_arm_that_buckles(ur10):
+    """Joints far softer than gravity's destabilising stiffness: no equilibrium near q, a one-line error."""
+    from stiffopt.errors import IncompatibleError
+
+    soft = ur10.with_joint_compliance([0.5] * ur10.n)
+    with pytest.raises(IncompatibleError, match="did not converge"):
+        solve_equilibrium(soft, np.array([0.3, -1.2, 1.4, -0.9, 1.2, 0.4]), max_iter=50)
