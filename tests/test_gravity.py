@@ -235,7 +235,7 @@ def test_compensation_lands_on_the_nominal_pose_through_the_equilibrium(ur10):
     Fb = np.concatenate([R0 @ F_tcp[:3], R0 @ F_tcp[3:]])
     assert c.exact and c.gravity and c.process
     # uncompensated: the TCP is off by most of a millimetre
-    q_unc, T_unc = _independent_equilibrium(ur10, q, Fb, q)
+    _, T_unc = _independent_equilibrium(ur10, q, Fb, q)
     assert np.linalg.norm(T_unc[:3, 3] - T0[:3, 3]) > 5e-4
     np.testing.assert_allclose(c.error_uncompensated_exact[:3], T_unc[:3, 3] - T0[:3, 3], rtol=0, atol=1e-12)
     # compensated: on the nominal pose (the independent solver starts away from q)
@@ -264,7 +264,10 @@ def test_cli_compensate_json_through_the_equilibrium(ur10, capsys):
     T0 = r.fk(qd)
     Fb = np.concatenate([T0[:3, :3] @ [0, 0, -50.0], np.zeros(3)])
     _, T = _independent_equilibrium(r, np.array(out["q_command"]), Fb, np.array(out["q_command"]))
-    assert np.linalg.norm(T[:3, 3] - T0[:3, 3]) < 1e-9
+    assert np.linalg.norm(T[:3, 3] - T0[:3, 3]) < 1e-9  # m (1 um asked)
+    from scipy.spatial.transform import Rotation
+
+    assert np.linalg.norm(Rotation.from_matrix(T[:3, :3] @ T0[:3, :3].T).as_rotvec()) < 1e-9  # rad (1 urad asked)
     assert out["error_axes"] == "base" and out["q_unit"] == "rad"
     assert np.linalg.norm(out["error_uncompensated"][:3]) > 1e-4
     assert out["residual_position"] < 1e-9
@@ -456,7 +459,7 @@ def test_path_export_writes_commanded_joints(tmp_path):
     tp = toolpath_from_setup(setup)
     res = plan_path(tp, samples=4, refine_iters=2)
     write_path_outputs(tmp_path, tp, res, figures=False, compensation=pf.spec.compensate)
-    rows = list(csv.DictReader(open(tmp_path / "trajectory.csv")))
+    rows = list(csv.DictReader((tmp_path / "trajectory.csv").read_text().splitlines()))
     names, Qc, _ = read_joint_trajectory(tmp_path / "joint_trajectory.yaml")
     assert "COMPENSATED" in (tmp_path / "joint_trajectory.yaml").read_text().splitlines()[1]
     r = setup.robot

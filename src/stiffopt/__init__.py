@@ -100,6 +100,6 @@ def __getattr__(name: str):
     import importlib
 
     if name in {"tolerances", "metrics", "process", "gchisq", "optimise", "study", "identify",
-                "validate", "plugins", "stiffness", "kinematics", "small_angle", "figures", "viewer"}:
+                "validate", "plugins", "stiffness", "kinematics", "small_angle", "figures", "viewer", "gravity"}:
         return importlib.import_module(f".{name}", __name__)
     raise AttributeError(f"module 'stiffopt' has no attribute {name!r}")

@@ -32,6 +32,7 @@ def robots_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSON
         rows.append({"name": name, "joints": list(r.joint_names), "tip": r.tip, "base": r.base,
                      "joint_compliance": r.joint_compliance.tolist(),
                      "compliance_basis": r.compliance_basis,
+                     "moving_mass": float(stiffopt.gravity.link_inertials(r)[0].sum()),  # kg; 0: no inertials
                      "source": str(r.urdf_path) if r.urdf_path else ""})
     if json_out:
         print_json(rows)
