@@ -17,15 +17,15 @@ import numpy as np
 
 from ._kernels import BLOCK, HAVE_NUMBA, _flat, _vec, chain_args
 
-__all__ = ["gravity_sag", "warmup"]
+__all__ = ["gravity_sag", "gravity_one_call", "warmup"]
 
 if HAVE_NUMBA:
     import numba as _nb
 
-    from ._kernels import _WATCHED, load_lanes, workspace
+    from ._kernels import _WATCHED, _check_one, load_lanes, workspace
 
     _jit = _nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-    _WATCHED[__name__] = ("gravity_sag_batch",)
+    _WATCHED[__name__] = ("gravity_sag_batch", "gravity_one")
 
     @_jit
     def gravity_sag_batch(G, kinds, cq, M, Mtot, grav, q, F, want_dx, lo, hi, tau_out, dX_out):  # pragma: no cover
@@ -116,7 +116,43 @@ if HAVE_NUMBA:
                     dX_out[start + b, a] = dX[a, b]
 
 
+    @_jit
+    def gravity_one(G, kinds, P, M, W, q, mode, tau_out, dX_out):  # pragma: no cover - compiled
+        """One configuration in one call (public single calls): check q, then g(q) into tau_out (n,)
+        and (mode & 1) the sag dX into dX_out (6,) (TCP point, base axes). P = [c_q, lower, upper,
+        tol] (:func:`stiffopt._kernels.one_pack`), W = [Mtot (n), g_vec (3)]; mode & 4: check the
+        joint limits. Returns 0, or the code of :func:`stiffopt._kernels.vjm_one` (nothing computed)."""
+        n = kinds.shape[0]
+        code = _check_one(P, q, n, mode)
+        if code != 0:
+            return code
+        gravity_sag_batch(G, kinds, P[:n], M, W[:n], W[n:], q.reshape((1, n)), _ZF1, (mode & 1) != 0, 0, 1,
+                          tau_out.reshape((1, n)), dX_out.reshape((1, 6)))
+        return 0
+
+
 _ZF = np.zeros((1, 6))
+_ZF1 = _ZF
+
+
+def gravity_one_call(robot, q, want_dx: bool, check: bool):
+    """``(tau (n,), dX (6,) or None)`` of one plain float64 q (n,) in one compiled call with the
+    checks fused (shape, finite, joint limits); None when a check fails (the caller's checked path
+    raises the one-line error)."""
+    from .gravity import _pack
+
+    cached = robot.__dict__.get("_gravity_one")
+    if cached is None:
+        M, Mtot, _, grav = _pack(robot)
+        G, kinds = chain_args(robot.chain)
+        cached = (G, kinds, robot._one_pack(), M, np.concatenate([Mtot, grav]))
+        robot.__dict__["_gravity_one"] = cached
+    G, kinds, P, M, W = cached
+    tau = np.empty(robot.n)
+    dX = np.empty(6)
+    if gravity_one(G, kinds, P, M, W, q, (1 if want_dx else 0) | (4 if check else 0), tau, dX) != 0:
+        return None
+    return tau, (dX if want_dx else None)
 
 
 def gravity_sag(chain, pack, q, F=None, want_dx: bool = True):
@@ -157,3 +193,6 @@ def warmup() -> None:
     gravity_sag(ch, pack, np.zeros((1, n)), None)
     gravity_sag(ch, pack, np.zeros(n), np.zeros(6))
     gravity_sag(ch, pack, np.zeros((1, n)), None, want_dx=False)
+    G, kinds = chain_args(ch)
+    P = np.concatenate([np.ones(n), -np.ones(n), np.ones(n), [1e-9]])
+    gravity_one(G, kinds, P, pack[0], np.concatenate([pack[1], pack[3]]), np.zeros(n), 5, np.empty(n), np.empty(6))

@@ -717,6 +717,10 @@ class Robot:
         Raises:
             ConfigError: the description has no link inertials (one line; never zeros).
         """
+        if self._fast_one(q):
+            out = _gravity_one(self, q, False, check)
+            if out is not None:
+                return out[0]
         from .gravity import gravity_torque
 
         q = self.check_q(q) if check else np.asarray(q, dtype=float)
@@ -725,8 +729,18 @@ class Robot:
     def gravity_deflection(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True) -> Array:
         """Gravity sag of the TCP (..., 6) ``[dx dy dz rx ry rz]`` m and rad, TCP point, in ``axes``,
         from the stiffness model (VJM: ``J C_q (-g(q))``, first order; see :mod:`stiffopt.gravity`)."""
+        if axes == "base" and type(self.stiffness_model) is VJM and self._fast_one(q):
+            out = _gravity_one(self, q, True, check)
+            if out is not None:
+                return out[1]
         q = self.check_q(q) if check else np.asarray(q, dtype=float)
         return self.stiffness_model.gravity_deflection(self, q, axes=axes)
+
+    def _fast_one(self, q) -> bool:
+        """q is one plain float64 configuration the fused single-call kernels take (and this robot
+        does not check q itself)."""
+        return (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == self.n
+                and q.flags.c_contiguous and q.flags.writeable and self._fused_checks and kin.use_compiled())
 
     def gravity_joint_deflection(self, q: ArrayLike, *, check: bool = True) -> Array:
         """Joint sag ``dq = -C_q g(q)`` (..., n) rad (links relative to the commanded joints)."""
@@ -749,6 +763,12 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, n={self.n}, tip={self.tip!r}, joints={list(self.joint_names)})"
+
+
+def _gravity_one(robot, q, want_dx: bool, check: bool):
+    from ._gravity_kernels import gravity_one_call
+
+    return gravity_one_call(robot, q, want_dx, check)
 
 
 def _as_payload(p):
