@@ -139,10 +139,10 @@ def gravity_one_call(robot, q, want_dx: bool, check: bool):
     """``(tau (n,), dX (6,) or None)`` of one plain float64 q (n,) in one compiled call with the
     checks fused (shape, finite, joint limits); None when a check fails (the caller's checked path
     raises the one-line error)."""
-    from .gravity import _pack
-
     cached = robot.__dict__.get("_gravity_one")
     if cached is None:
+        from .gravity import _pack
+
         M, Mtot, _, grav = _pack(robot)
         G, kinds = chain_args(robot.chain)
         cached = (G, kinds, robot._one_pack(), M, np.concatenate([Mtot, grav]))

@@ -765,10 +765,15 @@ class Robot:
         return f"Robot({self.name!r}, n={self.n}, tip={self.tip!r}, joints={list(self.joint_names)})"
 
 
-def _gravity_one(robot, q, want_dx: bool, check: bool):
-    from ._gravity_kernels import gravity_one_call
+_GRAVITY_ONE = []  # the compiled single call, imported on first use (numba loads lazily)
 
-    return gravity_one_call(robot, q, want_dx, check)
+
+def _gravity_one(robot, q, want_dx: bool, check: bool):
+    if not _GRAVITY_ONE:
+        from ._gravity_kernels import gravity_one_call
+
+        _GRAVITY_ONE.append(gravity_one_call)
+    return _GRAVITY_ONE[0](robot, q, want_dx, check)
 
 
 def _as_payload(p):
