@@ -194,7 +194,12 @@ def with_gravity_options(robot, payload: str | None, mount: str | None, gravity:
         if m in ("floor", "ceiling", "wall"):
             robot = robot.with_mount(m)
         else:
-            robot = robot.with_mount({"rpy": tuple(parse_vector(m, "--mount", 3))})
+            try:
+                rpy = parse_vector(m, "--mount", 3)
+            except InputError:
+                raise InputError(f"--mount = {mount!r}; give floor, ceiling, wall or three angles 'R P Y' "
+                                 "(rad, URDF rpy of the base in a z-up world)") from None
+            robot = robot.with_mount({"rpy": tuple(rpy)})
     if gravity:
         require_inertials(robot, flag)
     return robot

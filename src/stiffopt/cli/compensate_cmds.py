@@ -58,6 +58,9 @@ def compensate_cmd(
     outside = [r.joint_names[k] for k in range(r.n) if not (r.lower[k] <= c.q_command[k] <= r.upper[k])]
     if outside:
         typer.echo(f"warning: q_command is outside the joint limits at {', '.join(outside)}", err=True)
+    over = [f"{r.joint_names[k]} ({c.load_ratio[k]:.2f} x)" for k in range(r.n) if c.load_ratio[k] > 1]
+    if over:
+        typer.echo(f"warning: the joint load exceeds the torque limit (effort_limit) at {', '.join(over)}", err=True)
     if r.compliance_assumed:
         typer.echo("warning: the joint compliances are assumed, not identified: q_command is not "
                    "an absolute correction", err=True)
@@ -67,6 +70,8 @@ def compensate_cmd(
            "wrench": F, "wrench_axes": "tcp", "payload": None if r.payload is None else r.payload.describe(),
            "gravity": r.gravity if gravity else None, "gravity_axes": "base",
            "joint_load": c.torque, "joint_load_unit": "N m: g(q) - J^T F at q_nominal",
+           "load_ratio": c.load_ratio, "load_ratio_unit": "|joint_load| / effort_limit (table 5.2's tau_max)",
+           "commands_outside_limits": bool(outside),
            "error_point": "tcp", "error_axes": "base", "error_unit": "m, rad",
            "error_uncompensated": c.error_uncompensated,
            "error_uncompensated_equilibrium": c.error_uncompensated_exact,
