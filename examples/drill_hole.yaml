@@ -8,6 +8,8 @@
 robot:
   name: iiwa14
   tool: {xyz: [0.0, 0.0, 0.20], rpy: [0.0, 0.0, 0.0]}   # drill tip 0.20 m along flange z, no rotation
+  # payload: {mass: 2.5, com: [0.0, 0.0, -0.08]}   # the spindle's weight: kg, centre of mass in the TCP frame (m)
+  # mount: floor                                      # floor | ceiling | wall | {rpy: [r, p, y]}: sets gravity
 
 process:
   # cylindrical tolerance at the tip: eps = 0.5 mm, l = 5 mm (thesis eq. C.17)
@@ -31,3 +33,6 @@ task:
 search:
   seed: 0
   starts: 160
+
+# compensate: {gravity: true, process: true}   # also print q_command: the joints to command so that the
+#                                              # links land on q under gravity and the wrench (docs/user_guide.md)
