@@ -7,7 +7,6 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from .. import gravity as _grav
 from .. import kinematics as kin
 from .base import (Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench,
                    expected_from_tolerance)
@@ -145,9 +144,11 @@ class VJM(StiffnessModel):
     def gravity_deflection(self, robot: "Robot", q: Array, axes: Axes = "base") -> Array:
         """Gravity sag ``dX = J C_q (-g(q))`` (..., 6) at the TCP (links and payload; first order,
         see :mod:`stiffopt.gravity`), m and rad, in ``axes``; one fused kernel pass."""
+        from .. import gravity as grav  # not at import time: it loads pydantic (the payload schema)
+
         tcp = check_axes(axes)
         q = np.asarray(q, dtype=float)
-        _, dX = _grav.gravity_deflection(robot, q)
+        _, dX = grav.gravity_deflection(robot, q)
         if tcp:
             R = kin.fk(robot.chain, q)[..., :3, :3]
             dX = np.concatenate([np.einsum("...ji,...j->...i", R, dX[..., :3]),
