@@ -10,7 +10,7 @@ from rich.console import Console
 from rich.table import Table
 
 from ._app import app
-from ._common import (WRENCH_AXES, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, check_q, load_cli_robot, parse_vector,
+from ._common import (WRENCH_AXES, MountOpt, PayloadOpt, with_gravity_options, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, check_q, load_cli_robot, parse_vector,
                       print_json, singular_warning, tool_from_xyz_rpy, unit_table)
 
 RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")]
@@ -32,6 +32,7 @@ def robots_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSON
         rows.append({"name": name, "joints": list(r.joint_names), "tip": r.tip, "base": r.base,
                      "joint_compliance": r.joint_compliance.tolist(),
                      "compliance_basis": r.compliance_basis,
+                     "moving_mass": float(stiffopt.gravity.link_inertials(r)[0].sum()),  # kg; 0: no inertials
                      "source": str(r.urdf_path) if r.urdf_path else ""})
     if json_out:
         print_json(rows)
@@ -64,12 +65,16 @@ def compliance_cmd(
     base: BaseOpt = None,
     package_dir: PackageDirOpt = None,
     stiffness: StiffnessOpt = None,
+    gravity: Annotated[bool, typer.Option("--gravity", help="Add the gravity sag of the arm and its payload (needs link inertials).")] = False,
+    payload: PayloadOpt = None,
+    mount: MountOpt = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
     """Cartesian compliance C_x = J C_q J^T at the TCP (eq. 2.4), its eigen-decomposition, and the
     deflection dX = C_x F under --wrench (given at the TCP in TCP axes, like every process wrench;
-    the deflection is printed in --axes). Without --q the robot's display configuration is used
-    (and said so)."""
+    the deflection is printed in --axes). With --gravity also the gravity torque g(q) and the
+    gravity sag dX_g = J C_q (-g(q)) of the arm and --payload (TCP point, base axes), and the total
+    with the wrench. Without --q the robot's display configuration is used (and said so)."""
     import stiffopt
     from stiffopt.errors import InputError
 
@@ -78,6 +83,7 @@ def compliance_cmd(
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
                        tool=tool_from_xyz_rpy(tool_xyz, tool_rpy), joint_compliance=_joint_compliance(joint_compliance))
     r = with_stiffness(r, stiffness)
+    r = with_gravity_options(r, payload, mount, gravity, "--gravity")
     qv = parse_vector(q, "--q", r.n, deg=deg)
     F = parse_vector(wrench, "--wrench", 6)
     default_q = qv is None
@@ -102,6 +108,17 @@ def compliance_cmd(
         out["wrench_axes"] = "tcp"
         out["deflection_tcp"] = d_tcp
         out["deflection"] = d_tcp if axes == "tcp" else np.concatenate([R @ d_tcp[:3], R @ d_tcp[3:]])
+    if gravity:
+        tau_g = r.gravity_torque(qv)
+        d_g = r.gravity_deflection(qv, axes="base")
+        d_w = np.zeros(6) if F is None else np.concatenate([R @ d_tcp[:3], R @ d_tcp[3:]])
+        out.update({"gravity": r.gravity, "gravity_axes": "base", "gravity_unit": "m/s^2",
+                    "payload": None if r.payload is None else r.payload.describe(),
+                    "gravity_torque": tau_g, "gravity_torque_unit": "N m (N for prismatic joints); "
+                    "the torque that holds the arm (Pinocchio's g(q))",
+                    "deflection_gravity": d_g, "deflection_gravity_axes": "base",
+                    "deflection_total": d_g + d_w, "deflection_total_axes": "base",
+                    "deflection_model": "first order: J C_q (J^T F - g(q)) at q"})
     if json_out:
         print_json(out)
         return
@@ -131,6 +148,16 @@ def compliance_cmd(
         con.print(f"wrench F = {np.array2string(F, precision=4)} N, N m ({WRENCH_AXES})")
         con.print(f"deflection dX = C_x F ({axes} axes): dx = {np.array2string(d[:3] * 1e3, precision=4)} mm, "
                   f"rotation = {np.array2string(d[3:] * 1e3, precision=4)} mrad")
+    if gravity:
+        pl = r.payload
+        con.print(f"gravity {np.array2string(r.gravity, precision=4)} m/s^2 (base axes); payload "
+                  + ("none" if pl is None else f"{pl.mass:g} kg at {list(pl.com)} m (TCP frame)"))
+        con.print(f"gravity torque g(q) = {np.array2string(out['gravity_torque'], precision=2)} N m (holds the arm)")
+        for key, what in (("deflection_gravity", "gravity sag dX_g = J C_q (-g)"),
+                          ("deflection_total", "total (gravity + wrench)")):
+            d = out[key]
+            con.print(f"{what} (base axes): {np.array2string(d[:3] * 1e6, precision=1)} um, "
+                      f"{np.array2string(d[3:] * 1e6, precision=1)} urad")
 
 
 def _joint_compliance(text: str | None):
@@ -151,14 +178,43 @@ def small_angle_cmd(
     tip: TipOpt = None,
     base: BaseOpt = None,
     package_dir: PackageDirOpt = None,
+    q: Annotated[Optional[str], typer.Option("--q", help="Check the real joint load at this configuration (rad) instead of tau_max.")] = None,
+    gravity: Annotated[bool, typer.Option("--gravity", help="With --q: include the gravity load of the arm and --payload.")] = False,
+    payload: PayloadOpt = None,
+    mount: MountOpt = None,
+    wrench: Annotated[Optional[str], typer.Option(help="With --q: process wrench at the TCP in TCP axes 'Fx Fy Fz Mx My Mz' (N, N m).")] = None,
     json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False,
 ) -> None:
-    """Table 5.2: maximum expected joint deflection dq = c_q tau_max and the small-angle error."""
+    """Table 5.2: maximum expected joint deflection dq = c_q tau_max and the small-angle error.
+    With --q: the joint-torque check with the real load |g(q) - J^T F| (gravity with --gravity,
+    the process --wrench) against tau_max, its deflection and small-angle error."""
     import stiffopt
     from stiffopt.errors import InputError
     from stiffopt.small_angle import small_angle_table
 
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False)
+    r = with_gravity_options(r, payload, mount, gravity, "--gravity")
+    if q is not None or gravity or wrench is not None:
+        if q is None:
+            raise InputError("--gravity and --wrench check the load at a configuration: give --q")
+        from stiffopt.small_angle import joint_load_table
+
+        rows = joint_load_table(r, check_q(r, parse_vector(q, "--q", r.n), False), parse_vector(wrench, "--wrench", 6),
+                                gravity=gravity)
+        if json_out:
+            print_json([row.__dict__ for row in rows])
+            return
+        t = unit_table(f"joint load check (table 5.2 with the real load), {r.name}",
+                       ("joint", "load [N m]", "gravity [N m]", "max torque [N m]", "load / max [1]",
+                        "deflection [mrad]", "error [per mille]"))
+        for row in rows:
+            t.add_row(row.joint, f"{row.load:.3g}", f"{row.gravity:.3g}", f"{row.max_torque:g}", f"{row.ratio:.3f}",
+                      f"{row.deflection * 1e3:.3g}", f"{abs(row.relative_error) * 1e3:.2g}")
+        Console().print(t)
+        over = [row.joint for row in rows if row.ratio > 1]
+        if over:
+            Console().print(f"[red]over the torque limit: {', '.join(over)}[/red]")
+        return
     tau = None
     if thesis_torque:
         if r.name != "iiwa14":
