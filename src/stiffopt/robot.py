@@ -783,12 +783,9 @@ class Robot:
     def gravity_deflection(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True) -> Array:
         """Gravity sag of the TCP (..., 6) ``[dx dy dz rx ry rz]`` m and rad, TCP point, in ``axes``,
         from the stiffness model (VJM: ``J C_q (-g(q))``, first order; see :mod:`stiffopt.gravity`)."""
-        if axes == "base" and type(self.stiffness_model) is VJM and self._fast_one(q):
-            out = _gravity_one(self, q, True, check)
-            if out is not None:
-                return out[1]
-        q = self.check_q(q) if check else np.asarray(q, dtype=float)
-        return self.stiffness_model.gravity_deflection(self, q, axes=axes)
+        if check:
+            return self.stiffness_model.checked_gravity_deflection(self, q, axes=axes)
+        return self.stiffness_model.gravity_deflection(self, np.asarray(q, dtype=float), axes=axes)
 
     def _fast_one(self, q) -> bool:
         """q is one plain float64 configuration the fused single-call kernels take (and this robot

@@ -142,7 +142,7 @@ def gravity_one_call(robot, q, want_dx: bool, check: bool):
     raises the one-line error)."""
     cached = robot.__dict__.get("_gravity_one")
     if cached is None:
-        from .gravity import _pack
+        from ..gravity import _pack
 
         M, Mtot, _, grav = _pack(robot)
         G, kinds = chain_args(robot.chain)

@@ -97,9 +97,11 @@ class ElementDeflections:
 
 
 _DERIVED = ("deflection", "element_deflections", "tolerance_metric", "expected_tolerance",
-            "checked_compliance", "checked_deflection", "gravity_deflection")
+            "checked_compliance", "checked_deflection", "gravity_deflection", "checked_gravity_deflection",
+            "prepare_compliance", "prepare_tolerance", "prepare_expected_tolerance")
 # a checked (validating) entry point falls back to the generic one when its unchecked method is overridden
-_CHECKED_OF = {"checked_compliance": "compliance", "checked_deflection": "deflection"}
+_CHECKED_OF = {"checked_compliance": "compliance", "checked_deflection": "deflection",
+               "checked_gravity_deflection": "gravity_deflection"}
 
 
 class StiffnessModel(ABC):
@@ -198,6 +200,11 @@ class StiffnessModel(ABC):
         return ElementDeflections(dq=np.zeros(batch + (robot.n,)), links=np.zeros(batch + (robot.n, 6)),
                                   tool=np.broadcast_to(dX, batch + (6,)).copy(), base=z6,
                                   tcp=np.broadcast_to(dX, batch + (6,)).copy(), resolved=False)
+
+    def checked_gravity_deflection(self, robot: "Robot", q, axes: Axes = "base") -> Array:
+        """:meth:`gravity_deflection` of a configuration checked first (shape, finite, limits: the
+        robot's one-line errors); models may fuse the check and the computation (VJM)."""
+        return self.gravity_deflection(robot, robot.check_q(q), axes=axes)
 
     def gravity_deflection(self, robot: "Robot", q: Array, axes: Axes = "base") -> Array:
         """Gravity sag of the TCP ``[dx dy dz rx ry rz]`` (..., 6), m and rad, TCP point, in

@@ -141,6 +141,15 @@ class VJM(StiffnessModel):
         return ElementDeflections(dq=dq, links=np.zeros(batch + (robot.n, 6)), tool=np.zeros(batch + (6,)),
                                   base=np.zeros(batch + (6,)), tcp=(J @ dq[..., None])[..., 0])
 
+    def checked_gravity_deflection(self, robot: "Robot", q, axes: Axes = "base") -> Array:
+        if axes == "base" and robot._fast_one(q):  # one configuration: check and sag in one call
+            from .._kernels.gravity import gravity_one_call
+
+            out = gravity_one_call(robot, q, True, True)
+            if out is not None:
+                return out[1]
+        return self.gravity_deflection(robot, robot.check_q(q), axes=axes)
+
     def gravity_deflection(self, robot: "Robot", q: Array, axes: Axes = "base") -> Array:
         """Gravity sag ``dX = J C_q (-g(q))`` (..., 6) at the TCP (links and payload; first order,
         see :mod:`stiffopt.gravity`), m and rad, in ``axes``; one fused kernel pass."""
