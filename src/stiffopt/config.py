@@ -106,7 +106,8 @@ class RobotSpec(_Spec):
     """The robot: a registered ``name`` (``stiffopt robots``) or a description file ``urdf``
     (URDF, xacro or MJCF; see docs/robots.md), the chain (``base`` and ``tip`` links, ``locked``
     joint values), where meshes are (``package_dirs``, relative to the config file), ``xacro_args``,
-    an ``srdf`` (disabled collision pairs), the tool, and joint compliances (rad/(N m): a list in
+    ``xacro_env`` (environment variables a xacro file may read; none by default), an ``srdf``
+    (disabled collision pairs), the tool, and joint compliances (rad/(N m): a list in
     joint order, a mapping by joint name, a compliance file, or ``{assume: 1.0e-4}`` for a
     relative ranking only)."""
 
@@ -117,6 +118,7 @@ class RobotSpec(_Spec):
     locked: dict[str, float] = {}
     package_dirs: list[str] = []
     xacro_args: dict[str, str] = {}
+    xacro_env: list[str] = []
     srdf: str | None = None
     tool: ToolSpec = ToolSpec()
     joint_compliance: list[float] | dict[str, float] | str | None = None
@@ -146,6 +148,7 @@ class RobotSpec(_Spec):
         kw = dict(tip=self.tip, base=self.base, locked=dict(self.locked) or None,
                   package_dirs=[*package_dirs, *(_resolve(d, base) for d in self.package_dirs)],
                   xacro_args=dict(self.xacro_args) or None,
+                  xacro_env=list(self.xacro_env) or None,
                   srdf=_resolve(self.srdf, base) if self.srdf else None,
                   geometry=None if geometry is True else geometry)
         source = _resolve(self.urdf, base) if self.urdf is not None else self.name

@@ -24,11 +24,12 @@ Every failure is a :class:`~stiffopt.errors.FileFormatError` (one line, the file
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import os
-import threading
 import warnings
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -136,9 +137,21 @@ def description_format(path: str | Path) -> Format:
 def _read_bytes(p: Path, what: str) -> bytes:
     from .fileio import check_input_file
 
+    from . import limits
+    from .errors import LimitError
+
     check_input_file(p, what)  # missing, a folder, a FIFO/device, a name too long: one line
+    mib = limits.get("description_mib")
     try:
-        raw = p.read_bytes()
+        size = p.stat().st_size
+    except OSError:
+        size = 0
+    if size > mib * 2**20:  # refused before it is read
+        raise LimitError(f"{what} {str(p)!r} is {size} bytes, more than the limit of {mib} MiB; "
+                         "raise it with --limit description_mib=N")
+    try:
+        with open(p, "rb") as fh:
+            raw = fh.read(mib * 2**20 + 1)
     except OSError as exc:
         raise FileFormatError(f"{what} {str(p)!r} cannot be read: {exc.strerror or exc}") from exc
     from .fileio import note_input
@@ -151,8 +164,32 @@ def _read_bytes(p: Path, what: str) -> bytes:
     return raw
 
 
+def _root_tag(raw: bytes) -> str:
+    """The name of the first element (the rest of the file is not parsed)."""
+    import xml.parsers.expat
+
+    found: list[str] = []
+
+    class _Found(Exception):
+        pass
+
+    def start(name, attrs):
+        found.append(name)
+        raise _Found
+
+    parser = xml.parsers.expat.ParserCreate()
+    parser.StartElementHandler = start
+    try:
+        parser.Parse(raw, True)
+    except (_Found, xml.parsers.expat.ExpatError):
+        pass
+    return found[0] if found else ""
+
+
 def _root_element(p: Path, what: str) -> ET.Element:
     raw = _read_bytes(p, what)
+    # joints, links, nesting and size are checked before any parser builds a tree
+    check_sizes(raw, p, what, "mjcf" if _root_tag(raw) == "mujoco" else "urdf")
     try:
         return ET.fromstring(raw)
     except ET.ParseError as exc:
@@ -290,52 +327,202 @@ def drop_mesh(xml: str, path: str) -> tuple[str, list[tuple[str, str]]]:
 
 
 # ---------------------------------------------------------------------- xacro
-_XACRO_LOCK = threading.Lock()
+#: deepest element nesting accepted in a URDF or xacro file (URDF needs about 6)
+MAX_XML_DEPTH = 100
+#: strings a xacro expression may produce (characters)
+MAX_XACRO_STRING = 1_000_000
+
+_ENV_ALLOWED: list[frozenset[str]] = []
 
 
-def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: Sequence[Path]) -> str:
-    """Expand a xacro file to URDF text; ``$(find PKG)`` resolves through ``search_dirs`` and the
-    folders above the file; ``$(arg NAME)`` from ``xacro_args``.
+@contextlib.contextmanager
+def xacro_env_allowed(names: Sequence[str]) -> Iterator[None]:
+    """Inside the block, xacro files may read the environment variables ``names`` with
+    ``$(env NAME)`` / ``$(optenv NAME ...)`` (the CLI's ``--xacro-env NAME``)."""
+    ok = frozenset(_check_env_names(names, "--xacro-env"))
+    _ENV_ALLOWED.append(ok)
+    try:
+        yield
+    finally:
+        _ENV_ALLOWED.remove(ok)
+
+
+def _check_env_names(names: Sequence[str] | None, what: str) -> list[str]:
+    import re
+
+    if isinstance(names, str):
+        names = [names]
+    out = []
+    for n in names or ():
+        if not isinstance(n, str) or not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,127}", n):
+            raise InputError(f"{what} {str(n)[:60]!r} is not an environment variable name (letters, "
+                             "digits and _)")
+        out.append(n)
+    return out
+
+
+def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: Sequence[Path],
+                 xacro_env: Sequence[str] = (), package_dirs: Sequence[str | Path] = ()) -> str:
+    """Expand a xacro file to URDF text, as data: ``${...}`` expressions are evaluated by a
+    whitelist evaluator (arithmetic, comparisons, properties, math and the xacro functions; see
+    :mod:`stiffopt._xacro_child` and docs/robots.md, "Trust"), in a child process bounded in
+    time and memory (limits ``xacro_seconds`` and ``xacro_mib``).
+
+    * ``$(find PKG)`` resolves through ``search_dirs`` and the ROS packages (folders with a
+      ``package.xml``) above the file; ``$(arg NAME)`` from ``xacro_args``.
+    * ``xacro:include`` and ``load_yaml`` read only files inside the file's folder, the given
+      ``package_dirs`` and the packages ``$(find)`` resolved.
+    * ``$(env NAME)`` / ``$(optenv NAME)`` only for the names in ``xacro_env`` (and those
+      allowed with :func:`xacro_env_allowed`); the values read and every xacro arg go into the
+      study's input record (a changed value refuses a resume).
 
     Raises:
-        FileFormatError: the ``xacro`` package is missing, or expansion fails (message names the file).
+        FileFormatError: the ``xacro`` package is missing, or expansion fails or is refused (one
+            line naming the file; never file contents or environment values).
+        LimitError: a size or time limit was reached.
     """
+    import json
+    import subprocess
+    import sys
+
+    from . import limits
+    from .errors import LimitError
+    from .fileio import note_input, note_version
+
     _read_bytes(path, "xacro file")
     try:
-        import xacro
-        from xacro import substitution_args
+        import xacro  # noqa: F401  (the child imports it; refuse early when it is missing)
     except ImportError as exc:
         raise FileFormatError(
             f"xacro file {str(path)!r}: the 'xacro' package is not installed (pip install xacro)") from exc
     args = {str(k): str(v) for k, v in (xacro_args or {}).items()}
+    names = set(_check_env_names(list(xacro_env or ()), "xacro_env"))
+    for s in _ENV_ALLOWED:
+        names |= s
+    env_values = {n: os.environ.get(n) for n in sorted(names)}
+    roots = [str(Path(os.path.abspath(path)).parent), str(Path(path).resolve().parent),
+             *(str(Path(d).expanduser()) for d in package_dirs)]
+    max_bytes = limits.get("description_mib") * 2**20
+    seconds = limits.get("xacro_seconds")
+    req = {"path": str(path), "args": args, "roots": roots, "search_dirs": [str(d) for d in search_dirs],
+           "env": env_values, "max_file_bytes": max_bytes, "max_depth": MAX_XML_DEPTH,
+           "max_macros": 100 * limits.get("joints"), "max_str": MAX_XACRO_STRING,
+           "max_memory_bytes": limits.get("xacro_mib") * 2**20, "max_seconds": seconds}
+    child = Path(__file__).with_name("_xacro_child.py")
+    try:
+        proc = subprocess.Popen([sys.executable, "-I", "-X", "utf8", str(child)], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={},
+                                cwd=os.getcwd(), start_new_session=True)
+    except OSError as exc:
+        raise FileFormatError(f"xacro file {str(path)!r}: the expansion process could not start: "
+                              f"{exc.strerror or exc}") from exc
+    try:
+        out, _err = proc.communicate(json.dumps(req).encode() + b"\n", timeout=seconds)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        raise LimitError(f"xacro file {str(path)!r} took more than {seconds} s to expand (a macro "
+                         "that expands without end?); raise the limit with --limit xacro_seconds=N "
+                         "if the file is that large") from None
+    finally:
+        if proc.poll() is None:  # pragma: no cover - interrupted
+            proc.kill()
+            proc.wait()
+    try:
+        ans = json.loads(out.decode("utf-8").splitlines()[-1])
+    except (ValueError, IndexError, UnicodeDecodeError):
+        ans = None
+    if not isinstance(ans, dict):
+        import signal
 
-    def find(pkg: str) -> str:
-        root = find_package(pkg, list(search_dirs), path)
-        if root is None:
-            raise FileFormatError(
-                f"xacro file {str(path)!r}: $(find {pkg}) failed: package {pkg!r} not found (give "
-                "--package-dir or robot.package_dirs)")
-        return str(root)
+        rc = proc.returncode
+        if rc is not None and rc < 0 and -rc in (signal.SIGXCPU, signal.SIGKILL):
+            raise LimitError(f"xacro file {str(path)!r} took more than {seconds} s of CPU to expand; "
+                             "raise the limit with --limit xacro_seconds=N")
+        raise LimitError(f"xacro file {str(path)!r}: the expansion ran out of its "
+                         f"{limits.get('xacro_mib')} MiB of memory or was stopped (exit {rc}); raise "
+                         "the limit with --limit xacro_mib=N")
+    if not ans.get("ok"):
+        msg = _scrub(str(ans.get("message", "")), env_values)
+        kind = ans.get("kind")
+        if kind == "memory":
+            raise LimitError(f"xacro file {str(path)!r}: the expansion needs more than "
+                             f"{limits.get('xacro_mib')} MiB of memory; raise the limit with "
+                             "--limit xacro_mib=N")
+        if kind == "limit":
+            raise LimitError(f"xacro file {str(path)!r}: {msg}")
+        if kind == "missing":
+            raise FileFormatError(f"xacro file {str(path)!r}: {msg}")
+        raise FileFormatError(f"xacro file {str(path)!r} could not be expanded: {msg}")
+    for inc in ans.get("includes") or ():  # the study store records every input file
+        note_input(inc)
+    for name in ans.get("env_read") or ():  # ... and every value the description read
+        v = env_values.get(name)
+        note_version(f"xacro env {name}", "unset" if v is None else
+                     "sha256 " + hashlib.sha256(v.encode("utf-8", "surrogateescape")).hexdigest())
+    for k, v in sorted(args.items()):
+        note_version(f"xacro arg {k}", "sha256 " + hashlib.sha256(v.encode("utf-8", "surrogateescape")).hexdigest())
+    for m in (ans.get("messages") or [])[:3]:
+        warnings.warn(f"{path.name}: xacro: {_scrub(' '.join(str(m).split())[:200], env_values)}",
+                      UserWarning, stacklevel=3)
+    return str(ans["xml"])
 
-    # xacro keeps its package lookup in a module global; swap it for ours while expanding
-    with _XACRO_LOCK:
-        saved = substitution_args._eval_find
-        substitution_args._eval_find = find
-        try:
-            del xacro.all_includes[:]  # xacro lists every file it includes here
-            doc = xacro.process_file(str(path), mappings=args)
-            from .fileio import note_input
 
-            for inc in list(xacro.all_includes):  # the study store records every input file
-                note_input(inc)
-            return doc.toxml()
-        except FileFormatError:
-            raise
-        except Exception as exc:  # xacro raises XacroException, NameError, IOError, ... with long text
-            msg = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
-            raise FileFormatError(f"xacro file {str(path)!r} could not be expanded: {msg}") from exc
-        finally:
-            substitution_args._eval_find = saved
+def _scrub(msg: str, env_values: Mapping[str, str | None]) -> str:
+    """``msg`` without the values of the environment variables given to the expansion."""
+    for name, v in sorted(env_values.items(), key=lambda kv: -len(kv[1] or "")):
+        if v and len(v) >= 2:
+            msg = msg.replace(v, f"<value of {name}>")
+    return msg
+
+
+# ---------------------------------------------------------------------- sizes
+def check_sizes(text: str | bytes, p: Path, what: str, fmt: Format) -> None:
+    """Refuse a description too large for Pinocchio before it sees it: more than the ``joints``
+    limit of joints or links (bodies in MJCF), elements nested deeper than
+    :data:`MAX_XML_DEPTH` (for MJCF, the joints limit plus that), or more bytes than the
+    ``description_mib`` limit.
+
+    Raises:
+        LimitError: one line naming the file, the count and the limit.
+        FileFormatError: not well-formed XML.
+    """
+    import xml.parsers.expat
+
+    from . import limits
+    from .errors import LimitError
+
+    data = text.encode("utf-8") if isinstance(text, str) else text
+    max_bytes = limits.get("description_mib") * 2**20
+    if len(data) > max_bytes:
+        raise LimitError(f"{what} {str(p)!r} is {len(data)} bytes, more than the limit of "
+                         f"{limits.get('description_mib')} MiB; raise it with --limit description_mib=N")
+    max_joints = limits.get("joints")
+    max_depth = MAX_XML_DEPTH + (max_joints if fmt == "mjcf" else 0)
+    counts = {"joint": 0, "link": 0, "body": 0}
+    depth = [0]
+    parser = xml.parsers.expat.ParserCreate()
+
+    def start(name, attrs):
+        depth[0] += 1
+        if depth[0] > max_depth:
+            raise LimitError(f"{what} {str(p)!r} nests elements more than {max_depth} deep")
+        if name in counts and (depth[0] == 2 or fmt == "mjcf"):
+            counts[name] += 1
+            if counts[name] > max_joints + (name != "joint"):
+                kind = {"joint": "joints", "link": "links", "body": "bodies"}[name]
+                raise LimitError(f"{what} {str(p)!r} has more than {max_joints} {kind}, more than "
+                                 f"the limit of {max_joints} joints; raise it with --limit joints=N")
+
+    def end(name):
+        depth[0] -= 1
+
+    parser.StartElementHandler, parser.EndElementHandler = start, end
+    try:
+        parser.Parse(data, True)
+    except xml.parsers.expat.ExpatError as exc:
+        raise FileFormatError(f"{what} {str(p)!r} is not well-formed XML: "
+                              f"{xml.parsers.expat.ErrorString(exc.code)} (line {exc.lineno})") from None
 
 
 # ---------------------------------------------------------------------- MJCF
@@ -390,8 +577,12 @@ def _mjcf_prepare(path: Path, search: list[Path]) -> PreparedDescription:
 
 # ---------------------------------------------------------------------- entry
 def prepare_description(path: str | Path, *, package_dirs: Sequence[str | Path] = (),
-                        xacro_args: Mapping[str, str] | None = None) -> PreparedDescription:
-    """Read a description file and resolve its meshes (see the module docstring).
+                        xacro_args: Mapping[str, str] | None = None,
+                        xacro_env: Sequence[str] = ()) -> PreparedDescription:
+    """Read a description file and resolve its meshes (see the module docstring). Its size,
+    joint and link counts and nesting are checked (:func:`check_sizes`) before any XML tree is
+    built; a xacro file is expanded by :func:`expand_xacro` (``xacro_env``: the environment
+    variables it may read).
 
     Missing meshes are in ``.missing``; call :func:`warn_missing` to report them.
     """
@@ -403,10 +594,13 @@ def prepare_description(path: str | Path, *, package_dirs: Sequence[str | Path] 
             raise InputError(f"package folder {str(d)!r} does not exist or is not a folder")
     if xacro_args and fmt != "xacro":
         raise InputError(f"xacro_args given, but {str(p)!r} is not a xacro file (name ends in .xacro)")
+    if xacro_env and fmt != "xacro":
+        raise InputError(f"xacro_env given, but {str(p)!r} is not a xacro file (name ends in .xacro)")
     if fmt == "mjcf":
         return _mjcf_prepare(p, search)
     if fmt == "xacro":
-        text = expand_xacro(p, xacro_args, search)
+        text = expand_xacro(p, xacro_args, search, xacro_env=xacro_env, package_dirs=package_dirs)
+        check_sizes(text, p, "URDF expanded from xacro file", "urdf")
     else:
         text = _read_bytes(p, "URDF file").decode("utf-8", errors="replace")
     try:

@@ -50,6 +50,8 @@ __all__ = [
     "note_input",
     "note_version",
     "file_sha256",
+    "native_stderr",
+    "NativeMessageWarning",
 ]
 
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
@@ -302,3 +304,84 @@ def note_version(key: str, version: str) -> None:
     """Report the version of something a computation used (e.g. a plugin's distribution)."""
     for rec in _RECORDS:
         rec[key] = version
+
+
+# ---------------------------------------------------------------------------------- native stderr
+class NativeMessageWarning(UserWarning):
+    """A native library (urdfdom, assimp, Pinocchio's C++) printed a message while reading a file
+    that was nevertheless read."""
+
+
+class NativeOutput:
+    """What native code wrote to file descriptor 2 inside :func:`native_stderr`."""
+
+    def __init__(self) -> None:
+        self.text = ""
+
+    def lines(self) -> list[str]:
+        import re
+
+        clean = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", self.text)  # colour codes
+        clean = "".join(c if c.isprintable() or c == "\n" else " " for c in clean)
+        return [" ".join(ln.split()) for ln in clean.splitlines() if ln.strip()]
+
+    def summary(self, limit: int = 300) -> str:
+        """The messages on one line (the first few, clipped)."""
+        lines = self.lines()
+        text = "; ".join(lines[:4]) + (f"; ... ({len(lines)} lines)" if len(lines) > 4 else "")
+        return text if len(text) <= limit else text[:limit - 3] + "..."
+
+    def folded(self) -> str:
+        """``" (native: ...)"`` for an error line, or "" when nothing was printed."""
+        s = self.summary()
+        return f" (native: {s})" if s else ""
+
+    def warn(self, path: str | Path, stacklevel: int = 3) -> None:
+        """One :class:`NativeMessageWarning` naming the file, when anything was printed."""
+        import warnings
+
+        s = self.summary()
+        if s:
+            warnings.warn(f"{Path(path).name}: {s}", NativeMessageWarning, stacklevel=stacklevel)
+
+
+_NATIVE_LOCK = __import__("threading").Lock()
+
+
+@contextlib.contextmanager
+def native_stderr() -> Iterator[NativeOutput]:
+    """Capture what native code (C/C++ ``stderr``, ``std::cerr``) writes to file descriptor 2
+    inside the block, so that urdfdom's ``Error: ...`` lines become part of one error line
+    instead of appearing before it. The text is in the yielded :class:`NativeOutput` once the
+    block has ended (also when it raised). Python's own ``sys.stderr`` is flushed first and is
+    captured too while the block runs (one thread at a time holds the descriptor)."""
+    import sys
+    import tempfile
+
+    out = NativeOutput()
+    with _NATIVE_LOCK:
+        try:
+            sys.stderr.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
+        try:
+            saved = os.dup(2)
+        except OSError:  # no descriptor 2 (a daemon): nothing to capture
+            yield out
+            return
+        tmp = tempfile.TemporaryFile()
+        try:
+            os.dup2(tmp.fileno(), 2)
+            try:
+                yield out
+            finally:
+                try:
+                    sys.stderr.flush()
+                except (AttributeError, OSError, ValueError):
+                    pass
+                os.dup2(saved, 2)
+                tmp.seek(0)
+                out.text = tmp.read(1 << 16).decode("utf-8", errors="replace")
+        finally:
+            os.close(saved)
+            tmp.close()

@@ -189,6 +189,7 @@ class Robot:
         base: str | None = None,
         locked: Mapping[str, float] | None = None,
         xacro_args: Mapping[str, str] | None = None,
+        xacro_env: Sequence[str] = (),
         srdf: str | Path | None = None,
         geometry: bool | Literal["collision"] = True,
     ) -> "Robot":
@@ -215,6 +216,8 @@ class Robot:
                 neutral position (0; for continuous joints angle 0). A chain joint named here is
                 locked too and leaves the chain.
             xacro_args: ``$(arg NAME)`` values for a xacro file.
+            xacro_env: environment variables a xacro file may read with ``$(env NAME)`` /
+                ``$(optenv NAME)`` (none by default; docs/robots.md, "Trust").
             srdf: SRDF file whose ``disable_collisions`` pairs the collision checker skips.
             geometry: load collision and visual geometry (meshes); ``"collision"`` the collision
                 geometry only (no visual meshes read: ``visual_model`` is empty); False
@@ -228,18 +231,21 @@ class Robot:
         import pinocchio as pin
 
         from .description import MissingMesh, drop_mesh, prepare_description, read_srdf, warn_missing
-        from .fileio import check_input_file
+        from .fileio import check_input_file, native_stderr
         from .fileio import note_input
 
         p = check_input_file(Path(path).expanduser(), "robot description file")  # missing, folder, FIFO
-        prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args)
+        prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args,
+                                   xacro_env=xacro_env)
         try:
             try:
-                full = (pin.buildModelFromMJCF(str(p)) if prep.format == "mjcf"
-                        else pin.buildModelFromXML(prep.xml))
+                with native_stderr() as cpp:  # urdfdom's "Error: ..." lines: into the one error line
+                    full = (pin.buildModelFromMJCF(str(p)) if prep.format == "mjcf"
+                            else pin.buildModelFromXML(prep.xml))
             except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with long text
                 raise FileFormatError(f"{_kind_of(prep.format)} file {str(p)!r} could not be parsed: "
-                                      f"{_first_line(exc)}") from exc
+                                      f"{_first_line(exc)}{cpp.folded()}") from exc
+            cpp.warn(p)
             links = [f.name for f in full.frames if f.type == pin.FrameType.BODY]
             if not links:
                 raise FileFormatError(f"{_kind_of(prep.format)} file {str(p)!r} has no links")
@@ -805,12 +811,16 @@ def _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh
     the build retried; a failure naming no mesh leaves the robot without that geometry."""
     import xml.etree.ElementTree as ET
 
+    from .fileio import native_stderr
+
     kind = "collision" if gtype == pin.GeometryType.COLLISION else "visual"
     for _ in range(200):
         try:
-            if prep.format == "mjcf":
-                return pin.buildGeomFromMJCF(full, str(prep.mjcf_path), gtype), xml
-            return pin.buildGeomFromUrdfString(full, xml, gtype), xml
+            with native_stderr() as cpp:  # assimp/urdfdom messages: folded into the warning
+                g = (pin.buildGeomFromMJCF(full, str(prep.mjcf_path), gtype) if prep.format == "mjcf"
+                     else pin.buildGeomFromUrdfString(full, xml, gtype))
+            cpp.warn(prep.path)
+            return g, xml
         except Exception as exc:  # assimp/coal errors: ValueError/RuntimeError with long text
             msg = str(exc)
             culprit = None
@@ -822,7 +832,8 @@ def _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh
                         break
             if culprit is None:
                 missing.append(MissingMesh("(all)", "(all links)", kind,
-                                           f"{kind} geometry could not be loaded: {_first_line(exc)}"))
+                                           f"{kind} geometry could not be loaded: {_first_line(exc)}"
+                                           f"{cpp.folded()}"))
                 return pin.GeometryModel(), xml
             xml, removed = drop_mesh(xml, culprit)
             for link, k in removed:

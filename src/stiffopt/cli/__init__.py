@@ -68,11 +68,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         _check_paths(args)
         args, raised = _limit_options(args)
+        args, env_names = _xacro_env_options(args)
         from .. import limits
+        from ..description import xacro_env_allowed
 
         # numerical RuntimeWarnings (overflow, invalid value) never print next to the one error
         # line; other warnings print as one line "warning: ..."
-        with warnings.catch_warnings(), limits.raised(**raised):
+        with warnings.catch_warnings(), limits.raised(**raised), xacro_env_allowed(env_names):
             warnings.simplefilter("ignore", RuntimeWarning)
             warnings.showwarning = _show_warning
             # in non-standalone mode click *returns* the code of a `typer.Exit(code)` (and the
@@ -147,6 +149,34 @@ def _limit_options(args: list[str]) -> tuple[list[str], dict[str, int]]:
         rest.append(a)
         i += 1
     return rest, raised
+
+
+def _xacro_env_options(args: list[str]) -> tuple[list[str], list[str]]:
+    """Take ``--xacro-env NAME`` (any position, repeatable, also ``NAME1,NAME2``) out of the
+    arguments: environment variables a xacro robot description may read (none otherwise)."""
+    from ..errors import InputError
+
+    rest: list[str] = []
+    names: list[str] = []
+    i = 0
+    while i < len(args):
+        a = args[i]
+        if a == "--":
+            rest += args[i:]
+            break
+        if a == "--xacro-env" or a.startswith("--xacro-env="):
+            if a == "--xacro-env":
+                if i + 1 >= len(args):
+                    raise InputError("--xacro-env needs an environment variable name, e.g. "
+                                     "--xacro-env ARM_LENGTH")
+                val, i = args[i + 1], i + 2
+            else:
+                val, i = a.partition("=")[2], i + 1
+            names += [n.strip() for n in val.split(",")]
+            continue
+        rest.append(a)
+        i += 1
+    return rest, names
 
 
 def _check_paths(args: list[str]) -> None:

@@ -225,6 +225,14 @@ def _changed_input(stored: Mapping[str, str], new: Mapping[str, str]) -> str | N
         a, b = stored.get(k), new.get(k)
         if a == b:
             continue
+        if k.startswith("xacro "):  # a value the robot description read: never shown
+            _, kind, name = k.split(" ", 2)
+            what = (f"environment variable {name} read by the xacro file" if kind == "env" else
+                    f"xacro argument {name!r}")
+            if a is None or b is None:
+                return f"{what} is {'read now but was not' if a is None else 'not read now but was'} " \
+                       "when the store was written"
+            return f"{what} has another value than when the store was written"
         what = k if k.startswith("plugin ") else f"input file {k!r}"
         if a is None:
             return f"{what} is read now but was not when the store was written"
