@@ -695,11 +695,27 @@ def _install(req: dict):
         if node.tagName.startswith("xacro:"):
             calls[0] += 1
             if calls[0] > max_macros:
-                raise LimitHit(f"more than {max_macros} macro calls (a macro that expands without end?); "
-                               "raise the limit with --limit joints=N")
+                raise LimitHit(f"more than {max_macros} macro calls (a macro that expands without "
+                               "end?); raise the limit with --limit joints=N")
         return original_call(node, macros, symbols)
 
     xacro.handle_macro_call = handle_macro_call
+
+    # links and joints are counted as they are produced: a bomb stops at the joints limit
+    produced = [0]
+    max_elements = int(req["max_elements"])
+    original_eval_all = xacro.eval_all
+
+    def eval_all(node, macros, symbols):
+        if getattr(node, "tagName", None) in ("link", "joint"):
+            produced[0] += 1
+            if produced[0] > max_elements:
+                raise LimitHit(f"the expansion produces more than {max_elements} <link> and <joint> "
+                               "elements (a macro that expands without end?); raise the limit with "
+                               "--limit joints=N")
+        return original_eval_all(node, macros, symbols)
+
+    xacro.eval_all = eval_all
     for name in ("message", "warning", "error", "print_location"):
         setattr(xacro, name, _quiet)
 

@@ -406,7 +406,8 @@ def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: 
     seconds = limits.get("xacro_seconds")
     req = {"path": str(path), "args": args, "roots": roots, "search_dirs": [str(d) for d in search_dirs],
            "env": env_values, "max_file_bytes": max_bytes, "max_depth": MAX_XML_DEPTH,
-           "max_macros": 100 * limits.get("joints"), "max_str": MAX_XACRO_STRING,
+           "max_macros": 20 * limits.get("joints"), "max_elements": 4 * limits.get("joints") + 16,
+           "max_str": MAX_XACRO_STRING,
            "max_memory_bytes": limits.get("xacro_mib") * 2**20, "max_seconds": seconds}
     child = Path(__file__).with_name("_xacro_child.py")
     try:
