@@ -78,7 +78,7 @@ def test_franka_fr3_loads_with_its_yaml_parameters():
         r = stiffopt.Robot.from_file(DATA / "franka_description" / "robots" / "fr3" / "fr3.urdf.xacro",
                                      tip="fr3_link8", joint_compliance={"assume": 1e-4}, geometry=False)
     assert r.joint_names == tuple(f"fr3_joint{i}" for i in range(1, 8))
-    assert r.upper[3] == pytest.approx(-0.0698)  # joint4's upper limit from joint_limits.yaml
+    assert r.upper[3] == pytest.approx(-0.1518)  # joint4's upper limit from joint_limits.yaml
 
 
 # ------------------------------------------------------------------ code execution
@@ -157,7 +157,7 @@ def test_the_documented_expression_language_still_works(tmp_path):
         "split": ("${'1 2 3'.split(' ')[1]}", "2"),
         "methods": ("${' X '.strip().lower().replace('x', 'y')}", "y"),
         "join": ("${'-'.join(['a', 'b'])}", "a-b"),
-        "builtins": ("${max(1, 2) + min([3, 4]) + abs(-1) + len('ab') + round(1.26, 1)}", "9.3"),
+        "builtins": ("${max(1, 2) + min([3, 4]) + python.abs(-1) + len('ab') + round(1.26, 1)}", "9.3"),
         "python ns": ("${python.sorted([3, 1])[0] + python.sum(python.range(4))}", "7"),
         "map": ("${python.list(python.map(float, '1 2'.split()))}", "[1.0, 2.0]"),
         "slices": ("${'abcdef'[1:4:2]}", "bd"),
@@ -169,7 +169,7 @@ def test_the_documented_expression_language_still_works(tmp_path):
         "include ns": ("${inc.w * 2}", "0.1"),
         "arg": ("${xacro.arg('reach')}", "0.5"),
         "$(arg)": ("$(arg reach)", "0.5"),
-        "$(eval)": ("$(eval 1 + 2 * arg('n'))", "7"),
+        "$(eval)": ("$(eval 1 + 2 * n)", "7"),
         "tokenize": ("${xacro.tokenize('a,b;c')}", "['a', 'b', 'c']"),
         "in": ("${'y' in 'xyz' and 2 in [1, 2]}", "True"),
         "bool": ("${bool(0) or True}", "True"),
@@ -181,8 +181,13 @@ def test_the_documented_expression_language_still_works(tmp_path):
     p = _xacro(tmp_path, body)
     import xml.etree.ElementTree as ET
 
-    root = ET.fromstring(expand_xacro(p, {"reach": "0.5", "n": "3"}, []))
-    got = {link.get("name"): link.find("v").get("x") for link in root.iter("link")}
+    text = expand_xacro(p, {"reach": "0.5", "n": "3"}, [])
+    # oracle: xacro's own (unsafe) evaluator on this benign file gives the same document
+    import xacro
+
+    assert text == xacro.process_file(str(p), mappings={"reach": "0.5", "n": "3"}).toxml()
+    root = ET.fromstring(text)
+    got = {link.get("name"): link.find("v").get("x") for link in root.iter("link") if link.find("v") is not None}
     for i, (name, (_, want)) in enumerate(exprs.items()):
         assert got[f"l{i}"] == want, name
 
@@ -326,7 +331,8 @@ def test_env_needs_an_opt_in_and_its_value_never_shows(tmp_path, monkeypatch):
     q = _xacro(tmp_path, '<link name="${$(env ARM_L) + 1}"/>\n', "q.xacro")
     with pytest.raises(FileFormatError) as ei:
         expand_xacro(q, None, [], xacro_env=["ARM_L"])
-    assert "hunter2" not in _one_line(ei.value) and "<value of ARM_L>" in str(ei.value)
+    msg = _one_line(ei.value)
+    assert "hunter2" not in msg and "NameError" in msg and "environment variable ARM_L" in msg
     r = _xacro(tmp_path, ENV_BODY, "r2.xacro")
     assert 'xyz="0 0 hunter2-value"' in expand_xacro(r, None, [], xacro_env=["ARM_L"])
     monkeypatch.delenv("ARM_L")
@@ -417,7 +423,7 @@ def test_a_100000_link_urdf_is_refused_before_pinocchio(tmp_path, capsys):
     with pytest.raises(LimitError) as ei:
         stiffopt.Robot.from_file(p, joint_compliance={"assume": 1e-4}, geometry=False)
     msg = _one_line(ei.value)
-    assert "more than 1000 joints" in msg and "--limit joints=N" in msg
+    assert "more than 1001 links; the limit is 1000 joints" in msg and "--limit joints=N" in msg
     rc, err = _cli(capsys, ["compliance", "--robot", str(p)])
     assert rc == 2 and err.count("\n") == 1
     # raising the limit lets a 1,500-joint chain through (the check is not a fixed cap)

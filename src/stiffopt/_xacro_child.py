@@ -332,6 +332,8 @@ def _quiet(*args, **kwargs):
 
 
 MESSAGES: list[str] = []
+#: the environment variables read so far (an error message then withholds its details)
+ENV_READ: list[str] = []
 
 #: filled by :func:`_install`
 _ALLOWED_FUNCTIONS: set = set()
@@ -581,7 +583,7 @@ def _install(req: dict):
     _TABLE[:] = [xacro.Table]
     files = Files(req["roots"], int(req["max_file_bytes"]), int(req["max_depth"]))
     env_allowed = dict(req.get("env") or {})  # name -> value or None (unset)
-    env_read: list[str] = []
+    env_read = ENV_READ
     search = [str(d) for d in req.get("search_dirs") or []]
     start = req["path"]
 
@@ -822,8 +824,15 @@ def main() -> int:
             _answer({"ok": False, "kind": "format", "message": "macros, blocks or properties nested "
                      "too deeply (a macro that calls itself?)"})
         else:
+            msg = _message(exc, inner)
+            if ENV_READ:  # the details may quote an environment value: name the kind of error only
+                label = ("a size limit was reached" if isinstance(inner, LimitHit) else
+                         "an expression or file that is not allowed" if isinstance(inner, Refused) else
+                         type(inner).__name__)
+                msg = (f"{label} ({_where(exc)}); details not shown because the file read the "
+                       f"environment variable{'s' if len(ENV_READ) > 1 else ''} {', '.join(ENV_READ)}")
             _answer({"ok": False, "kind": "limit" if isinstance(inner, LimitHit) else "format",
-                     "message": _message(exc, inner)})
+                     "message": " ".join(msg.split())})
     return 0
 
 
@@ -836,18 +845,27 @@ def _innermost(exc: BaseException) -> BaseException:
     return exc
 
 
-def _message(exc: BaseException, inner: BaseException) -> str:
-    """One line: the reason, and the expression it came from (the file's own text)."""
+def _where(exc: BaseException) -> str:
+    """``when evaluating expression '...'`` (the file's text, before substitutions), or ""."""
     import xacro
 
     where = ""
-    e = exc
-    while isinstance(e, xacro.XacroException):
+    e, seen = exc, 0
+    while isinstance(e, xacro.XacroException) and seen < 50:
         if e.suffix and "expression" in str(e.suffix):
             where = str(e.suffix).strip()
         if e.exc is None:
             break
-        e = e.exc
+        e, seen = e.exc, seen + 1
+    return where or "expression unknown"
+
+
+def _message(exc: BaseException, inner: BaseException) -> str:
+    """One line: the reason, and the expression it came from (the file's own text)."""
+    import xacro
+
+    where = _where(exc)
+    where = "" if where == "expression unknown" else where
     if isinstance(inner, (Refused, LimitHit)):
         why = str(inner)
     elif isinstance(inner, SyntaxError):

@@ -512,8 +512,9 @@ def check_sizes(text: str | bytes, p: Path, what: str, fmt: Format) -> None:
             counts[name] += 1
             if counts[name] > max_joints + (name != "joint"):
                 kind = {"joint": "joints", "link": "links", "body": "bodies"}[name]
-                raise LimitError(f"{what} {str(p)!r} has more than {max_joints} {kind}, more than "
-                                 f"the limit of {max_joints} joints; raise it with --limit joints=N")
+                raise LimitError(f"{what} {str(p)!r} has more than {counts[name] - 1} {kind}; the "
+                                 f"limit is {max_joints} joints (and one link more); raise it with "
+                                 "--limit joints=N")
 
     def end(name):
         depth[0] -= 1
