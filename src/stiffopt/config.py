@@ -410,13 +410,18 @@ class SearchSpec(_Spec):
 
 class LimitsSpec(_Spec):
     """Raised resource limits (:mod:`stiffopt.limits`): ``targets``, ``starts``, ``stroke_steps``,
-    ``bootstrap``, ``workers``; a size beyond its limit is refused before any work."""
+    ``bootstrap``, ``workers``, ``joints``, ``description_mib``, ``xacro_seconds``, ``xacro_mib``;
+    a size beyond its limit is refused before any work."""
 
     targets: Annotated[int, Field(ge=1)] | None = None
     starts: Annotated[int, Field(ge=1)] | None = None
     stroke_steps: Annotated[int, Field(ge=1)] | None = None
     bootstrap: Annotated[int, Field(ge=1)] | None = None
     workers: Annotated[int, Field(ge=1)] | None = None
+    joints: Annotated[int, Field(ge=1)] | None = None
+    description_mib: Annotated[int, Field(ge=1)] | None = None
+    xacro_seconds: Annotated[int, Field(ge=1)] | None = None
+    xacro_mib: Annotated[int, Field(ge=1)] | None = None
 
     def active(self):
         """A context manager applying these limits (:func:`stiffopt.limits.raised`)."""
@@ -509,7 +514,8 @@ class TaskFile:
 
         with warnings.catch_warnings():  # refused on the next line, with the error that says it
             warnings.simplefilter("ignore", PlaceholderComplianceWarning)
-            robot = wrap("robot", lambda: s.robot.build(self.base_dir, geometry=geometry))
+            with s.limits.active():  # limits: {joints: N, xacro_seconds: N, ...} apply to the robot
+                robot = wrap("robot", lambda: s.robot.build(self.base_dir, geometry=geometry))
         wrap("robot", robot.require_known_compliance)
         process = wrap("process", s.process.build)
         metric = wrap("metric", s.metric.build)

@@ -94,7 +94,8 @@ class StudyContext:
 
         with warnings.catch_warnings():  # refused on the next line, with the error that says it
             warnings.simplefilter("ignore", PlaceholderComplianceWarning)
-            robot = wrap("robot", lambda: spec.robot.build(base_dir))
+            with spec.limits.active():  # limits: {joints: N, xacro_seconds: N, ...} apply to the robot
+                robot = wrap("robot", lambda: spec.robot.build(base_dir))
         wrap("robot", robot.require_known_compliance)
         if spec.search.strict_collision:
             from ..optimise.collision import CollisionChecker
