@@ -316,6 +316,63 @@ def test_files_in_the_folder_and_in_package_folders_are_read(secret, tmp_path):
     assert 'name="part"' in expand_xacro(q, None, [])
 
 
+def _laughs(levels: int = 9) -> str:
+    ents = '<!ENTITY e0 "aaaaaaaaaa">' + "".join(
+        f'<!ENTITY e{i} "{f"&e{i - 1};" * 10}">' for i in range(1, levels))
+    return f'<?xml version="1.0"?>\n<!DOCTYPE r [{ents}]>\n'
+
+
+@pytest.mark.parametrize("case", ["billion laughs", "external entity", "fifo include", "dev zero yaml",
+                                  "python yaml tag", "yaml aliases", "find dotdot", "deep parentheses",
+                                  "long chain", "element name", "dynamic macro call"])
+def test_more_hostile_xacro_files(tmp_path, case):
+    """Each one line, nothing run or read, in bounded time."""
+    import os
+
+    if case == "billion laughs":
+        body, pre = '<link name="&e8;"/>', _laughs()
+    elif case == "external entity":
+        body, pre = '<link name="a&x;"/>', '<?xml version="1.0"?>\n<!DOCTYPE r [<!ENTITY x SYSTEM "file:///etc/hostname">]>\n'
+    else:
+        pre = ""
+        if case == "fifo include":
+            os.mkfifo(tmp_path / "fifo.xacro")
+            body = '<xacro:include filename="fifo.xacro"/>'
+        elif case == "dev zero yaml":
+            (tmp_path / "z.yaml").symlink_to("/dev/zero")
+            body = "<link name=\"${xacro.load_yaml('z.yaml')}\"/>"
+        elif case == "python yaml tag":
+            (tmp_path / "p.yaml").write_text('a: !!python/object/apply:os.system ["touch PWNED"]\n')
+            body = "<link name=\"${xacro.load_yaml('p.yaml')}\"/>"
+        elif case == "yaml aliases":  # 10^16 items by reference: str() of it would never end
+            lines = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
+            lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 10)}]" for i in range(1, 16)]
+            (tmp_path / "l.yaml").write_text("\n".join(lines) + "\n")
+            body = "<link name=\"${xacro.load_yaml('l.yaml')}\"/>"
+        elif case == "find dotdot":
+            body = '<xacro:include filename="$(find ..)/x.xacro"/>'
+        elif case == "deep parentheses":
+            body = '<link name="${' + "(" * 5000 + "1" + ")" * 5000 + '}"/>'
+        elif case == "long chain":
+            body = '<link name="${' + "+".join(["1"] * 100_000) + '}"/>'
+        elif case == "element name":
+            body = "<xacro:element xacro:name=\"${''.__class__}\"/>"
+        else:
+            body = '<xacro:call macro="${python.type(1)}"/>'
+    p = tmp_path / "h.xacro"
+    p.write_text(pre + HEAD + body + "\n" + TAIL)
+    old = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        with pytest.raises(StiffoptError) as ei:
+            expand_xacro(p, None, [])
+    finally:
+        os.chdir(old)
+    msg = _one_line(ei.value)
+    assert repr(str(p)) in msg
+    assert not (tmp_path / "PWNED").exists()
+
+
 # ------------------------------------------------------------------ environment
 ENV_BODY = '<link name="arm"><visual><origin xyz="0 0 $(optenv ARM_L 0.1575)"/></visual></link>\n'
 

@@ -118,6 +118,23 @@ def _check(v):
     return v
 
 
+def _walk_bounded(v, what: str = "a value"):
+    """Refuse a nested list/dict (e.g. YAML aliases of aliases) with more than :data:`MAX_SEQ`
+    items in all, before ``str()`` of it would run for hours."""
+    stack, n = [v], 0
+    while stack:
+        x = stack.pop()
+        if isinstance(x, dict):
+            n += len(x)
+            stack.extend(x.values())
+        elif isinstance(x, (list, tuple)):
+            n += len(x)
+            stack.extend(x)
+        if n > MAX_SEQ:
+            raise Refused(f"{what} with more than {MAX_SEQ} nested items")
+    return v
+
+
 def _seq_len(v) -> int:
     return len(v) if isinstance(v, (str, list, tuple)) else 0
 
@@ -158,6 +175,7 @@ def _mod(a, b):
             raise Refused("'*' in a '%' format")
         if len(a) > MAX_STR:
             raise Refused(f"a string of more than {MAX_STR} characters")
+        _walk_bounded(b)
     return a % b
 
 
@@ -196,7 +214,7 @@ def _plain(x):
 
 
 def _f_str(x=""):
-    return str(_plain(x))
+    return str(_walk_bounded(_plain(x)))
 
 
 def _f_int(x=0, base=None):
@@ -358,7 +376,7 @@ def safe_eval(expr, symbols, locals=None):
         raise
     except (ValueError, MemoryError, RecursionError) as exc:
         raise Refused(f"expression cannot be parsed ({type(exc).__name__})") from None
-    return _Eval(symbols, locals).run(tree.body)
+    return _walk_bounded(_Eval(symbols, locals).run(tree.body), "a result")  # xacro str()s it
 
 
 class _Eval:
@@ -532,10 +550,14 @@ class Files:
         if r not in self.roots:
             self.roots.append(r)
 
+    def allowed(self, filename: str) -> bool:
+        real = os.path.realpath(os.path.join(os.curdir, filename))
+        return any(real == r or real.startswith(r.rstrip(os.sep) + os.sep) for r in self.roots)
+
     def check(self, filename: str, what: str) -> str:
         """The resolved path of ``filename`` if it may be read, else Refused."""
         real = os.path.realpath(os.path.join(os.curdir, filename))
-        if not any(real == r or real.startswith(r.rstrip(os.sep) + os.sep) for r in self.roots):
+        if not self.allowed(filename):
             raise Refused(f"{what} {filename!r} is outside the description's folder and its package "
                           "folders (xacro files may read only files there)")
         try:
@@ -657,6 +679,19 @@ def _install(req: dict):
         return original_parse(inp, filename)
 
     xacro.parse = parse
+
+    import glob as _glob
+
+    class _Glob:  # xacro:include filename="dir/*.xacro": the pattern must stay inside the folders
+        @staticmethod
+        def glob(pattern):
+            found = _glob.glob(pattern)
+            if any(not files.allowed(f) for f in found):
+                raise Refused(f"include pattern {pattern!r} matches files outside the description's "
+                              "folder and its package folders")
+            return found
+
+    xacro.glob = _Glob
 
     original_load_yaml = xacro.load_yaml
 

@@ -412,13 +412,13 @@ def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: 
     child = Path(__file__).with_name("_xacro_child.py")
     try:
         proc = subprocess.Popen([sys.executable, "-I", "-X", "utf8", str(child)], stdin=subprocess.PIPE,
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={},
+                                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env={},
                                 cwd=os.getcwd(), start_new_session=True)
     except OSError as exc:
         raise FileFormatError(f"xacro file {str(path)!r}: the expansion process could not start: "
                               f"{exc.strerror or exc}") from exc
     try:
-        out, _err = proc.communicate(json.dumps(req).encode() + b"\n", timeout=seconds)
+        out, _ = proc.communicate(json.dumps(req).encode() + b"\n", timeout=seconds)
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.communicate()
