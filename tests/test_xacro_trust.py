@@ -217,7 +217,7 @@ def _macro_bomb(levels: int = 10, fan: int = 10, element: str = "link") -> str:
 
 def test_a_macro_bomb_of_a_billion_links_stops_at_the_joints_limit(tmp_path):
     """10 levels of 10 calls (10^10 links): refused when the links produced pass the joints
-    limit (default 1,000), in one line naming the limit to raise."""
+    limit (default 200), in one line naming the limit to raise."""
     p = _xacro(tmp_path, _macro_bomb())
     with limits.raised(joints=50):  # the same check, reached sooner
         with pytest.raises(LimitError) as ei:
@@ -480,16 +480,21 @@ def test_a_100000_link_urdf_is_refused_before_pinocchio(tmp_path, capsys):
     with pytest.raises(LimitError) as ei:
         stiffopt.Robot.from_file(p, joint_compliance={"assume": 1e-4}, geometry=False)
     msg = _one_line(ei.value)
-    assert "more than 1001 links; the limit is 1000 joints" in msg and "--limit joints=N" in msg
+    assert "more than 201 links; the limit is 200 joints" in msg and "--limit joints=N" in msg
     rc, err = _cli(capsys, ["compliance", "--robot", str(p)])
     assert rc == 2 and err.count("\n") == 1
-    # raising the limit lets a 1,500-joint chain through (the check is not a fixed cap)
+    # raising the limit lets a 300-joint chain through (the check is not a fixed cap)
     q = tmp_path / "mid.urdf"
-    q.write_text(_chain_urdf(1_500))
+    q.write_text(_chain_urdf(300))
     with pytest.raises(LimitError):
         prepare_description(q)
-    with limits.raised(joints=2_000):
-        assert prepare_description(q).xml.count("<joint ") == 1_500
+    with limits.raised(joints=400):
+        assert prepare_description(q).xml.count("<joint ") == 300
+    # at the limit the robot loads (Pinocchio's memory grows as joints^3: the reason for it)
+    r = tmp_path / "fifty.urdf"
+    r.write_text(_chain_urdf(50))
+    with limits.raised(joints=50):
+        assert len(stiffopt.Robot.from_file(r, joint_compliance={"assume": 1e-4}, geometry=False).joint_names) == 50
 
 
 def test_nesting_and_size_limits(tmp_path):
@@ -501,7 +506,7 @@ def test_nesting_and_size_limits(tmp_path):
     with pytest.raises(LimitError, match="nests elements more than 100 deep"):
         expand_xacro(p, None, [])
     # an MJCF chain nests one body per joint: allowed up to the joints limit
-    mj = "<mujoco><worldbody>" + "<body><joint/>" * 300 + "</body>" * 300 + "</worldbody></mujoco>"
+    mj = "<mujoco><worldbody>" + "<body><joint/>" * 150 + "</body>" * 150 + "</worldbody></mujoco>"
     check_sizes(mj, tmp_path / "m.xml", "MJCF file", "mjcf")
     big = tmp_path / "big.urdf"
     big.write_text("<robot name='b'><link name='a'/>" + "<!-- pad -->" * 200_000 + "</robot>")

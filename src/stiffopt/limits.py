@@ -28,7 +28,9 @@ DEFAULTS: dict[str, tuple[int, str]] = {
     "stroke_steps": (100_000, "waypoints of a feed stroke ((approach + depth + exit) / step)"),
     "bootstrap": (20_000_000, "bootstrap resamples x samples of a correlation (memory ~ 40 bytes each)"),
     "workers": (512, "worker processes of a study"),
-    "joints": (1_000, "joints (and links) of a robot description, checked before it is parsed"),
+    # Pinocchio's Data holds nv x nv x nv derivative tensors: ~0.5 GB at 200 joints, ~64 GB at 1,000
+    "joints": (200, "joints (and links) of a robot description, checked before it is parsed "
+                    "(Pinocchio needs ~64 bytes x joints^3 of memory: 0.5 GB at 200)"),
     "description_mib": (64, "MiB of a robot description file (URDF, xacro, MJCF, an included file)"),
     "xacro_seconds": (30, "seconds to expand a xacro file"),
     "xacro_mib": (1_024, "MiB of memory to expand a xacro file"),
