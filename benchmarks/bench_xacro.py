@@ -15,7 +15,7 @@ import warnings
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parent))
-from _timing import best_time  # noqa: E402
+from _timing import best_time
 
 DATA = Path(__file__).resolve().parent.parent / "tests" / "data"
 FILES = {"ur5 (ros-industrial)": DATA / "ur_description" / "urdf" / "ur5.xacro",

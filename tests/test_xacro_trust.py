@@ -23,7 +23,12 @@ import pytest
 import stiffopt
 from stiffopt import limits
 from stiffopt.cli import main
-from stiffopt.description import check_sizes, expand_xacro, package_search_dirs, prepare_description
+from stiffopt.description import (
+    check_sizes,
+    expand_xacro,
+    package_search_dirs,
+    prepare_description,
+)
 from stiffopt.errors import FileFormatError, LimitError, StiffoptError, StoreError
 
 pytest.importorskip("xacro")
@@ -298,7 +303,7 @@ def test_no_file_outside_the_description_and_its_packages_is_read(secret, how):
 
 def test_files_in_the_folder_and_in_package_folders_are_read(secret, tmp_path):
     """The description's folder, a --package-dir and a ROS package above (package.xml) are fine."""
-    d, robot = secret
+    _, robot = secret
     (robot / "near.yaml").write_text("a: 1\n")
     pkg = tmp_path / "ws" / "my_pkg"
     (pkg / "urdf").mkdir(parents=True)
@@ -524,8 +529,7 @@ def test_urdfdom_error_lines_are_folded_into_the_one_error(tmp_path, capfd):
     with pytest.raises(FileFormatError) as ei:
         stiffopt.Robot.from_file(p, joint_compliance={"assume": 1e-4}, geometry=False)
     msg = _one_line(ei.value)
-    out, err = capfd.readouterr()
-    assert err == ""
+    assert capfd.readouterr().err == ""
     assert "could not be parsed" in msg and "native: Error" in msg and "root link" in msg
 
 

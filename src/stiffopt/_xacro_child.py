@@ -818,7 +818,7 @@ def _limits(req: dict) -> None:
         if lim is None:
             continue
         try:
-            soft, hard = resource.getrlimit(lim)
+            _, hard = resource.getrlimit(lim)
             hard_v = val if hard == resource.RLIM_INFINITY else min(val, hard)
             resource.setrlimit(lim, (hard_v, hard_v))
         except (ValueError, OSError):  # pragma: no cover - a platform that refuses the limit
@@ -836,6 +836,9 @@ def main() -> int:
     sys.setrecursionlimit(4000)
     global MAX_STR
     MAX_STR = int(req.get("max_str", MAX_STR))
+    for d in req.get("sys_path") or ():  # after the standard library: never shadows it
+        if d not in sys.path:
+            sys.path.append(d)
     try:
         import xacro
     except ImportError:
@@ -851,7 +854,7 @@ def main() -> int:
                            f"{int(req['max_file_bytes'])} bytes (raise it with --limit description_mib=N)")
         _answer({"ok": True, "xml": text, "includes": list(dict.fromkeys(xacro.all_includes)),
                  "env_read": env_read, "messages": MESSAGES[:20]})
-    except BaseException as exc:  # the one answer for every failure: a one-line message
+    except BaseException as exc:  # noqa: BLE001 - every failure becomes the one-line answer
         inner = _innermost(exc)
         if isinstance(inner, MemoryError):
             _answer({"ok": False, "kind": "memory", "message": "memory"})

@@ -4,8 +4,12 @@ This module turns a description file into the XML that Pinocchio reads, with eve
 resolved to an absolute file or removed:
 
 * **Formats** (:func:`description_format`): ``.urdf`` (or any ``<robot>`` XML), ``.xacro`` /
-  ``.urdf.xacro`` (expanded with the ``xacro`` package, with ``xacro_args``), ``.xml`` / ``.mjcf``
-  whose root is ``<mujoco>`` (Pinocchio's MJCF reader).
+  ``.urdf.xacro`` (expanded with the ``xacro`` package, with ``xacro_args``, as data: a whitelist
+  evaluator in a bounded child process, see :func:`expand_xacro`), ``.xml`` / ``.mjcf`` whose
+  root is ``<mujoco>`` (Pinocchio's MJCF reader).
+* **Sizes** (:func:`check_sizes`): joints, links, nesting and bytes are checked while the file
+  is streamed, before any tree is built or Pinocchio reads it (limits ``joints``,
+  ``description_mib``).
 * **Meshes** (:func:`resolve_mesh`): ``package://PKG/rest`` is looked up, in order, in the
   ``package_dirs`` given (a folder that *is* ``PKG`` or that *contains* ``PKG``), the folders of
   ``ROS_PACKAGE_PATH``, ``<prefix>/share`` of every ``AMENT_PREFIX_PATH`` prefix, and the folders
@@ -19,7 +23,8 @@ resolved to an absolute file or removed:
 * **SRDF** (:func:`read_srdf`): the ``<disable_collisions link1= link2=/>`` pairs, as MoveIt uses
   them.
 
-Every failure is a :class:`~stiffopt.errors.FileFormatError` (one line, the file named).
+Every failure is a :class:`~stiffopt.errors.FileFormatError` or, for a size or time limit, a
+:class:`~stiffopt.errors.LimitError` (one line, the file named).
 """
 
 from __future__ import annotations
@@ -45,6 +50,9 @@ __all__ = [
     "resolve_mesh",
     "prepare_description",
     "read_srdf",
+    "expand_xacro",
+    "xacro_env_allowed",
+    "check_sizes",
 ]
 
 Format = Literal["urdf", "xacro", "mjcf"]
@@ -135,10 +143,9 @@ def description_format(path: str | Path) -> Format:
 
 
 def _read_bytes(p: Path, what: str) -> bytes:
-    from .fileio import check_input_file
-
     from . import limits
     from .errors import LimitError
+    from .fileio import check_input_file
 
     check_input_file(p, what)  # missing, a folder, a FIFO/device, a name too long: one line
     mib = limits.get("description_mib")
@@ -391,7 +398,8 @@ def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: 
 
     _read_bytes(path, "xacro file")
     try:
-        import xacro  # noqa: F401  (the child imports it; refuse early when it is missing)
+        import xacro  # the child imports it; refuse early when it is missing
+        import yaml
     except ImportError as exc:
         raise FileFormatError(
             f"xacro file {str(path)!r}: the 'xacro' package is not installed (pip install xacro)") from exc
@@ -408,7 +416,9 @@ def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: 
            "env": env_values, "max_file_bytes": max_bytes, "max_depth": MAX_XML_DEPTH,
            "max_macros": 20 * limits.get("joints"), "max_elements": 4 * limits.get("joints") + 16,
            "max_str": MAX_XACRO_STRING,
-           "max_memory_bytes": limits.get("xacro_mib") * 2**20, "max_seconds": seconds}
+           "max_memory_bytes": limits.get("xacro_mib") * 2**20, "max_seconds": seconds,
+           # where xacro and yaml are installed (-I leaves out PYTHONPATH and the user site)
+           "sys_path": sorted({str(Path(m.__file__).resolve().parent.parent) for m in (xacro, yaml)})}
     child = Path(__file__).with_name("_xacro_child.py")
     try:
         proc = subprocess.Popen([sys.executable, "-I", "-X", "utf8", str(child)], stdin=subprocess.PIPE,
@@ -437,7 +447,8 @@ def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: 
         import signal
 
         rc = proc.returncode
-        if rc is not None and rc < 0 and -rc in (signal.SIGXCPU, signal.SIGKILL):
+        cpu_signals = {getattr(signal, n) for n in ("SIGXCPU", "SIGKILL") if hasattr(signal, n)}
+        if rc is not None and rc < 0 and -rc in cpu_signals:
             raise LimitError(f"xacro file {str(path)!r} took more than {seconds} s of CPU to expand; "
                              "raise the limit with --limit xacro_seconds=N")
         raise LimitError(f"xacro file {str(path)!r}: the expansion ran out of its "
