@@ -107,7 +107,8 @@ class RobotSpec(_Spec):
     """The robot: a registered ``name`` (``stiffopt robots``) or a description file ``urdf``
     (URDF, xacro or MJCF; see docs/robots.md), the chain (``base`` and ``tip`` links, ``locked``
     joint values), where meshes are (``package_dirs``, relative to the config file), ``xacro_args``,
-    an ``srdf`` (disabled collision pairs), the tool, and joint compliances (rad/(N m): a list in
+    ``xacro_env`` (environment variables a xacro file may read; none by default), an ``srdf``
+    (disabled collision pairs), the tool, and joint compliances (rad/(N m): a list in
     joint order, a mapping by joint name, a compliance file, or ``{assume: 1.0e-4}`` for a
     relative ranking only), the ``payload`` at the TCP (``{mass: kg, com: [x, y, z] m in the TCP
     frame, inertia: [ixx, ixy, ixz, iyy, iyz, izz] kg m^2}``) and the ``mount`` that sets gravity
@@ -121,6 +122,7 @@ class RobotSpec(_Spec):
     locked: dict[str, float] = {}
     package_dirs: list[str] = []
     xacro_args: dict[str, str] = {}
+    xacro_env: list[str] = []
     srdf: str | None = None
     tool: ToolSpec = ToolSpec()
     joint_compliance: list[float] | dict[str, float] | str | None = None
@@ -152,6 +154,7 @@ class RobotSpec(_Spec):
         kw = dict(tip=self.tip, base=self.base, locked=dict(self.locked) or None,
                   package_dirs=[*package_dirs, *(_resolve(d, base) for d in self.package_dirs)],
                   xacro_args=dict(self.xacro_args) or None,
+                  xacro_env=list(self.xacro_env) or None,
                   srdf=_resolve(self.srdf, base) if self.srdf else None,
                   geometry=None if geometry is True else geometry)
         source = _resolve(self.urdf, base) if self.urdf is not None else self.name
@@ -433,13 +436,18 @@ class SearchSpec(_Spec):
 
 class LimitsSpec(_Spec):
     """Raised resource limits (:mod:`stiffopt.limits`): ``targets``, ``starts``, ``stroke_steps``,
-    ``bootstrap``, ``workers``; a size beyond its limit is refused before any work."""
+    ``bootstrap``, ``workers``, ``joints``, ``description_mib``, ``xacro_seconds``, ``xacro_mib``;
+    a size beyond its limit is refused before any work."""
 
     targets: Annotated[int, Field(ge=1)] | None = None
     starts: Annotated[int, Field(ge=1)] | None = None
     stroke_steps: Annotated[int, Field(ge=1)] | None = None
     bootstrap: Annotated[int, Field(ge=1)] | None = None
     workers: Annotated[int, Field(ge=1)] | None = None
+    joints: Annotated[int, Field(ge=1)] | None = None
+    description_mib: Annotated[int, Field(ge=1)] | None = None
+    xacro_seconds: Annotated[int, Field(ge=1)] | None = None
+    xacro_mib: Annotated[int, Field(ge=1)] | None = None
 
     def active(self):
         """A context manager applying these limits (:func:`stiffopt.limits.raised`)."""
@@ -533,7 +541,8 @@ class TaskFile:
 
         with warnings.catch_warnings():  # refused on the next line, with the error that says it
             warnings.simplefilter("ignore", PlaceholderComplianceWarning)
-            robot = wrap("robot", lambda: s.robot.build(self.base_dir, geometry=geometry))
+            with s.limits.active():  # limits: {joints: N, xacro_seconds: N, ...} apply to the robot
+                robot = wrap("robot", lambda: s.robot.build(self.base_dir, geometry=geometry))
         wrap("robot", robot.require_known_compliance)
         process = wrap("process", s.process.build)
         metric = wrap("metric", s.metric.build)
