@@ -7,8 +7,14 @@ Writing (every output file of stiffopt goes through here):
   temporary file *in the target's folder* (created with ``O_EXCL | O_NOFOLLOW``) and rename it into
   place with ``os.replace``. A crash leaves the old file or the new one, never half of one; a
   symbolic link at the target name is *replaced* by the file, never written through.
-- :func:`ensure_dir` creates an output folder and refuses a folder that is a symbolic link (inside
-  a results folder) or a path that is a file.
+- :func:`ensure_dir` creates an output folder and refuses a folder that is a symbolic link or a
+  path that is a file (every folder option: study ``--out``, ``report/``, ``--plots``, path
+  ``--out``).
+- Ownership: in a folder stiffopt writes into (a results folder, ``report/``, a plots folder),
+  a write with ``owned=True`` refuses a file of that name that stiffopt did not write
+  (:func:`may_write`, the one question "may stiffopt write this path"); the names it wrote are
+  listed in the folder's manifest :data:`MANIFEST_NAME` (recorded before the rename, under a
+  lock on the folder, so a crash never leaves an unlisted file of ours).
 - an ``OSError`` while writing (``ENOSPC`` "No space left on device", ``EACCES``, ``ENAMETOOLONG``,
   ...) becomes an :class:`~stiffopt.errors.OutputError` with one line naming the file.
 
@@ -43,6 +49,11 @@ __all__ = [
     "save_figure",
     "ensure_dir",
     "refuse_symlink",
+    "may_write",
+    "check_may_write",
+    "foreign_files",
+    "claim",
+    "MANIFEST_NAME",
     "os_reason",
     "output_error",
     "check_input_file",
@@ -134,17 +145,23 @@ def _check_target(path: Path) -> None:
 
 @contextlib.contextmanager
 def replacing(path: str | Path, mode: str = "w", *, newline: str | None = None,
-              encoding: str | None = "utf-8", fsync: bool = False) -> Iterator[IO[Any]]:
+              encoding: str | None = "utf-8", fsync: bool = False, owned: bool = False
+              ) -> Iterator[IO[Any]]:
     """An open temporary file that replaces ``path`` when the block ends without an error.
 
     ``mode`` is ``"w"`` (text) or ``"wb"``. The temporary file is in ``path``'s folder, created
-    with ``O_EXCL | O_NOFOLLOW``; a link at ``path`` is replaced, never followed.
+    with ``O_EXCL | O_NOFOLLOW``; a link at ``path`` is replaced, never followed. ``owned``: the
+    file belongs to a folder stiffopt owns (see :func:`claim`): a file there that stiffopt did
+    not write is refused, and the name is recorded in the folder's manifest.
 
     Raises:
-        OutputError: the file cannot be written (one line with the reason, e.g. a full disk).
+        OutputError: the file cannot be written (one line with the reason, e.g. a full disk), or
+            (``owned``) a file stiffopt did not write is at ``path``.
     """
     p = Path(path)
     _check_target(p)
+    if owned:
+        claim(p)
     tmp = _tmp_name(p)
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC, 0o644)
@@ -173,28 +190,31 @@ def replacing(path: str | Path, mode: str = "w", *, newline: str | None = None,
         raise
 
 
-def write_bytes(path: str | Path, data: bytes, *, fsync: bool = False) -> Path:
+def write_bytes(path: str | Path, data: bytes, *, fsync: bool = False, owned: bool = False) -> Path:
     """Write ``data`` to ``path`` atomically (see :func:`replacing`); returns the path."""
-    with replacing(path, "wb", fsync=fsync) as fh:
+    with replacing(path, "wb", fsync=fsync, owned=owned) as fh:
         fh.write(data)
     return Path(path)
 
 
-def write_text(path: str | Path, text: str, *, fsync: bool = False) -> Path:
+def write_text(path: str | Path, text: str, *, fsync: bool = False, owned: bool = False) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically (see :func:`replacing`); returns the path."""
-    return write_bytes(path, text.encode("utf-8"), fsync=fsync)
+    return write_bytes(path, text.encode("utf-8"), fsync=fsync, owned=owned)
 
 
 @contextlib.contextmanager
-def temp_path(path: str | Path) -> Iterator[Path]:
+def temp_path(path: str | Path, *, owned: bool = False) -> Iterator[Path]:
     """A temporary path (same folder, same suffix) for libraries that write to a file name
-    (``Figure.savefig``); renamed onto ``path`` when the block ends without an error.
+    (``Figure.savefig``); renamed onto ``path`` when the block ends without an error. ``owned``
+    as in :func:`replacing`.
 
     Raises:
         OutputError: the file cannot be written (e.g. a full disk).
     """
     p = Path(path)
     _check_target(p)
+    if owned:
+        claim(p)
     tmp = _tmp_name(p, p.suffix)
     try:  # reserve the name without following links
         os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _NOFOLLOW | _CLOEXEC, 0o644))
@@ -211,18 +231,144 @@ def temp_path(path: str | Path) -> Iterator[Path]:
         raise
 
 
-def save_figure(fig: Any, path: str | Path, **savefig_kw: Any) -> Path:
+def save_figure(fig: Any, path: str | Path, *, owned: bool = False, **savefig_kw: Any) -> Path:
     """``fig.savefig`` into a temporary file renamed onto ``path`` (format from the suffix);
-    a link at ``path`` is replaced, never written through.
+    a link at ``path`` is replaced, never written through. ``owned`` as in :func:`replacing`.
 
     Raises:
         OutputError: the file cannot be written (e.g. a full disk).
     """
     p = Path(path)
     savefig_kw.setdefault("format", p.suffix.lower()[1:] or "png")
-    with temp_path(p) as tmp:
+    with temp_path(p, owned=owned) as tmp:
         fig.savefig(tmp, **savefig_kw)
     return p
+
+
+# ---------------------------------------------------------------------------------- ownership
+#: the manifest of a folder stiffopt writes into: the names of the files stiffopt wrote there
+MANIFEST_NAME = ".stiffopt-files.json"
+_MANIFEST_APP = "stiffopt-files"
+
+
+def _read_manifest(folder: Path) -> set[str]:
+    p = folder / MANIFEST_NAME
+    try:
+        fd = os.open(p, os.O_RDONLY | _NOFOLLOW | _CLOEXEC)
+    except FileNotFoundError:
+        return set()
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise OutputError(f"{_short(p)!r} is a symbolic link; stiffopt never reads or writes "
+                              f"its manifest through a link (remove it)") from None
+        raise output_error(p, exc, "read") from None
+    import json
+
+    try:
+        with os.fdopen(fd, "rb") as fh:
+            data = json.loads(fh.read(1 << 22).decode("utf-8"))
+        if not (isinstance(data, dict) and data.get("app") == _MANIFEST_APP
+                and isinstance(data.get("files"), list)
+                and all(isinstance(n, str) for n in data["files"])):
+            raise ValueError
+    except (ValueError, UnicodeDecodeError, OSError):
+        raise OutputError(f"{_short(p)!r} is not a stiffopt manifest (the list of files stiffopt "
+                          f"wrote in this folder); remove it if it is yours") from None
+    return set(data["files"])
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path) -> Iterator[None]:
+    """An exclusive ``flock`` on the folder itself (parallel figure writers share a manifest)."""
+    import fcntl
+
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0) | _CLOEXEC)
+    except OSError as exc:
+        raise output_error(folder, exc, "open the folder") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def may_write(path: str | Path) -> bool:
+    """May stiffopt write ``path`` in a folder it writes into? True when nothing is there, or
+    the folder's manifest says stiffopt wrote a file of that name; a file, link or folder
+    stiffopt did not write is never overwritten. The manifest itself is never a target.
+
+    Raises:
+        OutputError: the folder's manifest is damaged or a link.
+    """
+    p = Path(path)
+    if p.name == MANIFEST_NAME:
+        return False
+    if not os.path.lexists(p):
+        return True
+    return p.name in _read_manifest(p.parent)
+
+
+def check_may_write(path: str | Path, what: str = "file") -> None:
+    """:func:`may_write`, or a one-line :class:`OutputError` naming the file.
+
+    Raises:
+        OutputError: a file stiffopt did not write is at ``path``.
+    """
+    if not may_write(path):
+        p = Path(path)
+        kind = ("is a symbolic link" if p.is_symlink() else "is a folder" if p.is_dir() else "exists")
+        raise OutputError(f"{what} {_short(path)!r} {kind} and was not written by stiffopt; "
+                          f"stiffopt never overwrites it (move it away, or choose another folder)")
+
+
+def claim(path: str | Path, what: str = "file") -> None:
+    """Check :func:`may_write` and record ``path``'s name in its folder's manifest (before the
+    file is written: a crash never leaves a file of ours unlisted), under a lock on the folder.
+
+    Raises:
+        OutputError: a file stiffopt did not write is at ``path``, or the manifest cannot be
+            written.
+    """
+    p = Path(path)
+    folder = p.parent
+    with _folder_lock(folder):
+        check_may_write(p, what)
+        names = _read_manifest(folder)
+        if p.name in names:
+            return
+        import json
+
+        names.add(p.name)
+        write_bytes(folder / MANIFEST_NAME, json.dumps(
+            {"app": _MANIFEST_APP, "about": "files stiffopt wrote in this folder (it never "
+             "overwrites others)", "files": sorted(names)}, indent=1).encode("utf-8"))
+
+
+def foreign_files(folder: str | Path) -> list[str]:
+    """Names in ``folder`` (sorted) that stiffopt did not write there (``[]`` for a missing
+    folder); the manifest itself is not listed.
+
+    Raises:
+        OutputError: the folder cannot be listed, or its manifest is damaged.
+    """
+    d = Path(folder)
+    try:
+        names = sorted(os.listdir(d))
+    except FileNotFoundError:
+        return []
+    except OSError as exc:
+        raise output_error(d, exc, "list") from None
+    if not names:
+        return []
+    ours = _read_manifest(d)
+    return [n for n in names if n != MANIFEST_NAME and n not in ours]
+
+
+def listing(names: list[str], limit: int = 4) -> str:
+    """``'a', 'b', 'c' and 5 more``: a few names for a one-line message."""
+    shown = ", ".join(repr(_short(n, 60)) for n in names[:limit])
+    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
 
 
 def _unlink(p: Path) -> None:

@@ -811,7 +811,7 @@ def _save(fig, directory: Path, stem: str, formats: Sequence[str]) -> list[Path]
         p = directory / f"{stem}.{fmt}"
         from .fileio import save_figure
 
-        save_figure(fig, p, dpi=110)
+        save_figure(fig, p, dpi=110, owned=True)  # never over a file stiffopt did not write
         out.append(p)
     return out
 
@@ -835,7 +835,7 @@ def plot_identification(result: IdentificationResult, directory: str | Path, *,
 
     from .fileio import ensure_dir
 
-    d = ensure_dir(directory, "--plots folder", allow_link=True)
+    d = ensure_dir(directory, "--plots folder")  # a file or a link there is refused
     joints = result.joints
     n = len(joints)
     ncol = min(4, n)

@@ -561,7 +561,7 @@ def plot_cartesian_identification(result: CartesianIdentification, directory: st
 
     from .fileio import ensure_dir, save_figure
 
-    d = ensure_dir(directory, "--plots folder", allow_link=True)  # a file or a link there is refused
+    d = ensure_dir(directory, "--plots folder")  # a file or a link there is refused
     out: list[Path] = []
     m = result.residual.shape[0]
     fig = Figure(figsize=(8, 5), layout="constrained")
@@ -581,7 +581,7 @@ def plot_cartesian_identification(result: CartesianIdentification, directory: st
     ax2.legend(fontsize=7)
     for fmt in formats:
         p = d / f"residuals.{fmt}"
-        save_figure(fig, p, dpi=110)  # temporary file renamed; a link is replaced
+        save_figure(fig, p, dpi=110, owned=True)  # temporary file renamed; a link is replaced
         out.append(p)
     fig = Figure(figsize=(7, 3.5), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
@@ -597,6 +597,6 @@ def plot_cartesian_identification(result: CartesianIdentification, directory: st
     ax.grid(True, alpha=0.3)
     for fmt in formats:
         p = d / f"compliance_ci.{fmt}"
-        save_figure(fig, p, dpi=110)  # temporary file renamed; a link is replaced
+        save_figure(fig, p, dpi=110, owned=True)  # temporary file renamed; a link is replaced
         out.append(p)
     return out

@@ -577,7 +577,7 @@ def plot_validation(result: ValidationResult, directory: str | Path, *,
 
     from .fileio import ensure_dir, save_figure
 
-    d = ensure_dir(directory, "plots folder", allow_link=True)
+    d = ensure_dir(directory, "--plots folder")  # a file or a link there is refused
     groups = (np.asarray([_label(v) for v in result.values[result.group]], dtype=object)
               if result.group else None)
     files: list[Path] = []
@@ -585,7 +585,7 @@ def plot_validation(result: ValidationResult, directory: str | Path, *,
     def save(fig, stem):
         for fmt in formats:
             p = d / f"{stem}.{fmt}"
-            save_figure(fig, p, dpi=110)
+            save_figure(fig, p, dpi=110, owned=True)
             files.append(p)
 
     def label(c: Correlation) -> str:

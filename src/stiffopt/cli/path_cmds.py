@@ -36,10 +36,10 @@ def path_cmd(
         raise InputError(f"--starts must be >= 1, got {starts}")
     pf = load_path_file(path_file)
     setup = pf.build(seed=seed, starts=starts)
-    if out is not None:  # refuse a file or a link at --out before the (long) planning
-        from ..fileio import ensure_dir
+    if out is not None:  # refuse a file or a link at --out, or a file not ours, before the planning
+        from ..path.export import check_outputs
 
-        ensure_dir(out, "--out folder")
+        check_outputs(out)
     try:
         tp, res = plan_path_file(setup)
     except UnreachableError as exc:

@@ -60,7 +60,11 @@ def study_cmd(
     workers: Annotated[Optional[int], typer.Option(help="Worker processes (default: all cores).")] = None,
     scheduler: Annotated[Optional[str], typer.Option(
         help="Dask scheduler address (tcp://host:8786), or 'local' for a local Dask cluster.")] = None,
-    new: Annotated[bool, typer.Option("--new", help="Discard an existing store in --out and start over.")] = False,
+    new: Annotated[bool, typer.Option("--new", help="Discard an existing store in --out and start over "
+                                                    "(never a file stiffopt did not write).")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Write into an existing --out that holds other "
+                                                        "files (beside them; never over a file stiffopt "
+                                                        "did not write).")] = False,
     seed: Annotated[Optional[int], typer.Option(help="Override the study seed.")] = None,
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
     force_workers: Annotated[bool, typer.Option(
@@ -80,7 +84,7 @@ def study_cmd(
     try:
         info = run_study(study, out, workers=workers, scheduler=scheduler, new=new,
                          progress=Console(stderr=True) if progress else False,
-                         force_workers=force_workers)
+                         force_workers=force_workers, force=force)
     except KeyboardInterrupt:
         typer.echo(f"interrupted; finished targets are kept in {out / 'results.sqlite'}: run the "
                    f"same command again to resume", err=True)

@@ -52,15 +52,17 @@ def check_out_path(path: str | Path) -> Path:
     return p
 
 
-def save_figure(fig: Figure, path: str | Path, dpi: int = 200) -> Path:
-    """Save ``fig`` to ``path`` (PNG or SVG chosen by the suffix) and return the path."""
+def save_figure(fig: Figure, path: str | Path, dpi: int = 200, *, owned: bool = False) -> Path:
+    """Save ``fig`` to ``path`` (PNG or SVG chosen by the suffix) and return the path; ``owned``:
+    in a folder stiffopt writes into, never over a file it did not write
+    (:func:`stiffopt.fileio.may_write`)."""
     import matplotlib
 
     p = check_out_path(path)
     with matplotlib.rc_context(RC):
         from ..fileio import save_figure as _save_atomic
 
-        _save_atomic(fig, p, dpi=dpi, format=p.suffix.lower()[1:], metadata=_metadata(p))
+        _save_atomic(fig, p, dpi=dpi, format=p.suffix.lower()[1:], metadata=_metadata(p), owned=owned)
     return p
 
 

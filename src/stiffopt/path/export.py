@@ -45,6 +45,23 @@ __all__ = ["trajectory_times", "joint_trajectory", "within_tolerance", "write_pa
            "read_joint_trajectory", "RESULT_NAME"]
 
 RESULT_NAME = "path_result.json"
+#: every file :func:`write_path_outputs` writes (checked before the planning)
+OUTPUT_NAMES = ("trajectory.csv", "joint_trajectory.yaml", RESULT_NAME, "metric_along_path.png",
+                "joints_along_path.png")
+
+
+def check_outputs(out_dir: str | Path) -> None:
+    """Refuse, before any work, a ``--out`` that is a link or a file, or that holds a file of
+    :data:`OUTPUT_NAMES` which stiffopt did not write.
+
+    Raises:
+        OutputError: one line naming the folder or the file.
+    """
+    from ..fileio import check_may_write
+
+    out = ensure_dir(out_dir, "--out folder")
+    for name in OUTPUT_NAMES:
+        check_may_write(out / name)
 
 
 def trajectory_times(q, points, velocity_limit, feed_rate: float, velocity_scale: float = 1.0):
@@ -140,7 +157,7 @@ def _figures(res: PathResult, out: Path, names) -> list[Path]:
     ax.set_ylabel(f"metric {res.metric_name}")
     ax.set_title("metric along the path" + (" (red: reconfigurations)" if res.reconfigurations else ""))
     ax.legend()
-    paths = [save_figure(fig, out / "metric_along_path.png")]
+    paths = [save_figure(fig, out / "metric_along_path.png", owned=True)]
     fig = new_figure(6.0, 3.6)
     ax = fig.add_subplot()
     for j, nm in enumerate(names):
@@ -149,7 +166,7 @@ def _figures(res: PathResult, out: Path, names) -> list[Path]:
     ax.set_ylabel("joint angle [deg]")
     ax.set_title("joints along the path")
     ax.legend(ncol=2, fontsize=6)
-    paths.append(save_figure(fig, out / "joints_along_path.png"))
+    paths.append(save_figure(fig, out / "joints_along_path.png", owned=True))
     return paths
 
 
@@ -194,11 +211,11 @@ def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, fe
                     *(repr(float(v)) for v in p.q), "" if np.isnan(p.metric) else repr(float(p.metric)),
                     "" if (not entry or np.isnan(within[i])) else int(within[i]), int(recon[i] and starts)])
     written = [out / "trajectory.csv"]
-    write_text(written[0], buf.getvalue())
+    write_text(written[0], buf.getvalue(), owned=True)
     jt = joint_trajectory(robot.joint_names, Qp, times, frame_id=robot.base)
     written.append(out / "joint_trajectory.yaml")
     write_text(written[-1], "# trajectory_msgs/JointTrajectory (positions rad, time_from_start s + ns)\n"
-                  + yaml.safe_dump(jt, sort_keys=False, default_flow_style=None))
+                  + yaml.safe_dump(jt, sort_keys=False, default_flow_style=None), owned=True)
     t_way = np.array([times[first.get(i, 0)] for i in range(tp.W)])
     replay = {"result": res.to_dict(), "points": P.tolist(), "axes": tp.T[:, :3, 2].tolist(),
               "kind": tp.kind, "time_from_start": t_way.tolist(), "within_tolerance": within.tolist(),
@@ -206,7 +223,7 @@ def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, fe
                              "offset": [p.offset for p in pts], "time_from_start": times.tolist()},
               "robot": robot_spec or {"name": robot.name}, "base_dir": str(base_dir) if base_dir else None}
     written.append(out / RESULT_NAME)
-    write_text(written[-1], json.dumps(to_jsonable(replay), indent=1))
+    write_text(written[-1], json.dumps(to_jsonable(replay), indent=1), owned=True)
     if figures:
         written += _figures(res, out, robot.joint_names)
     return written

@@ -24,7 +24,7 @@ def _save(job, out_dir: Path) -> str:
     fig = fn(*args, **kw)
     # a temporary file renamed into place (a reader never sees half a picture; a link at the
     # name is replaced, never written through; a full disk is one OutputError)
-    save_figure(fig, out_dir / name, dpi=DPI)
+    save_figure(fig, out_dir / name, dpi=DPI, owned=True)
     return name
 
 

@@ -60,7 +60,7 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
     from ..fileio import replacing
 
     # a temporary file renamed into place; a link at the name is replaced, never followed
-    with replacing(path, "w", newline="") as fh:
+    with replacing(path, "w", newline="", owned=True) as fh:
         w = csv.writer(fh)
         w.writerow(header)
         for t in range(res.n_targets):

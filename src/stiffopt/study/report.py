@@ -144,7 +144,9 @@ def recommendation_text(rec: dict) -> str:
 def _write(path: Path, text: str) -> None:
     from ..fileio import write_text
 
-    write_text(path, text)  # a temporary file renamed into place; a link is replaced, not followed
+    # a temporary file renamed into place; a link is replaced, not followed; a file stiffopt did
+    # not write is refused
+    write_text(path, text, owned=True)
 
 
 def cell_boxes(res: StudyResults, placement: int | None = None) -> list[tuple[str, list, np.ndarray]]:
@@ -206,6 +208,29 @@ def _pose_job(res: StudyResults, rec: dict):
              f"configuration of its limiting hole {worst['hole']} ({rec['metric']} = {worst['best_metric']:.4g})")
     return ("recommended_pose.png", title, recommended_pose_figure,
             (robot, worst["q_best"], cell_boxes(res, rec["placement"]), targets), {"title": title})
+
+
+#: files of the report folder whose names do not depend on the results (checked before a study)
+FIXED_NAMES = ("index.html", "summary.json", "recommended.json", "recommended.txt")
+
+
+def check_outputs(out_dir: str | Path) -> None:
+    """Refuse, before a study computes anything, ``results.csv`` or a report file in ``out_dir``
+    that stiffopt did not write, or a link at ``report/`` (:func:`stiffopt.fileio.may_write`).
+
+    Raises:
+        OutputError: one line naming the file.
+    """
+    from ..fileio import check_may_write, refuse_symlink
+    from .export import CSV_NAME
+
+    out = Path(out_dir)
+    check_may_write(out / CSV_NAME)
+    rep = out / REPORT_DIR
+    refuse_symlink(rep, "report folder")
+    if rep.is_dir():
+        for name in FIXED_NAMES:
+            check_may_write(rep / name)
 
 
 def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None, *,

@@ -102,6 +102,7 @@ def run_study(
     stiffopt_version: str | None = None,
     on_results: Callable[[list[dict]], None] | None = None,
     force_workers: bool = False,
+    force: bool = False,
 ) -> RunInfo:
     """Run (or resume) a study into ``out_dir/results.sqlite``.
 
@@ -118,6 +119,8 @@ def run_study(
         stiffopt_version: recorded in (and checked against) the store; default the package's.
         on_results: called in the parent with every committed chunk (tests use it to interrupt).
         force_workers: use ``workers`` even above the core count (default: warn and cap).
+        force: write into an existing ``out_dir`` that holds other files but no stiffopt store
+            (beside them; a file stiffopt did not write is never overwritten).
 
     Returns:
         a :class:`RunInfo`.
@@ -140,8 +143,14 @@ def run_study(
         config_json = study.config_json()
         prepared = _check_buildable(study, evaluator)
     joint_names = prepared.joint_names
+    from .report import check_outputs
+    from .store import check_folder
+
+    if check_folder(out_dir, force):  # an existing folder: it must be stiffopt's (or --force),
+        check_outputs(out_dir)  # and results.csv, report/ ours: refused before any work
     with ResultsStore.open(out_dir, config_json=config_json, targets=targets.table(),
                            placements=targets.placements, stiffopt_version=version, new=new,
+                           force=force,
                            inputs=_relative_inputs(inputs, study.base_dir),
                            extra_meta={"metrics": study.metric_names, "joint_names": joint_names,
                                        "base_dir": str(study.base_dir),

@@ -71,6 +71,7 @@ __all__ = [
     "read_meta",
     "read_rows",
     "check_store",
+    "check_folder",
     "MAX_TARGETS",
 ]
 
@@ -478,6 +479,7 @@ class ResultsStore:
         extra_meta: Mapping[str, Any] | None = None,
         new: bool = False,
         inputs: Mapping[str, str] | None = None,
+        force: bool = False,
     ) -> Iterator["ResultsStore"]:
         """Open (or create) ``out_dir/results.sqlite`` for a run, holding the exclusive run lock.
 
@@ -489,7 +491,10 @@ class ResultsStore:
             stiffopt_version: written to new stores; an existing store must have the same.
             placements: :class:`stiffopt.study.targets.Placement` objects, stored with new stores.
             extra_meta: more metadata for new stores (JSON-encoded), e.g. ``joint_names``.
-            new: discard an existing store (of any config) and start over.
+            new: discard an existing store (of any config) and start over; a file at
+                ``results.sqlite`` that stiffopt did not write is never deleted.
+            force: write into an existing folder that holds other files and no stiffopt store
+                (beside them: a file stiffopt did not write is never overwritten).
             inputs: ``{file: sha256, "plugin ...": version}`` of everything the study read
                 (:func:`stiffopt.fileio.record_inputs`); an existing store must have the same.
 
@@ -497,9 +502,10 @@ class ResultsStore:
             StoreError: another process holds the store, or the existing store is damaged,
                 foreign, from another config, other input files or another stiffopt version
                 (unless ``new``).
-            OutputError: the folder cannot be created or written (full disk, a link, a file).
+            OutputError: the folder cannot be created or written (full disk, a link, a file), or
+                it holds other files and no stiffopt store (unless ``force``).
         """
-        from ..fileio import ensure_dir, refuse_symlink
+        from ..fileio import claim, ensure_dir, refuse_symlink
 
         out = Path(out_dir)
         if str(out_dir) == "":
@@ -510,11 +516,22 @@ class ResultsStore:
                                   f"{len(os.fsencode(part))} bytes; at most 255)")
         if out.exists() and not out.is_dir():
             raise StoreError(f"--out {str(out)!r} exists and is not a folder")
-        ensure_dir(out, "results folder", allow_link=True)
+        ensure_dir(out, "--out folder")  # refuses a link or a file at --out
         path = out / STORE_NAME
         for suffix in _SIDE_FILES:
             refuse_symlink(str(path) + suffix, "results store file")
-        lock_fd = _acquire_lock(out / (STORE_NAME + ".lock"))
+        _check_folder(out, path, force)
+        ours = _ours(path)
+        if new and path.exists() and not ours:
+            raise StoreError(f"--new: {str(path)!r} is not a stiffopt results store "
+                             f"({_what_it_is(path)}); stiffopt never deletes a file it did not "
+                             f"write (move it away, or choose another --out)")
+        if os.path.lexists(path) and not ours and not new:
+            read_meta(path)  # refuses the foreign file with the store's own message
+        lock = out / (STORE_NAME + ".lock")
+        if not ours:
+            claim(lock, "results store lock file")
+        lock_fd = _acquire_lock(lock)
         db_fd = None
         con = None
         inputs = dict(inputs or {})
@@ -534,6 +551,7 @@ class ResultsStore:
                     _release(db_fd)
                     db_fd = None
             if not path.exists():
+                claim(path, "results store")
                 db_fd = _create(path, config_json, digest, stiffopt_version, targets, list(placements),
                                 dict(extra_meta or {}), inputs)
             meta = read_meta(path)
@@ -699,6 +717,74 @@ def _release(fd: int) -> None:
 def _busy(folder: Path) -> StoreError:
     return StoreError(f"results store in {str(folder)!r} is in use by another stiffopt process; "
                       f"wait for it to finish or choose another --out")
+
+
+def check_folder(out_dir: str | Path, force: bool = False) -> bool:
+    """Check a study's ``--out`` before any work: a link or a file there is refused; an existing
+    folder that holds files but neither a stiffopt store nor stiffopt's manifest is refused
+    (unless ``force``) with one line listing some of what is there. Returns whether the folder
+    exists.
+
+    Raises:
+        OutputError: one line naming the folder (and some of its entries).
+    """
+    from ..fileio import refuse_symlink
+
+    out = Path(out_dir)
+    refuse_symlink(out, "--out folder")
+    if not os.path.lexists(out):
+        return False
+    if not out.is_dir():
+        raise OutputError(f"--out {str(out)!r} exists and is not a folder")
+    _check_folder(out, out / STORE_NAME, force)
+    return True
+
+
+def _check_folder(out: Path, store: Path, force: bool) -> None:
+    from ..fileio import MANIFEST_NAME, foreign_files, listing
+
+    if force or os.path.lexists(store) or os.path.lexists(out / MANIFEST_NAME):
+        return
+    foreign = foreign_files(out)
+    if foreign:
+        raise OutputError(f"--out {str(out)!r} is not empty and holds no stiffopt study "
+                          f"({len(foreign)} entries: {listing(foreign)}); choose a new or empty "
+                          f"folder, or give --force to write beside them (stiffopt never "
+                          f"overwrites a file it did not write)")
+
+
+def _ours(path: Path) -> bool:
+    """Is the file at ``path`` stiffopt's store: listed in the folder's manifest, or an SQLite
+    file with stiffopt's ``meta.app`` (a store written before manifests, or damaged elsewhere)?
+    False when nothing is there."""
+    from ..fileio import may_write
+
+    if not os.path.lexists(path):
+        return False
+    if may_write(path):  # listed in the manifest
+        return True
+    return _what_it_is(path) == "a stiffopt store"
+
+
+def _what_it_is(path: Path) -> str:
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+    except OSError as exc:
+        return f"unreadable: {os_reason(exc)}"
+    if head != _SQLITE_MAGIC:
+        return "not an SQLite file"
+    try:
+        con = _connect_ro(path)
+        try:
+            row = con.execute("SELECT value FROM meta WHERE key = 'app'").fetchone()
+        finally:
+            con.close()
+    except sqlite3.DatabaseError:
+        return "an SQLite file without stiffopt's meta table"
+    if row is None or row[0] != APP_ID:
+        return "an SQLite file of another application"
+    return "a stiffopt store"
 
 
 def _acquire_lock(lock_path: Path) -> int:
