@@ -218,5 +218,6 @@ def test_scheduler_without_workers_is_a_one_line_error(tmp_path):
     with DaskCluster(tmp_path / "c0", workers=0, deadline=120) as empty:
         p = runner.Payload.of(lambda job: {})
         with pytest.raises(InputError, match=r"no Dask worker connected within 2 s") as exc:
-            runner._run_dask([[0]], p, empty.address, 1, lambda r: None, wait_s=2)
+            with runner._dask_session(empty.address, 1, p, None, None, wait_s=2):
+                pass
         assert "\n" not in str(exc.value)

@@ -26,6 +26,7 @@ __all__ = [
     "OutputError",
     "LimitError",
     "UnreachableError",
+    "WorkerTimeoutError",
     "suggest",
     "as_real_array",
 ]
@@ -107,6 +108,11 @@ class LimitError(InputError):
 
 class UnreachableError(StiffoptError, RuntimeError):
     """A target cannot be reached (only raised where a result object cannot say so)."""
+
+
+class WorkerTimeoutError(StiffoptError, TimeoutError):
+    """Study workers that do not answer: no target finished within the progress deadline
+    (``--worker-timeout``); the message names the workers. Finished targets stay in the store."""
 
 
 def suggest(kind: str, name: str, choices: Iterable[str]) -> str:

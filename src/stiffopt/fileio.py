@@ -97,11 +97,12 @@ def refuse_symlink(path: str | Path, what: str = "output") -> None:
     """Raise :class:`OutputError` when ``path`` is a symbolic link (of any target)."""
     p = Path(path)
     try:
-        if p.is_symlink():
-            raise OutputError(f"{what} {_short(p)!r} is a symbolic link; stiffopt never writes "
-                              f"through links (remove it or choose another folder)")
+        link = p.is_symlink()
     except OSError as exc:
         raise output_error(p, exc, "check") from None
+    if link:
+        raise OutputError(f"{what} {_short(p)!r} is a symbolic link; stiffopt never writes "
+                          f"through links (remove it or choose another folder)")
 
 
 def ensure_dir(path: str | Path, what: str = "output folder", *, allow_link: bool = False) -> Path:

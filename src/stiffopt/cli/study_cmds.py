@@ -69,6 +69,13 @@ def study_cmd(
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
     force_workers: Annotated[bool, typer.Option(
         "--force-workers", help="Use --workers even above the core count (default: capped).")] = False,
+    worker_timeout: Annotated[Optional[float], typer.Option(
+        "--worker-timeout", metavar="SECONDS",
+        help="Stop when no worker finishes a target for this long (finished targets are kept; "
+             "the same command resumes); 0 waits forever. [default: 600]")] = None,
+    connect_timeout: Annotated[Optional[float], typer.Option(
+        "--connect-timeout", metavar="SECONDS",
+        help="Time to reach the --scheduler (TCP connection and Dask handshake). [default: 10]")] = None,
 ) -> None:
     """Run (or resume) a workcell study: every target optimised, results in --out/results.sqlite,
     results.csv and report/index.html. Re-running the same command resumes an interrupted study."""
@@ -84,7 +91,8 @@ def study_cmd(
     try:
         info = run_study(study, out, workers=workers, scheduler=scheduler, new=new,
                          progress=Console(stderr=True) if progress else False,
-                         force_workers=force_workers, force=force)
+                         force_workers=force_workers, force=force, worker_timeout=worker_timeout,
+                         connect_timeout=connect_timeout)
     except KeyboardInterrupt:
         typer.echo(f"interrupted; finished targets are kept in {out / 'results.sqlite'}: run the "
                    f"same command again to resume", err=True)

@@ -16,6 +16,7 @@ execution: each target's search seed is derived from the study seed and the targ
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
@@ -29,7 +30,7 @@ from typing import Any
 from ..errors import InputError
 from .config import Study
 from .evaluate import Factory, Job, optimise_evaluator, target_seed
-from .store import ResultsStore
+from .store import STORE_NAME, ResultsStore
 
 __all__ = ["RunInfo", "run_study", "default_workers", "make_jobs", "Payload"]
 
@@ -103,6 +104,8 @@ def run_study(
     on_results: Callable[[list[dict]], None] | None = None,
     force_workers: bool = False,
     force: bool = False,
+    worker_timeout: float | None = None,
+    connect_timeout: float | None = None,
 ) -> RunInfo:
     """Run (or resume) a study into ``out_dir/results.sqlite``.
 
@@ -121,6 +124,12 @@ def run_study(
         force_workers: use ``workers`` even above the core count (default: warn and cap).
         force: write into an existing ``out_dir`` that holds other files but no stiffopt store
             (beside them; a file stiffopt did not write is never overwritten).
+        worker_timeout: progress deadline, s (default :data:`WORKER_TIMEOUT`): when no worker
+            (process pool or Dask) finishes a target for this long, the run stops with a
+            :class:`~stiffopt.errors.WorkerTimeoutError` naming the workers; finished targets stay
+            in the store and the same call resumes. ``0`` waits forever.
+        connect_timeout: seconds to reach a Dask scheduler (TCP connection and Dask handshake;
+            default :data:`CONNECT_TIMEOUT`).
 
     Returns:
         a :class:`RunInfo`.
@@ -128,6 +137,8 @@ def run_study(
     Raises:
         StoreError: the store is locked, corrupt, foreign or from another config/version.
         ConfigError: the config yields no target.
+        InputError: the scheduler address is malformed, unreachable or not a Dask scheduler.
+        WorkerTimeoutError: no worker finished a target within ``worker_timeout``.
     """
     import stiffopt
 
@@ -136,6 +147,10 @@ def run_study(
         raise InputError(f"--workers must be >= 1, got {workers}")
     workers = _capped_workers(workers, force_workers)
     _check_scheduler(scheduler)
+    deadline = _timeout(worker_timeout, WORKER_TIMEOUT, "--worker-timeout")
+    connect = _timeout(connect_timeout, CONNECT_TIMEOUT, "--connect-timeout") or None
+    if scheduler not in (None, "local"):  # unreachable or not Dask: one line before any work
+        _probe_scheduler(scheduler, connect)
     from ..fileio import record_inputs
 
     with record_inputs() as inputs:  # every file the study reads, hashed (a change refuses resume)
@@ -161,8 +176,9 @@ def run_study(
         n_workers = workers or default_workers()
         jobs = make_jobs(study, targets, todo)
         t0 = time.perf_counter()
+        timing = _Timing(deadline, connect)
         backend = _execute(store, jobs, prepared, n_workers, scheduler, progress, chunk_size,
-                           len(targets), len(done), on_results)
+                           len(targets), len(done), on_results, timing=timing)
         elapsed = time.perf_counter() - t0
         info = RunInfo(Path(out_dir), len(targets), len(done), len(todo), elapsed, backend, n_workers,
                        config_sha256=store.meta.config_sha256)
@@ -172,8 +188,32 @@ def run_study(
             info.seeding = neighbour_seeding(
                 store, study, targets, lambda js, transform, label: _execute(
                     store, js, prepared, n_workers, scheduler, progress, chunk_size, len(js), 0,
-                    on_results, transform=transform, label=label))
+                    on_results, transform=transform, label=label, timing=timing))
         return info
+
+
+#: default progress deadline, s: a run stops when no worker finishes a target for this long
+WORKER_TIMEOUT = 600.0
+#: default time to reach a Dask scheduler (TCP connection and handshake), s
+CONNECT_TIMEOUT = 10.0
+
+
+@dataclass(frozen=True)
+class _Timing:
+    worker_timeout: float | None  # None: wait forever
+    connect_timeout: float | None
+
+
+def _timeout(value: float | None, default: float, name: str) -> float | None:
+    """A timeout in s: ``None`` -> ``default``, ``0`` -> None (no deadline); negative, NaN or
+    inf refused."""
+    if value is None:
+        return default
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or value < 0:
+        raise InputError(f"{name} must be a finite number of seconds >= 0 (0: no deadline), got "
+                         f"{value!r}")
+    return float(value) or None
 
 
 def _capped_workers(workers: int | None, force: bool) -> int | None:
@@ -256,9 +296,42 @@ def _check_buildable(study: Study, evaluator: Factory) -> _Prepared:
 
 
 def _execute(store, jobs, prepared: _Prepared, workers, scheduler, progress, chunk_size, total,
-             already, on_results, *, transform=None, label: str = "targets") -> str:
-    """Evaluate ``jobs`` on the chosen backend, committing results as they arrive."""
+             already, on_results, *, transform=None, label: str = "targets",
+             timing: "_Timing | None" = None) -> str:
+    """Evaluate ``jobs`` on the chosen backend, committing results as they arrive. A Dask
+    cluster is reached (and its workers checked) before the progress bar is drawn."""
+    timing = timing or _Timing(WORKER_TIMEOUT, CONNECT_TIMEOUT)
+    if scheduler is not None and jobs:
+        payload = prepared.payload()
+        with _dask_session(scheduler, workers, payload, Path(store.path).parent / ".dask-scratch",
+                           timing.connect_timeout) as client:
+            bar = _Progress(progress, total, already, label)
+            with bar:
+                _run_dask(client, _chunks(jobs, workers, chunk_size), payload,
+                          _committer(store, bar, on_results, transform), timing.worker_timeout,
+                          store.path)
+        return "dask"
     bar = _Progress(progress, total, already, label)
+    commit = _committer(store, bar, on_results, transform)
+    with bar:
+        if not jobs:
+            return "none"
+        if workers == 1:
+            for c in _chunks(jobs, workers, chunk_size):
+                commit([prepared.evaluate(j) for j in c])
+            return "serial"
+        # warm up in this process before forking: the first chunk (committed like any other)
+        # loads the numba kernels and the evaluator's caches, which every forked worker inherits
+        # instead of paying the start-up itself
+        chunks = _chunks(jobs, workers, chunk_size)
+        commit([prepared.evaluate(j) for j in chunks[0]])
+        if len(chunks) > 1:
+            _run_pool(chunks[1:], prepared, workers, commit, timing.worker_timeout, store.path)
+        return "process-pool"
+
+
+def _committer(store, bar, on_results, transform):
+    """``commit(results)``: store a chunk's results (or merge seeded ones), advance the bar."""
 
     def commit(results: list[dict]) -> None:
         if transform is not None:  # neighbour seeding: merge with the stored result
@@ -270,26 +343,7 @@ def _execute(store, jobs, prepared: _Prepared, workers, scheduler, progress, chu
         if on_results is not None:
             on_results(results)
 
-    with bar:
-        if not jobs:
-            return "none"
-        if scheduler is not None:
-            chunks = _chunks(jobs, workers, chunk_size)
-            _run_dask(chunks, prepared.payload(), scheduler, workers, commit,
-                      scratch=Path(store.path).parent / ".dask-scratch")
-            return "dask"
-        if workers == 1:
-            for c in _chunks(jobs, workers, chunk_size):
-                commit([prepared.evaluate(j) for j in c])
-            return "serial"
-        # warm up in this process before forking: the first chunk (committed like any other)
-        # loads the numba kernels and the evaluator's caches, which every forked worker inherits
-        # instead of paying the start-up itself
-        chunks = _chunks(jobs, workers, chunk_size)
-        commit([prepared.evaluate(j) for j in chunks[0]])
-        if len(chunks) > 1:
-            _run_pool(chunks[1:], prepared, workers, commit)
-        return "process-pool"
+    return commit
 
 
 _INHERITED: dict[str, Callable[[Job], dict]] = {}  # set in the parent just before forking
@@ -307,7 +361,8 @@ def _pool_chunk(key: str, payload: "Payload | None", jobs: list[Job]) -> list[di
     return [ev(j) for j in jobs]
 
 
-def _run_pool(chunks, prepared: _Prepared, workers, commit) -> None:
+def _run_pool(chunks, prepared: _Prepared, workers, commit, worker_timeout: float | None = None,
+              store_path: str | Path = STORE_NAME) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -333,12 +388,15 @@ def _run_pool(chunks, prepared: _Prepared, workers, commit) -> None:
             pending = {ex.submit(_pool_chunk, key, payload, chunks[0])}
         pending |= {ex.submit(_pool_chunk, key, payload, c) for c in chunks[1:]}
         while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            finished, pending = wait(pending, timeout=worker_timeout, return_when=FIRST_COMPLETED)
+            if not finished:  # the progress deadline: no chunk finished for worker_timeout s
+                raise _stalled(ex, worker_timeout, store_path)
             for f in finished:
                 commit(f.result())
     except BaseException:
+        procs = list((getattr(ex, "_processes", None) or {}).values())  # shutdown forgets them
         ex.shutdown(wait=False, cancel_futures=True)
-        _kill_pool(ex)
+        _kill_pool(procs)
         raise
     else:
         ex.shutdown(wait=True)
@@ -425,8 +483,9 @@ def _libc():
     return _LIBC[0]
 
 
-def _kill_pool(ex) -> None:
-    procs = list((getattr(ex, "_processes", None) or {}).values())
+def _kill_pool(procs) -> None:
+    """Terminate and reap the pool's worker processes (taken before ``shutdown``, which
+    forgets them); a stopped worker is killed."""
     for p in procs:
         try:
             p.terminate()
@@ -435,8 +494,38 @@ def _kill_pool(ex) -> None:
     for p in procs:  # reap them, so that none outlives this process even briefly
         try:
             p.join(timeout=2.0)
+            if p.is_alive():  # a stopped (SIGSTOP) worker never handles SIGTERM: SIGKILL it
+                p.kill()
+                p.join(timeout=2.0)
         except Exception:  # pragma: no cover - already gone
             pass
+
+
+_STATES = {"R": "running", "S": "sleeping", "D": "in uninterruptible I/O", "T": "stopped (SIGSTOP)",
+           "t": "stopped by a debugger", "Z": "a zombie", "X": "dead"}
+
+
+def _proc_state(pid: int) -> str:
+    """``"stopped (SIGSTOP)"``, ``"running"``, ...: the Linux process state, or ``"gone"``."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            stat = fh.read().decode("ascii", "replace")
+    except OSError:
+        return "gone"
+    state = stat.rsplit(")", 1)[-1].split()[:1]
+    return _STATES.get(state[0], state[0]) if state else "unknown"
+
+
+def _stalled(ex, timeout: float, store_path) -> Exception:
+    """The one-line error of a pool whose workers finished nothing within ``timeout`` s."""
+    from ..errors import WorkerTimeoutError
+
+    pids = sorted((getattr(ex, "_processes", None) or {}).keys())
+    states = [f"pid {pid} {_proc_state(pid)}" for pid in pids]
+    return WorkerTimeoutError(
+        f"no study worker finished a target within {timeout:g} s (workers: {', '.join(states) or 'none'}); "
+        f"stopped; the finished targets are kept in {str(store_path)!r}: run the same command "
+        f"again to resume (--worker-timeout SECONDS to allow slower targets)")
 
 
 # ---------------------------------------------------------------------- Dask
@@ -548,9 +637,73 @@ def _check_workers(client, payload: Payload, scheduler: str, wait_s: float) -> N
             raise _mismatch(addr, tuple(v), payload)
 
 
-def _run_dask(chunks, payload: Payload, scheduler, workers, commit, scratch=None,
-              wait_s: float = 60.0) -> None:
-    from distributed import Client, LocalCluster, as_completed
+def _probe_scheduler(scheduler: str, timeout: float | None) -> None:
+    """Reach ``scheduler`` within ``timeout`` s or raise one line naming it: a TCP connection
+    (refused, unreachable or unknown host fail at once) and Dask's handshake (an HTTP server or
+    any other service on the port does not answer it; Dask's own connect waits for that answer
+    without a deadline).
+
+    Raises:
+        InputError: the address cannot be reached or is not a Dask scheduler.
+    """
+    import asyncio
+    import socket
+    import urllib.parse
+
+    t = CONNECT_TIMEOUT if timeout is None else timeout
+
+    def fail(why: str) -> InputError:
+        return InputError(f"--scheduler {scheduler[:200]!r}: {why} (give tcp://HOST:PORT of a "
+                          f"running Dask scheduler, or 'local')")
+
+    address = scheduler if "://" in scheduler else "tcp://" + scheduler
+    try:
+        parts = urllib.parse.urlsplit(address)
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise fail(f"not a Dask scheduler address ({str(exc).splitlines()[0][:100]})") from None
+    if parts.scheme == "tcp":  # the TCP connection first: a closed port fails at once
+        if not host or port is None:
+            raise fail("not a Dask scheduler address (no host or no port)")
+        if port == 0:
+            raise fail("port 0 is not in 1..65535")
+        try:
+            socket.create_connection((host, port), timeout=t).close()
+        except socket.timeout:
+            raise fail(f"no TCP connection within {t:g} s") from None
+        except OSError as exc:
+            raise fail(f"cannot connect: {os_reason_text(exc)}") from None
+
+    from distributed.comm import connect
+
+    async def handshake() -> None:
+        comm = await connect(address, timeout=t)
+        await comm.close()
+
+    try:
+        asyncio.run(asyncio.wait_for(handshake(), t))
+    except (asyncio.TimeoutError, TimeoutError):
+        raise fail(f"no Dask handshake within {t:g} s: the port is open but it is not a Dask "
+                   f"scheduler (--connect-timeout to wait longer)") from None
+    except (OSError, ValueError, TypeError, EOFError) as exc:
+        msg = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+        raise fail(f"not a Dask scheduler ({msg})") from None
+    except Exception as exc:  # a garbled answer: distributed raises assorted errors while decoding
+        raise fail(f"not a Dask scheduler (its answer is not Dask's: {type(exc).__name__})") from None
+
+
+def os_reason_text(exc: OSError) -> str:
+    from ..fileio import os_reason
+
+    return os_reason(exc) if exc.strerror else (str(exc) or type(exc).__name__)
+
+
+@contextlib.contextmanager
+def _dask_session(scheduler: str, workers: int, payload: Payload, scratch: Path | None,
+                  connect_timeout: float | None, wait_s: float = 60.0):
+    """A Dask client connected to ``scheduler`` (or a new ``LocalCluster``) whose workers run
+    the client's versions; closed (and the local cluster shut down) on exit."""
+    from distributed import Client, LocalCluster
 
     cluster = None
     if scheduler == "local":
@@ -576,30 +729,69 @@ def _run_dask(chunks, payload: Payload, scheduler, workers, commit, scratch=None
                                    local_directory=None if scratch is None else str(scratch))
         client = Client(cluster)
     else:
+        _probe_scheduler(scheduler, connect_timeout)
+        t = CONNECT_TIMEOUT if connect_timeout is None else connect_timeout
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(scheduler, timeout=f"{t}s")
         except (OSError, ValueError, TypeError) as exc:
             msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise InputError(f"--scheduler {scheduler!r}: cannot connect to a Dask scheduler: {msg} "
                              "(give tcp://HOST:PORT of a running scheduler, or 'local')") from None
-    futs = []
     try:
         _check_workers(client, payload, scheduler, wait_s)
-        # one task holds the evaluator; every chunk depends on it (sent once per worker)
-        pf = client.submit(_dask_identity, payload, key=f"stiffopt-evaluator-{payload.key[:16]}",
-                           pure=False)
-        futs = [client.submit(_dask_chunk, pf, c, pure=False) for c in chunks]
-        for fut in as_completed(futs):
-            commit(fut.result())
+        yield client
     except KeyboardInterrupt:
         _quiet_dask()  # the shutdown after Ctrl-C logs connection errors: not for the user
         raise
     finally:
-        for f in futs:
-            f.cancel()
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _run_dask(client, chunks, payload: Payload, commit, worker_timeout: float | None = None,
+              store_path: str | Path = STORE_NAME) -> None:
+    """Submit every chunk and commit the results as they arrive; no result within
+    ``worker_timeout`` s stops the run (:class:`~stiffopt.errors.WorkerTimeoutError`)."""
+    from distributed import as_completed
+
+    futs = []
+    try:
+        # one task holds the evaluator; every chunk depends on it (sent once per worker)
+        pf = client.submit(_dask_identity, payload, key=f"stiffopt-evaluator-{payload.key[:16]}",
+                           pure=False)
+        futs = [client.submit(_dask_chunk, pf, c, pure=False) for c in chunks]
+        it = as_completed(futs)
+        if worker_timeout is None:
+            for fut in it:
+                commit(fut.result())
+            return
+        deadline = time.monotonic() + worker_timeout
+        while it.count():
+            if it.has_ready():
+                commit(next(it).result())
+                deadline = time.monotonic() + worker_timeout
+            elif time.monotonic() > deadline:
+                raise _dask_stalled(client, worker_timeout, store_path)
+            else:
+                time.sleep(0.05)
+    finally:
+        for f in futs:
+            f.cancel()
+
+
+def _dask_stalled(client, timeout: float, store_path) -> Exception:
+    from ..errors import WorkerTimeoutError
+
+    try:
+        busy = sorted(a for a, keys in client.processing().items() if keys)
+    except Exception:  # the scheduler itself stopped answering
+        busy = []
+    who = ", ".join(busy[:4]) + (f" and {len(busy) - 4} more" if len(busy) > 4 else "") if busy else "none reported"
+    return WorkerTimeoutError(
+        f"no Dask worker finished a target within {timeout:g} s (workers with tasks: {who}); "
+        f"stopped; the finished targets are kept in {str(store_path)!r}: run the same command "
+        f"again to resume (--worker-timeout SECONDS to allow slower targets)")
 
 
 def _quiet_dask() -> None:

@@ -1,0 +1,382 @@
+"""Issue 25, items 3-5: folders stiffopt does not own, workers and schedulers that do not answer,
+names with control characters, booleans for integers, non-finite identification inputs, the
+viewer on a public address.
+
+CLI cases exit 2 with exactly one ``error: ...`` line on stderr and no traceback
+(``test_bad_input_catalogue.test_cli_bad_input``).
+"""
+
+from __future__ import annotations
+
+import http.server
+import multiprocessing as mp
+import os
+import signal
+import socket
+import sqlite3
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+import stiffopt
+from stiffopt.cli import main
+from stiffopt.errors import OutputError, StiffoptError, StoreError, WorkerTimeoutError
+from stiffopt.fileio import MANIFEST_NAME, claim, foreign_files, may_write, write_text
+from stiffopt.study import run_study, study_from_dict
+from stiffopt.study.evaluate import synthetic_evaluator
+
+import test_bad_input_catalogue as _cat
+from test_bad_input_catalogue import GOOD_STUDY, _write
+
+SYNTH = {
+    "name": "synthetic",
+    "seed": 11,
+    "process": {"tolerance": {"type": "cylinder", "radius": 5e-4, "length": 5e-3},
+                "wrench": {"type": "fixed", "force": [0, 0, -50]}},
+    "metrics": ["tolerance"],
+    "targets": [{"type": "grid", "x": {"start": 0.3, "stop": 0.8, "step": 0.05}, "y": [0.0, 0.1], "z": 0.2}],
+}
+
+
+def _one_error_line(capsys, argv) -> str:
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    assert code == 2, (argv, out, err)
+    assert "Traceback" not in err + out
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    return lines[0]
+
+
+def _study(tmp_path: Path) -> Path:
+    return _write(tmp_path, "s.yaml", GOOD_STUDY)
+
+
+# ============================================================================ 3. folders
+def test_out_with_foreign_files_is_refused_listing_them(tmp_path, capsys):
+    out = tmp_path / "o"
+    (out / "report").mkdir(parents=True)
+    (out / "results.csv").write_text("my own table\n")
+    (out / "report" / "index.html").write_text("<p>my page</p>")
+    line = _one_error_line(capsys, ["study", _study(tmp_path), "--out", out, "--workers", "1", "--no-progress"])
+    assert "is not empty and holds no stiffopt study" in line and "'report'" in line and "'results.csv'" in line
+    assert "--force" in line
+    assert sorted(p.name for p in out.iterdir()) == ["report", "results.csv"]  # nothing created
+    assert (out / "results.csv").read_text() == "my own table\n"
+
+
+def test_force_writes_beside_foreign_files_never_over_them(tmp_path, capsys):
+    out = tmp_path / "o"
+    (out / "report").mkdir(parents=True)
+    (out / "results.csv").write_text("my own table\n")
+    (out / "notes.txt").write_text("mine")
+    (out / "report" / "index.html").write_text("<p>my page</p>")
+    argv = ["study", _study(tmp_path), "--out", out, "--workers", "1", "--no-progress", "--force"]
+    line = _one_error_line(capsys, argv)
+    assert "results.csv" in line and "not written by stiffopt" in line
+    assert not (out / "results.sqlite").exists()  # refused before any work
+    (out / "results.csv").unlink()
+    line = _one_error_line(capsys, argv)
+    assert "report/index.html" in line and "not written by stiffopt" in line
+    (out / "report" / "index.html").unlink()
+    assert main([str(a) for a in argv]) == 0
+    capsys.readouterr()
+    assert (out / "notes.txt").read_text() == "mine"
+    assert (out / "results.csv").stat().st_size > 0 and (out / "report" / "index.html").stat().st_size > 0
+    # now the folder holds a stiffopt store: resuming and re-exporting need no --force
+    assert main([str(a) for a in argv[:-1]]) == 0
+    assert main(["study-export", str(out)]) == 0
+    capsys.readouterr()
+    assert (out / "notes.txt").read_text() == "mine"
+
+
+def test_new_refuses_a_foreign_sqlite_file_and_keeps_it(tmp_path, capsys):
+    out = tmp_path / "o"
+    out.mkdir()
+    con = sqlite3.connect(out / "results.sqlite")
+    con.execute("CREATE TABLE invoices (id INTEGER, amount REAL)")
+    con.execute("INSERT INTO invoices VALUES (1, 99.5)")
+    con.commit()
+    con.close()
+    before = (out / "results.sqlite").read_bytes()
+    line = _one_error_line(capsys, ["study", _study(tmp_path), "--out", out, "--new", "--workers", "1",
+                                    "--no-progress"])
+    assert "--new" in line and "not a stiffopt results store" in line and "never deletes" in line
+    assert (out / "results.sqlite").read_bytes() == before
+    # nor with --force
+    _one_error_line(capsys, ["study", _study(tmp_path), "--out", out, "--new", "--force", "--workers", "1",
+                             "--no-progress"])
+    assert (out / "results.sqlite").read_bytes() == before
+
+
+def test_new_replaces_stiffopt_s_own_store_even_when_damaged(tmp_path, capsys):
+    out = tmp_path / "o"
+    argv = ["study", _study(tmp_path), "--out", out, "--workers", "1", "--no-progress"]
+    assert main([str(a) for a in argv]) == 0
+    (out / "results.sqlite").write_bytes(b"garbage, not even SQLite" * 100)  # listed in the manifest
+    assert main([str(a) for a in argv + ["--new"]]) == 0
+    capsys.readouterr()
+    assert main(["study-check", str(out)]) == 0
+
+
+def test_a_store_written_before_manifests_is_still_replaced_by_new(tmp_path):
+    s = study_from_dict(SYNTH)
+    out = tmp_path / "o"
+    run_study(s, out, workers=1, evaluator=synthetic_evaluator, progress=False)
+    (out / MANIFEST_NAME).unlink()  # as an older stiffopt left it
+    run_study(s, out, workers=1, evaluator=synthetic_evaluator, progress=False, new=True)
+
+
+@pytest.mark.parametrize("make", ["csv-link", "report-file-link"])
+def test_a_link_stiffopt_did_not_make_is_not_replaced(tmp_path, make):
+    out = tmp_path / "o"
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    out.mkdir()
+    (out / "mine.txt").write_text("x")
+    target = out / "results.csv" if make == "csv-link" else out / "report" / "index.html"
+    target.parent.mkdir(exist_ok=True)
+    os.symlink(victim, target)
+    with pytest.raises(OutputError, match="symbolic link and was not written by stiffopt"):
+        run_study(study_from_dict(SYNTH), out, workers=1, evaluator=synthetic_evaluator, progress=False,
+                  force=True)
+    assert target.is_symlink() and victim.read_text() == "precious"
+
+
+def _symlinked_folder(d: Path, name: str) -> Path:
+    real = d / (name + ".real")
+    real.mkdir()
+    link = d / name
+    os.symlink(real, link)
+    return link
+
+
+def _synthetic_log(d: Path) -> Path:
+    from stiffopt.synthetic_log import synthetic_log
+
+    p = d / "log.csv"
+    synthetic_log(seed=0).write_csv(p)
+    return p
+
+
+LINK_CASES = [
+    ("study-out", lambda d: ["study", _study(d), "--out", _symlinked_folder(d, "o"), "--workers", "1",
+                             "--no-progress"]),
+    ("identify-plots", lambda d: ["identify", _synthetic_log(d), "--plots", _symlinked_folder(d, "plots")]),
+    ("validate-plots", lambda d: ["validate", _write(d, "v.csv", "m,perf\n" + "".join(
+        f"{i},{(i * 7) % 11}\n" for i in range(20))), "--performance", "perf", "--plots",
+        _symlinked_folder(d, "vplots")]),
+]
+
+
+@pytest.mark.parametrize("argv_fn", [c[1] for c in LINK_CASES], ids=[c[0] for c in LINK_CASES])
+def test_every_folder_option_refuses_a_symbolic_link(tmp_path, capsys, argv_fn):
+    argv = [str(a) for a in argv_fn(tmp_path)]
+    capsys.readouterr()
+    _cat.test_cli_bad_input(tmp_path, capsys, lambda d: argv, "is a symbolic link")
+    for real in tmp_path.glob("*.real"):
+        assert list(real.iterdir()) == [], "nothing written through the link"
+
+
+def test_report_and_path_export_folders_refuse_links(tmp_path):
+    from stiffopt.path.export import check_outputs
+    from stiffopt.study import write_report
+
+    out = tmp_path / "o"
+    run_study(study_from_dict(SYNTH), out, workers=1, evaluator=synthetic_evaluator, progress=False)
+    with pytest.raises(OutputError, match="symbolic link"):
+        write_report(out, _symlinked_folder(tmp_path, "rep"))
+    with pytest.raises(OutputError, match="symbolic link"):
+        check_outputs(_symlinked_folder(tmp_path, "path_out"))
+    p = tmp_path / "path_out2"
+    p.mkdir()
+    (p / "trajectory.csv").write_text("my own")
+    with pytest.raises(OutputError, match="trajectory.csv.*not written by stiffopt"):
+        check_outputs(p)
+
+
+def test_identify_plots_never_overwrite_a_foreign_figure(tmp_path, capsys):
+    plots = tmp_path / "plots"
+    plots.mkdir()
+    (plots / "error_vs_torque.png").write_bytes(b"my own picture")
+    (plots / "other.png").write_bytes(b"mine too")
+    line = _one_error_line(capsys, ["identify", _synthetic_log(tmp_path), "--plots", plots])
+    assert "error_vs_torque.png" in line and "not written by stiffopt" in line
+    assert (plots / "error_vs_torque.png").read_bytes() == b"my own picture"
+    (plots / "error_vs_torque.png").unlink()
+    assert main(["identify", str(_synthetic_log(tmp_path)), "--plots", str(plots)]) == 0
+    assert main(["identify", str(_synthetic_log(tmp_path)), "--plots", str(plots)]) == 0  # ours now
+    capsys.readouterr()
+    assert (plots / "other.png").read_bytes() == b"mine too"
+
+
+def test_may_write_is_the_one_question(tmp_path):
+    d = tmp_path / "d"
+    d.mkdir()
+    assert may_write(d / "new.txt")
+    (d / "theirs.txt").write_text("x")
+    assert not may_write(d / "theirs.txt") and not may_write(d / MANIFEST_NAME)
+    write_text(d / "ours.txt", "1", owned=True)
+    assert may_write(d / "ours.txt")
+    write_text(d / "ours.txt", "2", owned=True)  # rewriting our own file
+    with pytest.raises(OutputError, match="theirs.txt"):
+        write_text(d / "theirs.txt", "2", owned=True)
+    assert (d / "theirs.txt").read_text() == "x"
+    assert foreign_files(d) == ["theirs.txt"]
+    (d / MANIFEST_NAME).write_text("{not json")
+    with pytest.raises(OutputError, match="not a stiffopt manifest"):
+        claim(d / "ours.txt")
+
+
+def test_parallel_writers_share_the_manifest(tmp_path):
+    """Forked writers (as the report's figure renderers) claim names under a folder lock: none
+    is lost from the manifest."""
+    d = tmp_path / "d"
+    d.mkdir()
+    ctx = mp.get_context("fork")
+    procs = [ctx.Process(target=_write_many, args=(d, k)) for k in range(4)]
+    for p in procs:
+        p.start()
+    for p in procs:
+        p.join(60)
+        assert p.exitcode == 0
+    assert foreign_files(d) == []
+    assert all(may_write(d / f"f{k}_{i}.txt") for k in range(4) for i in range(25))
+
+
+def _write_many(d: Path, k: int) -> None:
+    for i in range(25):
+        write_text(d / f"f{k}_{i}.txt", "x", owned=True)
+
+
+# ============================================================================ 4. workers, schedulers
+@pytest.fixture()
+def http_port():
+    """A real HTTP server on the loopback interface (a mistyped scheduler port)."""
+    class Quiet(http.server.SimpleHTTPRequestHandler):
+        def log_message(self, *a):
+            pass
+
+    srv = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Quiet)
+    th = threading.Thread(target=srv.serve_forever, daemon=True)
+    th.start()
+    try:
+        yield srv.server_address[1]
+    finally:
+        srv.shutdown()
+        srv.server_close()
+
+
+def _closed_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _scheduler_case(tmp_path, capsys, address: str, *extra: str) -> tuple[str, float, str]:
+    pytest.importorskip("distributed")
+    out = tmp_path / "o"
+    t0 = time.monotonic()
+    code = main(["study", str(_study(tmp_path)), "--out", str(out), "--scheduler", address, *extra])
+    dt = time.monotonic() - t0
+    o, err = capsys.readouterr()
+    assert code == 2, (o, err)
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: "), err  # no progress bar before it
+    assert not out.exists(), "refused before the store"
+    return lines[0], dt, err
+
+
+def test_scheduler_address_that_is_an_http_server_fails_within_seconds(tmp_path, capsys, http_port):
+    addr = f"tcp://127.0.0.1:{http_port}"
+    line, dt, _ = _scheduler_case(tmp_path, capsys, addr, "--connect-timeout", "2")
+    assert repr(addr) in line and "not a Dask scheduler" in line and "2 s" in line
+    assert dt < 60  # (hung for 40 minutes and more)
+
+
+def test_closed_port_and_malformed_addresses_fail_quickly(tmp_path, capsys):
+    port = _closed_port()
+    line, dt, _ = _scheduler_case(tmp_path, capsys, f"tcp://127.0.0.1:{port}")
+    assert f"127.0.0.1:{port}" in line and "Connection refused" in line
+    for bad, frag in [("tcp://127.0.0.1:99999", "out of range"), ("tcp://[::1:80", "IPv6"),
+                      ("tcp://127.0.0.1", "not a Dask scheduler address")]:
+        line, dt, _ = _scheduler_case(tmp_path, capsys, bad)
+        assert repr(bad) in line and frag in line, line
+
+
+@pytest.mark.parametrize("bad", ["-1", "nan", "inf"])
+def test_timeouts_must_be_finite_and_non_negative(tmp_path, capsys, bad):
+    _cat.test_cli_bad_input(tmp_path, capsys, lambda d: ["study", str(_study(d)), "--out", str(d / "o"),
+                                                    "--worker-timeout", bad], "--worker-timeout")
+
+
+def _slow_evaluator(config, base_dir):
+    ev = synthetic_evaluator(config, base_dir)
+
+    def evaluate(job):
+        time.sleep(0.15)
+        return ev(job)
+
+    return evaluate
+
+
+def test_sigstopped_pool_workers_end_the_run_within_the_deadline_and_it_resumes(tmp_path):
+    s = study_from_dict(SYNTH)
+    n = 22
+    out = tmp_path / "o"
+    stopped: list[int] = []
+
+    def stop_workers(results):
+        if not stopped:
+            kids = [p.pid for p in mp.active_children()]
+            for pid in kids:
+                os.kill(pid, signal.SIGSTOP)
+            stopped.extend(kids)
+
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(WorkerTimeoutError) as ei:
+            run_study(s, out, workers=2, evaluator=_slow_evaluator, progress=False, chunk_size=1,
+                      on_results=stop_workers, worker_timeout=2.0, force_workers=True)
+    finally:
+        for pid in stopped:  # should they have survived, never leave stopped processes behind
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+    dt = time.monotonic() - t0
+    msg = str(ei.value)
+    assert isinstance(ei.value, StiffoptError) and "\n" not in msg
+    assert "within 2 s" in msg and "stopped (SIGSTOP)" in msg and "run the same command again" in msg
+    assert any(f"pid {pid}" in msg for pid in stopped), (msg, stopped)
+    assert dt < 60
+    for pid in stopped:  # the stopped workers were killed and reaped
+        assert not Path(f"/proc/{pid}").exists() or _state(pid) in ("Z", "X", None), (pid, msg, stopped, Path(f"/proc/{pid}/cmdline").read_bytes(), os.getpid(), Path(f"/proc/{pid}/stat").read_text())
+    con = sqlite3.connect(out / "results.sqlite")
+    kept = con.execute("SELECT COUNT(*) FROM results").fetchone()[0]
+    con.close()
+    assert 1 <= kept < n
+    info = run_study(s, out, workers=2, evaluator=_slow_evaluator, progress=False, chunk_size=1,
+                     force_workers=True)
+    assert info.skipped == kept and info.computed == n - kept
+
+
+def _state(pid: int):
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[-1].split()[0]
+    except OSError:
+        return None
+
+
+def test_worker_timeout_zero_means_no_deadline():
+    from stiffopt.study.runner import WORKER_TIMEOUT, _timeout
+
+    assert _timeout(None, WORKER_TIMEOUT, "x") == WORKER_TIMEOUT and _timeout(0, 5.0, "x") is None
+    with pytest.raises(stiffopt.InputError):
+        _timeout(True, 5.0, "--worker-timeout")
