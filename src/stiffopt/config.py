@@ -31,7 +31,8 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, RootModel, ValidationError, model_serializer, model_validator
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, RootModel, StrictInt, ValidationError, model_serializer,
+                      model_validator)
 
 from .configfile import format_validation_error, read_yaml_file
 from .errors import ConfigError, StiffoptError
@@ -58,6 +59,17 @@ __all__ = [
 Vec3 = tuple[float, float, float]
 PosFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
+
+
+def _plain_name(value: str) -> str:
+    from .errors import check_name
+
+    return check_name(value, "")
+
+
+#: a name shown in tables, reports and messages: printable characters only (no NUL, no control
+#: or bidirectional-format character such as U+202E), at most 200 characters
+Name = Annotated[str, Field(max_length=200), AfterValidator(_plain_name)]
 
 
 class _Spec(BaseModel):
@@ -238,7 +250,7 @@ class ProcessSpec(RootModel[dict[str, Any]]):
 class MetricSpec(_Spec):
     """A metric by registry ``name`` with constructor ``params`` (a bare string is the name)."""
 
-    name: str
+    name: Name
     params: dict[str, Any] = {}
 
     @model_validator(mode="before")
@@ -264,7 +276,7 @@ class ObstacleSpec(_Spec):
     """
 
     type: Literal["box", "sphere", "cylinder", "plane", "mesh"]
-    name: str | None = None
+    name: Name | None = None
     xyz: Vec3 = (0.0, 0.0, 0.0)
     rpy: Vec3 = (0.0, 0.0, 0.0)
     size: tuple[PosFloat, PosFloat, PosFloat] | None = None
@@ -338,7 +350,7 @@ class TaskSpec(_Spec):
     """A target: entry point ``xyz`` (m, base frame) and either the tool ``axis`` (tool z; with an
     optional ``x_axis`` hint) or a full orientation ``rpy`` (rad); free directions; a stroke."""
 
-    name: str = ""
+    name: Name = ""
     xyz: Vec3
     axis: Vec3 | None = None
     x_axis: Vec3 | None = None
@@ -377,10 +389,10 @@ class TaskSpec(_Spec):
 class SearchSpec(_Spec):
     """Search settings: the fields of :class:`stiffopt.optimise.SearchOptions` (except ``ik``)."""
 
-    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0  # larger seeds would alias smaller ones
-    starts: Annotated[int, Field(ge=1)] = 160
-    refine: Annotated[int, Field(ge=1)] = 8
-    max_solutions: Annotated[int, Field(ge=1)] = 10
+    seed: Annotated[StrictInt, Field(ge=0, le=2**32 - 1)] = 0  # larger seeds would alias smaller ones
+    starts: Annotated[StrictInt, Field(ge=1)] = 160
+    refine: Annotated[StrictInt, Field(ge=1)] = 8
+    max_solutions: Annotated[StrictInt, Field(ge=1)] = 10
     limit_margin: NonNegFloat = 0.02
     singularity_margin: NonNegFloat = 0.01
     clearance: NonNegFloat = 0.0
@@ -390,9 +402,9 @@ class SearchSpec(_Spec):
     strict_collision: bool = False
     tip_allowance: NonNegFloat = 0.02
     distinct_tol: PosFloat = 0.5
-    refine_iters: Annotated[int, Field(ge=0)] = 40
+    refine_iters: Annotated[StrictInt, Field(ge=0)] = 40
     fd_step: Annotated[float, Field(gt=0, le=0.5)] = 2e-3  # rad; larger steps are not a derivative
-    ik_iters: Annotated[int, Field(ge=1)] = 40
+    ik_iters: Annotated[StrictInt, Field(ge=1)] = 40
     on_singular: Literal["error", "unreachable"] = "error"
 
     def build(self, base_dir: str | Path | None = None, **overrides):
@@ -409,11 +421,11 @@ class LimitsSpec(_Spec):
     """Raised resource limits (:mod:`stiffopt.limits`): ``targets``, ``starts``, ``stroke_steps``,
     ``bootstrap``, ``workers``; a size beyond its limit is refused before any work."""
 
-    targets: Annotated[int, Field(ge=1)] | None = None
-    starts: Annotated[int, Field(ge=1)] | None = None
-    stroke_steps: Annotated[int, Field(ge=1)] | None = None
-    bootstrap: Annotated[int, Field(ge=1)] | None = None
-    workers: Annotated[int, Field(ge=1)] | None = None
+    targets: Annotated[StrictInt, Field(ge=1)] | None = None
+    starts: Annotated[StrictInt, Field(ge=1)] | None = None
+    stroke_steps: Annotated[StrictInt, Field(ge=1)] | None = None
+    bootstrap: Annotated[StrictInt, Field(ge=1)] | None = None
+    workers: Annotated[StrictInt, Field(ge=1)] | None = None
 
     def active(self):
         """A context manager applying these limits (:func:`stiffopt.limits.raised`)."""

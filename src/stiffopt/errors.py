@@ -29,6 +29,8 @@ __all__ = [
     "WorkerTimeoutError",
     "suggest",
     "as_real_array",
+    "printable",
+    "check_name",
 ]
 
 
@@ -44,9 +46,7 @@ class StiffoptError(Exception):
 
     def __init__(self, *args: object) -> None:
         if args and isinstance(args[0], str):
-            msg = args[0]
-            if "\n" in msg or "\r" in msg:
-                msg = msg.replace("\r", "\\r").replace("\n", "\\n")
+            msg = printable(args[0])
             if len(msg) > self.MAX_MESSAGE:
                 msg = (msg[:self.MAX_MESSAGE - 200] + f" [... {len(msg) - self.MAX_MESSAGE + 100} "
                        f"characters cut ...] " + msg[-100:])
@@ -113,6 +113,61 @@ class UnreachableError(StiffoptError, RuntimeError):
 class WorkerTimeoutError(StiffoptError, TimeoutError):
     """Study workers that do not answer: no target finished within the progress deadline
     (``--worker-timeout``); the message names the workers. Finished targets stay in the store."""
+
+
+# control (NUL, ESC, ...), format (bidirectional overrides U+202A-U+202E, isolates U+2066-U+2069,
+# zero-width characters, BOM), line/paragraph separators and lone surrogates: characters that
+# change how a terminal or a page shows the text around them, or hide in it
+_HIDDEN = {"Cc", "Cf", "Zl", "Zp", "Cs"}
+
+
+def _hidden(c: str) -> bool:
+    import unicodedata
+
+    return c not in " " and not c.isprintable() and unicodedata.category(c) in _HIDDEN
+
+
+def printable(text: str) -> str:
+    """``text`` with every control, bidirectional-format or separator character shown escaped
+    (``\\n``, ``\\x00``, ``\\u202e``): what stiffopt prints can neither reorder nor hide the
+    text around it."""
+    if text.isprintable():
+        return text
+    out = []
+    for c in text:
+        if c == "\n":
+            out.append("\\n")
+        elif c == "\r":
+            out.append("\\r")
+        elif c == "\t":
+            out.append("\\t")
+        elif _hidden(c):
+            o = ord(c)
+            out.append(f"\\x{o:02x}" if o < 0x100 else f"\\u{o:04x}" if o < 0x10000 else f"\\U{o:08x}")
+        else:
+            out.append(c)
+    return "".join(out)
+
+
+def check_name(value: str, what: str = "name") -> str:
+    """``value`` if it holds no control, bidirectional-format or separator character (a name
+    shown in reports, tables and messages), else an :class:`InputError` naming the first one.
+
+    Raises:
+        InputError: one line with the character's code point and position.
+    """
+    if value.isprintable():
+        return value
+    for i, c in enumerate(value):
+        if _hidden(c):
+            import unicodedata
+
+            cname = unicodedata.name(c, "control character")
+            raise InputError(f"{what + ' ' if what else ''}'{printable(value[:80])}' contains "
+                             f"U+{ord(c):04X} ({cname}) at "
+                             f"position {i}; names may hold printable characters only (no control "
+                             f"or bidirectional-format characters)")
+    return value
 
 
 def suggest(kind: str, name: str, choices: Iterable[str]) -> str:

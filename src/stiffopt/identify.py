@@ -232,6 +232,14 @@ def _header(p: Path, rows) -> list[str]:
     header = [h.strip() for h in first]
     if len(header) > MAX_CSV_COLUMNS:
         raise FileFormatError(f"{p.name}: {len(header)} columns, more than the limit of {MAX_CSV_COLUMNS}")
+    from .errors import InputError, check_name
+
+    for k, h in enumerate(header):  # names reach tables and messages: printable ones only
+        if not h.isprintable():
+            try:
+                check_name(h, f"column {k + 1} name")
+            except InputError as exc:
+                raise FileFormatError(f"{p.name}: {exc}") from None
     seen: set[str] = set()
     dup: set[str] = set()
     for h in header:  # O(n)

@@ -111,7 +111,7 @@ class SearchOptions:
             raise InputError(f"search option seed = {str(self.seed)[:40]}; must be an integer >= 0")
         for name in ("starts", "refine", "max_solutions", "refine_iters", "ik_iters"):
             v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or v < (0 if name == "refine_iters" else 1):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (0 if name == "refine_iters" else 1):
                 raise InputError(f"search option {name} = {v!r}; must be a positive integer")
         for name in ("limit_margin", "singularity_margin", "clearance", "tip_allowance"):
             v = getattr(self, name)

@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-from pydantic import Discriminator, Field, Tag, ValidationError, model_validator
+from pydantic import Discriminator, Field, StrictInt, Tag, ValidationError, model_validator
 
 from ..config import (MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, StrokeSpec, TaskFile,
                       TaskFileSpec, TaskSpec, _Spec, format_validation_error)
@@ -113,8 +113,8 @@ class PathSpec(_Spec):
     max_joint_step: Annotated[float, Field(gt=0, le=np.pi)] = 0.05
     deviation: PosFloat = 1e-4
     axis_deviation: PosFloat = 0.01
-    samples: Annotated[int, Field(ge=1, le=1000)] = 24
-    refine_iters: Annotated[int, Field(ge=0, le=1000)] = 15
+    samples: Annotated[StrictInt, Field(ge=1, le=1000)] = 24
+    refine_iters: Annotated[StrictInt, Field(ge=0, le=1000)] = 15
     feed_rate: PosFloat = 0.01
     velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
     stroke: StrokeSpec | None = None

@@ -37,7 +37,7 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError, field_validator, model_validator
 
 from ..configfile import format_validation_error, read_yaml_file
 from ..errors import ConfigError, FileFormatError
@@ -54,7 +54,7 @@ class _Spec(BaseModel):
 # ---------------------------------------------------------------------- shared pieces
 # robot/process/metric/obstacle/search schemas are shared with task files
 from ..config import MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, StrokeSpec  # noqa: E402
-from ..config import LimitsSpec, check_search_limits  # noqa: E402
+from ..config import LimitsSpec, Name, check_search_limits  # noqa: E402
 from ..path.spec import PathSpec  # noqa: E402
 
 
@@ -86,7 +86,7 @@ class PoseSpec(_Spec):
     """A pose: position ``xyz`` (m) and either URDF ``rpy`` (rad) or the tool axis ``z_axis``
     (optionally ``x_axis`` as a hint for the free rotation's start)."""
 
-    name: str | None = None
+    name: Name | None = None
     xyz: Vec3
     rpy: Vec3 = (0.0, 0.0, 0.0)
     z_axis: Vec3 | None = None
@@ -101,7 +101,7 @@ class OrientationSpec(_Spec):
     """An orientation: ``rpy`` (rad) or ``z_axis``; for workpieces also the vice frame offset ``xyz``
     (m) from the table position (e.g. the height of the blank's top face)."""
 
-    name: str | None = None
+    name: Name | None = None
     rpy: Vec3 = (0.0, 0.0, 0.0)
     z_axis: Vec3 | None = None
     x_axis: Vec3 | None = None
@@ -130,8 +130,8 @@ class GridTargets(_Spec):
 class MeshTargets(_Spec):
     type: Literal["mesh"]
     file: str
-    count: Annotated[int, Field(ge=1, le=100000)]
-    seed: int = 0
+    count: Annotated[StrictInt, Field(ge=1, le=100000)]
+    seed: StrictInt = 0
     scale: Annotated[float, Field(gt=0)] = 1.0
     pose: PoseSpec = PoseSpec(xyz=(0.0, 0.0, 0.0))
 
@@ -139,7 +139,7 @@ class MeshTargets(_Spec):
 class HoleRow(_Spec):
     """``count`` holes spaced ``spacing`` (m) along the workpiece ``axis``, centred on ``offset``."""
 
-    count: Annotated[int, Field(ge=1, le=1000)]
+    count: Annotated[StrictInt, Field(ge=1, le=1000)]
     spacing: Annotated[float, Field(ge=0)]
     axis: Literal["x", "y"] = "x"
     offset: Vec3 = (0.0, 0.0, 0.0)
@@ -162,7 +162,7 @@ class WorkpieceTargets(_Spec):
     ``obstacles`` are in the vice frame and move with it."""
 
     type: Literal["workpiece"]
-    name: str = "workpiece"
+    name: Name = "workpiece"
     holes: HoleRow | list[Vec3]
     positions: Positions
     orientations: list[OrientationSpec]
@@ -176,7 +176,7 @@ class PathTargets(_Spec):
     it. One target per placement (at the first waypoint), valued by the path ``objective``."""
 
     type: Literal["path"]
-    name: str = "path"
+    name: Name = "path"
     path: PathSpec
     objective: Literal["max", "mean"] = "max"
     positions: Positions
@@ -205,7 +205,7 @@ class SeedingSpec(_Spec):
 
     enabled: bool = False
     radius: Annotated[float, Field(gt=0)] = 0.3
-    max_neighbours: Annotated[int, Field(ge=1)] = 4
+    max_neighbours: Annotated[StrictInt, Field(ge=1)] = 4
     metrics: Literal["primary", "all"] = "primary"
 
 
@@ -233,8 +233,8 @@ class StudySpec(_Spec):
     neighbourhood; default the grid step); ``required_probability``: the level P(m^2 <= 1) must
     reach for a verdict "within"."""
 
-    name: Annotated[str, Field(max_length=200)] = "study"
-    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
+    name: Name = "study"
+    seed: Annotated[StrictInt, Field(ge=0, le=2**32 - 1)] = 0
     robot: RobotSpec = RobotSpec()
     process: ProcessSpec
     metrics: Annotated[list[Annotated[MetricSpec, Field()]], Field(min_length=1)]
