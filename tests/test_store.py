@@ -7,6 +7,7 @@ import sqlite3
 import numpy as np
 import pytest
 
+from stiffopt.fileio import MANIFEST_NAME
 from stiffopt.errors import StoreError
 from stiffopt.study.store import SCHEMA_VERSION, STORE_NAME, ResultsStore, config_hash, read_meta
 
@@ -171,7 +172,7 @@ def test_creation_is_atomic(tmp_path, monkeypatch):
     with pytest.raises(Boom):
         with _open(tmp_path):
             pass
-    assert sorted(os.listdir(tmp_path)) == [STORE_NAME + ".lock"]
+    assert sorted(os.listdir(tmp_path)) == [MANIFEST_NAME, STORE_NAME + ".lock"]
 
 
 def test_out_is_a_file(tmp_path):
@@ -198,7 +199,7 @@ def test_leftover_temporary_files_of_a_killed_creation_are_removed(tmp_path):
     (tmp_path / f".{STORE_NAME}.12345.tmp-journal").write_bytes(b"x")
     with _open(tmp_path):
         pass
-    assert sorted(p.name for p in tmp_path.iterdir()) == [STORE_NAME, STORE_NAME + ".lock"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [MANIFEST_NAME, STORE_NAME, STORE_NAME + ".lock"]
 
 
 def test_unwritable_results_folder_is_a_store_error(tmp_path):
@@ -679,7 +680,7 @@ def test_out_path_with_hash_and_question_mark(tmp_path, reference):
     _run(out)
     assert _rows(out) == reference[1]
     assert read_rows(out).meta.n_targets == 48
-    assert {p.name for p in out.iterdir()} <= {STORE_NAME, STORE_NAME + ".lock", STORE_NAME + "-wal",
+    assert {p.name for p in out.iterdir()} <= {MANIFEST_NAME, STORE_NAME, STORE_NAME + ".lock", STORE_NAME + "-wal",
                                                STORE_NAME + "-shm"}
     assert [p.name for p in tmp_path.iterdir()] == [out.name]  # no stray file beside it
 

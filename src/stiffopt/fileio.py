@@ -249,6 +249,8 @@ def save_figure(fig: Any, path: str | Path, *, owned: bool = False, **savefig_kw
 # ---------------------------------------------------------------------------------- ownership
 #: the manifest of a folder stiffopt writes into: the names of the files stiffopt wrote there
 MANIFEST_NAME = ".stiffopt-files.json"
+# stiffopt's own temporary files (:func:`_tmp_name`, the store's creation): a killed run's leftovers
+_TEMPORARY = __import__("re").compile(r"\..+\.\d+(\.[0-9a-f]{6})?\.tmp.*")
 _MANIFEST_APP = "stiffopt-files"
 
 
@@ -363,7 +365,7 @@ def foreign_files(folder: str | Path) -> list[str]:
     if not names:
         return []
     ours = _read_manifest(d)
-    return [n for n in names if n != MANIFEST_NAME and n not in ours]
+    return [n for n in names if n != MANIFEST_NAME and n not in ours and not _TEMPORARY.match(n)]
 
 
 def listing(names: list[str], limit: int = 4) -> str:

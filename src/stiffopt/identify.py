@@ -123,6 +123,11 @@ class LoadLog:
         if not np.all(np.isfinite(t)):
             k = int(np.argmax(~np.isfinite(t)))
             raise InputError(f"{source}: time is NaN or inf at sample {k}")
+        n = arrs[0].shape[1]
+        check_bounds(source, ["time"], t[:, None], ["time"], "sample")
+        for prefix, kind, a in (("q_cmd", "joint angle", arrs[0]), ("q_msr", "joint angle", arrs[1]),
+                                ("tau_ext", "torque", arrs[2])):
+            check_bounds(source, [f"{prefix}_{j}" for j in range(1, n + 1)], a, [kind] * n, "sample")
         dt = np.diff(t)
         if np.any(dt <= 0):
             k = int(np.argmax(dt <= 0)) + 1
@@ -175,6 +180,38 @@ def _table_from_columns(names: list[str], data: Array, source: str, n: int | Non
     q_msr = np.column_stack([col(f"q_msr_{j}") for j in range(1, n + 1)])
     tau = np.column_stack([col(f"tau_ext_{j}") for j in range(1, n + 1)])
     return LoadLog.from_arrays(t, q_cmd, q_msr, tau, source=source)
+
+
+#: sanity bounds of measured quantities, (largest magnitude, unit): a value beyond one is a unit
+#: mistake or a damaged file, and its square (the least-squares fits) would overflow
+BOUNDS = {"time": (1e10, "s"), "joint angle": (100.0, "rad"), "torque": (1e6, "N m"),
+          "force": (1e6, "N"), "moment": (1e6, "N m"), "displacement": (1.0, "m"),
+          "rotation": (math.pi, "rad"), "value": (1e300, "")}
+
+
+def check_bounds(source: str, names: Sequence[str], data: Array, kinds: Sequence[str],
+                 row: str = "row") -> None:
+    """Refuse values beyond :data:`BOUNDS` (NaN passes: missing samples are handled elsewhere).
+
+    Args:
+        source: file name for the message; names: (k,) column names; data: (N, k);
+        kinds: (k,) keys of :data:`BOUNDS`; row: what a row is called (``"row"``, ``"sample"``).
+
+    Raises:
+        InputError: one line naming the column, the row (1-based) and the value.
+    """
+    data = np.asarray(data, dtype=float).reshape(len(data), -1)
+    with np.errstate(invalid="ignore"):
+        for k, (name, kind) in enumerate(zip(names, kinds)):
+            lim, unit = BOUNDS[kind]
+            col = data[:, k]
+            bad = np.flatnonzero(np.abs(col) > lim)  # NaN compares False; inf is caught
+            if bad.size:
+                i = int(bad[0])
+                u = f" {unit}" if unit else ""
+                raise InputError(f"{source}: column {name!r} {row} {i + 1} = {col[i]:.6g}{u} is beyond "
+                                 f"+-{lim:g}{u} (no {kind} is that large: a unit mistake or a damaged "
+                                 f"file?)")
 
 
 #: limits of the CSV reader: the longest field (characters) and the number of columns
@@ -720,6 +757,8 @@ def identify(
         raise InputError(f"nan must be 'error' or 'drop', got {nan!r}")
     if not 0.0 <= point_fraction < 1.0:
         raise InputError(f"point_fraction must be in [0, 1), got {point_fraction}")
+    if isinstance(rest_time, bool) or not (math.isfinite(rest_time) and 0.0 <= rest_time <= BOUNDS["time"][0]):
+        raise InputError(f"rest_time (--rest-time) must be a finite number of seconds >= 0, got {rest_time!r}")
     n = log.n
     if robot is not None:
         if robot.n != n:

@@ -454,9 +454,14 @@ def identify_cartesian(
     meas = measurements if isinstance(measurements, TrackerMeasurements) else read_measurements(measurements, robot.n)
     if meas.n != robot.n:
         raise InputError(f"{meas.source} has {meas.n} joint columns but robot {robot.name} has {robot.n} joints")
-    for nm, v in (("sigma_displacement", sigma_displacement), ("sigma_rotation", sigma_rotation)):
-        if not (np.isfinite(v) and v > 0):
-            raise InputError(f"{nm} must be > 0, got {v!r}")
+    from .identify import BOUNDS
+
+    for nm, v, kind, opt in (("sigma_displacement", sigma_displacement, "displacement", "--sigma-d"),
+                             ("sigma_rotation", sigma_rotation, "rotation", "--sigma-r")):
+        hi, unit = BOUNDS[kind]
+        # below 1e-12 the weights 1/sigma^2 overflow; above the bound no tracker is that noisy
+        if isinstance(v, bool) or not (np.isfinite(v) and SIGMA_MIN <= v <= hi):
+            raise InputError(f"{nm} ({opt}) must be in [{SIGMA_MIN:g}, {hi:.4g}] {unit}, got {v!r}")
     if not 0.0 < outlier_alpha < 1.0:
         raise InputError(f"outlier_alpha must be in (0, 1), got {outlier_alpha}")
     T_pt = robot.T_tip_tcp if T_tip_point is None else np.asarray(T_tip_point, float)
@@ -552,6 +557,10 @@ def identify_cartesian(
 
 
 # ---------------------------------------------------------------------------------------- figures
+#: smallest noise level accepted (m or rad): the weights 1/sigma^2 stay far from overflowing
+SIGMA_MIN = 1e-12
+
+
 def plot_cartesian_identification(result: CartesianIdentification, directory: str | Path,
                                   formats: Sequence[str] = ("png", "svg")) -> list[Path]:
     """Figures: ``residuals`` (per measurement, displacement residual norm in um and studentised

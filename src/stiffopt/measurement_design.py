@@ -122,6 +122,9 @@ def read_design(path: str | Path, n: int) -> tuple[Array, Array]:
     if not np.all(np.isfinite(data)):
         i, k = np.argwhere(~np.isfinite(data))[0]
         raise InputError(f"{p.name}: column {cols[k]!r} row {i + 1} is empty, NaN or inf")
+    from .identify import check_bounds
+
+    check_bounds(p.name, cols, data, ["joint angle"] * n + ["force"] * 3 + ["moment"] * 3)
     return data[:, :n], data[:, n:]
 
 
@@ -211,10 +214,12 @@ def design_measurements(
     """
     if n < 1:
         raise InputError(f"n must be >= 1 measurement, got {n}")
-    if not (np.isfinite(force) and force > 0):
-        raise InputError(f"force must be > 0 N, got {force!r}")
-    if not (np.isfinite(moment) and moment >= 0):
-        raise InputError(f"moment must be >= 0 N m, got {moment!r}")
+    from .identify import BOUNDS
+
+    if not (np.isfinite(force) and 0 < force <= BOUNDS["force"][0]):
+        raise InputError(f"force must be > 0 N and at most {BOUNDS['force'][0]:g} N, got {force!r}")
+    if not (np.isfinite(moment) and 0 <= moment <= BOUNDS["moment"][0]):
+        raise InputError(f"moment must be >= 0 N m and at most {BOUNDS['moment'][0]:g} N m, got {moment!r}")
     if candidates < 1:
         raise InputError(f"candidates must be >= 1, got {candidates}")
     rp = robot if T_tip_point is None else robot.with_tool(T_tip_point)
@@ -253,8 +258,10 @@ def design_measurements(
     nominal = np.concatenate([np.where(robot.joint_compliance > 0, robot.joint_compliance, 1e-4),
                               np.full(len(names) - robot.n, 1e-7)])
     A = design_matrix(robot, qc, Wc, T_tip_point=rp.T_tip_tcp, tool_compliance=tool_compliance, rotations=rotations)
-    if not (np.isfinite(sigma) and sigma > 0 and np.isfinite(sigma_rotation) and sigma_rotation > 0):
-        raise InputError(f"sigma and sigma_rotation must be > 0, got {sigma!r} m and {sigma_rotation!r} rad")
+    if not (np.isfinite(sigma) and 0 < sigma <= BOUNDS["displacement"][0] and np.isfinite(sigma_rotation)
+            and 0 < sigma_rotation <= BOUNDS["rotation"][0]):
+        raise InputError(f"sigma and sigma_rotation must be > 0 and at most {BOUNDS['displacement'][0]:g} m "
+                         f"and {BOUNDS['rotation'][0]:.4g} rad, got {sigma!r} m and {sigma_rotation!r} rad")
     srow = np.array([sigma] * 3 + [sigma_rotation] * (A.shape[1] - 3))
     Ar = A * nominal / srow[:, None]  # relative parameters, unit noise
     sel = _greedy_fedorov(Ar, n)

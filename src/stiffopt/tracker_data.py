@@ -68,6 +68,14 @@ class TrackerMeasurements:
             if a is not None and not np.all(np.isfinite(a)):
                 row = int(np.argwhere(~np.isfinite(a))[0][0])
                 raise InputError(f"{source}: {name} is NaN or inf in measurement {row + 1}")
+        from .identify import check_bounds
+
+        n = q.shape[1]
+        check_bounds(source, [f"q_{j}" for j in range(1, n + 1)], q, ["joint angle"] * n, "measurement")
+        check_bounds(source, list(WRENCH_COLUMNS), F, ["force"] * 3 + ["moment"] * 3, "measurement")
+        check_bounds(source, list(DISPLACEMENT_COLUMNS), d, ["displacement"] * 3, "measurement")
+        if r is not None:
+            check_bounds(source, list(ROTATION_COLUMNS), r, ["rotation"] * 3, "measurement")
         return cls(q, F, d, r, source)
 
     @property

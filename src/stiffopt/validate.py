@@ -191,9 +191,16 @@ def read_samples(path: str | Path) -> dict[str, NDArray]:
     for i, name in enumerate(header):
         cells = [r[i].strip() for r in body]
         try:
-            out[name] = np.array([float(c) if c else math.nan for c in cells])
+            col = np.array([float(c) if c else math.nan for c in cells])
         except ValueError:
             out[name] = np.array(cells, dtype=object)
+            continue
+        bad = np.flatnonzero(~np.isfinite(col) & np.array([bool(c) for c in cells]))
+        if bad.size:  # an empty cell is a missing value; a written "inf" or "nan" is not a measurement
+            k = int(bad[0])
+            raise InputError(f"{p.name}: column {name!r} row {k + 1} is {cells[k]!r}, not a finite "
+                             f"number (leave the cell empty for a missing value)")
+        out[name] = col
     return out
 
 

@@ -78,9 +78,34 @@ def start_server(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *, label: s
     actual = server.get_port()
     if actual != port and echo:
         echo(f"port {port} on {host} was taken meanwhile; using port {actual} instead")
-    if host not in ("127.0.0.1", "localhost", "::1") and echo:
-        echo(f"listening on {host}: other machines on the network can open the viewer")
+    if not is_loopback(host):
+        import warnings
+
+        warnings.warn(f"the viewer listens on {host} port {actual} and has no authentication: "
+                      f"everything it shows (robot, results, file names) is readable by anyone who "
+                      f"can reach that port; use --host 127.0.0.1 (the default) unless the network "
+                      f"is trusted", UserWarning, stacklevel=2)
     return server, f"http://{url_host(host)}:{actual}"
+
+
+def is_loopback(host: str) -> bool:
+    """True when ``host`` is a loopback address (127.0.0.0/8, ::1) or a name that resolves only
+    to loopback addresses (``localhost``); False for the wildcards and every other address."""
+    import ipaddress
+
+    h = str(host).strip().strip("[]")
+    try:
+        return ipaddress.ip_address(h).is_loopback
+    except ValueError:
+        pass
+    try:
+        addrs = {ai[4][0] for ai in socket.getaddrinfo(h, None)}
+    except (OSError, UnicodeError):
+        return False
+    try:
+        return bool(addrs) and all(ipaddress.ip_address(a.split("%")[0]).is_loopback for a in addrs)
+    except ValueError:
+        return False
 
 
 def url_host(host: str) -> str:
