@@ -18,6 +18,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -380,3 +381,199 @@ def test_worker_timeout_zero_means_no_deadline():
     assert _timeout(None, WORKER_TIMEOUT, "x") == WORKER_TIMEOUT and _timeout(0, 5.0, "x") is None
     with pytest.raises(stiffopt.InputError):
         _timeout(True, 5.0, "--worker-timeout")
+
+
+# ============================================================================ 5. names, types, numbers
+def _study_with(d: Path, old: str, new: str, name: str = "n.yaml") -> Path:
+    assert old in GOOD_STUDY
+    return _write(d, name, GOOD_STUDY.replace(old, new, 1))
+
+
+NAME_CASES = [
+    ("study-name-rlo", "name: catalogue", 'name: "evil\\u202Ename"', "U+202E (RIGHT-TO-LEFT OVERRIDE)"),
+    ("study-name-nul", "name: catalogue", 'name: "evil\\0name"', "U+0000"),
+    ("study-name-escape", "name: catalogue", 'name: "a\\e[2Jb"', "U+001B"),
+    ("study-name-isolate", "name: catalogue", 'name: "a\\u2067b"', "U+2067"),
+    ("study-name-zero-width", "name: catalogue", 'name: "a\\u200Bb"', "U+200B"),
+    ("study-name-newline", "name: catalogue", 'name: "two\\nlines"', "U+000A"),
+    ("target-name", "- {xyz: [0.55, 0.10, 0.25]", '- {name: "hole\\u202E1", xyz: [0.55, 0.10, 0.25]', "targets[0].poses[0].name"),
+]
+
+
+@pytest.mark.parametrize("old,new,fragment", [c[1:] for c in NAME_CASES], ids=[c[0] for c in NAME_CASES])
+def test_names_with_control_or_bidi_characters_are_refused(tmp_path, capsys, old, new, fragment):
+    cfg = _study_with(tmp_path, old, new)
+    line = _one_error_line(capsys, ["study", cfg, "--out", tmp_path / "o", "--workers", "1", "--no-progress"])
+    assert fragment in line
+    assert line.isprintable(), repr(line)  # the character itself never reaches stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_obstacle_and_workpiece_names_are_checked_too():
+    base = yaml.safe_load(GOOD_STUDY)
+    with pytest.raises(stiffopt.ConfigError, match=r"obstacles\[0\]\.name.*U\+202E"):
+        study_from_dict({**base, "obstacles": [{"type": "plane", "name": "floor\u202e"}]})
+    wp = {"type": "workpiece", "name": "vice\x00", "holes": {"count": 1, "spacing": 0.01},
+          "positions": {"x": [0.5], "y": [0.0]}, "orientations": [{"name": "h", "xyz": [0, 0, 0.1]}]}
+    with pytest.raises(stiffopt.ConfigError, match=r"targets\[0\]\.workpiece\.name|targets\[0\]\.name"):
+        study_from_dict({**base, "targets": [wp]})
+    wp["name"], wp["orientations"][0]["name"] = "vice", "h\u202d"
+    with pytest.raises(stiffopt.ConfigError, match="U\\+202D"):
+        study_from_dict({**base, "targets": [wp]})
+    # printable Unicode is fine
+    s = study_from_dict({**base, "name": "Bohrbild Ø5 – Halter 中"})
+    assert s.spec.name == "Bohrbild Ø5 – Halter 中"
+
+
+def test_every_error_message_escapes_hidden_characters():
+    e = stiffopt.InputError("unknown robot 'iiwa\u202e14\x00'")
+    assert str(e) == "unknown robot 'iiwa\\u202e14\\x00'" and str(e).isprintable()
+
+
+def test_csv_column_names_with_control_characters_are_refused(tmp_path, capsys):
+    p = _write(tmp_path, "v.csv", "m\u202e,perf\n" + "".join(f"{i},{(i * 7) % 11}\n" for i in range(12)))
+    line = _one_error_line(capsys, ["validate", p, "--performance", "perf"])
+    assert "column 1 name" in line and "U+202E" in line
+
+
+INT_CASES = [
+    ("study-seed-true", "seed: 1", "seed: true", "seed: Input should be a valid integer (got True)"),
+    ("starts-true", "starts: 8", "starts: true", "search.starts: Input should be a valid integer (got True)"),
+    ("refine-false", "refine: 1", "refine: false", "search.refine"),
+    ("refine-iters-float", "refine_iters: 5", "refine_iters: 5.5", "search.refine_iters"),
+]
+
+
+@pytest.mark.parametrize("old,new,fragment", [c[1:] for c in INT_CASES], ids=[c[0] for c in INT_CASES])
+def test_booleans_are_refused_where_integers_are_expected(tmp_path, capsys, old, new, fragment):
+    line = _one_error_line(capsys, ["study", _study_with(tmp_path, old, new), "--out", tmp_path / "o"])
+    assert fragment in line
+
+
+def test_booleans_for_integers_in_task_path_and_python_options():
+    from stiffopt.config import task_file_from_dict
+    from stiffopt.optimise import SearchOptions
+    from test_bad_input_catalogue import GOOD_TASK
+
+    t = yaml.safe_load(GOOD_TASK)
+    with pytest.raises(stiffopt.ConfigError, match="search.seed"):
+        task_file_from_dict({**t, "search": {"seed": True}})
+    with pytest.raises(stiffopt.ConfigError, match=r"limits\.targets"):
+        study_from_dict({**yaml.safe_load(GOOD_STUDY), "limits": {"targets": True}})
+    with pytest.raises(stiffopt.InputError, match="starts"):
+        SearchOptions(starts=True)
+    wp = {"type": "mesh", "file": "x.stl", "count": True}
+    with pytest.raises(stiffopt.ConfigError, match=r"count"):
+        study_from_dict({**yaml.safe_load(GOOD_STUDY), "targets": [wp]})
+
+
+def _tracker_csv(d: Path, col: str, value: str) -> Path:
+    from stiffopt.synthetic_tracker import synthetic_measurements
+
+    p = d / "m.csv"
+    synthetic_measurements(stiffopt.load_robot("iiwa14"), n=12, seed=0).write_csv(p)
+    lines = p.read_text().splitlines()
+    head = lines[0].split(",")
+    row = lines[3].split(",")
+    row[head.index(col)] = value
+    lines[3] = ",".join(row)
+    return _write(d, f"m_{col}.csv", "\n".join(lines) + "\n")
+
+
+def _log_csv(d: Path, col: str, value: str) -> Path:
+    from stiffopt.synthetic_log import synthetic_log
+
+    p = d / "log.csv"
+    synthetic_log(seed=0).write_csv(p)
+    lines = p.read_text().splitlines()
+    head = lines[0].split(",")
+    row = lines[300].split(",")
+    row[head.index(col)] = value
+    lines[300] = ",".join(row)
+    return _write(d, f"log_{col}.csv", "\n".join(lines) + "\n")
+
+
+def _design_csv(d: Path, value: str) -> Path:
+    q = "0.1,0.5,0,-1,0,1,0"
+    return _write(d, "design.csv", "q_1,q_2,q_3,q_4,q_5,q_6,q_7,fx,fy,fz,mx,my,mz\n"
+                  + "".join(f"{q},0,0,{value if i == 2 else -50},0,0,0\n" for i in range(10)))
+
+
+NUMBER_CASES = [
+    # identify-cartesian: fz = 1e308 ended in an IndexError traceback in least_squares.py
+    ("cartesian-fz-1e308", lambda d: ["identify-cartesian", _tracker_csv(d, "fz", "1e308")], "column 'fz' measurement 3 = 1e+308 N"),
+    ("cartesian-fz-1e200", lambda d: ["identify-cartesian", _tracker_csv(d, "fz", "1e200")], "column 'fz'"),
+    ("cartesian-dx-1e308", lambda d: ["identify-cartesian", _tracker_csv(d, "dx", "1e308")], "column 'dx'"),
+    ("cartesian-q-1e308", lambda d: ["identify-cartesian", _tracker_csv(d, "q_2", "1e308")], "column 'q_2'"),
+    ("cartesian-mz-inf", lambda d: ["identify-cartesian", _tracker_csv(d, "mz", "inf")], "column 'mz' row 3"),
+    ("cartesian-sigma-d-1e308", lambda d: ["identify-cartesian", _tracker_csv(d, "fz", "-50"), "--sigma-d", "1e308"], "--sigma-d"),
+    ("cartesian-sigma-d-tiny", lambda d: ["identify-cartesian", _tracker_csv(d, "fz", "-50"), "--sigma-d", "1e-300"], "--sigma-d"),
+    ("cartesian-sigma-r-nan", lambda d: ["identify-cartesian", _tracker_csv(d, "fz", "-50"), "--sigma-r", "nan"], "--sigma-r"),
+    ("identify-tau-1e308", lambda d: ["identify", _log_csv(d, "tau_ext_2", "1e308")], "column 'tau_ext_2' sample 300"),
+    ("identify-q-1e308", lambda d: ["identify", _log_csv(d, "q_msr_3", "-1e308")], "column 'q_msr_3'"),
+    ("identify-time-1e308", lambda d: ["identify", _log_csv(d, "time", "1e308")], "time"),
+    ("identify-rest-time-nan", lambda d: ["identify", _log_csv(d, "time", "1.4995"), "--rest-time", "nan"], "--rest-time"),
+    ("identify-fraction-inf", lambda d: ["identify", _log_csv(d, "time", "1.4995"), "--fraction", "inf"], "fraction"),
+    ("design-force-1e308", lambda d: ["design-measurements", "--n", "6", "--candidates", "30", "--force", "1e308"], "force"),
+    ("design-sigma-1e308", lambda d: ["design-measurements", "--n", "6", "--candidates", "30", "--sigma", "1e308"], "sigma"),
+    ("design-moment-nan", lambda d: ["design-measurements", "--n", "6", "--candidates", "30", "--moment", "nan"], "moment"),
+    ("design-file-fz-1e308", lambda d: ["synthetic-measurements", d / "sm.csv", "--design", _design_csv(d, "1e308")],
+     "column 'fz' row 3"),
+    ("validate-inf-cell", lambda d: ["validate", _write(d, "vi.csv", "m,perf\n" + "".join(
+        f"{'inf' if i == 4 else i},{(i * 7) % 11}\n" for i in range(12))), "--performance", "perf"], "column 'm' row 5 is 'inf'"),
+    ("validate-nan-cell", lambda d: ["validate", _write(d, "vn.csv", "m,perf\n" + "".join(
+        f"{i},{'nan' if i == 2 else (i * 7) % 11}\n" for i in range(12))), "--performance", "perf"], "column 'perf' row 3"),
+    ("validate-confidence-nan", lambda d: ["validate", _write(d, "vc.csv", "m,perf\n" + "".join(
+        f"{i},{(i * 7) % 11}\n" for i in range(12))), "--performance", "perf", "--confidence", "nan"], "confidence"),
+]
+
+
+@pytest.mark.parametrize("argv_fn,fragment", [c[1:] for c in NUMBER_CASES], ids=[c[0] for c in NUMBER_CASES])
+def test_non_finite_or_overflowing_identification_inputs(tmp_path, capsys, argv_fn, fragment):
+    argv = [str(a) for a in argv_fn(tmp_path)]
+    capsys.readouterr()
+    _cat.test_cli_bad_input(tmp_path, capsys, lambda d: argv, fragment)
+
+
+def test_identification_api_refuses_overflowing_arrays():
+    from stiffopt.identify import LoadLog
+    from stiffopt.tracker_data import TrackerMeasurements
+
+    q = np.zeros((3, 7))
+    F = np.zeros((3, 6))
+    F[1, 2] = 1e308
+    with pytest.raises(stiffopt.InputError, match=r"'fz' measurement 2 = 1e\+308 N"):
+        TrackerMeasurements.from_arrays(q, F, np.zeros((3, 3)), source="api")
+    t = np.arange(20.0)
+    tau = np.zeros((20, 7))
+    tau[5, 0] = -1e300
+    with pytest.raises(stiffopt.InputError, match="'tau_ext_1' sample 6"):
+        LoadLog.from_arrays(t, np.zeros((20, 7)), np.zeros((20, 7)), tau, source="api")
+
+
+@pytest.mark.parametrize("host,warned", [("0.0.0.0", True), ("127.0.0.1", False), ("localhost", False),
+                                         ("::", True)])
+def test_viewer_on_a_public_address_warns_that_it_has_no_authentication(capsys, host, warned):
+    pytest.importorskip("viser")
+    if host == "::" and not socket.has_ipv6:
+        pytest.skip("no IPv6")
+    try:
+        code = main(["view", "--host", host, "--port", "0", "--no-browser", "--exit-after-start"])
+    except OSError:  # pragma: no cover - an address family this machine lacks
+        pytest.skip(f"cannot bind {host}")
+    _, err = capsys.readouterr()
+    if code != 0 and "not an address of this machine" in err:
+        pytest.skip(f"cannot bind {host}")
+    assert code == 0, err
+    warn = [ln for ln in err.splitlines() if ln.startswith("warning: ")]
+    if warned:
+        assert len(warn) == 1 and "no authentication" in warn[0] and "anyone who can reach that port" in warn[0]
+    else:
+        assert not any("authentication" in ln for ln in warn), err
+
+
+def test_is_loopback():
+    from stiffopt.viewer._server import is_loopback
+
+    assert is_loopback("127.0.0.1") and is_loopback("127.1.2.3") and is_loopback("::1") and is_loopback("localhost")
+    assert not is_loopback("0.0.0.0") and not is_loopback("::") and not is_loopback("192.168.1.5")
