@@ -377,7 +377,8 @@ def test_symlinked_report_and_csv_files_are_replaced_not_followed(tmp_path, refe
 
     out = tmp_path / "out"
     shutil.copytree(reference[0], out)
-    (out / "report").mkdir(exist_ok=True)
+    write_csv(out)  # the names are stiffopt's (in its manifests): a link there is replaced
+    write_report(out)
     victims = {}
     for rel in ("report/heatmap_tolerance.png", "report/index.html", "report/summary.json",
                 "results.csv"):

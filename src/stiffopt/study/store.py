@@ -736,6 +736,10 @@ def check_folder(out_dir: str | Path, force: bool = False) -> bool:
         return False
     if not out.is_dir():
         raise OutputError(f"--out {str(out)!r} exists and is not a folder")
+    for suffix in _SIDE_FILES + (".lock",):  # a link at a store name: the link's own message
+        if os.path.islink(str(out / STORE_NAME) + suffix):
+            raise StoreError(f"{str(out / STORE_NAME) + suffix!r} is a symbolic link; stiffopt never "
+                             f"reads or writes a store through a link (remove it or choose another --out)")
     _check_folder(out, out / STORE_NAME, force)
     return True
 
