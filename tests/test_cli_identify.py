@@ -54,7 +54,7 @@ def test_identify_table_and_plots(capsys, tmp_path, log_csv):
     assert code == 0, err
     assert "table 5.1" in out and "80%" in out
     names = sorted(p.name for p in (tmp_path / "figs").iterdir())
-    assert names == ["disturbance.png", "disturbance.svg", "error_vs_torque.png", "error_vs_torque.svg"]
+    assert names == [".stiffopt-files.json", "disturbance.png", "disturbance.svg", "error_vs_torque.png", "error_vs_torque.svg"]
 
 
 def test_identify_missing_column_exit2(capsys, tmp_path):
@@ -149,7 +149,7 @@ def test_validate_table_and_plots(capsys, tmp_path):
     assert code == 0, err
     assert "table 6.1" in out and "translational_isometry" in out
     names = sorted(p.name for p in (tmp_path / "v").iterdir())
-    assert names == ["metrics_vs_performance.png", "metrics_vs_performance.svg",
+    assert names == [".stiffopt-files.json", "metrics_vs_performance.png", "metrics_vs_performance.svg",
                      "translational_isometry_vs_tolerance_metric.png",
                      "translational_isometry_vs_tolerance_metric.svg"]
 

@@ -59,7 +59,7 @@ def test_identify_table_plots_and_tool_compliance(capsys, tmp_path, meas_csv):
     assert "tool_x_x" in out and "condition number" in out and "outliers" in out
     assert "tool_rx_rx: not observable" in out
     assert sorted(p.name for p in (tmp_path / "f").iterdir()) == [
-        "compliance_ci.png", "compliance_ci.svg", "residuals.png", "residuals.svg"]
+        ".stiffopt-files.json", "compliance_ci.png", "compliance_ci.svg", "residuals.png", "residuals.svg"]
 
 
 def test_identify_unobservable_joint_exit2_then_fill(capsys, tmp_path, meas_csv):

@@ -41,7 +41,8 @@ def test_json_and_out(capsys, tmp_path):
     assert d["lower_bound"] <= d["objective"] <= d["naive"]
     assert d["max_joint_step"] <= 0.05 and d["reconfigurations"] == []
     assert (tmp_path / "o" / "joint_trajectory.yaml").exists()
-    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == sorted(Path(p).name for p in d["files"])
+    # the written files and the manifest of the files stiffopt wrote there
+    assert sorted(p.name for p in (tmp_path / "o").iterdir()) == sorted([".stiffopt-files.json"] + [Path(p).name for p in d["files"]])
 
 
 def test_table(capsys, tmp_path):

@@ -672,7 +672,7 @@ def _probe_scheduler(scheduler: str, timeout: float | None) -> None:
         except socket.timeout:
             raise fail(f"no TCP connection within {t:g} s") from None
         except OSError as exc:
-            raise fail(f"cannot connect: {os_reason_text(exc)}") from None
+            raise fail(f"cannot connect: {_os_reason_text(exc)}") from None
 
     from distributed.comm import connect
 
@@ -692,7 +692,7 @@ def _probe_scheduler(scheduler: str, timeout: float | None) -> None:
         raise fail(f"not a Dask scheduler (its answer is not Dask's: {type(exc).__name__})") from None
 
 
-def os_reason_text(exc: OSError) -> str:
+def _os_reason_text(exc: OSError) -> str:
     from ..fileio import os_reason
 
     return os_reason(exc) if exc.strerror else (str(exc) or type(exc).__name__)
