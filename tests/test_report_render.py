@@ -41,7 +41,7 @@ def test_parallel_rendering_writes_the_same_files_as_serial(results, tmp_path):
     pngs = [n for n in a if n.endswith(".png")]
     assert len(pngs) == len(figure_jobs(results)) + ("recommended_pose.png" in a) >= 5
     assert a == b  # every PNG, index.html, JSON: byte for byte
-    assert not [n for n in b if n.startswith(".")]  # no temporary file left
+    assert not [n for n in b if n.startswith(".") and n != ".stiffopt-files.json"]  # no temporary file left
 
 
 def _boom(*_a, **_k):

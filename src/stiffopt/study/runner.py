@@ -148,9 +148,17 @@ def run_study(
     workers = _capped_workers(workers, force_workers)
     _check_scheduler(scheduler)
     deadline = _timeout(worker_timeout, WORKER_TIMEOUT, "--worker-timeout")
-    connect = _timeout(connect_timeout, CONNECT_TIMEOUT, "--connect-timeout") or None
+    connect = _timeout(connect_timeout, CONNECT_TIMEOUT, "--connect-timeout")
+    if connect is None:
+        raise InputError("--connect-timeout must be > 0 s (a scheduler that never answers would "
+                         "hang the study)")
     if scheduler not in (None, "local"):  # unreachable or not Dask: one line before any work
         _probe_scheduler(scheduler, connect)
+    from .report import check_outputs
+    from .store import check_folder
+
+    if check_folder(out_dir, force):  # an existing folder: it must be stiffopt's (or --force),
+        check_outputs(out_dir)  # and results.csv, report/ ours: refused before any work
     from ..fileio import record_inputs
 
     with record_inputs() as inputs:  # every file the study reads, hashed (a change refuses resume)
@@ -158,11 +166,6 @@ def run_study(
         config_json = study.config_json()
         prepared = _check_buildable(study, evaluator)
     joint_names = prepared.joint_names
-    from .report import check_outputs
-    from .store import check_folder
-
-    if check_folder(out_dir, force):  # an existing folder: it must be stiffopt's (or --force),
-        check_outputs(out_dir)  # and results.csv, report/ ours: refused before any work
     with ResultsStore.open(out_dir, config_json=config_json, targets=targets.table(),
                            placements=targets.placements, stiffopt_version=version, new=new,
                            force=force,
