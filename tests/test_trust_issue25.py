@@ -131,6 +131,21 @@ def test_a_store_written_before_manifests_is_still_replaced_by_new(tmp_path):
     run_study(s, out, workers=1, evaluator=synthetic_evaluator, progress=False, new=True)
 
 
+def test_a_folder_written_before_manifests_exports_and_resumes(tmp_path, capsys):
+    s = study_from_dict(SYNTH)
+    out = tmp_path / "o"
+    run_study(s, out, workers=1, evaluator=synthetic_evaluator, progress=False)
+    assert main(["study-export", str(out)]) == 0
+    for m in (out / MANIFEST_NAME, out / "report" / MANIFEST_NAME):
+        m.unlink()  # as an older stiffopt left the folder
+    (out / "notes.txt").write_text("mine")
+    capsys.readouterr()
+    assert main(["study-export", str(out)]) == 0
+    run_study(s, out, workers=1, evaluator=synthetic_evaluator, progress=False)
+    # (folders are not listed in manifests: stiffopt writes beside foreign files in them)
+    assert foreign_files(out) == ["notes.txt", "report"] and foreign_files(out / "report") == []
+
+
 @pytest.mark.parametrize("make", ["csv-link", "report-file-link"])
 def test_a_link_stiffopt_did_not_make_is_not_replaced(tmp_path, make):
     out = tmp_path / "o"

@@ -348,6 +348,25 @@ def claim(path: str | Path, what: str = "file") -> None:
              "overwrites others)", "files": sorted(names)}, indent=1).encode("utf-8"))
 
 
+def adopt(folder: str | Path, names: list[str]) -> None:
+    """Record ``names`` (existing files in ``folder``) in its manifest as stiffopt's, for a
+    folder stiffopt wrote before manifests existed; a no-op when the folder has a manifest.
+    Callers must know the files are stiffopt's (e.g. a stiffopt store beside them).
+
+    Raises:
+        OutputError: the manifest cannot be written.
+    """
+    import json
+
+    d = Path(folder)
+    with _folder_lock(d):
+        if os.path.lexists(d / MANIFEST_NAME):
+            return
+        write_bytes(d / MANIFEST_NAME, json.dumps(
+            {"app": _MANIFEST_APP, "about": "files stiffopt wrote in this folder (it never "
+             "overwrites others)", "files": sorted(set(names))}, indent=1).encode("utf-8"))
+
+
 def foreign_files(folder: str | Path) -> list[str]:
     """Names in ``folder`` (sorted) that stiffopt did not write there (``[]`` for a missing
     folder); the manifest itself is not listed.

@@ -41,6 +41,10 @@ def _fmt(v: float) -> str:
 def write_csv(results: StudyResults | str | Path, path: str | Path | None = None) -> Path:
     """Write ``results.csv`` (atomically: a temporary file renamed into place) and return its path."""
     res = results if isinstance(results, StudyResults) else load_results(results)
+    if path is None:
+        from .report import adopt_legacy
+
+        adopt_legacy(res.out_dir)  # a folder from before manifests: its results.csv is stiffopt's
     path = Path(path) if path is not None else res.out_dir / CSV_NAME
     quats = quat_from_rotation(res.T_base_target[:, :3, :3])
     prim = res.metrics[res.primary]

@@ -225,12 +225,41 @@ def check_outputs(out_dir: str | Path) -> None:
     from .export import CSV_NAME
 
     out = Path(out_dir)
+    adopt_legacy(out)
     check_may_write(out / CSV_NAME)
     rep = out / REPORT_DIR
     refuse_symlink(rep, "report folder")
     if rep.is_dir():
         for name in FIXED_NAMES:
             check_may_write(rep / name)
+
+
+def adopt_legacy(out_dir: str | Path) -> None:
+    """A results folder written before manifests (a stiffopt store, no manifest): its
+    ``results.csv`` and report files (the names stiffopt writes, regular files only) are
+    recorded as stiffopt's, so that export and resume work as before."""
+    import os
+    import re
+
+    from ..fileio import MANIFEST_NAME, adopt
+    from .export import CSV_NAME
+    from .store import STORE_NAME, _what_it_is
+
+    out = Path(out_dir)
+    store = out / STORE_NAME
+    if os.path.lexists(out / MANIFEST_NAME) or not store.is_file() or store.is_symlink():
+        return
+    if _what_it_is(store) != "a stiffopt store":
+        return
+    top = [n for n in (STORE_NAME, STORE_NAME + ".lock", CSV_NAME)
+           if (out / n).is_file() and not (out / n).is_symlink()]
+    adopt(out, top)
+    rep = out / REPORT_DIR
+    if rep.is_dir() and not rep.is_symlink() and not os.path.lexists(rep / MANIFEST_NAME):
+        ours = re.compile(r"(index\.html|summary\.json|recommended\.(json|txt)|heatmap_.+\.png|"
+                          r"metric_comparison\.png|recommended_pose\.png)")
+        adopt(rep, [p.name for p in rep.iterdir()
+                    if ours.fullmatch(p.name) and p.is_file() and not p.is_symlink()])
 
 
 def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None, *,
@@ -244,6 +273,8 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
     rep = Path(out_dir) if out_dir is not None else res.out_dir / REPORT_DIR
     from ..fileio import ensure_dir, save_figure
 
+    if out_dir is None:
+        adopt_legacy(res.out_dir)  # a folder from before manifests: its report is stiffopt's
     ensure_dir(rep, "report folder")  # refuses a link or a file at report/
     rec = recommendation(res)
     jobs = figure_jobs(res)
