@@ -60,11 +60,22 @@ def study_cmd(
     workers: Annotated[Optional[int], typer.Option(help="Worker processes (default: all cores).")] = None,
     scheduler: Annotated[Optional[str], typer.Option(
         help="Dask scheduler address (tcp://host:8786), or 'local' for a local Dask cluster.")] = None,
-    new: Annotated[bool, typer.Option("--new", help="Discard an existing store in --out and start over.")] = False,
+    new: Annotated[bool, typer.Option("--new", help="Discard an existing store in --out and start over "
+                                                    "(never a file stiffopt did not write).")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Write into an existing --out that holds other "
+                                                        "files (beside them; never over a file stiffopt "
+                                                        "did not write).")] = False,
     seed: Annotated[Optional[int], typer.Option(help="Override the study seed.")] = None,
     progress: Annotated[bool, typer.Option("--progress/--no-progress", help="Show a progress bar.")] = True,
     force_workers: Annotated[bool, typer.Option(
         "--force-workers", help="Use --workers even above the core count (default: capped).")] = False,
+    worker_timeout: Annotated[Optional[float], typer.Option(
+        "--worker-timeout", metavar="SECONDS",
+        help="Stop when no worker finishes a target for this long (finished targets are kept; "
+             "the same command resumes); 0 waits forever. [default: 600]")] = None,
+    connect_timeout: Annotated[Optional[float], typer.Option(
+        "--connect-timeout", metavar="SECONDS",
+        help="Time to reach the --scheduler (TCP connection and Dask handshake). [default: 10]")] = None,
 ) -> None:
     """Run (or resume) a workcell study: every target optimised, results in --out/results.sqlite,
     results.csv and report/index.html. Re-running the same command resumes an interrupted study."""
@@ -80,7 +91,8 @@ def study_cmd(
     try:
         info = run_study(study, out, workers=workers, scheduler=scheduler, new=new,
                          progress=Console(stderr=True) if progress else False,
-                         force_workers=force_workers)
+                         force_workers=force_workers, force=force, worker_timeout=worker_timeout,
+                         connect_timeout=connect_timeout)
     except KeyboardInterrupt:
         typer.echo(f"interrupted; finished targets are kept in {out / 'results.sqlite'}: run the "
                    f"same command again to resume", err=True)

@@ -191,9 +191,16 @@ def read_samples(path: str | Path) -> dict[str, NDArray]:
     for i, name in enumerate(header):
         cells = [r[i].strip() for r in body]
         try:
-            out[name] = np.array([float(c) if c else math.nan for c in cells])
+            col = np.array([float(c) if c else math.nan for c in cells])
         except ValueError:
             out[name] = np.array(cells, dtype=object)
+            continue
+        bad = np.flatnonzero(~np.isfinite(col) & np.array([bool(c) for c in cells]))
+        if bad.size:  # an empty cell is a missing value; a written "inf" or "nan" is not a measurement
+            k = int(bad[0])
+            raise InputError(f"{p.name}: column {name!r} row {k + 1} is {cells[k]!r}, not a finite "
+                             f"number (leave the cell empty for a missing value)")
+        out[name] = col
     return out
 
 
@@ -577,7 +584,7 @@ def plot_validation(result: ValidationResult, directory: str | Path, *,
 
     from ..fileio import ensure_dir, save_figure
 
-    d = ensure_dir(directory, "plots folder", allow_link=True)
+    d = ensure_dir(directory, "--plots folder")  # a file or a link there is refused
     groups = (np.asarray([_label(v) for v in result.values[result.group]], dtype=object)
               if result.group else None)
     files: list[Path] = []
@@ -585,7 +592,7 @@ def plot_validation(result: ValidationResult, directory: str | Path, *,
     def save(fig, stem):
         for fmt in formats:
             p = d / f"{stem}.{fmt}"
-            save_figure(fig, p, dpi=110)
+            save_figure(fig, p, dpi=110, owned=True)
             files.append(p)
 
     def label(c: Correlation) -> str:

@@ -203,7 +203,9 @@ def recommendation_text(rec: dict) -> str:
 def _write(path: Path, text: str) -> None:
     from ..fileio import write_text
 
-    write_text(path, text)  # a temporary file renamed into place; a link is replaced, not followed
+    # a temporary file renamed into place; a link is replaced, not followed; a file stiffopt did
+    # not write is refused
+    write_text(path, text, owned=True)
 
 
 def cell_boxes(res: StudyResults, placement: int | None = None) -> list[tuple[str, list, np.ndarray]]:
@@ -267,6 +269,58 @@ def _pose_job(res: StudyResults, rec: dict):
             (robot, worst["q_best"], cell_boxes(res, rec["placement"]), targets), {"title": title})
 
 
+#: files of the report folder whose names do not depend on the results (checked before a study)
+FIXED_NAMES = ("index.html", "summary.json", "recommended.json", "recommended.txt")
+
+
+def check_outputs(out_dir: str | Path) -> None:
+    """Refuse, before a study computes anything, ``results.csv`` or a report file in ``out_dir``
+    that stiffopt did not write, or a link at ``report/`` (:func:`stiffopt.fileio.may_write`).
+
+    Raises:
+        OutputError: one line naming the file.
+    """
+    from ..fileio import check_may_write, refuse_symlink
+    from .export import CSV_NAME
+
+    out = Path(out_dir)
+    adopt_legacy(out)
+    check_may_write(out / CSV_NAME)
+    rep = out / REPORT_DIR
+    refuse_symlink(rep, "report folder")
+    if rep.is_dir():
+        for name in FIXED_NAMES:
+            check_may_write(rep / name)
+
+
+def adopt_legacy(out_dir: str | Path) -> None:
+    """A results folder written before manifests (a stiffopt store, no manifest): its
+    ``results.csv`` and report files (the names stiffopt writes, regular files only) are
+    recorded as stiffopt's, so that export and resume work as before."""
+    import os
+    import re
+
+    from ..fileio import MANIFEST_NAME, adopt
+    from .export import CSV_NAME
+    from .store import STORE_NAME, _what_it_is
+
+    out = Path(out_dir)
+    store = out / STORE_NAME
+    if os.path.lexists(out / MANIFEST_NAME) or not store.is_file() or store.is_symlink():
+        return
+    if _what_it_is(store) != "a stiffopt store":
+        return
+    top = [n for n in (STORE_NAME, STORE_NAME + ".lock", CSV_NAME)
+           if (out / n).is_file() and not (out / n).is_symlink()]
+    adopt(out, top)
+    rep = out / REPORT_DIR
+    if rep.is_dir() and not rep.is_symlink() and not os.path.lexists(rep / MANIFEST_NAME):
+        ours = re.compile(r"(index\.html|summary\.json|recommended\.(json|txt)|heatmap_.+\.png|"
+                          r"metric_comparison\.png|recommended_pose\.png)")
+        adopt(rep, [p.name for p in rep.iterdir()
+                    if ours.fullmatch(p.name) and p.is_file() and not p.is_symlink()])
+
+
 def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None, *,
                  workers: int | None = None) -> Path:
     """Write the report of a results folder; returns the path of ``index.html``.
@@ -278,6 +332,8 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
     rep = Path(out_dir) if out_dir is not None else res.out_dir / REPORT_DIR
     from ..fileio import ensure_dir, save_figure
 
+    if out_dir is None:
+        adopt_legacy(res.out_dir)  # a folder from before manifests: its report is stiffopt's
     ensure_dir(rep, "report folder")  # refuses a link or a file at report/
     rec = recommendation(res)
     grav = gravity_at_recommendation(res, rec)
