@@ -26,7 +26,11 @@ def optimise_cmd(
     --json prints {"best": {"q", "metric", "margins", ...}, "worst": {...}, "evaluated": N,
     "solutions": [...], "reachable", "reason", "joint_names", "ratio", "within", "requirement"}
     (q in URDF joint order, rad; ``within``: the best configuration meets the requirement, m <= 1
-    for the tolerance metric, None for metrics without one);
+    for the tolerance metric, None for metrics without one). When the robot's compliance file has
+    an identification covariance (identify-cartesian), "best" and "worst" have
+    "compliance_uncertainty": {"probability_within", "probability_within_with_compliance_uncertainty",
+    "expected_tolerance", "expected_tolerance_with_compliance_uncertainty", "samples"} at their
+    configuration (nominal and over c ~ N(c, covariance); null otherwise);
     a file with several ``tasks`` prints {"tasks": \\[one such object per task], "evaluated": N}."""
     from ..config import load_task_file
     from ..errors import InputError
@@ -48,10 +52,14 @@ def optimise_cmd(
         results = optimise_many(robot, setup.tasks, setup.metric, setup.process, setup.obstacles,
                                 setup.options).results
     names = [t.name or f"task {i}" for i, t in enumerate(setup.tasks)]
+    unc = [_with_uncertainty(robot, res, setup.process) for res in results]
     if json_out:
         out = []
-        for name, res in zip(names, results):
+        for name, res, u in zip(names, results, unc):
             d = res.to_dict()
+            for key, k in (("best", 0), ("worst", 1)):
+                if d[key] is not None:
+                    d[key]["compliance_uncertainty"] = None if u is None else u.at(k).to_dict()
             d["task"] = name
             d["joint_names"] = list(robot.joint_names)
             d["ratio"] = res.ratio
@@ -68,7 +76,18 @@ def optimise_cmd(
         print_json(out[0] if len(out) == 1 else {"tasks": out,
                                                  "evaluated": int(sum(r.evaluated for r in results))})
         return
-    _print_tables(robot, names, results, tf.source)
+    _print_tables(robot, names, results, tf.source, unc, fixed=setup.process.wrench.kind == "fixed")
+
+
+def _with_uncertainty(robot, res, process):
+    """P(within) and E[m^2] of the best and worst configurations (batch of 2, worst = best when
+    there is none), nominal and with the robot's compliance covariance; None without one."""
+    from ..metrics.uncertainty import compliance_uncertainty
+
+    if not res.reachable or res.best is None:
+        return None
+    worst = res.worst if res.worst is not None else res.best
+    return compliance_uncertainty(robot, np.stack([res.best.q, worst.q]), process)
 
 
 def verdict_line(res, level: float = 0.95) -> str:
@@ -98,7 +117,7 @@ def verdict_line(res, level: float = 0.95) -> str:
             f"P = {value:.4g}{where}, {-v.margin:.3g} short")
 
 
-def _print_tables(robot, names, results, source) -> None:
+def _print_tables(robot, names, results, source, unc=None, fixed: bool = False) -> None:
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
@@ -112,7 +131,8 @@ def _print_tables(robot, names, results, source) -> None:
     if results and results[0].relative_only:
         con.print("[bold]relative ranking only[/bold]: joint compliances assumed "
                   "(joint_compliance: {assume: ...}); metric values are not the real robot's")
-    for name, res in zip(names, results):
+    unc = unc or [None] * len(results)
+    for name, res, u in zip(names, results, unc):
         if not res.reachable:
             con.print(f"[bold]{escape(name)}[/bold]: [red]unreachable[/red] ({escape(res.reason)}); "
                       f"{res.evaluated} configurations evaluated")
@@ -172,6 +192,42 @@ def _print_tables(robot, names, results, source) -> None:
         line = verdict_line(res)
         if line:
             con.print(escape(line), style="bold" if "NO configuration" in line else None)
+        if u is not None:
+            _print_uncertainty(con, res, u, fixed)
+
+
+def _print_uncertainty(con, res, u, fixed: bool) -> None:
+    """The best and worst configurations' P(within) and E[m^2], nominal and with the compliance
+    uncertainty, as a table with its note."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from ..verdict import DEFAULT_LEVEL
+
+    t = Table(title=escape("with the compliance uncertainty (at the configuration; TCP point, TCP axes)"),
+              title_justify="left")
+    for c in ("rank", "P(within)\nnominal [1]", "P(within)\nwith c unc. [1]", "E[m^2]\nnominal [1]",
+              "E[m^2]\nwith c unc. [1]"):
+        t.add_column(escape(c), justify="left" if c == "rank" else "right")
+    rows = [("1", 0)] + ([("worst", 1)] if res.worst is not None else [])
+
+    def f(v):
+        return "-" if v is None else f"{v:.4g}"
+
+    for label, k in rows:
+        v = u.at(k)
+        t.add_row(label, f(v.probability_within), f(v.probability_within_with_compliance_uncertainty),
+                  f(v.expected_tolerance), f(v.expected_tolerance_with_compliance_uncertainty),
+                  style="bold green" if k == 0 else "red")
+    con.print(t)
+    con.print(escape("with c unc. = the expectation also over the identified joint compliances c ~ N(c, covariance of the "
+              f"compliance file) ({u.samples} Sobol samples; P(within) of a fixed wrench exactly, over c); "
+              "P(within) = P(m^2 <= 1), eq. C.24; E[m^2], eq. C.25"
+              + ("; nominal P(within) of a fixed wrench is 1 (m <= 1) or 0" if fixed else "")))
+    pb = u.at(0).probability_within_with_compliance_uncertainty
+    if pb is not None and pb < DEFAULT_LEVEL:
+        con.print(escape(f"note: with the compliance uncertainty the best configuration stays within tolerance "
+                         f"with probability {pb:.3g} only (< {DEFAULT_LEVEL:g})"), style="bold")
 
 
 def _unit(name: str) -> str:
