@@ -55,6 +55,7 @@ def test_study_runs_resumes_and_exports(cfg, tmp_path, capsys):
     rows = list(csv.DictReader((out / "results.csv").open()))
     assert [r["reached"] for r in rows] == ["1", "1", "0"]
     assert "iiwa_joint_7" in rows[0] and rows[2]["iiwa_joint_7"] == ""
+    assert not any(k.startswith("best_probability_within") for k in rows[0])  # no covariance: no column
     # the same command again: nothing recomputed
     code, stdout, err = _run(capsys, "study", cfg, "--out", out, "--workers", "1", "--no-progress")
     assert code == 0 and "0 targets computed, 3 resumed" in stdout

@@ -229,9 +229,23 @@ class StudyContext:
                 out[name] = self._evaluate_on(res, metric, why)
             if not all(e["reached"] for e in out.values()):
                 _all_unreached(out)
+        self._add_uncertainty(out)
         from .evaluate import _result
 
         return _result(job.target, self.metric_names[0], out)
+
+    def _add_uncertainty(self, out: dict) -> None:
+        """At the primary metric's best configuration, P(within) and E[m^2] nominal and with the robot's
+        joint-compliance covariance (a compliance file from identify-cartesian) as the entry's optional
+        ``compliance_uncertainty`` (:meth:`stiffopt.metrics.uncertainty.ComplianceUncertainty.to_dict`)."""
+        e = out.get(self.metric_names[0])
+        if e is None or not e["reached"] or self.robot.joint_compliance_covariance is None:
+            return
+        from ..metrics.uncertainty import compliance_uncertainty
+
+        u = compliance_uncertainty(self.robot, np.asarray(e["q_best"], float), self.process, check=False)
+        if u is not None:
+            e["compliance_uncertainty"] = u.to_dict()
 
     def _reconcile(self, out: dict, results: dict, task, opts, checker) -> None:
         """Make ``reached`` one fact per target: a metric left without a solution is evaluated on

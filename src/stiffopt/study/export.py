@@ -11,7 +11,13 @@ unreachable: ``no IK solution``, ``joint limit margin``, ``singularity margin``,
 process requirement, m <= 1 or P >= the required probability; empty when the primary metric has no
 requirement or the target is unreachable) and ``<metric>_best, <metric>_worst`` for every metric,
 followed by ``<metric>_within`` for every metric with a requirement; when the joint compliances
-were assumed, a last column ``compliance`` holds "relative ranking only (...)" on every row.
+were assumed, a column ``compliance`` holds "relative ranking only (...)" on every row; then
+``stiffness_model``. When the robot's compliances carry an identification covariance (a compliance
+file from ``identify-cartesian``), four last columns hold, at the primary metric's best configuration,
+P(within) (eq. C.24) and E[m^2] (eq. C.25), nominal and with the compliance uncertainty:
+``best_probability_within``, ``best_probability_within_with_compliance_uncertainty``,
+``best_expected_tolerance``, ``best_expected_tolerance_with_compliance_uncertainty``
+(:func:`stiffopt.metrics.uncertainty.compliance_uncertainty`; empty where unreached).
 
 ``reached`` is one fact per target: every ``<metric>_best`` has a value exactly where it is 1.
 Units: positions m, joint angles rad, metric values in each metric's unit (``stiffopt metrics``
@@ -50,7 +56,8 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
                                          "reason", "within"]
               + [f"{m}_{k}" for m in res.metric_names for k in ("best", "worst")]
               + [f"{m}_within" for m in res.metric_names if has_verdict(m)]
-              + (["compliance"] if res.compliance_note else []) + ["stiffness_model"])
+              + (["compliance"] if res.compliance_note else []) + ["stiffness_model"]
+              + [f"best_{f}" for f in (res.compliance_uncertainty or {})])
     sm = res.stiffness_model
     sm_text = sm["model"] + (f" {sm['parameters_hash']}" if sm["parameters_given"] else "")
     level = required_level(res)
@@ -79,6 +86,7 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
             if res.compliance_note:
                 row.append(res.compliance_note)
             row.append(sm_text)
+            row += [_fmt(v[t]) for v in (res.compliance_uncertainty or {}).values()]
             w.writerow(row)
     return path
 

@@ -162,6 +162,9 @@ class StudyResults:
     seeding: list[tuple[int, str, float | None, float | None]] = field(default_factory=list)
     reason: list[str] = field(default_factory=list)
     metric_margins: dict[str, list] = field(default_factory=dict)
+    #: at the primary metric's best configuration, when the robot's compliances have a covariance:
+    #: name (``ComplianceUncertainty.FIELDS``) -> (T,) values, NaN where none; None for no covariance
+    compliance_uncertainty: dict[str, np.ndarray] | None = None
 
     def reason_counts(self) -> dict[str, int]:
         """Unreachable computed targets per reason, most frequent first."""
@@ -402,7 +405,23 @@ def load_results(out_dir: str | Path) -> StudyResults:
                         best_metric=prim.best, worst_metric=prim.worst, metrics=metrics,
                         margins=margins, placements=placements,
                         seeding=[(int(a), str(b), c, d) for a, b, c, d in srows], reason=reason,
-                        metric_margins=metric_margins)
+                        metric_margins=metric_margins,
+                        compliance_uncertainty=_compliance_uncertainty(data, names[0], T))
+
+
+def _compliance_uncertainty(data: dict, primary: str, T: int) -> dict[str, np.ndarray] | None:
+    """The primary best's optional ``compliance_uncertainty`` values as (T,) arrays (None if no target has one)."""
+    from ..metrics.uncertainty import ComplianceUncertainty
+
+    entries = {t: (d.get("metrics", {}).get(primary) or {}).get("compliance_uncertainty") for t, d in data.items()}
+    if not any(entries.values()):
+        return None
+    out = {f: np.full(T, np.nan) for f in ComplianceUncertainty.FIELDS}
+    for t, u in entries.items():
+        for f in ComplianceUncertainty.FIELDS:
+            if u and u.get(f) is not None:
+                out[f][t] = float(u[f])
+    return out
 
 
 def _guess_n(data: dict) -> int:
