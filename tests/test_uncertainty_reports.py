@@ -180,3 +180,8 @@ def test_study_csv_has_the_uncertainty_columns_with_a_covariance(tmp_path):
     u = compliance_uncertainty(_robot(cov), q, Process.from_spec(yaml.safe_load(STUDY)["process"]))
     for c in cols:
         assert float(rows[0][c]) == pytest.approx(getattr(u, c[len("best_"):]), rel=1e-12, abs=1e-15)
+    from stiffopt.study.report import _uncertainty_html
+
+    html = _uncertainty_html(res)  # the report's paragraph: the one reached target's values
+    assert f"{u.probability_within_with_compliance_uncertainty:.4g} with the uncertainty" in html
+    assert _uncertainty_html(type("R", (), {"compliance_uncertainty": None})()) == ""

@@ -340,6 +340,7 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
                          "<th>unreachable / missing neighbours</th><th>margins kept</th></tr>" + rr + "</table>")
         rec_html += pose_img
     out = e(str(res.out_dir))
+    unc_html = _uncertainty_html(res)
     return f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>stiffopt study: {name}</title>
 <style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}}
@@ -351,7 +352,7 @@ td:first-child,th:first-child{{text-align:left}}img{{max-width:100%}}figure{{mar
 Config sha256 <code>{e(res.meta.config_sha256[:16])}</code>, stiffopt {e(res.meta.stiffopt_version)},
 started {e(res.meta.started_at)}.</p>{note}
 <p>Per-target results: <a href="../results.csv">results.csv</a> (one row per target; <code>reached</code>,
-<code>reason</code>, <code>within</code>, every metric's best and worst value). Interactive: <code>stiffopt view {out}</code>.</p>
+<code>reason</code>, <code>within</code>, every metric's best and worst value). Interactive: <code>stiffopt view {out}</code>.</p>{unc_html}
 <h2>Recommended placement</h2>{rec_html}<p>(<a href="recommended.json">recommended.json</a>)</p>
 <h2>Summary</h2>
 <table><tr><th>metric</th><th>unit</th><th>better</th><th>reach %</th><th>best</th><th>median</th><th>worst</th><th>meets the requirement</th></tr>
@@ -364,6 +365,27 @@ probability ({required_level_text(res)}).</p>
 <h2>Figures</h2>{imgs}
 </body></html>
 """
+
+
+def _uncertainty_html(res) -> str:
+    """One paragraph on the compliance uncertainty (robot compliances with a covariance): the least
+    P(within) and the largest E[m^2] over the targets' best configurations, nominal and with it."""
+    u = res.compliance_uncertainty
+    if u is None:
+        return ""
+
+    def ext(key, fn):
+        v = u[key][np.isfinite(u[key])]
+        return f"{fn(v):.4g}" if v.size else "-"
+
+    return ("<p>Joint-compliance uncertainty (the identification covariance of the compliance file) at each "
+            "target's best configuration: lowest P(m&sup2; &le; 1) "
+            f"{ext('probability_within', np.min)} nominal, "
+            f"{ext('probability_within_with_compliance_uncertainty', np.min)} with the uncertainty; highest "
+            f"E[m&sup2;] {ext('expected_tolerance', np.max)} nominal, "
+            f"{ext('expected_tolerance_with_compliance_uncertainty', np.max)} with it (per target: the "
+            "<code>best_probability_within*</code> and <code>best_expected_tolerance*</code> columns of "
+            "results.csv).</p>")
 
 
 def _within_cell(r: dict) -> str:
