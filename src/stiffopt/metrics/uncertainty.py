@@ -165,8 +165,9 @@ def compliance_uncertainty(robot, q: ArrayLike, process, *, samples: int = SAMPL
     joint-compliance covariance included (:class:`ComplianceUncertainty`, values of shape (...)).
 
     None when there is nothing to carry: the robot has no covariance, its compliances are not given
-    (assumed or placeholder: no absolute values to be uncertain about), or the process has no
-    tolerance or no Gaussian/fixed wrench. P(within) is the metric's threshold 1 (m^2 <= 1).
+    (assumed or placeholder: no absolute values to be uncertain about), the stiffness model is not
+    linear in the wrench (P(within) and E[m^2] need ``dX = C_x F``), or the process has no tolerance
+    or no Gaussian/fixed wrench. P(within) is for the threshold 1 (m^2 <= 1).
 
     Raises:
         IncompatibleError: a stiffness model that is not linear in the joint compliances.
@@ -176,7 +177,8 @@ def compliance_uncertainty(robot, q: ArrayLike, process, *, samples: int = SAMPL
     from .base import tolerance_matrix
 
     p = as_process(process)
-    if (robot.joint_compliance_covariance is None or robot.compliance_basis != "given" or p is None
+    if (robot.joint_compliance_covariance is None or robot.compliance_basis != "given"
+            or not getattr(robot.stiffness_model, "linear", True) or p is None
             or p.tolerance is None or p.wrench is None or p.wrench.kind not in ("gaussian", "fixed")):
         return None
     qa = robot.check_q(q) if check else np.asarray(q, float)
