@@ -47,6 +47,7 @@ __all__ = [
     "TaskSpec",
     "SearchSpec",
     "LimitsSpec",
+    "CompensateSpec",
     "TaskFileSpec",
     "TaskFile",
     "TaskSetup",
@@ -106,9 +107,13 @@ class RobotSpec(_Spec):
     """The robot: a registered ``name`` (``stiffopt robots``) or a description file ``urdf``
     (URDF, xacro or MJCF; see docs/robots.md), the chain (``base`` and ``tip`` links, ``locked``
     joint values), where meshes are (``package_dirs``, relative to the config file), ``xacro_args``,
-    an ``srdf`` (disabled collision pairs), the tool, and joint compliances (rad/(N m): a list in
+    ``xacro_env`` (environment variables a xacro file may read; none by default), an ``srdf``
+    (disabled collision pairs), the tool, and joint compliances (rad/(N m): a list in
     joint order, a mapping by joint name, a compliance file, or ``{assume: 1.0e-4}`` for a
-    relative ranking only)."""
+    relative ranking only), the ``payload`` at the TCP (``{mass: kg, com: [x, y, z] m in the TCP
+    frame, inertia: [ixx, ixy, ixz, iyy, iyz, izz] kg m^2}``) and the ``mount`` that sets gravity
+    (``floor`` (default), ``ceiling``, ``wall``, ``{rpy: [r, p, y]}`` or ``{matrix: 4x4}``:
+    ``T_world_base`` with world z up); see docs/user_guide.md, "Gravity sag and compensation"."""
 
     name: str = "iiwa14"
     urdf: str | None = None
@@ -117,9 +122,12 @@ class RobotSpec(_Spec):
     locked: dict[str, float] = {}
     package_dirs: list[str] = []
     xacro_args: dict[str, str] = {}
+    xacro_env: list[str] = []
     srdf: str | None = None
     tool: ToolSpec = ToolSpec()
     joint_compliance: list[float] | dict[str, float] | str | None = None
+    payload: "Payload | None" = None
+    mount: "MountSpec | None" = None
     stiffness: "StiffnessSpec" = Field(default_factory=lambda: StiffnessSpec.model_construct(model="vjm"))
 
     @model_validator(mode="after")
@@ -146,6 +154,7 @@ class RobotSpec(_Spec):
         kw = dict(tip=self.tip, base=self.base, locked=dict(self.locked) or None,
                   package_dirs=[*package_dirs, *(_resolve(d, base) for d in self.package_dirs)],
                   xacro_args=dict(self.xacro_args) or None,
+                  xacro_env=list(self.xacro_env) or None,
                   srdf=_resolve(self.srdf, base) if self.srdf else None,
                   geometry=None if geometry is True else geometry)
         source = _resolve(self.urdf, base) if self.urdf is not None else self.name
@@ -153,6 +162,10 @@ class RobotSpec(_Spec):
         spec = self.stiffness
         if spec.model != "vjm" or spec.params():
             robot = robot.with_stiffness_model(spec.build())
+        if self.payload is not None:
+            robot = robot.with_payload(self.payload)
+        if self.mount is not None:
+            robot = robot.with_mount(self.mount)
         return robot
 
 
@@ -196,7 +209,23 @@ class StiffnessSpec(BaseModel):
             raise ConfigError(str(exc)) from None
 
 
+from .gravity import MountSpec, Payload  # noqa: E402  (the schemas of the gravity concept)
+
 RobotSpec.model_rebuild()
+
+
+class CompensateSpec(_Spec):
+    """Deflection compensation of exported joint commands (``compensate:`` in optimise, path and
+    study configs): ``gravity`` (the arm's and the payload's weight; needs link inertials) and
+    ``process`` (the process wrench's mean). The commanded joints ``q_command = q + C_q (g(q) -
+    J^T F)`` (:func:`stiffopt.gravity.compensate`) are written next to the nominal ones."""
+
+    gravity: bool = False
+    process: bool = False
+
+    @property
+    def active(self) -> bool:
+        return self.gravity or self.process
 
 
 def stiffness_from_option(text: str):
@@ -407,13 +436,18 @@ class SearchSpec(_Spec):
 
 class LimitsSpec(_Spec):
     """Raised resource limits (:mod:`stiffopt.limits`): ``targets``, ``starts``, ``stroke_steps``,
-    ``bootstrap``, ``workers``; a size beyond its limit is refused before any work."""
+    ``bootstrap``, ``workers``, ``joints``, ``description_mib``, ``xacro_seconds``, ``xacro_mib``;
+    a size beyond its limit is refused before any work."""
 
     targets: Annotated[int, Field(ge=1)] | None = None
     starts: Annotated[int, Field(ge=1)] | None = None
     stroke_steps: Annotated[int, Field(ge=1)] | None = None
     bootstrap: Annotated[int, Field(ge=1)] | None = None
     workers: Annotated[int, Field(ge=1)] | None = None
+    joints: Annotated[int, Field(ge=1)] | None = None
+    description_mib: Annotated[int, Field(ge=1)] | None = None
+    xacro_seconds: Annotated[int, Field(ge=1)] | None = None
+    xacro_mib: Annotated[int, Field(ge=1)] | None = None
 
     def active(self):
         """A context manager applying these limits (:func:`stiffopt.limits.raised`)."""
@@ -449,6 +483,7 @@ class TaskFileSpec(_Spec):
     tasks: list[TaskSpec] | None = None
     search: SearchSpec = SearchSpec()
     limits: LimitsSpec = LimitsSpec()
+    compensate: CompensateSpec = CompensateSpec()
 
     @model_validator(mode="after")
     def _one_task_key(self):
@@ -506,7 +541,8 @@ class TaskFile:
 
         with warnings.catch_warnings():  # refused on the next line, with the error that says it
             warnings.simplefilter("ignore", PlaceholderComplianceWarning)
-            robot = wrap("robot", lambda: s.robot.build(self.base_dir, geometry=geometry))
+            with s.limits.active():  # limits: {joints: N, xacro_seconds: N, ...} apply to the robot
+                robot = wrap("robot", lambda: s.robot.build(self.base_dir, geometry=geometry))
         wrap("robot", robot.require_known_compliance)
         process = wrap("process", s.process.build)
         metric = wrap("metric", s.metric.build)
@@ -515,6 +551,11 @@ class TaskFile:
         specs = [s.task] if s.task is not None else list(s.tasks)
         where = (lambda i: "task") if s.task is not None else (lambda i: f"tasks[{i}]")
         tasks = [wrap(where(i), t.build) for i, t in enumerate(specs)]
+        if s.compensate.active:
+            from .gravity import check_compensation
+
+            wrap("compensate", lambda: check_compensation(robot, s.compensate.gravity, s.compensate.process,
+                                                          process, "compensate"))
         options = wrap("search", lambda: s.search.build(base_dir=self.base_dir, **search_overrides))
         return TaskSetup(robot, process, metric, obstacles, tasks, options)
 

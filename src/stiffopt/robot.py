@@ -156,6 +156,10 @@ class Robot:
         locked: (joint, value) of every joint of the file held fixed (rad or m).
         joint_compliance_covariance: (n, n) covariance of the joint compliances, rad^2/(N m)^2,
             when they come from a compliance file that has one (tracker identification), else None.
+        payload: a :class:`stiffopt.gravity.Payload` fixed to the TCP (mass kg, centre of mass in
+            the TCP frame m), or None.
+        gravity: (3,) gravity acceleration in base axes, m/s^2; default ``-9.80665`` along the
+            description root's z (a level floor mount); see :meth:`with_mount`.
     """
 
     name: str
@@ -182,6 +186,8 @@ class Robot:
     locked: tuple[tuple[str, float], ...] = field(default=(), repr=False)
     package_dirs: tuple[str, ...] = field(default=(), repr=False)
     joint_compliance_covariance: Array | None = field(default=None, repr=False)
+    payload: "Payload | None" = field(default=None, repr=False)
+    gravity: Array = field(default=None, repr=False)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         model = VJM() if self.stiffness_model is None else as_model(self.stiffness_model)
@@ -193,6 +199,18 @@ class Robot:
                                  f"{', '.join(self.joint_names)}), got shape {a.shape}")
             a.setflags(write=False)
             object.__setattr__(self, f, a)
+        from .gravity import Payload, gravity_in_base
+
+        if self.gravity is None:
+            g = gravity_in_base(self.T_world_base)
+        else:
+            g = np.array(as_real_array(self.gravity, "gravity"), dtype=float)
+            if g.shape != (3,) or not np.all(np.isfinite(g)):
+                raise ShapeError(f"gravity must be 3 finite numbers (m/s^2, base axes), got {g.tolist()}")
+        g.setflags(write=False)
+        object.__setattr__(self, "gravity", g)
+        if self.payload is not None and not isinstance(self.payload, Payload):
+            object.__setattr__(self, "payload", _as_payload(self.payload))
 
     # the compiled single-configuration calls check q themselves; a subclass with its own
     # check_q gets the generic path, which calls it
@@ -226,6 +244,7 @@ class Robot:
         base: str | None = None,
         locked: Mapping[str, float] | None = None,
         xacro_args: Mapping[str, str] | None = None,
+        xacro_env: Sequence[str] = (),
         srdf: str | Path | None = None,
         geometry: bool | Literal["collision"] = True,
     ) -> "Robot":
@@ -252,6 +271,8 @@ class Robot:
                 neutral position (0; for continuous joints angle 0). A chain joint named here is
                 locked too and leaves the chain.
             xacro_args: ``$(arg NAME)`` values for a xacro file.
+            xacro_env: environment variables a xacro file may read with ``$(env NAME)`` /
+                ``$(optenv NAME)`` (none by default; docs/robots.md, "Trust").
             srdf: SRDF file whose ``disable_collisions`` pairs the collision checker skips.
             geometry: load collision and visual geometry (meshes); ``"collision"`` the collision
                 geometry only (no visual meshes read: ``visual_model`` is empty); False
@@ -265,18 +286,21 @@ class Robot:
         import pinocchio as pin
 
         from .description import MissingMesh, drop_mesh, prepare_description, read_srdf, warn_missing
-        from .fileio import check_input_file
+        from .fileio import check_input_file, native_stderr
         from .fileio import note_input
 
         p = check_input_file(Path(path).expanduser(), "robot description file")  # missing, folder, FIFO
-        prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args)
+        prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args,
+                                   xacro_env=xacro_env)
         try:
             try:
-                full = (pin.buildModelFromMJCF(str(p)) if prep.format == "mjcf"
-                        else pin.buildModelFromXML(prep.xml))
+                with native_stderr() as cpp:  # urdfdom's "Error: ..." lines: into the one error line
+                    full = (pin.buildModelFromMJCF(str(p)) if prep.format == "mjcf"
+                            else pin.buildModelFromXML(prep.xml))
             except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with long text
                 raise FileFormatError(f"{_kind_of(prep.format)} file {str(p)!r} could not be parsed: "
-                                      f"{_first_line(exc)}") from exc
+                                      f"{_first_line(exc)}{cpp.folded()}") from exc
+            cpp.warn(p)
             links = [f.name for f in full.frames if f.type == pin.FrameType.BODY]
             if not links:
                 raise FileFormatError(f"{_kind_of(prep.format)} file {str(p)!r} has no links")
@@ -409,6 +433,31 @@ class Robot:
                              f"got shape {M.shape}")
         M.setflags(write=False)
         return _replace(self, joint_compliance_covariance=M)
+
+    def with_payload(self, payload) -> "Robot":
+        """Same robot carrying a payload at the TCP: a :class:`stiffopt.gravity.Payload`, a mapping
+        ``{mass: kg, com: [x, y, z] m in the TCP frame, inertia: ...}``, or None (no payload)."""
+        return _replace(self, payload=None if payload is None else _as_payload(payload))
+
+    def with_mount(self, mount) -> "Robot":
+        """Same robot mounted differently: ``mount`` is ``T_world_base`` (4, 4), the base's pose in a
+        world frame whose z is up, or a name (``floor``, ``ceiling``, ``wall``) or mapping
+        (``{rpy: [...]}``) of :func:`stiffopt.gravity.mount_pose`. Sets :attr:`gravity` to
+        ``R_world_base^T [0, 0, -9.80665]`` m/s^2; kinematics and results stay in the base frame."""
+        from .gravity import gravity_in_base, mount_pose
+
+        return _replace(self, gravity=gravity_in_base(mount_pose(mount)))
+
+    def with_gravity(self, gravity: ArrayLike) -> "Robot":
+        """Same robot with another gravity acceleration (3,) m/s^2 in base axes."""
+        return _replace(self, gravity=np.asarray(gravity, dtype=float))
+
+    @property
+    def has_inertials(self) -> bool:
+        """True when the description gives a moving link a mass (gravity can be computed)."""
+        from .gravity import link_inertials
+
+        return bool(np.any(link_inertials(self)[0] > 0))
 
     def require_known_compliance(self, where: str = "") -> None:
         """Raise a one-line :class:`~stiffopt.errors.ConfigError` if the compliances are a
@@ -719,6 +768,41 @@ class Robot:
                 "use deflection() for the TCP displacement")
         return d.dq
 
+    # ------------------------------------------------------------------ gravity (stiffopt.gravity)
+    def gravity_torque(self, q: ArrayLike, *, check: bool = True) -> Array:
+        """Generalised gravity torque ``g(q)`` (..., n) N m (N for prismatic joints) of the links and
+        the payload, with Pinocchio's sign (``computeGeneralizedGravity``: the torque that holds
+        the arm against gravity). Gravity is :attr:`gravity` (base axes).
+
+        Raises:
+            ConfigError: the description has no link inertials (one line; never zeros).
+        """
+        if self._fast_one(q):
+            out = _gravity_one(self, q, False, check)
+            if out is not None:
+                return out[0]
+        from .gravity import gravity_torque
+
+        q = self.check_q(q) if check else np.asarray(q, dtype=float)
+        return gravity_torque(self, q)
+
+    def gravity_deflection(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True) -> Array:
+        """Gravity sag of the TCP (..., 6) ``[dx dy dz rx ry rz]`` m and rad, TCP point, in ``axes``,
+        from the stiffness model (VJM: ``J C_q (-g(q))``, first order; see :mod:`stiffopt.gravity`)."""
+        if check:
+            return self.stiffness_model.checked_gravity_deflection(self, q, axes=axes)
+        return self.stiffness_model.gravity_deflection(self, np.asarray(q, dtype=float), axes=axes)
+
+    def _fast_one(self, q) -> bool:
+        """q is one plain float64 configuration the fused single-call kernels take (and this robot
+        does not check q itself)."""
+        return (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == self.n
+                and q.flags.c_contiguous and q.flags.writeable and self._fused_checks and kin.use_compiled())
+
+    def gravity_joint_deflection(self, q: ArrayLike, *, check: bool = True) -> Array:
+        """Joint sag ``dq = -C_q g(q)`` (..., n) rad (links relative to the commanded joints)."""
+        return -self.joint_compliance * self.gravity_torque(q, check=check)
+
     # ------------------------------------------------------------------ pinocchio bridge
     def q_to_pinocchio(self, q: ArrayLike) -> Array:
         """Configuration in Pinocchio's representation (continuous joints as cos/sin), (model.nq,)."""
@@ -736,6 +820,32 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, n={self.n}, tip={self.tip!r}, joints={list(self.joint_names)})"
+
+
+_GRAVITY_ONE = []  # the compiled single call, imported on first use (numba loads lazily)
+
+
+def _gravity_one(robot, q, want_dx: bool, check: bool):
+    if not _GRAVITY_ONE:
+        from ._kernels.gravity import gravity_one_call
+
+        _GRAVITY_ONE.append(gravity_one_call)
+    return _GRAVITY_ONE[0](robot, q, want_dx, check)
+
+
+def _as_payload(p):
+    from pydantic import ValidationError
+
+    from .configfile import format_validation_error
+    from .errors import ConfigError
+    from .gravity import Payload
+
+    if isinstance(p, Payload):
+        return p
+    try:
+        return Payload.model_validate(p)
+    except ValidationError as exc:
+        raise ConfigError(f"payload: {format_validation_error(exc, Payload)}") from None
 
 
 def _replace(robot: Robot, **changes) -> Robot:
@@ -859,12 +969,16 @@ def _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh
     the build retried; a failure naming no mesh leaves the robot without that geometry."""
     import xml.etree.ElementTree as ET
 
+    from .fileio import native_stderr
+
     kind = "collision" if gtype == pin.GeometryType.COLLISION else "visual"
     for _ in range(200):
         try:
-            if prep.format == "mjcf":
-                return pin.buildGeomFromMJCF(full, str(prep.mjcf_path), gtype), xml
-            return pin.buildGeomFromUrdfString(full, xml, gtype), xml
+            with native_stderr() as cpp:  # assimp/urdfdom messages: folded into the warning
+                g = (pin.buildGeomFromMJCF(full, str(prep.mjcf_path), gtype) if prep.format == "mjcf"
+                     else pin.buildGeomFromUrdfString(full, xml, gtype))
+            cpp.warn(prep.path)
+            return g, xml
         except Exception as exc:  # assimp/coal errors: ValueError/RuntimeError with long text
             msg = str(exc)
             culprit = None
@@ -876,7 +990,8 @@ def _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh
                         break
             if culprit is None:
                 missing.append(MissingMesh("(all)", "(all links)", kind,
-                                           f"{kind} geometry could not be loaded: {_first_line(exc)}"))
+                                           f"{kind} geometry could not be loaded: {_first_line(exc)}"
+                                           f"{cpp.folded()}"))
                 return pin.GeometryModel(), xml
             xml, removed = drop_mesh(xml, culprit)
             for link, k in removed:

@@ -10,7 +10,8 @@
 * :mod:`~stiffopt._kernels.ik`: the Levenberg-Marquardt IK loop and task residual rows;
 * :mod:`~stiffopt._kernels.extended`: the extended stiffness model (link, tool and base
   compliance; :class:`stiffopt.stiffness.ExtendedVJM`);
-* :mod:`~stiffopt._kernels.refine`: the compiled steps of the search's local refinement.
+* :mod:`~stiffopt._kernels.refine`: the compiled steps of the search's local refinement;
+* :mod:`~stiffopt._kernels.gravity`: the generalised gravity torque and the gravity sag (:mod:`stiffopt.gravity`).
 
 Lanes are ``L`` configurations at once in structure-of-arrays layout (lane index last), so inner
 loops vectorise (SIMD) for a block of ``BLOCK`` configurations and degrade to scalar code for one
@@ -66,7 +67,7 @@ if HAVE_NUMBA:
 KERNELS = _VJM_KERNELS + _IK_KERNELS
 
 #: the kernel family modules whose ``warmup_steps()`` :func:`warmup` runs, in order
-FAMILIES = ("vjm", "ik", "extended", "refine")
+FAMILIES = ("vjm", "ik", "extended", "refine", "gravity")
 
 __all__ = ["HAVE_NUMBA", "BLOCK", "chain_args", "fk_jacobian", "fk_only", "compliance_tcp",
            "tolerance_metric", "deflection_tcp", "tolerance_from_compliance", "check_q",

@@ -94,13 +94,19 @@ class StudyContext:
 
         with warnings.catch_warnings():  # refused on the next line, with the error that says it
             warnings.simplefilter("ignore", PlaceholderComplianceWarning)
-            robot = wrap("robot", lambda: spec.robot.build(base_dir))
+            with spec.limits.active():  # limits: {joints: N, xacro_seconds: N, ...} apply to the robot
+                robot = wrap("robot", lambda: spec.robot.build(base_dir))
         wrap("robot", robot.require_known_compliance)
         if spec.search.strict_collision:
             from ..optimise.collision import CollisionChecker
 
             wrap("search.strict_collision", lambda: CollisionChecker(robot, (), self_collision=False, strict=True))
         process = wrap("process", spec.process.build)
+        if spec.compensate.active:  # refused before any work: gravity without inertials, process without wrench
+            from ..gravity import check_compensation
+
+            wrap("compensate", lambda: check_compensation(robot, spec.compensate.gravity, spec.compensate.process,
+                                                          process, "compensate"))
         mets, names = [], []
         for i, m in enumerate(spec.metrics):
             metric = wrap(f"metrics[{i}]", m.build)
