@@ -16,7 +16,10 @@ import yaml
 import stiffopt
 from stiffopt.cli import main
 from stiffopt.metrics import get_metric
-from stiffopt.metrics.uncertainty import compliance_uncertainty, with_compliance_uncertainty
+from stiffopt.metrics.uncertainty import (
+    compliance_uncertainty,
+    with_compliance_uncertainty,
+)
 from stiffopt.process import Process
 from stiffopt.robot import write_compliance_file
 

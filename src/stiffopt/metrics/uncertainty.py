@@ -30,12 +30,12 @@ configurations an optimisation or a study reports (:class:`ComplianceUncertainty
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import special
 from scipy.stats import qmc
-
-from dataclasses import dataclass
 
 from ..errors import IncompatibleError, InputError
 
@@ -146,7 +146,7 @@ class ComplianceUncertainty:
     FIELDS = ("probability_within", "probability_within_with_compliance_uncertainty",
               "expected_tolerance", "expected_tolerance_with_compliance_uncertainty")
 
-    def at(self, k: int) -> "ComplianceUncertainty":
+    def at(self, k: int) -> ComplianceUncertainty:
         """The values of configuration ``k`` of a batch."""
         return ComplianceUncertainty(*(None if getattr(self, f) is None else float(np.asarray(getattr(self, f))[k])
                                        for f in self.FIELDS), samples=self.samples)
@@ -173,8 +173,7 @@ def compliance_uncertainty(robot, q: ArrayLike, process, *, samples: int = SAMPL
         IncompatibleError: a stiffness model that is not linear in the joint compliances.
     """
     from . import get_metric
-    from .base import as_process
-    from .base import tolerance_matrix
+    from .base import as_process, tolerance_matrix
 
     p = as_process(process)
     if (robot.joint_compliance_covariance is None or robot.compliance_basis != "given"
