@@ -26,7 +26,11 @@ def optimise_cmd(
     --json prints {"best": {"q", "metric", "margins", ...}, "worst": {...}, "evaluated": N,
     "solutions": [...], "reachable", "reason", "joint_names", "ratio", "within", "requirement"}
     (q in URDF joint order, rad; ``within``: the best configuration meets the requirement, m <= 1
-    for the tolerance metric, None for metrics without one);
+    for the tolerance metric, None for metrics without one). When the robot's compliance file has
+    an identification covariance (identify-cartesian), "best" and "worst" have
+    "compliance_uncertainty": {"probability_within", "probability_within_with_compliance_uncertainty",
+    "expected_tolerance", "expected_tolerance_with_compliance_uncertainty", "samples"} at their
+    configuration (nominal and over c ~ N(c, covariance); null otherwise);
     a file with several ``tasks`` prints {"tasks": \\[one such object per task], "evaluated": N}."""
     from ..config import load_task_file
     from ..errors import InputError
@@ -49,10 +53,14 @@ def optimise_cmd(
                                 setup.options).results
     names = [t.name or f"task {i}" for i, t in enumerate(setup.tasks)]
     comps = _compensations(robot, results, tf.spec.compensate, setup.process)
+    unc = [_with_uncertainty(robot, res, setup.process) for res in results]
     if json_out:
         out = []
-        for name, res, comp in zip(names, results, comps):
+        for name, res, comp, u in zip(names, results, comps, unc):
             d = res.to_dict()
+            for key, k in (("best", 0), ("worst", 1)):
+                if d[key] is not None:
+                    d[key]["compliance_uncertainty"] = None if u is None else u.at(k).to_dict()
             if comp is not None:  # commanded joints next to the nominal ones (compensate: in the task file)
                 d["best"]["q_command"] = comp.q_command[0].tolist()
                 for k, sd in enumerate(d["solutions"]):
@@ -78,7 +86,7 @@ def optimise_cmd(
         print_json(out[0] if len(out) == 1 else {"tasks": out,
                                                  "evaluated": int(sum(r.evaluated for r in results))})
         return
-    _print_tables(robot, names, results, tf.source)
+    _print_tables(robot, names, results, tf.source, unc, fixed=getattr(setup.process.wrench, "kind", None) == "fixed")
     _print_compensation(robot, names, comps)
 
 
@@ -118,6 +126,17 @@ def _print_compensation(robot, names, comps) -> None:
             con.print(f"[red]joint {robot.joint_names[j]} carries {c.load_ratio[0][j]:.2f} x its torque limit[/red]")
 
 
+def _with_uncertainty(robot, res, process):
+    """P(within) and E[m^2] of the best and worst configurations (batch of 2, worst = best when
+    there is none), nominal and with the robot's compliance covariance; None without one."""
+    from ..metrics.uncertainty import compliance_uncertainty
+
+    if not res.reachable or res.best is None:
+        return None
+    worst = res.worst if res.worst is not None else res.best
+    return compliance_uncertainty(robot, np.stack([res.best.q, worst.q]), process)
+
+
 def verdict_line(res, level: float = 0.95) -> str:
     """The verdict of an optimisation in plain words: does the best configuration meet the
     requirement (tolerance metric m <= 1, eq. 3.11; probability P >= level, eq. C.24)? ``""``
@@ -145,7 +164,7 @@ def verdict_line(res, level: float = 0.95) -> str:
             f"P = {value:.4g}{where}, {-v.margin:.3g} short")
 
 
-def _print_tables(robot, names, results, source) -> None:
+def _print_tables(robot, names, results, source, unc=None, fixed: bool = False) -> None:
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
@@ -159,7 +178,8 @@ def _print_tables(robot, names, results, source) -> None:
     if results and results[0].relative_only:
         con.print("[bold]relative ranking only[/bold]: joint compliances assumed "
                   "(joint_compliance: {assume: ...}); metric values are not the real robot's")
-    for name, res in zip(names, results):
+    unc = unc or [None] * len(results)
+    for name, res, u in zip(names, results, unc):
         if not res.reachable:
             con.print(f"[bold]{escape(name)}[/bold]: [red]unreachable[/red] ({escape(res.reason)}); "
                       f"{res.evaluated} configurations evaluated")
@@ -219,6 +239,42 @@ def _print_tables(robot, names, results, source) -> None:
         line = verdict_line(res)
         if line:
             con.print(escape(line), style="bold" if "NO configuration" in line else None)
+        if u is not None:
+            _print_uncertainty(con, res, u, fixed)
+
+
+def _print_uncertainty(con, res, u, fixed: bool) -> None:
+    """The best and worst configurations' P(within) and E[m^2], nominal and with the compliance
+    uncertainty, as a table with its note."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from ..verdict import DEFAULT_LEVEL
+
+    t = Table(title=escape("with the compliance uncertainty (at the configuration; TCP point, TCP axes)"),
+              title_justify="left")
+    for c in ("rank", "P(within)\nnominal [1]", "P(within)\nwith c unc. [1]", "E[m^2]\nnominal [1]",
+              "E[m^2]\nwith c unc. [1]"):
+        t.add_column(escape(c), justify="left" if c == "rank" else "right")
+    rows = [("1", 0)] + ([("worst", 1)] if res.worst is not None else [])
+
+    def f(v):
+        return "-" if v is None else f"{v:.4g}"
+
+    for label, k in rows:
+        v = u.at(k)
+        t.add_row(label, f(v.probability_within), f(v.probability_within_with_compliance_uncertainty),
+                  f(v.expected_tolerance), f(v.expected_tolerance_with_compliance_uncertainty),
+                  style="bold green" if k == 0 else "red")
+    con.print(t)
+    con.print(escape("with c unc. = the expectation also over the identified joint compliances c ~ N(c, covariance of the "
+              f"compliance file) ({u.samples} Sobol samples; P(within) of a fixed wrench exactly, over c); "
+              "P(within) = P(m^2 <= 1), eq. C.24; E[m^2], eq. C.25"
+              + ("; nominal P(within) of a fixed wrench is 1 (m <= 1) or 0" if fixed else "")))
+    pb = u.at(0).probability_within_with_compliance_uncertainty
+    if pb is not None and pb < DEFAULT_LEVEL:
+        con.print(escape(f"note: with the compliance uncertainty the best configuration stays within tolerance "
+                         f"with probability {pb:.3g} only (< {DEFAULT_LEVEL:g})"), style="bold")
 
 
 def _unit(name: str) -> str:
