@@ -269,7 +269,7 @@ def _header(p: Path, rows) -> list[str]:
     header = [h.strip() for h in first]
     if len(header) > MAX_CSV_COLUMNS:
         raise FileFormatError(f"{p.name}: {len(header)} columns, more than the limit of {MAX_CSV_COLUMNS}")
-    from .errors import InputError, check_name
+    from ..errors import InputError, check_name
 
     for k, h in enumerate(header):  # names reach tables and messages: printable ones only
         if not h.isprintable():
