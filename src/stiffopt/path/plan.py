@@ -24,7 +24,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .certificate import Certificate, certify
 from .graph import solve_layers
+from .minimax import minimax_refine
 from .problem import Toolpath
 from .refine import refine_path
 from .sampling import naive_path, sample_waypoints
@@ -42,15 +44,26 @@ class Reconfiguration:
         after: index of the waypoint before the move.
         joint_step: largest joint change of the move, rad.
         reason: why the move is not continuous.
+        motion: (m, n) rad, the planned collision-free joint-space motion (first row: the
+            configuration it starts from, drilling the retract configuration of hole ``after``;
+            last row: where it ends), or None when it was not planned (``plan_note`` says why).
+        times: (m,) s from the start of the motion, each segment at the joints' velocity limits
+            (scaled by the trajectory's ``velocity_scale`` when exported).
+        plan_note: how the motion was planned, or why not.
     """
 
     after: int
     joint_step: float
     reason: str
+    motion: Array | None = None
+    times: Array | None = None
+    plan_note: str = ""
 
     def to_dict(self) -> dict[str, Any]:
         return {"after_waypoint": int(self.after), "before_waypoint": int(self.after) + 1,
-                "joint_step": self.joint_step, "reason": self.reason}
+                "joint_step": self.joint_step, "reason": self.reason,
+                "motion": None if self.motion is None else self.motion.tolist(),
+                "duration": None if self.times is None else float(self.times[-1]), "plan_note": self.plan_note}
 
 
 @dataclass
@@ -72,8 +85,10 @@ class PathResult:
         reconfigurations: the unavoidable non-continuous moves (fewest possible over the samples,
             each placed where the objective suffers least).
         max_joint_step: largest joint change between consecutive waypoints over the continuous
-            moves, rad; ``step_limit`` is the allowed one.
+            moves, rad (NaN when every move is a reconfiguration); ``step_limit`` is the allowed one.
         metric_name: the metric's name; stats: counters and timings (s).
+        certificate: objective, lower bound, gap (%) and what limits the path
+            (:class:`~stiffopt.path.certificate.Certificate`).
     """
 
     q: Array
@@ -92,6 +107,7 @@ class PathResult:
     joint_names: tuple[str, ...] = ()
     naive_q: Array | None = None
     stats: dict[str, float] = field(default_factory=dict)
+    certificate: Certificate | None = None
 
     @property
     def continuous(self) -> bool:
@@ -101,11 +117,13 @@ class PathResult:
     def to_dict(self) -> dict[str, Any]:
         return {"q": self.q.tolist(), "metric": self.metric.tolist(), "objective": self.objective,
                 "objective_kind": self.objective_kind, "lower_bound": self.lower_bound, "naive": self.naive,
-                "naive_reason": self.naive_reason, "max_joint_step": self.max_joint_step,
+                "naive_reason": self.naive_reason,
+                "max_joint_step": self.max_joint_step if np.isfinite(self.max_joint_step) else None,
                 "step_limit": self.step_limit, "continuous": self.continuous,
                 "reconfigurations": [r.to_dict() for r in self.reconfigurations],
                 "waypoint_optima": self.waypoint_optima.tolist(), "metric_name": self.metric_name,
-                "joint_names": list(self.joint_names), "stats": dict(self.stats)}
+                "joint_names": list(self.joint_names), "stats": dict(self.stats),
+                "certificate": None if self.certificate is None else self.certificate.to_dict()}
 
 
 def _objective(c: Array, kind: str) -> float:
@@ -203,7 +221,7 @@ def solve_graph(tp: Toolpath, g: PathGraph, max_rounds: int = 50) -> tuple[list[
 
 
 def plan_path(tp: Toolpath, *, samples: int = 24, refine_iters: int = 15, seed: int | None = None,
-              max_rounds: int = 50) -> PathResult:
+              max_rounds: int = 50, plan_reconfigurations: bool = True) -> PathResult:
     """Optimise ``tp`` as one motion (see the module docstring).
 
     Args:
@@ -212,6 +230,8 @@ def plan_path(tp: Toolpath, *, samples: int = 24, refine_iters: int = 15, seed: 
         refine_iters: iterations of the whole-path refinement (0: the graph solution).
         seed: random seed of the sampling (default ``tp.options.seed``).
         max_rounds: lazy collision-check rounds of the graph search.
+        plan_reconfigurations: plan the collision-free motion of every reconfiguration
+            (:mod:`stiffopt.path.reconfigure`).
 
     Raises:
         UnreachableError: a waypoint cannot be reached at all, or every sample of one collides.
@@ -227,23 +247,45 @@ def plan_path(tp: Toolpath, *, samples: int = 24, refine_iters: int = 15, seed: 
     cont = np.array([bool(g.E[i][path[i], path[i + 1]]) for i in range(W - 1)])
     graph_obj = _objective(c, tp.objective)
     Q, c, rstats = refine_path(tp, Q, c, cont, iters=refine_iters)
+    if tp.objective == "max" and refine_iters > 0:
+        Q, c, mstats = minimax_refine(tp, Q, c, cont)
+        rstats.update(mstats)
     t3 = time.perf_counter()
     # per-waypoint optima: the best found anywhere in this run
-    best = np.array([min(g.optima[i].best.ranking_cost, float(np.min(g.cost[i])), c[i]) for i in range(W)])
+    best = np.empty(W)
+    best_q = np.empty_like(Q)
+    for i in range(W):
+        cand = [(g.optima[i].best.ranking_cost, g.optima[i].best.q), (c[i], Q[i])]
+        if np.isfinite(g.cost[i]).any():
+            k = int(np.argmin(g.cost[i]))
+            cand.append((float(g.cost[i][k]), g.q[i][k]))
+        best[i], best_q[i] = min(cand, key=lambda x: x[0])
     steps = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
     recs = [Reconfiguration(int(i), float(steps[i]), tp.step_reason(i, Q[i], Q[i + 1]) or "no continuous join found")
             for i in np.flatnonzero(~cont)]
+    if recs and plan_reconfigurations:
+        from .reconfigure import plan_reconfiguration_motions
+
+        recs = plan_reconfiguration_motions(tp, Q, recs, seed=tp.options.seed if seed is None else seed)
+    t4 = time.perf_counter()
     to_val = tp.metric.cost_from_value
-    stats = {"seconds": t3 - t0, "sampling_seconds": t1 - t0, "graph_seconds": t2 - t1, "refine_seconds": t3 - t2,
+    objective = float(to_val(_objective(c, tp.objective)))
+    lower_bound = float(to_val(_objective(best, tp.objective)))
+    free = None
+    if recs and tp.reconfiguration_cost is None:
+        _, _, fo = solve_layers(g.cost, g.E, tp.objective, reconfiguration_cost=0.0)
+        free = float(to_val(fo)) if np.isfinite(fo) else None
+    cert = certify(tp, Q, c, cont, best, best_q, objective, lower_bound, free)
+    stats = {"seconds": time.perf_counter() - t0, "sampling_seconds": t1 - t0, "graph_seconds": t2 - t1,
+             "refine_seconds": t3 - t2, "reconfiguration_planning_seconds": t4 - t3,
              "samples": int(sum(len(x) for x in g.q)), "edges": int(sum(int(e.sum()) for e in g.E)),
              "graph_rounds": rounds, "graph_objective": float(to_val(graph_obj)), "evaluated": int(tp.evaluated),
              **rstats}
     return PathResult(
         q=Q, metric=np.asarray(to_val(c), float), cost=c, objective_kind=tp.objective,
-        objective=float(to_val(_objective(c, tp.objective))),
-        lower_bound=float(to_val(_objective(best, tp.objective))),
+        objective=objective, lower_bound=lower_bound,
         naive=float(to_val(_objective(g.naive_cost, tp.objective))) if g.naive_cost is not None else float("nan"),
         naive_reason=g.naive_reason, waypoint_optima=np.asarray(to_val(best), float), reconfigurations=recs,
-        max_joint_step=float(np.max(steps[cont])) if np.any(cont) else 0.0, step_limit=tp.max_joint_step,
+        max_joint_step=float(np.max(steps[cont])) if np.any(cont) else float("nan"), step_limit=tp.max_joint_step,
         metric_name=getattr(tp.metric, "name", ""), joint_names=tuple(tp.robot.joint_names), stats=stats,
-        naive_q=g.naive_q)
+        naive_q=g.naive_q, certificate=cert)

@@ -30,10 +30,20 @@ from ..optimise.search import evaluate_strokes
 from .frame_metric import PathFrameMetric
 from .waypoints import segment_deviation
 
-__all__ = ["Toolpath"]
+__all__ = ["Toolpath", "distinct_digits"]
 
 Array = NDArray[np.float64]
 INTERP = np.array([0.25, 0.5, 0.75])
+
+
+def distinct_digits(a: float, b: float, least: int = 3) -> tuple[str, str]:
+    """``a`` and ``b`` printed with the fewest significant digits (at least ``least``) that tell
+    them apart, so that "0.0500001 > 0.05" never prints as "0.05 > 0.05"."""
+    for k in range(least, 18):
+        sa, sb = f"{a:.{k}g}", f"{b:.{k}g}"
+        if float(sa) != float(sb) or a == b:
+            return sa, f"{b:g}" if float(f"{b:g}") == b else sb
+    return repr(a), repr(b)
 
 
 @dataclass
@@ -280,8 +290,8 @@ class Toolpath:
         step = float(np.max(np.abs(qb - qa)))
         if step > self.max_joint_step + 1e-12:
             j = int(np.argmax(np.abs(qb - qa)))
-            return (f"joint {self.robot.joint_names[j]} moves {step:.3g} rad > max_joint_step "
-                    f"{self.max_joint_step:g} rad")
+            a, b = distinct_digits(step, self.max_joint_step)
+            return f"joint {self.robot.joint_names[j]} moves {a} rad > max_joint_step {b} rad"
         if self.kind == "milling" and not self.on_path(i, qa[None], qb[None])[0]:
             return f"the joint interpolation leaves the path (> {self.deviation:g} m or {self.axis_deviation:g} rad)"
         if self.kind == "drilling":
