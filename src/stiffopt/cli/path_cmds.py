@@ -26,8 +26,10 @@ def path_cmd(
 
     --json prints {"q": (per waypoint: n joint values, rad), "metric": (per waypoint), "objective", "objective_kind",
     "lower_bound", "naive", "naive_reason", "max_joint_step" (rad), "step_limit" (rad),
-    "continuous", "reconfigurations": [{"after_waypoint", "before_waypoint", "joint_step", "reason"}],
-    "waypoint_optima", "joint_names", "stats"}."""
+    "continuous", "reconfigurations": [{"after_waypoint", "before_waypoint", "joint_step", "reason", "motion"
+    (rad, or null), "duration" (s), "plan_note"}], "waypoint_optima", "joint_names", "stats", "certificate":
+    {"objective_kind", "objective", "lower_bound", "gap_percent", "optimal", "statement", "limits": [{"kind",
+    "waypoint", "text"}]}}; "max_joint_step" is null when every move is a reconfiguration."""
     from ..errors import InputError, UnreachableError
     from ..path import load_path_file, plan_path_file
     from ..path.export import write_path_outputs
@@ -85,13 +87,20 @@ def _print(tp, res, written) -> None:
     naive = f"{res.naive:.4g}" if np.isfinite(res.naive) else f"fails ({res.naive_reason})"
     con.print(f"objective ({res.objective_kind} of the metric along the path): {res.objective:.4g}; lower bound "
               f"(per-waypoint optima) {res.lower_bound:.4g}; naive path {naive}")
-    con.print(f"largest joint step between waypoints {res.max_joint_step:.4g} rad (limit {res.step_limit:g} rad); "
+    step = (f"{res.max_joint_step:.4g} rad" if np.isfinite(res.max_joint_step)
+            else "none (every move is a reconfiguration)")
+    con.print(f"largest joint step between waypoints over the continuous moves {step} (limit {res.step_limit:g} rad); "
               f"{res.stats.get('seconds', 0):.2f} s")
+    if res.certificate is not None:
+        con.print(f"certificate: objective {res.certificate.objective:.6g}, lower bound "
+                  f"{res.certificate.lower_bound:.6g}: {res.certificate.statement}", markup=False)
     if res.reconfigurations:
         con.print(f"[red]no continuous solution: {len(res.reconfigurations)} reconfiguration(s) needed[/red] "
                   "(the fewest possible, each where the objective suffers least):")
         for r in res.reconfigurations:
-            con.print(f"  between waypoints {r.after} and {r.after + 1}: {r.reason}")
+            t = f"; {r.times[-1]:.3g} s at the velocity limits" if r.times is not None else ""
+            con.print(f"  between waypoints {r.after} and {r.after + 1}: {r.reason}; motion: {r.plan_note}{t}",
+                      markup=False)
     else:
         con.print("[green]one continuous motion[/green]")
     for p in written:

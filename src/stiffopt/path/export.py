@@ -10,13 +10,21 @@ Files written into ``OUT`` (nothing outside it; each written to a temporary name
   empty elsewhere), ``within_tolerance`` (at the waypoint / hole entry point: 1/0, the deflection
   under the mean process wrench lies inside the tolerance, ``m = sqrt(dX^T T dX) <= 1`` (eq. 3.11);
   empty when the process has no tolerance or wrench), ``reconfiguration_before`` (1 on the first
-  row of a waypoint whose move from the previous one is a reconfiguration).
+  row of a waypoint whose move from the previous one is a reconfiguration), ``reconfiguration``
+  (1 on every row of a reconfiguration motion, its start and end included; phase
+  ``reconfiguration`` on the rows planned between them, :mod:`stiffopt.path.reconfigure`).
 * ``joint_trajectory.yaml``: the fields of ROS ``trajectory_msgs/JointTrajectory``:
-  ``header.frame_id``, ``joint_names``, ``points`` with ``positions`` (rad) and ``time_from_start``
-  ``{sec, nanosec}``, the same points as the CSV. The time between consecutive points is the larger of the segment length
-  over ``feed_rate`` and ``max_j |dq_j| / (velocity_scale * v_max_j)`` (URDF velocity limits), so
-  no joint exceeds its limit along the straight joint-space segment (drilling: the stroke at the
-  feed rate, the transfer between holes' retract points limited by the joints).
+  ``header.frame_id``, ``joint_names``, ``points`` with ``positions`` (rad), ``velocities``
+  (rad/s) and ``time_from_start`` ``{sec, nanosec}``, the same points as the CSV, and beside them
+  ``reconfigurations``: per reconfiguration ``{after_waypoint, start_point, end_point}`` (indices
+  into ``points``; a JointTrajectory consumer that ignores the key still gets the whole motion).
+  The time between consecutive points is the larger of the segment length over ``feed_rate`` and
+  ``max_j |dq_j| / (velocity_scale * v_max_j)`` (URDF velocity limits), so no joint exceeds its
+  limit along the straight joint-space segment (drilling: the stroke at the feed rate, the transfer
+  between holes' retract points limited by the joints); a reconfiguration motion's segments at the
+  velocity limits alone. Velocities: zero at the first and last point and at both ends of every
+  reconfiguration (the robot stops there), elsewhere the central difference
+  ``(q[k+1] - q[k-1]) / (t[k+1] - t[k-1])``, which never exceeds the limits the timing keeps.
 * ``metric_along_path.png``, ``joints_along_path.png``: figures.
 * ``path_result.json``: the result, the waypoints and the robot section (for ``stiffopt view OUT``).
 
@@ -41,18 +49,20 @@ from .plan import PathResult
 from .problem import Toolpath
 from .waypoints import path_length
 
-__all__ = ["trajectory_times", "joint_trajectory", "within_tolerance", "write_path_outputs",
+__all__ = ["trajectory_times", "trajectory_velocities", "joint_trajectory", "read_reconfigurations", "within_tolerance", "write_path_outputs",
            "read_joint_trajectory", "RESULT_NAME"]
 
 RESULT_NAME = "path_result.json"
 
 
-def trajectory_times(q, points, velocity_limit, feed_rate: float, velocity_scale: float = 1.0):
+def trajectory_times(q, points, velocity_limit, feed_rate: float, velocity_scale: float = 1.0, free=None):
     """``time_from_start`` (W,) s of the waypoints (see the module docstring).
 
     Args:
         q: (W, n) rad; points: (W, 3) m; velocity_limit: (n,) rad/s (non-positive or infinite
             limits are ignored); feed_rate: m/s; velocity_scale: in (0, 1].
+        free: (W - 1,) segments timed at the joint velocity limits alone (reconfiguration
+            motions: no feed rate), or None.
     """
     q = np.asarray(q, float)
     if not np.isfinite(feed_rate) or feed_rate <= 0:
@@ -60,22 +70,44 @@ def trajectory_times(q, points, velocity_limit, feed_rate: float, velocity_scale
     v = np.asarray(velocity_limit, float) * velocity_scale
     v = np.where(np.isfinite(v) & (v > 0), v, np.inf)
     dt_feed = path_length(points) / feed_rate
+    if free is not None:
+        dt_feed = np.where(np.asarray(free, bool), 0.0, dt_feed)
     dt_joint = np.max(np.abs(np.diff(q, axis=0)) / v, axis=1)
     return np.concatenate([[0.0], np.cumsum(np.maximum(dt_feed, dt_joint))])
 
 
-def joint_trajectory(joint_names, q, times, frame_id: str = "base") -> dict[str, Any]:
-    """A ``trajectory_msgs/JointTrajectory`` as a mapping (positions rad, times s)."""
+def trajectory_velocities(q, times, stops=()) -> np.ndarray:
+    """(P, n) rad/s at the trajectory points (module docstring): zero at the ends and at the
+    point indices ``stops``, else the central difference."""
+    q, t = np.asarray(q, float), np.asarray(times, float)
+    v = np.zeros_like(q)
+    if q.shape[0] > 2:
+        dt = t[2:] - t[:-2]
+        v[1:-1] = np.where(dt[:, None] > 0, (q[2:] - q[:-2]) / np.where(dt > 0, dt, 1.0)[:, None], 0.0)
+    for k in stops:
+        v[k] = 0.0
+    return v
+
+
+def joint_trajectory(joint_names, q, times, frame_id: str = "base", velocities=None,
+                     reconfigurations=None) -> dict[str, Any]:
+    """A ``trajectory_msgs/JointTrajectory`` as a mapping (positions rad, velocities rad/s, times
+    s), with ``reconfigurations`` (a list of ``{after_waypoint, start_point, end_point}``) when given."""
     pts = []
-    for qi, t in zip(np.asarray(q, float), np.asarray(times, float)):
+    vel = None if velocities is None else np.asarray(velocities, float)
+    for k, (qi, t) in enumerate(zip(np.asarray(q, float), np.asarray(times, float))):
         sec = int(np.floor(t))
         nsec = int(round((t - sec) * 1e9))
         if nsec >= 1_000_000_000:
             sec, nsec = sec + 1, nsec - 1_000_000_000
-        pts.append({"positions": [float(v) for v in qi], "velocities": [], "accelerations": [],
+        pts.append({"positions": [float(v) for v in qi],
+                    "velocities": [] if vel is None else [float(v) for v in vel[k]], "accelerations": [],
                     "effort": [], "time_from_start": {"sec": sec, "nanosec": nsec}})
-    return {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": frame_id},
-            "joint_names": list(joint_names), "points": pts}
+    out = {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": frame_id},
+           "joint_names": list(joint_names), "points": pts}
+    if reconfigurations is not None:
+        out["reconfigurations"] = list(reconfigurations)
+    return out
 
 
 def read_joint_trajectory(path: str | Path) -> tuple[list[str], np.ndarray, np.ndarray]:
@@ -88,6 +120,15 @@ def read_joint_trajectory(path: str | Path) -> tuple[list[str], np.ndarray, np.n
     except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
         raise FileFormatError(f"{path}: not a JointTrajectory file ({exc})") from None
     return names, q, t
+
+
+def read_reconfigurations(path: str | Path) -> list[dict[str, int]]:
+    """The ``reconfigurations`` list of a written joint_trajectory.yaml (empty when none)."""
+    try:
+        d = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        return [{k: int(v) for k, v in r.items()} for r in d.get("reconfigurations", [])]
+    except (OSError, yaml.YAMLError, AttributeError, TypeError, ValueError) as exc:
+        raise FileFormatError(f"{path}: not a JointTrajectory file ({exc})") from None
 
 
 def within_tolerance(tp: Toolpath, q) -> np.ndarray:
@@ -164,6 +205,32 @@ def trajectory_points(tp: Toolpath, res: PathResult) -> list:
     return [HolePoint(i, "path", 0.0, tp.T[i, :3, 3], res.q[i], float(res.metric[i])) for i in range(tp.W)]
 
 
+def with_reconfigurations(tp: Toolpath, res: PathResult, pts: list) -> tuple[list, list[tuple[int, int, int]]]:
+    """The points with every planned reconfiguration motion inserted between its waypoints, and
+    per reconfiguration ``(after_waypoint, start point index, end point index)``: the last point
+    of waypoint ``after`` (drilling: its retract point) and the first of the next one. Inner
+    points of the motion get phase ``reconfiguration`` and the next waypoint's index."""
+    from .drilling import HolePoint
+
+    by_after = {r.after: r for r in res.reconfigurations}
+    out: list = []
+    spans = []
+    for k, p in enumerate(pts):
+        out.append(p)
+        nxt = pts[k + 1] if k + 1 < len(pts) else None
+        if nxt is None or nxt.hole == p.hole or p.hole not in by_after:
+            continue
+        r = by_after[p.hole]
+        a = len(out) - 1
+        if r.motion is not None:
+            inner = r.motion[1:-1]
+            T = tp.robot.fk(inner, check=False) if inner.shape[0] else np.empty((0, 4, 4))
+            for q, Tq in zip(inner, T):
+                out.append(HolePoint(nxt.hole, "reconfiguration", float("nan"), Tq[:3, 3], q))
+        spans.append((r.after, a, len(out)))
+    return out, spans
+
+
 def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, feed_rate: float = 0.01,
                        velocity_scale: float = 1.0, robot_spec: dict | None = None,
                        base_dir: str | Path | None = None, figures: bool = True) -> list[Path]:
@@ -175,14 +242,21 @@ def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, fe
     recon = np.zeros(tp.W, bool)
     for r in res.reconfigurations:
         recon[r.after + 1] = True
-    pts = trajectory_points(tp, res)
+    pts, spans = with_reconfigurations(tp, res, trajectory_points(tp, res))
     Qp = np.array([p.q for p in pts])
     Pp = np.array([p.xyz for p in pts])
-    times = trajectory_times(Qp, Pp, robot.velocity_limit, feed_rate, velocity_scale)
+    free = np.zeros(max(len(pts) - 1, 0), bool)
+    in_motion = np.zeros(len(pts), bool)
+    for _, a, b in spans:
+        free[a:b] = True
+        in_motion[a:b + 1] = True
+    times = trajectory_times(Qp, Pp, robot.velocity_limit, feed_rate, velocity_scale, free=free)
+    stops = [k for _, a, b in spans for k in (a, b)]
+    vel = trajectory_velocities(Qp, times, stops)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["waypoint", "phase", "offset", "time_from_start", "x", "y", "z", *robot.joint_names, "metric",
-                "within_tolerance", "reconfiguration_before"])
+                "within_tolerance", "reconfiguration_before", "reconfiguration"])
     first = {}
     for k, p in enumerate(pts):
         i = p.hole
@@ -190,12 +264,15 @@ def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, fe
         if entry:
             first.setdefault(i, k)
         starts = k == 0 or pts[k - 1].hole != i
-        w.writerow([i, p.phase, repr(float(p.offset)), repr(float(times[k])), *(repr(float(v)) for v in p.xyz),
+        w.writerow([i, p.phase, "" if np.isnan(p.offset) else repr(float(p.offset)), repr(float(times[k])), *(repr(float(v)) for v in p.xyz),
                     *(repr(float(v)) for v in p.q), "" if np.isnan(p.metric) else repr(float(p.metric)),
-                    "" if (not entry or np.isnan(within[i])) else int(within[i]), int(recon[i] and starts)])
+                    "" if (not entry or np.isnan(within[i])) else int(within[i]), int(recon[i] and starts),
+                    int(in_motion[k])])
     written = [out / "trajectory.csv"]
     write_text(written[0], buf.getvalue())
-    jt = joint_trajectory(robot.joint_names, Qp, times, frame_id=robot.base)
+    jt = joint_trajectory(robot.joint_names, Qp, times, frame_id=robot.base, velocities=vel,
+                          reconfigurations=[{"after_waypoint": i, "start_point": a, "end_point": b}
+                                            for i, a, b in spans])
     written.append(out / "joint_trajectory.yaml")
     write_text(written[-1], "# trajectory_msgs/JointTrajectory (positions rad, time_from_start s + ns)\n"
                   + yaml.safe_dump(jt, sort_keys=False, default_flow_style=None))

@@ -126,6 +126,22 @@ class PathResult:
                 "certificate": None if self.certificate is None else self.certificate.to_dict()}
 
 
+def _waypoint_optima(g: "PathGraph", Q: Array, c: Array, best: Array | None = None, best_q: Array | None = None
+                     ) -> tuple[Array, Array]:
+    """Per waypoint the cheapest configuration found anywhere in the run: ``(cost (W,), q (W, n))``."""
+    W = Q.shape[0]
+    out, out_q = np.empty(W), np.empty_like(Q)
+    for i in range(W):
+        cand = [(g.optima[i].best.ranking_cost, g.optima[i].best.q), (c[i], Q[i])]
+        if best is not None:
+            cand.append((best[i], best_q[i]))
+        if np.isfinite(g.cost[i]).any():
+            k = int(np.argmin(g.cost[i]))
+            cand.append((float(g.cost[i][k]), g.q[i][k]))
+        out[i], out_q[i] = min(cand, key=lambda x: x[0])
+    return out, out_q
+
+
 def _objective(c: Array, kind: str) -> float:
     return float(np.max(c) if kind == "max" else np.mean(c))
 
@@ -247,19 +263,13 @@ def plan_path(tp: Toolpath, *, samples: int = 24, refine_iters: int = 15, seed: 
     cont = np.array([bool(g.E[i][path[i], path[i + 1]]) for i in range(W - 1)])
     graph_obj = _objective(c, tp.objective)
     Q, c, rstats = refine_path(tp, Q, c, cont, iters=refine_iters)
-    if tp.objective == "max" and refine_iters > 0:
+    best, best_q = _waypoint_optima(g, Q, c)
+    # the bottleneck: unless the worst waypoint already sits at its own optimum
+    if tp.objective == "max" and refine_iters > 0 and np.max(c) > np.max(best) + 1e-9 * max(abs(np.max(best)), 1.0):
         Q, c, mstats = minimax_refine(tp, Q, c, cont)
         rstats.update(mstats)
+        best, best_q = _waypoint_optima(g, Q, c, best, best_q)
     t3 = time.perf_counter()
-    # per-waypoint optima: the best found anywhere in this run
-    best = np.empty(W)
-    best_q = np.empty_like(Q)
-    for i in range(W):
-        cand = [(g.optima[i].best.ranking_cost, g.optima[i].best.q), (c[i], Q[i])]
-        if np.isfinite(g.cost[i]).any():
-            k = int(np.argmin(g.cost[i]))
-            cand.append((float(g.cost[i][k]), g.q[i][k]))
-        best[i], best_q[i] = min(cand, key=lambda x: x[0])
     steps = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
     recs = [Reconfiguration(int(i), float(steps[i]), tp.step_reason(i, Q[i], Q[i + 1]) or "no continuous join found")
             for i in np.flatnonzero(~cont)]

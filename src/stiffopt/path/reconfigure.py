@@ -32,6 +32,7 @@ from .drilling import transfer_samples
 __all__ = ["plan_motion", "motion_times", "motion_collision_free", "plan_reconfiguration_motions"]
 
 Array = NDArray[np.float64]
+_SEEDED = False
 RESOLUTION = 0.01  # rad: the finest joint change between checked samples of a reconfiguration motion
 
 
@@ -70,8 +71,11 @@ def plan_motion(tp, qa: Array, qb: Array, *, seed: int = 0, time_limit: float = 
         return None, "not planned: OMPL's Python bindings are not installed (pip install ompl)"
     n = qa.size
     lo, hi = tp.bounds
-    ou.setLogLevel(ou.LOG_ERROR)
-    ou.RNG.setSeed(int(seed) + 1)
+    ou.setLogLevel(ou.LOG_NONE)
+    global _SEEDED
+    if not _SEEDED:  # OMPL takes one seed per process, before its first random number
+        ou.RNG.setSeed(int(seed) + 1)
+        _SEEDED = True
     space = ob.RealVectorStateSpace(n)
     b = ob.RealVectorBounds(n)
     for j in range(n):
