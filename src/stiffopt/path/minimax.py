@@ -62,8 +62,8 @@ def _evaluate(tp: Toolpath, w: _Window, Z: Array) -> tuple[Array, Array, Array, 
 
 
 def _solve_window(tp: Toolpath, w: _Window, radius: float, h: float, maxiter: int
-                  ) -> tuple[Array, Array, int]:
-    """SLSQP over the window: ``(Z (B, d), q (B, n), iterations)``."""
+                  ) -> tuple[Array, Array, int, bool]:
+    """SLSQP over the window: ``(Z (B, d), q (B, n), iterations, whether its worst cost dropped)``."""
     B, n, d = w.N.shape
     s = tp.max_joint_step - 1e-7
     lo, hi = tp.bounds
@@ -162,11 +162,12 @@ def _solve_window(tp: Toolpath, w: _Window, radius: float, h: float, maxiter: in
                    bounds=bounds, constraints=[{"type": "ineq", "fun": cons, "jac": cons_jac}],
                    options={"maxiter": maxiter, "ftol": 1e-10})
     Z = np.clip(res.x[:-1], -radius, radius).reshape(B, d)
-    return Z, model(np.r_[Z.ravel(), 0.0])[0], int(res.nit)
+    qz, cz = model(np.r_[Z.ravel(), 0.0])[:2]
+    return Z, qz, int(res.nit), bool(np.max(cz) < x0[-1] - 1e-9 * max(abs(x0[-1]), 1.0))
 
 
-def _accept(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], idx: NDArray[np.int_], qn: Array
-            ) -> tuple[bool, Array]:
+def _accept(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], idx: NDArray[np.int_], qn: Array,
+            incumbent: float | None = None) -> tuple[bool, Array]:
     """Exact check of new configurations ``qn`` at waypoints ``idx``: ``(ok, their costs)``."""
     ok = tp.feasible(idx, qn, np.all(np.isfinite(qn), axis=1))
     if not np.all(ok):
@@ -181,8 +182,11 @@ def _accept(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], idx: N
     Qt[idx] = qn
     ct = cost.copy()
     ct[idx] = cn
+    if incumbent is not None:  # an infeasible start: feasible now and better than the incumbent path
+        if not np.max(ct) < incumbent - 1e-12 * max(abs(incumbent), 1.0):
+            return False, cost[idx]
     # the window's worst cost drops and the path's does not rise
-    if not (np.max(cn) < np.max(cost[idx]) - 1e-12 * max(abs(np.max(cost)), 1.0) and np.max(ct) <= np.max(cost)):
+    elif not (np.max(cn) < np.max(cost[idx]) - 1e-12 * max(abs(np.max(cost)), 1.0) and np.max(ct) <= np.max(cost)):
         return False, cost[idx]
     if not np.all(tp.node_free(qn)):
         return False, cost[idx]
@@ -198,16 +202,24 @@ def _accept(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], idx: N
 
 
 def minimax_refine(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], *, outer: int = 8,
-                   window: int = 60, radius: float = 0.3, h: float = 1e-4, maxiter: int = 60
-                   ) -> tuple[Array, Array, dict]:
+                   window: int = 60, radius: float = 0.3, h: float = 1e-4, maxiter: int = 40,
+                   incumbent: float | None = None) -> tuple[Array, Array, dict]:
     """Lower the worst cost of the path ``Q`` (W, n), node costs ``cost`` (W,), continuous joins
     ``cont`` (W - 1,) (module docstring); returns ``(Q, cost, stats)``; the worst cost never rises
-    and every continuous join stays continuous."""
+    and every continuous join stays continuous.
+
+    ``incumbent``: the start may violate the step limit on its continuous joins (a path of the
+    graph with the joins relaxed); the first accepted point must then satisfy every constraint and
+    have a worst cost below ``incumbent`` (the whole path is one window; ``stats["minimax_feasible"]``
+    says whether that happened, else the start is returned unchanged)."""
     Q, cost = Q.copy(), cost.copy()
     W = Q.shape[0]
     stats = {"minimax_iterations": 0, "minimax_accepted": 0, "minimax_slsqp_iterations": 0}
     if not np.all(np.isfinite(cost)):
         return Q, cost, stats
+    if incumbent is not None:
+        window = W
+        stats["minimax_feasible"] = False
     r = radius
     for _ in range(outer):
         stats["minimax_iterations"] += 1
@@ -218,21 +230,27 @@ def minimax_refine(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_],
         w = _Window(idx, Q[idx].copy(), tp.null_space(idx, Q[idx]), cont[a:z].copy(),
                     Q[a - 1].copy() if a > 0 and cont[a - 1] else None,
                     Q[z + 1].copy() if z < W - 1 and cont[z] else None)
-        Z, qn, nit = _solve_window(tp, w, r, h, maxiter)
+        Z, qn, nit, dropped = _solve_window(tp, w, r, h, maxiter)
         stats["minimax_slsqp_iterations"] += nit
+        if not dropped and incumbent is None:  # SLSQP found no lower point: a smaller radius will not
+            break
         accepted = False
         for alpha in (1.0, 0.5, 0.25, 0.125, 0.0625):
             if alpha != 1.0:
                 qn, okp = tp.project(idx, w.Q0 + np.einsum("bnd,bd->bn", w.N, alpha * Z), max_iter=20)
                 qn = np.where(okp[:, None], qn, np.nan)
-            ok, cn = _accept(tp, Q, cost, cont, idx, qn)
+            ok, cn = _accept(tp, Q, cost, cont, idx, qn, incumbent)
             if ok:
-                gain = np.max(cost[idx]) - np.max(cn)
+                gain = np.inf if incumbent is not None else np.max(cost[idx]) - np.max(cn)
+                if incumbent is not None:
+                    incumbent, stats["minimax_feasible"] = None, True
                 Q[idx], cost[idx] = qn, cn
                 stats["minimax_accepted"] += 1
                 accepted = True
                 break
         if not accepted:
+            if incumbent is not None:  # an infeasible start that did not become feasible and better
+                break
             r *= 0.25
             if r < 1e-3:
                 break

@@ -142,6 +142,57 @@ def _waypoint_optima(g: "PathGraph", Q: Array, c: Array, best: Array | None = No
     return out, out_q
 
 
+PURSUIT_STARTS = 3
+
+
+def _above(c: Array, best: Array, rel: float = 1e-9) -> bool:
+    """The worst cost is above the worst per-waypoint optimum by more than ``rel`` (relative)."""
+    return bool(np.max(c) > np.max(best) + rel * max(abs(np.max(best)), 1e-300))
+
+
+def _pursuit_starts(tp: Toolpath, g: "PathGraph", Q: Array, c: Array, cont: NDArray[np.bool_], best: Array,
+                    stats: dict) -> tuple[Array, Array, NDArray[np.bool_]]:
+    """More starts for the minimax when the path is above its lower bound: from the optimum of
+    the waypoint with the worst own optimum, on every IK branch found there, a
+    :func:`~stiffopt.path.sampling.pursuit_chain` towards each waypoint's cheapest sample of that
+    branch; the ``PURSUIT_STARTS`` chains with the lowest worst cost are refined by the minimax and
+    the best path kept (only continuous, collision-free chains are used)."""
+    from .refine import joined
+    from .sampling import branch_codes, pursuit_chain
+
+    W = tp.W
+    if np.any(~cont):
+        return Q, c, cont
+    b = int(np.argmax(best))
+    codes = [branch_codes(tp, q) for q in g.q]
+    chains = []
+    for k in np.unique(codes[b]):
+        r = np.flatnonzero((codes[b] == k) & np.isfinite(g.cost[b]))
+        if r.size == 0:
+            continue
+        targets = np.empty_like(Q)
+        for i in range(W):
+            ri = np.flatnonzero((codes[i] == k) & np.isfinite(g.cost[i]))
+            targets[i] = g.q[i][ri[np.argmin(g.cost[i][ri])]] if ri.size else Q[i]
+        P = pursuit_chain(tp, b, g.q[b][r[np.argmin(g.cost[b][r])]], targets)
+        if P is None:
+            continue
+        cp = tp.costs(np.arange(W), P)
+        if np.all(np.isfinite(cp)):
+            chains.append((float(np.max(cp)), P, cp))
+    chains.sort(key=lambda x: x[0])
+    stats["pursuit_chains"] = len(chains)
+    ok_cont = np.ones(W - 1, bool)
+    for _, P, cp in chains[:PURSUIT_STARTS]:
+        if not (np.all(tp.node_free(P)) and np.all(joined(tp, np.arange(W - 1), P[:-1], P[1:]))):
+            continue
+        P2, c2, st = minimax_refine(tp, P, cp, ok_cont)
+        stats["pursuit_minimax_accepted"] = stats.get("pursuit_minimax_accepted", 0) + st["minimax_accepted"]
+        if np.max(c2) < np.max(c):
+            Q, c, cont = P2, c2, ok_cont.copy()
+    return Q, c, cont
+
+
 def _objective(c: Array, kind: str) -> float:
     return float(np.max(c) if kind == "max" else np.mean(c))
 
@@ -265,10 +316,13 @@ def plan_path(tp: Toolpath, *, samples: int = 24, refine_iters: int = 15, seed: 
     Q, c, rstats = refine_path(tp, Q, c, cont, iters=refine_iters)
     best, best_q = _waypoint_optima(g, Q, c)
     # the bottleneck: unless the worst waypoint already sits at its own optimum
-    if tp.objective == "max" and refine_iters > 0 and np.max(c) > np.max(best) + 1e-9 * max(abs(np.max(best)), 1.0):
+    if tp.objective == "max" and refine_iters > 0 and _above(c, best):
         Q, c, mstats = minimax_refine(tp, Q, c, cont)
         rstats.update(mstats)
         best, best_q = _waypoint_optima(g, Q, c, best, best_q)
+        if _above(c, best, 1e-2):
+            Q, c, cont = _pursuit_starts(tp, g, Q, c, cont, best, rstats)
+            best, best_q = _waypoint_optima(g, Q, c, best, best_q)
     t3 = time.perf_counter()
     steps = np.max(np.abs(np.diff(Q, axis=0)), axis=1)
     recs = [Reconfiguration(int(i), float(steps[i]), tp.step_reason(i, Q[i], Q[i + 1]) or "no continuous join found")

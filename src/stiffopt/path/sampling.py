@@ -28,7 +28,7 @@ from ..optimise import NumericIK, OptimiseResult, optimise
 from ..optimise.branches import branch_joints
 from .problem import Toolpath
 
-__all__ = ["WaypointSamples", "sample_waypoints", "naive_path", "branch_codes", "branch_cover"]
+__all__ = ["WaypointSamples", "sample_waypoints", "naive_path", "branch_codes", "branch_cover", "pursuit_chain"]
 
 Array = NDArray[np.float64]
 
@@ -272,3 +272,27 @@ def naive_path(tp: Toolpath, q0: Array) -> tuple[Array, str]:
             return Q, f"waypoint {i}: {why}"
         Q[i] = q[0]
     return Q, ""
+
+
+def pursuit_chain(tp: Toolpath, i0: int, q0: Array, targets: Array, speed: float = 0.9) -> Array | None:
+    """A chain through every waypoint that starts at ``q0`` (n,) on waypoint ``i0`` and, outwards
+    in both directions, moves each next configuration towards that waypoint's ``targets[i]``
+    (W, n) as fast as the step limit allows (every joint at most ``speed * max_joint_step`` before
+    the IK projection): ``(W, n)`` rad, or None when a step fails (IK, margins, step limit).
+    Started at the bottleneck waypoint's optimum with each waypoint's own optimum on the same
+    branch as targets, it is the path whose neighbours give way as fast as they can."""
+    W, s = tp.W, tp.max_joint_step
+    Q = np.full((W, q0.size), np.nan)
+    Q[i0] = q0
+    for rng_ in (range(i0 + 1, W), range(i0 - 1, -1, -1)):
+        for i in rng_:
+            prev = Q[i - 1] if i > i0 else Q[i + 1]
+            step = np.clip(targets[i] - prev, -speed * s, speed * s)
+            q, ok = tp.project(np.array([i]), (prev + step)[None], max_step=s, max_iter=30)
+            if not tp.feasible(np.array([i]), q, ok)[0] or np.max(np.abs(q[0] - prev)) > s:
+                # the plain continuation as a fallback
+                q, ok = tp.project(np.array([i]), prev[None], max_step=s, max_iter=30)
+                if not tp.feasible(np.array([i]), q, ok)[0] or np.max(np.abs(q[0] - prev)) > s:
+                    return None
+            Q[i] = q[0]
+    return Q
