@@ -1,4 +1,14 @@
-"""Benchmark of whole toolpaths (issue 17): ``python benchmarks/bench_path.py [--quick]``.
+"""Benchmark of whole toolpaths (issues 17, 23): ``python benchmarks/bench_path.py [--quick] [--long]
+[--before SRC]``.
+
+**Before / after (issue 23), same run.** ``examples/drill_pattern.yaml``,
+``examples/milling_contour.yaml`` and a branch-switching arc (21 holes behind the base, 150..210
+deg, past joint 1's limit, where the best path is on the mirrored branch) are planned by this
+tree's ``stiffopt`` and by the code at ``--before SRC`` (a ``src`` folder of an older commit, e.g.
+``git archive 2ef5534 src | tar -x -C /tmp/path_before``), each in its own process after a warm-up
+(numba compilation), seeds 0, 1 and 2: wall time (ratio after/before), objective / lower bound.
+
+The older benchmark of issue 17 (``--long``):
 
 Two paths with the bundled iiwa14 (examples/drill_pattern.yaml and examples/milling_contour.yaml
 settings, more waypoints):
@@ -99,12 +109,71 @@ def clearance(n, name="iiwa14"):
           f"largest difference {np.max(np.abs(got - ref)):.2e} m")
 
 
+def arc(n=21):
+    a = np.radians(np.linspace(150, 210, n))
+    d = yaml.safe_load((EXAMPLES / "drill_pattern.yaml").read_text())
+    d["path"]["waypoints"] = [{"xyz": [0.55 * np.cos(x), 0.55 * np.sin(x), 0.3], "axis": [0, 0, -1]} for x in a]
+    d["path"].pop("stroke", None)
+    return d
+
+
+CASES = {"drill_pattern.yaml": lambda: yaml.safe_load((EXAMPLES / "drill_pattern.yaml").read_text()),
+         "milling_contour.yaml": lambda: yaml.safe_load((EXAMPLES / "milling_contour.yaml").read_text()),
+         "branch-switching arc (21 holes)": arc}
+
+CHILD = r"""
+import json, sys, time
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+from stiffopt.path import path_file_from_dict, plan_path, toolpath_from_setup
+cases = json.loads(sys.stdin.read())
+# warm-up: numba compilation and imports, outside the timings
+d = json.loads(json.dumps(cases[0][1])); d["path"]["waypoints"] = d["path"]["waypoints"][:2]
+s = path_file_from_dict(d).build(); plan_path(toolpath_from_setup(s), samples=4, refine_iters=1)
+out = []
+for name, d, seed in cases:
+    d["search"]["seed"] = seed
+    setup = path_file_from_dict(d).build(); tp = toolpath_from_setup(setup)
+    t = time.perf_counter()
+    r = plan_path(tp, samples=setup.path.samples, refine_iters=setup.path.refine_iters)
+    out.append([name, seed, time.perf_counter() - t, r.objective, r.lower_bound, len(r.reconfigurations)])
+print("RESULT" + json.dumps(out))
+"""
+
+
+def before_after(src_before: str) -> None:
+    import json
+    import os
+    import subprocess
+
+    cases = [[name, f(), seed] for name, f in CASES.items() for seed in (0, 1, 2)]
+    if QUICK:
+        cases = [c for c in cases if c[2] == 0]
+    res = {}
+    for label, src in (("before", src_before), ("after", str(HERE.parent / "src"))):
+        p = subprocess.run([sys.executable, "-c", CHILD, src], input=json.dumps(cases), capture_output=True,
+                           text=True, env={**os.environ, "PYTHONPATH": src})
+        line = [x for x in p.stdout.splitlines() if x.startswith("RESULT")]
+        if not line:
+            print(f"{label}: failed\n{p.stderr[-2000:]}")
+            return
+        res[label] = json.loads(line[0][6:])
+    print(f"before/after (issue 23), load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; before = {src_before}")
+    print(f"  {'path':34s} seed  time before   after  ratio   objective/bound before   after   reconf. b/a")
+    for (n, sd, tb, ob, lb, rb), (_, _, ta, oa, la, ra) in zip(res["before"], res["after"]):
+        print(f"  {n:34s} {sd:4d} {tb:8.2f} s {ta:6.2f} s {ta / tb:5.2f}x  {ob:.4f}/{lb:.4f} = {ob / lb:.3f}   "
+              f"{oa:.4f}/{la:.4f} = {oa / la:.3f}   {rb}/{ra}")
+
+
 def main() -> int:
     print(f"stiffopt {stiffopt.__version__}: toolpath benchmark{' (quick)' if QUICK else ''}")
-    for name in ("iiwa14", "ur5"):
-        clearance(50 if QUICK else 200, name)
-    run("drilling line", drilling(20 if QUICK else 100))
-    run("milling contour", milling(40 if QUICK else 200))
+    if "--before" in sys.argv:
+        before_after(sys.argv[sys.argv.index("--before") + 1])
+    if "--long" in sys.argv:
+        for name in ("iiwa14", "ur5"):
+            clearance(50 if QUICK else 200, name)
+        run("drilling line", drilling(20 if QUICK else 100))
+        run("milling contour", milling(40 if QUICK else 200))
     return 0
 
 

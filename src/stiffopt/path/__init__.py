@@ -1,22 +1,25 @@
 """Whole toolpaths optimised as one motion (thesis 7.7): drilling sequences and milling contours.
 
-Public names: :class:`Toolpath` (the problem), :func:`plan_path` (sample -> graph -> refine),
-:class:`PathResult`, :class:`Reconfiguration`, :class:`PathFrameMetric` (metrics in the path frame
+Public names: :class:`Toolpath` (the problem), :func:`plan_path` (sample -> graph -> refine ->
+minimax -> certificate), :class:`PathResult`, :class:`Reconfiguration` (with its planned motion),
+:class:`Certificate` and :class:`Limit`, :func:`minimax_refine`, :class:`PathFrameMetric` (metrics in the path frame
 for milling), the path file :func:`load_path_file` / :func:`path_file_from_dict`, :func:`toolpath_from_setup`
 and the exports in :mod:`stiffopt.path.export`.
 """
 
 from __future__ import annotations
 
+from .certificate import Certificate, Limit
 from .frame_metric import PathFrameMetric
 from .graph import exhaustive_layers, solve_layers
+from .minimax import minimax_refine
 from .plan import PathResult, Reconfiguration, plan_path
 from .problem import Toolpath
 from .spec import PathFile, PathSetup, load_path_file, path_file_from_dict
 
 __all__ = ["Toolpath", "plan_path", "PathResult", "Reconfiguration", "PathFrameMetric", "solve_layers",
            "exhaustive_layers", "PathFile", "PathSetup", "load_path_file", "path_file_from_dict",
-           "toolpath_from_setup", "plan_path_file"]
+           "toolpath_from_setup", "plan_path_file", "Certificate", "Limit", "minimax_refine"]
 
 
 def toolpath_from_setup(setup: PathSetup, checker=None) -> Toolpath:

@@ -7,7 +7,13 @@
    shortest path (:func:`~stiffopt.path.graph.solve_layers`: fewest reconfigurations, then the
    bottleneck or the sum), with lazy collision checks: the chosen nodes and interpolations are
    checked, colliding ones removed and the path solved again.
-3. Refine the whole path continuously (:func:`~stiffopt.path.refine.refine_path`).
+3. Refine the whole path continuously: every waypoint's own cost
+   (:func:`~stiffopt.path.refine.refine_path`, the sum refinement), then for ``objective: max``
+   the bottleneck over the whole path (:func:`~stiffopt.path.minimax.minimax_refine`, epigraph
+   form with SLSQP), with pursuit starts when the result is still more than 1 % above the lower
+   bound (:func:`~stiffopt.path.sampling.pursuit_chain`).
+4. Plan every reconfiguration's motion (:mod:`~stiffopt.path.reconfigure`) and certify the result
+   (:func:`~stiffopt.path.certificate.certify`: objective, lower bound, gap, what limits it).
 
 The naive path (start at the first waypoint's optimum and follow by continuous IK) is one of the
 sampled chains, so the result is never worse than it; the lower bound is the worst (``max``) or the
