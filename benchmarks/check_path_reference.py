@@ -89,7 +89,11 @@ def main(names) -> int:
         d = PATHS[name]()
         tp = toolpath_from_setup(path_file_from_dict(d).build())
         t = time.perf_counter()
-        Qr, cr = reference_path(tp)
+        try:
+            Qr, cr = reference_path(tp)
+        except RuntimeError as exc:
+            print(f"{name}: {exc}", flush=True)
+            continue
         ref = float(tp.metric.cost_from_value(np.max(cr)))
         print(f"{name}: {tp.W} waypoints; reference {ref:.4f} ({time.perf_counter() - t:.0f} s, largest step "
               f"{np.max(np.abs(np.diff(Qr, axis=0))):.4f} rad)", flush=True)

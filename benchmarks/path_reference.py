@@ -83,8 +83,11 @@ def waypoint_grid(robot, T_target, lo, hi, n_phi=24, n_q3=21, seed=0):
     T = np.repeat(T_target[None], P.size, axis=0)
     T[:, :3, :3] = T_target[:3, :3] @ Rz
     seeds = lo + (hi - lo) * rng.random((P.size, robot.n))
-    # the joint 1 seed towards the target (the other shoulder comes from q2 < 0)
-    seeds[:, 0] = np.clip(np.arctan2(T_target[1, 3], T_target[0, 3]), lo[0], hi[0])
+    # joint 1 towards the target or away from it (reaching back over the shoulder), wrapped into
+    # its limits
+    az = np.arctan2(T_target[1, 3], T_target[0, 3]) + np.pi * (np.arange(P.size) % 2) + 0.3 * (rng.random(P.size) - 0.5)
+    az = (az + np.pi) % (2 * np.pi) - np.pi
+    seeds[:, 0] = np.clip(az, lo[0], hi[0])
     for k, j in enumerate((1, 3, 5)):
         seeds[:, j] = np.clip(signs[S, k] * (0.3 + 0.9 * rng.random(P.size)), lo[j], hi[j])
     seeds[:, 2] = q3s[Q3]

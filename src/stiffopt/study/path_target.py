@@ -92,7 +92,9 @@ def evaluate_path(ctx, job, spec) -> dict:
                       max_joint_step=spec.path.max_joint_step, deviation=spec.path.deviation,
                       axis_deviation=spec.path.axis_deviation, options=opts, checker=checker,
                       reconfiguration_cost=spec.path.reconfiguration_cost, retract=spec.path.retract)
-        return tp, plan_path(tp, samples=spec.path.samples, refine_iters=spec.path.refine_iters)
+        # a placement whose path needs a reconfiguration is not reached: no motion to plan
+        return tp, plan_path(tp, samples=spec.path.samples, refine_iters=spec.path.refine_iters,
+                             plan_reconfigurations=False)
 
     def unreached(why):
         return {**_unreached(), "reason": why}
