@@ -245,3 +245,23 @@ def test_reconfigurations_planned_and_flagged_in_both_exports(tmp_path):
     assert flagged == list(range(s, e + 1))
     assert sum(row["reconfiguration_before"] == "1" for row in rows) == 1
     assert rows[s + 1]["waypoint"] == str(r.after + 1) if e > s + 1 else True
+
+
+def test_minimax_in_windows_holds_the_rest_and_never_raises_the_worst_cost():
+    from stiffopt.path import minimax_refine
+    from stiffopt.path.plan import build_graph, solve_graph
+
+    tp = toolpath_from_setup(path_file_from_dict(alternating(5, 0.05)).build())
+    g = build_graph(tp, samples=8)
+    path, _ = solve_graph(tp, g)
+    Q = np.array([g.q[i][k] for i, k in enumerate(path)])
+    c = np.array([g.cost[i][k] for i, k in enumerate(path)])
+    cont = np.array([bool(g.E[i][path[i], path[i + 1]]) for i in range(tp.W - 1)])
+    Q2, c2, st = minimax_refine(tp, Q, c, cont, window=3, outer=4)
+    assert np.max(c2) <= np.max(c)
+    np.testing.assert_allclose(c2, tp.costs(np.arange(tp.W), Q2), rtol=1e-12)
+    steps = np.max(np.abs(np.diff(Q2, axis=0)), axis=1)
+    assert np.all(steps[cont] <= tp.max_joint_step)
+    assert np.all(tp.feasible(np.arange(tp.W), Q2))
+    moved = np.flatnonzero(np.any(Q2 != Q, axis=1))
+    assert moved.size == 0 or moved.max() - moved.min() < 3 * st["minimax_accepted"]
