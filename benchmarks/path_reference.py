@@ -29,10 +29,10 @@ from scipy.spatial import cKDTree
 
 
 def _rotvec_err(R, Rt):
-    """(B, 3) rotation error log(Rt R^T) approximated by the skew part (exact enough near 0)."""
-    E = Rt @ np.swapaxes(R, 1, 2)
-    v = 0.5 * np.stack([E[:, 2, 1] - E[:, 1, 2], E[:, 0, 2] - E[:, 2, 0], E[:, 1, 0] - E[:, 0, 1]], axis=1)
-    return v
+    """(B, 3) rotation error log(Rt R^T) (rotation vector, base axes; scipy's, exact at any angle)."""
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.from_matrix(Rt @ np.swapaxes(R, 1, 2)).as_rotvec()
 
 
 def _pose_err(robot, Q, T):
@@ -40,7 +40,7 @@ def _pose_err(robot, Q, T):
     return np.concatenate([T[:, :3, 3] - F[:, :3, 3], _rotvec_err(F[:, :3, :3], T[:, :3, :3])], axis=1)
 
 
-def ik_fixed_joint(robot, T, seeds, fixed: int, iters: int = 40, h: float = 1e-7):
+def ik_fixed_joint(robot, T, seeds, fixed: int, iters: int = 60, h: float = 1e-7):
     """Gauss-Newton on the 6-D pose error with joint ``fixed`` held: (q (B, n), converged (B,))."""
     q = seeds.copy()
     free = [j for j in range(robot.n) if j != fixed]
