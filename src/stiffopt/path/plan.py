@@ -193,7 +193,7 @@ def _pursuit_starts(tp: Toolpath, g: "PathGraph", Q: Array, c: Array, cont: NDAr
         if not (np.all(tp.node_free(P)) and np.all(joined(tp, np.arange(W - 1), P[:-1], P[1:]))):
             continue
         P2, c2, st = minimax_refine(tp, P, cp, ok_cont)
-        stats["pursuit_minimax_accepted"] = stats.get("pursuit_minimax_accepted", 0) + st["minimax_accepted"]
+        stats["pursuit_minimax_accepted"] = stats.get("pursuit_minimax_accepted", 0) + st.get("minimax_accepted", 0)
         if np.max(c2) < np.max(c):
             Q, c, cont = P2, c2, ok_cont.copy()
     return Q, c, cont
