@@ -127,9 +127,11 @@ sys.path.insert(0, sys.argv[1])
 import numpy as np
 from stiffopt.path import path_file_from_dict, plan_path, toolpath_from_setup
 cases = json.loads(sys.stdin.read())
-# warm-up: numba compilation and imports, outside the timings
-d = json.loads(json.dumps(cases[0][1])); d["path"]["waypoints"] = d["path"]["waypoints"][:2]
-s = path_file_from_dict(d).build(); plan_path(toolpath_from_setup(s), samples=4, refine_iters=1)
+# warm-up: numba compilation and imports (every path kind), outside the timings
+for name in dict.fromkeys(c[0] for c in cases):
+    d = json.loads(json.dumps(next(c[1] for c in cases if c[0] == name)))
+    d["path"]["waypoints"] = d["path"]["waypoints"][:3]
+    s = path_file_from_dict(d).build(); plan_path(toolpath_from_setup(s), samples=4, refine_iters=2)
 out = []
 for name, d, seed in cases:
     d["search"]["seed"] = seed

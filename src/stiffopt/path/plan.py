@@ -148,7 +148,8 @@ def _waypoint_optima(g: "PathGraph", Q: Array, c: Array, best: Array | None = No
     return out, out_q
 
 
-PURSUIT_STARTS = 3
+PURSUIT_STARTS = 2
+PURSUIT_REACH = 1.3  # chains whose raw worst cost is above this times the path's are not refined
 
 
 def _above(c: Array, best: Array, rel: float = 1e-9) -> bool:
@@ -161,8 +162,9 @@ def _pursuit_starts(tp: Toolpath, g: "PathGraph", Q: Array, c: Array, cont: NDAr
     """More starts for the minimax when the path is above its lower bound: from the optimum of
     the waypoint with the worst own optimum, on every IK branch found there, a
     :func:`~stiffopt.path.sampling.pursuit_chain` towards each waypoint's cheapest sample of that
-    branch; the ``PURSUIT_STARTS`` chains with the lowest worst cost are refined by the minimax and
-    the best path kept (only continuous, collision-free chains are used)."""
+    branch; the ``PURSUIT_STARTS`` chains with the lowest worst cost (not above ``PURSUIT_REACH``
+    times the path's) are refined by the minimax and the best path kept (only continuous,
+    collision-free chains are used)."""
     from .refine import joined
     from .sampling import branch_codes, pursuit_chain
 
@@ -189,7 +191,9 @@ def _pursuit_starts(tp: Toolpath, g: "PathGraph", Q: Array, c: Array, cont: NDAr
     chains.sort(key=lambda x: x[0])
     stats["pursuit_chains"] = len(chains)
     ok_cont = np.ones(W - 1, bool)
-    for _, P, cp in chains[:PURSUIT_STARTS]:
+    for worst, P, cp in chains[:PURSUIT_STARTS]:
+        if worst > PURSUIT_REACH * np.max(c) if np.max(c) > 0 else worst > np.max(c) / PURSUIT_REACH:
+            break
         if not (np.all(tp.node_free(P)) and np.all(joined(tp, np.arange(W - 1), P[:-1], P[1:]))):
             continue
         P2, c2, st = minimax_refine(tp, P, cp, ok_cont)
