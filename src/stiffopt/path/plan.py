@@ -192,7 +192,8 @@ def _pursuit_starts(tp: Toolpath, g: "PathGraph", Q: Array, c: Array, cont: NDAr
     stats["pursuit_chains"] = len(chains)
     ok_cont = np.ones(W - 1, bool)
     for worst, P, cp in chains[:PURSUIT_STARTS]:
-        if worst > PURSUIT_REACH * np.max(c) if np.max(c) > 0 else worst > np.max(c) / PURSUIT_REACH:
+        reach = PURSUIT_REACH * np.max(c) if np.max(c) > 0 else np.max(c) / PURSUIT_REACH
+        if worst > reach:
             break
         if not (np.all(tp.node_free(P)) and np.all(joined(tp, np.arange(W - 1), P[:-1], P[1:]))):
             continue
