@@ -12,11 +12,11 @@ the refinement solves
                 sigma_min(q_i(z_i)) >= singularity margin
                 |z_i|_inf <= radius
 
-with scipy's SLSQP. ``q_i(z) = IK(q_i + N_i z)`` is the configuration on waypoint i's task manifold
+with scipy's SLSQP (joint-limit and singularity rows only where the trust region can reach them). ``q_i(z) = IK(q_i + N_i z)`` is the configuration on waypoint i's task manifold
 (position and tool axis, the tool rotation free when it is) reached from the tangent step
 ``N_i z``, ``N_i`` an orthonormal basis of the self-motion + free rotation at the start, so the task
-constraints hold by construction; gradients are central finite differences in z, which for every
-waypoint at once are 2 d batched IK + metric calls (the constraints of waypoint i depend on z_i
+constraints hold by construction; gradients are forward finite differences in z, which for every
+waypoint at once are d + 1 batched IK + metric calls (the constraints of waypoint i depend on z_i
 only). The SLSQP point is then checked exactly (IK converged, limits, singularity margin,
 collisions, drilling retract lines and transfers, milling interpolation on the path, the step limit
 with no tolerance) and accepted only if the worst cost drops; otherwise the step is halved
@@ -81,15 +81,14 @@ def _solve_window(tp: Toolpath, w: _Window, radius: float, h: float, maxiter: in
         dq = np.zeros((B, n, d))
         dc = np.zeros((B, d))
         ds = np.zeros((B, d))
-        for k in range(d):
+        for k in range(d):  # forward differences: d + 1 batched evaluations per point
             E = np.zeros((B, d))
             E[:, k] = h
             qp, cp, sp, okp = _evaluate(tp, w, Z + E)
-            qm, cm, sm, okm = _evaluate(tp, w, Z - E)
-            good = okp & okm & np.isfinite(cp) & np.isfinite(cm)
-            dq[good, :, k] = (qp[good] - qm[good]) / (2 * h)
-            dc[good, k] = (cp[good] - cm[good]) / (2 * h)
-            ds[good, k] = (sp[good] - sm[good]) / (2 * h)
+            good = okp & ok & np.isfinite(cp) & np.isfinite(c)
+            dq[good, :, k] = (qp[good] - q[good]) / h
+            dc[good, k] = (cp[good] - c[good]) / h
+            ds[good, k] = (sp[good] - sig[good]) / h
         big = 1e6  # an unevaluable waypoint: a large cost pushes SLSQP back
         c = np.where(np.isfinite(c), c, big)
         out = (q, c, sig, dq, dc, ds)
@@ -99,6 +98,12 @@ def _solve_window(tp: Toolpath, w: _Window, radius: float, h: float, maxiter: in
         return out
 
     joins = np.flatnonzero(w.cont_in)  # continuous joins inside the window: (joins[k], joins[k] + 1)
+    # joint-limit and singularity rows that the trust region can reach (|N z|_inf <= sqrt(d) radius)
+    reach = np.sqrt(d) * radius * np.max(np.abs(w.N), axis=(1, 2))  # (B,)
+    near_lo = (w.Q0 - lo) <= reach[:, None] + 1e-6
+    near_hi = (hi - w.Q0) <= reach[:, None] + 1e-6
+    sig0 = tp.sigma_min(w.idx, w.Q0)
+    near_sig = sig0 <= margin + 0.2
 
     def cons(x: Array) -> Array:
         q, c, sig, *_ = model(x)
@@ -113,7 +118,7 @@ def _solve_window(tp: Toolpath, w: _Window, radius: float, h: float, maxiter: in
         if w.right is not None:
             D = w.right - q[-1]
             parts += [s - D, s + D]
-        parts += [(q - lo).ravel(), (hi - q).ravel(), sig - margin]
+        parts += [(q - lo)[near_lo], (hi - q)[near_hi], (sig - margin)[near_sig]]
         return np.concatenate(parts)
 
     def cons_jac(x: Array) -> Array:
@@ -147,12 +152,11 @@ def _solve_window(tp: Toolpath, w: _Window, radius: float, h: float, maxiter: in
         L = np.zeros((B, n, nz + 1))
         for i in range(B):
             L[i, :, i * d:(i + 1) * d] = dq[i]
-        L = L.reshape(-1, nz + 1)
-        rows += [L, -L]
+        rows += [L[near_lo], -L[near_hi]]
         S = np.zeros((B, nz + 1))
         for i in range(B):
             S[i, i * d:(i + 1) * d] = ds[i]
-        rows.append(S)
+        rows.append(S[near_sig])
         return np.vstack(rows)
 
     q0, c0, *_ = model(np.zeros(B * d + 1))
@@ -202,7 +206,7 @@ def _accept(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], idx: N
 
 
 def minimax_refine(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], *, outer: int = 8,
-                   window: int = 60, radius: float = 0.3, h: float = 1e-4, maxiter: int = 40,
+                   window: int = 60, radius: float = 0.3, h: float = 1e-5, maxiter: int = 30,
                    incumbent: float | None = None) -> tuple[Array, Array, dict]:
     """Lower the worst cost of the path ``Q`` (W, n), node costs ``cost`` (W,), continuous joins
     ``cont`` (W - 1,) (module docstring); returns ``(Q, cost, stats)``; the worst cost never rises

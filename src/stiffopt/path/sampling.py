@@ -115,7 +115,7 @@ def _carry(tp: Toolpath, i: int, Q: Array) -> tuple[Array, Array]:
     return q, tp.costs(np.full(q.shape[0], i), q)
 
 
-def branch_cover(tp: Toolpath, i: int, rng: np.random.Generator, n_rot: int = 12, per_cell: int = 2
+def branch_cover(tp: Toolpath, i: int, rng: np.random.Generator, n_rot: int = 8, per_cell: int = 1
                  ) -> tuple[Array, Array]:
     """IK at waypoint i from seeds on every IK branch and rotation sector (module docstring):
     ``(q (K, n), cost (K,))`` of the feasible solutions (cost ``inf`` where it cannot be
@@ -160,7 +160,8 @@ def branch_cover(tp: Toolpath, i: int, rng: np.random.Generator, n_rot: int = 12
         robot, task.targets(phi), seeds)
     f = tp.feasible(np.full(m, i), qp, ok)
     q = qp[f]
-    return q, tp.costs(np.full(q.shape[0], i), q)
+    # the entry-point cost ranks them (a hole's stroke is followed only for the kept ones)
+    return q, tp.entry_costs(np.full(q.shape[0], i), q)
 
 
 def _cover_keep(tp: Toolpath, i: int, q: Array, c: Array, tol: float, sectors: int = 6) -> tuple[Array, Array]:
@@ -218,10 +219,13 @@ def sample_waypoints(tp: Toolpath, samples: int = 24, seed: int = 0, perturb: fl
         q, c = _keep(qa, ca, tol, samples)
         # every branch and rotation sector, whatever the seeds above reached
         qb, cb = branch_cover(tp, i, rng)
-        qb, cb = _cover_keep(tp, i, np.vstack([qa, qb]), np.r_[ca, cb], tol)
+        qb, cb = _cover_keep(tp, i, qb, cb, tol)
         if qb.shape[0]:
             qb, cb = _keep(qb, cb, tol, qb.shape[0], first=q)
-            q, c = np.vstack([q, qb]), np.r_[c, cb]
+            if tp.tasks[i].stroke is not None:
+                cb = tp.costs(np.full(qb.shape[0], i), qb)
+            f = np.isfinite(cb)
+            q, c = np.vstack([q, qb[f]]), np.r_[c, cb[f]]
         own_q.append(q)
         own_c.append(c)
     # carry chains forward, then backward: a diverse subset of the neighbour's samples (its own
