@@ -54,6 +54,7 @@ def without_minimax(monkeypatch):
     import stiffopt.path.plan as plan
 
     monkeypatch.setattr(plan, "minimax_refine", lambda tp, Q, c, cont, **k: (Q, c, {}))
+    monkeypatch.setattr(plan, "_pursuit_starts", lambda tp, g, Q, c, cont, best, stats: (Q, c, cont))
 
 
 # ---------------------------------------------------------------------- messages
