@@ -26,9 +26,9 @@ import yaml
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from path_reference import reference_path  # noqa: E402
+from path_reference import reference_path
 
-from stiffopt.path import path_file_from_dict, plan_path, toolpath_from_setup  # noqa: E402
+from stiffopt.path import path_file_from_dict, plan_path, toolpath_from_setup
 
 PROC = {"tolerance": {"type": "cylinder", "radius": 0.5e-3, "length": 5e-3},
         "wrench": {"type": "gaussian", "mean": [0, 0, -50, 0, 0, 0], "std": [0, 0, 5, 0, 0, 0]}}

@@ -13,7 +13,12 @@ import yaml
 
 from stiffopt.optimise.branches import branch_label
 from stiffopt.path import path_file_from_dict, plan_path, toolpath_from_setup
-from stiffopt.path.export import read_joint_trajectory, read_reconfigurations, to_jsonable, write_path_outputs
+from stiffopt.path.export import (
+    read_joint_trajectory,
+    read_reconfigurations,
+    to_jsonable,
+    write_path_outputs,
+)
 from stiffopt.path.problem import distinct_digits
 from stiffopt.path.reconfigure import motion_collision_free, plan_motion
 
@@ -51,7 +56,7 @@ def check_path(tp, res):
 
 
 def without_minimax(monkeypatch):
-    import stiffopt.path.plan as plan
+    from stiffopt.path import plan
 
     monkeypatch.setattr(plan, "minimax_refine", lambda tp, Q, c, cont, **k: (Q, c, {}))
     monkeypatch.setattr(plan, "_pursuit_starts", lambda tp, g, Q, c, cont, best, stats: (Q, c, cont))
@@ -217,13 +222,13 @@ def test_reconfigurations_planned_and_flagged_in_both_exports(tmp_path):
     assert len(res.reconfigurations) == 1  # joint 1 cannot turn 390 degrees
     r = res.reconfigurations[0]
     assert r.motion is not None, r.plan_note
-    R, ok, _ = tp.retract_configs(res.q[[r.after, r.after + 1]])
+    R, _, _ = tp.retract_configs(res.q[[r.after, r.after + 1]])
     np.testing.assert_allclose(r.motion[0], R[0])
     np.testing.assert_allclose(r.motion[-1], R[1])
     assert motion_collision_free(tp, r.motion, 0.002)
     assert r.times[-1] > 0
     write_path_outputs(tmp_path, tp, res, feed_rate=0.05, velocity_scale=0.5, figures=False)
-    names, q, t = read_joint_trajectory(tmp_path / "joint_trajectory.yaml")
+    _, q, t = read_joint_trajectory(tmp_path / "joint_trajectory.yaml")
     recs = read_reconfigurations(tmp_path / "joint_trajectory.yaml")
     assert len(recs) == 1 and recs[0]["after_waypoint"] == r.after
     s, e = recs[0]["start_point"], recs[0]["end_point"]
@@ -240,7 +245,8 @@ def test_reconfigurations_planned_and_flagged_in_both_exports(tmp_path):
     assert vel.shape == q.shape
     assert np.all(np.abs(vel) <= v * (1 + 1e-9))
     assert not vel[s].any() and not vel[e].any() and not vel[0].any() and not vel[-1].any()
-    rows = list(csv.DictReader(open(tmp_path / "trajectory.csv")))
+    with open(tmp_path / "trajectory.csv") as f:
+        rows = list(csv.DictReader(f))
     assert len(rows) == q.shape[0]
     flagged = [k for k, row in enumerate(rows) if row["reconfiguration"] == "1"]
     assert flagged == list(range(s, e + 1))

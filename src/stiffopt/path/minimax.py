@@ -122,7 +122,7 @@ def _solve_window(tp: Toolpath, w: _Window, radius: float, h: float, maxiter: in
         return np.concatenate(parts)
 
     def cons_jac(x: Array) -> Array:
-        q, c, sig, dq, dc, ds = model(x)
+        _, _, _, dq, dc, ds = model(x)
         rows = []
         nz = B * d
 
@@ -159,7 +159,7 @@ def _solve_window(tp: Toolpath, w: _Window, radius: float, h: float, maxiter: in
         rows.append(S[near_sig])
         return np.vstack(rows)
 
-    q0, c0, *_ = model(np.zeros(B * d + 1))
+    _, c0, *_ = model(np.zeros(B * d + 1))
     x0 = np.r_[np.zeros(B * d), float(np.max(c0))]
     bounds = [(-radius, radius)] * (B * d) + [(None, None)]
     res = minimize(lambda x: x[-1], x0, jac=lambda x: np.r_[np.zeros(B * d), 1.0], method="SLSQP",
@@ -170,8 +170,8 @@ def _solve_window(tp: Toolpath, w: _Window, radius: float, h: float, maxiter: in
     return Z, qz, int(res.nit), bool(np.max(cz) < x0[-1] - 1e-9 * max(abs(x0[-1]), 1.0))
 
 
-def _accept(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], idx: NDArray[np.int_], qn: Array,
-            incumbent: float | None = None) -> tuple[bool, Array]:
+def _accept(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], idx: NDArray[np.int_], qn: Array
+            ) -> tuple[bool, Array]:
     """Exact check of new configurations ``qn`` at waypoints ``idx``: ``(ok, their costs)``."""
     ok = tp.feasible(idx, qn, np.all(np.isfinite(qn), axis=1))
     if not np.all(ok):
@@ -186,11 +186,8 @@ def _accept(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], idx: N
     Qt[idx] = qn
     ct = cost.copy()
     ct[idx] = cn
-    if incumbent is not None:  # an infeasible start: feasible now and better than the incumbent path
-        if not np.max(ct) < incumbent - 1e-12 * max(abs(incumbent), 1.0):
-            return False, cost[idx]
     # the window's worst cost drops and the path's does not rise
-    elif not (np.max(cn) < np.max(cost[idx]) - 1e-12 * max(abs(np.max(cost)), 1.0) and np.max(ct) <= np.max(cost)):
+    if not (np.max(cn) < np.max(cost[idx]) - 1e-12 * max(abs(np.max(cost)), 1.0) and np.max(ct) <= np.max(cost)):
         return False, cost[idx]
     if not np.all(tp.node_free(qn)):
         return False, cost[idx]
@@ -206,24 +203,16 @@ def _accept(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], idx: N
 
 
 def minimax_refine(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_], *, outer: int = 8,
-                   window: int = 60, radius: float = 0.3, h: float = 1e-5, maxiter: int = 30,
-                   incumbent: float | None = None) -> tuple[Array, Array, dict]:
+                   window: int = 60, radius: float = 0.3, h: float = 1e-5, maxiter: int = 30
+                   ) -> tuple[Array, Array, dict]:
     """Lower the worst cost of the path ``Q`` (W, n), node costs ``cost`` (W,), continuous joins
     ``cont`` (W - 1,) (module docstring); returns ``(Q, cost, stats)``; the worst cost never rises
-    and every continuous join stays continuous.
-
-    ``incumbent``: the start may violate the step limit on its continuous joins (a path of the
-    graph with the joins relaxed); the first accepted point must then satisfy every constraint and
-    have a worst cost below ``incumbent`` (the whole path is one window; ``stats["minimax_feasible"]``
-    says whether that happened, else the start is returned unchanged)."""
+    and every continuous join stays continuous."""
     Q, cost = Q.copy(), cost.copy()
     W = Q.shape[0]
     stats = {"minimax_iterations": 0, "minimax_accepted": 0, "minimax_slsqp_iterations": 0}
     if not np.all(np.isfinite(cost)):
         return Q, cost, stats
-    if incumbent is not None:
-        window = W
-        stats["minimax_feasible"] = False
     r = radius
     for _ in range(outer):
         stats["minimax_iterations"] += 1
@@ -236,25 +225,21 @@ def minimax_refine(tp: Toolpath, Q: Array, cost: Array, cont: NDArray[np.bool_],
                     Q[z + 1].copy() if z < W - 1 and cont[z] else None)
         Z, qn, nit, dropped = _solve_window(tp, w, r, h, maxiter)
         stats["minimax_slsqp_iterations"] += nit
-        if not dropped and incumbent is None:  # SLSQP found no lower point: a smaller radius will not
+        if not dropped:  # SLSQP found no lower point: a smaller radius will not
             break
         accepted = False
         for alpha in (1.0, 0.5, 0.25, 0.125, 0.0625):
             if alpha != 1.0:
                 qn, okp = tp.project(idx, w.Q0 + np.einsum("bnd,bd->bn", w.N, alpha * Z), max_iter=20)
                 qn = np.where(okp[:, None], qn, np.nan)
-            ok, cn = _accept(tp, Q, cost, cont, idx, qn, incumbent)
+            ok, cn = _accept(tp, Q, cost, cont, idx, qn)
             if ok:
-                gain = np.inf if incumbent is not None else np.max(cost[idx]) - np.max(cn)
-                if incumbent is not None:
-                    incumbent, stats["minimax_feasible"] = None, True
+                gain = np.max(cost[idx]) - np.max(cn)
                 Q[idx], cost[idx] = qn, cn
                 stats["minimax_accepted"] += 1
                 accepted = True
                 break
         if not accepted:
-            if incumbent is not None:  # an infeasible start that did not become feasible and better
-                break
             r *= 0.25
             if r < 1e-3:
                 break

@@ -108,7 +108,7 @@ def plan_motion(tp, qa: Array, qb: Array, *, seed: int = 0, time_limit: float = 
         return None, f"not planned: OMPL RRT-Connect found no collision-free motion in {time_limit:g} s"
     motion[0], motion[-1] = qa, qb
     if not motion_collision_free(tp, motion, resolution):
-        return None, f"not planned: the RRT-Connect motion collides between its checked states"
+        return None, "not planned: the RRT-Connect motion collides between its checked states"
     return motion, f"OMPL RRT-Connect, {motion.shape[0]} joint-space waypoints, checked every {resolution:g} rad"
 
 
