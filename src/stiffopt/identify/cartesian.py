@@ -500,9 +500,12 @@ def identify_cartesian(
 
     for nm, v, kind, opt in (("sigma_displacement", sigma_displacement, "displacement", "--sigma-d"),
                              ("sigma_rotation", sigma_rotation, "rotation", "--sigma-r")):
+        if v is None:  # estimated from the residuals (REML)
+            continue
         hi, unit = BOUNDS[kind]
         # below 1e-12 the weights 1/sigma^2 overflow; above the bound no tracker is that noisy
-        if isinstance(v, bool) or not (np.isfinite(v) and SIGMA_MIN <= v <= hi):
+        if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not (
+                np.isfinite(v) and SIGMA_MIN <= v <= hi):
             raise InputError(f"{nm} ({opt}) must be in [{SIGMA_MIN:g}, {hi:.4g}] {unit}, got {v!r}")
     if not 0.0 < outlier_alpha < 1.0:
         raise InputError(f"outlier_alpha must be in (0, 1), got {outlier_alpha}")
