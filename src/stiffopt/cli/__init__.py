@@ -20,6 +20,7 @@ COMMANDS = {
     "metrics": "metrics_cmds", "evaluate": "metrics_cmds",
     "optimise": "optimise_cmds",
     "study": "study_cmds", "study-export": "study_cmds", "study-check": "study_cmds",
+    "recommend": "study_cmds",
     "identify": "identify_cmds", "validate": "identify_cmds", "tracking-error": "identify_cmds",
     "synthetic-log": "identify_cmds", "identify-cartesian": "identify_cmds",
     "design-measurements": "identify_cmds", "synthetic-measurements": "identify_cmds",

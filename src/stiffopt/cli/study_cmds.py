@@ -1,4 +1,5 @@
-"""Study commands: ``stiffopt study CONFIG --out DIR`` and ``stiffopt study-export DIR``."""
+"""Study commands: ``stiffopt study CONFIG --out DIR``, ``stiffopt study-export DIR`` and
+``stiffopt recommend DIR``."""
 
 from __future__ import annotations
 
@@ -120,3 +121,71 @@ def study_check_cmd(
         raise StoreError(f"the results store in {str(out)!r} is damaged ({len(report.problems)} "
                          f"problems); run 'stiffopt study-check {str(out)} --repair' to salvage the "
                          f"intact rows")
+
+
+def parse_tolerance(text: str) -> dict:
+    """``--placement-tolerance``: ``XYZ`` (m) or ``XYZ,RPY_DEG`` (m, deg)."""
+    from stiffopt.errors import InputError
+
+    parts = [p.strip() for p in str(text).split(",")]
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        vals = []
+    if len(vals) not in (1, 2) or not all(0 <= v < float("inf") for v in vals):
+        raise InputError(f"--placement-tolerance {str(text)[:60]!r}: give XYZ (m) or XYZ,RPY_DEG "
+                         f"(m, deg), numbers >= 0, e.g. 0.005 or 0.005,1.0")
+    if vals[0] > 0.5 or (len(vals) == 2 and vals[1] > 30):
+        raise InputError(f"--placement-tolerance {str(text)[:60]!r}: at most 0.5 m and 30 deg")
+    out = {"xyz": vals[0]}
+    if len(vals) == 2:
+        out["rpy_deg"] = vals[1]
+    return out
+
+
+@app.command("recommend")
+def recommend_cmd(
+    out: Annotated[Path, typer.Argument(help="Results folder of a study.")],
+    placement_tolerance: Annotated[Optional[str], typer.Option(
+        "--placement-tolerance", help="Misplacement half-widths per base axis: XYZ in m, or XYZ,RPY_DEG "
+                                      "(default: the study's placement_tolerance).")] = None,
+    margin: Annotated[Optional[list[str]], typer.Option(
+        "--margin", help="NAME=VALUE replacing a search margin for the ranking (repeatable): "
+                         "joint_limit=10deg, singularity=0.02, clearance=5mm; the holes are "
+                         "re-optimised under it.")] = None,
+    json_out: Annotated[bool, typer.Option("--json", help="Print recommended.json instead of the summary.")] = False,
+    workers: Annotated[Optional[int], typer.Option(help="Worker processes (default: all cores).")] = None,
+    scheduler: Annotated[Optional[str], typer.Option(
+        help="Dask scheduler address (tcp://host:8786), or 'local' for a local Dask cluster.")] = None,
+) -> None:
+    """Re-rank a study's placements from its store (misplacement test, margins), computing only
+    the re-optimisations the store lacks; rewrites report/recommended.json and recommended.txt."""
+    import json
+
+    from stiffopt.study import load_results
+    from stiffopt.study.report import REPORT_DIR, _jsonable, _write, recommendation, recommendation_text
+    from stiffopt.study.robust import parse_margin
+    from stiffopt.study.runner import recommend_results
+
+    tol = parse_tolerance(placement_tolerance) if placement_tolerance is not None else None
+    margins = dict(parse_margin(m) for m in margin) if margin else None
+    t0 = time.perf_counter()
+    rset = recommend_results(out, tolerance=tol, margins=margins, workers=workers, scheduler=scheduler)
+    res = load_results(out)
+    rec = recommendation(res, rset)
+    rec["recommend_elapsed_s"] = time.perf_counter() - t0
+    rec["recommend_computed"] = rset.computed
+    from stiffopt.fileio import ensure_dir
+
+    rep = ensure_dir(Path(out) / REPORT_DIR, "report folder") or Path(out) / REPORT_DIR
+    text = json.dumps(_jsonable(rec), indent=2)
+    _write(Path(out) / REPORT_DIR / "recommended.json", text)
+    line = recommendation_text(rec)
+    _write(Path(out) / REPORT_DIR / "recommended.txt", line + "\n")
+    if json_out:
+        typer.echo(text)
+    else:
+        typer.echo(line)
+        typer.echo(f"why: {rec['why']}")
+        typer.echo(f"{rset.computed} re-optimisations computed, the rest read from the store; "
+                   f"{time.perf_counter() - t0:.1f} s")

@@ -190,7 +190,8 @@ class StudyContext:
 
             return evaluate_path(self, job, self.path_sources[job.source])
 
-        opts = SearchOptions(seed=job.seed, **self.search)
+        search = {**self.search, **(getattr(job, "search", None) or {})}
+        opts = SearchOptions(seed=job.seed, **search)
         task = Task(np.asarray(job.T_base_target, float), free_rotation=self.free_rotation,
                     stroke=self.stroke)
         checker = self._checker(job, opts)
@@ -205,7 +206,7 @@ class StudyContext:
                 if seeds:
                     base = NumericIK(max_iter=opts.ik_iters, margin=opts.limit_margin)
                     o = SearchOptions(seed=job.seed, ik=SeededIK(base, np.asarray(seeds, float)),
-                                      **self.search)
+                                      **search)
                     return optimise(self.robot, task, metric, self.process, options=o, checker=checker), ""
                 if not shared:
                     shared.append(search_pool(self.robot, task, opts, checker=checker))
@@ -221,7 +222,8 @@ class StudyContext:
                     res, why = run(metric, name)
                     results[name] = res
                     out[name] = _metric_entry(res, why)
-            self._reconcile(out, results, task, opts, checker)
+            if not getattr(job, "only_seeded", False):
+                self._reconcile(out, results, task, opts, checker)
         else:
             res, why = run(self.metrics[0], self.metric_names[0])
             out[self.metric_names[0]] = _metric_entry(res, why)

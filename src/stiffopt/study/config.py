@@ -218,20 +218,65 @@ class TaskOptions(_Spec):
     stroke: StrokeSpec | None = None
 
 
-class MarginsSpec(_Spec):
-    """Margins a recommended placement's best configurations keep: ``joint_limit`` (rad, default 10
-    deg), ``singularity`` (smallest singular value of the task Jacobian), ``clearance`` (m)."""
+#: the margins every optimum of a study keeps unless its ``search:`` says otherwise (search
+#: constraints, thesis 7.7: an optimum on a joint limit, at a singularity or touching an obstacle
+#: leaves the motion planner no room): 5 deg from every joint limit (``search.limit_margin``, rad),
+#: task-Jacobian smallest singular value 0.02 (``search.singularity_margin``), 5 mm clearance
+#: (``search.clearance``, m). Why these values: docs/study.md, "Margins".
+STUDY_MARGINS = {"limit_margin": 0.08726646259971647, "singularity_margin": 0.02, "clearance": 0.005}
 
-    joint_limit: Annotated[float, Field(ge=0)] = 0.17453292519943295
-    singularity: Annotated[float, Field(ge=0)] = 0.02
-    clearance: Annotated[float, Field(ge=0)] = 0.005
+
+class PlacementToleranceSpec(_Spec):
+    """How far a bolted vice (or any placement frame) may really sit from where it was planned:
+    ``xyz`` (m) on each base axis and ``rpy_deg`` (deg) about each base axis through the frame's
+    origin, as +- half-widths. A number alone is ``xyz`` (m)."""
+
+    xyz: Annotated[float, Field(ge=0, le=0.5)] = 0.005
+    rpy_deg: Annotated[float, Field(ge=0, le=30)] = 1.0
+
+
+class RobustSpec(_Spec):
+    """The misplacement test of the leading placements (``docs/study.md``, "Robust"): ``samples``
+    seeded misplacements within ``placement_tolerance`` per placement, every hole re-optimised at
+    each (warm-started from the nominal optima, ``starts`` random starts more, ``refine`` kept);
+    ``candidates`` placements (best nominal first) are tested, more (up to ``max_candidates``)
+    while none of them is robustly within."""
+
+    samples: Annotated[int, Field(ge=1, le=4096)] = 16
+    candidates: Annotated[int, Field(ge=1, le=10000)] = 8
+    max_candidates: Annotated[int, Field(ge=1, le=10000)] = 64
+    starts: Annotated[int, Field(ge=1)] = 16
+    refine: Annotated[int, Field(ge=1)] = 2
+
+
+class PlacementRefineSpec(_Spec):
+    """Continuous refinement of the vice pose around the best ``cells`` robust grid placements:
+    ``x, y`` within ``+- xy_range`` (m; default half the grid step) and the table outline, ``z``
+    raised by ``0..z_range`` (m, a riser), yaw within ``+- yaw_range_deg``; objective the robust
+    value (every evaluation re-optimises the holes at every misplacement sample); scipy's
+    derivative-free ``method`` with at most ``max_evaluations`` evaluations per cell."""
+
+    enabled: bool = True
+    cells: Annotated[int, Field(ge=1, le=100)] = 2
+    max_evaluations: Annotated[int, Field(ge=1, le=10000)] = 16
+    method: Literal["Nelder-Mead", "Powell", "COBYLA"] = "Nelder-Mead"
+    xy_range: Annotated[float, Field(ge=0)] | None = None
+    z_range: Annotated[float, Field(ge=0)] = 0.0
+    yaw_range_deg: Annotated[float, Field(ge=0, le=180)] = 10.0
+
+
+#: study keys that only change the recommendation, not any target's result: left out of the
+#: store's config hash (editing them resumes), kept in the store's ``recommend`` metadata
+RECOMMEND_KEYS = ("placement_tolerance", "robust", "refine_placement")
 
 
 class StudySpec(_Spec):
-    """A whole study (see the module docstring). ``placement_tolerance`` (m): how far a workpiece
-    may sit from its planned placement (the recommendation maximises the worst value over that
-    neighbourhood; default the grid step); ``required_probability``: the level P(m^2 <= 1) must
-    reach for a verdict "within"."""
+    """A whole study (see the module docstring). ``placement_tolerance``: how far a workpiece may
+    really sit from its planned placement (:class:`PlacementToleranceSpec`); ``robust``: the
+    misplacement test of the leading placements; ``refine_placement``: the continuous vice-pose
+    refinement; ``required_probability``: the level P(m^2 <= 1) must reach for a verdict "within".
+    The search's ``limit_margin``, ``singularity_margin`` and ``clearance`` default to
+    :data:`STUDY_MARGINS` in a study: they are the margins every reported optimum keeps."""
 
     name: Annotated[str, Field(max_length=200)] = "study"
     seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
@@ -246,8 +291,9 @@ class StudySpec(_Spec):
     targets: Annotated[list[TargetSource], Field(min_length=1)]
     table: TableSpec | None = None
     neighbour_seeding: SeedingSpec = SeedingSpec()
-    placement_tolerance: Annotated[float, Field(gt=0)] | None = None
-    recommend_margins: MarginsSpec = MarginsSpec()
+    placement_tolerance: PlacementToleranceSpec = PlacementToleranceSpec()
+    robust: RobustSpec = RobustSpec()
+    refine_placement: PlacementRefineSpec = PlacementRefineSpec()
     required_probability: Annotated[float, Field(gt=0, lt=1)] = 0.95
     limits: LimitsSpec = LimitsSpec()
 
@@ -257,9 +303,20 @@ class StudySpec(_Spec):
         # a study never stops at one singular target: unless the file says otherwise, such a
         # target is unreachable (SearchSpec's own default is to raise)
         if isinstance(data, dict):
+            if "recommend_margins" in data:
+                raise ValueError("recommend_margins: removed; the margins a recommendation keeps are "
+                                 "the search's constraints: set search.limit_margin (rad), "
+                                 "search.singularity_margin and search.clearance (m)")
             search = data.get("search")
-            if search is None or (isinstance(search, dict) and "on_singular" not in search):
-                data = {**data, "search": {**(search or {}), "on_singular": "unreachable"}}
+            if search is None or isinstance(search, dict):
+                search = {**(search or {})}
+                search.setdefault("on_singular", "unreachable")
+                for k, v in STUDY_MARGINS.items():  # the study's margins (see STUDY_MARGINS)
+                    search.setdefault(k, v)
+                data = {**data, "search": search}
+            tol = data.get("placement_tolerance")
+            if isinstance(tol, (int, float)) and not isinstance(tol, bool):
+                data = {**data, "placement_tolerance": {"xyz": tol}}
         return data
 
     @field_validator("metrics", mode="before")
@@ -348,8 +405,12 @@ class Study:
         (so an explicit default and an omitted key hash alike), plus ``_files``: the SHA-256 of
         every mesh file (so that the store's config hash changes when a mesh changes)."""
         data = self.spec.model_dump(mode="json", exclude_defaults=True)
-        # kept explicitly: its study default differs from SearchSpec's (see _study_defaults)
+        # kept explicitly: their study defaults differ from SearchSpec's (see _study_defaults)
         data.setdefault("search", {})["on_singular"] = self.spec.search.on_singular
+        for k in STUDY_MARGINS:
+            data["search"][k] = getattr(self.spec.search, k)
+        for k in RECOMMEND_KEYS:  # the recommendation's settings: not part of a target's result
+            data.pop(k, None)
         files = {}
         for t in self.spec.targets:
             if t.type == "mesh":
@@ -361,6 +422,11 @@ class Study:
                     raise FileFormatError(f"targets mesh file: {str(p)!r} does not exist") from None
         data["_files"] = files
         return data
+
+    def recommend_settings(self) -> dict[str, Any]:
+        """The settings that only change the recommendation (:data:`RECOMMEND_KEYS`), as JSON data
+        with their defaults."""
+        return {k: getattr(self.spec, k).model_dump(mode="json") for k in RECOMMEND_KEYS}
 
     def config_json(self) -> str:
         """Canonical JSON of :meth:`normalised` (sorted keys): what the store hashes."""

@@ -48,7 +48,11 @@ class Job:
         source: target source index (which ``targets:`` entry; picks workpiece obstacles).
         T_base_frame: (4, 4) nested list, the placement frame that the source's obstacles are in.
         seed: the target's random seed (from the study seed and the target index).
-        q_seeds: extra start configurations (neighbour seeding), per metric name.
+        q_seeds: extra start configurations (neighbour seeding, warm starts), per metric name.
+        search: search options overriding the study's for this job (the misplacement test's
+            fewer starts, a stricter margin), ``{}`` for none.
+        only_seeded: optimise only the metrics of ``q_seeds`` and leave the others out (the
+            misplacement test needs the primary metric only).
     """
 
     target: int
@@ -57,6 +61,8 @@ class Job:
     T_base_frame: list
     seed: int
     q_seeds: dict = field(default_factory=dict)
+    search: dict = field(default_factory=dict)
+    only_seeded: bool = False
 
 
 def target_seed(study_seed: int, target: int) -> int:

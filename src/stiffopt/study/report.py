@@ -33,85 +33,157 @@ def _num(v):
 
 
 def _placement_entry(res: StudyResults, r, level: float) -> dict:
-    from ..verdict import verdict
-
+    """A ranked placement as JSON data (see :func:`recommendation`)."""
     p = r.summary
-    v = verdict(res.primary, p.value, level)
-    vr = verdict(res.primary, r.robust_value, level)
-    return {"placement": p.placement, "source": p.source, "position": p.position,
-            "orientation": p.orientation, "orientation_name": p.orientation_name,
-            "xyz": [float(x) for x in p.xyz], "distance": p.distance, "value": p.value,
-            "robust_value": r.robust_value, "within": None if v is None else v.within,
-            "robust_within": None if vr is None else vr.within,
-            "neighbours": [int(x) for x in r.neighbours], "unreachable_neighbours": r.unreachable_neighbours,
-            "missing_neighbours": r.missing_neighbours,
-            "margins": {k: _num(x) for k, x in r.margins.items()}, "margins_ok": r.margins_ok}
+    pl = next(q for q in res.placements if q["placement"] == p.placement)
+    out = {"placement": p.placement, "source": p.source, "position": p.position,
+           "orientation": p.orientation, "orientation_name": p.orientation_name,
+           "xyz": [float(x) for x in p.xyz], "distance": p.distance,
+           "T_base_vice": np.asarray(pl["T_base_frame"], float).tolist(),
+           "value": r.value, "within": r.within, "tested": r.tested,
+           "robust_value": _num(r.robust_value) if r.tested else None,
+           "robust_within": r.robust_within,
+           "p95": _num(r.robust.p95) if r.tested else None,
+           "n_samples": len(r.robust.samples) if r.tested else 0,
+           "n_within": r.robust.n_within if r.tested else None,
+           "margins": {k: _num(x) for k, x in r.margins.items()},
+           "margin_score": _num(r.margin_score),
+           "grid_screen": {"value": _num(r.screen_value), "unreachable_neighbours": r.screen_unreachable}}
+    return out
 
 
-def recommendation(res: StudyResults) -> dict:
+def _holes(res: StudyResults, r) -> list[dict]:
+    """Per hole of a ranked placement: its target pose and the optimal configuration (the study's
+    own, or re-optimised under changed margins)."""
+    idx = np.flatnonzero(res.placement == r.summary.placement)
+    m = res.metrics[res.primary]
+    out = []
+    for j, t in enumerate(idx):
+        h = r.robust.nominal_holes[j] if r.tested else None
+        q = h.q if h is not None else [float(v) for v in m.q_best[t]]
+        val = h.value if h is not None else float(m.best[t])
+        mg = h.margins if h is not None else (res.margins[t] or {})
+        out.append({"target": int(t), "hole": int(res.hole[t]), "best_metric": val,
+                    "T_base_target": res.T_base_target[t].tolist(), "q_best": [float(v) for v in q],
+                    "margins": {k: _num(v) for k, v in (mg or {}).items()},
+                    "metrics": {n: _num(res.metrics[n].best[t]) for n in res.metric_names}})
+    return out
+
+
+def recommendation(res: StudyResults, rset=None) -> dict:
     """The recommended placement as JSON data (``placement: None`` when none is fully reachable).
 
-    Keys: ``metric``, ``unit``, ``better``, ``aggregate``; the placement (``placement``, ``source``,
-    ``position``, ``orientation``, ``orientation_name``, ``xyz`` (m, base frame), ``distance`` (m));
-    ``value`` (nominal: the aggregated hole value at the placement), ``robust_value`` (the worst
-    value over the placement and its neighbours within ``placement_tolerance``), ``within`` and
-    ``robust_within`` (verdicts, None for metrics without a requirement), ``margins`` (smallest over
-    the holes' best configurations: ``joint_limit`` rad, ``singularity``, ``clearance`` m; None =
-    unbounded), ``required_margins``, ``margins_ok``, ``neighbours``, ``unreachable_neighbours``,
-    ``placement_tolerance`` (m per base axis), ``targets`` (per hole: best value, ``q_best`` rad),
-    ``runners_up`` (the next placements in the ranking) and ``why`` (the choice in words).
+    ``rset``: a :class:`~stiffopt.study.recommend.RecommendationSet` (default: the one the store
+    holds, :meth:`StudyResults.recommendation_set`).
+
+    Keys: ``metric``, ``unit``, ``better``, ``aggregate``, ``placement_tolerance`` (``xyz`` m,
+    ``rpy_deg`` deg, per base axis), ``robust`` (the test's settings), ``required_margins`` (the
+    search's constraints: ``joint_limit`` rad, ``singularity``, ``clearance`` m); the placement
+    (``placement``, ``source``, ``position``, ``orientation``, ``orientation_name``, ``xyz`` (m, base
+    frame), ``distance`` (m), ``T_base_vice`` (4, 4, base frame)); ``value`` (nominal aggregated
+    value), ``within``, ``robust_value`` (worst over the nominal pose and the misplacement samples),
+    ``p95``, ``robust_within``, ``n_samples``, ``n_within``, ``misplacements`` (every sample: the
+    misplacement ``[dx dy dz m, droll dpitch dyaw rad]`` and its value), ``margins`` (smallest over
+    the holes' optima), ``sample_margins`` (smallest over every sample's optima), ``targets`` (per
+    hole: ``T_base_target``, ``q_best`` rad, value, margins, every metric's best), ``runners_up``,
+    ``best_nominal``, ``margin_tradeoff`` (best value with and without the margins),
+    ``refined`` (the continuous placement refinement), ``rule`` (the deciding rule) and ``why``.
     """
     from .export import metric_unit, required_level
-    from .results import DEFAULT_MARGINS
 
     level = required_level(res)
-    ranked = res.recommend()
-    need = {**DEFAULT_MARGINS, **(res.config.get("recommend_margins") or {})}
+    rset = rset if rset is not None else res.recommendation_set()
+    ranked = rset.ranked
+    st = rset.settings
     out: dict = {"metric": res.primary, "unit": metric_unit(res.primary),
                  "better": res.metrics[res.primary].better,
                  "aggregate": res.config.get("aggregate", "worst"),
-                 "placement_tolerance": [float(x) for x in res.placement_tolerance()],
-                 "required_margins": need, "required_probability": level}
+                 "placement_tolerance": {"xyz": st.xyz, "rpy_deg": float(np.degrees(st.rpy))},
+                 "robust": st.describe(), "required_probability": level,
+                 "required_margins": ranked[0].required_margins if ranked else None,
+                 "joint_names": list(res.joint_names)}
     if not ranked:
         out.update(placement=None, reason="no placement has all of its targets reachable",
-                   runners_up=[], why="no placement has all of its targets reachable")
+                   runners_up=[], why="no placement has all of its targets reachable", rule=None)
         return out
     best = ranked[0]
     out.update(_placement_entry(res, best, level))
-    idx = np.flatnonzero(res.placement == best.summary.placement)
-    holes = [{"target": int(t), "hole": int(res.hole[t]), "best_metric": float(res.best_metric[t]),
-              "q_best": [float(v) for v in res.metrics[res.primary].q_best[t]],
-              "margins": {k: _num(v) for k, v in (res.margins[t] or {}).items()}} for t in idx]
-    out.update(n_targets=best.summary.n_targets, joint_names=list(res.joint_names), targets=holes,
-               runners_up=[_placement_entry(res, r, level) for r in ranked[1:6]])
+    if best.tested:
+        out["misplacements"] = [{"misplacement": [float(x) for x in smp.misplacement], "value": _num(smp.value),
+                                 "reached": smp.reached} for smp in best.robust.samples]
+        out["sample_margins"] = {k: _num(v) for k, v in best.robust.sample_margins.items()}
+    out.update(n_targets=best.summary.n_targets, targets=_holes(res, best),
+               runners_up=[_placement_entry(res, r, level) for r in ranked[1:6]],
+               tested=sum(1 for r in ranked if r.tested), fully_reachable=len(ranked),
+               test_note=rset.note, margin_tradeoff=rset.tradeoff, refined=rset.refined)
     sign = 1.0 if out["better"] == "lower" else -1.0
     nominal = min(ranked, key=lambda r: (sign * r.summary.value, r.summary.placement))
-    out["best_nominal"] = _placement_entry(res, nominal, level)  # the single best cell, for comparison
-    tol = ", ".join(f"{x * 1e3:.0f}" for x in res.placement_tolerance())
-    why = [f"of {len(ranked)} fully reachable placements, this one has the best worst value over its "
-           f"neighbourhood (placements within ({tol}) mm in base x, y, z, i.e. a workpiece up to that "
-           f"far off): {best.robust_value:.4g} (nominal {best.summary.value:.4g})"]
-    if best.unreachable_neighbours or best.missing_neighbours:
-        why.append(f"but {best.unreachable_neighbours} of its neighbours are not fully reachable and "
-                   f"{best.missing_neighbours} lie outside the study (no placement has a complete, "
-                   "fully reachable neighbourhood)")
-    if nominal is not best:
-        nb = nominal
-        why.append(f"the best single placement, {nb.summary.placement} ({nb.summary.orientation_name} at "
-                   f"x={nb.summary.xyz[0]:.3f} y={nb.summary.xyz[1]:.3f} m, nominal {nb.summary.value:.4g}), "
-                   f"is not chosen: {nb.unreachable_neighbours} of its neighbours are not fully reachable, "
-                   f"{nb.missing_neighbours} lie outside the study, worst reachable neighbour "
-                   f"{nb.robust_value:.4g} (a smaller placement_tolerance in the study file weighs this "
-                   f"trade-off differently)")
-    if not best.margins_ok:
-        why.append("its best configurations do not keep all required margins (no placement does): "
-                   + ", ".join(f"{k} {_fmt_margin(k, best.margins.get(k))} < {_fmt_margin(k, v)}"
-                               for k, v in need.items() if best.margins.get(k, np.inf) < v))
-    else:
-        why.append("its best configurations keep the required margins ("
-                   + ", ".join(f"{k} >= {_fmt_margin(k, v)}" for k, v in need.items()) + ")")
-    out["why"] = "; ".join(why)
+    out["best_nominal"] = _placement_entry(res, nominal, level)
+    out["rule"], out["why"] = _why(res, ranked, nominal, rset)
     return out
+
+
+def _place(r) -> str:
+    s = r.summary
+    return f"{s.placement} ({s.orientation_name} at x={s.xyz[0]:.3f} y={s.xyz[1]:.3f} m)"
+
+
+def _robust_words(r) -> str:
+    if not r.tested:
+        return f"not tested (nominal {r.value:.4g})"
+    rb = r.robust
+    return (f"worst {rb.robust_value:.4g} over the nominal pose and {len(rb.samples)} misplacements, "
+            f"{rb.n_within} of {len(rb.samples)} within, p95 {rb.p95:.4g}, nominal {rb.nominal:.4g}")
+
+
+def _why(res: StudyResults, ranked, nominal, rset) -> tuple[str, str]:
+    """(the deciding rule, the choice in words with the numbers)."""
+    from .recommend import _sig
+
+    best = ranked[0]
+    st = rset.settings
+    tol = f"+-{st.xyz * 1e3:g} mm and +-{np.degrees(st.rpy):g} deg per axis"
+    n_tested = sum(1 for r in ranked if r.tested)
+    why = []
+    if not best.tested:
+        rule = "nominal value (no placement tested)"
+        why.append(f"no placement's misplacement test is stored; {_place(best)} has the best nominal value "
+                   f"{best.value:.4g} (run 'stiffopt recommend OUT' to test)")
+        return rule, "; ".join(why)
+    head = (f"{_place(best)}: {_robust_words(best)} (misplacements up to {tol}, every hole re-optimised "
+            f"at each; {n_tested} of {len(ranked)} fully reachable placements tested)")
+    nxt = ranked[1] if len(ranked) > 1 else None
+    if nxt is None or not nxt.tested:
+        rule = "only tested placement" if nxt is None or n_tested == 1 else "robust value"
+        why.append(head)
+    else:
+        a, b = best.key(), nxt.key()
+        if a[1] != b[1]:
+            rule = "robustly within tolerance first"
+            why.append(f"rule 1 (robustly within tolerance first): {head}; the runner-up {_place(nxt)} is not "
+                       f"robustly within: {_robust_words(nxt)}")
+        elif a[2] != b[2]:
+            rule = "robust value"
+            why.append(f"rule 2 (robust value, both {'robustly within' if best.robust_within else 'out of tolerance'}): "
+                       f"{head}; the runner-up {_place(nxt)}: {_robust_words(nxt)}")
+        elif a[3] != b[3]:
+            rule = "margins"
+            why.append(f"rule 3 (margins; robust values equal to 3 digits, {_sig(best.robust_value):.3g}): {head}; its "
+                       f"smallest margin is {best.margin_score:.3g} x the required one, the runner-up {_place(nxt)}'s "
+                       f"{nxt.margin_score:.3g} x")
+        else:
+            rule = "nominal value"
+            why.append(f"rule 4 (nominal value; robust values and margins equal): {head}; the runner-up "
+                       f"{_place(nxt)}: nominal {nxt.value:.4g}")
+    if best.robust_within is False:
+        why.append("no tested placement is robustly within tolerance" + (f" ({rset.note})" if rset.note else ""))
+    if nominal is not best:
+        why.append(f"the best nominal placement, {_place(nominal)}, is not chosen: {_robust_words(nominal)}")
+    need = best.required_margins
+    why.append("its holes' optima keep the search's margins (constraints of every optimum: "
+               + ", ".join(f"{k} >= {_fmt_margin(k, v)}" for k, v in need.items())
+               + "; smallest here: " + ", ".join(f"{k} {_fmt_margin(k, best.margins.get(k))}" for k in need) + ")")
+    return rule, "; ".join(why)
 
 
 def _fmt_margin(k: str, v) -> str:
@@ -130,15 +202,20 @@ def recommendation_text(rec: dict) -> str:
         return f"no recommended placement: {rec['reason']}"
     unit = "" if rec["unit"] == "dimensionless" else f" {rec['unit']}"
     verdict = ""
+    tol = rec["placement_tolerance"]
     if rec.get("within") is not None:
         req = "m <= 1" if rec["metric"] == "tolerance" else f"P >= {rec['required_probability']:g}"
-        verdict = (f"; {'within' if rec['within'] else 'NOT within'} the requirement ({req}) nominally, "
-                   f"{'within' if rec['robust_within'] else 'NOT within'} it over the neighbourhood")
+        verdict = f"; {'within' if rec['within'] else 'NOT within'} the requirement ({req}) nominally"
+        if rec.get("robust_within") is not None:
+            verdict += (f", {'robustly within' if rec['robust_within'] else 'NOT robustly within'} it "
+                        f"({rec['n_within']} of {rec['n_samples']} misplacements within)")
+    robust = (f" (robust: {rec['robust_value']:.4g}{unit}, p95 {rec['p95']:.4g}{unit}, over {rec['n_samples']} "
+              f"misplacements up to +-{tol['xyz'] * 1e3:g} mm / +-{tol['rpy_deg']:g} deg)"
+              if rec.get("robust_value") is not None else " (misplacement test not stored)")
     return (f"recommended placement {rec['placement']}: {rec['orientation_name']} at "
             f"x={rec['xyz'][0]:.3f} y={rec['xyz'][1]:.3f} z={rec['xyz'][2]:.3f} m "
             f"({rec['distance']:.3f} m from the base), {rec['aggregate']} hole "
-            f"{rec['metric']} = {rec['value']:.4g}{unit} (robust: {rec['robust_value']:.4g}{unit} over "
-            f"{len(rec['neighbours'])} neighbours) over {rec['n_targets']} targets{verdict}")
+            f"{rec['metric']} = {rec['value']:.4g}{unit}{robust} over {rec['n_targets']} targets{verdict}")
 
 
 def _write(path: Path, text: str) -> None:
@@ -319,7 +396,7 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
             v = mg.get(k)
             return f"{_fmt_margin(k, v)} (required {_fmt_margin(k, need[k])})"
 
-        rec_html += ("<p>Margins of the holes' best configurations (smallest): joint limit "
+        rec_html += ("<p>Margins of the holes' best configurations (smallest; the required ones are the search's constraints): joint limit "
                      f"{e(m_cell('joint_limit'))}, singularity {e(m_cell('singularity'))}, clearance "
                      f"{e(m_cell('clearance'))}.</p>")
         jn = rec["joint_names"]
@@ -330,14 +407,30 @@ def _html(res: StudyResults, images, rec: dict, rec_txt: str, summ, seeding, rea
         rec_html += (f"<h3>Best configuration per hole</h3><table><tr><th>hole</th>"
                      f"<th>{e(rec['metric'])}{e(unit and ' [' + unit.strip() + ']')}</th>{head}</tr>{jrows}</table>")
         if rec["runners_up"]:
+            fm = (lambda v: "-" if v is None else f"{v:.4g}")
             rr = "".join(
                 f"<tr><td>{r['placement']}</td><td>{e(r['orientation_name'])}</td>"
                 f"<td>{r['xyz'][0]:.3f}, {r['xyz'][1]:.3f}, {r['xyz'][2]:.3f}</td><td>{r['value']:.4g}</td>"
-                f"<td>{r['robust_value']:.4g}</td><td>{r['unreachable_neighbours']} / {r['missing_neighbours']}</td>"
-                f"<td>{'yes' if r['margins_ok'] else 'no'}</td></tr>" for r in rec["runners_up"])
+                f"<td>{fm(r['robust_value'])}</td><td>{fm(r['p95'])}</td>"
+                f"<td>{'-' if r['robust_within'] is None else ('yes' if r['robust_within'] else 'no')}"
+                f"{'' if not r['tested'] else ' (' + str(r['n_within']) + '/' + str(r['n_samples']) + ')'}</td></tr>"
+                for r in rec["runners_up"])
             rec_html += ("<h3>Runner-up placements</h3><table><tr><th>placement</th><th>orientation</th>"
-                         "<th>x, y, z [m]</th><th>nominal</th><th>robust (worst neighbour)</th>"
-                         "<th>unreachable / missing neighbours</th><th>margins kept</th></tr>" + rr + "</table>")
+                         "<th>x, y, z [m]</th><th>nominal</th><th>robust (worst misplacement)</th><th>p95</th>"
+                         "<th>robustly within (samples within)</th></tr>" + rr + "</table>")
+        tr = rec.get("margin_tradeoff")
+        if tr and tr["without_margins"]["value"] is not None:
+            rec_html += (f"<p>Margin trade-off at this placement: best {e(rec['metric'])} "
+                         f"{tr['with_margins']['value']:.4g} with the margins, "
+                         f"{tr['without_margins']['value']:.4g} without them (joint limit "
+                         f"{_fmt_margin('joint_limit', tr['without_margins']['required']['joint_limit'])}, no clearance).</p>")
+        rf = rec.get("refined")
+        if rf and rf.get("best") and rf["best"].get("robust_value") is not None:
+            b = rf["best"]
+            rec_html += (f"<p>Continuous refinement ({e(rf['method'])}, {b['evaluations']} evaluations): "
+                         f"placement {b['placement']} moved by ({b['dxyz'][0] * 1e3:.1f}, {b['dxyz'][1] * 1e3:.1f}, "
+                         f"{b['dxyz'][2] * 1e3:.1f}) mm and {b['dyaw_deg']:.2f} deg yaw: robust value "
+                         f"{b['robust_value']:.4g} (grid cell {b['grid_robust_value']:.4g}).</p>")
         rec_html += pose_img
     out = e(str(res.out_dir))
     return f"""<!doctype html>

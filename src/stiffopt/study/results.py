@@ -16,13 +16,7 @@ from ..errors import StiffoptError
 
 from .store import STORE_NAME, StoreMeta, read_rows
 
-__all__ = ["StudyResults", "MetricResults", "PlacementSummary", "Recommendation", "load_results"]
-
-#: default margins a recommended placement's best configurations must keep (see
-#: :meth:`StudyResults.recommend`): 10 deg from every joint limit, task-Jacobian smallest
-#: singular value 0.02, 5 mm clearance
-DEFAULT_MARGINS = {"joint_limit": 0.17453292519943295, "singularity": 0.02, "clearance": 0.005}
-
+__all__ = ["StudyResults", "MetricResults", "PlacementSummary", "load_results"]
 
 @dataclass(frozen=True)
 class MetricResults:
@@ -83,42 +77,6 @@ class PlacementSummary:
 
 
 @dataclass(frozen=True)
-class Recommendation:
-    """A placement ranked for robustness (see :meth:`StudyResults.recommend`).
-
-    Attributes:
-        summary: the placement's :class:`PlacementSummary` (``value`` = nominal value).
-        robust_value: the worst aggregated value over the placement and its reachable neighbours
-            (same source and orientation, within ``tolerance`` on every axis), in the metric's unit.
-        neighbours: placement indices of the neighbours (this one excluded).
-        unreachable_neighbours: neighbours with an unreachable hole (a workpiece placed there
-            could not be drilled).
-        missing_neighbours: grid positions within the tolerance that the study does not hold
-            (outside the grid or its distance limits): unknown, so the placement ranks after
-            those with a complete neighbourhood.
-        margins: the smallest margins over the placement's holes' best configurations
-            (``joint_limit`` rad, ``singularity`` (task-Jacobian smallest singular value),
-            ``clearance`` m).
-        margins_ok: every margin is at least the required one.
-        tolerance: (3,) the neighbourhood half-widths used, m (base frame x, y, z).
-    """
-
-    summary: PlacementSummary
-    robust_value: float
-    neighbours: list[int]
-    unreachable_neighbours: int
-    margins: dict[str, float]
-    margins_ok: bool
-    tolerance: np.ndarray
-    missing_neighbours: int = 0
-
-    def key(self, better: str) -> tuple:
-        sign = 1.0 if better == "lower" else -1.0
-        return (self.unreachable_neighbours + self.missing_neighbours > 0, not self.margins_ok,
-                sign * self.robust_value, sign * self.summary.value, self.summary.placement)
-
-
-@dataclass(frozen=True)
 class StudyResults:
     """A study's targets and results (T targets).
 
@@ -162,6 +120,7 @@ class StudyResults:
     seeding: list[tuple[int, str, float | None, float | None]] = field(default_factory=list)
     reason: list[str] = field(default_factory=list)
     metric_margins: dict[str, list] = field(default_factory=dict)
+    robust_rows: dict[str, dict] = field(default_factory=dict)  # the store's robust table (cache)
 
     def reason_counts(self) -> dict[str, int]:
         """Unreachable computed targets per reason, most frequent first."""
@@ -239,86 +198,29 @@ class StudyResults:
                                         int(reached.sum()), value))
         return out
 
-    def recommended_placement(self, metric: str | None = None) -> PlacementSummary | None:
-        """The robust recommendation's placement (first of :meth:`recommend`; None if no placement
-        is fully reachable)."""
-        ranked = self.recommend(metric)
+    def recommended_placement(self) -> PlacementSummary | None:
+        """The recommendation's placement (first of :meth:`recommend`; None if no placement is
+        fully reachable)."""
+        ranked = self.recommend()
         return ranked[0].summary if ranked else None
 
-    def placement_tolerance(self) -> np.ndarray:
-        """(3,) neighbourhood half-widths, m: ``placement_tolerance`` of the config on every axis, or
-        by default the grid step of each axis (the smallest spacing of the placements' distinct
-        coordinates; 0 for an axis with one value)."""
-        tol = self.config.get("placement_tolerance")
-        if tol is not None:
-            return np.full(3, float(tol))
-        xyz = np.array([p["xyz"] for p in self.placements], float).reshape(-1, 3)
-        out = np.zeros(3)
-        for a in range(3):
-            u = np.unique(np.round(xyz[:, a], 9))
-            d = np.diff(u)
-            out[a] = float(d.min()) if d.size else 0.0
-        return out
+    def recommendation_set(self, margins: dict | None = None):
+        """The recommendation as the store holds it (:func:`stiffopt.study.recommend.recommend`,
+        read-only: placements whose misplacement samples are not stored count as untested)."""
+        from .recommend import recommend
+        from .robust import RobustSettings
 
-    def recommend(self, metric: str | None = None, margins: dict | None = None) -> list[Recommendation]:
-        """Fully reachable placements ranked for robustness, best first.
+        key = (tuple(sorted((margins or {}).items())),)
+        cache = self.__dict__.setdefault("_recommendation", {})
+        if key not in cache:
+            cache[key] = recommend(self, settings=RobustSettings.from_config(self.config, margins))
+        return cache[key]
 
-        A workpiece is never exactly where it was planned: each placement is judged by its worst
-        aggregated value over its neighbourhood (placements of the same source and orientation
-        within :meth:`placement_tolerance` on every axis, itself included). Ranking, in order:
-        placements whose neighbourhood is complete (no grid position missing from the study) and
-        fully reachable first; then those whose holes' best
-        configurations keep the required ``margins`` (config ``recommend_margins``, default
-        :data:`DEFAULT_MARGINS`); then the robust (worst-neighbour) value; then the nominal value.
-        """
-        name = metric or self.primary
-        m = self.metrics[name]
-        need = {**DEFAULT_MARGINS, **(self.config.get("recommend_margins") or {}), **(margins or {})}
-        summ = self.placement_summaries(name)
-        tol = self.placement_tolerance() + 1e-9
-        step = self._grid_step()
-        out = []
-        for p in summ:
-            if not (p.fully_reachable and np.isfinite(p.value)):
-                continue
-            nb = [q for q in summ if q.placement != p.placement and q.source == p.source
-                  and q.orientation == p.orientation and np.all(np.abs(q.xyz - p.xyz) <= tol)]
-            vals = [p.value] + [q.value for q in nb if q.fully_reachable and np.isfinite(q.value)]
-            robust = float(max(vals) if m.better == "lower" else min(vals))
-            bad = sum(1 for q in nb if not (q.fully_reachable and np.isfinite(q.value)))
-            idx = np.flatnonzero(self.placement == p.placement)
-            mg: dict[str, float] = {}
-            for t in idx:
-                for k, v in (self._margins_of(name, t) or {}).items():
-                    if v is None:  # not bounded (e.g. no clearance without obstacles)
-                        continue
-                    mg[k] = min(mg.get(k, np.inf), float(v))
-            ok = all(mg.get(k, np.inf) >= v for k, v in need.items())
-            same = [q for q in summ if q.source == p.source and q.orientation == p.orientation]
-            expected = self._expected_neighbours(same, tol, step)
-            out.append(Recommendation(p, robust, [q.placement for q in nb], bad, mg, ok, tol - 1e-9,
-                                      max(expected - len(nb), 0)))
-        out.sort(key=lambda r: r.key(m.better))
-        return out
-
-    def _grid_step(self) -> np.ndarray:
-        xyz = np.array([p["xyz"] for p in self.placements], float).reshape(-1, 3)
-        out = np.zeros(3)
-        for a in range(3):
-            d = np.diff(np.unique(np.round(xyz[:, a], 9)))
-            out[a] = float(d.min()) if d.size else 0.0
-        return out
-
-    @staticmethod
-    def _expected_neighbours(group, tol: np.ndarray, step: np.ndarray) -> int:
-        """Lattice positions within ``tol`` of a placement on the axes its group varies along
-        (grid step ``step``), itself excluded: 8 for a plane grid and one grid step."""
-        xyz = np.array([q.xyz for q in group], float).reshape(-1, 3)
-        k = 1
-        for a in range(3):
-            if len(xyz) and np.ptp(xyz[:, a]) > 1e-9 and step[a] > 0:
-                k *= 2 * int(np.floor(tol[a] / step[a] + 1e-6)) + 1
-        return k - 1
+    def recommend(self, margins: dict | None = None) -> list:
+        """Fully reachable placements ranked (:mod:`stiffopt.study.recommend`: robustly within
+        tolerance first, then the robust value, then the margins), best first: a list of
+        :class:`~stiffopt.study.recommend.Recommendation`."""
+        return self.recommendation_set(margins).ranked
 
     def _margins_of(self, metric: str, t: int) -> dict | None:
         if metric == self.primary:
@@ -348,7 +250,7 @@ def load_results(out_dir: str | Path) -> StudyResults:
     trows = rows.targets
     prows = rows.placements
     srows = rows.seeding
-    config = meta.config
+    config = {**meta.config, **(meta.extra.get("recommend") or {})}
     names = list(meta.extra.get("metrics") or [m["name"] for m in config.get("metrics", [])])
     joint_names = list(meta.extra.get("joint_names") or [])
     T = len(trows)
@@ -402,7 +304,7 @@ def load_results(out_dir: str | Path) -> StudyResults:
                         best_metric=prim.best, worst_metric=prim.worst, metrics=metrics,
                         margins=margins, placements=placements,
                         seeding=[(int(a), str(b), c, d) for a, b, c, d in srows], reason=reason,
-                        metric_margins=metric_margins)
+                        metric_margins=metric_margins, robust_rows=rows.robust)
 
 
 def _guess_n(data: dict) -> int:

@@ -31,7 +31,7 @@ from .config import Study
 from .evaluate import Factory, Job, optimise_evaluator, target_seed
 from .store import ResultsStore
 
-__all__ = ["RunInfo", "run_study", "default_workers", "make_jobs", "Payload"]
+__all__ = ["RunInfo", "run_study", "default_workers", "make_jobs", "Payload", "robust_stage", "batch_backend", "recommend_results"]
 
 
 def default_workers() -> int:
@@ -67,6 +67,7 @@ class RunInfo:
     seeding: dict | None = None
     config_sha256: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    recommendation: Any = None  # the RecommendationSet of the robust stage (None when not run)
 
 
 def make_jobs(study: Study, targets, indices: Iterable[int], q_seeds: dict[int, dict] | None = None
@@ -102,6 +103,7 @@ def run_study(
     stiffopt_version: str | None = None,
     on_results: Callable[[list[dict]], None] | None = None,
     force_workers: bool = False,
+    robust: bool = True,
 ) -> RunInfo:
     """Run (or resume) a study into ``out_dir/results.sqlite``.
 
@@ -118,6 +120,8 @@ def run_study(
         stiffopt_version: recorded in (and checked against) the store; default the package's.
         on_results: called in the parent with every committed chunk (tests use it to interrupt).
         force_workers: use ``workers`` even above the core count (default: warn and cap).
+        robust: run the recommendation's stage (:func:`robust_stage`: the misplacement test, the
+            margin trade-off, the placement refinement) after the targets.
 
     Returns:
         a :class:`RunInfo`.
@@ -164,7 +168,149 @@ def run_study(
                 store, study, targets, lambda js, transform, label: _execute(
                     store, js, prepared, n_workers, scheduler, progress, chunk_size, len(js), 0,
                     on_results, transform=transform, label=label))
+        if robust:
+            t1 = time.perf_counter()
+            store.set_meta("recommend", study.recommend_settings())
+            with batch_backend(prepared, n_workers, scheduler, progress,
+                               scratch=Path(store.path).parent / ".dask-scratch") as run:
+                info.recommendation = robust_stage(store, run)
+            info.extra["robust_elapsed"] = time.perf_counter() - t1
         return info
+
+
+def robust_stage(store, run, *, margins: dict | None = None, tolerance: dict | None = None):
+    """The recommendation's stage on an open store: the misplacement test of the leading
+    placements, the margin trade-off and the placement refinement, computing (with ``run``) only
+    the re-optimisations the store lacks. Returns the
+    :class:`~stiffopt.study.recommend.RecommendationSet`."""
+    from .recommend import StoreCache, recommend
+    from .results import load_results
+    from .robust import RobustSettings
+
+    res = load_results(Path(store.path).parent)
+    cfg = dict(res.config)
+    if tolerance:
+        cfg["placement_tolerance"] = {**(cfg.get("placement_tolerance") or {}), **tolerance}
+    settings = RobustSettings.from_config(cfg, margins)
+    return recommend(res, settings=settings, cache=StoreCache(store), run=run, tradeoff=True,
+                     refine=cfg.get("refine_placement") or {})
+
+
+def recommend_results(out_dir: str | Path, *, tolerance: dict | None = None, margins: dict | None = None,
+                      workers: int | None = None, scheduler: str | None = None, progress=False):
+    """Re-rank a finished study from its store (``stiffopt recommend OUT``): the misplacement test
+    with ``tolerance`` (``{"xyz": m, "rpy_deg": deg}``, default the stored settings) and
+    ``margins`` (``{"joint_limit": rad, "singularity": ..., "clearance": m}`` replacing the
+    search's), computing only the re-optimisations the store lacks; the settings used become the
+    store's ``recommend`` metadata (so report and viewer show the same ranking). Returns the
+    :class:`~stiffopt.study.recommend.RecommendationSet`.
+
+    Raises:
+        StoreError: no store, locked or damaged.
+    """
+    from . import build
+    from .config import study_from_dict
+    from .store import ResultsStore
+
+    workers = _capped_workers(workers, False) or default_workers()
+    _check_scheduler(scheduler)
+    with ResultsStore.open_existing(out_dir) as store:
+        meta = store.meta
+        base_dir = str(meta.extra.get("base_dir") or ".")
+        settings = dict(meta.extra.get("recommend") or {})
+        if not settings:  # a store from before the recommend metadata: the study's defaults
+            settings = study_from_dict(meta.config, base_dir=base_dir).recommend_settings()
+        if tolerance:
+            settings["placement_tolerance"] = {**settings.get("placement_tolerance", {}), **tolerance}
+        if margins is not None:
+            settings["margin_overrides"] = dict(margins)
+        store.set_meta("recommend", settings)
+        ctx = build.StudyContext.from_config(meta.config, base_dir)
+        prepared = _Prepared(ctx.evaluate, list(ctx.robot.joint_names))
+        with batch_backend(prepared, workers, scheduler, progress,
+                           scratch=Path(store.path).parent / ".dask-scratch") as run:
+            return robust_stage(store, run)
+
+
+class batch_backend:
+    """A context manager giving ``run(jobs) -> results`` (in job order) on the study's backend,
+    kept open for many small batches (the misplacement test, the refinement's evaluations): this
+    process (1 worker), a forked process pool, or a Dask cluster (local or at ``scheduler``)."""
+
+    def __init__(self, prepared: "_Prepared", workers: int, scheduler: str | None, progress=False,
+                 scratch: Path | None = None) -> None:
+        self.prepared, self.workers, self.scheduler = prepared, workers, scheduler
+        self.progress, self.scratch = progress, scratch
+        self._ex = self._client = self._cluster = self._pf = None
+
+    def __enter__(self):
+        return self.run
+
+    def run(self, jobs: list[Job]) -> list[dict]:
+        if not jobs:
+            return []
+        if self.scheduler is None and self.workers == 1:
+            return [self.prepared.evaluate(j) for j in jobs]
+        chunks = _chunks(jobs, self.workers, None)
+        if self.scheduler is not None:
+            return [r for part in self._dask(chunks) for r in part]
+        return [r for part in self._pool(chunks) for r in part]
+
+    def _pool(self, chunks):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        if self._ex is None:
+            method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+            self._key = f"batch-{id(self)}"
+            self._payload = None if method == "fork" else self.prepared.payload()
+            _INHERITED.clear()
+            _INHERITED[self._key] = self.prepared.evaluate
+            self._ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context(method),
+                                           initializer=_worker_init, initargs=(_inherited_fds(), os.getpid()))
+        futs = [self._ex.submit(_pool_chunk, self._key, self._payload, c) for c in chunks]
+        return [f.result() for f in futs]
+
+    def _dask(self, chunks):
+        from distributed import Client, LocalCluster
+
+        payload = self.prepared.payload()
+        if self._client is None:
+            if self.scheduler == "local":
+                import logging
+
+                import dask
+
+                with dask.config.set({"temporary-directory": None if self.scratch is None else str(self.scratch)}), \
+                        _sigint_ignored():
+                    self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                                 dashboard_address=None, host="127.0.0.1",
+                                                 silence_logs=logging.CRITICAL,
+                                                 local_directory=None if self.scratch is None else str(self.scratch))
+                self._client = Client(self._cluster)
+            else:
+                self._client = Client(self.scheduler, timeout="20s")
+            _check_workers(self._client, payload, self.scheduler, 60.0)
+            self._pf = self._client.submit(_dask_identity, payload, key=f"stiffopt-evaluator-{payload.key[:16]}",
+                                           pure=False)
+        futs = [self._client.submit(_dask_chunk, self._pf, c, pure=False) for c in chunks]
+        return self._client.gather(futs)
+
+    def __exit__(self, exc_type, *exc):
+        if self._ex is not None:
+            if exc_type is not None:
+                self._ex.shutdown(wait=False, cancel_futures=True)
+                _kill_pool(self._ex)
+            else:
+                self._ex.shutdown(wait=True)
+            _INHERITED.clear()
+        if self._client is not None:
+            if exc_type is not None:
+                _quiet_dask()
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        return False
 
 
 def _capped_workers(workers: int | None, force: bool) -> int | None:

@@ -16,6 +16,12 @@ Layout (schema version :data:`SCHEMA_VERSION`):
   is the JSON of every metric's result (best/worst value and configuration, margins, evaluated);
   ``digest`` a SHA-256 prefix of the row, checked on every read.
 - ``seeding(target, metric, before, after, digest)``: what the neighbour-seeding pass improved.
+- ``robust(key, data, digest)``: the re-optimisations of the misplacement test and the placement
+  refinement (:mod:`stiffopt.study.robust`), one row per (hole pose, search settings, warm-start
+  configurations), ``key`` the SHA-256 of those inputs; a cache: rows are only added, never
+  needed to resume the targets (a store without the table gets it when opened for a run).
+- ``meta`` key ``recommend``: the recommendation settings last used (``placement_tolerance``,
+  ``robust``, ``refine_placement``: not in the config hash, so editing them resumes).
 
 Nothing is ever half-written:
 
@@ -121,7 +127,13 @@ CREATE TABLE seeding (
     digest TEXT NOT NULL,
     PRIMARY KEY (target, metric)
 );
+CREATE TABLE IF NOT EXISTS robust (
+    key TEXT PRIMARY KEY,
+    data TEXT NOT NULL,
+    digest TEXT NOT NULL
+);
 """
+_ROBUST_SCHEMA = "CREATE TABLE IF NOT EXISTS robust (key TEXT PRIMARY KEY, data TEXT NOT NULL, digest TEXT NOT NULL)"
 
 
 def config_hash(config_json: str) -> str:
@@ -350,6 +362,7 @@ class StoreRows:
     placements: list[tuple]
     results: dict[int, dict]
     seeding: list[tuple]
+    robust: dict[str, dict] = field(default_factory=dict)
 
 
 def _pose(text: Any, path: Path, where: str) -> list[float]:
@@ -422,11 +435,42 @@ def _read_seeding(con, path: Path, n_targets: int) -> list[tuple]:
         "SELECT target, metric, before, after, digest FROM seeding ORDER BY target, metric")]
 
 
+def _read_robust(con, path: Path, keys: Iterable[str] | None = None) -> dict[str, dict]:
+    """Rows of the ``robust`` table (all, or those of ``keys``), checked; {} without the table."""
+    try:
+        if keys is None:
+            raw = con.execute("SELECT key, data, digest FROM robust").fetchall()
+        else:
+            raw = []
+            keys = list(keys)
+            for k in range(0, len(keys), 500):
+                part = keys[k:k + 500]
+                raw += con.execute(f"SELECT key, data, digest FROM robust WHERE key IN "
+                                   f"({','.join('?' * len(part))})", part).fetchall()
+    except sqlite3.OperationalError as exc:
+        if "no such table" in str(exc):
+            return {}
+        raise
+    out = {}
+    for key, data, digest in raw:
+        if digest != _digest(key, data):
+            raise _damaged(path, f"a robust row ({str(key)[:12]}) does not match its digest")
+        try:
+            d = json.loads(data)
+        except (ValueError, TypeError):
+            raise _damaged(path, f"a robust row ({str(key)[:12]}) is not valid JSON") from None
+        if not isinstance(d, dict):
+            raise _damaged(path, f"a robust row ({str(key)[:12]}) is not a result")
+        out[str(key)] = d
+    return out
+
+
 def _read_all(con, path: Path, meta: StoreMeta) -> StoreRows:
     targets = _read_targets(con, path, meta)
     placements = _read_placements(con, path, meta)
     results = dict(_iter_results(con, path, meta.n_targets))
-    return StoreRows(meta, targets, placements, results, _read_seeding(con, path, meta.n_targets))
+    return StoreRows(meta, targets, placements, results, _read_seeding(con, path, meta.n_targets),
+                     _read_robust(con, path))
 
 
 def read_rows(path: str | Path) -> StoreRows:
@@ -555,6 +599,7 @@ class ResultsStore:
                 con = _connect(path)
                 con.execute("PRAGMA journal_mode = WAL")
                 con.execute("PRAGMA synchronous = NORMAL")
+                con.execute(_ROBUST_SCHEMA)  # stores written before the table existed
                 # every row is checked now, so that a damaged store fails before any work
                 _read_targets(con, path, meta)
                 _read_placements(con, path, meta)
@@ -661,6 +706,71 @@ class ResultsStore:
                 srows.append((*srow, _digest(*srow)))
             con.executemany("INSERT OR REPLACE INTO seeding VALUES (?, ?, ?, ?, ?)", srows)
         self._seeded.add(t)
+
+    def robust_rows(self, keys: Iterable[str] | None = None) -> dict[str, dict]:
+        """Stored re-optimisations (``robust`` table) by key: all, or those of ``keys``."""
+        try:
+            return _read_robust(self._con, self.path, keys)
+        except sqlite3.DatabaseError as exc:
+            raise _sqlite_error(self.path, exc) from None
+
+    def write_robust(self, rows: Mapping[str, Mapping[str, Any]]) -> None:
+        """Store re-optimisations ``{key: data}`` in one transaction (existing keys kept)."""
+        out = []
+        for k, d in rows.items():
+            data = json.dumps(_jsonable(d), allow_nan=False)
+            out.append((str(k), data, _digest(str(k), data)))
+        if out:
+            with self._transaction() as con:
+                con.executemany("INSERT OR IGNORE INTO robust VALUES (?, ?, ?)", out)
+
+    def set_meta(self, key: str, value: Any) -> None:
+        """Set a non-core metadata entry (JSON), e.g. ``recommend``."""
+        if key in _CORE_META:
+            raise ValueError(f"{key!r} is a core metadata key")
+        with self._transaction() as con:
+            con.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(_jsonable(value))))
+        self.meta.extra[key] = json.loads(json.dumps(_jsonable(value)))
+
+    @classmethod
+    @contextlib.contextmanager
+    def open_existing(cls, out_dir: str | Path) -> Iterator["ResultsStore"]:
+        """Open an existing store as it is (no config or input check), holding the run lock: for
+        re-ranking (``stiffopt recommend``), which adds only ``robust`` rows and metadata.
+
+        Raises:
+            StoreError: no store, another process holds it, or it is damaged.
+        """
+        from ..fileio import refuse_symlink
+
+        out = Path(out_dir)
+        path = out / STORE_NAME
+        for suffix in _SIDE_FILES:
+            refuse_symlink(str(path) + suffix, "results store file")
+        if not path.is_file():
+            raise StoreError(f"{str(out)!r} holds no results store ({STORE_NAME}); run 'stiffopt "
+                             f"study CONFIG --out {str(out)}' first")
+        lock_fd = _acquire_lock(out / (STORE_NAME + ".lock"))
+        db_fd = con = None
+        try:
+            db_fd = _lock_db(path)
+            meta = read_meta(path)
+            try:
+                con = _connect(path)
+                con.execute("PRAGMA journal_mode = WAL")
+                con.execute(_ROBUST_SCHEMA)
+                finished = {t for t, _ in _iter_results(con, path, meta.n_targets)}
+            except sqlite3.DatabaseError as exc:
+                raise _sqlite_error(path, exc) from None
+            store = cls(path, con, lock_fd, meta)
+            store._finished = finished
+            yield store
+        finally:
+            if con is not None:
+                con.close()
+            if db_fd is not None:
+                _release(db_fd)
+            _release(lock_fd)
 
     @contextlib.contextmanager
     def _transaction(self) -> Iterator[sqlite3.Connection]:
