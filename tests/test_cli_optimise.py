@@ -144,16 +144,16 @@ def test_nothing_to_optimise_exit_2(capsys, tmp_path):
     _assert_error(*_run(capsys, ["optimise", _write(tmp_path, d)]), "nothing to optimise")
 
 
-def test_unreachable_is_reported_not_an_error(capsys, tmp_path):
+def test_unreachable_is_reported_and_exits_1(capsys, tmp_path):
     d = _base()
     d["task"]["xyz"] = [2.0, 0.0, 0.3]
     d["search"]["starts"] = 32
     code, out, err = _run(capsys, ["optimise", _write(tmp_path, d), "--json"])
-    assert code == 0
+    assert code == 1  # unreachable: not an input error (2), not a success (0)
     j = json.loads(out)
     assert j["reachable"] is False and j["best"] is None and j["reason"] == "no IK solution"
     code, out, err = _run(capsys, ["optimise", _write(tmp_path, d)])
-    assert code == 0 and "unreachable" in out
+    assert code == 1 and "unreachable" in out and "error" not in err
 
 
 def test_several_tasks_and_stroke(capsys, tmp_path):

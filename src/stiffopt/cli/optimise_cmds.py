@@ -67,8 +67,23 @@ def optimise_cmd(
             out.append(d)
         print_json(out[0] if len(out) == 1 else {"tasks": out,
                                                  "evaluated": int(sum(r.evaluated for r in results))})
-        return
-    _print_tables(robot, names, results, tf.source)
+    else:
+        _print_tables(robot, names, results, tf.source)
+    if any(not r.reachable for r in results):
+        raise SystemExit(1)  # unreachable: reported above (not an input error, which exits 2)
+
+
+def unreachable_reason(res) -> str:
+    """Why a task is unreachable, naming the colliding pair when collisions decided."""
+    why = res.reason
+    if res.reason == "collision" and res.collision_pair is not None:
+        a, b, d = res.collision_pair
+        why += (f": {a} with {b.removeprefix('obstacle:')} ({d * 1e3:.1f} mm) at the best IK solution within "
+                f"the margins")
+    if res.ignored_pairs:
+        why += "; left out (in contact in every configuration): " + ", ".join(
+            f"{a} with {b} ({d * 1e3:.1f} mm)" for a, b, d in res.ignored_pairs)
+    return why
 
 
 def verdict_line(res, level: float = 0.95) -> str:
@@ -114,7 +129,7 @@ def _print_tables(robot, names, results, source) -> None:
                   "(joint_compliance: {assume: ...}); metric values are not the real robot's")
     for name, res in zip(names, results):
         if not res.reachable:
-            con.print(f"[bold]{escape(name)}[/bold]: [red]unreachable[/red] ({escape(res.reason)}); "
+            con.print(f"[bold]{escape(name)}[/bold]: [red]unreachable[/red] ({escape(unreachable_reason(res))}); "
                       f"{res.evaluated} configurations evaluated")
             continue
         stroke = res.best.stroke is not None

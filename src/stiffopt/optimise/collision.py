@@ -273,6 +273,36 @@ def _robot_part(robot, self_collision, tool_radius, tip_allowance, tool_mesh, ex
     return part
 
 
+def _always_colliding(robot, gm, pairs, obs_ids: set, chain_pos, names, data, samples: int = 16) -> list:
+    """Pairs (first-link geometry, obstacle) in contact in every one of ``samples`` configurations
+    (seeded, within the joint limits; the first link moves with joint 1 only): ``[(a, b,
+    largest distance found m)]``. Only pairs in contact at the first configuration are swept, so a
+    checker of a clear cell pays one distance per first-link geometry and obstacle."""
+    import pinocchio as pin
+
+    cand = [k for k, (a, b) in enumerate(pairs) if b in obs_ids and a < len(chain_pos) and chain_pos[a] == 1]
+    if not cand:
+        return []
+    lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)
+    hi = np.where(np.isfinite(robot.upper), robot.upper, np.pi)
+    rng = np.random.default_rng(0)
+    Q = np.vstack([(lo + hi) / 2, rng.uniform(lo, hi, (samples - 1, len(lo)))])
+    gd = gm.createData()
+    index = {(int(cp.first), int(cp.second)): i for i, cp in enumerate(gm.collisionPairs)}
+    worst = {k: -np.inf for k in cand}
+    for q in Q:
+        pin.updateGeometryPlacements(robot.model, data, gm, gd, robot.q_to_pinocchio(q))
+        for k in list(worst):
+            d = float(pin.computeDistance(gm, gd, index[pairs[k]]).min_distance)
+            if d > 0:
+                del worst[k]
+            else:
+                worst[k] = max(worst[k], d)
+        if not worst:
+            return []
+    return [(pairs[k][0], pairs[k][1], worst[k]) for k in worst]
+
+
 class CollisionChecker:
     """Clearance of robot configurations against itself, a tool and obstacles.
 
@@ -335,10 +365,21 @@ class CollisionChecker:
                 pairs.append((i, oid))
         for a, b in pairs:
             gm.addCollisionPair(pin.CollisionPair(a, b))
+        self.data = model.createData()
+        # an obstacle the robot stands in (a table or floor touching the first link, e.g. the
+        # shoulder capsule of Menagerie's UR10e reaching 27 mm below its base plane) would make
+        # every configuration collide: such pairs are left out, as MoveIt's setup assistant
+        # disables pairs "always in collision", and listed in ignored_pairs
+        self.ignored_pairs = _always_colliding(robot, gm, pairs, set(obs_ids), chain_pos, names, self.data)
+        if self.ignored_pairs:
+            drop = {(a, b) for a, b, _ in self.ignored_pairs}
+            for a, b in drop:
+                gm.removeCollisionPair(pin.CollisionPair(a, b))
+            pairs = [pr for pr in pairs if pr not in drop]
+            self.ignored_pairs = [(names[a], names[b], d) for a, b, d in self.ignored_pairs]
         self.pairs = [(names[a], names[b]) for a, b in pairs]
         self.geom_model = gm
         self.geom_data = gm.createData()
-        self.data = model.createData()
         self._n_robot = n_robot
         self.calls = 0
         # bounding sphere (centre in the geometry frame, radius m; inf: unbounded, e.g. a plane)

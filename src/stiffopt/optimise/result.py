@@ -103,6 +103,12 @@ class OptimiseResult:
             metric values rank configurations relative to each other only.
         unchecked_links: links left out of the collision checks (their meshes were not found).
         branch_joints: names of the joints whose signs make up ``Solution.branch``.
+        collision_pair: for ``reason == "collision"``: the closest checked pair at the first IK
+            solution within the margins ``(name_a, name_b, distance m)`` (negative: penetrating),
+            or None.
+        ignored_pairs: (link, obstacle, distance m) pairs left out because they are in contact in
+            every configuration (an obstacle the robot stands in, e.g. a floor through the first
+            link).
     """
 
     reachable: bool
@@ -116,6 +122,8 @@ class OptimiseResult:
     compliance_basis: str = "given"
     unchecked_links: list[str] = field(default_factory=list)
     branch_joints: list[str] = field(default_factory=list)
+    collision_pair: tuple | None = None
+    ignored_pairs: list = field(default_factory=list)
 
     @property
     def relative_only(self) -> bool:
@@ -143,4 +151,6 @@ class OptimiseResult:
             "relative_ranking_only": self.relative_only,
             "unchecked_links": list(self.unchecked_links),
             "branch_joints": list(self.branch_joints),
+            "collision_pair": None if self.collision_pair is None else list(self.collision_pair),
+            "ignored_pairs": [list(p) for p in self.ignored_pairs],
         }

@@ -735,7 +735,12 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
         if free is not None and feas[free]:
             keep = [free]
     if not keep:
-        return _unreachable(ev, name, stats, t0, "collision")
+        out = _unreachable(ev, name, stats, t0, "collision")
+        if checker is not None and len(qc):
+            (a, b), d = checker.closest_pair(qc[int(order[0])])
+            out.collision_pair = (a, b, float(d))
+        out.ignored_pairs = list(getattr(checker, "ignored_pairs", []))
+        return out
     # worst feasible sample
     worst_i = None
     for i in order[::-1][: 4 * opts.refine + 10]:
@@ -789,6 +794,7 @@ def _robot_notes(robot, checker) -> dict:
              "branch_joints": branch_names(robot) if hasattr(robot, "chain") else []}
     if checker is not None:
         notes["unchecked_links"] = list(getattr(checker, "unchecked_links", ()))
+        notes["ignored_pairs"] = list(getattr(checker, "ignored_pairs", ()))
     return notes
 
 
