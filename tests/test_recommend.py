@@ -293,11 +293,12 @@ def test_unreachable_optimise_names_the_colliding_pair_and_exits_1(tmp_path, cap
             "metric": "tolerance",
             # a box around the target: every configuration reaching it collides
             "obstacles": [{"type": "box", "name": "crate", "size": [0.3, 0.3, 0.3], "xyz": [0.6, 0.0, 0.15]}],
-            "task": {"xyz": [0.6, 0.0, 0.12], "z_axis": [0, 0, -1], "free_rotation": True},
+            "task": {"xyz": [0.6, 0.0, 0.12], "axis": [0, 0, -1], "free_rotation": True},
             "search": {"starts": 16, "refine": 2, "tip_allowance": 0.0}}
     f = tmp_path / "task.yaml"
     f.write_text(yaml.safe_dump(task))
     code = main(["optimise", str(f)])
-    out = capsys.readouterr().out
-    assert code == 1
+    cap = capsys.readouterr()
+    out = cap.out
+    assert code == 1, cap.err
     assert "unreachable (collision: " in out and "with crate" in out and "mm) at the best IK" in out
