@@ -109,11 +109,10 @@ GRID = {
 }
 
 
-def test_robust_value_is_the_worst_of_the_neighbours(tmp_path):
+def test_grid_screen_is_the_worst_of_the_grid_neighbours(tmp_path):
     run_study(study_from_dict(GRID), tmp_path, workers=1, evaluator=synthetic_evaluator, progress=False)
     res = load_results(tmp_path)
     rec = json.loads((write_report(res).parent / "recommended.json").read_text())
-    assert rec["placement_tolerance"][:2] == pytest.approx([0.1, 0.1])
     val = {s.placement: s for s in res.placement_summaries()}
     for entry in [rec] + rec["runners_up"]:
         p = val[entry["placement"]]
@@ -121,28 +120,21 @@ def test_robust_value_is_the_worst_of_the_neighbours(tmp_path):
         hood = [s for s in val.values() if abs(s.xyz[0] - p.xyz[0]) < 0.1 + 1e-6
                 and abs(s.xyz[1] - p.xyz[1]) < 0.1 + 1e-6]
         vals = [s.value for s in hood if s.fully_reachable]
-        assert entry["robust_value"] == pytest.approx(max(vals))
+        assert entry["grid_screen"]["value"] == pytest.approx(max(vals))
         assert entry["value"] == pytest.approx(p.value)
-        assert entry["unreachable_neighbours"] == sum(1 for s in hood if not s.fully_reachable)
-        assert sorted(entry["neighbours"]) == sorted(s.placement for s in hood if s.placement != p.placement)
-    # the synthetic metric grows with the distance d (d > 0.9 m unreachable): the winner's whole
-    # neighbourhood is reachable, and no such placement has a better robust value
-    assert rec["unreachable_neighbours"] == 0
-    assert all(r["robust_value"] >= rec["robust_value"] for r in rec["runners_up"]
-               if r["unreachable_neighbours"] == 0)
+        assert entry["grid_screen"]["unreachable_neighbours"] == sum(1 for s in hood if not s.fully_reachable)
     assert set(rec["margins"]) == {"joint_limit", "singularity", "clearance"}
-    assert rec["within"] is True and "neighbourhood" in rec["why"]
+    assert rec["within"] is True and rec["robust_within"] is True and "misplacements" in rec["why"]
 
 
 def test_placement_tolerance_from_config(tmp_path):
-    cfg = dict(GRID, placement_tolerance=0.25)
+    cfg = dict(GRID, placement_tolerance=0.002)  # a number: the translation half-width, m
     run_study(study_from_dict(cfg), tmp_path, workers=1, evaluator=synthetic_evaluator, progress=False)
     res = load_results(tmp_path)
-    assert list(res.placement_tolerance()) == [0.25, 0.25, 0.25]
+    assert res.config["placement_tolerance"] == {"xyz": 0.002, "rpy_deg": 1.0}
     r = res.recommend()[0]
-    hood = {val.placement for val in res.placement_summaries() if val.placement != r.summary.placement
-            and np.all(np.abs(val.xyz - r.summary.xyz) <= 0.25 + 1e-9)}
-    assert set(r.neighbours) == hood and len(hood) >= 8  # two grid steps each way
+    d = np.array([s.misplacement for s in r.robust.samples])
+    assert np.abs(d[:, :3]).max() <= 0.002 and np.abs(d[:, :3]).max() > 0.0015
 
 
 # ---------------------------------------------------------------------- figures: units, views

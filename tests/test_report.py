@@ -47,6 +47,8 @@ def test_report_files(results):
 
 
 def test_recommended_placement_is_robust_best_fully_reachable_worst_hole(results):
+    from stiffopt.study.robust import misplaced, misplacement_samples
+
     rec = json.loads((write_report(results).parent / "recommended.json").read_text())
     # by hand: group targets by placement, keep fully reachable ones, worst hole
     value = {}
@@ -54,18 +56,23 @@ def test_recommended_placement_is_robust_best_fully_reachable_worst_hole(results
         idx = results.placement == p
         value[int(p)] = results.best_metric[idx].max() if results.reached[idx].all() else np.inf
     pl = {p["placement"]: p for p in results.placements}
-    step = np.array([0.2, 0.4, 0.0]) + 1e-9  # the grid steps of CFG's positions
-    robust, bad = {}, {}
-    for p, v in value.items():
-        if not np.isfinite(v):
-            continue
-        nb = [q for q in value if q != p and pl[q]["orientation"] == pl[p]["orientation"]
-              and np.all(np.abs(pl[q]["xyz"] - pl[p]["xyz"]) <= step)]
-        robust[p] = max([v] + [value[q] for q in nb if np.isfinite(value[q])])
-        bad[p] = sum(1 for q in nb if not np.isfinite(value[q]))
-    best = min(robust, key=lambda p: (bad[p] > 0, robust[p], value[p], p))
+    # the misplacement test of the 8 best nominal placements (the synthetic evaluator gives a
+    # warm-started hole 0.95 |p|^2, p its position in m)
+    D = misplacement_samples(CFG["seed"], 16, 0.005, np.radians(1.0))
+    lead = sorted((p for p in value if np.isfinite(value[p])), key=lambda p: (value[p], p))[:8]
+    robust = {}
+    for p in lead:
+        T0 = np.asarray(pl[p]["T_base_frame"])
+        holes = np.flatnonzero(results.placement == p)
+        worst = value[p]
+        for d in D:
+            T1 = misplaced(T0, d) @ np.linalg.inv(T0)
+            worst = max(worst, max(0.95 * float(np.sum((T1 @ results.T_base_target[t])[:3, 3] ** 2))
+                                   for t in holes))
+        robust[p] = worst
+    best = min(robust, key=lambda p: (robust[p] > 1, float(f"{robust[p]:.3g}"), value[p], p))
     assert rec["placement"] == best and rec["value"] == pytest.approx(value[best])
-    assert rec["robust_value"] == pytest.approx(robust[best])
+    assert rec["robust_value"] == pytest.approx(robust[best], rel=1e-12)
     assert len(rec["targets"]) == 3 and rec["aggregate"] == "worst"
     txt = (results.out_dir / "report" / "recommended.txt").read_text()
     assert txt.startswith(f"recommended placement {best}: ")

@@ -45,6 +45,10 @@ def _finish(out: Path, console, wall: float | None = None, info=None) -> int:
     if info is not None and wall is not None:
         console.print(f"{info.computed} targets computed, {info.skipped} resumed from the store, "
                       f"backend {info.backend} x {info.workers}, wall time {wall:.1f} s")
+        if info.recommendation is not None:
+            console.print(f"recommendation stage: {info.extra.get('robust_elapsed', 0.0):.1f} s of it "
+                          f"({info.recommendation.computed} hole re-optimisations computed: misplacement "
+                          f"test, margin trade-off, placement refinement)")
     if res.done.all() and not res.reached.any():
         from stiffopt.errors import UnreachableError
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 from .config import Study, StudySpec, load_study, study_from_dict
 from .export import summary_rows, summary_table, write_csv
 from .results import MetricResults, PlacementSummary, StudyResults, load_results
-from .runner import RunInfo, run_study
+from .runner import RunInfo, recommend_results, run_study
 from .store import ResultsStore, read_meta
 from .targets import TargetSet, generate_targets
 
@@ -22,6 +22,7 @@ __all__ = [
     "study_from_dict",
     "run_study",
     "RunInfo",
+    "recommend_results",
     "load_results",
     "StudyResults",
     "MetricResults",

@@ -1,0 +1,81 @@
+"""The main job end to end before and after the robust recommendation (issue 22), and the
+refinement's gain: ``python benchmarks/bench_recommend.py BEFORE_SRC [--workers N]``.
+
+``BEFORE_SRC``: the ``src`` folder of a checkout of the code before (e.g. ``git archive 2ef5534 |
+tar -x -C /tmp/before`` -> ``/tmp/before/src``; run its ``stiffopt warmup`` once first, so that
+neither side compiles numba kernels inside the timing). Both runs are ``stiffopt study
+examples/drilling.yaml --out DIR --new`` of *this* checkout's example file, one after the other
+in the same run, each in a fresh process; printed: wall time of each, the ratio after/before,
+the robust stage's own time (from the after run's store: the stage after the targets) and the
+placement refinement's gain over the best grid cell (``report/recommended.json``), and the load
+average beside the figures. The issue allows the robust stage at most 1.5x (after / before).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+EXAMPLE = ROOT / "examples" / "drilling.yaml"
+
+
+def _run(src: Path, out: Path, workers: str | None) -> tuple[float, str]:
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    cmd = [sys.executable, "-c", "from stiffopt.cli import run; run()", "study", str(EXAMPLE),
+           "--out", str(out), "--new", "--no-progress"] + (["--workers", workers] if workers else [])
+    t0 = time.perf_counter()
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    dt = time.perf_counter() - t0
+    if p.returncode != 0:
+        sys.exit(f"{cmd} failed ({p.returncode}):\n{p.stderr[-2000:]}")
+    return dt, p.stdout
+
+
+def main() -> None:
+    if len(sys.argv) < 2:
+        sys.exit(__doc__)
+    before_src = Path(sys.argv[1]).resolve()
+    workers = sys.argv[sys.argv.index("--workers") + 1] if "--workers" in sys.argv else None
+    tmp = Path(tempfile.mkdtemp(prefix="bench_recommend_"))
+    load0 = os.getloadavg()
+    t_before, _ = _run(before_src, tmp / "before", workers)
+    t_after, log = _run(ROOT / "src", tmp / "after", workers)
+    stage = next((ln.strip() for ln in log.splitlines() if ln.startswith("recommendation stage")), "")
+    load1 = os.getloadavg()
+    rec = json.loads((tmp / "after" / "report" / "recommended.json").read_text())
+    old = json.loads((tmp / "before" / "report" / "recommended.json").read_text())
+    print(f"main job end to end (examples/drilling.yaml, workers {workers or 'all'}; load average "
+          f"{load0[0]:.2f} before, {load1[0]:.2f} after)")
+    print(f"  before ({before_src}): {t_before:7.1f} s   recommends {old['placement']} "
+          f"({old['orientation_name']}), m = {old['value']:.4g}")
+    print(f"  after  ({ROOT / 'src'}): {t_after:7.1f} s   recommends {rec['placement']} "
+          f"({rec['orientation_name']}), m = {rec['value']:.4g}, robust {rec['robust_value']:.4g} "
+          f"(p95 {rec['p95']:.4g}, {rec['n_within']}/{rec['n_samples']} within), robust_within "
+          f"{rec['robust_within']}")
+    print(f"  ratio after / before: {t_after / t_before:.2f} (allowed: 1.5)")
+    print(f"  after: {stage}")
+    rf = rec.get("refined") or {}
+    b = rf.get("best")
+    if b:
+        print(f"  refinement ({rf['method']}): cell {b['placement']} grid robust {b['grid_robust_value']:.4g} "
+              f"-> refined {b['robust_value']:.4g} (gain {b['gain']:.4g}, x{b['gain_ratio']:.3f}; "
+              f"moved {b['dxyz'][0] * 1e3:.1f}, {b['dxyz'][1] * 1e3:.1f}, {b['dxyz'][2] * 1e3:.1f} mm, "
+              f"yaw {b['dyaw_deg']:.2f} deg; {b['evaluations']} evaluations)")
+        for c in rf["cells"]:
+            print(f"    cell {c['placement']}: {c['grid_robust_value']:.4g} -> {c['robust_value']:.4g}")
+    tr = rec.get("margin_tradeoff")
+    if tr:
+        print(f"  margins trade-off at {rec['placement']}: best m {tr['with_margins']['value']:.4g} with the "
+              f"margins, {tr['without_margins']['value']:.4g} without")
+    print(f"  folders: {tmp}")
+
+
+if __name__ == "__main__":
+    main()
