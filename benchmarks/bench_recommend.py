@@ -68,6 +68,9 @@ def main() -> None:
               f"-> refined {b['robust_value']:.4g} (gain {b['gain']:.4g}, x{b['gain_ratio']:.3f}; "
               f"moved {b['dxyz'][0] * 1e3:.1f}, {b['dxyz'][1] * 1e3:.1f}, {b['dxyz'][2] * 1e3:.1f} mm, "
               f"yaw {b['dyaw_deg']:.2f} deg; {b['evaluations']} evaluations)")
+        print(f"  refinement's gain over the best grid cell ({rf['best_grid_placement']}, robust "
+              f"{rf['best_grid_robust_value']:.4g}): {rf['gain_over_best_grid']:.4g} "
+              f"(x{rf['gain_ratio_over_best_grid']:.3f})")
         for c in rf["cells"]:
             print(f"    cell {c['placement']}: {c['grid_robust_value']:.4g} -> {c['robust_value']:.4g}")
     tr = rec.get("margin_tradeoff")

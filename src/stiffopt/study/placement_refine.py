@@ -94,7 +94,12 @@ def refine_placements(ev: PoseEvaluator, ranked: list, spec: dict, *, compute: b
     cells = [_refine_cell(ev, r, spec) for r in tested]
     sign = 1.0 if ev.better == "lower" else -1.0
     best = min(cells, key=lambda c: sign * (c["robust_value"] if c["robust_value"] is not None else sign * np.inf))
-    out = {"method": spec["method"], "settings": spec, "cells": cells, "best": best}
+    grid = tested[0].robust.robust_value  # the recommended grid cell's robust value
+    out = {"method": spec["method"], "settings": spec, "cells": cells, "best": best,
+           "best_grid_placement": tested[0].summary.placement, "best_grid_robust_value": _num(grid),
+           "gain_over_best_grid": _num(sign * (grid - best["robust_value"]))
+           if best["robust_value"] is not None else None,
+           "gain_ratio_over_best_grid": _num(grid / best["robust_value"]) if best["robust_value"] else None}
     ev.cache.put({skey: out})
     return out
 
