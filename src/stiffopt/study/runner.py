@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -225,11 +226,21 @@ def recommend_results(out_dir: str | Path, *, tolerance: dict | None = None, mar
         if margins is not None:
             settings["margin_overrides"] = dict(margins)
         store.set_meta("recommend", settings)
-        ctx = build.StudyContext.from_config(meta.config, base_dir)
-        prepared = _Prepared(ctx.evaluate, list(ctx.robot.joint_names))
-        with batch_backend(prepared, workers, scheduler, progress,
-                           scratch=Path(store.path).parent / ".dask-scratch") as run:
+        backend: list = []
+
+        def run(jobs):  # the evaluator (robot, meshes, kernels) is built only if something is missing
+            if not backend:
+                ctx = build.StudyContext.from_config(meta.config, base_dir)
+                b = batch_backend(_Prepared(ctx.evaluate, list(ctx.robot.joint_names)), workers, scheduler,
+                                  progress, scratch=Path(store.path).parent / ".dask-scratch")
+                backend.append((b, b.__enter__()))
+            return backend[0][1](jobs)
+
+        try:
             return robust_stage(store, run)
+        finally:
+            if backend:
+                backend[0][0].__exit__(*sys.exc_info())
 
 
 class batch_backend:
