@@ -45,8 +45,22 @@ search:                                                     # per target; seeds 
   starts: 64
   refine: 4
   tool_radius: 0.03                                          # the drill body, checked against obstacles
+  # the margins every optimum keeps (constraints; the study defaults, docs/study.md "Margins"):
+  limit_margin: 0.08726646259971647                          # 5 deg from every joint limit (rad)
+  singularity_margin: 0.02                                   # task-Jacobian smallest singular value
+  clearance: 0.005                                           # 5 mm from the table, the vice, the robot
 
 neighbour_seeding: {enabled: true, radius: 0.2, max_neighbours: 4}   # reach's optimisation step
+
+# The recommendation (docs/study.md, "The recommended placement"); these three change no target's
+# result: editing them resumes. How far the bolted vice may really sit off (+- per base axis):
+placement_tolerance: {xyz: 0.005, rpy_deg: 1.0}
+robust: {samples: 16, candidates: 8}      # the 8 best placements, 16 misplacements each, holes re-optimised
+refine_placement:                         # the vice pose optimised between the bolt holes (x, y, yaw)
+  enabled: true
+  cells: 2
+  max_evaluations: 16
+  method: Nelder-Mead
 
 table: {xy_min: [-0.4, -0.5], xy_max: [1.2, 1.1]}            # outline drawn in the heat maps
 

@@ -24,6 +24,8 @@ def reduced_drilling() -> dict:
     src = cfg["targets"][0]
     src["holes"]["count"] = 2
     src["positions"].update(x=[0.0, 0.5, 1.05], y=[0.25, 0.5])
+    cfg["robust"] = {"samples": 4, "candidates": 2}  # the test of tests/test_recommend.py, smaller
+    cfg["refine_placement"] = {"enabled": False}
     return cfg
 
 

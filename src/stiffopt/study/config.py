@@ -254,9 +254,11 @@ class PlacementRefineSpec(_Spec):
     ``x, y`` within ``+- xy_range`` (m; default half the grid step) and the table outline, ``z``
     raised by ``0..z_range`` (m, a riser), yaw within ``+- yaw_range_deg``; objective the robust
     value (every evaluation re-optimises the holes at every misplacement sample); scipy's
-    derivative-free ``method`` with at most ``max_evaluations`` evaluations per cell."""
+    derivative-free ``method`` with at most ``max_evaluations`` evaluations per cell. Off by
+    default (it costs ``cells x max_evaluations x (samples + 1) x holes`` re-optimisations);
+    ``examples/drilling.yaml`` turns it on."""
 
-    enabled: bool = True
+    enabled: bool = False
     cells: Annotated[int, Field(ge=1, le=100)] = 2
     max_evaluations: Annotated[int, Field(ge=1, le=10000)] = 16
     method: Literal["Nelder-Mead", "Powell", "COBYLA"] = "Nelder-Mead"
