@@ -302,3 +302,32 @@ def test_unreachable_optimise_names_the_colliding_pair_and_exits_1(tmp_path, cap
     out = cap.out
     assert code == 1, cap.err
     assert "unreachable (collision: " in out and "with crate" in out and "mm) at the best IK" in out
+
+
+# ---------------------------------------------------------------------- placement refinement
+def test_refinement_improves_on_the_grid_cell_within_bounds_and_resumes(tmp_path):
+    """The synthetic metric (0.95 |p|^2 for a warm-started hole at p, m) falls towards the base:
+    the refined vice pose must beat the best grid cell, stay within its bounds (half a grid step,
+    +-10 deg yaw) and, run again, be read from the store (nothing recomputed)."""
+    cfg = dict(GRID, refine_placement={"enabled": True, "cells": 1, "max_evaluations": 12})
+    first = _run(cfg, tmp_path)
+    rf = first.recommendation.refined
+    best = rf["best"]
+    assert rf["best_grid_placement"] == first.recommendation.best.summary.placement
+    assert best["robust_value"] < best["grid_robust_value"] and rf["gain_over_best_grid"] > 0
+    assert best["evaluations"] <= 13 and rf["method"] == "Nelder-Mead"
+    b = np.asarray(best["bounds"])
+    u = np.array(best["dxyz"] + [np.radians(best["dyaw_deg"])])
+    assert np.all(u >= b[:, 0] - 1e-12) and np.all(u <= b[:, 1] + 1e-12)
+    assert b[0, 1] == pytest.approx(0.05) and b[3, 1] == pytest.approx(np.radians(10))
+    # the refined frame is the grid frame slid and turned as reported
+    from stiffopt.study.placement_refine import pose_of
+
+    res = load_results(tmp_path)
+    p = best["placement"]
+    T = pose_of(np.asarray(res.placements[p]["T_base_frame"]), np.asarray(res.placements[p]["xyz"]), u)
+    assert np.asarray(best["T_base_frame"]) == pytest.approx(T)
+    again = _run(cfg, tmp_path)
+    assert again.recommendation.computed == 0 and again.recommendation.refined == rf
+    rec = json.loads((write_report(res).parent / "recommended.json").read_text())
+    assert rec["refined"]["gain_over_best_grid"] == pytest.approx(rf["gain_over_best_grid"])

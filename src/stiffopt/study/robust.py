@@ -266,11 +266,12 @@ class PoseEvaluator:
         self.sources = {p["placement"]: int(p["source"]) for p in res.placements}
         self.holes = {p["placement"]: [int(t) for t in np.flatnonzero(res.placement == p["placement"])]
                       for p in res.placements}
-        study = dict(res.config.get("search") or {})
+        from .recommend import required_margins
+
+        study = required_margins(res.config)  # the search's own margins (SearchSpec defaults filled in)
         self.search = {"starts": settings.starts, "refine": settings.refine,
                        **{MARGIN_FIELDS[k]: float(v) for k, v in settings.margins.items()}}
-        self.margins_changed = any(abs(float(study.get(MARGIN_FIELDS[k], np.nan)) - float(v)) > 0
-                                   for k, v in settings.margins.items())
+        self.margins_changed = any(float(study[k]) != float(v) for k, v in settings.margins.items())
         self.samples = misplacement_samples(settings.seed, settings.samples, settings.xyz, settings.rpy)
         self.computed = 0  # re-optimisations run (not read from the cache)
 
