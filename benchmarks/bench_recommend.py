@@ -4,8 +4,9 @@ refinement's gain: ``python benchmarks/bench_recommend.py BEFORE_SRC [--workers 
 ``BEFORE_SRC``: the ``src`` folder of a checkout of the code before (e.g. ``git archive 2ef5534 |
 tar -x -C /tmp/before`` -> ``/tmp/before/src``; run its ``stiffopt warmup`` once first, so that
 neither side compiles numba kernels inside the timing). Both runs are ``stiffopt study
-examples/drilling.yaml --out DIR --new`` of *this* checkout's example file, one after the other
-in the same run, each in a fresh process; printed: wall time of each, the ratio after/before,
+examples/drilling.yaml --out DIR --new``, each side with its own checkout's example file (the
+main job as it was, and as it is), one after the other in the same run, each in a fresh process;
+printed: wall time of each, the ratio after/before,
 the robust stage's own time (from the after run's store: the stage after the targets) and the
 placement refinement's gain over the best grid cell (``report/recommended.json``), and the load
 average beside the figures. The issue allows the robust stage at most 1.5x (after / before).
@@ -28,7 +29,8 @@ EXAMPLE = ROOT / "examples" / "drilling.yaml"
 
 def _run(src: Path, out: Path, workers: str | None) -> tuple[float, str]:
     env = {**os.environ, "PYTHONPATH": str(src)}
-    cmd = [sys.executable, "-c", "from stiffopt.cli import run; run()", "study", str(EXAMPLE),
+    example = src.parent / "examples" / "drilling.yaml"  # each side's own main job
+    cmd = [sys.executable, "-c", "from stiffopt.cli import run; run()", "study", str(example),
            "--out", str(out), "--new", "--no-progress"] + (["--workers", workers] if workers else [])
     t0 = time.perf_counter()
     p = subprocess.run(cmd, env=env, capture_output=True, text=True)

@@ -42,6 +42,7 @@ metrics: [tolerance, axial_compliance]
 compare: optimise
 obstacles: [{type: plane, name: floor}]
 search: {starts: 12, refine: 2, refine_iters: 10, self_collision: false}
+robust: {samples: 3, candidates: 2}
 targets:
   - type: grid
     x: {start: 0.4, stop: 0.7, step: 0.1}
@@ -62,6 +63,14 @@ def _rows(out):
 
 def _synth():
     return study_from_dict(SYNTH)
+
+
+def _robust(out):
+    """The misplacement test's stored re-optimisations (the recommendation's stage)."""
+    con = sqlite3.connect(out / "results.sqlite")
+    rows = con.execute("SELECT key, data FROM robust ORDER BY key").fetchall()
+    con.close()
+    return [(k, json.loads(d)) for k, d in rows]
 
 
 @pytest.fixture(scope="module")
@@ -98,6 +107,9 @@ def test_synthetic_backends_and_worker_counts_agree(tmp_path):
     assert len(ref) == len(s.targets()) == 96
     assert _rows(tmp_path / "pool") == ref
     assert _rows(tmp_path / "dask") == ref
+    # the recommendation's stage too (run on the same backends, with a kept-open pool / client)
+    rref = _robust(tmp_path / "one")
+    assert rref and _robust(tmp_path / "pool") == rref and _robust(tmp_path / "dask") == rref
 
 
 def test_real_optimiser_same_results_serial_and_pool(tiny, tmp_path):
@@ -105,6 +117,7 @@ def test_real_optimiser_same_results_serial_and_pool(tiny, tmp_path):
     info = run_study(study, tmp_path / "pool", workers=2, progress=False, chunk_size=1)
     assert info.backend == "process-pool" and info.computed == 16
     assert _rows(tmp_path / "pool") == ref
+    assert _robust(tmp_path / "pool") == _robust(d / "ref")
     res = load_results(tmp_path / "pool")
     assert res.joint_names[0] == "iiwa_joint_1" and res.complete
     assert res.reached.any()
@@ -122,6 +135,7 @@ def test_dask_local_cluster_equals_serial_with_the_optimiser(tiny, tmp_path):
     d, study, ref = tiny
     run_study(study, tmp_path / "dask", workers=2, scheduler="local", progress=False)
     assert _rows(tmp_path / "dask") == ref
+    assert _robust(tmp_path / "dask") == _robust(d / "ref")  # the misplacement test on Dask too
 
 
 class _Stop(Exception):

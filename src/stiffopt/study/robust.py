@@ -269,7 +269,12 @@ class PoseEvaluator:
         from .recommend import required_margins
 
         study = required_margins(res.config)  # the search's own margins (SearchSpec defaults filled in)
-        self.search = {"starts": settings.starts, "refine": settings.refine,
+        from ..config import SearchSpec
+
+        full = {**SearchSpec().model_dump(), **(res.config.get("search") or {})}
+        # fewer starts and candidates than the study's (warm-started), never more
+        self.search = {"starts": min(settings.starts, int(full["starts"])),
+                       "refine": min(settings.refine, int(full["refine"])),
                        **{MARGIN_FIELDS[k]: float(v) for k, v in settings.margins.items()}}
         self.margins_changed = any(float(study[k]) != float(v) for k, v in settings.margins.items())
         self.samples = misplacement_samples(settings.seed, settings.samples, settings.xyz, settings.rpy)
