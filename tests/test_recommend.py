@@ -331,3 +331,32 @@ def test_refinement_improves_on_the_grid_cell_within_bounds_and_resumes(tmp_path
     assert again.recommendation.computed == 0 and again.recommendation.refined == rf
     rec = json.loads((write_report(res).parent / "recommended.json").read_text())
     assert rec["refined"]["gain_over_best_grid"] == pytest.approx(rf["gain_over_best_grid"])
+
+
+def test_a_margin_override_reoptimises_the_holes_under_it_and_is_read_back(tmp_path):
+    from stiffopt.study.runner import robust_stage
+    from stiffopt.study.store import ResultsStore
+
+    _run(GRID, tmp_path)
+    ev = synthetic_evaluator(load_results(tmp_path).config, ".")
+    calls = []
+
+    def run(jobs):
+        calls.append(jobs)
+        return [ev(j) for j in jobs]
+
+    with ResultsStore.open_existing(tmp_path) as store:
+        rset = robust_stage(store, run, margins={"joint_limit": 0.2})
+    best = rset.best
+    assert best.required_margins["joint_limit"] == 0.2
+    # every job of the stage ran under the stricter margin, the nominal holes too
+    assert all(j.search["limit_margin"] == 0.2 for js in calls for j in js)
+    nominal_jobs = [j for js in calls for j in js if j.search.get("starts") == 160]  # the study's full search
+    assert nominal_jobs and rset.computed > 0
+    # the synthetic warm-started value (0.95 |p|^2) replaces the stored nominal
+    res = load_results(tmp_path)
+    holes = np.flatnonzero(res.placement == best.summary.placement)
+    assert best.value == pytest.approx(max(0.95 * np.sum(res.T_base_target[t, :3, 3] ** 2) for t in holes))
+    again = res.recommendation_set({"joint_limit": 0.2})  # read-only: everything stored
+    assert again.computed == 0 and again.best.summary.placement == best.summary.placement
+    assert again.best.robust_value == pytest.approx(best.robust_value)

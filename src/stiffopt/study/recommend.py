@@ -260,7 +260,7 @@ def margin_tradeoff(ev: PoseEvaluator, best: Recommendation, compute: bool) -> d
     full search); None when not computed and not stored."""
     res = ev.res
     p = best.summary.placement
-    search = {k: v for k, v in (res.config.get("search") or {}).items() if k in ("starts", "refine")}
+    search = dict(ev.full_search)
     search.update({MARGIN_FIELDS[k]: float(v) for k, v in RELAXED_MARGINS.items()})
     keyed = ev.jobs_at(p, ev.frames[p], search=search)
     run = ev.run

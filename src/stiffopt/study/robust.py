@@ -272,6 +272,7 @@ class PoseEvaluator:
         from ..config import SearchSpec
 
         full = {**SearchSpec().model_dump(), **(res.config.get("search") or {})}
+        self.full_search = {"starts": int(full["starts"]), "refine": int(full["refine"])}
         # fewer starts and candidates than the study's (warm-started), never more
         self.search = {"starts": min(settings.starts, int(full["starts"])),
                        "refine": min(settings.refine, int(full["refine"])),
@@ -354,9 +355,7 @@ class PoseEvaluator:
         """The nominal holes: the stored study results, or re-optimised when ``--margin`` changes
         the search's margins (the optima must keep the margins the ranking asks for)."""
         if self.margins_changed:
-            res = self.res
-            full = {k: res.config.get("search", {}).get(k) for k in ("starts", "refine")}
-            search = {**{k: v for k, v in full.items() if v is not None},
+            search = {"starts": self.full_search["starts"], "refine": self.full_search["refine"],
                       **{MARGIN_FIELDS[k]: float(v) for k, v in self.settings.margins.items()}}
             keyed = self.jobs_at(placement, self.frames[placement], search=search)
             got = self.resolve(keyed)
