@@ -108,7 +108,9 @@ def synthetic_evaluator(config: dict, base_dir: str) -> Evaluate:
     best value to 0.95 of its base (so seeding shows).
     """
     names = [m if isinstance(m, str) else m["name"] for m in config["metrics"]]
-    n = 7
+    from .build import joint_names
+
+    n = len(joint_names(config, base_dir))  # configurations as long as the study robot's (q1..q7 if unbuildable)
 
     def evaluate(job: Job) -> dict:
         T = np.asarray(job.T_base_target)
