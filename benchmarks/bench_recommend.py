@@ -7,7 +7,8 @@ neither side compiles numba kernels inside the timing). Both runs are ``stiffopt
 examples/drilling.yaml --out DIR --new``, each side with its own checkout's example file (the
 main job as it was, and as it is), one after the other in the same run, each in a fresh process;
 printed: wall time of each, the ratio after/before,
-the robust stage's own time (from the after run's store: the stage after the targets) and the
+the CPU time of each (the run and its worker processes: the ratio that does not move with the
+load of a shared machine), the robust stage's own time (printed by the after run) and the
 placement refinement's gain over the best grid cell (``report/recommended.json``), and the load
 average beside the figures. The issue allows the robust stage at most 1.5x (after / before).
 """
@@ -25,16 +26,23 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 EXAMPLE = ROOT / "examples" / "drilling.yaml"
+CPU: list[float] = []  # CPU time (user + system) of each run with its worker processes, s
 
 
-def _run(src: Path, out: Path, workers: str | None) -> tuple[float, str]:
+def _run(src: Path, out: Path, workers: str | None, example: Path | None = None, new: bool = True
+         ) -> tuple[float, str]:
     env = {**os.environ, "PYTHONPATH": str(src)}
-    example = src.parent / "examples" / "drilling.yaml"  # each side's own main job
+    example = example or src.parent / "examples" / "drilling.yaml"  # each side's own main job
     cmd = [sys.executable, "-c", "from stiffopt.cli import run; run()", "study", str(example),
-           "--out", str(out), "--new", "--no-progress"] + (["--workers", workers] if workers else [])
+           "--out", str(out), "--no-progress"] + (["--new"] if new else []) + (["--workers", workers] if workers else [])
+    import resource
+
+    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     p = subprocess.run(cmd, env=env, capture_output=True, text=True)
     dt = time.perf_counter() - t0
+    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU.append(c1.ru_utime + c1.ru_stime - c0.ru_utime - c0.ru_stime)  # the run and its workers
     if p.returncode != 0:
         sys.exit(f"{cmd} failed ({p.returncode}):\n{p.stderr[-2000:]}")
     return dt, p.stdout
@@ -50,8 +58,16 @@ def main() -> None:
     t_before, _ = _run(before_src, tmp / "before", workers)
     t_after, log = _run(ROOT / "src", tmp / "after", workers)
     stage = next((ln.strip() for ln in log.splitlines() if ln.startswith("recommendation stage")), "")
+    # the refinement: the same study with refine_placement on, resumed from the after run's store
+    import yaml
+
+    cfg = yaml.safe_load(EXAMPLE.read_text())
+    cfg["refine_placement"] = {**(cfg.get("refine_placement") or {}), "enabled": True}
+    refine_yaml = tmp / "drilling_refine.yaml"
+    refine_yaml.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    t_refine, _ = _run(ROOT / "src", tmp / "after", workers, example=refine_yaml, new=False)
     load1 = os.getloadavg()
-    rec = json.loads((tmp / "after" / "report" / "recommended.json").read_text())
+    rec = json.loads((tmp / "after" / "report" / "recommended.json").read_text())  # with the refinement
     old = json.loads((tmp / "before" / "report" / "recommended.json").read_text())
     print(f"main job end to end (examples/drilling.yaml, workers {workers or 'all'}; load average "
           f"{load0[0]:.2f} before, {load1[0]:.2f} after)")
@@ -61,8 +77,12 @@ def main() -> None:
           f"({rec['orientation_name']}), m = {rec['value']:.4g}, robust {rec['robust_value']:.4g} "
           f"(p95 {rec['p95']:.4g}, {rec['n_within']}/{rec['n_samples']} within), robust_within "
           f"{rec['robust_within']}")
-    print(f"  ratio after / before: {t_after / t_before:.2f} (allowed: 1.5)")
+    print(f"  ratio after / before: wall {t_after / t_before:.2f}, CPU time {CPU[1] / CPU[0]:.2f} "
+          f"({CPU[0]:.1f} s -> {CPU[1]:.1f} s; CPU time is the figure that does not move with the "
+          f"other users' load) (allowed: 1.5)")
     print(f"  after: {stage}")
+    print(f"  refinement run (refine_placement.enabled: true, resumed from the after store): wall "
+          f"{t_refine:.1f} s, CPU time {CPU[2]:.1f} s = {CPU[2] / CPU[0]:.2f} x the before run's")
     rf = rec.get("refined") or {}
     b = rf.get("best")
     if b:

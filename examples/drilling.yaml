@@ -56,9 +56,9 @@ neighbour_seeding: {enabled: true, radius: 0.2, max_neighbours: 4}   # reach's o
 # result: editing them resumes. How far the bolted vice may really sit off (+- per base axis):
 placement_tolerance: {xyz: 0.005, rpy_deg: 1.0}
 robust: {samples: 16, candidates: 8}      # the 8 best placements, 16 misplacements each, holes re-optimised
-refine_placement:                         # the vice pose optimised between the bolt holes (x, y, yaw)
-  enabled: true
-  cells: 2
+refine_placement:                         # the vice pose optimised between the bolt holes (x, y, yaw);
+  enabled: false                          # true: +~0.6x the main job's CPU time (docs/study.md), resumes
+  cells: 1                                # the recommended cell (2: also the runner-up)
   max_evaluations: 16
   method: Nelder-Mead
 

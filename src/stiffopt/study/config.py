@@ -259,7 +259,7 @@ class PlacementRefineSpec(_Spec):
     ``examples/drilling.yaml`` turns it on."""
 
     enabled: bool = False
-    cells: Annotated[int, Field(ge=1, le=100)] = 2
+    cells: Annotated[int, Field(ge=1, le=100)] = 1
     max_evaluations: Annotated[int, Field(ge=1, le=10000)] = 16
     method: Literal["Nelder-Mead", "Powell", "COBYLA"] = "Nelder-Mead"
     xy_range: Annotated[float, Field(ge=0)] | None = None

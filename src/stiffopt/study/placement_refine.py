@@ -77,7 +77,7 @@ def refine_placements(ev: PoseEvaluator, ranked: list, spec: dict, *, compute: b
     ``placement``, ``grid_robust_value``, ``robust_value`` (refined), ``gain`` (grid minus refined,
     in the worse-is-larger sense), ``dxyz`` (m), ``dyaw_deg``, ``T_base_frame``, ``evaluations``,
     ``method``, ``holes`` (nominal optima at the refined pose) and ``robust`` (its test)."""
-    spec = {"enabled": False, "cells": 2, "max_evaluations": 16, "method": "Nelder-Mead",
+    spec = {"enabled": False, "cells": 1, "max_evaluations": 16, "method": "Nelder-Mead",
             "xy_range": None, "z_range": 0.0, "yaw_range_deg": 10.0, **(spec or {})}
     if not spec["enabled"]:
         return None
