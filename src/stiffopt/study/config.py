@@ -255,8 +255,9 @@ class PlacementRefineSpec(_Spec):
     raised by ``0..z_range`` (m, a riser), yaw within ``+- yaw_range_deg``; objective the robust
     value (every evaluation re-optimises the holes at every misplacement sample); scipy's
     derivative-free ``method`` with at most ``max_evaluations`` evaluations per cell. Off by
-    default (it costs ``cells x max_evaluations x (samples + 1) x holes`` re-optimisations);
-    ``examples/drilling.yaml`` turns it on."""
+    default (it costs ``cells x max_evaluations x (samples + 1) x holes`` re-optimisations: about
+    0.3x the main job's CPU time); turning it on and running the study again resumes and computes
+    only the refinement."""
 
     enabled: bool = False
     cells: Annotated[int, Field(ge=1, le=100)] = 1
