@@ -31,7 +31,8 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, RootModel, ValidationError, model_serializer, model_validator
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, RootModel, StrictInt, ValidationError, model_serializer,
+                      model_validator)
 
 from .configfile import format_validation_error, read_yaml_file
 from .errors import ConfigError, StiffoptError
@@ -47,6 +48,7 @@ __all__ = [
     "TaskSpec",
     "SearchSpec",
     "LimitsSpec",
+    "CompensateSpec",
     "TaskFileSpec",
     "TaskFile",
     "TaskSetup",
@@ -58,6 +60,17 @@ __all__ = [
 Vec3 = tuple[float, float, float]
 PosFloat = Annotated[float, Field(gt=0)]
 NonNegFloat = Annotated[float, Field(ge=0)]
+
+
+def _plain_name(value: str) -> str:
+    from .errors import check_name
+
+    return check_name(value, "")
+
+
+#: a name shown in tables, reports and messages: printable characters only (no NUL, no control
+#: or bidirectional-format character such as U+202E), at most 200 characters
+Name = Annotated[str, Field(max_length=200), AfterValidator(_plain_name)]
 
 
 class _Spec(BaseModel):
@@ -106,9 +119,13 @@ class RobotSpec(_Spec):
     """The robot: a registered ``name`` (``stiffopt robots``) or a description file ``urdf``
     (URDF, xacro or MJCF; see docs/robots.md), the chain (``base`` and ``tip`` links, ``locked``
     joint values), where meshes are (``package_dirs``, relative to the config file), ``xacro_args``,
-    an ``srdf`` (disabled collision pairs), the tool, and joint compliances (rad/(N m): a list in
+    ``xacro_env`` (environment variables a xacro file may read; none by default), an ``srdf``
+    (disabled collision pairs), the tool, and joint compliances (rad/(N m): a list in
     joint order, a mapping by joint name, a compliance file, or ``{assume: 1.0e-4}`` for a
-    relative ranking only)."""
+    relative ranking only), the ``payload`` at the TCP (``{mass: kg, com: [x, y, z] m in the TCP
+    frame, inertia: [ixx, ixy, ixz, iyy, iyz, izz] kg m^2}``) and the ``mount`` that sets gravity
+    (``floor`` (default), ``ceiling``, ``wall``, ``{rpy: [r, p, y]}`` or ``{matrix: 4x4}``:
+    ``T_world_base`` with world z up); see docs/user_guide.md, "Gravity sag and compensation"."""
 
     name: str = "iiwa14"
     urdf: str | None = None
@@ -117,9 +134,12 @@ class RobotSpec(_Spec):
     locked: dict[str, float] = {}
     package_dirs: list[str] = []
     xacro_args: dict[str, str] = {}
+    xacro_env: list[str] = []
     srdf: str | None = None
     tool: ToolSpec = ToolSpec()
     joint_compliance: list[float] | dict[str, float] | str | None = None
+    payload: "Payload | None" = None
+    mount: "MountSpec | None" = None
     stiffness: "StiffnessSpec" = Field(default_factory=lambda: StiffnessSpec.model_construct(model="vjm"))
 
     @model_validator(mode="after")
@@ -146,6 +166,7 @@ class RobotSpec(_Spec):
         kw = dict(tip=self.tip, base=self.base, locked=dict(self.locked) or None,
                   package_dirs=[*package_dirs, *(_resolve(d, base) for d in self.package_dirs)],
                   xacro_args=dict(self.xacro_args) or None,
+                  xacro_env=list(self.xacro_env) or None,
                   srdf=_resolve(self.srdf, base) if self.srdf else None,
                   geometry=None if geometry is True else geometry)
         source = _resolve(self.urdf, base) if self.urdf is not None else self.name
@@ -153,6 +174,10 @@ class RobotSpec(_Spec):
         spec = self.stiffness
         if spec.model != "vjm" or spec.params():
             robot = robot.with_stiffness_model(spec.build())
+        if self.payload is not None:
+            robot = robot.with_payload(self.payload)
+        if self.mount is not None:
+            robot = robot.with_mount(self.mount)
         return robot
 
 
@@ -196,7 +221,23 @@ class StiffnessSpec(BaseModel):
             raise ConfigError(str(exc)) from None
 
 
+from .gravity import MountSpec, Payload  # noqa: E402  (the schemas of the gravity concept)
+
 RobotSpec.model_rebuild()
+
+
+class CompensateSpec(_Spec):
+    """Deflection compensation of exported joint commands (``compensate:`` in optimise, path and
+    study configs): ``gravity`` (the arm's and the payload's weight; needs link inertials) and
+    ``process`` (the process wrench's mean). The commanded joints ``q_command = q + C_q (g(q) -
+    J^T F)`` (:func:`stiffopt.gravity.compensate`) are written next to the nominal ones."""
+
+    gravity: bool = False
+    process: bool = False
+
+    @property
+    def active(self) -> bool:
+        return self.gravity or self.process
 
 
 def stiffness_from_option(text: str):
@@ -238,7 +279,7 @@ class ProcessSpec(RootModel[dict[str, Any]]):
 class MetricSpec(_Spec):
     """A metric by registry ``name`` with constructor ``params`` (a bare string is the name)."""
 
-    name: str
+    name: Name
     params: dict[str, Any] = {}
 
     @model_validator(mode="before")
@@ -264,7 +305,7 @@ class ObstacleSpec(_Spec):
     """
 
     type: Literal["box", "sphere", "cylinder", "plane", "mesh"]
-    name: str | None = None
+    name: Name | None = None
     xyz: Vec3 = (0.0, 0.0, 0.0)
     rpy: Vec3 = (0.0, 0.0, 0.0)
     size: tuple[PosFloat, PosFloat, PosFloat] | None = None
@@ -338,7 +379,7 @@ class TaskSpec(_Spec):
     """A target: entry point ``xyz`` (m, base frame) and either the tool ``axis`` (tool z; with an
     optional ``x_axis`` hint) or a full orientation ``rpy`` (rad); free directions; a stroke."""
 
-    name: str = ""
+    name: Name = ""
     xyz: Vec3
     axis: Vec3 | None = None
     x_axis: Vec3 | None = None
@@ -377,10 +418,10 @@ class TaskSpec(_Spec):
 class SearchSpec(_Spec):
     """Search settings: the fields of :class:`stiffopt.optimise.SearchOptions` (except ``ik``)."""
 
-    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0  # larger seeds would alias smaller ones
-    starts: Annotated[int, Field(ge=1)] = 160
-    refine: Annotated[int, Field(ge=1)] = 8
-    max_solutions: Annotated[int, Field(ge=1)] = 10
+    seed: Annotated[StrictInt, Field(ge=0, le=2**32 - 1)] = 0  # larger seeds would alias smaller ones
+    starts: Annotated[StrictInt, Field(ge=1)] = 160
+    refine: Annotated[StrictInt, Field(ge=1)] = 8
+    max_solutions: Annotated[StrictInt, Field(ge=1)] = 10
     limit_margin: NonNegFloat = 0.02
     singularity_margin: NonNegFloat = 0.01
     clearance: NonNegFloat = 0.0
@@ -390,9 +431,9 @@ class SearchSpec(_Spec):
     strict_collision: bool = False
     tip_allowance: NonNegFloat = 0.02
     distinct_tol: PosFloat = 0.5
-    refine_iters: Annotated[int, Field(ge=0)] = 40
+    refine_iters: Annotated[StrictInt, Field(ge=0)] = 40
     fd_step: Annotated[float, Field(gt=0, le=0.5)] = 2e-3  # rad; larger steps are not a derivative
-    ik_iters: Annotated[int, Field(ge=1)] = 40
+    ik_iters: Annotated[StrictInt, Field(ge=1)] = 40
     on_singular: Literal["error", "unreachable"] = "error"
 
     def build(self, base_dir: str | Path | None = None, **overrides):
@@ -407,13 +448,18 @@ class SearchSpec(_Spec):
 
 class LimitsSpec(_Spec):
     """Raised resource limits (:mod:`stiffopt.limits`): ``targets``, ``starts``, ``stroke_steps``,
-    ``bootstrap``, ``workers``; a size beyond its limit is refused before any work."""
+    ``bootstrap``, ``workers``, ``joints``, ``description_mib``, ``xacro_seconds``, ``xacro_mib``;
+    a size beyond its limit is refused before any work."""
 
-    targets: Annotated[int, Field(ge=1)] | None = None
-    starts: Annotated[int, Field(ge=1)] | None = None
-    stroke_steps: Annotated[int, Field(ge=1)] | None = None
-    bootstrap: Annotated[int, Field(ge=1)] | None = None
-    workers: Annotated[int, Field(ge=1)] | None = None
+    targets: Annotated[StrictInt, Field(ge=1)] | None = None
+    starts: Annotated[StrictInt, Field(ge=1)] | None = None
+    stroke_steps: Annotated[StrictInt, Field(ge=1)] | None = None
+    bootstrap: Annotated[StrictInt, Field(ge=1)] | None = None
+    workers: Annotated[StrictInt, Field(ge=1)] | None = None
+    joints: Annotated[StrictInt, Field(ge=1)] | None = None
+    description_mib: Annotated[StrictInt, Field(ge=1)] | None = None
+    xacro_seconds: Annotated[StrictInt, Field(ge=1)] | None = None
+    xacro_mib: Annotated[StrictInt, Field(ge=1)] | None = None
 
     def active(self):
         """A context manager applying these limits (:func:`stiffopt.limits.raised`)."""
@@ -449,6 +495,7 @@ class TaskFileSpec(_Spec):
     tasks: list[TaskSpec] | None = None
     search: SearchSpec = SearchSpec()
     limits: LimitsSpec = LimitsSpec()
+    compensate: CompensateSpec = CompensateSpec()
 
     @model_validator(mode="after")
     def _one_task_key(self):
@@ -506,7 +553,8 @@ class TaskFile:
 
         with warnings.catch_warnings():  # refused on the next line, with the error that says it
             warnings.simplefilter("ignore", PlaceholderComplianceWarning)
-            robot = wrap("robot", lambda: s.robot.build(self.base_dir, geometry=geometry))
+            with s.limits.active():  # limits: {joints: N, xacro_seconds: N, ...} apply to the robot
+                robot = wrap("robot", lambda: s.robot.build(self.base_dir, geometry=geometry))
         wrap("robot", robot.require_known_compliance)
         process = wrap("process", s.process.build)
         metric = wrap("metric", s.metric.build)
@@ -515,6 +563,11 @@ class TaskFile:
         specs = [s.task] if s.task is not None else list(s.tasks)
         where = (lambda i: "task") if s.task is not None else (lambda i: f"tasks[{i}]")
         tasks = [wrap(where(i), t.build) for i, t in enumerate(specs)]
+        if s.compensate.active:
+            from .gravity import check_compensation
+
+            wrap("compensate", lambda: check_compensation(robot, s.compensate.gravity, s.compensate.process,
+                                                          process, "compensate"))
         options = wrap("search", lambda: s.search.build(base_dir=self.base_dir, **search_overrides))
         return TaskSetup(robot, process, metric, obstacles, tasks, options)
 

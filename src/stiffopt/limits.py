@@ -4,7 +4,7 @@ A study of 10^12 targets, a search with 10^9 IK starts, a feed stroke of 10^9 wa
 bootstrap of 2 million samples would hang or run out of memory long after it started. Each size
 has a documented default limit (:data:`DEFAULTS`, see ``docs/study.md``, "Trust"), checked where
 the size is known (config validation, :class:`~stiffopt.optimise.SearchOptions`, the runner,
-:func:`~stiffopt.validate.spearman`) and refused with a one-line
+:func:`~stiffopt.identify.validation.spearman`) and refused with a one-line
 :class:`~stiffopt.errors.LimitError` that says how to raise it:
 
 - in a study or task file: ``limits: {targets: 2000000}``;
@@ -28,6 +28,12 @@ DEFAULTS: dict[str, tuple[int, str]] = {
     "stroke_steps": (100_000, "waypoints of a feed stroke ((approach + depth + exit) / step)"),
     "bootstrap": (20_000_000, "bootstrap resamples x samples of a correlation (memory ~ 40 bytes each)"),
     "workers": (512, "worker processes of a study"),
+    # Pinocchio's Data holds nv x nv x nv derivative tensors: ~0.5 GB at 200 joints, ~64 GB at 1,000
+    "joints": (200, "joints (and links) of a robot description, checked before it is parsed "
+                    "(Pinocchio needs ~64 bytes x joints^3 of memory: 0.5 GB at 200)"),
+    "description_mib": (64, "MiB of a robot description file (URDF, xacro, MJCF, an included file)"),
+    "xacro_seconds": (30, "seconds to expand a xacro file"),
+    "xacro_mib": (1_024, "MiB of memory to expand a xacro file"),
 }
 
 _current: dict[str, int] = {k: v for k, (v, _) in DEFAULTS.items()}

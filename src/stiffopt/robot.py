@@ -42,7 +42,7 @@ from .errors import (
 from .stiffness.base import ElementDeflections, StiffnessModel, as_model, check_wrench
 from .stiffness.vjm import VJM
 
-__all__ = ["Robot", "Axes", "read_compliance_file", "write_compliance_file"]
+__all__ = ["Robot", "Axes", "read_compliance_file", "read_compliance_covariance", "write_compliance_file"]
 
 Array = NDArray[np.float64]
 Axes = Literal["base", "tcp"]
@@ -77,6 +77,40 @@ def read_compliance_file(path: str | Path) -> dict[str, float]:
             raise FileFormatError(
                 f"compliance file {str(p)!r}: joint_compliance.{k} = {v!r} is not a number"
             ) from exc
+    return out
+
+
+def read_compliance_covariance(path: str | Path, names: tuple[str, ...]) -> Array | None:
+    """The identification covariance of the joint compliances ``names`` (n, n), rad^2/(N m)^2,
+    from a compliance file's ``covariance`` key (written by ``stiffopt identify-cartesian``), or None
+    when the file has none. Joints the file has no covariance for (filled from a model) get zero rows.
+
+    Raises:
+        FileFormatError: a malformed ``covariance`` entry.
+    """
+    from .configfile import read_yaml_file
+
+    p = Path(path)
+    data = read_yaml_file(p, "compliance file", f"compliance file {str(p)!r} is not valid YAML")
+    cv = data.get("covariance") if isinstance(data, dict) else None
+    if cv is None:
+        return None
+    try:
+        pn = [str(x) for x in cv["parameters"]]
+        M = np.asarray(cv["matrix"], dtype=float)
+    except (TypeError, KeyError, ValueError) as exc:
+        raise FileFormatError(f"compliance file {str(p)!r}: covariance must have 'parameters' (names) and "
+                              "'matrix' (square, numbers)") from exc
+    if M.shape != (len(pn), len(pn)) or not np.all(np.isfinite(M)) or not np.allclose(M, M.T, rtol=1e-9, atol=0):
+        raise FileFormatError(f"compliance file {str(p)!r}: covariance.matrix must be a symmetric finite "
+                              f"{len(pn)} x {len(pn)} matrix (one row per name in covariance.parameters)")
+    idx = {nm: i for i, nm in enumerate(pn)}
+    out = np.zeros((len(names), len(names)))
+    have = [k for k, nm in enumerate(names) if nm in idx]
+    sel = [idx[names[k]] for k in have]
+    out[np.ix_(have, have)] = M[np.ix_(sel, sel)]
+    if np.min(np.linalg.eigvalsh(out)) < -1e-9 * max(float(np.max(np.abs(out))), 1e-300):
+        raise FileFormatError(f"compliance file {str(p)!r}: covariance.matrix is not positive semidefinite")
     return out
 
 
@@ -120,6 +154,12 @@ class Robot:
             ``joint_compliance: {assume: c}``: relative ranking only) or ``"placeholder"`` (none
             given; refused by optimisation commands).
         locked: (joint, value) of every joint of the file held fixed (rad or m).
+        joint_compliance_covariance: (n, n) covariance of the joint compliances, rad^2/(N m)^2,
+            when they come from a compliance file that has one (tracker identification), else None.
+        payload: a :class:`stiffopt.gravity.Payload` fixed to the TCP (mass kg, centre of mass in
+            the TCP frame m), or None.
+        gravity: (3,) gravity acceleration in base axes, m/s^2; default ``-9.80665`` along the
+            description root's z (a level floor mount); see :meth:`with_mount`.
     """
 
     name: str
@@ -145,6 +185,9 @@ class Robot:
     compliance_basis: Literal["given", "assumed", "placeholder"] = "given"
     locked: tuple[tuple[str, float], ...] = field(default=(), repr=False)
     package_dirs: tuple[str, ...] = field(default=(), repr=False)
+    joint_compliance_covariance: Array | None = field(default=None, repr=False)
+    payload: "Payload | None" = field(default=None, repr=False)
+    gravity: Array = field(default=None, repr=False)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         model = VJM() if self.stiffness_model is None else as_model(self.stiffness_model)
@@ -156,6 +199,18 @@ class Robot:
                                  f"{', '.join(self.joint_names)}), got shape {a.shape}")
             a.setflags(write=False)
             object.__setattr__(self, f, a)
+        from .gravity import Payload, gravity_in_base
+
+        if self.gravity is None:
+            g = gravity_in_base(self.T_world_base)
+        else:
+            g = np.array(as_real_array(self.gravity, "gravity"), dtype=float)
+            if g.shape != (3,) or not np.all(np.isfinite(g)):
+                raise ShapeError(f"gravity must be 3 finite numbers (m/s^2, base axes), got {g.tolist()}")
+        g.setflags(write=False)
+        object.__setattr__(self, "gravity", g)
+        if self.payload is not None and not isinstance(self.payload, Payload):
+            object.__setattr__(self, "payload", _as_payload(self.payload))
 
     # the compiled single-configuration calls check q themselves; a subclass with its own
     # check_q gets the generic path, which calls it
@@ -189,6 +244,7 @@ class Robot:
         base: str | None = None,
         locked: Mapping[str, float] | None = None,
         xacro_args: Mapping[str, str] | None = None,
+        xacro_env: Sequence[str] = (),
         srdf: str | Path | None = None,
         geometry: bool | Literal["collision"] = True,
     ) -> "Robot":
@@ -215,6 +271,8 @@ class Robot:
                 neutral position (0; for continuous joints angle 0). A chain joint named here is
                 locked too and leaves the chain.
             xacro_args: ``$(arg NAME)`` values for a xacro file.
+            xacro_env: environment variables a xacro file may read with ``$(env NAME)`` /
+                ``$(optenv NAME)`` (none by default; docs/robots.md, "Trust").
             srdf: SRDF file whose ``disable_collisions`` pairs the collision checker skips.
             geometry: load collision and visual geometry (meshes); ``"collision"`` the collision
                 geometry only (no visual meshes read: ``visual_model`` is empty); False
@@ -228,18 +286,21 @@ class Robot:
         import pinocchio as pin
 
         from .description import MissingMesh, drop_mesh, prepare_description, read_srdf, warn_missing
-        from .fileio import check_input_file
+        from .fileio import check_input_file, native_stderr
         from .fileio import note_input
 
         p = check_input_file(Path(path).expanduser(), "robot description file")  # missing, folder, FIFO
-        prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args)
+        prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args,
+                                   xacro_env=xacro_env)
         try:
             try:
-                full = (pin.buildModelFromMJCF(str(p)) if prep.format == "mjcf"
-                        else pin.buildModelFromXML(prep.xml))
+                with native_stderr() as cpp:  # urdfdom's "Error: ..." lines: into the one error line
+                    full = (pin.buildModelFromMJCF(str(p)) if prep.format == "mjcf"
+                            else pin.buildModelFromXML(prep.xml))
             except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with long text
                 raise FileFormatError(f"{_kind_of(prep.format)} file {str(p)!r} could not be parsed: "
-                                      f"{_first_line(exc)}") from exc
+                                      f"{_first_line(exc)}{cpp.folded()}") from exc
+            cpp.warn(p)
             links = [f.name for f in full.frames if f.type == pin.FrameType.BODY]
             if not links:
                 raise FileFormatError(f"{_kind_of(prep.format)} file {str(p)!r} has no links")
@@ -318,6 +379,8 @@ class Robot:
                                           np.linalg.inv(T_world_base))
         T_tool = check_pose(tool, "tool (T_tip_tcp)")
         c, basis = _resolve_compliance(joint_compliance, tuple(names), tuple(joint_names_all))
+        cov = (read_compliance_covariance(joint_compliance, tuple(names))
+               if isinstance(joint_compliance, (str, Path)) else None)
         pairs = frozenset()
         if srdf is not None:
             pairs = read_srdf(srdf, links)
@@ -338,6 +401,7 @@ class Robot:
             compliance_basis=basis,
             locked=tuple((full.names[j], float(_q_value(full, q0, j))) for j in lock_ids),
             package_dirs=tuple(str(Path(d).expanduser().resolve()) for d in package_dirs),
+            joint_compliance_covariance=cov,
         )
         assert robot.n == n
         return robot
@@ -354,7 +418,46 @@ class Robot:
         """Same robot with other joint compliances (list, mapping by name, file, or
         ``{"assume": c}``)."""
         c, basis = _resolve_compliance(joint_compliance, self.joint_names)
-        return _replace(self, joint_compliance=c, compliance_basis=basis)
+        cov = (read_compliance_covariance(joint_compliance, self.joint_names)
+               if isinstance(joint_compliance, (str, Path)) else None)
+        return _replace(self, joint_compliance=c, compliance_basis=basis, joint_compliance_covariance=cov)
+
+    def with_compliance_covariance(self, cov: ArrayLike | None) -> "Robot":
+        """Same robot with a covariance (n, n) of its joint compliances, rad^2/(N m)^2 (None: none)."""
+        if cov is None:
+            return _replace(self, joint_compliance_covariance=None)
+        M = np.array(as_real_array(cov, "joint_compliance_covariance"), dtype=float)
+        if M.shape != (self.n, self.n) or not np.allclose(M, M.T) or np.min(np.linalg.eigvalsh(M)) < -1e-12 * max(
+                float(np.max(np.abs(M))), 1e-300):
+            raise ShapeError(f"joint_compliance_covariance must be a symmetric PSD ({self.n}, {self.n}) matrix, "
+                             f"got shape {M.shape}")
+        M.setflags(write=False)
+        return _replace(self, joint_compliance_covariance=M)
+
+    def with_payload(self, payload) -> "Robot":
+        """Same robot carrying a payload at the TCP: a :class:`stiffopt.gravity.Payload`, a mapping
+        ``{mass: kg, com: [x, y, z] m in the TCP frame, inertia: ...}``, or None (no payload)."""
+        return _replace(self, payload=None if payload is None else _as_payload(payload))
+
+    def with_mount(self, mount) -> "Robot":
+        """Same robot mounted differently: ``mount`` is ``T_world_base`` (4, 4), the base's pose in a
+        world frame whose z is up, or a name (``floor``, ``ceiling``, ``wall``) or mapping
+        (``{rpy: [...]}``) of :func:`stiffopt.gravity.mount_pose`. Sets :attr:`gravity` to
+        ``R_world_base^T [0, 0, -9.80665]`` m/s^2; kinematics and results stay in the base frame."""
+        from .gravity import gravity_in_base, mount_pose
+
+        return _replace(self, gravity=gravity_in_base(mount_pose(mount)))
+
+    def with_gravity(self, gravity: ArrayLike) -> "Robot":
+        """Same robot with another gravity acceleration (3,) m/s^2 in base axes."""
+        return _replace(self, gravity=np.asarray(gravity, dtype=float))
+
+    @property
+    def has_inertials(self) -> bool:
+        """True when the description gives a moving link a mass (gravity can be computed)."""
+        from .gravity import link_inertials
+
+        return bool(np.any(link_inertials(self)[0] > 0))
 
     def require_known_compliance(self, where: str = "") -> None:
         """Raise a one-line :class:`~stiffopt.errors.ConfigError` if the compliances are a
@@ -665,6 +768,41 @@ class Robot:
                 "use deflection() for the TCP displacement")
         return d.dq
 
+    # ------------------------------------------------------------------ gravity (stiffopt.gravity)
+    def gravity_torque(self, q: ArrayLike, *, check: bool = True) -> Array:
+        """Generalised gravity torque ``g(q)`` (..., n) N m (N for prismatic joints) of the links and
+        the payload, with Pinocchio's sign (``computeGeneralizedGravity``: the torque that holds
+        the arm against gravity). Gravity is :attr:`gravity` (base axes).
+
+        Raises:
+            ConfigError: the description has no link inertials (one line; never zeros).
+        """
+        if self._fast_one(q):
+            out = _gravity_one(self, q, False, check)
+            if out is not None:
+                return out[0]
+        from .gravity import gravity_torque
+
+        q = self.check_q(q) if check else np.asarray(q, dtype=float)
+        return gravity_torque(self, q)
+
+    def gravity_deflection(self, q: ArrayLike, axes: Axes = "base", *, check: bool = True) -> Array:
+        """Gravity sag of the TCP (..., 6) ``[dx dy dz rx ry rz]`` m and rad, TCP point, in ``axes``,
+        from the stiffness model (VJM: ``J C_q (-g(q))``, first order; see :mod:`stiffopt.gravity`)."""
+        if check:
+            return self.stiffness_model.checked_gravity_deflection(self, q, axes=axes)
+        return self.stiffness_model.gravity_deflection(self, np.asarray(q, dtype=float), axes=axes)
+
+    def _fast_one(self, q) -> bool:
+        """q is one plain float64 configuration the fused single-call kernels take (and this robot
+        does not check q itself)."""
+        return (type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64 and q.shape[0] == self.n
+                and q.flags.c_contiguous and q.flags.writeable and self._fused_checks and kin.use_compiled())
+
+    def gravity_joint_deflection(self, q: ArrayLike, *, check: bool = True) -> Array:
+        """Joint sag ``dq = -C_q g(q)`` (..., n) rad (links relative to the commanded joints)."""
+        return -self.joint_compliance * self.gravity_torque(q, check=check)
+
     # ------------------------------------------------------------------ pinocchio bridge
     def q_to_pinocchio(self, q: ArrayLike) -> Array:
         """Configuration in Pinocchio's representation (continuous joints as cos/sin), (model.nq,)."""
@@ -682,6 +820,32 @@ class Robot:
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, n={self.n}, tip={self.tip!r}, joints={list(self.joint_names)})"
+
+
+_GRAVITY_ONE = []  # the compiled single call, imported on first use (numba loads lazily)
+
+
+def _gravity_one(robot, q, want_dx: bool, check: bool):
+    if not _GRAVITY_ONE:
+        from ._kernels.gravity import gravity_one_call
+
+        _GRAVITY_ONE.append(gravity_one_call)
+    return _GRAVITY_ONE[0](robot, q, want_dx, check)
+
+
+def _as_payload(p):
+    from pydantic import ValidationError
+
+    from .configfile import format_validation_error
+    from .errors import ConfigError
+    from .gravity import Payload
+
+    if isinstance(p, Payload):
+        return p
+    try:
+        return Payload.model_validate(p)
+    except ValidationError as exc:
+        raise ConfigError(f"payload: {format_validation_error(exc, Payload)}") from None
 
 
 def _replace(robot: Robot, **changes) -> Robot:
@@ -805,12 +969,16 @@ def _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh
     the build retried; a failure naming no mesh leaves the robot without that geometry."""
     import xml.etree.ElementTree as ET
 
+    from .fileio import native_stderr
+
     kind = "collision" if gtype == pin.GeometryType.COLLISION else "visual"
     for _ in range(200):
         try:
-            if prep.format == "mjcf":
-                return pin.buildGeomFromMJCF(full, str(prep.mjcf_path), gtype), xml
-            return pin.buildGeomFromUrdfString(full, xml, gtype), xml
+            with native_stderr() as cpp:  # assimp/urdfdom messages: folded into the warning
+                g = (pin.buildGeomFromMJCF(full, str(prep.mjcf_path), gtype) if prep.format == "mjcf"
+                     else pin.buildGeomFromUrdfString(full, xml, gtype))
+            cpp.warn(prep.path)
+            return g, xml
         except Exception as exc:  # assimp/coal errors: ValueError/RuntimeError with long text
             msg = str(exc)
             culprit = None
@@ -822,7 +990,8 @@ def _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh
                         break
             if culprit is None:
                 missing.append(MissingMesh("(all)", "(all links)", kind,
-                                           f"{kind} geometry could not be loaded: {_first_line(exc)}"))
+                                           f"{kind} geometry could not be loaded: {_first_line(exc)}"
+                                           f"{cpp.folded()}"))
                 return pin.GeometryModel(), xml
             xml, removed = drop_mesh(xml, culprit)
             for link, k in removed:
@@ -846,8 +1015,8 @@ def require_known_compliance(robot: "Robot", where: str = "") -> None:
     if robot.compliance_basis == "placeholder":
         raise ConfigError(
             f"{where + ': ' if where else ''}{robot.name} has no known joint compliances; give robot.joint_compliance "
-            "(a list in joint order, a mapping by joint name, or a compliance file from "
-            "`stiffopt identify`; CLI --joint-compliance), or joint_compliance: {assume: 1.0e-4} "
+            "in the task or study YAML (a list in joint order, a mapping by joint name, or a compliance file from "
+            "`stiffopt identify` or `stiffopt identify-cartesian`), or joint_compliance: {assume: 1.0e-4} "
             "for a relative ranking only")
 
 

@@ -44,7 +44,7 @@ def identify_cmd(
     bias of the thesis' value) are printed.
     """
     import stiffopt
-    from stiffopt.identify import identify, plot_identification
+    from stiffopt.identify.joint_logs import identify, plot_identification
 
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False)
     if out is not None and not Path(out).parent.is_dir():
@@ -148,7 +148,7 @@ def validate_cmd(
     """Spearman rank correlation of each metric with each performance measure (thesis table 6.1),
     with a bootstrap confidence interval and the p-value, overall and per --group."""
     import stiffopt
-    from stiffopt.validate import plot_validation, read_samples, validate
+    from stiffopt.identify.validation import plot_validation, read_samples, validate
 
     vals = read_samples(samples)
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
@@ -212,7 +212,7 @@ def tracking_error_cmd(
 ) -> None:
     """Lateral offset from the drill axis and perpendicularity error per hole (thesis section 6.6.1)."""
     import stiffopt
-    from stiffopt.validate import read_drilling_log, tracking_error
+    from stiffopt.identify.validation import read_drilling_log, tracking_error
 
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
                        tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
@@ -244,7 +244,7 @@ def synthetic_log_cmd(
 ) -> None:
     """Write a synthetic iiwa14 loading log (PI joint controllers with inertia under hand loads) and
     print its true loading compliances, to try `stiffopt identify` on."""
-    from stiffopt.synthetic_log import synthetic_log
+    from stiffopt.identify.synthetic_log import synthetic_log
 
     s = synthetic_log(seed=seed, n_pulses=pulses, rate=rate, starts_loaded=starts_loaded, ends_loaded=ends_loaded)
     s.write_csv(out)
@@ -265,11 +265,30 @@ def _robot_for(robot: str, tip: Optional[str], base: Optional[str] = None, packa
 
 
 def _point(tool: Optional[str]):
-    from stiffopt.identify_cartesian import tool_point
+    from stiffopt.identify.cartesian import tool_point
 
     from ._common import parse_vector
 
     return None if tool is None else tool_point(parse_vector(tool, "--tool", 3))
+
+
+def _measured_point(r, tool: Optional[str]):
+    """``T_tip_point`` for design-measurements and synthetic-measurements: the --tool point, warned
+    about when it lies on the last joint's axis; by default a point off that axis (the robot's
+    TCP when it is off the axis already)."""
+    from stiffopt.identify.cartesian import tool_point
+    from stiffopt.identify.design import last_axis_check
+
+    T = _point(tool)
+    chk = last_axis_check(r, T)
+    if not chk.on_axis:
+        return T, None
+    if tool is not None:
+        typer.echo("warning: " + chk.warning(T[:3, 3]), err=True)
+        return T, None
+    note = (f"measured point (default, --tool): {' '.join(f'{v:.4g}' for v in chk.suggested)} m in the tip frame, "
+            f"0.05 m off the {chk.joint} axis (the TCP lies on it: that joint would not be observable)")
+    return tool_point(chk.suggested), note
 
 
 def _check_out_dir(out: Optional[Path], opt: str = "--out") -> None:
@@ -308,8 +327,11 @@ def identify_cartesian_cmd(
     link: Annotated[Optional[list[str]], typer.Option(
         "--link", help="Also identify this URDF link's diagonal compliance (at its frame origin, link axes; "
                        "the extended_vjm model's format); repeatable.")] = None,
-    sigma_d: Annotated[float, typer.Option("--sigma-d", help="Displacement noise (weights), m.")] = 5e-6,
-    sigma_r: Annotated[float, typer.Option("--sigma-r", help="Rotation noise (weights), rad.")] = 2e-5,
+    sigma_d: Annotated[Optional[float], typer.Option(
+        "--sigma-d", help="Displacement noise, m. With --sigma-r: fixes the weight ratio (one common scale "
+                          "estimated); default: each level estimated from its own residuals.")] = None,
+    sigma_r: Annotated[Optional[float], typer.Option(
+        "--sigma-r", help="Rotation noise, rad (see --sigma-d).")] = None,
     confidence: Annotated[float, typer.Option(help="Confidence level of the intervals.")] = 0.95,
     drop_outliers: Annotated[bool, typer.Option("--drop-outliers", help="Refit once without the outliers.")] = False,
     fill_from_robot: Annotated[bool, typer.Option(
@@ -322,10 +344,12 @@ def identify_cartesian_cmd(
 ) -> None:
     """Joint compliances (rad/(N m)) from laser-tracker measurements by weighted least squares
     (VJM, thesis eq. 2.4), with standard errors, confidence intervals, outliers (Bonferroni deletion
-    test) and an identifiability report. Joints that cannot be identified stop the command (exit 2)
-    before --out is written, unless --fill-from-robot is given."""
+    test) and an identifiability report. Compliances are >= 0 (a constrained fit; the active bound is
+    reported). Joints that cannot be identified are warned about and left out of --out (listed there
+    under 'unobservable'), or take the robot model's value with --fill-from-robot; the identified
+    parameters and their covariance are written either way."""
     from stiffopt.errors import InputError
-    from stiffopt.identify_cartesian import identify_cartesian, plot_cartesian_identification, read_measurements
+    from stiffopt.identify.cartesian import identify_cartesian, plot_cartesian_identification, read_measurements
 
     tc = _tool_compliance(tool_compliance)
     _check_out_dir(out)
@@ -339,8 +363,8 @@ def identify_cartesian_cmd(
     fill = dict(zip(r.joint_names, map(float, r.joint_compliance))) if fill_from_robot else None
     bad = [p for p in res.joints if not (p.identified and p.value > 0)]
     complete = not bad or fill_from_robot
-    if out is not None and complete:
-        res.write(out, fill=fill)
+    if out is not None:
+        res.write(out, fill=fill)  # the observable ones; the others marked (unobservable) or filled
     if report is not None:
         import json
 
@@ -355,9 +379,13 @@ def identify_cartesian_cmd(
         con = Console()
         t = Table(title=f"joint compliance from tracker measurements, {meas.name} ({m.m} measurements, "
                         f"{res.confidence:.0%} intervals)")
+        wname = max(len(p.name) for p in res.parameters)
         for c in ("parameter", "value [joints: urad/(N m)]", f"{res.confidence:.0%} interval", "rel. SE", "VIF",
                   "max load [N m | N]", "note"):
-            t.add_column(c, justify="right")
+            if c == "parameter":  # names in full: the other cells wrap, never the name
+                t.add_column(c, justify="left", no_wrap=True, min_width=wname)
+            else:
+                t.add_column(c, justify="right", overflow="fold")
         for p in res.parameters:
             scale = 1e6 if p.kind == "joint" else 1.0
             fmt = (lambda v: f"{v * scale:.4g}") if p.identified else (lambda v: "-")
@@ -365,7 +393,9 @@ def identify_cartesian_cmd(
             t.add_row(p.name, (f"{fmt(p.value)}" + ("" if p.kind == "joint" else f" {p.unit}")) if p.identified else "-",
                       f"[{fmt(p.ci_low)}, {fmt(p.ci_high)}]" if p.identified else "-",
                       f"{p.rel_se:.2%}" if p.identified else "-", f"{p.vif:.3g}" if p.identified else "-",
-                      f"{p.max_load:.3g}{load_unit}", "poorly observed" if p.poorly_observed else "")
+                      f"{p.max_load:.3g}{load_unit}",
+                      "; ".join(x for x in ("at bound 0" if p.at_bound else "",
+                                            "poorly observed" if p.poorly_observed else "") if x))
         con.print(t)
         idn = res.identifiability
         con.print(f"noise estimate: {res.sigma_displacement * 1e6:.3g} um per axis"
@@ -383,14 +413,15 @@ def identify_cartesian_cmd(
                   + (", ".join(f"#{i + 1} (studentised {res.statistic[i]:.2f}, p {res.p_value[i]:.2g})"
                                for i in res.outliers) or "none")
                   + (" - dropped and refitted" if drop_outliers and res.outliers else ""))
-        if out is not None and complete:
-            con.print(f"wrote {out}")
+        if out is not None:
+            con.print(f"wrote {out}" + ("" if complete else " (without " + ", ".join(p.name for p in bad)
+                                         + ": listed under 'unobservable'; the file loads once they are added)"))
         for f in ([report] if report is not None else []) + files:
             con.print(f"wrote {f}")
     if not complete:
         why = "; ".join(f"{p.name} ({p.reason or 'estimate <= 0'})" for p in bad)
-        raise InputError(f"no compliance for joint(s) {why}; " + ("nothing written to --out; " if out is not None else "")
-                         + "change the measurements or use --fill-from-robot")
+        typer.echo(f"warning: no compliance for joint(s) {why}; change the measurements, or use --fill-from-robot "
+                   "to write the robot model's value for them", err=True)
 
 
 @app.command("design-measurements")
@@ -421,31 +452,45 @@ def design_measurements_cmd(
     """Plan tracker measurements (configurations within the limits, collision-free, measured point in
     --box; load directions) that maximise identifiability (D-optimal: greedy + Fedorov exchange), and
     compare log det and condition number with a random design of the same size."""
-    from stiffopt.measurement_design import design_measurements, write_design
+    from stiffopt.identify.design import design_measurements, write_design
 
     from ._common import parse_vector
 
     _check_out_dir(out)
     r = _robot_for(robot, tip, base, package_dir)
-    d = design_measurements(r, n, T_tip_point=_point(tool), box=parse_vector(box, "--box", 6), force=force,
+    T_pt, point_note = _measured_point(r, tool)
+    d = design_measurements(r, n, T_tip_point=T_pt, box=parse_vector(box, "--box", 6), force=force,
                             moment=moment, margin=margin, candidates=candidates, floor=not no_floor,
                             tool_radius=tool_radius,
                             tool_compliance=_tool_compliance(tool_compliance), sigma=sigma, rotations=rotations,
                             sigma_rotation=sigma_r, seed=seed)
     if out is not None:
         write_design(out, d)
+    pt = (r.T_tip_tcp if T_pt is None else T_pt)[:3, 3]
     if json_out:
         js = d.to_dict()
+        js["measured_point_in_tip_m"] = pt.tolist()
         js["out"] = str(out) if out is not None else None
         js["design"] = [{"q": q.tolist(), "wrench": w.tolist(), "point": p.tolist()}
                         for q, w, p in zip(d.q, d.wrench, d.point)]
         print_json(js)
         return
     con = Console()
+    if point_note:
+        con.print(point_note)
+    plan = Table(title=f"measurement plan, {r.name}: configuration (deg, joint order), load at the measured point "
+                       f"(base axes), point position (base frame)")
+    for c in ("#", "q [deg]", "force [N]", "moment [N m]", "point [m]"):
+        plan.add_column(c, justify="right" if c == "#" else "left", overflow="fold")
+    for i, (qq, ww, pp) in enumerate(zip(d.q, d.wrench, d.point)):
+        plan.add_row(str(i + 1), " ".join(f"{v:.1f}" for v in np.degrees(qq)), " ".join(f"{v:.4g}" for v in ww[:3]),
+                     " ".join(f"{v:.4g}" for v in ww[3:]), " ".join(f"{v:.4f}" for v in pp))
+    con.print(plan)
     t = Table(title=f"measurement design, {r.name}, {n} measurements ({d.configurations} feasible configurations "
                     f"x loads; rejected: {d.rejected['box']} outside the box, {d.rejected['collision']} in collision)")
     for c in ("parameter", "predicted rel. SE (D-optimal)", "predicted rel. SE (random)", "note"):
         t.add_column(c, justify="right")
+    t.columns[0].overflow = "fold"
     for k, nm in enumerate(d.names):
         a, b = d.report.rel_se[k], d.random_report.rel_se[k]
         t.add_row(nm, f"{a:.3%}" if np.isfinite(a) else "not observable",
@@ -453,11 +498,15 @@ def design_measurements_cmd(
     con.print(t)
     con.print(f"log det (information, relative parameters, noise {sigma * 1e6:g} um): D-optimal {d.log_det:.4g}, "
               f"random median {d.random_log_det:.4g} (difference {d.log_det - d.random_log_det:+.3g})")
-    con.print(f"condition number: D-optimal {d.condition_number:.4g}, random median {d.random_condition_number:.4g}")
+    con.print(f"condition number: D-optimal {d.condition_number:.4g}, random median {d.random_condition_number:.4g}; "
+              f"rank: D-optimal {d.report.rank}, random median {d.random_report.rank} of {len(d.names)}")
     for nm, why in d.report.poor.items():
         con.print(f"poorly observed {nm}: {why}")
     if out is not None:
-        con.print(f"wrote {out}")
+        con.print(f"wrote {out} (the plan: q_j rad, fx..mz N / N m, px py pz m; measure and add dx dy dz"
+                  f"{' drx dry drz' if rotations else ''} for identify-cartesian --tool \"{' '.join(f'{v:.4g}' for v in pt)}\")")
+    else:
+        con.print("the plan is not saved: give --out FILE.csv to write it")
 
 
 @app.command("synthetic-measurements")
@@ -482,14 +531,14 @@ def synthetic_measurements_cmd(
 ) -> None:
     """Write synthetic tracker measurements (the robot's joint compliances, random configurations and
     loads, Gaussian noise) and print the true compliances, to try `stiffopt identify-cartesian` on."""
-    from stiffopt.measurement_design import read_design
-    from stiffopt.synthetic_tracker import synthetic_measurements
+    from stiffopt.identify.design import read_design
+    from stiffopt.identify.synthetic_tracker import synthetic_measurements
 
     from ._common import parse_vector
 
     _check_out_dir(out, "OUT")
     r = _robot_for(robot, tip, base, package_dir)
-    T = _point(tool)
+    T, point_note = _measured_point(r, tool)
     q = w = None
     if design is not None:
         q, w = read_design(design, r.n)
@@ -507,5 +556,8 @@ def synthetic_measurements_cmd(
     if json_out:
         print_json(truth)
         return
+    if point_note:
+        typer.echo(point_note)
     typer.echo(f"wrote {out}: {s.measurements.m} measurements; true joint compliance [urad/(N m)]: "
-               + " ".join(f"{c * 1e6:.4g}" for c in s.true_compliance))
+               + " ".join(f"{c * 1e6:.4g}" for c in s.true_compliance)
+               + f"; identify with --tool \"{' '.join(f'{v:.4g}' for v in s.T_tip_point[:3, 3])}\"")

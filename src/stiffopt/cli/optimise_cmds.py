@@ -26,7 +26,11 @@ def optimise_cmd(
     --json prints {"best": {"q", "metric", "margins", ...}, "worst": {...}, "evaluated": N,
     "solutions": [...], "reachable", "reason", "joint_names", "ratio", "within", "requirement"}
     (q in URDF joint order, rad; ``within``: the best configuration meets the requirement, m <= 1
-    for the tolerance metric, None for metrics without one);
+    for the tolerance metric, None for metrics without one). When the robot's compliance file has
+    an identification covariance (identify-cartesian), "best" and "worst" have
+    "compliance_uncertainty": {"probability_within", "probability_within_with_compliance_uncertainty",
+    "expected_tolerance", "expected_tolerance_with_compliance_uncertainty", "samples"} at their
+    configuration (nominal and over c ~ N(c, covariance); null otherwise);
     a file with several ``tasks`` prints {"tasks": \\[one such object per task], "evaluated": N}."""
     from ..config import load_task_file
     from ..errors import InputError
@@ -48,10 +52,24 @@ def optimise_cmd(
         results = optimise_many(robot, setup.tasks, setup.metric, setup.process, setup.obstacles,
                                 setup.options).results
     names = [t.name or f"task {i}" for i, t in enumerate(setup.tasks)]
+    comps = _compensations(robot, results, tf.spec.compensate, setup.process)
+    unc = [_with_uncertainty(robot, res, setup.process) for res in results]
     if json_out:
         out = []
-        for name, res in zip(names, results):
+        for name, res, comp, u in zip(names, results, comps, unc):
             d = res.to_dict()
+            for key, k in (("best", 0), ("worst", 1)):
+                if d[key] is not None:
+                    d[key]["compliance_uncertainty"] = None if u is None else u.at(k).to_dict()
+            if comp is not None:  # commanded joints next to the nominal ones (compensate: in the task file)
+                d["best"]["q_command"] = comp.q_command[0].tolist()
+                for k, sd in enumerate(d["solutions"]):
+                    sd["q_command"] = comp.q_command[k + 1].tolist()
+                d["compensation"] = {**comp.describe(),
+                                     "best_error_uncompensated": comp.error_uncompensated_exact[0].tolist(),
+                                     "best_residual_position": float(comp.residual_position[0]),
+                                     "best_residual_rotation": float(comp.residual_rotation[0]),
+                                     "best_load_ratio": comp.load_ratio[0].tolist()}
             d["task"] = name
             d["joint_names"] = list(robot.joint_names)
             d["ratio"] = res.ratio
@@ -67,8 +85,71 @@ def optimise_cmd(
             out.append(d)
         print_json(out[0] if len(out) == 1 else {"tasks": out,
                                                  "evaluated": int(sum(r.evaluated for r in results))})
-        return
-    _print_tables(robot, names, results, tf.source)
+    else:
+        _print_tables(robot, names, results, tf.source, unc, fixed=getattr(setup.process.wrench, "kind", None) == "fixed")
+        _print_compensation(robot, names, comps)
+    if any(not r.reachable for r in results):
+        raise SystemExit(1)  # unreachable: reported above (not an input error, which exits 2)
+
+
+def _compensations(robot, results, spec, process) -> list:
+    """Per result, the :class:`~stiffopt.gravity.Compensation` of its best and ranked solutions
+    (``compensate:`` of the task file), or None (inactive, unreachable)."""
+    if not spec.active:
+        return [None] * len(results)
+    from ..gravity import compensate, process_wrench
+
+    F = process_wrench(process) if spec.process else None
+    out = []
+    for res in results:
+        if not res.reachable or res.best is None:
+            out.append(None)
+            continue
+        Q = np.array([res.best.q] + [s.q for s in res.solutions])
+        out.append(compensate(robot, Q, F, gravity=spec.gravity, wrench_axes="tcp"))
+    return out
+
+
+def _print_compensation(robot, names, comps) -> None:
+    from rich.console import Console
+
+    con = Console(width=min(Console().width, 80))
+    for name, c in zip(names, comps):
+        if c is None:
+            continue
+        what = " and ".join(k for k, v in (("gravity", c.gravity), ("process wrench", c.process)) if v)
+        e = c.error_uncompensated_exact[0]
+        con.print(f"{name}: compensated command of the best configuration ({what}): q_command = "
+                  f"{np.array2string(np.degrees(c.q_command[0]), precision=3)} deg; TCP error without it "
+                  f"{np.linalg.norm(e[:3]) * 1e6:.1f} um, {np.linalg.norm(e[3:]) * 1e6:.1f} urad; residual "
+                  f"{c.residual_position[0] * 1e6:.2g} um" + ("" if c.exact else " (first order)"))
+        if np.nanmax(c.load_ratio[0]) > 1:
+            j = int(np.nanargmax(c.load_ratio[0]))
+            con.print(f"[red]joint {robot.joint_names[j]} carries {c.load_ratio[0][j]:.2f} x its torque limit[/red]")
+
+
+def _with_uncertainty(robot, res, process):
+    """P(within) and E[m^2] of the best and worst configurations (batch of 2, worst = best when
+    there is none), nominal and with the robot's compliance covariance; None without one."""
+    from ..metrics.uncertainty import compliance_uncertainty
+
+    if not res.reachable or res.best is None:
+        return None
+    worst = res.worst if res.worst is not None else res.best
+    return compliance_uncertainty(robot, np.stack([res.best.q, worst.q]), process)
+
+
+def unreachable_reason(res) -> str:
+    """Why a task is unreachable, naming the colliding pair when collisions decided."""
+    why = res.reason
+    if res.reason == "collision" and res.collision_pair is not None:
+        a, b, d = res.collision_pair
+        why += (f": {a} with {b.removeprefix('obstacle:')} ({d * 1e3:.1f} mm) at the best IK solution within "
+                f"the margins")
+    if res.ignored_pairs:
+        why += "; left out (in contact in every configuration): " + ", ".join(
+            f"{a} with {b} ({d * 1e3:.1f} mm)" for a, b, d in res.ignored_pairs)
+    return why
 
 
 def verdict_line(res, level: float = 0.95) -> str:
@@ -98,7 +179,7 @@ def verdict_line(res, level: float = 0.95) -> str:
             f"P = {value:.4g}{where}, {-v.margin:.3g} short")
 
 
-def _print_tables(robot, names, results, source) -> None:
+def _print_tables(robot, names, results, source, unc=None, fixed: bool = False) -> None:
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
@@ -112,9 +193,10 @@ def _print_tables(robot, names, results, source) -> None:
     if results and results[0].relative_only:
         con.print("[bold]relative ranking only[/bold]: joint compliances assumed "
                   "(joint_compliance: {assume: ...}); metric values are not the real robot's")
-    for name, res in zip(names, results):
+    unc = unc or [None] * len(results)
+    for name, res, u in zip(names, results, unc):
         if not res.reachable:
-            con.print(f"[bold]{escape(name)}[/bold]: [red]unreachable[/red] ({escape(res.reason)}); "
+            con.print(f"[bold]{escape(name)}[/bold]: [red]unreachable[/red] ({escape(unreachable_reason(res))}); "
                       f"{res.evaluated} configurations evaluated")
             continue
         stroke = res.best.stroke is not None
@@ -172,6 +254,42 @@ def _print_tables(robot, names, results, source) -> None:
         line = verdict_line(res)
         if line:
             con.print(escape(line), style="bold" if "NO configuration" in line else None)
+        if u is not None:
+            _print_uncertainty(con, res, u, fixed)
+
+
+def _print_uncertainty(con, res, u, fixed: bool) -> None:
+    """The best and worst configurations' P(within) and E[m^2], nominal and with the compliance
+    uncertainty, as a table with its note."""
+    from rich.markup import escape
+    from rich.table import Table
+
+    from ..verdict import DEFAULT_LEVEL
+
+    t = Table(title=escape("with the compliance uncertainty (at the configuration; TCP point, TCP axes)"),
+              title_justify="left")
+    for c in ("rank", "P(within)\nnominal [1]", "P(within)\nwith c unc. [1]", "E[m^2]\nnominal [1]",
+              "E[m^2]\nwith c unc. [1]"):
+        t.add_column(escape(c), justify="left" if c == "rank" else "right")
+    rows = [("1", 0)] + ([("worst", 1)] if res.worst is not None else [])
+
+    def f(v):
+        return "-" if v is None else f"{v:.4g}"
+
+    for label, k in rows:
+        v = u.at(k)
+        t.add_row(label, f(v.probability_within), f(v.probability_within_with_compliance_uncertainty),
+                  f(v.expected_tolerance), f(v.expected_tolerance_with_compliance_uncertainty),
+                  style="bold green" if k == 0 else "red")
+    con.print(t)
+    con.print(escape("with c unc. = the expectation also over the identified joint compliances c ~ N(c, covariance of the "
+              f"compliance file) ({u.samples} Sobol samples; P(within) of a fixed wrench exactly, over c); "
+              "P(within) = P(m^2 <= 1), eq. C.24; E[m^2], eq. C.25"
+              + ("; nominal P(within) of a fixed wrench is 1 (m <= 1) or 0" if fixed else "")))
+    pb = u.at(0).probability_within_with_compliance_uncertainty
+    if pb is not None and pb < DEFAULT_LEVEL:
+        con.print(escape(f"note: with the compliance uncertainty the best configuration stays within tolerance "
+                         f"with probability {pb:.3g} only (< {DEFAULT_LEVEL:g})"), style="bold")
 
 
 def _unit(name: str) -> str:

@@ -26,8 +26,10 @@ def path_cmd(
 
     --json prints {"q": (per waypoint: n joint values, rad), "metric": (per waypoint), "objective", "objective_kind",
     "lower_bound", "naive", "naive_reason", "max_joint_step" (rad), "step_limit" (rad),
-    "continuous", "reconfigurations": [{"after_waypoint", "before_waypoint", "joint_step", "reason"}],
-    "waypoint_optima", "joint_names", "stats"}."""
+    "continuous", "reconfigurations": [{"after_waypoint", "before_waypoint", "joint_step", "reason", "motion"
+    (rad, or null), "duration" (s), "plan_note"}], "waypoint_optima", "joint_names", "stats", "certificate":
+    {"objective_kind", "objective", "lower_bound", "gap_percent", "optimal", "statement", "limits": [{"kind",
+    "waypoint", "text"}]}}; "max_joint_step" is null when every move is a reconfiguration."""
     from ..errors import InputError, UnreachableError
     from ..path import load_path_file, plan_path_file
     from ..path.export import write_path_outputs
@@ -36,10 +38,10 @@ def path_cmd(
         raise InputError(f"--starts must be >= 1, got {starts}")
     pf = load_path_file(path_file)
     setup = pf.build(seed=seed, starts=starts)
-    if out is not None:  # refuse a file or a link at --out before the (long) planning
-        from ..fileio import ensure_dir
+    if out is not None:  # refuse a file or a link at --out, or a file not ours, before the planning
+        from ..path.export import check_outputs
 
-        ensure_dir(out, "--out folder")
+        check_outputs(out)
     try:
         tp, res = plan_path_file(setup)
     except UnreachableError as exc:
@@ -48,16 +50,33 @@ def path_cmd(
     if out is not None:
         written = write_path_outputs(out, tp, res, feed_rate=setup.path.feed_rate,
                                      velocity_scale=setup.path.velocity_scale,
-                                     robot_spec=pf.spec.robot.model_dump(mode="json"), base_dir=pf.base_dir)
+                                     robot_spec=pf.spec.robot.model_dump(mode="json"), base_dir=pf.base_dir,
+                                     compensation=pf.spec.compensate)
     if json_out:
         d = res.to_dict()
         d["stiffness_model"] = setup.robot.stiffness_model.describe()
+        if pf.spec.compensate.active:  # the waypoints' commanded joints (entry points; every point: --out)
+            from ..path.export import compensate_points, trajectory_points
+
+            pts = [p for p in trajectory_points(tp, res) if p.phase in ("feed", "path") and p.offset == 0.0]
+            c = compensate_points(tp, pts, pf.spec.compensate)
+            d["q_command"] = c.q_command.tolist()
+            d["compensation"] = c.describe()
         if out is not None:
             d["files"] = [str(p) for p in written]
         print_json(d)
         return
     _print(tp, res, written)
     typer.echo(setup.robot.stiffness_model.summary())
+    if pf.spec.compensate.active:
+        from ..path.export import compensate_points, trajectory_points
+
+        d = compensate_points(tp, trajectory_points(tp, res), pf.spec.compensate).describe()
+        typer.echo(f"compensated ({'+'.join(k for k in ('gravity', 'process') if d[k])}): largest TCP error "
+                   f"without it {d['max_error_uncompensated_position'] * 1e6:.1f} um, "
+                   f"{d['max_error_uncompensated_rotation'] * 1e6:.1f} urad; largest joint correction "
+                   f"{d['max_correction'] * 1e3:.3g} mrad; residual {d['max_residual_position'] * 1e6:.2g} um"
+                   + (" (joint_trajectory.yaml holds the commanded joints)" if written else ""))
 
 
 def _print(tp, res, written) -> None:
@@ -85,13 +104,20 @@ def _print(tp, res, written) -> None:
     naive = f"{res.naive:.4g}" if np.isfinite(res.naive) else f"fails ({res.naive_reason})"
     con.print(f"objective ({res.objective_kind} of the metric along the path): {res.objective:.4g}; lower bound "
               f"(per-waypoint optima) {res.lower_bound:.4g}; naive path {naive}")
-    con.print(f"largest joint step between waypoints {res.max_joint_step:.4g} rad (limit {res.step_limit:g} rad); "
+    step = (f"{res.max_joint_step:.4g} rad" if np.isfinite(res.max_joint_step)
+            else "none (every move is a reconfiguration)")
+    con.print(f"largest joint step between waypoints over the continuous moves {step} (limit {res.step_limit:g} rad); "
               f"{res.stats.get('seconds', 0):.2f} s")
+    if res.certificate is not None:
+        con.print(f"certificate: objective {res.certificate.objective:.6g}, lower bound "
+                  f"{res.certificate.lower_bound:.6g}: {res.certificate.statement}", markup=False)
     if res.reconfigurations:
         con.print(f"[red]no continuous solution: {len(res.reconfigurations)} reconfiguration(s) needed[/red] "
                   "(the fewest possible, each where the objective suffers least):")
         for r in res.reconfigurations:
-            con.print(f"  between waypoints {r.after} and {r.after + 1}: {r.reason}")
+            t = f"; {r.times[-1]:.3g} s at the velocity limits" if r.times is not None else ""
+            con.print(f"  between waypoints {r.after} and {r.after + 1}: {r.reason}; motion: {r.plan_note}{t}",
+                      markup=False)
     else:
         con.print("[green]one continuous motion[/green]")
     for p in written:

@@ -111,7 +111,7 @@ class SearchOptions:
             raise InputError(f"search option seed = {str(self.seed)[:40]}; must be an integer >= 0")
         for name in ("starts", "refine", "max_solutions", "refine_iters", "ik_iters"):
             v = getattr(self, name)
-            if not isinstance(v, (int, np.integer)) or v < (0 if name == "refine_iters" else 1):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (0 if name == "refine_iters" else 1):
                 raise InputError(f"search option {name} = {v!r}; must be a positive integer")
         for name in ("limit_margin", "singularity_margin", "clearance", "tip_allowance"):
             v = getattr(self, name)
@@ -128,10 +128,10 @@ class SearchOptions:
 class _Evaluator:
     """Counts metric evaluations; all calls are batched (B, n).
 
-    For the stiffopt metrics whose evaluation is a fixed chain of the stiffness model's functions
-    (see :func:`_direct_value`), the chain is called directly, with the process inputs
-    validated once here instead of on every call (same functions, same values); any other metric
-    (plugins, duck-typed objects) is called through its ``cost`` / ``evaluate``."""
+    Metrics with a prepared path (:meth:`~stiffopt.metrics.base.Metric.prepare`: the stiffness
+    model's compiled ``q -> m`` or ``q -> C_x`` with the process validated once) are called through
+    it (same values); any other metric (duck-typed objects, metrics that override ``cost``) through
+    its ``cost`` / ``evaluate``."""
 
     def __init__(self, robot, metric, process):
         self.robot, self.metric, self.process = robot, metric, process
@@ -195,89 +195,14 @@ def _evaluator_setup(robot, metric, process) -> tuple:
 
 
 def _direct_value(robot, metric, process):
-    """``q (B, n) -> value (B,)`` equal to ``metric.evaluate(robot, q, process, check=False)`` for the
-    stiffopt metrics whose evaluation is known, without its per-call checks; None otherwise.
+    """``q (B, n) -> value (B,)`` equal to ``metric.evaluate(robot, q, process, check=False)``, the
+    process validated once: the metric's :meth:`~stiffopt.metrics.base.Metric.prepare` (through the
+    stiffness model's prepared path); None for duck-typed metrics and where there is none."""
+    from ..metrics.base import Metric
 
-    * the tolerance metric, relative and expected tolerance of the VJM model (compiled): the fused
-      kernels that :mod:`stiffopt.batch` calls, with the tolerance matrix and wrenches validated
-      once (:func:`stiffopt.batch.tolerance_metric`, :func:`stiffopt.batch.expected_tolerance`);
-    * any metric that keeps :meth:`Metric.evaluate` and :meth:`Metric.cost`: its ``compute`` of
-      the model's ``C_x`` at the TCP in TCP axes (what ``evaluate`` does after its checks).
-    """
-    from ..errors import StiffoptError
-    from ..metrics.base import Metric, as_process
-
-    if not isinstance(metric, Metric) or not getattr(metric, "scalar", True):
+    if not isinstance(metric, Metric):
         return None
-    try:
-        p = as_process(process)
-        metric.check_compatible(robot, p)
-    except StiffoptError:
-        return None  # the plain call raises it where it is made
-    cls = type(metric)
-    if cls.cost is not Metric.cost:
-        return None
-    model = getattr(robot, "stiffness_model", None)
-    from .. import kinematics as kin
-    from ..metrics import toleranced as tm
-    from ..stiffness.vjm import VJM
-
-    if type(model) is VJM and kin.use_compiled() and cls in (tm.ToleranceMetric, tm.RelativeToleranceMetric,
-                                                            tm.ExpectedToleranceMetric):
-        from .. import batch
-        from ..stiffness.base import wrench_factors
-
-        K = kin.kernels()
-        chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)  # writeable: not copied per call
-        F = p.wrench.mean if cls is not tm.RelativeToleranceMetric else metric.wrench_direction(p)
-        if cls is tm.ExpectedToleranceMetric:
-            if not (tm._single(p, F) and np.shape(p.wrench.cov) == (6, 6)):
-                return None
-            # validated once; writeable contiguous copies, so the kernel wrappers copy nothing per call
-            T_tol = np.array(batch._check66(p.tolerance.matrix, "T_tol", psd=True), dtype=float)
-            mu = np.array(batch._check6(F, "mean"), dtype=float)
-            Sf = wrench_factors(np.asarray(batch._check66(p.wrench.cov, "cov", psd=True), dtype=float))
-            if Sf.shape[0] > 2:  # VJM forms C_x then (stiffness/vjm.py)
-                return None
-            Sf = [np.array(sj, dtype=float) for sj in Sf]
-
-            def expected(q):
-                out = K.tolerance_metric(chain, cq, q, T_tol, mu, True) ** 2
-                for sj in Sf:
-                    out = out + K.tolerance_metric(chain, cq, q, T_tol, sj, True) ** 2
-                return out
-
-            return expected
-        if not tm._single(p, F):
-            return None
-        T_tol = np.array(batch._check66(p.tolerance.matrix, "T_tol", psd=True), dtype=float)
-        Fv = np.array(batch._check6(F, "wrench"), dtype=float)
-        return lambda q: K.tolerance_metric(chain, cq, q, T_tol, Fv, True)
-    if cls.evaluate is Metric.evaluate and model is not None:
-        from ..metrics import spectral
-
-        if type(model) is VJM and kin.use_compiled():  # VJM.compliance's kernel, its inputs prepared once
-            K = kin.kernels()
-            chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)
-
-            def compliance(q):
-                return K.compliance_tcp(chain, cq, np.asarray(q, dtype=float), tcp_axes=True)
-        else:
-            def compliance(q):
-                return model.compliance(robot, q, axes="tcp")
-
-        if cls is spectral.TranslationalIsometryMetric and kin.use_compiled():  # the same, compiled
-            from ._refine_kernels import translational_isometry
-
-            def trans_iso(q):
-                C = compliance(q)
-                if not np.all(np.isfinite(C)):
-                    return metric.compute(C, p)  # it says what is wrong
-                return translational_isometry(C, spectral.RCOND)
-
-            return trans_iso
-        return lambda q: metric.compute(compliance(q), p)
-    return None
+    return metric.prepare(robot, process)
 
 
 class _Problem:
@@ -319,7 +244,7 @@ class _Problem:
         if q.shape[0] == 0:
             return np.empty(0, dtype=bool)
         if self._fast_sigma():
-            from . import _refine_kernels as rk
+            from .._kernels import refine as rk
 
             J, dec = rk.sigma_rows(self.robot.chain, q, T_c, self.free_rotation, self.axial, self.rows_i64, margin)
             return rk.margin_met(dec, J, margin)
@@ -330,7 +255,7 @@ class _Problem:
 
         if not (kin.use_compiled() and hasattr(self.robot, "chain")):
             return False
-        from ._refine_kernels import HAVE_NUMBA
+        from .._kernels.refine import HAVE_NUMBA
 
         return HAVE_NUMBA
 
@@ -414,7 +339,7 @@ def _compiled_refine(prob: _Problem) -> bool:
 
     if not (kin.use_compiled() and hasattr(prob.robot, "chain")):
         return False
-    from ._refine_kernels import HAVE_NUMBA, SUPPORTED_D
+    from .._kernels.refine import HAVE_NUMBA, SUPPORTED_D
 
     return HAVE_NUMBA and prob.d in SUPPORTED_D
 
@@ -462,8 +387,8 @@ def _trials_numpy(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Array
 def _trials_compiled(prob: _Problem, ev: _Evaluator, opts: SearchOptions, qa: Array, Ta: Array, ca: Array,
                      aA: Array, P: Array) -> tuple[Array, Array, Array, Array]:
     """:func:`_trials_numpy` with everything but the metric in two compiled calls
-    (:mod:`stiffopt.optimise._refine_kernels`); the same values bit for bit."""
-    from . import _refine_kernels as rk
+    (:mod:`stiffopt._kernels.refine`); the same values bit for bit."""
+    from .._kernels import refine as rk
 
     n, p, h = qa.shape[1], P.shape[0], opts.fd_step
     chain, task = prob.robot.chain, prob.task
@@ -735,7 +660,12 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
         if free is not None and feas[free]:
             keep = [free]
     if not keep:
-        return _unreachable(ev, name, stats, t0, "collision")
+        out = _unreachable(ev, name, stats, t0, "collision")
+        if checker is not None and len(qc):
+            (a, b), d = checker.closest_pair(qc[int(order[0])])
+            out.collision_pair = (a, b, float(d))
+        out.ignored_pairs = list(getattr(checker, "ignored_pairs", []))
+        return out
     # worst feasible sample
     worst_i = None
     for i in order[::-1][: 4 * opts.refine + 10]:
@@ -789,6 +719,7 @@ def _robot_notes(robot, checker) -> dict:
              "branch_joints": branch_names(robot) if hasattr(robot, "chain") else []}
     if checker is not None:
         notes["unchecked_links"] = list(getattr(checker, "unchecked_links", ()))
+        notes["ignored_pairs"] = list(getattr(checker, "ignored_pairs", ()))
     return notes
 
 

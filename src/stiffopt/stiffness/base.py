@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 import numpy as np
@@ -32,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .. import kinematics as kin
 from ..errors import InputError, ShapeError
+from ..screw import frame_change
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -64,11 +66,7 @@ def check_wrench(wrench: ArrayLike, name: str = "wrench") -> Array:
 
 def tcp_axes_matrix(R_base_tcp: Array) -> Array:
     """``H = diag(R, R)`` (..., 6, 6) (eq. A.17) with ``v_base = H v_tcp`` for 6-vectors at one point."""
-    R = np.asarray(R_base_tcp, dtype=float)
-    H = np.zeros(R.shape[:-2] + (6, 6))
-    H[..., :3, :3] = R
-    H[..., 3:, 3:] = R
-    return H
+    return frame_change(R_base_tcp)
 
 
 @dataclass(frozen=True)
@@ -99,9 +97,11 @@ class ElementDeflections:
 
 
 _DERIVED = ("deflection", "element_deflections", "tolerance_metric", "expected_tolerance",
-            "checked_compliance", "checked_deflection")
+            "checked_compliance", "checked_deflection", "gravity_deflection", "checked_gravity_deflection",
+            "prepare_compliance", "prepare_tolerance", "prepare_expected_tolerance")
 # a checked (validating) entry point falls back to the generic one when its unchecked method is overridden
-_CHECKED_OF = {"checked_compliance": "compliance", "checked_deflection": "deflection"}
+_CHECKED_OF = {"checked_compliance": "compliance", "checked_deflection": "deflection",
+               "checked_gravity_deflection": "gravity_deflection"}
 
 
 class StiffnessModel(ABC):
@@ -201,6 +201,38 @@ class StiffnessModel(ABC):
                                   tool=np.broadcast_to(dX, batch + (6,)).copy(), base=z6,
                                   tcp=np.broadcast_to(dX, batch + (6,)).copy(), resolved=False)
 
+    def checked_gravity_deflection(self, robot: "Robot", q, axes: Axes = "base") -> Array:
+        """:meth:`gravity_deflection` of a configuration checked first (shape, finite, limits: the
+        robot's one-line errors); models may fuse the check and the computation (VJM)."""
+        return self.gravity_deflection(robot, robot.check_q(q), axes=axes)
+
+    def gravity_deflection(self, robot: "Robot", q: Array, axes: Axes = "base") -> Array:
+        """Gravity sag of the TCP ``[dx dy dz rx ry rz]`` (..., 6), m and rad, TCP point, in
+        ``axes``, for q (..., n) rad (first order; see :mod:`stiffopt.gravity`).
+
+        This generic version: the links' own weight through the joints, ``J C_q (-g_links(q))``
+        (links, tool and base elements are not loaded by the links' weight: no beam self-weight),
+        plus the payload's weight as a wrench on the tool through the whole model,
+        ``deflection(q, W_payload)``. Models may override with a fused kernel.
+
+        Raises:
+            ConfigError: the robot has no link inertials.
+        """
+        from .. import gravity as grav
+
+        tcp = check_axes(axes)
+        q = np.asarray(q, dtype=float)
+        no_payload = robot.payload is None or robot.payload.mass == 0
+        links = robot if no_payload else robot.with_payload(None)
+        _, dX = grav.gravity_deflection(links, q)  # J C_q (-g_links)
+        if not no_payload:
+            dX = dX + self.deflection(robot, q, grav.payload_wrench(robot, q), axes="base")
+        if tcp:
+            R = kin.fk(robot.chain, q)[..., :3, :3]
+            dX = np.concatenate([np.einsum("...ji,...j->...i", R, dX[..., :3]),
+                                 np.einsum("...ji,...j->...i", R, dX[..., 3:])], axis=-1)
+        return dX
+
     # ------------------------------------------------------------------ fused q -> m paths
     def tolerance_metric(self, robot: "Robot", q: Array, T_tol: Array, wrench: Array) -> Array:
         """``m = sqrt(dX^T T dX)``, ``dX`` under ``wrench`` (eq. 3.11), for q (..., n) -> (...).
@@ -211,6 +243,23 @@ class StiffnessModel(ABC):
         dX = self.deflection(robot, q, wrench, axes="tcp")
         return np.sqrt(np.maximum(np.einsum("...i,ij,...j->...", dX, T_tol, dX), 0.0))
 
+    # prepared paths: inputs validated once, then q -> value with no per-call checks (the search) --
+    def prepare_compliance(self, robot: "Robot") -> "Callable[[Array], Array]":
+        """``q (B, n) -> C_x (B, 6, 6)`` at the TCP point in TCP axes, unchecked (the caller checked
+        q); models may return a compiled path with its inputs packed once."""
+        return lambda q: self.compliance(robot, q, axes="tcp")
+
+    def prepare_tolerance(self, robot: "Robot", T_tol: Array, wrench: Array) -> "Callable[[Array], Array]":
+        """``q (B, n) -> m (B,)`` of :meth:`tolerance_metric` for validated ``T_tol`` (6, 6) and
+        ``wrench`` (6,) at the TCP in TCP axes."""
+        return lambda q: self.tolerance_metric(robot, q, T_tol, wrench)
+
+    def prepare_expected_tolerance(self, robot: "Robot", T_tol: Array, mean: Array,
+                                   cov: Array) -> "Callable[[Array], Array] | None":
+        """``q (B, n) -> E[m^2] (B,)`` (eq. C.25) for validated inputs at the TCP in TCP axes, or
+        None when the model has no prepared path for them (the caller evaluates the metric)."""
+        return None
+
     def expected_tolerance(self, robot: "Robot", q: Array, T_tol: Array, mean: Array, cov: Array) -> Array:
         """``E[m^2] = tr(T S_dX) + mu_dX^T T mu_dX`` (eq. C.25), ``mu_dX = C mu``, ``S_dX = C S C^T``.
 
@@ -218,7 +267,7 @@ class StiffnessModel(ABC):
         """
         C = self.compliance(robot, q, axes="tcp")
         if kin.use_compiled():
-            from ._extended_kernels import expected_from_compliance  # numba on first use
+            from .._kernels.extended import expected_from_compliance  # numba on first use
 
             return expected_from_compliance(np.asarray(C, dtype=float), T_tol, mean, cov)
         m = C @ mean

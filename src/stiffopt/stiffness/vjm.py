@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import kinematics as kin
 from .base import (Array, Axes, ElementDeflections, StiffnessModel, check_axes, check_wrench,
-                   expected_from_tolerance)
+                   expected_from_tolerance, wrench_factors)
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -141,10 +141,72 @@ class VJM(StiffnessModel):
         return ElementDeflections(dq=dq, links=np.zeros(batch + (robot.n, 6)), tool=np.zeros(batch + (6,)),
                                   base=np.zeros(batch + (6,)), tcp=(J @ dq[..., None])[..., 0])
 
+    def checked_gravity_deflection(self, robot: "Robot", q, axes: Axes = "base") -> Array:
+        if axes == "base" and robot._fast_one(q):  # one configuration: check and sag in one call
+            from .._kernels.gravity import gravity_one_call
+
+            out = gravity_one_call(robot, q, True, True)
+            if out is not None:
+                return out[1]
+        return self.gravity_deflection(robot, robot.check_q(q), axes=axes)
+
+    def gravity_deflection(self, robot: "Robot", q: Array, axes: Axes = "base") -> Array:
+        """Gravity sag ``dX = J C_q (-g(q))`` (..., 6) at the TCP (links and payload; first order,
+        see :mod:`stiffopt.gravity`), m and rad, in ``axes``; one fused kernel pass."""
+        from .. import gravity as grav  # not at import time: it loads pydantic (the payload schema)
+
+        tcp = check_axes(axes)
+        q = np.asarray(q, dtype=float)
+        _, dX = grav.gravity_deflection(robot, q)
+        if tcp:
+            R = kin.fk(robot.chain, q)[..., :3, :3]
+            dX = np.concatenate([np.einsum("...ji,...j->...i", R, dX[..., :3]),
+                                 np.einsum("...ji,...j->...i", R, dX[..., 3:])], axis=-1)
+        return dX
+
     def tolerance_metric(self, robot: "Robot", q: Array, T_tol: Array, wrench: Array) -> Array:
         if kin.use_compiled():
             return kin.kernels().tolerance_metric(robot.chain, robot.joint_compliance, q, T_tol, wrench, True)
         return StiffnessModel.tolerance_metric(self, robot, q, T_tol, wrench)
+
+    def prepare_compliance(self, robot: "Robot"):
+        if not kin.use_compiled():
+            return StiffnessModel.prepare_compliance(self, robot)
+        K = kin.kernels()  # C_x's kernel, its inputs prepared once
+        chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)  # writeable: no per-call copy
+
+        def compliance(q):
+            return K.compliance_tcp(chain, cq, np.asarray(q, dtype=float), tcp_axes=True)
+
+        return compliance
+
+    def prepare_tolerance(self, robot: "Robot", T_tol: Array, wrench: Array):
+        if not kin.use_compiled():
+            return StiffnessModel.prepare_tolerance(self, robot, T_tol, wrench)
+        K = kin.kernels()
+        chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)
+        T_tol, F = np.array(T_tol, dtype=float), np.array(wrench, dtype=float)  # writeable contiguous copies
+        return lambda q: K.tolerance_metric(chain, cq, q, T_tol, F, True)
+
+    def prepare_expected_tolerance(self, robot: "Robot", T_tol: Array, mean: Array, cov: Array):
+        # m(mu)^2 + sum_j m(s_j)^2 with cov = sum_j s_j s_j^T: rank <= 2 beats forming C_x
+        if not kin.use_compiled():
+            return None
+        Sf = wrench_factors(np.asarray(cov, dtype=float))
+        if Sf.shape[0] > 2:
+            return None
+        K = kin.kernels()
+        chain, cq = robot.chain, np.array(robot.joint_compliance, dtype=float)
+        T_tol, mu = np.array(T_tol, dtype=float), np.array(mean, dtype=float)
+        Sf = [np.array(sj, dtype=float) for sj in Sf]
+
+        def expected(q):
+            out = K.tolerance_metric(chain, cq, q, T_tol, mu, True) ** 2
+            for sj in Sf:
+                out = out + K.tolerance_metric(chain, cq, q, T_tol, sj, True) ** 2
+            return out
+
+        return expected
 
     def expected_tolerance(self, robot: "Robot", q: Array, T_tol: Array, mean: Array, cov: Array) -> Array:
         # rank(cov) <= 2: r + 1 fused q -> m passes beat forming C_x (bench_stiffness.py)

@@ -94,7 +94,8 @@ class StudyContext:
 
         with warnings.catch_warnings():  # refused on the next line, with the error that says it
             warnings.simplefilter("ignore", PlaceholderComplianceWarning)
-            robot = wrap("robot", lambda: spec.robot.build(base_dir))
+            with spec.limits.active():  # limits: {joints: N, xacro_seconds: N, ...} apply to the robot
+                robot = wrap("robot", lambda: spec.robot.build(base_dir))
         wrap("robot", robot.require_known_compliance)
         if spec.task.home_q is not None:
             from ..optimise.nearest import home_configuration
@@ -105,6 +106,11 @@ class StudyContext:
 
             wrap("search.strict_collision", lambda: CollisionChecker(robot, (), self_collision=False, strict=True))
         process = wrap("process", spec.process.build)
+        if spec.compensate.active:  # refused before any work: gravity without inertials, process without wrench
+            from ..gravity import check_compensation
+
+            wrap("compensate", lambda: check_compensation(robot, spec.compensate.gravity, spec.compensate.process,
+                                                          process, "compensate"))
         mets, names = [], []
         for i, m in enumerate(spec.metrics):
             metric = wrap(f"metrics[{i}]", m.build)
@@ -194,7 +200,8 @@ class StudyContext:
 
             return evaluate_path(self, job, self.path_sources[job.source])
 
-        opts = SearchOptions(seed=job.seed, **self.search)
+        search = {**self.search, **(getattr(job, "search", None) or {})}
+        opts = SearchOptions(seed=job.seed, **search)
         task = Task(np.asarray(job.T_base_target, float), free_rotation=self.free_rotation,
                     stroke=self.stroke)
         checker = self._checker(job, opts)
@@ -209,7 +216,7 @@ class StudyContext:
                 if seeds:
                     base = NumericIK(max_iter=opts.ik_iters, margin=opts.limit_margin)
                     o = SearchOptions(seed=job.seed, ik=SeededIK(base, np.asarray(seeds, float)),
-                                      **self.search)
+                                      **search)
                     return optimise(self.robot, task, metric, self.process, options=o, checker=checker), ""
                 if not shared:
                     shared.append(search_pool(self.robot, task, opts, checker=checker))
@@ -225,7 +232,8 @@ class StudyContext:
                     res, why = run(metric, name)
                     results[name] = res
                     out[name] = _metric_entry(res, why)
-            self._reconcile(out, results, task, opts, checker)
+            if not getattr(job, "only_seeded", False):
+                self._reconcile(out, results, task, opts, checker)
         else:
             res, why = run(self.metrics[0], self.metric_names[0])
             out[self.metric_names[0]] = _metric_entry(res, why)
@@ -233,9 +241,23 @@ class StudyContext:
                 out[name] = self._evaluate_on(res, metric, why)
             if not all(e["reached"] for e in out.values()):
                 _all_unreached(out)
+        self._add_uncertainty(out)
         from .evaluate import _result
 
         return _result(job.target, self.metric_names[0], out)
+
+    def _add_uncertainty(self, out: dict) -> None:
+        """At the primary metric's best configuration, P(within) and E[m^2] nominal and with the robot's
+        joint-compliance covariance (a compliance file from identify-cartesian) as the entry's optional
+        ``compliance_uncertainty`` (:meth:`stiffopt.metrics.uncertainty.ComplianceUncertainty.to_dict`)."""
+        e = out.get(self.metric_names[0])
+        if e is None or not e["reached"] or self.robot.joint_compliance_covariance is None:
+            return
+        from ..metrics.uncertainty import compliance_uncertainty
+
+        u = compliance_uncertainty(self.robot, np.asarray(e["q_best"], float), self.process, check=False)
+        if u is not None:
+            e["compliance_uncertainty"] = u.to_dict()
 
     def _reconcile(self, out: dict, results: dict, task, opts, checker) -> None:
         """Make ``reached`` one fact per target: a metric left without a solution is evaluated on

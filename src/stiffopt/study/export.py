@@ -11,7 +11,13 @@ unreachable: ``no IK solution``, ``joint limit margin``, ``singularity margin``,
 process requirement, m <= 1 or P >= the required probability; empty when the primary metric has no
 requirement or the target is unreachable) and ``<metric>_best, <metric>_worst`` for every metric,
 followed by ``<metric>_within`` for every metric with a requirement; when the joint compliances
-were assumed, a last column ``compliance`` holds "relative ranking only (...)" on every row.
+were assumed, a column ``compliance`` holds "relative ranking only (...)" on every row; then
+``stiffness_model``. When the robot's compliances carry an identification covariance (a compliance
+file from ``identify-cartesian``), four last columns hold, at the primary metric's best configuration,
+P(within) (eq. C.24) and E[m^2] (eq. C.25), nominal and with the compliance uncertainty:
+``best_probability_within``, ``best_probability_within_with_compliance_uncertainty``,
+``best_expected_tolerance``, ``best_expected_tolerance_with_compliance_uncertainty``
+(:func:`stiffopt.metrics.uncertainty.compliance_uncertainty`; empty where unreached).
 
 ``reached`` is one fact per target: every ``<metric>_best`` has a value exactly where it is 1.
 Units: positions m, joint angles rad, metric values in each metric's unit (``stiffopt metrics``
@@ -26,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry import quat_from_rotation
+from ..metrics import metric_unit
 from ..verdict import DEFAULT_LEVEL, has_verdict, verdict
 from .results import StudyResults, load_results
 
@@ -41,6 +48,10 @@ def _fmt(v: float) -> str:
 def write_csv(results: StudyResults | str | Path, path: str | Path | None = None) -> Path:
     """Write ``results.csv`` (atomically: a temporary file renamed into place) and return its path."""
     res = results if isinstance(results, StudyResults) else load_results(results)
+    if path is None:
+        from .report import adopt_legacy
+
+        adopt_legacy(res.out_dir)  # a folder from before manifests: its results.csv is stiffopt's
     path = Path(path) if path is not None else res.out_dir / CSV_NAME
     quats = quat_from_rotation(res.T_base_target[:, :3, :3])
     prim = res.metrics[res.primary]
@@ -49,7 +60,8 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
                                          "reason", "within"]
               + [f"{m}_{k}" for m in res.metric_names for k in ("best", "worst")]
               + [f"{m}_within" for m in res.metric_names if has_verdict(m)]
-              + (["compliance"] if res.compliance_note else []) + ["stiffness_model"])
+              + (["compliance"] if res.compliance_note else []) + ["stiffness_model"]
+              + [f"best_{f}" for f in (res.compliance_uncertainty or {})])
     sm = res.stiffness_model
     sm_text = sm["model"] + (f" {sm['parameters_hash']}" if sm["parameters_given"] else "")
     level = required_level(res)
@@ -60,7 +72,7 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
     from ..fileio import replacing
 
     # a temporary file renamed into place; a link at the name is replaced, never followed
-    with replacing(path, "w", newline="") as fh:
+    with replacing(path, "w", newline="", owned=True) as fh:
         w = csv.writer(fh)
         w.writerow(header)
         for t in range(res.n_targets):
@@ -78,6 +90,7 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
             if res.compliance_note:
                 row.append(res.compliance_note)
             row.append(sm_text)
+            row += [_fmt(v[t]) for v in (res.compliance_uncertainty or {}).values()]
             w.writerow(row)
     return path
 
@@ -85,17 +98,6 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
 def required_level(res: StudyResults) -> float:
     """The probability P(m^2 <= 1) must reach for a verdict "within" (config ``required_probability``)."""
     return float(res.config.get("required_probability", DEFAULT_LEVEL))
-
-
-def metric_unit(name: str) -> str:
-    """The unit of a metric's values (``"dimensionless"`` when it has none; ``"?"`` if unknown)."""
-    try:
-        from .. import metrics as _metrics
-
-        u = str(getattr(_metrics.get_metric(name), "unit", ""))
-    except Exception:  # metric plugin missing: reports still work without its unit
-        return "?"
-    return u or "dimensionless"
 
 
 def summary_rows(res: StudyResults) -> list[dict]:

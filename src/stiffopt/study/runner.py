@@ -16,9 +16,11 @@ execution: each target's search seed is derived from the study seed and the targ
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import sys
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -29,9 +31,9 @@ from typing import Any
 from ..errors import InputError
 from .config import Study
 from .evaluate import Factory, Job, factory_name, optimise_evaluator, target_seed
-from .store import ResultsStore
+from .store import STORE_NAME, ResultsStore
 
-__all__ = ["RunInfo", "run_study", "default_workers", "make_jobs", "Payload"]
+__all__ = ["RunInfo", "run_study", "default_workers", "make_jobs", "Payload", "robust_stage", "batch_backend", "recommend_results"]
 
 
 def default_workers() -> int:
@@ -67,6 +69,7 @@ class RunInfo:
     seeding: dict | None = None
     config_sha256: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
+    recommendation: Any = None  # the RecommendationSet of the robust stage (None when not run)
 
 
 def make_jobs(study: Study, targets, indices: Iterable[int], q_seeds: dict[int, dict] | None = None
@@ -102,6 +105,10 @@ def run_study(
     stiffopt_version: str | None = None,
     on_results: Callable[[list[dict]], None] | None = None,
     force_workers: bool = False,
+    force: bool = False,
+    worker_timeout: float | None = None,
+    connect_timeout: float | None = None,
+    robust: bool = True,
 ) -> RunInfo:
     """Run (or resume) a study into ``out_dir/results.sqlite``.
 
@@ -118,6 +125,16 @@ def run_study(
         stiffopt_version: recorded in (and checked against) the store; default the package's.
         on_results: called in the parent with every committed chunk (tests use it to interrupt).
         force_workers: use ``workers`` even above the core count (default: warn and cap).
+        force: write into an existing ``out_dir`` that holds other files but no stiffopt store
+            (beside them; a file stiffopt did not write is never overwritten).
+        worker_timeout: progress deadline, s (default :data:`WORKER_TIMEOUT`): when no worker
+            (process pool or Dask) finishes a target for this long, the run stops with a
+            :class:`~stiffopt.errors.WorkerTimeoutError` naming the workers; finished targets stay
+            in the store and the same call resumes. ``0`` waits forever.
+        connect_timeout: seconds to reach a Dask scheduler (TCP connection and Dask handshake;
+            default :data:`CONNECT_TIMEOUT`).
+        robust: run the recommendation's stage (:func:`robust_stage`: the misplacement test, the
+            margin trade-off, the placement refinement) after the targets.
 
     Returns:
         a :class:`RunInfo`.
@@ -125,6 +142,8 @@ def run_study(
     Raises:
         StoreError: the store is locked, corrupt, foreign or from another config/version.
         ConfigError: the config yields no target.
+        InputError: the scheduler address is malformed, unreachable or not a Dask scheduler.
+        WorkerTimeoutError: no worker finished a target within ``worker_timeout``.
     """
     import stiffopt
 
@@ -133,6 +152,18 @@ def run_study(
         raise InputError(f"--workers must be >= 1, got {workers}")
     workers = _capped_workers(workers, force_workers)
     _check_scheduler(scheduler)
+    deadline = _timeout(worker_timeout, WORKER_TIMEOUT, "--worker-timeout")
+    connect = _timeout(connect_timeout, CONNECT_TIMEOUT, "--connect-timeout")
+    if connect is None:
+        raise InputError("--connect-timeout must be > 0 s (a scheduler that never answers would "
+                         "hang the study)")
+    if scheduler not in (None, "local"):  # unreachable or not Dask: one line before any work
+        _probe_scheduler(scheduler, connect)
+    from .report import check_outputs
+    from .store import check_folder
+
+    if check_folder(out_dir, force):  # an existing folder: it must be stiffopt's (or --force),
+        check_outputs(out_dir)  # and results.csv, report/ ours: refused before any work
     from ..fileio import record_inputs
 
     with record_inputs() as inputs:  # every file the study reads, hashed (a change refuses resume)
@@ -142,6 +173,7 @@ def run_study(
     joint_names = prepared.joint_names
     with ResultsStore.open(out_dir, config_json=config_json, targets=targets.table(),
                            placements=targets.placements, stiffopt_version=version, new=new,
+                           force=force,
                            inputs=_relative_inputs(inputs, study.base_dir),
                            extra_meta={"metrics": study.metric_names, "joint_names": joint_names,
                                        "base_dir": str(study.base_dir),
@@ -153,8 +185,9 @@ def run_study(
         n_workers = workers or default_workers()
         jobs = make_jobs(study, targets, todo)
         t0 = time.perf_counter()
+        timing = _Timing(deadline, connect)
         backend = _execute(store, jobs, prepared, n_workers, scheduler, progress, chunk_size,
-                           len(targets), len(done), on_results)
+                           len(targets), len(done), on_results, timing=timing)
         elapsed = time.perf_counter() - t0
         info = RunInfo(Path(out_dir), len(targets), len(done), len(todo), elapsed, backend, n_workers,
                        config_sha256=store.meta.config_sha256)
@@ -164,8 +197,185 @@ def run_study(
             info.seeding = neighbour_seeding(
                 store, study, targets, lambda js, transform, label: _execute(
                     store, js, prepared, n_workers, scheduler, progress, chunk_size, len(js), 0,
-                    on_results, transform=transform, label=label))
+                    on_results, transform=transform, label=label, timing=timing))
+        if robust:
+            t1 = time.perf_counter()
+            store.set_meta("recommend", study.recommend_settings())
+            with batch_backend(prepared, n_workers, scheduler, progress,
+                               scratch=Path(store.path).parent / ".dask-scratch") as run:
+                info.recommendation = robust_stage(store, run)
+            info.extra["robust_elapsed"] = time.perf_counter() - t1
         return info
+
+
+#: default progress deadline, s: a run stops when no worker finishes a target for this long
+WORKER_TIMEOUT = 600.0
+#: default time to reach a Dask scheduler (TCP connection and handshake), s
+CONNECT_TIMEOUT = 10.0
+
+
+@dataclass(frozen=True)
+class _Timing:
+    worker_timeout: float | None  # None: wait forever
+    connect_timeout: float | None
+
+
+def _timeout(value: float | None, default: float, name: str) -> float | None:
+    """A timeout in s: ``None`` -> ``default``, ``0`` -> None (no deadline); negative, NaN or
+    inf refused."""
+    if value is None:
+        return default
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or value < 0:
+        raise InputError(f"{name} must be a finite number of seconds >= 0 (0: no deadline), got "
+                         f"{value!r}")
+    return float(value) or None
+
+
+def robust_stage(store, run, *, margins: dict | None = None, tolerance: dict | None = None):
+    """The recommendation's stage on an open store: the misplacement test of the leading
+    placements, the margin trade-off and the placement refinement, computing (with ``run``) only
+    the re-optimisations the store lacks. Returns the
+    :class:`~stiffopt.study.recommend.RecommendationSet`."""
+    from .recommend import StoreCache, recommend
+    from .results import load_results
+    from .robust import RobustSettings
+
+    res = load_results(Path(store.path).parent)
+    cfg = dict(res.config)
+    if tolerance:
+        cfg["placement_tolerance"] = {**(cfg.get("placement_tolerance") or {}), **tolerance}
+    settings = RobustSettings.from_config(cfg, margins)
+    return recommend(res, settings=settings, cache=StoreCache(store), run=run, tradeoff=True,
+                     refine=cfg.get("refine_placement") or {})
+
+
+def recommend_results(out_dir: str | Path, *, tolerance: dict | None = None, margins: dict | None = None,
+                      workers: int | None = None, scheduler: str | None = None, progress=False):
+    """Re-rank a finished study from its store (``stiffopt recommend OUT``): the misplacement test
+    with ``tolerance`` (``{"xyz": m, "rpy_deg": deg}``, default the stored settings) and
+    ``margins`` (``{"joint_limit": rad, "singularity": ..., "clearance": m}`` replacing the
+    search's), computing only the re-optimisations the store lacks; the settings used become the
+    store's ``recommend`` metadata (so report and viewer show the same ranking). Returns the
+    :class:`~stiffopt.study.recommend.RecommendationSet`.
+
+    Raises:
+        StoreError: no store, locked or damaged.
+    """
+    from . import build
+    from .config import study_from_dict
+    from .store import ResultsStore
+
+    workers = _capped_workers(workers, False) or default_workers()
+    _check_scheduler(scheduler)
+    with ResultsStore.open_existing(out_dir) as store:
+        meta = store.meta
+        base_dir = str(meta.extra.get("base_dir") or ".")
+        settings = dict(meta.extra.get("recommend") or {})
+        if not settings:  # a store from before the recommend metadata: the study's defaults
+            settings = study_from_dict(meta.config, base_dir=base_dir).recommend_settings()
+        if tolerance:
+            settings["placement_tolerance"] = {**settings.get("placement_tolerance", {}), **tolerance}
+        if margins is not None:
+            settings["margin_overrides"] = dict(margins)
+        store.set_meta("recommend", settings)
+        backend: list = []
+
+        def run(jobs):  # the evaluator (robot, meshes, kernels) is built only if something is missing
+            if not backend:
+                ctx = build.StudyContext.from_config(meta.config, base_dir)
+                b = batch_backend(_Prepared(ctx.evaluate, list(ctx.robot.joint_names)), workers, scheduler,
+                                  progress, scratch=Path(store.path).parent / ".dask-scratch")
+                backend.append((b, b.__enter__()))
+            return backend[0][1](jobs)
+
+        try:
+            return robust_stage(store, run)
+        finally:
+            if backend:
+                backend[0][0].__exit__(*sys.exc_info())
+
+
+class batch_backend:
+    """A context manager giving ``run(jobs) -> results`` (in job order) on the study's backend,
+    kept open for many small batches (the misplacement test, the refinement's evaluations): this
+    process (1 worker), a forked process pool, or a Dask cluster (local or at ``scheduler``)."""
+
+    def __init__(self, prepared: "_Prepared", workers: int, scheduler: str | None, progress=False,
+                 scratch: Path | None = None) -> None:
+        self.prepared, self.workers, self.scheduler = prepared, workers, scheduler
+        self.progress, self.scratch = progress, scratch
+        self._ex = self._client = self._cluster = self._pf = None
+
+    def __enter__(self):
+        return self.run
+
+    def run(self, jobs: list[Job]) -> list[dict]:
+        if not jobs:
+            return []
+        if self.scheduler is None and self.workers == 1:
+            return [self.prepared.evaluate(j) for j in jobs]
+        chunks = _chunks(jobs, self.workers, None)
+        if self.scheduler is not None:
+            return [r for part in self._dask(chunks) for r in part]
+        return [r for part in self._pool(chunks) for r in part]
+
+    def _pool(self, chunks):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        if self._ex is None:
+            method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+            self._key = f"batch-{id(self)}"
+            self._payload = None if method == "fork" else self.prepared.payload()
+            _INHERITED.clear()
+            _INHERITED[self._key] = self.prepared.evaluate
+            self._ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context(method),
+                                           initializer=_worker_init, initargs=(_inherited_fds(), os.getpid()))
+        futs = [self._ex.submit(_pool_chunk, self._key, self._payload, c) for c in chunks]
+        return [f.result() for f in futs]
+
+    def _dask(self, chunks):
+        from distributed import Client, LocalCluster
+
+        payload = self.prepared.payload()
+        if self._client is None:
+            if self.scheduler == "local":
+                import logging
+
+                import dask
+
+                with dask.config.set({"temporary-directory": None if self.scratch is None else str(self.scratch)}), \
+                        _sigint_ignored():
+                    self._cluster = LocalCluster(n_workers=self.workers, threads_per_worker=1, processes=True,
+                                                 dashboard_address=None, host="127.0.0.1",
+                                                 silence_logs=logging.CRITICAL,
+                                                 local_directory=None if self.scratch is None else str(self.scratch))
+                self._client = Client(self._cluster)
+            else:
+                self._client = Client(self.scheduler, timeout="20s")
+            _check_workers(self._client, payload, self.scheduler, 60.0)
+            self._pf = self._client.submit(_dask_identity, payload, key=f"stiffopt-evaluator-{payload.key[:16]}",
+                                           pure=False)
+        futs = [self._client.submit(_dask_chunk, self._pf, c, pure=False) for c in chunks]
+        return self._client.gather(futs)
+
+    def __exit__(self, exc_type, *exc):
+        if self._ex is not None:
+            if exc_type is not None:
+                procs = list((getattr(self._ex, "_processes", None) or {}).values())  # before shutdown forgets them
+                self._ex.shutdown(wait=False, cancel_futures=True)
+                _kill_pool(procs)
+            else:
+                self._ex.shutdown(wait=True)
+            _INHERITED.clear()
+        if self._client is not None:
+            if exc_type is not None:
+                _quiet_dask()
+            self._client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+        return False
 
 
 def _capped_workers(workers: int | None, force: bool) -> int | None:
@@ -248,9 +458,42 @@ def _check_buildable(study: Study, evaluator: Factory) -> _Prepared:
 
 
 def _execute(store, jobs, prepared: _Prepared, workers, scheduler, progress, chunk_size, total,
-             already, on_results, *, transform=None, label: str = "targets") -> str:
-    """Evaluate ``jobs`` on the chosen backend, committing results as they arrive."""
+             already, on_results, *, transform=None, label: str = "targets",
+             timing: "_Timing | None" = None) -> str:
+    """Evaluate ``jobs`` on the chosen backend, committing results as they arrive. A Dask
+    cluster is reached (and its workers checked) before the progress bar is drawn."""
+    timing = timing or _Timing(WORKER_TIMEOUT, CONNECT_TIMEOUT)
+    if scheduler is not None and jobs:
+        payload = prepared.payload()
+        with _dask_session(scheduler, workers, payload, Path(store.path).parent / ".dask-scratch",
+                           timing.connect_timeout) as client:
+            bar = _Progress(progress, total, already, label)
+            with bar:
+                _run_dask(client, _chunks(jobs, workers, chunk_size), payload,
+                          _committer(store, bar, on_results, transform), timing.worker_timeout,
+                          store.path)
+        return "dask"
     bar = _Progress(progress, total, already, label)
+    commit = _committer(store, bar, on_results, transform)
+    with bar:
+        if not jobs:
+            return "none"
+        if workers == 1:
+            for c in _chunks(jobs, workers, chunk_size):
+                commit([prepared.evaluate(j) for j in c])
+            return "serial"
+        # warm up in this process before forking: the first chunk (committed like any other)
+        # loads the numba kernels and the evaluator's caches, which every forked worker inherits
+        # instead of paying the start-up itself
+        chunks = _chunks(jobs, workers, chunk_size)
+        commit([prepared.evaluate(j) for j in chunks[0]])
+        if len(chunks) > 1:
+            _run_pool(chunks[1:], prepared, workers, commit, timing.worker_timeout, store.path)
+        return "process-pool"
+
+
+def _committer(store, bar, on_results, transform):
+    """``commit(results)``: store a chunk's results (or merge seeded ones), advance the bar."""
 
     def commit(results: list[dict]) -> None:
         if transform is not None:  # neighbour seeding: merge with the stored result
@@ -262,26 +505,7 @@ def _execute(store, jobs, prepared: _Prepared, workers, scheduler, progress, chu
         if on_results is not None:
             on_results(results)
 
-    with bar:
-        if not jobs:
-            return "none"
-        if scheduler is not None:
-            chunks = _chunks(jobs, workers, chunk_size)
-            _run_dask(chunks, prepared.payload(), scheduler, workers, commit,
-                      scratch=Path(store.path).parent / ".dask-scratch")
-            return "dask"
-        if workers == 1:
-            for c in _chunks(jobs, workers, chunk_size):
-                commit([prepared.evaluate(j) for j in c])
-            return "serial"
-        # warm up in this process before forking: the first chunk (committed like any other)
-        # loads the numba kernels and the evaluator's caches, which every forked worker inherits
-        # instead of paying the start-up itself
-        chunks = _chunks(jobs, workers, chunk_size)
-        commit([prepared.evaluate(j) for j in chunks[0]])
-        if len(chunks) > 1:
-            _run_pool(chunks[1:], prepared, workers, commit)
-        return "process-pool"
+    return commit
 
 
 _INHERITED: dict[str, Callable[[Job], dict]] = {}  # set in the parent just before forking
@@ -299,7 +523,8 @@ def _pool_chunk(key: str, payload: "Payload | None", jobs: list[Job]) -> list[di
     return [ev(j) for j in jobs]
 
 
-def _run_pool(chunks, prepared: _Prepared, workers, commit) -> None:
+def _run_pool(chunks, prepared: _Prepared, workers, commit, worker_timeout: float | None = None,
+              store_path: str | Path = STORE_NAME) -> None:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -325,12 +550,15 @@ def _run_pool(chunks, prepared: _Prepared, workers, commit) -> None:
             pending = {ex.submit(_pool_chunk, key, payload, chunks[0])}
         pending |= {ex.submit(_pool_chunk, key, payload, c) for c in chunks[1:]}
         while pending:
-            finished, pending = wait(pending, return_when=FIRST_COMPLETED)
+            finished, pending = wait(pending, timeout=worker_timeout, return_when=FIRST_COMPLETED)
+            if not finished:  # the progress deadline: no chunk finished for worker_timeout s
+                raise _stalled(ex, worker_timeout, store_path)
             for f in finished:
                 commit(f.result())
     except BaseException:
+        procs = list((getattr(ex, "_processes", None) or {}).values())  # shutdown forgets them
         ex.shutdown(wait=False, cancel_futures=True)
-        _kill_pool(ex)
+        _kill_pool(procs)
         raise
     else:
         ex.shutdown(wait=True)
@@ -417,8 +645,9 @@ def _libc():
     return _LIBC[0]
 
 
-def _kill_pool(ex) -> None:
-    procs = list((getattr(ex, "_processes", None) or {}).values())
+def _kill_pool(procs) -> None:
+    """Terminate and reap the pool's worker processes (taken before ``shutdown``, which
+    forgets them); a stopped worker is killed."""
     for p in procs:
         try:
             p.terminate()
@@ -427,8 +656,38 @@ def _kill_pool(ex) -> None:
     for p in procs:  # reap them, so that none outlives this process even briefly
         try:
             p.join(timeout=2.0)
+            if p.is_alive():  # a stopped (SIGSTOP) worker never handles SIGTERM: SIGKILL it
+                p.kill()
+                p.join(timeout=2.0)
         except Exception:  # pragma: no cover - already gone
             pass
+
+
+_STATES = {"R": "running", "S": "sleeping", "D": "in uninterruptible I/O", "T": "stopped (SIGSTOP)",
+           "t": "stopped by a debugger", "Z": "a zombie", "X": "dead"}
+
+
+def _proc_state(pid: int) -> str:
+    """``"stopped (SIGSTOP)"``, ``"running"``, ...: the Linux process state, or ``"gone"``."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            stat = fh.read().decode("ascii", "replace")
+    except OSError:
+        return "gone"
+    state = stat.rsplit(")", 1)[-1].split()[:1]
+    return _STATES.get(state[0], state[0]) if state else "unknown"
+
+
+def _stalled(ex, timeout: float, store_path) -> Exception:
+    """The one-line error of a pool whose workers finished nothing within ``timeout`` s."""
+    from ..errors import WorkerTimeoutError
+
+    pids = sorted((getattr(ex, "_processes", None) or {}).keys())
+    states = [f"pid {pid} {_proc_state(pid)}" for pid in pids]
+    return WorkerTimeoutError(
+        f"no study worker finished a target within {timeout:g} s (workers: {', '.join(states) or 'none'}); "
+        f"stopped; the finished targets are kept in {str(store_path)!r}: run the same command "
+        f"again to resume (--worker-timeout SECONDS to allow slower targets)")
 
 
 # ---------------------------------------------------------------------- Dask
@@ -540,9 +799,73 @@ def _check_workers(client, payload: Payload, scheduler: str, wait_s: float) -> N
             raise _mismatch(addr, tuple(v), payload)
 
 
-def _run_dask(chunks, payload: Payload, scheduler, workers, commit, scratch=None,
-              wait_s: float = 60.0) -> None:
-    from distributed import Client, LocalCluster, as_completed
+def _probe_scheduler(scheduler: str, timeout: float | None) -> None:
+    """Reach ``scheduler`` within ``timeout`` s or raise one line naming it: a TCP connection
+    (refused, unreachable or unknown host fail at once) and Dask's handshake (an HTTP server or
+    any other service on the port does not answer it; Dask's own connect waits for that answer
+    without a deadline).
+
+    Raises:
+        InputError: the address cannot be reached or is not a Dask scheduler.
+    """
+    import asyncio
+    import socket
+    import urllib.parse
+
+    t = CONNECT_TIMEOUT if timeout is None else timeout
+
+    def fail(why: str) -> InputError:
+        return InputError(f"--scheduler {scheduler[:200]!r}: {why} (give tcp://HOST:PORT of a "
+                          f"running Dask scheduler, or 'local')")
+
+    address = scheduler if "://" in scheduler else "tcp://" + scheduler
+    try:
+        parts = urllib.parse.urlsplit(address)
+        host, port = parts.hostname, parts.port
+    except ValueError as exc:
+        raise fail(f"not a Dask scheduler address ({str(exc).splitlines()[0][:100]})") from None
+    if parts.scheme == "tcp":  # the TCP connection first: a closed port fails at once
+        if not host or port is None:
+            raise fail("not a Dask scheduler address (no host or no port)")
+        if port == 0:
+            raise fail("port 0 is not in 1..65535")
+        try:
+            socket.create_connection((host, port), timeout=t).close()
+        except socket.timeout:
+            raise fail(f"no TCP connection within {t:g} s") from None
+        except OSError as exc:
+            raise fail(f"cannot connect: {_os_reason_text(exc)}") from None
+
+    from distributed.comm import connect
+
+    async def handshake() -> None:
+        comm = await connect(address, timeout=t)
+        await comm.close()
+
+    try:
+        asyncio.run(asyncio.wait_for(handshake(), t))
+    except (asyncio.TimeoutError, TimeoutError):
+        raise fail(f"no Dask handshake within {t:g} s: the port is open but it is not a Dask "
+                   f"scheduler (--connect-timeout to wait longer)") from None
+    except (OSError, ValueError, TypeError, EOFError) as exc:
+        msg = str(exc).strip().splitlines()[0][:160] if str(exc).strip() else type(exc).__name__
+        raise fail(f"not a Dask scheduler ({msg})") from None
+    except Exception as exc:  # a garbled answer: distributed raises assorted errors while decoding
+        raise fail(f"not a Dask scheduler (its answer is not Dask's: {type(exc).__name__})") from None
+
+
+def _os_reason_text(exc: OSError) -> str:
+    from ..fileio import os_reason
+
+    return os_reason(exc) if exc.strerror else (str(exc) or type(exc).__name__)
+
+
+@contextlib.contextmanager
+def _dask_session(scheduler: str, workers: int, payload: Payload, scratch: Path | None,
+                  connect_timeout: float | None, wait_s: float = 60.0):
+    """A Dask client connected to ``scheduler`` (or a new ``LocalCluster``) whose workers run
+    the client's versions; closed (and the local cluster shut down) on exit."""
+    from distributed import Client, LocalCluster
 
     cluster = None
     if scheduler == "local":
@@ -568,30 +891,69 @@ def _run_dask(chunks, payload: Payload, scheduler, workers, commit, scratch=None
                                    local_directory=None if scratch is None else str(scratch))
         client = Client(cluster)
     else:
+        _probe_scheduler(scheduler, connect_timeout)
+        t = CONNECT_TIMEOUT if connect_timeout is None else connect_timeout
         try:
-            client = Client(scheduler, timeout="20s")
+            client = Client(scheduler, timeout=f"{t}s")
         except (OSError, ValueError, TypeError) as exc:
             msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise InputError(f"--scheduler {scheduler!r}: cannot connect to a Dask scheduler: {msg} "
                              "(give tcp://HOST:PORT of a running scheduler, or 'local')") from None
-    futs = []
     try:
         _check_workers(client, payload, scheduler, wait_s)
-        # one task holds the evaluator; every chunk depends on it (sent once per worker)
-        pf = client.submit(_dask_identity, payload, key=f"stiffopt-evaluator-{payload.key[:16]}",
-                           pure=False)
-        futs = [client.submit(_dask_chunk, pf, c, pure=False) for c in chunks]
-        for fut in as_completed(futs):
-            commit(fut.result())
+        yield client
     except KeyboardInterrupt:
         _quiet_dask()  # the shutdown after Ctrl-C logs connection errors: not for the user
         raise
     finally:
-        for f in futs:
-            f.cancel()
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _run_dask(client, chunks, payload: Payload, commit, worker_timeout: float | None = None,
+              store_path: str | Path = STORE_NAME) -> None:
+    """Submit every chunk and commit the results as they arrive; no result within
+    ``worker_timeout`` s stops the run (:class:`~stiffopt.errors.WorkerTimeoutError`)."""
+    from distributed import as_completed
+
+    futs = []
+    try:
+        # one task holds the evaluator; every chunk depends on it (sent once per worker)
+        pf = client.submit(_dask_identity, payload, key=f"stiffopt-evaluator-{payload.key[:16]}",
+                           pure=False)
+        futs = [client.submit(_dask_chunk, pf, c, pure=False) for c in chunks]
+        it = as_completed(futs)
+        if worker_timeout is None:
+            for fut in it:
+                commit(fut.result())
+            return
+        deadline = time.monotonic() + worker_timeout
+        while it.count():
+            if it.has_ready():
+                commit(next(it).result())
+                deadline = time.monotonic() + worker_timeout
+            elif time.monotonic() > deadline:
+                raise _dask_stalled(client, worker_timeout, store_path)
+            else:
+                time.sleep(0.05)
+    finally:
+        for f in futs:
+            f.cancel()
+
+
+def _dask_stalled(client, timeout: float, store_path) -> Exception:
+    from ..errors import WorkerTimeoutError
+
+    try:
+        busy = sorted(a for a, keys in client.processing().items() if keys)
+    except Exception:  # the scheduler itself stopped answering
+        busy = []
+    who = ", ".join(busy[:4]) + (f" and {len(busy) - 4} more" if len(busy) > 4 else "") if busy else "none reported"
+    return WorkerTimeoutError(
+        f"no Dask worker finished a target within {timeout:g} s (workers with tasks: {who}); "
+        f"stopped; the finished targets are kept in {str(store_path)!r}: run the same command "
+        f"again to resume (--worker-timeout SECONDS to allow slower targets)")
 
 
 def _quiet_dask() -> None:

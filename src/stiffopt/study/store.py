@@ -16,6 +16,12 @@ Layout (schema version :data:`SCHEMA_VERSION`):
   is the JSON of every metric's result (best/worst value and configuration, margins, evaluated);
   ``digest`` a SHA-256 prefix of the row, checked on every read.
 - ``seeding(target, metric, before, after, digest)``: what the neighbour-seeding pass improved.
+- ``robust(key, data, digest)``: the re-optimisations of the misplacement test and the placement
+  refinement (:mod:`stiffopt.study.robust`), one row per (hole pose, search settings, warm-start
+  configurations), ``key`` the SHA-256 of those inputs; a cache: rows are only added, never
+  needed to resume the targets (a store without the table gets it when opened for a run).
+- ``meta`` key ``recommend``: the recommendation settings last used (``placement_tolerance``,
+  ``robust``, ``refine_placement``: not in the config hash, so editing them resumes).
 
 Nothing is ever half-written:
 
@@ -71,6 +77,7 @@ __all__ = [
     "read_meta",
     "read_rows",
     "check_store",
+    "check_folder",
     "MAX_TARGETS",
 ]
 
@@ -121,7 +128,13 @@ CREATE TABLE seeding (
     digest TEXT NOT NULL,
     PRIMARY KEY (target, metric)
 );
+CREATE TABLE IF NOT EXISTS robust (
+    key TEXT PRIMARY KEY,
+    data TEXT NOT NULL,
+    digest TEXT NOT NULL
+);
 """
+_ROBUST_SCHEMA = "CREATE TABLE IF NOT EXISTS robust (key TEXT PRIMARY KEY, data TEXT NOT NULL, digest TEXT NOT NULL)"
 
 
 def config_hash(config_json: str) -> str:
@@ -225,6 +238,14 @@ def _changed_input(stored: Mapping[str, str], new: Mapping[str, str]) -> str | N
         a, b = stored.get(k), new.get(k)
         if a == b:
             continue
+        if k.startswith("xacro "):  # a value the robot description read: never shown
+            _, kind, name = k.split(" ", 2)
+            what = (f"environment variable {name} read by the xacro file" if kind == "env" else
+                    f"xacro argument {name!r}")
+            if a is None or b is None:
+                return f"{what} is {'read now but was not' if a is None else 'not read now but was'} " \
+                       "when the store was written"
+            return f"{what} has another value than when the store was written"
         what = k if k.startswith("plugin ") else f"input file {k!r}"
         if a is None:
             return f"{what} is read now but was not when the store was written"
@@ -350,6 +371,7 @@ class StoreRows:
     placements: list[tuple]
     results: dict[int, dict]
     seeding: list[tuple]
+    robust: dict[str, dict] = field(default_factory=dict)
 
 
 def _pose(text: Any, path: Path, where: str) -> list[float]:
@@ -422,11 +444,42 @@ def _read_seeding(con, path: Path, n_targets: int) -> list[tuple]:
         "SELECT target, metric, before, after, digest FROM seeding ORDER BY target, metric")]
 
 
+def _read_robust(con, path: Path, keys: Iterable[str] | None = None) -> dict[str, dict]:
+    """Rows of the ``robust`` table (all, or those of ``keys``), checked; {} without the table."""
+    try:
+        if keys is None:
+            raw = con.execute("SELECT key, data, digest FROM robust").fetchall()
+        else:
+            raw = []
+            keys = list(keys)
+            for k in range(0, len(keys), 500):
+                part = keys[k:k + 500]
+                raw += con.execute(f"SELECT key, data, digest FROM robust WHERE key IN "
+                                   f"({','.join('?' * len(part))})", part).fetchall()
+    except sqlite3.OperationalError as exc:
+        if "no such table" in str(exc):
+            return {}
+        raise
+    out = {}
+    for key, data, digest in raw:
+        if digest != _digest(key, data):
+            raise _damaged(path, f"a robust row ({str(key)[:12]}) does not match its digest")
+        try:
+            d = json.loads(data)
+        except (ValueError, TypeError):
+            raise _damaged(path, f"a robust row ({str(key)[:12]}) is not valid JSON") from None
+        if not isinstance(d, dict):
+            raise _damaged(path, f"a robust row ({str(key)[:12]}) is not a result")
+        out[str(key)] = d
+    return out
+
+
 def _read_all(con, path: Path, meta: StoreMeta) -> StoreRows:
     targets = _read_targets(con, path, meta)
     placements = _read_placements(con, path, meta)
     results = dict(_iter_results(con, path, meta.n_targets))
-    return StoreRows(meta, targets, placements, results, _read_seeding(con, path, meta.n_targets))
+    return StoreRows(meta, targets, placements, results, _read_seeding(con, path, meta.n_targets),
+                     _read_robust(con, path))
 
 
 def read_rows(path: str | Path) -> StoreRows:
@@ -478,6 +531,7 @@ class ResultsStore:
         extra_meta: Mapping[str, Any] | None = None,
         new: bool = False,
         inputs: Mapping[str, str] | None = None,
+        force: bool = False,
     ) -> Iterator["ResultsStore"]:
         """Open (or create) ``out_dir/results.sqlite`` for a run, holding the exclusive run lock.
 
@@ -489,7 +543,10 @@ class ResultsStore:
             stiffopt_version: written to new stores; an existing store must have the same.
             placements: :class:`stiffopt.study.targets.Placement` objects, stored with new stores.
             extra_meta: more metadata for new stores (JSON-encoded), e.g. ``joint_names``.
-            new: discard an existing store (of any config) and start over.
+            new: discard an existing store (of any config) and start over; a file at
+                ``results.sqlite`` that stiffopt did not write is never deleted.
+            force: write into an existing folder that holds other files and no stiffopt store
+                (beside them: a file stiffopt did not write is never overwritten).
             inputs: ``{file: sha256, "plugin ...": version}`` of everything the study read
                 (:func:`stiffopt.fileio.record_inputs`); an existing store must have the same.
 
@@ -497,9 +554,10 @@ class ResultsStore:
             StoreError: another process holds the store, or the existing store is damaged,
                 foreign, from another config, other input files or another stiffopt version
                 (unless ``new``).
-            OutputError: the folder cannot be created or written (full disk, a link, a file).
+            OutputError: the folder cannot be created or written (full disk, a link, a file), or
+                it holds other files and no stiffopt store (unless ``force``).
         """
-        from ..fileio import ensure_dir, refuse_symlink
+        from ..fileio import claim, ensure_dir, refuse_symlink
 
         out = Path(out_dir)
         if str(out_dir) == "":
@@ -510,11 +568,22 @@ class ResultsStore:
                                   f"{len(os.fsencode(part))} bytes; at most 255)")
         if out.exists() and not out.is_dir():
             raise StoreError(f"--out {str(out)!r} exists and is not a folder")
-        ensure_dir(out, "results folder", allow_link=True)
+        ensure_dir(out, "--out folder")  # refuses a link or a file at --out
         path = out / STORE_NAME
         for suffix in _SIDE_FILES:
             refuse_symlink(str(path) + suffix, "results store file")
-        lock_fd = _acquire_lock(out / (STORE_NAME + ".lock"))
+        _check_folder(out, path, force)
+        ours = _ours(path)
+        if new and path.exists() and not ours:
+            raise StoreError(f"--new: {str(path)!r} is not a stiffopt results store "
+                             f"({_what_it_is(path)}); stiffopt never deletes a file it did not "
+                             f"write (move it away, or choose another --out)")
+        if os.path.lexists(path) and not ours and not new:
+            read_meta(path)  # refuses the foreign file with the store's own message
+        lock = out / (STORE_NAME + ".lock")
+        if not ours:
+            claim(lock, "results store lock file")
+        lock_fd = _acquire_lock(lock)
         db_fd = None
         con = None
         inputs = dict(inputs or {})
@@ -534,6 +603,7 @@ class ResultsStore:
                     _release(db_fd)
                     db_fd = None
             if not path.exists():
+                claim(path, "results store")
                 db_fd = _create(path, config_json, digest, stiffopt_version, targets, list(placements),
                                 dict(extra_meta or {}), inputs)
             meta = read_meta(path)
@@ -555,6 +625,7 @@ class ResultsStore:
                 con = _connect(path)
                 con.execute("PRAGMA journal_mode = WAL")
                 con.execute("PRAGMA synchronous = NORMAL")
+                con.execute(_ROBUST_SCHEMA)  # stores written before the table existed
                 # every row is checked now, so that a damaged store fails before any work
                 _read_targets(con, path, meta)
                 _read_placements(con, path, meta)
@@ -662,6 +733,71 @@ class ResultsStore:
             con.executemany("INSERT OR REPLACE INTO seeding VALUES (?, ?, ?, ?, ?)", srows)
         self._seeded.add(t)
 
+    def robust_rows(self, keys: Iterable[str] | None = None) -> dict[str, dict]:
+        """Stored re-optimisations (``robust`` table) by key: all, or those of ``keys``."""
+        try:
+            return _read_robust(self._con, self.path, keys)
+        except sqlite3.DatabaseError as exc:
+            raise _sqlite_error(self.path, exc) from None
+
+    def write_robust(self, rows: Mapping[str, Mapping[str, Any]]) -> None:
+        """Store re-optimisations ``{key: data}`` in one transaction (existing keys kept)."""
+        out = []
+        for k, d in rows.items():
+            data = json.dumps(_jsonable(d), allow_nan=False)
+            out.append((str(k), data, _digest(str(k), data)))
+        if out:
+            with self._transaction() as con:
+                con.executemany("INSERT OR IGNORE INTO robust VALUES (?, ?, ?)", out)
+
+    def set_meta(self, key: str, value: Any) -> None:
+        """Set a non-core metadata entry (JSON), e.g. ``recommend``."""
+        if key in _CORE_META:
+            raise ValueError(f"{key!r} is a core metadata key")
+        with self._transaction() as con:
+            con.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(_jsonable(value))))
+        self.meta.extra[key] = json.loads(json.dumps(_jsonable(value)))
+
+    @classmethod
+    @contextlib.contextmanager
+    def open_existing(cls, out_dir: str | Path) -> Iterator["ResultsStore"]:
+        """Open an existing store as it is (no config or input check), holding the run lock: for
+        re-ranking (``stiffopt recommend``), which adds only ``robust`` rows and metadata.
+
+        Raises:
+            StoreError: no store, another process holds it, or it is damaged.
+        """
+        from ..fileio import refuse_symlink
+
+        out = Path(out_dir)
+        path = out / STORE_NAME
+        for suffix in _SIDE_FILES:
+            refuse_symlink(str(path) + suffix, "results store file")
+        if not path.is_file():
+            raise StoreError(f"{str(out)!r} holds no results store ({STORE_NAME}); run 'stiffopt "
+                             f"study CONFIG --out {str(out)}' first")
+        lock_fd = _acquire_lock(out / (STORE_NAME + ".lock"))
+        db_fd = con = None
+        try:
+            db_fd = _lock_db(path)
+            meta = read_meta(path)
+            try:
+                con = _connect(path)
+                con.execute("PRAGMA journal_mode = WAL")
+                con.execute(_ROBUST_SCHEMA)
+                finished = {t for t, _ in _iter_results(con, path, meta.n_targets)}
+            except sqlite3.DatabaseError as exc:
+                raise _sqlite_error(path, exc) from None
+            store = cls(path, con, lock_fd, meta)
+            store._finished = finished
+            yield store
+        finally:
+            if con is not None:
+                con.close()
+            if db_fd is not None:
+                _release(db_fd)
+            _release(lock_fd)
+
     @contextlib.contextmanager
     def _transaction(self) -> Iterator[sqlite3.Connection]:
         con = self._con
@@ -699,6 +835,78 @@ def _release(fd: int) -> None:
 def _busy(folder: Path) -> StoreError:
     return StoreError(f"results store in {str(folder)!r} is in use by another stiffopt process; "
                       f"wait for it to finish or choose another --out")
+
+
+def check_folder(out_dir: str | Path, force: bool = False) -> bool:
+    """Check a study's ``--out`` before any work: a link or a file there is refused; an existing
+    folder that holds files but neither a stiffopt store nor stiffopt's manifest is refused
+    (unless ``force``) with one line listing some of what is there. Returns whether the folder
+    exists.
+
+    Raises:
+        OutputError: one line naming the folder (and some of its entries).
+    """
+    from ..fileio import refuse_symlink
+
+    out = Path(out_dir)
+    refuse_symlink(out, "--out folder")
+    if not os.path.lexists(out):
+        return False
+    if not out.is_dir():
+        raise OutputError(f"--out {str(out)!r} exists and is not a folder")
+    for suffix in _SIDE_FILES + (".lock",):  # a link at a store name: the link's own message
+        if os.path.islink(str(out / STORE_NAME) + suffix):
+            raise StoreError(f"{str(out / STORE_NAME) + suffix!r} is a symbolic link; stiffopt never "
+                             f"reads or writes a store through a link (remove it or choose another --out)")
+    _check_folder(out, out / STORE_NAME, force)
+    return True
+
+
+def _check_folder(out: Path, store: Path, force: bool) -> None:
+    from ..fileio import MANIFEST_NAME, foreign_files, listing
+
+    if force or os.path.lexists(store) or os.path.lexists(out / MANIFEST_NAME):
+        return
+    foreign = foreign_files(out)
+    if foreign:
+        raise OutputError(f"--out {str(out)!r} is not empty and holds no stiffopt study "
+                          f"({len(foreign)} entries: {listing(foreign)}); choose a new or empty "
+                          f"folder, or give --force to write beside them (stiffopt never "
+                          f"overwrites a file it did not write)")
+
+
+def _ours(path: Path) -> bool:
+    """Is the file at ``path`` stiffopt's store: listed in the folder's manifest, or an SQLite
+    file with stiffopt's ``meta.app`` (a store written before manifests, or damaged elsewhere)?
+    False when nothing is there."""
+    from ..fileio import may_write
+
+    if not os.path.lexists(path):
+        return False
+    if may_write(path):  # listed in the manifest
+        return True
+    return _what_it_is(path) == "a stiffopt store"
+
+
+def _what_it_is(path: Path) -> str:
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(16)
+    except OSError as exc:
+        return f"unreadable: {os_reason(exc)}"
+    if head != _SQLITE_MAGIC:
+        return "not an SQLite file"
+    try:
+        con = _connect_ro(path)
+        try:
+            row = con.execute("SELECT value FROM meta WHERE key = 'app'").fetchone()
+        finally:
+            con.close()
+    except sqlite3.DatabaseError:
+        return "an SQLite file without stiffopt's meta table"
+    if row is None or row[0] != APP_ID:
+        return "an SQLite file of another application"
+    return "a stiffopt store"
 
 
 def _acquire_lock(lock_path: Path) -> int:
