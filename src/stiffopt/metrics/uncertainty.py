@@ -34,8 +34,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import special
-from scipy.stats import qmc
 
 from ..errors import IncompatibleError, InputError
 
@@ -59,6 +57,9 @@ def compliance_samples(c: ArrayLike, cov: ArrayLike, samples: int = 1024, seed: 
         raise InputError(f"samples must be >= 2, got {samples}")
     w, V = np.linalg.eigh(0.5 * (S + S.T))
     L = V * np.sqrt(np.maximum(w, 0.0))
+    from scipy import special  # heavy (0.3 s): only when there is a covariance to sample
+    from scipy.stats import qmc
+
     half = (samples + 1) // 2
     u = qmc.Sobol(d=n, scramble=True, seed=seed).random(half)
     z = special.ndtri(np.clip(u, 1e-12, 1 - 1e-12))
