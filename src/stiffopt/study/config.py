@@ -438,10 +438,6 @@ class Study:
             data["search"][k] = getattr(self.spec.search, k)
         for k in RECOMMEND_KEYS:  # the recommendation's settings: not part of a target's result
             data.pop(k, None)
-        if isinstance(data.get("task"), dict):  # home_q: only the report's naive configurations
-            data["task"].pop("home_q", None)
-            if not data["task"]:
-                data.pop("task")
         files = {}
         for t in self.spec.targets:
             if t.type == "mesh":

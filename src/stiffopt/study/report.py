@@ -516,7 +516,7 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
     _write(rep / "recommended.json", json.dumps(_jsonable(rec), indent=2))
     rec_txt = recommendation_text(rec)
     gtxt = gravity_text(grav)
-    _write(rep / "recommended.txt", rec_txt + "\n" + (gtxt + "\n" if gtxt else "") + program_text(rec, res.out_dir))
+    _write(rep / "recommended.txt", rec_txt + "\n" + program_text(rec, res.out_dir) + (gtxt + "\n" if gtxt else ""))
     summ = summary_rows(res)
     seeding = _seeding_summary(res)
     reasons = res.reason_counts()
