@@ -592,3 +592,70 @@ def test_is_loopback():
 
     assert is_loopback("127.0.0.1") and is_loopback("127.1.2.3") and is_loopback("::1") and is_loopback("localhost")
     assert not is_loopback("0.0.0.0") and not is_loopback("::") and not is_loopback("192.168.1.5")
+
+
+# ---------------------------------------------------------------- the hostile review's findings
+def test_identify_out_never_overwrites_a_foreign_file(tmp_path):
+    """An existing file at identify's --out is replaced only when it is a compliance file: never
+    the command's own input log, a URDF or any other file."""
+    log = _synthetic_log(tmp_path)
+    before = log.read_bytes()
+    assert main(["identify", str(log), "--out", str(log)]) == 2
+    assert log.read_bytes() == before
+    other = tmp_path / "robot.urdf"
+    other.write_text("<robot name='mine'/>")
+    assert main(["identify", str(log), "--out", str(other)]) == 2
+    assert other.read_text() == "<robot name='mine'/>"
+    ok = tmp_path / "c.yaml"
+    assert main(["identify", str(log), "--out", str(ok)]) == 0
+    assert main(["identify", str(log), "--out", str(ok)]) == 0  # its own file: replaced
+
+
+@pytest.mark.parametrize("args, field", [
+    (["compliance", "--tool-xyz", "1e308 0 0"], "--tool-xyz"),
+    (["compliance", "--wrench", "1e308 0 0 0 0 0"], "--wrench"),
+    (["compliance", "--joint-compliance", "1e308 1e308 1e308 1e308 1e308 1e308 1e308"], "joint_compliance"),
+    (["compliance", "--gravity", "--payload", "1e308 0 0 0"], "mass"),
+])
+def test_absurd_magnitudes_are_one_line_errors(capsys, args, field):
+    from stiffopt.cli import main
+
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error:") and field in err[0], err
+
+
+def test_urdf_with_inverted_limits_or_huge_origins_is_refused(tmp_path):
+    import stiffopt
+    from stiffopt import InputError
+
+    def urdf(origin="0 0 0.1", lower="-1", upper="1"):
+        return (f"<robot name='r'><link name='a'/><link name='b'/><joint name='j' type='revolute'>"
+                f"<parent link='a'/><child link='b'/><origin xyz='{origin}'/><axis xyz='0 0 1'/>"
+                f"<limit lower='{lower}' upper='{upper}' effort='1' velocity='1'/></joint></robot>")
+
+    for text, what in ((urdf(origin="0 0 1e308"), "joint origin offsets"), (urdf(lower="3", upper="-3"), "lower limit")):
+        p = tmp_path / "r.urdf"
+        p.write_text(text)
+        with pytest.raises(InputError, match=what):
+            stiffopt.Robot.from_file(p, joint_compliance=[1e-4])
+    p.write_text(urdf())
+    assert stiffopt.Robot.from_file(p, joint_compliance=[1e-4]).n == 1
+
+
+def test_xacro_load_yaml_beside_the_file_from_another_folder(tmp_path, monkeypatch):
+    """A relative load_yaml starts from the xacro file's folder, whatever the working folder."""
+    import stiffopt
+
+    d = tmp_path / "x"
+    d.mkdir()
+    (d / "s.yaml").write_text("a: 0.3\n")
+    (d / "y.xacro").write_text(
+        "<?xml version='1.0'?><robot xmlns:xacro='http://www.ros.org/wiki/xacro' name='y'>"
+        "<xacro:property name='p' value=\"${xacro.load_yaml('s.yaml')}\"/><link name='base'/><link name='l1'/>"
+        "<joint name='j1' type='revolute'><parent link='base'/><child link='l1'/>"
+        "<origin xyz=\"0 0 ${p['a']}\"/><axis xyz='0 0 1'/><limit lower='-1' upper='1' effort='1' velocity='1'/>"
+        "</joint></robot>")
+    monkeypatch.chdir(tmp_path)
+    r = stiffopt.Robot.from_file("x/y.xacro", joint_compliance=[1e-4])
+    np.testing.assert_allclose(r.fk(np.zeros(1))[:3, 3], [0, 0, 0.3], atol=1e-12)

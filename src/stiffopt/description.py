@@ -412,7 +412,8 @@ def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: 
              *(str(Path(d).expanduser()) for d in package_dirs)]
     max_bytes = limits.get("description_mib") * 2**20
     seconds = limits.get("xacro_seconds")
-    req = {"path": str(path), "args": args, "roots": roots, "search_dirs": [str(d) for d in search_dirs],
+    # the absolute path: the file's own relative reads (load_yaml, include) start from its folder
+    req = {"path": os.path.abspath(path), "args": args, "roots": roots, "search_dirs": [str(d) for d in search_dirs],
            "env": env_values, "max_file_bytes": max_bytes, "max_depth": MAX_XML_DEPTH,
            "max_macros": 20 * limits.get("joints"), "max_elements": 4 * limits.get("joints") + 16,
            "max_str": MAX_XACRO_STRING,

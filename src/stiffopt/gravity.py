@@ -69,7 +69,7 @@ class Payload(BaseModel):
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-    mass: float = Field(ge=0)
+    mass: float = Field(ge=0, le=1e5)  # kg; more is no robot payload (and overflows g(q))
     com: tuple[float, float, float] = (0.0, 0.0, 0.0)
     inertia: tuple[float, float, float, float, float, float] | tuple[tuple[float, float, float], ...] | None = None
 
@@ -113,8 +113,9 @@ def parse_payload(text: str | None) -> Payload | None:
         raise InputError(f"--payload must be 'MASS X Y Z' (kg, m in the TCP frame), got {text!r}") from None
     if len(v) not in (1, 4):
         raise InputError(f"--payload needs 1 or 4 numbers 'MASS X Y Z' (kg, m in the TCP frame), got {len(v)} ({text!r})")
-    if not all(np.isfinite(v)) or v[0] < 0:
-        raise InputError(f"--payload {text!r}: the mass must be finite and >= 0 kg, the centre of mass finite (m)")
+    if not all(np.isfinite(v)) or not 0 <= v[0] <= 1e5 or any(abs(x) > 100.0 for x in v[1:]):
+        raise InputError(f"--payload {text!r}: the mass must be in [0, 1e5] kg, the centre of mass finite "
+                         "and within +-100 m")
     return Payload(mass=v[0], com=tuple(v[1:4]) if len(v) == 4 else (0.0, 0.0, 0.0))
 
 

@@ -128,7 +128,25 @@ def write_compliance_file(path: str | Path, compliance: Mapping[str, float], **m
     data["joint_compliance"] = {str(k): float(v) for k, v in compliance.items()}
     from .fileio import write_text
 
+    _refuse_foreign_file(Path(path))
     write_text(path, yaml.safe_dump(data, sort_keys=False))  # atomic; a link is replaced
+
+
+def _refuse_foreign_file(p: Path) -> None:
+    """An existing regular file at ``p`` is replaced only when it is a compliance file (one stiffopt
+    wrote, or one in its format): never a log, a URDF or the command's own input."""
+    from .errors import OutputError
+
+    if p.is_symlink() or not p.is_file():
+        return
+    try:
+        with open(p, "rb") as f:
+            head = f.read(4 << 20).decode("utf-8", "replace")
+    except OSError:
+        return  # the write reports what is wrong with the path
+    if not any(line.startswith("joint_compliance:") for line in head.splitlines()):
+        raise OutputError(f"--out {str(p)!r} exists and is not a joint-compliance file (it would be "
+                          "overwritten): choose another --out or remove it first")
 
 
 @dataclass(frozen=True, eq=False)
@@ -199,6 +217,7 @@ class Robot:
                                  f"{', '.join(self.joint_names)}), got shape {a.shape}")
             a.setflags(write=False)
             object.__setattr__(self, f, a)
+        self._check_geometry()
         from .gravity import Payload, gravity_in_base
 
         if self.gravity is None:
@@ -211,6 +230,21 @@ class Robot:
         object.__setattr__(self, "gravity", g)
         if self.payload is not None and not isinstance(self.payload, Payload):
             object.__setattr__(self, "payload", _as_payload(self.payload))
+
+    def _check_geometry(self) -> None:
+        """Limits in order and offsets a real cell can have (one line each): an inverted limit or a
+        joint origin of 1e308 m in a description would otherwise load and overflow downstream."""
+        for k, name in enumerate(self.joint_names):
+            if not self.lower[k] <= self.upper[k]:
+                raise InputError(f"joint {name!r}: lower limit {float(self.lower[k])!r} is above the upper "
+                                 f"limit {float(self.upper[k])!r}; valid: lower <= upper")
+        offsets = [("joint origin offsets", np.asarray(self._chain0.p_fixed, float)),
+                   ("tool offset (T_tip_tcp)", np.asarray(self.T_tip_tcp, float)[:3, 3])]
+        for what, p in offsets:
+            big = float(np.max(np.abs(p))) if p.size else 0.0
+            if not big <= MAX_OFFSET:
+                raise InputError(f"{what} of robot {self.name!r}: {big:g} m; valid: finite and at most "
+                                 f"{MAX_OFFSET:g} m")
 
     # the compiled single-configuration calls check q themselves; a subclass with its own
     # check_q gets the generic path, which calls it
@@ -825,6 +859,12 @@ class Robot:
 _GRAVITY_ONE = []  # the compiled single call, imported on first use (numba loads lazily)
 
 
+#: the largest fixed offset (joint origin, tool) a robot may have, m
+MAX_OFFSET = 1e3
+#: the largest joint compliance, rad/(N m) (m/N for a prismatic joint): 1e4 x softer than any arm
+MAX_JOINT_COMPLIANCE = 1.0
+
+
 def _gravity_one(robot, q, want_dx: bool, check: bool):
     if not _GRAVITY_ONE:
         from ._kernels.gravity import gravity_one_call
@@ -1064,8 +1104,9 @@ def _resolve_compliance(jc, names: tuple[str, ...], all_names: tuple[str, ...] =
     except (TypeError, ValueError) as exc:
         raise InputError(f"joint_compliance must be numbers in rad/(N m), got {vals!r}") from exc
     for k, v in enumerate(c):
-        if not np.isfinite(v) or v < 0:
+        if not np.isfinite(v) or v < 0 or v > MAX_JOINT_COMPLIANCE:
             raise InputError(
-                f"joint_compliance[{k}] ({names[k]}) = {float(v)!r}; must be finite and >= 0 rad/(N m)"
+                f"joint_compliance[{k}] ({names[k]}) = {float(v)!r}; must be finite and >= 0 rad/(N m), "
+                f"at most {MAX_JOINT_COMPLIANCE:g}"
             )
     return c, basis

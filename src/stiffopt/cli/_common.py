@@ -12,8 +12,14 @@ import numpy as np
 from ..errors import InputError, ShapeError
 
 
+#: the largest magnitude each vector option may hold (SI units): beyond it no robot cell is that
+#: big or loaded that hard, and the arithmetic downstream would overflow to inf/NaN
+BOUNDS = {"--wrench": (1e7, "N and N m"), "--tool-xyz": (100.0, "m"), "--tool": (100.0, "m")}
+
+
 def parse_vector(text: str | None, name: str, n: int | None = None, *, deg: bool = False) -> np.ndarray | None:
-    """Parse ``"0 0.5 0"`` or ``"0,0.5,0"`` (or JSON ``[...]``) into floats; degrees -> rad if ``deg``."""
+    """Parse ``"0 0.5 0"`` or ``"0,0.5,0"`` (or JSON ``[...]``) into floats; degrees -> rad if ``deg``.
+    Options in :data:`BOUNDS` are refused beyond their magnitude."""
     if text is None:
         return None
     parts = [p for p in re.split(r"[\s,;\[\]]+", text.strip()) if p]
@@ -25,6 +31,9 @@ def parse_vector(text: str | None, name: str, n: int | None = None, *, deg: bool
         raise ShapeError(f"{name} needs {n} values, got {v.size} ({text!r})")
     if not np.all(np.isfinite(v)):
         raise InputError(f"{name} contains NaN or inf: {text!r}")
+    if name in BOUNDS and v.size and float(np.max(np.abs(v))) > BOUNDS[name][0]:
+        lim, unit = BOUNDS[name]
+        raise InputError(f"{name} = {text!r}: each value must be within +-{lim:g} {unit}")
     return np.deg2rad(v) if deg else v
 
 

@@ -171,6 +171,6 @@ def tool_point(xyz: ArrayLike | None) -> Array:
     if xyz is None:
         return np.eye(4)
     p = np.asarray(xyz, dtype=float).ravel()
-    if p.shape != (3,) or not np.all(np.isfinite(p)):
-        raise InputError(f"measured point must be 3 finite numbers x y z in m, got {np.ravel(xyz).tolist()}")
+    if p.shape != (3,) or not np.all(np.isfinite(p)) or float(np.max(np.abs(p))) > 100.0:
+        raise InputError(f"measured point must be 3 finite numbers x y z within +-100 m, got {np.ravel(xyz).tolist()}")
     return pose(np.eye(3), p)

@@ -1206,6 +1206,11 @@ def _repair(path: Path, report: StoreCheck) -> None:
     assert len(trows) == meta.n_targets
     fd = None
     damaged = path.with_name(DAMAGED_NAME)
+    from ..fileio import claim
+
+    for suffix in _SIDE_FILES:  # the damaged copy never replaces a file stiffopt did not write
+        if Path(str(path) + suffix).exists():
+            claim(str(damaged) + suffix, "damaged copy of the store")
     try:
         tmp_fd = _build(path.with_name(path.name + ".repair"), raw_meta, trows, prows,
                         report._results, report._seeding)  # type: ignore[attr-defined]
