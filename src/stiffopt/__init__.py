@@ -99,7 +99,9 @@ def __getattr__(name: str):
     # lazy submodules, so `import stiffopt` stays light
     import importlib
 
-    if name in {"tolerances", "metrics", "process", "gchisq", "optimise", "study", "identify",
-                "validate", "plugins", "stiffness", "kinematics", "small_angle", "figures", "viewer", "gravity"}:
+    if name in {"tolerances", "metrics", "process", "gchisq", "optimise", "study", "identify", "robots",
+                "plugins", "stiffness", "kinematics", "small_angle", "figures", "viewer", "gravity"}:
         return importlib.import_module(f".{name}", __name__)
+    if name == "validate":  # moved into the identification package (issue 21)
+        return importlib.import_module(".identify.validation", __name__)
     raise AttributeError(f"module 'stiffopt' has no attribute {name!r}")
