@@ -659,3 +659,19 @@ def test_xacro_load_yaml_beside_the_file_from_another_folder(tmp_path, monkeypat
     monkeypatch.chdir(tmp_path)
     r = stiffopt.Robot.from_file("x/y.xacro", joint_compliance=[1e-4])
     np.testing.assert_allclose(r.fk(np.zeros(1))[:3, 3], [0, 0, 0.3], atol=1e-12)
+
+
+def _hang(job):  # a worker that never finishes (as a SIGSTOPped one)
+    time.sleep(120)
+
+
+def test_recommendation_stage_pool_has_a_progress_deadline():
+    """The recommendation stage's pool (misplacement test, refinement) ends in one line when no
+    worker finishes within the deadline, as the targets' pool does; its workers are killed."""
+    from stiffopt.study.runner import _Prepared, batch_backend
+
+    t0 = time.monotonic()
+    with pytest.raises(WorkerTimeoutError, match="no study worker finished"):
+        with batch_backend(_Prepared(_hang, ["j"]), 2, None, worker_timeout=1.0, store_path="s") as run:
+            run([object(), object()])
+    assert time.monotonic() - t0 < 30

@@ -202,7 +202,8 @@ def run_study(
             t1 = time.perf_counter()
             store.set_meta("recommend", study.recommend_settings())
             with batch_backend(prepared, n_workers, scheduler, progress,
-                               scratch=Path(store.path).parent / ".dask-scratch") as run:
+                               scratch=Path(store.path).parent / ".dask-scratch",
+                               worker_timeout=timing.worker_timeout, store_path=store.path) as run:
                 info.recommendation = robust_stage(store, run)
             info.extra["robust_elapsed"] = time.perf_counter() - t1
         return info
@@ -302,8 +303,11 @@ class batch_backend:
     process (1 worker), a forked process pool, or a Dask cluster (local or at ``scheduler``)."""
 
     def __init__(self, prepared: "_Prepared", workers: int, scheduler: str | None, progress=False,
-                 scratch: Path | None = None) -> None:
+                 scratch: Path | None = None, worker_timeout: float | None = WORKER_TIMEOUT,
+                 store_path=None) -> None:
         self.prepared, self.workers, self.scheduler = prepared, workers, scheduler
+        # the progress deadline of the pool (None: wait forever), as for the targets
+        self.worker_timeout, self.store_path = worker_timeout, store_path
         self.progress, self.scratch = progress, scratch
         self._ex = self._client = self._cluster = self._pf = None
 
@@ -333,6 +337,13 @@ class batch_backend:
             self._ex = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context(method),
                                            initializer=_worker_init, initargs=(_inherited_fds(), os.getpid()))
         futs = [self._ex.submit(_pool_chunk, self._key, self._payload, c) for c in chunks]
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        pending = set(futs)
+        while pending:  # a stopped or hung worker ends the stage in one line, not never
+            finished, pending = wait(pending, timeout=self.worker_timeout, return_when=FIRST_COMPLETED)
+            if not finished:
+                raise _stalled(self._ex, self.worker_timeout, self.store_path)
         return [f.result() for f in futs]
 
     def _dask(self, chunks):
