@@ -124,61 +124,51 @@ def _show_warning(message, category, filename, lineno, file=None, line=None) -> 
     typer.echo(f"warning: {' '.join(str(message).split())}", err=True)
 
 
-def _limit_options(args: list[str]) -> tuple[list[str], dict[str, int]]:
-    """Take ``--limit NAME=N`` (any position, repeatable) out of the arguments: raised resource
-    limits (:mod:`stiffopt.limits`) for this command."""
-    from ..limits import parse_limit
-
+def _take_option(args: list[str], name: str, example: str) -> tuple[list[str], list[str]]:
+    """Take every ``NAME VALUE`` / ``NAME=VALUE`` of the global option ``name`` (any position,
+    repeatable; none after ``--``) out of the arguments: ``(the other arguments, the values)``."""
     rest: list[str] = []
-    raised: dict[str, int] = {}
+    values: list[str] = []
     i = 0
     while i < len(args):
         a = args[i]
         if a == "--":
             rest += args[i:]
             break
-        if a == "--limit" or a.startswith("--limit="):
-            if a == "--limit":
+        if a == name or a.startswith(name + "="):
+            if a == name:
                 if i + 1 >= len(args):
                     from ..errors import InputError
 
-                    raise InputError("--limit needs NAME=N, e.g. --limit targets=2000000")
-                val, i = args[i + 1], i + 2
+                    raise InputError(f"{name} needs {example}")
+                values.append(args[i + 1])
+                i += 2
             else:
-                val, i = a.partition("=")[2], i + 1
-            raised.update(parse_limit(val))
+                values.append(a.partition("=")[2])
+                i += 1
             continue
         rest.append(a)
         i += 1
+    return rest, values
+
+
+def _limit_options(args: list[str]) -> tuple[list[str], dict[str, int]]:
+    """Take ``--limit NAME=N`` (any position, repeatable) out of the arguments: raised resource
+    limits (:mod:`stiffopt.limits`) for this command."""
+    from ..limits import parse_limit
+
+    rest, values = _take_option(args, "--limit", "NAME=N, e.g. --limit targets=2000000")
+    raised: dict[str, int] = {}
+    for val in values:
+        raised.update(parse_limit(val))
     return rest, raised
 
 
 def _xacro_env_options(args: list[str]) -> tuple[list[str], list[str]]:
     """Take ``--xacro-env NAME`` (any position, repeatable, also ``NAME1,NAME2``) out of the
     arguments: environment variables a xacro robot description may read (none otherwise)."""
-    from ..errors import InputError
-
-    rest: list[str] = []
-    names: list[str] = []
-    i = 0
-    while i < len(args):
-        a = args[i]
-        if a == "--":
-            rest += args[i:]
-            break
-        if a == "--xacro-env" or a.startswith("--xacro-env="):
-            if a == "--xacro-env":
-                if i + 1 >= len(args):
-                    raise InputError("--xacro-env needs an environment variable name, e.g. "
-                                     "--xacro-env ARM_LENGTH")
-                val, i = args[i + 1], i + 2
-            else:
-                val, i = a.partition("=")[2], i + 1
-            names += [n.strip() for n in val.split(",")]
-            continue
-        rest.append(a)
-        i += 1
-    return rest, names
+    rest, values = _take_option(args, "--xacro-env", "an environment variable name, e.g. --xacro-env ARM_LENGTH")
+    return rest, [n.strip() for val in values for n in val.split(",")]
 
 
 def _check_paths(args: list[str]) -> None:
