@@ -57,7 +57,7 @@ def _run(script: Path, src: Path, args: list[str], old_src: Path | None) -> tupl
     extra = ["--million"] if script.name == "bench_kinematics.py" and "--quick" not in args else []
     pre = [str(old_src)] if script.name in NEEDS_OLD else []
     r = subprocess.run([sys.executable, str(script), *pre, *extra, *_accepted(script, args)],
-                       env=env, capture_output=True, text=True)
+                       env=env, capture_output=True, text=True, check=False)
     return r.returncode, r.stdout + (f"\n[stderr]\n{r.stderr}" if r.returncode else "")
 
 
@@ -104,12 +104,12 @@ def main() -> int:
                 continue
             print(f"==== {s.name}", flush=True)
             extra = ["--million"] if s.name == "bench_kinematics.py" and "--quick" not in argv else []
-            r = subprocess.run([sys.executable, str(s), *extra, *_accepted(s, argv)])
+            r = subprocess.run([sys.executable, str(s), *extra, *_accepted(s, argv)], check=False)
             failed += r.returncode != 0
         return 1 if failed else 0
     for src in (old_root / "src", new_src):  # compile both trees' kernels, untimed
         subprocess.run([sys.executable, "-c", "from stiffopt.cli import main; raise SystemExit(main(['warmup']))"],
-                       env=dict(os.environ, PYTHONPATH=str(src)), capture_output=True)
+                       env=dict(os.environ, PYTHONPATH=str(src)), capture_output=True, check=False)
     summary = []
     for s in _scripts(HERE):
         old_script = old_root / "benchmarks" / s.name
