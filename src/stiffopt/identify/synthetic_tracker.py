@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
+from ..screw import frame_change
 from .tracker_data import TrackerMeasurements, tool_point, write_measurements
 
 __all__ = ["SyntheticMeasurements", "synthetic_measurements", "random_configurations"]
@@ -140,10 +141,8 @@ def synthetic_measurements(
         Ct = np.asarray(tool_compliance, float)
         if Ct.shape != (6, 6) or not np.allclose(Ct, Ct.T):
             raise InputError("tool_compliance must be a symmetric (6, 6) matrix at the point, tip axes")
-        R = (r.fk(qs, check=False) @ np.linalg.inv(T_pt))[:, :3, :3]
-        H = np.zeros((m, 6, 6))
-        H[:, :3, :3] = R
-        H[:, 3:, 3:] = R
+        # the tool element at P, in tip axes, moved to base axes (eq. A.17) and added in series
+        H = frame_change((r.fk(qs, check=False) @ np.linalg.inv(T_pt))[:, :3, :3])
         dX = dX + np.einsum("mab,bc,mdc,md->ma", H, Ct, H, F)
     d = dX[:, :3] + rng.normal(0.0, noise, size=(m, 3)) if noise > 0 else dX[:, :3].copy()
     bad: tuple[int, ...] = ()
