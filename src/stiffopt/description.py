@@ -1,12 +1,15 @@
 """Reading robot description files: URDF, xacro and MJCF, with their meshes and an SRDF.
 
 This module turns a description file into the XML that Pinocchio reads, with every mesh path
-resolved to an absolute file or removed:
+resolved to an absolute file or removed. It holds the services every description format uses;
+the formats themselves are robot sources (``stiffopt/robots/urdf.py``, ``xacro.py``, ``mjcf.py``),
+each a :class:`RobotFormat` registered in the entry-point group ``stiffopt.robot_formats``:
 
-* **Formats** (:func:`description_format`): ``.urdf`` (or any ``<robot>`` XML), ``.xacro`` /
-  ``.urdf.xacro`` (expanded with the ``xacro`` package, with ``xacro_args``, as data: a whitelist
-  evaluator in a bounded child process, see :func:`expand_xacro`), ``.xml`` / ``.mjcf`` whose
-  root is ``<mujoco>`` (Pinocchio's MJCF reader).
+* **Formats** (:func:`format_for`, :func:`description_format`): a format claims a file by its
+  name ending (``.xacro`` / ``.urdf.xacro``: expanded with the ``xacro`` package, with
+  ``xacro_args``, as data: a whitelist evaluator in a bounded child process, see
+  :func:`expand_xacro`) or, for any other name, by its root element (``<robot>``: URDF;
+  ``<mujoco>``: MJCF, Pinocchio's MJCF reader).
 * **Sizes** (:func:`check_sizes`): joints, links, nesting and bytes are checked while the file
   is streamed, before any tree is built or Pinocchio reads it (limits ``joints``,
   ``description_mib``).
@@ -31,20 +34,32 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import os
+import re
+import signal
+import subprocess
+import sys
 import warnings
 import xml.etree.ElementTree as ET
+import xml.parsers.expat
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, ClassVar
 
-from .errors import FileFormatError, InputError
+from . import limits
+from .errors import FileFormatError, InputError, LimitError
+from .fileio import check_input_file, note_input, note_version
+from .plugins import ROBOT_FORMATS, PluginError
 
 __all__ = [
     "MissingMeshWarning",
     "MissingMesh",
     "PreparedDescription",
+    "RobotFormat",
+    "format_for",
+    "robot_formats",
     "description_format",
     "package_search_dirs",
     "resolve_mesh",
@@ -53,9 +68,14 @@ __all__ = [
     "expand_xacro",
     "xacro_env_allowed",
     "check_sizes",
+    "read_description",
+    "root_element",
+    "prepare_urdf",
+    "prepare_as",
 ]
 
-Format = Literal["urdf", "xacro", "mjcf"]
+#: a format's registry name (``"urdf"``, ``"xacro"``, ``"mjcf"`` or a plugin's)
+Format = str
 
 #: meshes larger than this are refused (a mesh that big is a mistake, not a robot link)
 MAX_MESH_BYTES = 512 * 2**20
@@ -90,7 +110,7 @@ class PreparedDescription:
 
     Attributes:
         path: the description file given.
-        format: ``"urdf"``, ``"xacro"`` or ``"mjcf"``.
+        format: the :class:`RobotFormat` name (``"urdf"``, ``"xacro"``, ``"mjcf"``, ...).
         xml: URDF text with absolute mesh paths (URDF and xacro); None for MJCF.
         mjcf_path: for MJCF, the file to read (a temporary copy with missing meshes removed when
             any were missing, else ``path``).
@@ -119,34 +139,110 @@ class PreparedDescription:
         return tuple(sorted({m.link for m in self.missing if m.kind == "collision"}))
 
 
-# ---------------------------------------------------------------------- format
-def description_format(path: str | Path) -> Format:
-    """The format of a description file from its name and, for ``.xml``, its root element.
+# ---------------------------------------------------------------------- formats
+class RobotFormat:
+    """A robot description file format: which files it reads and how Pinocchio builds them.
+
+    The extension point of the entry-point group ``stiffopt.robot_formats`` (a new format is one
+    module with a subclass plus one entry point; ``stiffopt/robots/urdf.py`` is the model, and
+    :func:`stiffopt.testing.check_robot_format` its conformance check). A format claims a file by
+    its name (:attr:`name_endings`, e.g. ``.xacro``) or, for a name no format claims, by the
+    root element of its XML (:attr:`root_tags`). Everything else (chain, locked joints, limits,
+    compliances, the geometry retry without an unreadable mesh) is common to every format
+    (:func:`stiffopt.robots.load.load_file`).
+
+    Attributes:
+        name: the registry name (``"urdf"``).
+        kind: the word for messages (``"URDF"``).
+        name_endings: file-name endings (lower case) that decide the format outright.
+        root_tags: root elements of the files it reads (for names no format claims).
+        takes_xacro: accepts ``xacro_args`` / ``xacro_env``.
+        order: position in messages listing the formats (lower first).
+    """
+
+    name: ClassVar[str] = ""
+    kind: ClassVar[str] = ""
+    name_endings: ClassVar[tuple[str, ...]] = ()
+    root_tags: ClassVar[tuple[str, ...]] = ()
+    takes_xacro: ClassVar[bool] = False
+    order: ClassVar[int] = 100
+
+    def prepare(self, path: Path, search: list[Path], *, package_dirs: Sequence[str | Path] = (),
+                xacro_args: Mapping[str, str] | None = None, xacro_env: Sequence[str] = ()
+                ) -> PreparedDescription:
+        """Read ``path`` (sizes checked before any tree is built: :func:`read_description`,
+        :func:`check_sizes`) and resolve its meshes through ``search`` (:func:`resolve_mesh`)."""
+        raise NotImplementedError
+
+    def build_model(self, prep: PreparedDescription, pin: Any) -> Any:
+        """The Pinocchio ``Model`` of a prepared description (``pin``: the pinocchio module)."""
+        raise NotImplementedError
+
+    def build_geometry(self, model: Any, prep: PreparedDescription, xml: str | None, gtype: Any,
+                       pin: Any) -> Any:
+        """The Pinocchio ``GeometryModel`` of type ``gtype`` (collision or visual); ``xml`` is
+        ``prep.xml`` less the meshes dropped so far (:func:`drop_mesh`)."""
+        raise NotImplementedError
+
+    def __repr__(self) -> str:
+        return f"<robot description format {self.name!r}>"
+
+
+def robot_formats() -> list[RobotFormat]:
+    """The installed description formats (``stiffopt.robot_formats``), in message order.
 
     Raises:
-        FileFormatError: missing, empty or binary file, or a root element that is neither
-            ``<robot>`` nor ``<mujoco>``.
+        PluginError: an entry point that is not a :class:`RobotFormat` subclass (one line naming it).
+    """
+    out = []
+    for name in ROBOT_FORMATS.names():
+        cls = ROBOT_FORMATS.get(name)
+        if not (isinstance(cls, type) and issubclass(cls, RobotFormat)) or cls.name != name:
+            raise PluginError(f"robot description format plugin {name!r} ({cls!r}) is not a RobotFormat "
+                              f"subclass whose name is {name!r} (stiffopt.description.RobotFormat)")
+        out.append(cls())
+    return sorted(out, key=lambda f: (f.order, f.name))
+
+
+def format_for(path: str | Path) -> RobotFormat:
+    """The format of a description file: the one whose :attr:`~RobotFormat.name_endings` the
+    name ends with (the longest ending), else the one whose :attr:`~RobotFormat.root_tags` holds
+    the root element.
+
+    Raises:
+        FileFormatError: missing, empty or binary file, or a root element no format reads.
     """
     p = Path(path)
     name = p.name.lower()
-    if name.endswith(".xacro"):
-        return "xacro"
-    what = {".urdf": "URDF file", ".mjcf": "MJCF file"}.get(p.suffix.lower(), "robot description file")
-    root = _root_element(p, what)
-    if root.tag == "mujoco":
-        return "mjcf"
-    if root.tag == "robot":
-        return "urdf"
-    raise FileFormatError(
-        f"{what} {str(p)!r}: root element is <{root.tag}>, expected <robot> (URDF) or "
-        "<mujoco> (MJCF); a xacro file must end in .xacro")
+    fmts = robot_formats()
+    by_name = [(len(e), f) for f in fmts for e in f.name_endings if name.endswith(e)]
+    if by_name:
+        return max(by_name, key=lambda t: t[0])[1]
+    labels = {f".{f.name}": f"{f.kind} file" for f in fmts}
+    what = labels.get(p.suffix.lower(), "robot description file")
+    root = root_element(p, what)
+    for f in fmts:
+        if root.tag in f.root_tags:
+            return f
+    expected = " or ".join(f"<{t}> ({f.kind})" for f in fmts for t in f.root_tags)
+    endings = "".join(f"; a {f.kind} file must end in {' or '.join(f.name_endings)}"
+                      for f in fmts if f.name_endings)
+    raise FileFormatError(f"{what} {str(p)!r}: root element is <{root.tag}>, expected {expected}{endings}")
 
 
-def _read_bytes(p: Path, what: str) -> bytes:
-    from . import limits
-    from .errors import LimitError
-    from .fileio import check_input_file
+def description_format(path: str | Path) -> Format:
+    """The name of the format of a description file (see :func:`format_for`)."""
+    return format_for(path).name
 
+
+def read_description(p: Path, what: str) -> bytes:
+    """The bytes of a description file (``what``: ``"URDF file"``, ...), recorded as an input of
+    an active study record; refused before it is read when larger than the ``description_mib``
+    limit; empty and binary files refused.
+
+    Raises:
+        FileFormatError, LimitError: one line naming the file.
+    """
     check_input_file(p, what)  # missing, a folder, a FIFO/device, a name too long: one line
     mib = limits.get("description_mib")
     try:
@@ -161,8 +257,6 @@ def _read_bytes(p: Path, what: str) -> bytes:
             raw = fh.read(mib * 2**20 + 1)
     except OSError as exc:
         raise FileFormatError(f"{what} {str(p)!r} cannot be read: {exc.strerror or exc}") from exc
-    from .fileio import note_input
-
     note_input(p, raw)  # URDF, xacro, SRDF: the study store records every input file
     if not raw.strip():
         raise FileFormatError(f"{what} {str(p)!r} is empty")
@@ -173,8 +267,6 @@ def _read_bytes(p: Path, what: str) -> bytes:
 
 def _root_tag(raw: bytes) -> str:
     """The name of the first element (the rest of the file is not parsed)."""
-    import xml.parsers.expat
-
     found: list[str] = []
 
     class _Found(Exception):
@@ -193,8 +285,10 @@ def _root_tag(raw: bytes) -> str:
     return found[0] if found else ""
 
 
-def _root_element(p: Path, what: str) -> ET.Element:
-    raw = _read_bytes(p, what)
+def root_element(p: Path, what: str) -> ET.Element:
+    """The parsed XML of a description file (read by :func:`read_description`; sizes checked by
+    :func:`check_sizes` first, as MJCF when the root is ``<mujoco>``, else as URDF)."""
+    raw = read_description(p, what)
     # joints, links, nesting and size are checked before any parser builds a tree
     check_sizes(raw, p, what, "mjcf" if _root_tag(raw) == "mujoco" else "urdf")
     try:
@@ -296,6 +390,23 @@ def resolve_mesh(uri: str, search_dirs: Sequence[Path], base_dir: Path) -> tuple
 
 
 # ---------------------------------------------------------------------- URDF
+def prepare_urdf(path: Path, text: str, search: list[Path], fmt: Format = "urdf") -> PreparedDescription:
+    """A URDF text (read from ``path``, or expanded from it) with its meshes resolved (relative
+    to the file's folder) or removed (in ``.missing``).
+
+    Raises:
+        FileFormatError: not well-formed XML, or a root element other than ``<robot>``.
+    """
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise FileFormatError(f"URDF file {str(path)!r} is not well-formed XML: {exc}") from exc
+    if root.tag != "robot":
+        raise FileFormatError(f"URDF file {str(path)!r}: root element is <{root.tag}>, expected <robot>")
+    missing = _urdf_resolve_meshes(root, search, path.parent)
+    return PreparedDescription(path, fmt, xml=ET.tostring(root, encoding="unicode"), missing=missing)
+
+
 def _urdf_resolve_meshes(root: ET.Element, search: list[Path], base_dir: Path) -> list[MissingMesh]:
     missing: list[MissingMesh] = []
     for link in root.findall("link"):
@@ -355,8 +466,6 @@ def xacro_env_allowed(names: Sequence[str]) -> Iterator[None]:
 
 
 def _check_env_names(names: Sequence[str] | None, what: str) -> list[str]:
-    import re
-
     if isinstance(names, str):
         names = [names]
     out = []
@@ -388,15 +497,7 @@ def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: 
             line naming the file; never file contents or environment values).
         LimitError: a size or time limit was reached.
     """
-    import json
-    import subprocess
-    import sys
-
-    from . import limits
-    from .errors import LimitError
-    from .fileio import note_input, note_version
-
-    _read_bytes(path, "xacro file")
+    read_description(path, "xacro file")
     try:
         import xacro  # the child imports it; refuse early when it is missing
         import yaml
@@ -445,8 +546,6 @@ def expand_xacro(path: Path, xacro_args: Mapping[str, str] | None, search_dirs: 
     except (ValueError, IndexError, UnicodeDecodeError):
         ans = None
     if not isinstance(ans, dict):
-        import signal
-
         rc = proc.returncode
         cpu_signals = {getattr(signal, n) for n in ("SIGXCPU", "SIGKILL") if hasattr(signal, n)}
         if rc is not None and rc < 0 and -rc in cpu_signals:
@@ -500,11 +599,6 @@ def check_sizes(text: str | bytes, p: Path, what: str, fmt: Format) -> None:
         LimitError: one line naming the file, the count and the limit.
         FileFormatError: not well-formed XML.
     """
-    import xml.parsers.expat
-
-    from . import limits
-    from .errors import LimitError
-
     data = text.encode("utf-8") if isinstance(text, str) else text
     max_bytes = limits.get("description_mib") * 2**20
     if len(data) > max_bytes:
@@ -539,56 +633,6 @@ def check_sizes(text: str | bytes, p: Path, what: str, fmt: Format) -> None:
                               f"{xml.parsers.expat.ErrorString(exc.code)} (line {exc.lineno})") from None
 
 
-# ---------------------------------------------------------------------- MJCF
-def _mjcf_prepare(path: Path, search: list[Path]) -> PreparedDescription:
-    import tempfile
-
-    root = _root_element(path, "MJCF file")
-    comp = root.find("compiler")
-    meshdir = comp.get("meshdir", "") if comp is not None else ""
-    assetdir = comp.get("assetdir", "") if comp is not None else ""
-    base = path.parent / (meshdir or assetdir)
-    files: dict[str, tuple[Path | None, str, str]] = {}
-    for asset in root.iter("asset"):
-        for m in asset.findall("mesh"):
-            f = m.get("file")
-            if not f:
-                continue
-            name = m.get("name") or Path(f).stem
-            p, why = resolve_mesh(f, search, base)
-            files[name] = (p, why, f)
-            if p is not None:
-                m.set("file", str(p))
-    bad = {n for n, (p, _, _) in files.items() if p is None}
-    prep = PreparedDescription(path, "mjcf", mjcf_path=path)
-    if not bad:
-        return prep
-
-    def walk(body: ET.Element, bname: str) -> None:
-        for g in list(body.findall("geom")):
-            if g.get("mesh") in bad:
-                cls = g.get("class", "")
-                kind = "visual" if ("visual" in cls or g.get("contype") == "0") else "collision"
-                body.remove(g)
-                p, why, f = files[g.get("mesh")]
-                prep.missing.append(MissingMesh(f, bname, kind, why))
-        for b in body.findall("body"):
-            walk(b, b.get("name", "?"))
-
-    for wb in root.findall("worldbody"):
-        walk(wb, "world")
-    for asset in root.iter("asset"):
-        for m in list(asset.findall("mesh")):
-            if (m.get("name") or Path(m.get("file", "")).stem) in bad:
-                asset.remove(m)
-    fd, tmp = tempfile.mkstemp(prefix="stiffopt_mjcf_", suffix=".xml")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(ET.tostring(root, encoding="unicode"))
-    prep.mjcf_path = Path(tmp)
-    prep._tmp = Path(tmp)
-    return prep
-
-
 # ---------------------------------------------------------------------- entry
 def prepare_description(path: str | Path, *, package_dirs: Sequence[str | Path] = (),
                         xacro_args: Mapping[str, str] | None = None,
@@ -601,30 +645,23 @@ def prepare_description(path: str | Path, *, package_dirs: Sequence[str | Path] 
     Missing meshes are in ``.missing``; call :func:`warn_missing` to report them.
     """
     p = Path(path).expanduser()
-    fmt = description_format(p)
+    return prepare_as(format_for(p), p, package_dirs=package_dirs, xacro_args=xacro_args,
+                      xacro_env=xacro_env)
+
+
+def prepare_as(fmt: RobotFormat, path: Path, *, package_dirs: Sequence[str | Path] = (),
+               xacro_args: Mapping[str, str] | None = None,
+               xacro_env: Sequence[str] = ()) -> PreparedDescription:
+    """:func:`prepare_description` of a file whose format is known (``fmt``)."""
     search = package_search_dirs(package_dirs)
     for d in package_dirs:
         if not Path(d).expanduser().is_dir():
             raise InputError(f"package folder {str(d)!r} does not exist or is not a folder")
-    if xacro_args and fmt != "xacro":
-        raise InputError(f"xacro_args given, but {str(p)!r} is not a xacro file (name ends in .xacro)")
-    if xacro_env and fmt != "xacro":
-        raise InputError(f"xacro_env given, but {str(p)!r} is not a xacro file (name ends in .xacro)")
-    if fmt == "mjcf":
-        return _mjcf_prepare(p, search)
-    if fmt == "xacro":
-        text = expand_xacro(p, xacro_args, search, xacro_env=xacro_env, package_dirs=package_dirs)
-        check_sizes(text, p, "URDF expanded from xacro file", "urdf")
-    else:
-        text = _read_bytes(p, "URDF file").decode("utf-8", errors="replace")
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as exc:
-        raise FileFormatError(f"URDF file {str(p)!r} is not well-formed XML: {exc}") from exc
-    if root.tag != "robot":
-        raise FileFormatError(f"URDF file {str(p)!r}: root element is <{root.tag}>, expected <robot>")
-    missing = _urdf_resolve_meshes(root, search, p.parent)
-    return PreparedDescription(p, fmt, xml=ET.tostring(root, encoding="unicode"), missing=missing)
+    if xacro_args and not fmt.takes_xacro:
+        raise InputError(f"xacro_args given, but {str(path)!r} is not a xacro file (name ends in .xacro)")
+    if xacro_env and not fmt.takes_xacro:
+        raise InputError(f"xacro_env given, but {str(path)!r} is not a xacro file (name ends in .xacro)")
+    return fmt.prepare(path, search, package_dirs=package_dirs, xacro_args=xacro_args, xacro_env=xacro_env)
 
 
 def warn_missing(path: Path, missing: Sequence[MissingMesh], stacklevel: int = 3) -> None:
@@ -671,7 +708,7 @@ def read_srdf(path: str | Path, links: Sequence[str] | None = None) -> frozenset
         FileFormatError: missing or malformed file, or no pair names a link of the robot.
     """
     p = Path(path).expanduser()
-    root = _root_element(p, "SRDF file")
+    root = root_element(p, "SRDF file")
     if root.tag != "robot":
         raise FileFormatError(f"SRDF file {str(p)!r}: root element is <{root.tag}>, expected <robot>")
     pairs = set()

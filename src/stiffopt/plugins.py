@@ -2,20 +2,30 @@
 
 One small :class:`Registry` type serves every plugin kind:
 
-=================  ======================  ==========================================
-registry           entry-point group       entry point names
-=================  ======================  ==========================================
-``ROBOTS``         ``stiffopt.robots``     a factory ``f(tool=None, joint_compliance=None) -> Robot``
-``STIFFNESS``      ``stiffopt.stiffness``  a :class:`stiffopt.stiffness.StiffnessModel` subclass
-``PROCESSES``      ``stiffopt.processes``  a process-requirement class or factory
-``METRICS``        ``stiffopt.metrics``    a metric class
-=================  ======================  ==========================================
+=================== ============================ ===================================================
+registry            entry-point group            an entry point names
+=================== ============================ ===================================================
+``ROBOTS``          ``stiffopt.robots``          a factory ``f(tool=None, joint_compliance=None,
+                                                 **from_file_kwargs) -> Robot`` (a named robot)
+``ROBOT_FORMATS``   ``stiffopt.robot_formats``   a :class:`stiffopt.description.RobotFormat`
+                                                 subclass (a description file format)
+``STIFFNESS``       ``stiffopt.stiffness``       a :class:`stiffopt.stiffness.StiffnessModel` subclass
+``PROCESSES``       ``stiffopt.processes``       a process-requirement class or factory
+``METRICS``         ``stiffopt.metrics``         a metric class
+``IK_SOLVERS``      ``stiffopt.ik_solvers``      a :class:`stiffopt.optimise.IKSolver` subclass
+``TARGET_SOURCES``  ``stiffopt.target_sources``  a pydantic model of a study ``targets:`` entry
+                                                 (:class:`stiffopt.study.target_source.TargetSourceSpec`)
+=================== ============================ ===================================================
 
-Built-ins register the same way, through stiffopt's own entry points. Discovery is lazy (first
-lookup, never at import), cached and refreshable (:meth:`Registry.refresh`). A plugin whose import
-fails is skipped with a warning; two distributions claiming one name is an error; an unknown name
-is an error that lists what is installed and suggests close matches. Only installed entry points are
-ever imported: a configuration file can name a plugin, never a file to import.
+Built-ins register the same way, through stiffopt's own entry points. The registries of the later
+groups (robot formats, IK solvers, target sources) also know their built-ins without them
+(``builtins``: the same ``module:attribute`` values as pyproject.toml), so an environment installed
+before a group existed still finds them; a third-party entry point cannot take a built-in's name.
+Discovery is lazy (first lookup, never at import), cached and refreshable (:meth:`Registry.refresh`).
+A plugin whose import fails is skipped with a warning; two distributions claiming one name is an
+error; an unknown name is an error that lists what is installed and suggests close matches. Only
+installed entry points are ever imported: a configuration file can name a plugin, never a file to
+import.
 """
 
 from __future__ import annotations
@@ -24,9 +34,13 @@ import warnings
 from importlib import metadata
 from typing import Any
 
-from .errors import StiffoptError, UnknownNameError, suggest
+from collections.abc import Mapping
 
-__all__ = ["Registry", "PluginError", "ROBOTS", "STIFFNESS", "PROCESSES", "METRICS", "refresh_all"]
+from .errors import StiffoptError, UnknownNameError, suggest
+from .fileio import note_version, recording
+
+__all__ = ["Registry", "PluginError", "ROBOTS", "ROBOT_FORMATS", "STIFFNESS", "PROCESSES", "METRICS",
+           "IK_SOLVERS", "TARGET_SOURCES", "refresh_all"]
 
 
 class PluginError(StiffoptError):
@@ -39,11 +53,15 @@ class Registry:
     Args:
         group: entry-point group, e.g. ``"stiffopt.metrics"``.
         kind: human word for messages, e.g. ``"metric"``.
+        builtins: name -> ``"module:attribute"`` of stiffopt's own plugins of this group, found
+            even when the installed metadata has no such entry point (pyproject.toml declares the
+            same values); their use is not recorded as a plugin version (stiffopt's own version is).
     """
 
-    def __init__(self, group: str, kind: str) -> None:
+    def __init__(self, group: str, kind: str, builtins: Mapping[str, str] | None = None) -> None:
         self.group = group
         self.kind = kind
+        self.builtins = dict(builtins or {})
         self._eps: dict[str, metadata.EntryPoint] | None = None
         self._loaded: dict[str, Any] = {}
         self._manual: dict[str, Any] = {}
@@ -61,6 +79,15 @@ class Registry:
                         f"({found[ep.name].value}) and by {_dist_name(ep)} ({ep.value}); uninstall one"
                     )
                 found[ep.name] = ep
+            for name, value in self.builtins.items():
+                ep = found.get(name)
+                if ep is None:
+                    found[name] = metadata.EntryPoint(name=name, value=value, group=self.group)
+                elif ep.value != value:
+                    raise PluginError(
+                        f"{self.kind} plugin name {name!r} of entry-point group {self.group!r} is "
+                        f"taken by {_dist_name(ep)} ({ep.value}), but it is a built-in of stiffopt "
+                        f"({value}); rename the plugin")
             self._eps = found
         return self._eps
 
@@ -130,10 +157,8 @@ class Registry:
     def _note(self, name: str) -> None:
         """Report the plugin's distribution and version to an active input record (a study store
         refuses to resume with another plugin version)."""
-        from .fileio import note_version, recording
-
         ep = (self._eps or {}).get(name)
-        if ep is not None and recording():  # the distribution's metadata is read only for a record
+        if ep is not None and self.builtins.get(name) != ep.value and recording():  # the distribution's metadata is read only for a record
             dist = getattr(ep, "dist", None)
             note_version(f"plugin {self.group} {name}",
                          f"{getattr(dist, 'name', '?')} {getattr(dist, 'version', '?')}")
@@ -161,9 +186,26 @@ ROBOTS = Registry("stiffopt.robots", "robot")
 STIFFNESS = Registry("stiffopt.stiffness", "stiffness model")
 PROCESSES = Registry("stiffopt.processes", "process")
 METRICS = Registry("stiffopt.metrics", "metric")
+ROBOT_FORMATS = Registry("stiffopt.robot_formats", "robot description format", builtins={
+    "urdf": "stiffopt.robots.urdf:URDF",
+    "xacro": "stiffopt.robots.xacro:Xacro",
+    "mjcf": "stiffopt.robots.mjcf:MJCF",
+})
+IK_SOLVERS = Registry("stiffopt.ik_solvers", "IK solver", builtins={
+    "numeric": "stiffopt.optimise.ik:NumericIK",
+})
+TARGET_SOURCES = Registry("stiffopt.target_sources", "target type", builtins={
+    "list": "stiffopt.study.config:ListTargets",
+    "grid": "stiffopt.study.config:GridTargets",
+    "mesh": "stiffopt.study.config:MeshTargets",
+    "workpiece": "stiffopt.study.config:WorkpieceTargets",
+    "path": "stiffopt.study.config:PathTargets",
+})
+
+REGISTRIES = (ROBOTS, ROBOT_FORMATS, STIFFNESS, PROCESSES, METRICS, IK_SOLVERS, TARGET_SOURCES)
 
 
 def refresh_all() -> None:
     """Refresh every registry (after installing a plugin in a running process)."""
-    for r in (ROBOTS, STIFFNESS, PROCESSES, METRICS):
+    for r in REGISTRIES:
         r.refresh()

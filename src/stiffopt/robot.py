@@ -11,12 +11,15 @@ Kinematic quantities are returned at the TCP point with base-frame axes unless s
 Joint configurations are radians (metres for prismatic joints) in URDF joint order along the
 chain; joints of the description that are not on the base-to-tip chain are locked at their
 ``locked`` value or neutral position. The base is the root link unless another ``base`` link is
-given (an arm on a torso or mobile base). Description files (URDF, xacro, MJCF) and their meshes
-are read by :mod:`stiffopt.description`; see docs/robots.md.
+given (an arm on a torso or mobile base). This module holds the Robot; description files (URDF,
+xacro, MJCF and format plugins) are read by the robot sources (:mod:`stiffopt.robots`:
+``robots/load.py`` and one module per format, on the services of :mod:`stiffopt.description`),
+which :meth:`Robot.from_file` calls; see docs/robots.md.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -29,16 +32,19 @@ from numpy.typing import ArrayLike, NDArray
 from . import kinematics as kin
 from .geometry import check_pose
 from .errors import (
+    ConfigError,
     FileFormatError,
     IncompatibleError,
     InputError,
     JointLimitError,
+    OutputError,
     ShapeError,
     SingularityError,
     UnknownNameError,
     as_real_array,
     suggest,
 )
+from .fileio import write_text
 from .stiffness.base import ElementDeflections, StiffnessModel, as_model, check_wrench
 from .stiffness.vjm import VJM
 
@@ -126,8 +132,6 @@ def write_compliance_file(path: str | Path, compliance: Mapping[str, float], **m
     data = dict(meta)
     data["units"] = "rad/(N m)"
     data["joint_compliance"] = {str(k): float(v) for k, v in compliance.items()}
-    from .fileio import write_text
-
     _refuse_foreign_file(Path(path))
     write_text(path, yaml.safe_dump(data, sort_keys=False))  # atomic; a link is replaced
 
@@ -135,8 +139,6 @@ def write_compliance_file(path: str | Path, compliance: Mapping[str, float], **m
 def _refuse_foreign_file(p: Path) -> None:
     """An existing regular file at ``p`` is replaced only when it is a compliance file (one stiffopt
     wrote, or one in its format): never a log, a URDF or the command's own input."""
-    from .errors import OutputError
-
     if p.is_symlink() or not p.is_file():
         return
     try:
@@ -317,128 +319,12 @@ class Robot:
             UnknownNameError: unknown tip/base link or locked joint (close matches listed).
             InputError: invalid compliances, tool, locked values or chain.
         """
-        import pinocchio as pin
+        from .robots.load import load_file  # the robot sources build on Robot: imported on use
 
-        from .description import MissingMesh, drop_mesh, prepare_description, read_srdf, warn_missing
-        from .fileio import check_input_file, native_stderr
-        from .fileio import note_input
-
-        p = check_input_file(Path(path).expanduser(), "robot description file")  # missing, folder, FIFO
-        prep = prepare_description(p, package_dirs=package_dirs, xacro_args=xacro_args,
-                                   xacro_env=xacro_env)
-        try:
-            try:
-                with native_stderr() as cpp:  # urdfdom's "Error: ..." lines: into the one error line
-                    full = (pin.buildModelFromMJCF(str(p)) if prep.format == "mjcf"
-                            else pin.buildModelFromXML(prep.xml))
-            except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with long text
-                raise FileFormatError(f"{_kind_of(prep.format)} file {str(p)!r} could not be parsed: "
-                                      f"{_first_line(exc)}{cpp.folded()}") from exc
-            cpp.warn(p)
-            links = [f.name for f in full.frames if f.type == pin.FrameType.BODY]
-            if not links:
-                raise FileFormatError(f"{_kind_of(prep.format)} file {str(p)!r} has no links")
-            root_link = links[0] if prep.format != "mjcf" or len(links) < 2 else links[0]
-            base = root_link if base is None else base
-            if tip is None:
-                tip = _default_tip(full, pin)
-            for what, nm in (("tip link", tip), ("base link", base)):
-                if not full.existFrame(nm, pin.FrameType.BODY):
-                    raise UnknownNameError(suggest(what, nm, links))
-            jt = full.frames[full.getFrameId(tip, pin.FrameType.BODY)].parentJoint
-            jb = full.frames[full.getFrameId(base, pin.FrameType.BODY)].parentJoint
-            sup_t = list(full.supports[jt])
-            if jb not in sup_t:
-                raise InputError(f"base link {base!r} is not on the path from the root to the tip link "
-                                 f"{tip!r}: choose a base between the root ({root_link!r}) and the tip")
-            locked = dict(locked or {})
-            joint_names_all = [full.names[j] for j in range(1, full.njoints)]
-            for jn in locked:
-                if jn not in joint_names_all:
-                    raise UnknownNameError(suggest("joint in locked", jn, joint_names_all))
-            chain_ids = [j for j in sup_t[sup_t.index(jb) + 1:] if full.names[j] not in locked]
-            if not chain_ids:
-                raise InputError(f"no moving joint between base link {base!r} and tip link {tip!r}")
-            q0 = _locked_configuration(full, locked, pin)
-
-            # geometry: meshes resolved by prepare_description; a mesh Pinocchio cannot read is
-            # dropped with a warning and the build retried
-            if geometry not in (True, False, "collision"):
-                raise InputError(f"geometry = {geometry!r}; give True, False or 'collision'")
-            missing = [m for m in prep.missing if geometry is True or (geometry and m.kind == "collision")]
-            geoms = []
-            xml = prep.xml
-            for gtype in (pin.GeometryType.COLLISION, pin.GeometryType.VISUAL):
-                if not geometry or (geometry == "collision" and gtype == pin.GeometryType.VISUAL):
-                    geoms.append(pin.GeometryModel())
-                    continue
-                g, xml = _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh)
-                geoms.append(g)
-            if missing:
-                warn_missing(p, missing, stacklevel=3)
-            # the study store records every input file (a changed one refuses a resume)
-            note_input(p)
-            for g in geoms:
-                for go in g.geometryObjects:
-                    if getattr(go, "meshPath", "") and Path(go.meshPath).is_file():
-                        note_input(go.meshPath)
-        finally:
-            prep.cleanup()
-        lock_ids = [j for j in range(1, full.njoints) if j not in chain_ids]
-        if lock_ids:
-            try:
-                model, geoms = pin.buildReducedModel(full, geoms, lock_ids, q0)
-            except Exception as exc:
-                raise FileFormatError(f"{str(p)!r}: locking the joints off the chain failed: "
-                                      f"{_first_line(exc)}") from exc
-        else:
-            model = full
-        geom_c, geom_v = geoms
-        fid = model.getFrameId(tip, pin.FrameType.BODY)
-        last_joint = model.frames[fid].parentJoint
-        chain = [j for j in model.supports[last_joint] if j != 0]
-        fb = model.frames[model.getFrameId(base, pin.FrameType.BODY)]
-        T_world_base = model.frames[model.getFrameId(base, pin.FrameType.BODY)].placement.homogeneous
-        if fb.parentJoint != 0 or len(chain) != model.njoints - 1:  # pragma: no cover - guarded above
-            raise InputError(f"chain from {base!r} to {tip!r} is not serial after locking")
-
-        names = [model.names[j] for j in chain]
-        ax_kind = _joint_axes(model, chain)
-        axes = [a for a, _ in ax_kind]
-        kinds = [k for _, k in ax_kind]
-        lower, upper, vel, eff = _limits(model, chain)
-        n = len(chain)
-        T_lastjoint_tip = model.frames[fid].placement.homogeneous
-        chain0 = kin.chain_from_pinocchio(model, chain, axes, kinds, T_lastjoint_tip,
-                                          np.linalg.inv(T_world_base))
-        T_tool = check_pose(tool, "tool (T_tip_tcp)")
-        c, basis = _resolve_compliance(joint_compliance, tuple(names), tuple(joint_names_all))
-        cov = (read_compliance_covariance(joint_compliance, tuple(names))
-               if isinstance(joint_compliance, (str, Path)) else None)
-        pairs = frozenset()
-        if srdf is not None:
-            pairs = read_srdf(srdf, links)
-        unchecked = tuple(sorted({m.link for m in missing if m.kind == "collision"}))
-        robot = cls(
-            name=name or full.name or p.stem,
-            joint_names=tuple(names),
-            lower=lower, upper=upper, velocity_limit=vel, effort_limit=eff,
-            joint_compliance=c,
-            T_tip_tcp=T_tool,
-            tip=tip, base=base, urdf_path=p.resolve(),
-            model=model, collision_model=geom_c, visual_model=geom_v,
-            _chain0=chain0, _chain=chain0.with_tcp(T_tool),
-            stiffness_model=stiffness_model,
-            T_world_base=T_world_base,
-            disabled_collision_pairs=pairs,
-            unchecked_links=unchecked,
-            compliance_basis=basis,
-            locked=tuple((full.names[j], float(_q_value(full, q0, j))) for j in lock_ids),
-            package_dirs=tuple(str(Path(d).expanduser().resolve()) for d in package_dirs),
-            joint_compliance_covariance=cov,
-        )
-        assert robot.n == n
-        return robot
+        return load_file(cls, path, tip=tip, tool=tool, joint_compliance=joint_compliance, name=name,
+                         package_dirs=package_dirs, stiffness_model=stiffness_model, base=base,
+                         locked=locked, xacro_args=xacro_args, xacro_env=xacro_env, srdf=srdf,
+                         geometry=geometry)
 
     #: :meth:`from_file` under its historical name (it reads every supported format)
     from_urdf = from_file
@@ -451,7 +337,7 @@ class Robot:
     def with_joint_compliance(self, joint_compliance) -> "Robot":
         """Same robot with other joint compliances (list, mapping by name, file, or
         ``{"assume": c}``)."""
-        c, basis = _resolve_compliance(joint_compliance, self.joint_names)
+        c, basis = resolve_joint_compliance(joint_compliance, self.joint_names)
         cov = (read_compliance_covariance(joint_compliance, self.joint_names)
                if isinstance(joint_compliance, (str, Path)) else None)
         return _replace(self, joint_compliance=c, compliance_basis=basis, joint_compliance_covariance=cov)
@@ -609,8 +495,6 @@ class Robot:
         if getattr(q, "dtype", None) is not None and q.dtype.kind in "biuf":
             q = np.asarray(q, dtype=float)
         else:  # lists, strings, complex, ragged: one-line errors
-            from .errors import as_real_array
-
             q = as_real_array(q, name)
         if q.ndim == 0 or q.shape[-1] != self.n:
             raise ShapeError(
@@ -876,8 +760,7 @@ def _gravity_one(robot, q, want_dx: bool, check: bool):
 def _as_payload(p):
     from pydantic import ValidationError
 
-    from .configfile import format_validation_error
-    from .errors import ConfigError
+    from .configfile import format_validation_error  # pydantic: not on `import stiffopt`
     from .gravity import Payload
 
     if isinstance(p, Payload):
@@ -889,154 +772,7 @@ def _as_payload(p):
 
 
 def _replace(robot: Robot, **changes) -> Robot:
-    import dataclasses
-
     return dataclasses.replace(robot, **changes)
-
-
-def _default_tip(model, pin) -> str:
-    best, depth = None, -1
-    for f in model.frames:
-        if f.type != pin.FrameType.BODY:
-            continue
-        d = len(model.supports[f.parentJoint])
-        if d > depth:
-            best, depth = f.name, d
-    # prefer the deepest body frame of the deepest joint (e.g. the flange after fixed joints)
-    for f in model.frames:
-        if f.type == pin.FrameType.BODY and len(model.supports[f.parentJoint]) == depth:
-            best = f.name
-    return best
-
-
-def _joint_axes(model, chain: list[int]) -> list[tuple[Array, int]]:
-    """Unit motion axis (in the joint frame) and kind of each chain joint, from Pinocchio's
-    motion subspace ``S`` at the neutral configuration."""
-    import pinocchio as pin
-
-    data = model.createData()
-    pin.forwardKinematics(model, data, pin.neutral(model))
-    out = []
-    for j in chain:
-        jm = model.joints[j]
-        if jm.nv != 1:
-            raise InputError(
-                f"joint {model.names[j]!r} ({jm.shortname()}) has {jm.nv} DOF; only 1-DOF "
-                "revolute, continuous and prismatic joints are supported"
-            )
-        S = np.asarray(data.joints[j].S).reshape(6)
-        lin, ang = S[:3], S[3:]
-        if np.linalg.norm(ang) > 1e-12 and np.linalg.norm(lin) < 1e-12:
-            out.append((ang / np.linalg.norm(ang), kin.REVOLUTE))
-        elif np.linalg.norm(lin) > 1e-12 and np.linalg.norm(ang) < 1e-12:
-            out.append((lin / np.linalg.norm(lin), kin.PRISMATIC))
-        else:
-            raise InputError(
-                f"joint {model.names[j]!r} ({jm.shortname()}) is neither revolute nor prismatic"
-            )
-    return out
-
-
-def _limits(model, chain: list[int]) -> tuple[Array, Array, Array, Array]:
-    lo, hi, vel, eff = [], [], [], []
-    for j in chain:
-        jm = model.joints[j]
-        iq, iv = jm.idx_q, jm.idx_v
-        if jm.nq == 2:  # continuous: no position limits
-            lo.append(-np.inf)
-            hi.append(np.inf)
-        else:
-            lo.append(float(model.lowerPositionLimit[iq]))
-            hi.append(float(model.upperPositionLimit[iq]))
-        vel.append(float(model.velocityLimit[iv]))
-        eff.append(float(model.effortLimit[iv]))
-    lower, upper = np.array(lo), np.array(hi)
-    # Pinocchio reports unlimited joints with +-max float; keep them as +-inf
-    lower[lower <= -1e300] = -np.inf
-    upper[upper >= 1e300] = np.inf
-    return lower, upper, np.array(vel), np.array(eff)
-
-
-def _kind_of(fmt: str) -> str:
-    return {"urdf": "URDF", "xacro": "xacro", "mjcf": "MJCF"}.get(fmt, "robot description")
-
-
-def _first_line(exc: BaseException) -> str:
-    text = str(exc).strip()
-    if not text:
-        return type(exc).__name__
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    # Pinocchio/coal put "From file: ... in function: ... message: <the message>" first
-    for ln in lines:
-        if ln.lower().startswith("message:"):
-            return ln[len("message:"):].strip()
-    return lines[0]
-
-
-def _q_value(model, q0: Array, j: int) -> float:
-    jm = model.joints[j]
-    if jm.nq == 2:
-        return float(np.arctan2(q0[jm.idx_q + 1], q0[jm.idx_q]))
-    return float(q0[jm.idx_q])
-
-
-def _locked_configuration(model, locked: Mapping[str, float], pin) -> Array:
-    """Pinocchio configuration with ``locked`` joints at their values, others neutral."""
-    q0 = np.array(pin.neutral(model), dtype=float)
-    for jn, v in locked.items():
-        try:
-            v = float(v)
-        except (TypeError, ValueError):
-            raise InputError(f"locked.{jn} = {v!r}; must be a number (rad, or m for prismatic joints)") from None
-        if not np.isfinite(v):
-            raise InputError(f"locked.{jn} = {v!r}; must be finite")
-        jm = model.joints[model.getJointId(jn)]
-        if jm.nv != 1:
-            raise InputError(f"locked.{jn}: joint {jn!r} ({jm.shortname()}) has {jm.nv} DOF; only "
-                             "1-DOF joints can be given a value")
-        if jm.nq == 2:
-            q0[jm.idx_q:jm.idx_q + 2] = np.cos(v), np.sin(v)
-        else:
-            lo, hi = model.lowerPositionLimit[jm.idx_q], model.upperPositionLimit[jm.idx_q]
-            if lo < hi and not (lo - 1e-9 <= v <= hi + 1e-9):
-                raise JointLimitError(f"locked.{jn} = {v:.6g} is outside the joint limits [{lo:.6g}, {hi:.6g}]")
-            q0[jm.idx_q] = v
-    return q0
-
-
-def _build_geometry(full, prep, xml, gtype, missing, pin, drop_mesh, MissingMesh):
-    """One GeometryModel; a mesh Pinocchio cannot read is dropped (recorded in ``missing``) and
-    the build retried; a failure naming no mesh leaves the robot without that geometry."""
-    import xml.etree.ElementTree as ET
-
-    from .fileio import native_stderr
-
-    kind = "collision" if gtype == pin.GeometryType.COLLISION else "visual"
-    for _ in range(200):
-        try:
-            with native_stderr() as cpp:  # assimp/urdfdom messages: folded into the warning
-                g = (pin.buildGeomFromMJCF(full, str(prep.mjcf_path), gtype) if prep.format == "mjcf"
-                     else pin.buildGeomFromUrdfString(full, xml, gtype))
-            cpp.warn(prep.path)
-            return g, xml
-        except Exception as exc:  # assimp/coal errors: ValueError/RuntimeError with long text
-            msg = str(exc)
-            culprit = None
-            if xml is not None:
-                for m in ET.fromstring(xml).iter("mesh"):
-                    f = m.get("filename", "")
-                    if f and f in msg:
-                        culprit = f
-                        break
-            if culprit is None:
-                missing.append(MissingMesh("(all)", "(all links)", kind,
-                                           f"{kind} geometry could not be loaded: {_first_line(exc)}"
-                                           f"{cpp.folded()}"))
-                return pin.GeometryModel(), xml
-            xml, removed = drop_mesh(xml, culprit)
-            for link, k in removed:
-                missing.append(MissingMesh(culprit, link, k, f"unreadable mesh: {_first_line(exc)}"))
-    return pin.GeometryModel(), xml  # pragma: no cover
 
 
 class PlaceholderComplianceWarning(UserWarning):
@@ -1050,8 +786,6 @@ def require_known_compliance(robot: "Robot", where: str = "") -> None:
     Raises:
         ConfigError: one line saying how to give the compliances.
     """
-    from .errors import ConfigError
-
     if robot.compliance_basis == "placeholder":
         raise ConfigError(
             f"{where + ': ' if where else ''}{robot.name} has no known joint compliances; give robot.joint_compliance "
@@ -1060,7 +794,7 @@ def require_known_compliance(robot: "Robot", where: str = "") -> None:
             "for a relative ranking only")
 
 
-def _resolve_compliance(jc, names: tuple[str, ...], all_names: tuple[str, ...] = ()
+def resolve_joint_compliance(jc, names: tuple[str, ...], all_names: tuple[str, ...] = ()
                         ) -> tuple[Array, str]:
     """Compliances of the chain joints and their basis ("given", "assumed", "placeholder").
 
