@@ -31,11 +31,12 @@ from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, RootModel, StrictInt, ValidationError, model_serializer,
-                      model_validator)
+from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, RootModel, StrictInt, ValidationError, field_validator,
+                      model_serializer, model_validator)
 
 from .configfile import format_validation_error, read_yaml_file
-from .errors import ConfigError, StiffoptError
+from .errors import ConfigError, StiffoptError, suggest
+from .plugins import IK_SOLVERS
 
 __all__ = [
     "ToolSpec",
@@ -416,7 +417,8 @@ class TaskSpec(_Spec):
 
 
 class SearchSpec(_Spec):
-    """Search settings: the fields of :class:`stiffopt.optimise.SearchOptions` (except ``ik``)."""
+    """Search settings: the fields of :class:`stiffopt.optimise.SearchOptions`; ``ik`` names an IK
+    solver of the entry-point group ``stiffopt.ik_solvers`` (default ``numeric``)."""
 
     seed: Annotated[StrictInt, Field(ge=0, le=2**32 - 1)] = 0  # larger seeds would alias smaller ones
     starts: Annotated[StrictInt, Field(ge=1)] = 160
@@ -434,7 +436,15 @@ class SearchSpec(_Spec):
     refine_iters: Annotated[StrictInt, Field(ge=0)] = 40
     fd_step: Annotated[float, Field(gt=0, le=0.5)] = 2e-3  # rad; larger steps are not a derivative
     ik_iters: Annotated[StrictInt, Field(ge=1)] = 40
+    ik: Name = "numeric"
     on_singular: Literal["error", "unreachable"] = "error"
+
+    @field_validator("ik")
+    @classmethod
+    def _known_ik(cls, v: str) -> str:
+        if v not in IK_SOLVERS:
+            raise ValueError(suggest("IK solver", v, IK_SOLVERS.names()))
+        return v
 
     def build(self, base_dir: str | Path | None = None, **overrides):
         from .optimise import SearchOptions

@@ -3,7 +3,10 @@
 :class:`IKSolver` is the extension point: ``solve(robot, T_targets, seeds) -> (q, success)`` for full
 6-D TCP poses. An analytic solver (e.g. the SRS / arm-angle IK of 7-DOF arms like the iiwa, which
 would read the arm angle from the seed) can replace :class:`NumericIK` in the global stage of
-:func:`stiffopt.optimise.optimise` through ``SearchOptions(ik=...)``.
+:func:`stiffopt.optimise.optimise`: as an object (``SearchOptions(ik=...)``) or by the name of an
+entry point of the group ``stiffopt.ik_solvers`` (``search: {ik: NAME}`` in a task or study file;
+``numeric`` is :class:`NumericIK`), built by :meth:`IKSolver.for_search`; conformance check
+:func:`stiffopt.testing.check_ik_solver`.
 
 :class:`NumericIK` is damped least squares / Levenberg-Marquardt on the batched geometric
 Jacobian of :mod:`stiffopt.kinematics`, run for every seed at once. The residual is expressed in
@@ -23,11 +26,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
 from ..geometry import quat_from_rotation
+from ..plugins import IK_SOLVERS, PluginError
 
 if TYPE_CHECKING:
     from ..robot import Robot
 
-__all__ = ["IKSolver", "NumericIK", "task_residual", "joint_bounds"]
+__all__ = ["IKSolver", "NumericIK", "ik_solver", "task_residual", "joint_bounds"]
 
 Array = NDArray[np.float64]
 
@@ -48,6 +52,36 @@ class IKSolver(ABC):
         Returns:
             ``(q (B, n), success (B,))``; ``q`` within the joint limits where ``success``.
         """
+
+    @classmethod
+    def for_search(cls, *, max_iter: int, margin: float, stall: int = 0) -> "IKSolver":
+        """The solver the search uses when it is selected by name (``search.ik``): ``max_iter``
+        is ``search.ik_iters``, ``margin`` the joint-limit margin (rad) and ``stall`` the early
+        stop of :class:`NumericIK`; a solver without such settings ignores them (default ``cls()``)."""
+        return cls()
+
+
+def ik_solver(ik: "IKSolver | str | None", *, max_iter: int, margin: float, stall: int = 0) -> IKSolver:
+    """The IK solver ``ik`` names: an :class:`IKSolver` as it is, a name of the entry-point group
+    ``stiffopt.ik_solvers`` built by :meth:`IKSolver.for_search`, None the built-in ``numeric``.
+
+    Raises:
+        UnknownNameError: no such solver (installed ones listed).
+        PluginError: the entry point is not an IKSolver subclass (one line naming it).
+    """
+    if ik is None:
+        return NumericIK.for_search(max_iter=max_iter, margin=margin, stall=stall)
+    if not isinstance(ik, str):
+        return ik
+    cls = IK_SOLVERS.get(ik)
+    if not (isinstance(cls, type) and issubclass(cls, IKSolver)):
+        raise PluginError(f"IK solver plugin {ik!r} ({cls!r}) is not an IKSolver subclass "
+                          "(stiffopt.optimise.IKSolver)")
+    solver = cls.for_search(max_iter=max_iter, margin=margin, stall=stall)
+    if not isinstance(solver, IKSolver):
+        raise PluginError(f"IK solver plugin {ik!r}: {cls.__name__}.for_search returned "
+                          f"{type(solver).__name__}, not an IKSolver")
+    return solver
 
 
 def joint_bounds(robot: "Robot", margin: float = 0.0) -> tuple[Array, Array]:
@@ -170,6 +204,10 @@ class NumericIK(IKSolver):
     margin: float = 0.0
     compiled: bool | None = None
     stall: int = 0
+
+    @classmethod
+    def for_search(cls, *, max_iter: int, margin: float, stall: int = 0) -> "NumericIK":
+        return cls(max_iter=max_iter, margin=margin, stall=stall)
 
     def solve(self, robot: "Robot", T_targets: ArrayLike, seeds: ArrayLike) -> tuple[Array, NDArray[np.bool_]]:
         T = np.asarray(T_targets, dtype=float)

@@ -41,8 +41,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError, SingularityError
+from ..plugins import IK_SOLVERS
 from .branches import branch_label, branch_names, cluster, distance
-from .ik import IKSolver, NumericIK, joint_bounds, task_residual
+from .ik import IKSolver, NumericIK, ik_solver, joint_bounds, task_residual
 from .result import OptimiseResult, Solution, StrokeResult
 from .task import Task
 
@@ -80,7 +81,9 @@ class SearchOptions:
         distinct_tol: joint-space distance (rad) below which two solutions are the same.
         refine_iters: maximum refinement iterations.
         fd_step: finite-difference step along the manifold, rad.
-        ik: IK solver for the global stage (default :class:`NumericIK` with ``limit_margin``).
+        ik: IK solver for the global stage: an :class:`IKSolver`, or the name of one in the
+            entry-point group ``stiffopt.ik_solvers`` (``"numeric"``: :class:`NumericIK`); default
+            :class:`NumericIK` with ``ik_iters`` and ``limit_margin``.
         ik_iters: iterations of the default numeric IK in the global stage.
         on_singular: when every solution violates the singularity margin: ``"error"`` raises
             :class:`~stiffopt.errors.SingularityError`, ``"unreachable"`` returns an unreachable
@@ -102,7 +105,7 @@ class SearchOptions:
     distinct_tol: float = 0.5
     refine_iters: int = 40
     fd_step: float = 2e-3
-    ik: IKSolver | None = None
+    ik: IKSolver | str | None = None
     ik_iters: int = 40
     on_singular: Literal["error", "unreachable"] = "error"
 
@@ -121,6 +124,8 @@ class SearchOptions:
             v = getattr(self, name)
             if not np.isfinite(v) or v <= 0:
                 raise InputError(f"search option {name} = {v!r}; must be > 0")
+        if isinstance(self.ik, str) and self.ik not in IK_SOLVERS:
+            IK_SOLVERS.get(self.ik)  # raises: unknown IK solver, the installed ones listed
         if self.on_singular not in ("error", "unreachable"):
             raise InputError(f"search option on_singular = {self.on_singular!r}; valid: 'error', 'unreachable'")
 
@@ -558,7 +563,7 @@ def search_pool(robot: "Robot", task: Task, options: SearchOptions | None = None
     alo, ahi = task.axial_offset
     s_ax = alo + (ahi - alo) * rng.random(S) if task.free_axial else np.full(S, alo)
     T6 = task.targets(phi, s_ax)
-    ik = opts.ik or NumericIK(max_iter=opts.ik_iters, margin=opts.limit_margin, stall=10)  # stalled starts stop early
+    ik = ik_solver(opts.ik, max_iter=opts.ik_iters, margin=opts.limit_margin, stall=10)  # stalled starts stop early
     q_ik, ok = ik.solve(robot, T6, seeds)
     q_ik = np.asarray(q_ik, dtype=float)
     ok = np.asarray(ok, dtype=bool) & np.all(np.isfinite(q_ik), axis=1)

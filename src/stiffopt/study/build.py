@@ -193,7 +193,7 @@ class StudyContext:
         leaves a metric without a solution while another has one, that metric is evaluated on the
         other metrics' feasible solutions, so a target is reached for all metrics or for none.
         """
-        from ..optimise import NumericIK, SearchOptions, Task, optimise, search_pool
+        from ..optimise import SearchOptions, Task, ik_solver, optimise, search_pool
 
         if self.path_sources and job.source in self.path_sources:
             from .path_target import evaluate_path
@@ -214,9 +214,8 @@ class StudyContext:
             seeds = job.q_seeds.get(name)
             try:
                 if seeds:
-                    base = NumericIK(max_iter=opts.ik_iters, margin=opts.limit_margin)
-                    o = SearchOptions(seed=job.seed, ik=SeededIK(base, np.asarray(seeds, float)),
-                                      **search)
+                    base = ik_solver(opts.ik, max_iter=opts.ik_iters, margin=opts.limit_margin)  # search.ik
+                    o = SearchOptions(seed=job.seed, **{**search, "ik": SeededIK(base, np.asarray(seeds, float))})
                     return optimise(self.robot, task, metric, self.process, options=o, checker=checker), ""
                 if not shared:
                     shared.append(search_pool(self.robot, task, opts, checker=checker))

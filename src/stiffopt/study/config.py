@@ -37,10 +37,12 @@ import math
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError, field_validator, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, PlainValidator, SerializeAsAny, StrictInt, ValidationError,
+                      field_validator, model_validator)
 
 from ..configfile import format_validation_error, read_yaml_file
 from ..errors import ConfigError, FileFormatError
+from .target_source import target_types, validate_target_source
 
 __all__ = ["StudySpec", "Study", "load_study", "study_from_dict", "format_validation_error"]
 
@@ -184,11 +186,13 @@ class PathTargets(_Spec):
     obstacles: list[ObstacleSpec] = []
 
 
+# a `targets:` entry: the model its `type` names in the registry of target sources (entry-point
+# group stiffopt.target_sources: these five built-ins and plugins; study/target_source.py)
 TargetSource = Annotated[Union[ListTargets, GridTargets, MeshTargets, WorkpieceTargets, PathTargets],
-                         Field(discriminator="type")]
+                         PlainValidator(validate_target_source), SerializeAsAny()]
 
 
-TARGET_TYPES = ("list", "grid", "mesh", "workpiece", "path")  # the `type` tags of the target union
+TARGET_TYPES = ("list", "grid", "mesh", "workpiece", "path")  # the built-in `type` tags (target_types(): all)
 
 
 class TableSpec(_Spec):
@@ -476,7 +480,7 @@ def study_from_dict(data: Any, *, base_dir: str | Path = ".", name: str = "study
     try:
         spec = StudySpec.model_validate(data)
     except ValidationError as exc:
-        raise ConfigError(f"{name}: {format_validation_error(exc, StudySpec, TARGET_TYPES, 'target type')}") from None
+        raise ConfigError(f"{name}: {format_validation_error(exc, StudySpec, target_types(), 'target type')}") from None
     return Study(spec, Path(base_dir))
 
 

@@ -196,8 +196,13 @@ def generate_targets(sources, base_dir: str | Path = ".") -> TargetSet:
                         T_base_frame = translation(xyz) @ pose(_orientation_rotation(os_), np.asarray(os_.xyz, float))
                         pl = add_placement(s, p, o, os_.name or f"orientation {o}", T_base_frame, xyz)
                         add(T_base_frame @ T_frame_wp0, s, p, o, 0, pl)
-        else:  # pragma: no cover - the schema forbids it
-            raise ConfigError(f"targets[{s}].type: unknown type {spec.type!r}")
+        else:  # a target-source plugin (stiffopt.target_sources): it expands itself
+            for placed in spec.expand(Path(base_dir)):
+                T_t = np.asarray(placed.T_base_targets, dtype=float).reshape(-1, 4, 4)
+                pl = add_placement(s, int(placed.position), int(placed.orientation), str(placed.name),
+                                   np.asarray(placed.T_base_frame, dtype=float), placed.xyz)
+                for h, T in enumerate(T_t):
+                    add(T, s, int(placed.position), int(placed.orientation), h, pl)
         if len(Ts) == n_before:
             raise ConfigError(f"targets[{s}] ({spec.type}) yields no target (check its ranges and "
                               f"min_distance/max_distance)")
