@@ -1,5 +1,8 @@
 """Conformance checks for plugins, in the spirit of scikit-learn's ``check_estimator``:
-:func:`check_metric` for metrics, :func:`check_stiffness_model` for stiffness models.
+:func:`check_metric` for metrics, :func:`check_stiffness_model` for stiffness models,
+:func:`check_ik_solver` for IK solvers, :func:`check_target_source` for study target sources,
+:func:`check_robot_format` for description formats and :func:`check_robot_source` for named
+robots (both hold the loaded robot to Pinocchio: :func:`check_robot`).
 
 A third-party metric package tests itself with::
 
@@ -17,16 +20,35 @@ messages) of the processes and stiffness models the metric declares it cannot us
 
 from __future__ import annotations
 
+import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from . import load_robot
+from .description import RobotFormat, format_for
 from .errors import IncompatibleError, StiffoptError
+from .geometry import translation
+from .metrics.base import Metric
+from .optimise.ik import IKSolver
+from .plugins import (
+    IK_SOLVERS,
+    METRICS,
+    ROBOT_FORMATS,
+    ROBOTS,
+    STIFFNESS,
+    TARGET_SOURCES,
+)
+from .process import DirectionWrench, FixedWrench, GaussianWrench, Process, cylinder
+from .robot import Robot
 from .stiffness.base import ElementDeflections, StiffnessModel
 from .stiffness.deflected import deflected_frames
 from .stiffness.vjm import VJM
 
-__all__ = ["check_metric", "check_stiffness_model", "NonLinearStiffness", "example_process"]
+__all__ = ["check_metric", "check_stiffness_model", "check_ik_solver", "check_target_source",
+           "check_robot_format", "check_robot_source", "check_robot", "NonLinearStiffness",
+           "example_process"]
 
 _KINDS = ("fixed", "direction", "gaussian")
 
@@ -38,8 +60,6 @@ def _fail(name: str, msg: str) -> None:
 def example_process(wrench_kind: str | None = "gaussian", tolerance: bool = True):
     """A drilling-like :class:`stiffopt.process.Process` (C.17 cylinder, 50 N axial) with the
     given wrench kind (``"fixed"``, ``"direction"``, ``"gaussian"`` or None)."""
-    from .process import DirectionWrench, FixedWrench, GaussianWrench, Process, cylinder
-
     T = cylinder(0.5e-3, 5e-3) if tolerance else None
     w = {
         None: None,
@@ -92,8 +112,6 @@ def check_metric(metric: Any, robot: Any = None) -> None:
     Raises:
         AssertionError: the first rule the metric breaks, with its name.
     """
-    from .metrics.base import Metric
-
     if isinstance(metric, type):
         if not issubclass(metric, Metric):
             _fail(getattr(metric, "__name__", "?"), "must subclass stiffopt.metrics.Metric")
@@ -128,11 +146,6 @@ def check_metric(metric: Any, robot: Any = None) -> None:
         _fail(name, f"requirements() must have keys tolerance, wrench, linear, got {sorted(req)}")
 
     if robot is None:
-        import warnings
-
-        from . import load_robot
-        from .geometry import translation
-
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             robot = load_robot("iiwa14", tool=translation([0.0, 0.0, 0.1]))
@@ -218,8 +231,6 @@ def check_metric(metric: Any, robot: Any = None) -> None:
             _fail(name, f"declares requires_linear=False but refused a non-linear model: {exc}")
 
     # registry ------------------------------------------------------------------------------------
-    from .plugins import METRICS
-
     if m.name in METRICS:
         try:
             obj = METRICS.get(m.name)
@@ -283,11 +294,6 @@ def check_stiffness_model(model: Any, robot: Any = None, rtol: float = 1e-12) ->
         _sfail(name, "params() must return a dict")
 
     if robot is None:
-        import warnings
-
-        from . import load_robot
-        from .geometry import translation
-
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             robot = load_robot("iiwa14", tool=translation([0.0, 0.0, 0.1]))
@@ -413,10 +419,290 @@ def check_stiffness_model(model: Any, robot: Any = None, rtol: float = 1e-12) ->
         _sfail(name, f"type(model)(**model.params()) fails: {type(exc).__name__}: {exc}")
     if not _close(m2.compliance(robot.with_stiffness_model(m2), Q), Cb, 1e-12):
         _sfail(name, "type(model)(**model.params()) builds a different model")
-    from .plugins import STIFFNESS
-
     if m.name in STIFFNESS:
         obj = STIFFNESS.get(m.name)
         if isinstance(obj, type) and not isinstance(m, obj):
             _sfail(name, f"the registry maps {m.name!r} to {obj.__module__}.{obj.__qualname__}, not to "
                          f"this model's class {type(m).__qualname__}")
+
+
+def _default_robot():
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_robot("iiwa14", tool=translation([0.0, 0.0, 0.1]))
+
+
+def _registered(registry, name: str, obj: Any, fail) -> None:
+    """``name`` in ``registry`` maps to the class of ``obj`` (when it is registered at all)."""
+    if name not in registry:
+        return
+    try:
+        reg = registry.get(name)
+    except Exception as exc:  # noqa: BLE001 - a broken registration is the finding
+        fail(f"is registered but fails to load: {exc}")
+    cls = obj if isinstance(obj, type) else type(obj)
+    if isinstance(reg, type) and reg is not cls:
+        fail(f"the registry {registry.group!r} maps {name!r} to {reg.__module__}.{reg.__qualname__}, "
+             f"not to {cls.__module__}.{cls.__qualname__}")
+
+
+def _rigid(T: np.ndarray) -> bool:
+    T = np.asarray(T, float)
+    R = T[..., :3, :3]
+    return (bool(np.all(np.isfinite(T))) and np.allclose(T[..., 3, :], [0, 0, 0, 1])
+            and np.allclose(R @ np.swapaxes(R, -1, -2), np.eye(3), atol=1e-9)
+            and np.allclose(np.linalg.det(R), 1.0, atol=1e-9))
+
+
+# ---------------------------------------------------------------------- IK solvers
+def check_ik_solver(solver: Any, robot: Any = None, *, name: str | None = None, min_success: float = 0.8) -> None:
+    """Check that an IK solver follows the :class:`stiffopt.optimise.IKSolver` contract.
+
+    From seeds 0.1 rad away from known configurations of ``robot`` (default the iiwa14 with a
+    0.1 m tool), ``solve(robot, T_targets (B, 4, 4), seeds (B, n))`` must return ``q (B, n)`` and
+    ``success (B,)`` bool; every success reaches its pose (TCP position within 1e-6 m, rotation
+    within 1e-5 rad, base frame) within the joint limits; at least ``min_success`` of them
+    succeed; one target works as well as many; the inputs are not modified; a class is built by
+    ``for_search(max_iter=..., margin=...)``; a registered ``name`` maps to this class.
+
+    Raises:
+        AssertionError: the first rule broken, naming the solver.
+    """
+    label = name or getattr(solver, "__name__", type(solver).__name__)
+
+    def fail(msg: str) -> None:
+        raise AssertionError(f"check_ik_solver({label!r}): {msg}")
+
+    if isinstance(solver, type):
+        if not issubclass(solver, IKSolver):
+            fail("must subclass stiffopt.optimise.IKSolver")
+        try:
+            ik = solver.for_search(max_iter=80, margin=0.0)
+        except Exception as exc:  # noqa: BLE001
+            fail(f"for_search(max_iter=80, margin=0.0) fails: {type(exc).__name__}: {exc}")
+        if not isinstance(ik, IKSolver):
+            fail(f"for_search returned {type(ik).__name__}, not an IKSolver")
+    elif isinstance(solver, IKSolver):
+        ik = solver
+    else:
+        fail("must be a stiffopt.optimise.IKSolver subclass or instance")
+    robot = _default_robot() if robot is None else robot
+    rng = np.random.default_rng(3)
+    Q = _configs(robot, 12, seed=5)
+    T = robot.fk(Q)
+    lo = np.where(np.isfinite(robot.lower), robot.lower, -np.inf)
+    hi = np.where(np.isfinite(robot.upper), robot.upper, np.inf)
+    seeds = np.clip(Q + rng.uniform(-0.1, 0.1, Q.shape), lo, hi)
+    T_copy, S_copy = T.copy(), seeds.copy()
+    try:
+        out = ik.solve(robot, T, seeds)
+        q, ok = out
+    except Exception as exc:  # noqa: BLE001
+        fail(f"solve(robot, T (12, 4, 4), seeds (12, {robot.n})) fails or does not return (q, success): "
+             f"{type(exc).__name__}: {exc}")
+    q, ok = np.asarray(q), np.asarray(ok)
+    if q.shape != Q.shape or ok.shape != (len(Q),) or ok.dtype != bool:
+        fail(f"solve must return q {Q.shape} and success ({len(Q)},) bool, got {q.shape} and {ok.shape} {ok.dtype}")
+    if not (np.array_equal(T, T_copy) and np.array_equal(seeds, S_copy)):
+        fail("solve modified the targets or seeds it was given")
+    if ok.mean() < min_success:
+        fail(f"only {int(ok.sum())} of {len(ok)} poses solved from seeds 0.1 rad away (at least "
+             f"{min_success:.0%} expected)")
+    qs = q[ok]
+    if not np.all(np.isfinite(qs)) or not np.all(robot.within_limits(qs, -1e-9)):
+        fail("a successful solution is not finite or outside the joint limits")
+    Ts = robot.fk(qs, check=False)
+    dp = np.linalg.norm(Ts[:, :3, 3] - T[ok][:, :3, 3], axis=-1)
+    Rerr = np.swapaxes(T[ok][:, :3, :3], -1, -2) @ Ts[:, :3, :3]
+    ang = np.arccos(np.clip((np.trace(Rerr, axis1=-2, axis2=-1) - 1) / 2, -1, 1))
+    if np.max(dp) > 1e-6 or np.max(ang) > 1e-5:
+        fail(f"a successful solution misses its pose by {np.max(dp):.3g} m / {np.max(ang):.3g} rad "
+             "(tolerances 1e-6 m, 1e-5 rad)")
+    q1, ok1 = ik.solve(robot, T[:1], seeds[:1])
+    if np.shape(q1) != (1, robot.n) or np.shape(ok1) != (1,):
+        fail(f"one target must give q (1, {robot.n}) and success (1,), got {np.shape(q1)} and {np.shape(ok1)}")
+    if name is not None:
+        _registered(IK_SOLVERS, name, solver, fail)
+
+
+# ---------------------------------------------------------------------- target sources
+def check_target_source(source: Any, base_dir: str | Path = ".") -> None:
+    """Check that a study target source follows the contract of
+    :mod:`stiffopt.study.target_source`: ``source`` is a validated source (an instance of the
+    pydantic model its ``type`` names) or the mapping of a study ``targets:`` entry.
+
+    Rules: ``type`` is ``Literal[name]``; the model dumps and validates back to itself and
+    refuses an unknown key; ``expand`` (or, for a built-in, the study's expansion) gives at least
+    one placement, each with a rigid placement frame, a finite ``xyz`` and at least one rigid
+    target pose, the same every time; a registered type maps to this class and a study entry of
+    it validates to it.
+
+    Raises:
+        AssertionError: the first rule broken, naming the source type.
+    """
+    from pydantic import BaseModel, ValidationError
+
+    from .study.target_source import (  # the study: scipy and more
+        _tag_of,
+        validate_target_source,
+    )
+    from .study.targets import generate_targets
+
+    tag = source.get("type") if isinstance(source, dict) else getattr(source, "type", None)
+
+    def fail(msg: str) -> None:
+        raise AssertionError(f"check_target_source({tag!r}): {msg}")
+
+    if isinstance(source, dict):
+        try:
+            source = validate_target_source(source)
+        except (ValidationError, StiffoptError) as exc:
+            fail(f"the study entry does not validate: {exc}")
+    if not isinstance(source, BaseModel):
+        fail("must be a pydantic model instance (subclass stiffopt.study.target_source.TargetSourceSpec)")
+    cls = type(source)
+    if _tag_of(cls) != tag:
+        fail(f"{cls.__name__}.type must be Literal[{tag!r}]")
+    data = source.model_dump(mode="json")
+    try:
+        again = cls.model_validate(data)
+    except ValidationError as exc:
+        fail(f"model_dump(mode='json') does not validate back: {exc}")
+    if again != source:
+        fail("model_dump(mode='json') validates to a different source")
+    try:
+        cls.model_validate({**data, "no_such_key_xyz": 1})
+    except ValidationError:
+        pass
+    else:
+        fail("an unknown key is accepted (give the model extra='forbid', e.g. subclass TargetSourceSpec)")
+    try:
+        ts1 = generate_targets([source], base_dir)
+        ts2 = generate_targets([source], base_dir)
+    except Exception as exc:  # noqa: BLE001
+        fail(f"expanding it fails: {type(exc).__name__}: {exc}")
+    if not len(ts1) or not ts1.placements:
+        fail("yields no target")
+    if not np.array_equal(ts1.T_base_target, ts2.T_base_target):
+        fail("expands differently on a second call (seed any randomness)")
+    if not _rigid(ts1.T_base_target):
+        fail("a target pose is not a finite rigid transform (orthonormal R, det +1, last row 0 0 0 1)")
+    for pl in ts1.placements:
+        if not _rigid(pl.T_base_frame) or np.shape(pl.xyz) != (3,) or not np.all(np.isfinite(pl.xyz)):
+            fail(f"placement {pl.index}: T_base_frame must be rigid (4, 4) and xyz 3 finite numbers (m)")
+    if tag in TARGET_SOURCES:
+        _registered(TARGET_SOURCES, tag, cls, fail)
+        if not isinstance(validate_target_source(data), cls):
+            fail("a study entry of this type does not validate to this class")
+
+
+# ---------------------------------------------------------------------- robots
+def check_robot(robot: Any, *, rtol: float = 1e-9, k: int = 6) -> None:
+    """Hold a loaded :class:`stiffopt.Robot` to Pinocchio (the oracle): at ``k`` configurations the
+    tip pose and the Jacobian at the tip (base axes) equal Pinocchio's ``framePlacement`` and
+    ``computeFrameJacobian(LOCAL_WORLD_ALIGNED)`` of its model (re-expressed in the base frame);
+    limits ordered; compliances finite and >= 0.
+
+    Raises:
+        AssertionError: the first difference, naming the robot.
+    """
+    import pinocchio as pin  # heavy: only for the check
+
+    def fail(msg: str) -> None:
+        raise AssertionError(f"check_robot({getattr(robot, 'name', '?')!r}): {msg}")
+
+    if not np.all(robot.lower <= robot.upper):
+        fail("a lower joint limit is above its upper limit")
+    if not np.all(np.isfinite(robot.joint_compliance)) or np.any(robot.joint_compliance < 0):
+        fail("joint compliances must be finite and >= 0 rad/(N m)")
+    bare = robot.with_tool(None)
+    model = robot.model
+    data = model.createData()
+    fid = model.getFrameId(robot.tip, pin.FrameType.BODY)
+    R_base_world = np.asarray(robot.T_world_base)[:3, :3].T
+    T_base_world = np.linalg.inv(np.asarray(robot.T_world_base))
+    for q in _configs(robot, k, seed=11):
+        qp = robot.q_to_pinocchio(q)
+        pin.framesForwardKinematics(model, data, qp)
+        T_ref = T_base_world @ data.oMf[fid].homogeneous
+        J_world = pin.computeFrameJacobian(model, data, qp, fid, pin.LOCAL_WORLD_ALIGNED)
+        J_ref = np.vstack([R_base_world @ J_world[:3], R_base_world @ J_world[3:]])
+        T, J = bare.fk_and_jacobian(q)
+        if not np.allclose(T, T_ref, rtol=rtol, atol=1e-9):
+            fail(f"tip pose at q = {np.round(q, 3).tolist()} rad differs from Pinocchio's by "
+                 f"{float(np.max(np.abs(T - T_ref))):.3g}")
+        if not np.allclose(J, J_ref, rtol=rtol, atol=1e-9):
+            fail(f"Jacobian at q = {np.round(q, 3).tolist()} rad differs from Pinocchio's by "
+                 f"{float(np.max(np.abs(J - J_ref))):.3g}")
+
+
+def check_robot_format(fmt: Any, sample: str | Path, **from_file_kwargs) -> None:
+    """Check a description format (:class:`stiffopt.description.RobotFormat` subclass) on a sample
+    file of that format: declarations (name, kind, what it claims), the registry mapping its
+    name to it, :func:`stiffopt.description.format_for` choosing it for the sample, and the robot
+    the sample loads to held to Pinocchio (:func:`check_robot`). ``from_file_kwargs`` go to
+    :meth:`Robot.from_file` (default ``joint_compliance={"assume": 1e-4}``, ``geometry=False``).
+
+    Raises:
+        AssertionError: the first rule broken, naming the format.
+    """
+    label = getattr(fmt, "name", None) or getattr(fmt, "__name__", repr(fmt))
+
+    def fail(msg: str) -> None:
+        raise AssertionError(f"check_robot_format({label!r}): {msg}")
+
+    if not (isinstance(fmt, type) and issubclass(fmt, RobotFormat)):
+        fail("must be a stiffopt.description.RobotFormat subclass")
+    if not fmt.name or not fmt.name.replace("_", "a").isalnum() or not fmt.kind:
+        fail("name must be identifier-like and kind non-empty")
+    if not fmt.name_endings and not fmt.root_tags:
+        fail("claims no file: give name_endings or root_tags")
+    if any(e != e.lower() or not e.startswith(".") for e in fmt.name_endings):
+        fail(f"name_endings must be lower case and start with '.', got {fmt.name_endings}")
+    for meth in ("prepare", "build_model", "build_geometry"):
+        if getattr(fmt, meth) is getattr(RobotFormat, meth):
+            fail(f"does not implement {meth}()")
+    if fmt.name in ROBOT_FORMATS:
+        _registered(ROBOT_FORMATS, fmt.name, fmt, fail)
+        got = format_for(sample)
+        if type(got) is not fmt:
+            fail(f"format_for({str(sample)!r}) chose {got.name!r}")
+    kw = {"joint_compliance": {"assume": 1e-4}, "geometry": False, **from_file_kwargs}
+    try:
+        robot = Robot.from_file(sample, **kw)
+    except StiffoptError as exc:
+        fail(f"the sample does not load: {exc}")
+    check_robot(robot)
+
+
+def check_robot_source(factory: Any, name: str | None = None) -> None:
+    """Check a named-robot factory (entry-point group ``stiffopt.robots``):
+    ``factory(tool=None, joint_compliance=None, **from_file_kwargs) -> Robot`` loads, takes a tool
+    (``T_flange_tcp``) and ``joint_compliance={"assume": c}``, and its robot agrees with Pinocchio
+    (:func:`check_robot`); a registered ``name`` maps to it.
+
+    Raises:
+        AssertionError: the first rule broken, naming the source.
+    """
+    label = name or getattr(factory, "__name__", repr(factory))
+
+    def fail(msg: str) -> None:
+        raise AssertionError(f"check_robot_source({label!r}): {msg}")
+
+    T = translation([0.0, 0.0, 0.1])
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            robot = factory(tool=T, joint_compliance={"assume": 2e-4})
+    except Exception as exc:  # noqa: BLE001
+        fail(f"factory(tool=..., joint_compliance={{'assume': 2e-4}}) fails: {type(exc).__name__}: {exc}")
+    if not isinstance(robot, Robot):
+        fail(f"returned {type(robot).__name__}, not a stiffopt.Robot")
+    if not np.allclose(robot.T_tip_tcp, T):
+        fail("the tool argument (T_flange_tcp) was not applied")
+    if not np.allclose(robot.joint_compliance, 2e-4) or robot.compliance_basis != "assumed":
+        fail("joint_compliance={'assume': c} was not applied")
+    check_robot(robot)
+    if name is not None and name in ROBOTS and ROBOTS.get(name) is not factory:
+        fail(f"the registry 'stiffopt.robots' maps {name!r} to another object")
+
