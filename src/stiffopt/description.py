@@ -235,10 +235,10 @@ def description_format(path: str | Path) -> Format:
     return format_for(path).name
 
 
-def read_description(p: Path, what: str) -> bytes:
+def read_description(p: Path, what: str, *, binary: bool = False) -> bytes:
     """The bytes of a description file (``what``: ``"URDF file"``, ...), recorded as an input of
     an active study record; refused before it is read when larger than the ``description_mib``
-    limit; empty and binary files refused.
+    limit; empty files refused, and binary ones unless ``binary`` (a compressed format).
 
     Raises:
         FileFormatError, LimitError: one line naming the file.
@@ -260,7 +260,7 @@ def read_description(p: Path, what: str) -> bytes:
     note_input(p, raw)  # URDF, xacro, SRDF: the study store records every input file
     if not raw.strip():
         raise FileFormatError(f"{what} {str(p)!r} is empty")
-    if b"\x00" in raw[:4096]:
+    if not binary and b"\x00" in raw[:4096]:
         raise FileFormatError(f"{what} {str(p)!r} is binary, not XML")
     return raw
 

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from .errors import FileFormatError
+from .fileio import check_input_file, note_input
 
 __all__ = ["load_mesh"]
 
@@ -15,9 +18,7 @@ def load_mesh(path: str | Path, what: str = "mesh file"):
     Raises:
         FileFormatError: the file is missing, cannot be read, or holds no triangles.
     """
-    import trimesh
-
-    from .fileio import check_input_file, note_input
+    import trimesh  # heavy: only when a mesh is read
 
     p = check_input_file(path, what)
     note_input(p)  # the study store records every input file (refuses a changed one)
@@ -28,8 +29,6 @@ def load_mesh(path: str | Path, what: str = "mesh file"):
         raise FileFormatError(f"{what} {str(p)!r} could not be read: {msg}") from None
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise FileFormatError(f"{what} {str(p)!r} has no triangles")
-    import numpy as np
-
     if not np.all(np.isfinite(mesh.vertices)):
         raise FileFormatError(f"{what} {str(p)!r} has vertices that are NaN or inf")
     with np.errstate(all="ignore"):

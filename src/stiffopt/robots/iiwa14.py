@@ -10,8 +10,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import yaml
-
 from ..robot import Robot, read_compliance_file
 
 __all__ = ["ROBOTS_DIR", "IIWA14_URDF", "IIWA14_COMPLIANCE", "load_iiwa14", "iiwa14_thesis_max_torque"]
@@ -42,5 +40,7 @@ def load_iiwa14(tool=None, joint_compliance=None, **kwargs) -> Robot:
 
 def iiwa14_thesis_max_torque() -> dict[str, float]:
     """Maximum joint torques as printed in thesis table 5.1, N m (joint 5: 120, datasheet 110)."""
+    import yaml  # not on `import stiffopt`
+
     data = yaml.safe_load(IIWA14_COMPLIANCE.read_text())
     return {k: float(v) for k, v in data["thesis_max_torque"].items()}
