@@ -794,8 +794,8 @@ def require_known_compliance(robot: "Robot", where: str = "") -> None:
             "for a relative ranking only")
 
 
-def resolve_joint_compliance(jc, names: tuple[str, ...], all_names: tuple[str, ...] = ()
-                        ) -> tuple[Array, str]:
+def resolve_joint_compliance(jc, names: tuple[str, ...], all_names: tuple[str, ...] = (), *,
+                             stacklevel: int = 4) -> tuple[Array, str]:
     """Compliances of the chain joints and their basis ("given", "assumed", "placeholder").
 
     Mapping keys that are joints of the file off the chain (``all_names``) are ignored."""
@@ -804,7 +804,7 @@ def resolve_joint_compliance(jc, names: tuple[str, ...], all_names: tuple[str, .
         warnings.warn(
             "no joint_compliance given: using 1e-4 rad/(N m) for every joint as a placeholder "
             "(optimise and study refuse it; give joint_compliance, or {assume: 1.0e-4})",
-            PlaceholderComplianceWarning, stacklevel=4,
+            PlaceholderComplianceWarning, stacklevel=stacklevel,
         )
         return np.full(n, 1e-4), "placeholder"
     basis = "given"

@@ -112,7 +112,7 @@ def load_file(
             g, xml = _build_geometry(fmt, full, prep, xml, gtype, missing, pin)
             geoms.append(g)
         if missing:
-            warn_missing(p, missing, stacklevel=3)
+            warn_missing(p, missing, stacklevel=4)  # the caller of Robot.from_file
         # the study store records every input file (a changed one refuses a resume)
         note_input(p)
         for g in geoms:
@@ -149,7 +149,7 @@ def load_file(
     chain0 = kin.chain_from_pinocchio(model, chain, axes, kinds, T_lastjoint_tip,
                                       np.linalg.inv(T_world_base))
     T_tool = check_pose(tool, "tool (T_tip_tcp)")
-    c, basis = resolve_joint_compliance(joint_compliance, tuple(names), tuple(joint_names_all))
+    c, basis = resolve_joint_compliance(joint_compliance, tuple(names), tuple(joint_names_all), stacklevel=5)
     cov = (read_compliance_covariance(joint_compliance, tuple(names))
            if isinstance(joint_compliance, (str, Path)) else None)
     pairs = frozenset()
