@@ -17,7 +17,7 @@ import pytest
 import stiffopt
 from stiffopt import plugins
 from stiffopt.description import format_for
-from stiffopt.errors import ConfigError, StiffoptError, UnknownNameError
+from stiffopt.errors import StiffoptError, UnknownNameError
 from stiffopt.optimise import IKSolver, NumericIK, SearchOptions, ik_solver
 from stiffopt.plugins import PluginError, Registry
 from stiffopt.robots import IIWA14_URDF

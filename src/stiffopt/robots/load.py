@@ -33,7 +33,8 @@ from ..description import (
 from ..errors import FileFormatError, InputError, JointLimitError, UnknownNameError, suggest
 from ..fileio import check_input_file, native_stderr, note_input
 from ..geometry import check_pose
-from ..robot import Robot, resolve_joint_compliance, read_compliance_covariance
+from ..joint_compliance import read_compliance_covariance, resolve_joint_compliance
+from ..robot import Robot
 
 __all__ = ["load_file"]
 
