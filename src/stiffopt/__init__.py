@@ -21,9 +21,7 @@ from .errors import (
     StoreError,
     UnknownNameError,
 )
-from .plugins import ROBOTS as _ROBOTS
 from .robot import Robot, read_compliance_file, write_compliance_file
-from .robots import example_robot_data as _example_robot_data
 
 __version__ = "0.1.0"
 
@@ -55,9 +53,16 @@ def robot_names(available_only: bool = False) -> list[str]:
         available_only: leave out the example-robot-data arms when that optional package is
             not installed.
     """
-    names = _ROBOTS.names()
-    if available_only and not _example_robot_data.available():
-        names = [n for n in names if n not in _example_robot_data.ARMS]
+    from .plugins import ROBOTS
+
+    names = ROBOTS.names()
+    if available_only:
+        from .robots.example_robot_data import available
+
+        if not available():
+            from .robots.example_robot_data import ARMS
+
+            names = [n for n in names if n not in ARMS]
     return names
 
 
@@ -76,6 +81,8 @@ def load_robot(name: str | Path, tool=None, joint_compliance=None, **kwargs) -> 
         kwargs: :meth:`Robot.from_file` arguments (``tip``, ``base``, ``locked``,
             ``package_dirs``, ``xacro_args``, ``srdf``, ``geometry``); None values are ignored.
     """
+    from .plugins import ROBOTS
+
     kwargs = {k: v for k, v in kwargs.items() if v is not None}
     p = Path(str(name)).expanduser()
     try:
@@ -84,7 +91,7 @@ def load_robot(name: str | Path, tool=None, joint_compliance=None, **kwargs) -> 
         is_file = False
     if p.suffix.lower() in _DESCRIPTION_SUFFIXES or str(name).lower().endswith(".xacro") or is_file:
         return Robot.from_file(p, tool=tool, joint_compliance=joint_compliance, **kwargs)
-    factory = _ROBOTS.get(str(name))
+    factory = ROBOTS.get(str(name))
     return factory(tool=tool, joint_compliance=joint_compliance, **kwargs)
 
 

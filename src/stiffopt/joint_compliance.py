@@ -17,7 +17,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import FileFormatError, InputError, OutputError, ShapeError, UnknownNameError, suggest
-from .fileio import write_text
 
 __all__ = ["read_compliance_file", "read_compliance_covariance", "write_compliance_file",
            "resolve_joint_compliance", "PlaceholderComplianceWarning", "MAX_JOINT_COMPLIANCE"]
@@ -107,6 +106,8 @@ def write_compliance_file(path: str | Path, compliance: Mapping[str, float], **m
         meta: extra top-level keys (e.g. ``robot``, ``source``), written before the values.
     """
     import yaml
+
+    from .fileio import write_text  # hashlib: not on `import stiffopt`
 
     data = dict(meta)
     data["units"] = "rad/(N m)"
