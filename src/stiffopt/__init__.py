@@ -53,15 +53,13 @@ def robot_names(available_only: bool = False) -> list[str]:
         available_only: leave out the example-robot-data arms when that optional package is
             not installed.
     """
-    from .plugins import ROBOTS
+    from .plugins import ROBOTS  # importlib.metadata: not on `import stiffopt`
 
     names = ROBOTS.names()
     if available_only:
-        from .robots.example_robot_data import available
+        from .robots.example_robot_data import ARMS, available
 
         if not available():
-            from .robots.example_robot_data import ARMS
-
             names = [n for n in names if n not in ARMS]
     return names
 
