@@ -201,15 +201,20 @@ def test_a_format_plugin_reads_its_files(demo, iiwa):
         stiffopt.Robot.from_file(bad)
 
 
-def test_a_format_that_is_not_a_robot_format_is_one_line_naming_it(tmp_path, monkeypatch):
+def test_a_broken_format_plugin_is_one_warning_and_stops_nothing(tmp_path, monkeypatch, iiwa):
     _install(tmp_path, "stiffopt_badformat", "class Sdf: pass\n",
-             "[stiffopt.robot_formats]\nsdf = stiffopt_badformat:Sdf\n")
+             "[stiffopt.robot_formats]\nsdf = stiffopt_badformat:Sdf\nvendor = stiffopt_no_such_module_xyz:Fmt\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     plugins.ROBOT_FORMATS.refresh()
     try:
-        with pytest.raises(PluginError, match="robot description format plugin 'sdf'.*not a RobotFormat") as ei:
-            stiffopt.Robot.from_file(IIWA14_URDF, geometry=False)
-        assert "\n" not in str(ei.value)
+        with pytest.warns(UserWarning) as rec:
+            r = stiffopt.Robot.from_file(IIWA14_URDF, tip="iiwa_link_ee", joint_compliance={"assume": 1e-4},
+                                         geometry=False)
+        msgs = [str(w.message) for w in rec]
+        assert any("format plugin 'sdf'" in m and "not a RobotFormat subclass" in m for m in msgs), msgs
+        assert any("format plugin 'vendor'" in m and "failed to load" in m for m in msgs), msgs
+        assert all("\n" not in m for m in msgs)
+        assert np.allclose(r.fk(iiwa.display_q), iiwa.fk(iiwa.display_q))
     finally:
         monkeypatch.undo()
         plugins.ROBOT_FORMATS.refresh()

@@ -49,9 +49,9 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from . import limits
-from .errors import FileFormatError, InputError, LimitError
+from .errors import FileFormatError, InputError, LimitError, UnknownNameError
 from .fileio import check_input_file, note_input, note_version
-from .plugins import ROBOT_FORMATS, PluginError
+from .plugins import ROBOT_FORMATS
 
 __all__ = [
     "MissingMeshWarning",
@@ -188,18 +188,26 @@ class RobotFormat:
         return f"<robot description format {self.name!r}>"
 
 
-def robot_formats() -> list[RobotFormat]:
-    """The installed description formats (``stiffopt.robot_formats``), in message order.
+_UNUSABLE: set[tuple[str, int]] = set()  # (name, id of the object) of format plugins reported as unusable
 
-    Raises:
-        PluginError: an entry point that is not a :class:`RobotFormat` subclass (one line naming it).
-    """
+
+def robot_formats() -> list[RobotFormat]:
+    """The usable description formats (``stiffopt.robot_formats``), in message order. A plugin
+    that fails to import or is not a :class:`RobotFormat` subclass named as its entry point is
+    left out with one warning naming it (a broken third-party format never stops the others)."""
     out = []
     for name in ROBOT_FORMATS.names():
-        cls = ROBOT_FORMATS.get(name)
+        try:
+            cls = ROBOT_FORMATS.get(name)  # an import failure is warned by the registry
+        except UnknownNameError:
+            continue
         if not (isinstance(cls, type) and issubclass(cls, RobotFormat)) or cls.name != name:
-            raise PluginError(f"robot description format plugin {name!r} ({cls!r}) is not a RobotFormat "
-                              f"subclass whose name is {name!r} (stiffopt.description.RobotFormat)")
+            if (name, id(cls)) not in _UNUSABLE:
+                _UNUSABLE.add((name, id(cls)))
+                warnings.warn(f"robot description format plugin {name!r} ({cls!r}) is not used: it is not a "
+                              f"RobotFormat subclass whose name is {name!r} (stiffopt.description.RobotFormat)",
+                              stacklevel=3)
+            continue
         out.append(cls())
     return sorted(out, key=lambda f: (f.order, f.name))
 
