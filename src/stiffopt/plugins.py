@@ -72,6 +72,8 @@ class Registry:
         if self._eps is None:
             found: dict[str, metadata.EntryPoint] = {}
             for ep in metadata.entry_points(group=self.group):
+                if ep.name in self.builtins and ep.value != self.builtins[ep.name]:
+                    self._squatter(ep)  # the same message whether stiffopt's own entry points are installed
                 if ep.name in found and found[ep.name].value != ep.value:
                     raise PluginError(
                         f"{self.kind} plugin name {ep.name!r} is declared twice in entry-point "
@@ -84,12 +86,15 @@ class Registry:
                 if ep is None:
                     found[name] = metadata.EntryPoint(name=name, value=value, group=self.group)
                 elif ep.value != value:
-                    raise PluginError(
-                        f"{self.kind} plugin name {name!r} of entry-point group {self.group!r} is "
-                        f"taken by {_dist_name(ep)} ({ep.value}), but it is a built-in of stiffopt "
-                        f"({value}); rename the plugin")
+                    self._squatter(ep)
             self._eps = found
         return self._eps
+
+    def _squatter(self, ep: metadata.EntryPoint) -> None:
+        raise PluginError(
+            f"{self.kind} plugin name {ep.name!r} of entry-point group {self.group!r} is "
+            f"taken by {_dist_name(ep)} ({ep.value}), but it is a built-in of stiffopt "
+            f"({self.builtins[ep.name]}); rename the plugin")
 
     def refresh(self) -> None:
         """Forget discovered and loaded plugins; the next lookup scans entry points again."""
