@@ -26,7 +26,8 @@ compliance file, meshes) are resolved against the YAML file's folder.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -34,8 +35,21 @@ import numpy as np
 from pydantic import (AfterValidator, BaseModel, ConfigDict, Field, RootModel, StrictInt, ValidationError, model_serializer,
                       model_validator)
 
-from .configfile import format_validation_error, read_yaml_file
-from .errors import ConfigError, StiffoptError
+from . import load_robot
+from .configfile import ConfigFile, Spec, format_validation_error, read_yaml_file, resolve_path
+from .errors import ConfigError, StiffoptError, UnknownNameError, check_name
+from .geometry import frame_from_z_axis, pose, pose_from_xyz_rpy, rotation_from_rpy
+from .gravity import MountSpec, Payload, check_compensation
+from .limits import check as check_limit
+from .limits import raised as raised_limits
+from .metrics import get_metric
+from .optimise import Task
+from .optimise.collision import Obstacle
+from .optimise.options import SearchSpec
+from .optimise.task import Stroke
+from .process import Process
+from .robot import PlaceholderComplianceWarning
+from .stiffness import get_model
 
 __all__ = [
     "ToolSpec",
@@ -63,8 +77,6 @@ NonNegFloat = Annotated[float, Field(ge=0)]
 
 
 def _plain_name(value: str) -> str:
-    from .errors import check_name
-
     return check_name(value, "")
 
 
@@ -73,19 +85,8 @@ def _plain_name(value: str) -> str:
 Name = Annotated[str, Field(max_length=200), AfterValidator(_plain_name)]
 
 
-class _Spec(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-
-def _resolve(path: str, base_dir: Path | None) -> Path:
-    p = Path(path).expanduser()
-    if not p.is_absolute() and base_dir is not None:
-        p = Path(base_dir) / p
-    return p
-
-
 # ---------------------------------------------------------------------- robot
-class ToolSpec(_Spec):
+class ToolSpec(Spec):
     """The TCP in the flange (tip) frame: ``xyz`` (m) and URDF ``rpy`` (rad), or a 4x4 ``matrix``."""
 
     xyz: Vec3 = (0.0, 0.0, 0.0)
@@ -108,14 +109,12 @@ class ToolSpec(_Spec):
 
     def build(self) -> np.ndarray:
         """``T_flange_tcp`` (4, 4)."""
-        from .geometry import pose_from_xyz_rpy
-
         if self.matrix is not None:
             return np.asarray(self.matrix, float)
         return pose_from_xyz_rpy(self.xyz, self.rpy)
 
 
-class RobotSpec(_Spec):
+class RobotSpec(Spec):
     """The robot: a registered ``name`` (``stiffopt robots``) or a description file ``urdf``
     (URDF, xacro or MJCF; see docs/robots.md), the chain (``base`` and ``tip`` links, ``locked``
     joint values), where meshes are (``package_dirs``, relative to the config file), ``xacro_args``,
@@ -157,20 +156,18 @@ class RobotSpec(_Spec):
         """The :class:`~stiffopt.Robot` (relative paths resolved against ``base_dir``; the
         ``package_dirs`` given here are searched before the config's own; ``geometry`` as in
         :meth:`~stiffopt.Robot.from_file`, e.g. ``"collision"``: no visual meshes)."""
-        import stiffopt
-
         base = Path(base_dir) if base_dir is not None else None
         jc = self.joint_compliance
         if isinstance(jc, str):
-            jc = _resolve(jc, base)
+            jc = resolve_path(jc, base)
         kw = dict(tip=self.tip, base=self.base, locked=dict(self.locked) or None,
-                  package_dirs=[*package_dirs, *(_resolve(d, base) for d in self.package_dirs)],
+                  package_dirs=[*package_dirs, *(resolve_path(d, base) for d in self.package_dirs)],
                   xacro_args=dict(self.xacro_args) or None,
                   xacro_env=list(self.xacro_env) or None,
-                  srdf=_resolve(self.srdf, base) if self.srdf else None,
+                  srdf=resolve_path(self.srdf, base) if self.srdf else None,
                   geometry=None if geometry is True else geometry)
-        source = _resolve(self.urdf, base) if self.urdf is not None else self.name
-        robot = stiffopt.load_robot(source, tool=self.tool.build(), joint_compliance=jc, **kw)
+        source = resolve_path(self.urdf, base) if self.urdf is not None else self.name
+        robot = load_robot(source, tool=self.tool.build(), joint_compliance=jc, **kw)
         spec = self.stiffness
         if spec.model != "vjm" or spec.params():
             robot = robot.with_stiffness_model(spec.build())
@@ -212,21 +209,16 @@ class StiffnessSpec(BaseModel):
 
     def build(self):
         """The :class:`~stiffopt.stiffness.StiffnessModel` instance."""
-        from .errors import UnknownNameError
-        from .stiffness import get_model
-
         try:
             return get_model(self.model, **self.params())
         except UnknownNameError as exc:
             raise ConfigError(str(exc)) from None
 
 
-from .gravity import MountSpec, Payload  # noqa: E402  (the schemas of the gravity concept)
-
-RobotSpec.model_rebuild()
+RobotSpec.model_rebuild()  # StiffnessSpec is defined after it
 
 
-class CompensateSpec(_Spec):
+class CompensateSpec(Spec):
     """Deflection compensation of exported joint commands (``compensate:`` in optimise, path and
     study configs): ``gravity`` (the arm's and the payload's weight; needs link inertials) and
     ``process`` (the process wrench's mean). The commanded joints ``q_command = q + C_q (g(q) -
@@ -264,19 +256,15 @@ class ProcessSpec(RootModel[dict[str, Any]]):
 
     @model_validator(mode="after")
     def _valid(self):
-        from .process import Process
-
         Process.from_spec(self.root, "process")  # ConfigError is a ValueError: pydantic reports it
         return self
 
     def build(self):
         """The :class:`~stiffopt.process.Process`."""
-        from .process import Process
-
         return Process.from_spec(self.root, "process")
 
 
-class MetricSpec(_Spec):
+class MetricSpec(Spec):
     """A metric by registry ``name`` with constructor ``params`` (a bare string is the name)."""
 
     name: Name
@@ -289,13 +277,11 @@ class MetricSpec(_Spec):
 
     def build(self):
         """The metric instance (``stiffopt.metrics.get_metric``)."""
-        from .metrics import get_metric
-
         return get_metric(self.name, **self.params)
 
 
 # ---------------------------------------------------------------------- obstacles
-class ObstacleSpec(_Spec):
+class ObstacleSpec(Spec):
     """An obstacle in the base frame (or, inside a study workpiece, the vice frame).
 
     ``type``: ``box`` (``size`` = full extents, m), ``sphere`` (``radius``), ``cylinder``
@@ -337,9 +323,6 @@ class ObstacleSpec(_Spec):
 
     def build(self, base_dir: str | Path | None = None, T_base_frame: np.ndarray | None = None):
         """The :class:`~stiffopt.optimise.collision.Obstacle` (pose composed with ``T_base_frame``)."""
-        from .geometry import frame_from_z_axis, pose, pose_from_xyz_rpy
-        from .optimise.collision import Obstacle
-
         T_f = np.eye(4) if T_base_frame is None else np.asarray(T_base_frame, float)
         nm = self.name or self.type
         kw = {"name": nm, "ignore": tuple(self.ignore)}
@@ -355,27 +338,15 @@ class ObstacleSpec(_Spec):
             return Obstacle.cylinder(self.radius, self.length, T, **kw)
         base = Path(base_dir) if base_dir is not None else None
         kw["name"] = self.name or Path(self.file).stem
-        return Obstacle.mesh(_resolve(self.file, base), T, scale=self.scale, **kw)
+        return Obstacle.mesh(resolve_path(self.file, base), T, scale=self.scale, **kw)
 
 
 # ---------------------------------------------------------------------- tasks
-class StrokeSpec(_Spec):
-    """Feed motion along the tool axis (m): see :class:`stiffopt.optimise.Stroke`."""
-
-    depth: NonNegFloat = 5e-3
-    approach: NonNegFloat = 0.0
-    exit: NonNegFloat = 0.0
-    step: PosFloat = 1e-3
-    aggregate: Literal["worst", "mean"] = "worst"
-    max_joint_step: PosFloat = 0.05
-
-    def build(self):
-        from .optimise import Stroke
-
-        return Stroke(**self.model_dump())
+#: the ``stroke:`` schema is the feed stroke itself (:class:`stiffopt.optimise.Stroke`)
+StrokeSpec = Stroke
 
 
-class TaskSpec(_Spec):
+class TaskSpec(Spec):
     """A target: entry point ``xyz`` (m, base frame) and either the tool ``axis`` (tool z; with an
     optional ``x_axis`` hint) or a full orientation ``rpy`` (rad); free directions; a stroke."""
 
@@ -405,48 +376,14 @@ class TaskSpec(_Spec):
 
     def build(self):
         """The :class:`~stiffopt.optimise.Task`."""
-        from .geometry import frame_from_z_axis, pose, rotation_from_rpy
-        from .optimise import Task
-
         R = frame_from_z_axis(self.axis, self.x_axis) if self.axis is not None else rotation_from_rpy(self.rpy)
         return Task(pose(R, np.asarray(self.xyz, float)), free_rotation=self.free_rotation,
                     axial_offset=tuple(self.axial_offset),
                     allowed_rotations=tuple(self.allowed_rotations) if self.allowed_rotations else None,
-                    stroke=self.stroke.build() if self.stroke else None, name=self.name)
+                    stroke=self.stroke, name=self.name)
 
 
-class SearchSpec(_Spec):
-    """Search settings: the fields of :class:`stiffopt.optimise.SearchOptions` (except ``ik``)."""
-
-    seed: Annotated[StrictInt, Field(ge=0, le=2**32 - 1)] = 0  # larger seeds would alias smaller ones
-    starts: Annotated[StrictInt, Field(ge=1)] = 160
-    refine: Annotated[StrictInt, Field(ge=1)] = 8
-    max_solutions: Annotated[StrictInt, Field(ge=1)] = 10
-    limit_margin: NonNegFloat = 0.02
-    singularity_margin: NonNegFloat = 0.01
-    clearance: NonNegFloat = 0.0
-    self_collision: bool = True
-    tool_radius: PosFloat | None = 0.02
-    tool_mesh: str | None = None
-    strict_collision: bool = False
-    tip_allowance: NonNegFloat = 0.02
-    distinct_tol: PosFloat = 0.5
-    refine_iters: Annotated[StrictInt, Field(ge=0)] = 40
-    fd_step: Annotated[float, Field(gt=0, le=0.5)] = 2e-3  # rad; larger steps are not a derivative
-    ik_iters: Annotated[StrictInt, Field(ge=1)] = 40
-    on_singular: Literal["error", "unreachable"] = "error"
-
-    def build(self, base_dir: str | Path | None = None, **overrides):
-        from .optimise import SearchOptions
-
-        d = self.model_dump()
-        if d.get("tool_mesh"):
-            d["tool_mesh"] = str(_resolve(d["tool_mesh"], Path(base_dir) if base_dir else None))
-        d.update({k: v for k, v in overrides.items() if v is not None})
-        return SearchOptions(**d)
-
-
-class LimitsSpec(_Spec):
+class LimitsSpec(Spec):
     """Raised resource limits (:mod:`stiffopt.limits`): ``targets``, ``starts``, ``stroke_steps``,
     ``bootstrap``, ``workers``, ``joints``, ``description_mib``, ``xacro_seconds``, ``xacro_mib``;
     a size beyond its limit is refused before any work."""
@@ -463,9 +400,7 @@ class LimitsSpec(_Spec):
 
     def active(self):
         """A context manager applying these limits (:func:`stiffopt.limits.raised`)."""
-        from .limits import raised
-
-        return raised(**{k: v for k, v in self.model_dump().items() if v is not None})
+        return raised_limits(**{k: v for k, v in self.model_dump().items() if v is not None})
 
 
 def stroke_steps(stroke: "StrokeSpec | None") -> float:
@@ -477,14 +412,12 @@ def stroke_steps(stroke: "StrokeSpec | None") -> float:
 
 def check_search_limits(search: "SearchSpec", strokes, where: str = "") -> None:
     """Refuse ``search.starts`` and stroke waypoint counts beyond :mod:`stiffopt.limits`."""
-    from .limits import check
-
-    check("starts", search.starts, f"{where}search.starts")
+    check_limit("starts", search.starts, f"{where}search.starts")
     for name, st in strokes:
-        check("stroke_steps", stroke_steps(st), f"{name}: stroke waypoints")
+        check_limit("stroke_steps", stroke_steps(st), f"{name}: stroke waypoints")
 
 
-class TaskFileSpec(_Spec):
+class TaskFileSpec(Spec):
     """A task file: robot, process, metric, obstacles, one ``task`` or several ``tasks``, search."""
 
     robot: RobotSpec = RobotSpec()
@@ -523,13 +456,14 @@ class TaskSetup:
 
 
 @dataclass
-class TaskFile:
-    """A validated task file and the folder its relative paths are resolved against."""
+class TaskFile(ConfigFile[TaskFileSpec]):
+    """A validated task file and the folder its relative paths are resolved against
+    (:meth:`load`, :meth:`from_dict`: :class:`~stiffopt.configfile.ConfigFile`)."""
 
-    spec: TaskFileSpec
-    base_dir: Path
-    source: Path | None = None
-    name: str = field(default="task file")
+    name: str = "task file"
+
+    schema = TaskFileSpec
+    what = "task file"
 
     def build(self, *, geometry: bool | str = True, **search_overrides) -> TaskSetup:
         """Build robot, process, metric, obstacles, tasks and search options (``geometry``:
@@ -547,10 +481,6 @@ class TaskFile:
             except StiffoptError as exc:
                 raise type(exc)(f"{self.name}: {where}: {exc}") from None
 
-        import warnings
-
-        from .robot import PlaceholderComplianceWarning
-
         with warnings.catch_warnings():  # refused on the next line, with the error that says it
             warnings.simplefilter("ignore", PlaceholderComplianceWarning)
             with s.limits.active():  # limits: {joints: N, xacro_seconds: N, ...} apply to the robot
@@ -564,8 +494,6 @@ class TaskFile:
         where = (lambda i: "task") if s.task is not None else (lambda i: f"tasks[{i}]")
         tasks = [wrap(where(i), t.build) for i, t in enumerate(specs)]
         if s.compensate.active:
-            from .gravity import check_compensation
-
             wrap("compensate", lambda: check_compensation(robot, s.compensate.gravity, s.compensate.process,
                                                           process, "compensate"))
         options = wrap("search", lambda: s.search.build(base_dir=self.base_dir, **search_overrides))
@@ -574,13 +502,7 @@ class TaskFile:
 
 def task_file_from_dict(data: Any, *, base_dir: str | Path = ".", name: str = "task file") -> TaskFile:
     """Validate a mapping into a :class:`TaskFile`; ``name`` prefixes error messages."""
-    if not isinstance(data, dict):
-        raise ConfigError(f"{name}: a task file must be a mapping of keys, got {type(data).__name__}")
-    try:
-        spec = TaskFileSpec.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(f"{name}: {format_validation_error(exc, TaskFileSpec)}") from None
-    return TaskFile(spec, Path(base_dir).resolve(), None, name)
+    return TaskFile.from_dict(data, base_dir=base_dir, name=name)
 
 
 def load_task_file(path: str | Path) -> TaskFile:
@@ -590,7 +512,4 @@ def load_task_file(path: str | Path) -> TaskFile:
         FileFormatError: missing, empty, binary or malformed YAML.
         ConfigError: schema violations (one line with the field path and suggestions).
     """
-    p = Path(path)
-    tf = task_file_from_dict(read_yaml_file(p, "task file"), base_dir=p.parent, name=p.name)
-    tf.source = p
-    return tf
+    return TaskFile.load(path)

@@ -1,7 +1,15 @@
-"""Reading YAML configuration files and turning pydantic errors into one-line messages.
+"""Configuration files: the schema base, the one loader, YAML reading and one-line errors.
 
-Shared by the task files of ``stiffopt optimise`` (:mod:`stiffopt.config`) and the study files of
-``stiffopt study`` (:mod:`stiffopt.study.config`). YAML is always read with ``yaml.safe_load``.
+Shared by the task files of ``stiffopt optimise`` (:mod:`stiffopt.config`), the path files of
+``stiffopt path`` (:mod:`stiffopt.path.spec`) and the study files of ``stiffopt study``
+(:mod:`stiffopt.study.config`). YAML is always read with ``yaml.safe_load``.
+
+- :class:`Spec`: the base of every schema (unknown keys refused, frozen, no inf/NaN).
+- :class:`Options`: a schema that Python code also builds from keywords
+  (``SearchOptions(starts=64)``, ``Stroke(depth=5e-3)``): a bad value raises
+  :class:`~stiffopt.errors.InputError` naming the field, the value and what is valid.
+- :class:`ConfigFile`: a validated file (``spec``, ``base_dir``, ``source``, ``name``) with the one
+  loader :meth:`ConfigFile.load` / :meth:`ConfigFile.from_dict` the task, path and study files share.
 """
 
 from __future__ import annotations
@@ -9,15 +17,17 @@ from __future__ import annotations
 import difflib
 import types
 import typing
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Union
+from typing import Annotated, Any, ClassVar, Generic, TypeVar, Union
 
-from pydantic import BaseModel, ValidationError
+from pydantic import BaseModel, ConfigDict, ValidationError
 
-from .errors import FileFormatError
+from .errors import ConfigError, FileFormatError, InputError
+from .fileio import check_input_file, note_input
 
-__all__ = ["read_yaml_file", "safe_load", "format_validation_error", "MAX_DEPTH", "MAX_YAML_BYTES",
-           "MAX_INT_DIGITS"]
+__all__ = ["Spec", "Options", "ConfigFile", "validate_mapping", "resolve_path", "read_yaml_file", "safe_load",
+           "format_validation_error", "MAX_DEPTH", "MAX_YAML_BYTES", "MAX_INT_DIGITS"]
 
 #: YAML limits: nesting depth, file size, digits of an integer (a 64-bit seed has 20)
 MAX_DEPTH = 64
@@ -110,8 +120,6 @@ def read_yaml_file(path: str | Path, what: str, bad_yaml: str | None = None) -> 
             binary, not UTF-8, malformed YAML (with line and column), a duplicate key, nested
             deeper than :data:`MAX_DEPTH`, empty.
     """
-    from .fileio import check_input_file, note_input
-
     p = check_input_file(path, what, max_bytes=MAX_YAML_BYTES)
     raw = p.read_bytes()
     note_input(p, raw)
@@ -125,6 +133,7 @@ def read_yaml_file(path: str | Path, what: str, bad_yaml: str | None = None) -> 
     if data is None:
         raise FileFormatError(f"{p.name}: is empty")
     return data
+
 
 def _loc_str(loc: tuple) -> str:
     out = ""
@@ -237,3 +246,126 @@ def format_validation_error(exc: ValidationError, model: type[BaseModel],
     if len(vtxt) > 60:
         vtxt = vtxt[:57] + "..."
     return f"{path}: {text} (got {vtxt})" + more
+
+
+# ---------------------------------------------------------------------- schemas and the loader
+class Spec(BaseModel):
+    """The base of every configuration schema: unknown keys are refused (with close matches in
+    the message, :func:`format_validation_error`), values are frozen, inf and NaN are refused."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+class Options(Spec):
+    """A schema Python code also builds from keywords (``SearchOptions(starts=64)``).
+
+    The bounds are the schema's own (written once, in the field annotations); a bad keyword
+    raises :class:`~stiffopt.errors.InputError` with one line naming the field, the value and what
+    is valid, e.g. ``search option starts: Input should be greater than or equal to 1 (got 0)``.
+    Subclasses set ``_label`` (how the message names the options) and ``_joiner`` (between the
+    label and the field: ``" "`` or ``"."``)."""
+
+    _label: ClassVar[str] = "option"
+    _joiner: ClassVar[str] = " "
+
+    def __init__(self, **data: Any) -> None:
+        try:
+            super().__init__(**data)
+        except ValidationError as exc:
+            raise InputError(options_error(exc, type(self))) from None
+
+    def replace(self, **changes: Any):
+        """A copy with ``changes`` applied, validated like the constructor (unlike pydantic's
+        ``model_copy(update=...)``, which does not validate)."""
+        return type(self)(**{**{k: getattr(self, k) for k in type(self).model_fields}, **changes})
+
+
+def options_error(exc: ValidationError, model: type[Options]) -> str:
+    """The one-line message of an :class:`Options` validation error."""
+    msg = format_validation_error(exc, model)
+    err = next((e for e in exc.errors() if e.get("type") == "extra_forbidden"), exc.errors()[0])
+    if not err.get("loc"):  # a check of several fields (a model validator): no field path
+        return f"{model._label}: {msg}"
+    return f"{model._label}{model._joiner}{msg}"
+
+
+S = TypeVar("S", bound=BaseModel)
+
+
+def resolve_path(path: str | Path, base_dir: str | Path | None) -> Path:
+    """``path`` (``~`` expanded) resolved against ``base_dir`` when relative (a config file's
+    relative paths name files next to it)."""
+    p = Path(path).expanduser()
+    if not p.is_absolute() and base_dir is not None:
+        p = Path(base_dir) / p
+    return p
+
+
+def validate_mapping(schema: type[S], data: Any, name: str, what: str, union_tags: typing.Iterable[str] = (),
+                     union_kind: str = "type") -> S:
+    """``schema.model_validate(data)`` with one-line errors prefixed with ``name``.
+
+    Raises:
+        ConfigError: ``data`` is not a mapping, or violates the schema (the field path, the value
+            and what is valid; :func:`format_validation_error`).
+    """
+    if not isinstance(data, dict):
+        raise ConfigError(f"{name}: a {what} must be a mapping of keys, got {type(data).__name__}")
+    try:
+        return schema.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(f"{name}: {format_validation_error(exc, schema, union_tags, union_kind)}") from None
+
+
+@dataclass
+class ConfigFile(Generic[S]):
+    """A validated configuration file and the folder its relative paths are resolved against.
+
+    Subclasses name their schema (``schema``), how messages call the file (``what``, e.g.
+    ``"task file"``) and the tags of discriminated unions in it (``union_tags``, ``union_kind``);
+    :meth:`load` and :meth:`from_dict` are then the file's loader.
+
+    Attributes:
+        spec: the validated schema instance.
+        base_dir: the folder relative paths are resolved against (made absolute).
+        source: the file read (None for a mapping).
+        name: the prefix of error messages (the file name).
+    """
+
+    spec: S
+    base_dir: Path
+    source: Path | None = None
+    name: str = field(default="config file")
+
+    schema: ClassVar[type[BaseModel]]
+    what: ClassVar[str] = "config file"
+    union_tags: ClassVar[tuple[str, ...]] = ()
+    union_kind: ClassVar[str] = "type"
+
+    def __post_init__(self) -> None:
+        self.base_dir = Path(self.base_dir).resolve()
+
+    @classmethod
+    def from_dict(cls, data: Any, *, base_dir: str | Path = ".", name: str | None = None):
+        """Validate a mapping; ``name`` (default :attr:`what`) prefixes error messages.
+
+        Raises:
+            ConfigError: not a mapping, or a schema violation (one line with the field path).
+        """
+        name = cls.what if name is None else name
+        spec = validate_mapping(cls.schema, data, name, cls.what, cls.union_tags, cls.union_kind)
+        return cls(spec, Path(base_dir), None, name)
+
+    @classmethod
+    def load(cls, path: str | Path):
+        """Read a YAML file (``yaml.safe_load``, :func:`read_yaml_file`) and validate it; relative
+        paths in it are resolved against its folder.
+
+        Raises:
+            FileFormatError: missing, empty, binary or malformed YAML.
+            ConfigError: schema violations (one line with the field path and suggestions).
+        """
+        p = Path(path)
+        out = cls.from_dict(read_yaml_file(p, cls.what), base_dir=p.parent, name=p.name)
+        out.source = p
+        return out

@@ -35,15 +35,16 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InputError, SingularityError
 from .branches import branch_label, branch_names, cluster, distance
-from .ik import IKSolver, NumericIK, joint_bounds, task_residual
+from .ik import NumericIK, joint_bounds, task_residual
 from .result import OptimiseResult, Solution, StrokeResult
+from .options import SEED_LIMIT, SearchOptions
 from .task import Task
 
 if TYPE_CHECKING:
@@ -53,76 +54,6 @@ __all__ = ["SearchOptions", "Pool", "search_pool", "optimise", "optimise_many", 
            "evaluate_strokes", "stroke_for_metric", "MultiResult"]
 
 Array = NDArray[np.float64]
-
-
-@dataclass
-class SearchOptions:
-    """Settings of :func:`optimise`.
-
-    Attributes:
-        seed: random seed; the same seed gives the same result.
-        starts: number of random IK seeds in the global stage.
-        refine: number of distinct candidates refined locally.
-        max_solutions: number of ranked solutions reported.
-        limit_margin: joint-limit margin, rad.
-        singularity_margin: minimum smallest-singular-value of the task Jacobian (rows of
-            ``[x y z rx ry rz]`` constrained by the task, target axes; m/rad mixed).
-        clearance: minimum clearance to obstacles and between checked link pairs, m.
-        self_collision: check self-collision (adjacent links and links two apart excluded).
-        tool_radius: radius of the tool cylinder (tip origin to TCP) for collision checks, m;
-            default 0.02 m (None: no tool geometry). The tool is checked against obstacles and
-            the robot's links.
-        tool_mesh: a mesh file (tip frame, m) used as the tool body instead of the cylinder.
-        strict_collision: refuse a robot whose links lack collision geometry (missing meshes)
-            instead of reporting them as unchecked (``OptimiseResult.unchecked_links``).
-        tip_allowance: length at the tool tip left out of the tool cylinder, m (the drill bit that
-            enters the workpiece).
-        distinct_tol: joint-space distance (rad) below which two solutions are the same.
-        refine_iters: maximum refinement iterations.
-        fd_step: finite-difference step along the manifold, rad.
-        ik: IK solver for the global stage (default :class:`NumericIK` with ``limit_margin``).
-        ik_iters: iterations of the default numeric IK in the global stage.
-        on_singular: when every solution violates the singularity margin: ``"error"`` raises
-            :class:`~stiffopt.errors.SingularityError`, ``"unreachable"`` returns an unreachable
-            result with ``reason="singularity margin"``.
-    """
-
-    seed: int = 0
-    starts: int = 160
-    refine: int = 8
-    max_solutions: int = 10
-    limit_margin: float = 0.02
-    singularity_margin: float = 0.01
-    clearance: float = 0.0
-    self_collision: bool = True
-    tool_radius: float | None = 0.02
-    tool_mesh: str | None = None
-    strict_collision: bool = False
-    tip_allowance: float = 0.02
-    distinct_tol: float = 0.5
-    refine_iters: int = 40
-    fd_step: float = 2e-3
-    ik: IKSolver | None = None
-    ik_iters: int = 40
-    on_singular: Literal["error", "unreachable"] = "error"
-
-    def __post_init__(self) -> None:
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise InputError(f"search option seed = {str(self.seed)[:40]}; must be an integer >= 0")
-        for name in ("starts", "refine", "max_solutions", "refine_iters", "ik_iters"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (0 if name == "refine_iters" else 1):
-                raise InputError(f"search option {name} = {v!r}; must be a positive integer")
-        for name in ("limit_margin", "singularity_margin", "clearance", "tip_allowance"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v < 0:
-                raise InputError(f"search option {name} = {v!r}; must be finite and >= 0")
-        for name in ("distinct_tol", "fd_step"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v <= 0:
-                raise InputError(f"search option {name} = {v!r}; must be > 0")
-        if self.on_singular not in ("error", "unreachable"):
-            raise InputError(f"search option on_singular = {self.on_singular!r}; valid: 'error', 'unreachable'")
 
 
 class _Evaluator:
@@ -907,16 +838,14 @@ def optimise_many(robot: "Robot", tasks: Sequence[Task], metric, process, obstac
     """Optimise several targets on one workpiece (e.g. its holes) with one collision checker.
 
     Each task is optimised independently (its own free rotation; no shared rotation or joint
-    continuity between holes is imposed), with seed ``options.seed + i`` for task ``i``.
+    continuity between holes is imposed), with seed ``options.seed + i`` (mod 2^32) for task ``i``.
     """
     opts = options or SearchOptions()
     if checker is None:
         checker = _make_checker(robot, obstacles, opts)
     out = MultiResult()
-    import dataclasses
-
     for i, t in enumerate(tasks):
-        o = dataclasses.replace(opts, seed=opts.seed + i)
+        o = opts.replace(seed=(opts.seed + i) % SEED_LIMIT)
         out.results.append(optimise(robot, t, metric, process, options=o, checker=checker))
     return out
 

@@ -14,22 +14,26 @@ removes ``z``.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pydantic import Field, model_validator
 
+from ..configfile import Options
 from ..errors import InputError, ShapeError
 from ..geometry import frame_from_z_axis, pose
 
 __all__ = ["Task", "Stroke"]
 
 Array = NDArray[np.float64]
+NonNegFloat = Annotated[float, Field(ge=0)]
+PosFloat = Annotated[float, Field(gt=0)]
 
 
-@dataclass(frozen=True)
-class Stroke:
-    """The feed motion of a drilling task along the tool axis.
+class Stroke(Options):
+    """The feed motion of a drilling task along the tool axis (the ``stroke:`` section of task,
+    path and study files, and the Python object).
 
     Waypoints are axial offsets ``s`` (m, along target z, positive into the material) from
     ``-approach`` to ``depth + exit`` spaced at most ``step`` apart, always including ``s = 0``
@@ -45,26 +49,21 @@ class Stroke:
             jump means the IK flipped branch and the stroke is infeasible from that start.
     """
 
-    depth: float = 5e-3
-    approach: float = 0.0
-    exit: float = 0.0
-    step: float = 1e-3
-    aggregate: Literal["worst", "mean"] = "worst"
-    max_joint_step: float = 0.05
+    _label: ClassVar[str] = "stroke"
+    _joiner: ClassVar[str] = "."
 
-    def __post_init__(self) -> None:
-        for name in ("depth", "approach", "exit"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v < 0:
-                raise InputError(f"stroke.{name} = {v!r} m; must be finite and >= 0")
-        if not np.isfinite(self.step) or self.step <= 0:
-            raise InputError(f"stroke.step = {self.step!r} m; must be > 0")
-        if self.aggregate not in ("worst", "mean"):
-            raise InputError(f"stroke.aggregate = {self.aggregate!r}; valid: 'worst', 'mean'")
-        if not np.isfinite(self.max_joint_step) or self.max_joint_step <= 0:
-            raise InputError(f"stroke.max_joint_step = {self.max_joint_step!r} rad; must be > 0")
+    depth: NonNegFloat = 5e-3
+    approach: NonNegFloat = 0.0
+    exit: NonNegFloat = 0.0
+    step: PosFloat = 1e-3
+    aggregate: Literal["worst", "mean"] = "worst"
+    max_joint_step: PosFloat = 0.05
+
+    @model_validator(mode="after")
+    def _length(self):
         if self.depth + self.approach + self.exit <= 0:
-            raise InputError("stroke has zero length: give depth, approach or exit > 0")
+            raise ValueError("zero length (depth + approach + exit = 0 m); give depth, approach or exit > 0")
+        return self
 
     def offsets(self) -> Array:
         """Axial offsets of the waypoints, m, ascending, including 0; shape (w,)."""

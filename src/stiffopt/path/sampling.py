@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from ..errors import UnreachableError
 from ..optimise import NumericIK, OptimiseResult, optimise
 from ..optimise.branches import branch_joints
+from ..optimise.options import SEED_LIMIT
 from .problem import Toolpath
 
 __all__ = ["WaypointSamples", "sample_waypoints", "naive_path", "branch_codes", "branch_cover", "pursuit_chain"]
@@ -195,7 +196,7 @@ def sample_waypoints(tp: Toolpath, samples: int = 24, seed: int = 0, perturb: fl
     own_q: list[Array] = []
     own_c: list[Array] = []
     for i, task in enumerate(tp.tasks):
-        opts = dataclasses.replace(tp.options, seed=tp.options.seed + i)
+        opts = tp.options.replace(seed=(tp.options.seed + i) % SEED_LIMIT)
         res = optimise(tp.robot, task, tp.metric_at(i), tp.processes[i], options=opts, checker=tp.checker)
         if not res.reachable:
             raise UnreachableError(f"path waypoint {i} at {np.round(task.T_base_target[:3, 3], 4).tolist()} m "

@@ -25,17 +25,22 @@ from __future__ import annotations
 
 import csv
 import io
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
 import numpy as np
 from pydantic import Discriminator, Field, StrictInt, Tag, ValidationError, model_validator
 
-from ..config import (CompensateSpec, MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, StrokeSpec, TaskFile,
-                      TaskFileSpec, TaskSpec, _Spec, format_validation_error)
-from ..configfile import read_yaml_file
+from ..config import (CompensateSpec, MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, TaskFile, TaskFileSpec,
+                      TaskSpec)
+from ..configfile import ConfigFile, Spec, format_validation_error, resolve_path
 from ..errors import ConfigError, FileFormatError, StiffoptError
+from ..fileio import check_input_file, note_input, os_reason
+from ..optimise.task import Stroke
+from ..process import Process
+from ..process.process import wrench_from_spec
+from .waypoints import feed_directions
 
 __all__ = ["WaypointSpec", "PathSpec", "PathFileSpec", "PathFile", "PathSetup", "load_path_file",
            "path_file_from_dict", "read_waypoint_csv", "read_waypoints", "waypoint_task_specs",
@@ -48,7 +53,7 @@ MAX_WAYPOINTS = 100_000
 MAX_CSV_BYTES = 64 * 2**20
 
 
-class WaypointSpec(_Spec):
+class WaypointSpec(Spec):
     """A TCP point ``xyz`` (m, base frame) with the tool ``axis`` (tool z, base frame) and an
     optional ``wrench`` (a process wrench mapping) replacing the process wrench at this waypoint."""
 
@@ -62,20 +67,18 @@ class WaypointSpec(_Spec):
             raise ValueError(f"axis = {list(self.axis)} is zero; give the tool direction (tool z, base frame), "
                              "e.g. [0, 0, -1]")
         if self.wrench is not None:
-            from ..process.process import wrench_from_spec
-
             wrench_from_spec(self.wrench, "wrench")  # ConfigError is a ValueError: pydantic reports it
         return self
 
 
-class WaypointCSV(_Spec):
+class WaypointCSV(Spec):
     """Waypoints read from a CSV file with the columns ``x,y,z,ax,ay,az`` (m, base frame; any order,
     ``#`` comment lines)."""
 
     csv: str
 
 
-class PathSpec(_Spec):
+class PathSpec(Spec):
     """The ``path`` section.
 
     Attributes:
@@ -117,7 +120,7 @@ class PathSpec(_Spec):
     refine_iters: Annotated[StrictInt, Field(ge=0, le=1000)] = 15
     feed_rate: PosFloat = 0.01
     velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
-    stroke: StrokeSpec | None = None
+    stroke: Stroke | None = None
     reconfiguration_cost: Annotated[float, Field(ge=0)] | None = None
     retract: Annotated[float, Field(ge=0, le=1.0)] = 0.01
 
@@ -130,7 +133,7 @@ class PathSpec(_Spec):
         return self
 
 
-class PathFileSpec(_Spec):
+class PathFileSpec(Spec):
     """A path file: robot, process, metric, obstacles, search (as a task file), path, objective."""
 
     robot: RobotSpec = RobotSpec()
@@ -152,8 +155,6 @@ def read_waypoint_csv(path: str | Path, name: str = "path.waypoints.csv") -> tup
         FileFormatError: missing/unreadable file, wrong header, a bad number (line and column named),
             fewer than 2 rows.
     """
-    from ..fileio import check_input_file, note_input, os_reason
-
     p = Path(path)
     if not p.exists():
         raise FileFormatError(f"{name}: {p}: file not found")
@@ -217,9 +218,7 @@ def read_waypoints(path: PathSpec, base_dir: str | Path | None, name: str = "pat
     ``base_dir``), in the frame the waypoints are given in."""
     wp = path.waypoints
     if isinstance(wp, WaypointCSV):
-        from ..config import _resolve
-
-        P, A = read_waypoint_csv(_resolve(wp.csv, Path(base_dir) if base_dir is not None else None), name)
+        P, A = read_waypoint_csv(resolve_path(wp.csv, base_dir), name)
     else:
         P = np.array([w.xyz for w in wp], float)
         A = np.array([w.axis for w in wp], float)
@@ -244,13 +243,14 @@ class PathSetup:
 
 
 @dataclass
-class PathFile:
-    """A validated path file and the folder its relative paths are resolved against."""
+class PathFile(ConfigFile[PathFileSpec]):
+    """A validated path file and the folder its relative paths are resolved against
+    (:meth:`load`, :meth:`from_dict`: :class:`~stiffopt.configfile.ConfigFile`)."""
 
-    spec: PathFileSpec
-    base_dir: Path
-    source: Path | None = None
-    name: str = field(default="path file")
+    name: str = "path file"
+
+    schema = PathFileSpec
+    what = "path file"
 
     def waypoints(self) -> tuple[np.ndarray, np.ndarray]:
         """Points (W, 3) m and unit tool axes (W, 3), base frame."""
@@ -285,8 +285,6 @@ class PathFile:
 def waypoint_task_specs(points: np.ndarray, axes: np.ndarray, path: PathSpec) -> list[TaskSpec]:
     """One task (schema of a task file's ``tasks``) per waypoint: points (W, 3) m and unit tool axes
     (W, 3) in the base frame; for milling the target x axis is the feed direction (path frame)."""
-    from .waypoints import feed_directions
-
     d = np.linalg.norm(np.diff(points, axis=0), axis=1)
     if np.any(d < 1e-9):
         i = int(np.argmax(d < 1e-9))
@@ -305,9 +303,6 @@ def waypoint_processes(path: PathSpec, process, metric, robot) -> list:
     if W is None:
         return None  # filled by the caller from the CSV length
     out = [process] * W
-    from ..process import Process
-    from ..process.process import wrench_from_spec
-
     for i, w in enumerate(path.waypoints):
         if w.wrench is not None:
             where = f"path.waypoints[{i}].wrench"
@@ -321,18 +316,9 @@ def waypoint_processes(path: PathSpec, process, metric, robot) -> list:
 
 def path_file_from_dict(data: Any, *, base_dir: str | Path = ".", name: str = "path file") -> PathFile:
     """Validate a mapping into a :class:`PathFile`; ``name`` prefixes error messages."""
-    if not isinstance(data, dict):
-        raise ConfigError(f"{name}: a path file must be a mapping of keys, got {type(data).__name__}")
-    try:
-        spec = PathFileSpec.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(f"{name}: {format_validation_error(exc, PathFileSpec)}") from None
-    return PathFile(spec, Path(base_dir).resolve(), None, name)
+    return PathFile.from_dict(data, base_dir=base_dir, name=name)
 
 
 def load_path_file(path: str | Path) -> PathFile:
     """Read a path YAML file and validate it (errors: one line naming the file and the field)."""
-    p = Path(path)
-    pf = path_file_from_dict(read_yaml_file(p, "path file"), base_dir=p.parent, name=p.name)
-    pf.source = p
-    return pf
+    return PathFile.load(path)

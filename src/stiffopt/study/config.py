@@ -34,28 +34,24 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, StrictInt, ValidationError, field_validator, model_validator
+from pydantic import Field, StrictInt, field_validator, model_validator
 
-from ..configfile import format_validation_error, read_yaml_file
-from ..errors import ConfigError, FileFormatError
+from ..limits import check as check_limit
+# robot/process/metric/obstacle/search schemas are shared with task files
+from ..config import (CompensateSpec, LimitsSpec, MetricSpec, Name, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec,
+                      check_search_limits)
+from ..configfile import ConfigFile, Spec, format_validation_error
+from ..errors import FileFormatError, InputError
+from ..optimise.task import Stroke
+from ..path.spec import PathSpec
 
 __all__ = ["StudySpec", "Study", "load_study", "study_from_dict", "format_validation_error"]
 
 Vec3 = tuple[float, float, float]
-
-
-class _Spec(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
-
-
-# ---------------------------------------------------------------------- shared pieces
-# robot/process/metric/obstacle/search schemas are shared with task files
-from ..config import MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, StrokeSpec  # noqa: E402
-from ..config import CompensateSpec, LimitsSpec, Name, check_search_limits  # noqa: E402
-from ..path.spec import PathSpec  # noqa: E402
 
 
 def _metric_from_str(v: Any) -> Any:
@@ -63,7 +59,7 @@ def _metric_from_str(v: Any) -> Any:
 
 
 # ---------------------------------------------------------------------- target sources
-class Range(_Spec):
+class Range(Spec):
     """Evenly spaced values ``start, start+step, ...`` up to and including ``stop``."""
 
     start: float
@@ -82,7 +78,7 @@ def _check_rotation(spec):
     return spec
 
 
-class PoseSpec(_Spec):
+class PoseSpec(Spec):
     """A pose: position ``xyz`` (m) and either URDF ``rpy`` (rad) or the tool axis ``z_axis``
     (optionally ``x_axis`` as a hint for the free rotation's start)."""
 
@@ -97,7 +93,7 @@ class PoseSpec(_Spec):
         return _check_rotation(self)
 
 
-class OrientationSpec(_Spec):
+class OrientationSpec(Spec):
     """An orientation: ``rpy`` (rad) or ``z_axis``; for workpieces also the vice frame offset ``xyz``
     (m) from the table position (e.g. the height of the blank's top face)."""
 
@@ -112,12 +108,12 @@ class OrientationSpec(_Spec):
         return _check_rotation(self)
 
 
-class ListTargets(_Spec):
+class ListTargets(Spec):
     type: Literal["list"]
     poses: list[PoseSpec]
 
 
-class GridTargets(_Spec):
+class GridTargets(Spec):
     type: Literal["grid"]
     x: Axis
     y: Axis
@@ -127,7 +123,7 @@ class GridTargets(_Spec):
     max_distance: Annotated[float, Field(gt=0)] | None = None
 
 
-class MeshTargets(_Spec):
+class MeshTargets(Spec):
     type: Literal["mesh"]
     file: str
     count: Annotated[StrictInt, Field(ge=1, le=100000)]
@@ -136,7 +132,7 @@ class MeshTargets(_Spec):
     pose: PoseSpec = PoseSpec(xyz=(0.0, 0.0, 0.0))
 
 
-class HoleRow(_Spec):
+class HoleRow(Spec):
     """``count`` holes spaced ``spacing`` (m) along the workpiece ``axis``, centred on ``offset``."""
 
     count: Annotated[StrictInt, Field(ge=1, le=1000)]
@@ -145,7 +141,7 @@ class HoleRow(_Spec):
     offset: Vec3 = (0.0, 0.0, 0.0)
 
 
-class Positions(_Spec):
+class Positions(Spec):
     """Table positions of the vice: a grid ``x`` x ``y`` at height ``z`` (m, base frame), kept when
     their distance to the base origin is within ``[min_distance, max_distance]``."""
 
@@ -156,7 +152,7 @@ class Positions(_Spec):
     max_distance: Annotated[float, Field(gt=0)] | None = None
 
 
-class WorkpieceTargets(_Spec):
+class WorkpieceTargets(Spec):
     """A workpiece in a vice: hole entry points in the vice frame (vice z = outward normal of the
     drilled face; the tool drills along -z), the vice on ``positions`` x ``orientations``.
     ``obstacles`` are in the vice frame and move with it."""
@@ -169,7 +165,7 @@ class WorkpieceTargets(_Spec):
     obstacles: list[ObstacleSpec] = []
 
 
-class PathTargets(_Spec):
+class PathTargets(Spec):
     """A toolpath on a workpiece (a hole pattern or a contour, ``docs/path.md``) placed like a
     workpiece: the ``path`` section of a path file with its waypoints (``xyz``, tool ``axis``) in
     the workpiece frame, the frame on ``positions`` x ``orientations``, ``obstacles`` moving with
@@ -191,14 +187,14 @@ TargetSource = Annotated[Union[ListTargets, GridTargets, MeshTargets, WorkpieceT
 TARGET_TYPES = ("list", "grid", "mesh", "workpiece", "path")  # the `type` tags of the target union
 
 
-class TableSpec(_Spec):
+class TableSpec(Spec):
     """The table outline drawn in the reports (top view), m, base frame."""
 
     xy_min: tuple[float, float]
     xy_max: tuple[float, float]
 
 
-class SeedingSpec(_Spec):
+class SeedingSpec(Spec):
     """Neighbour seeding (reach's optimisation step): re-optimise every target from the best
     configurations of the targets within ``radius`` (m) of it; keep what improves. ``metrics``:
     re-optimise the ``primary`` metric only (default) or ``all`` (with ``compare: optimise``)."""
@@ -209,20 +205,20 @@ class SeedingSpec(_Spec):
     metrics: Literal["primary", "all"] = "primary"
 
 
-class TaskOptions(_Spec):
+class TaskOptions(Spec):
     """How every target is treated: ``free_rotation`` about the tool axis (drilling), and an
-    optional feed ``stroke`` (``stiffopt.config.StrokeSpec``: depth, approach, exit, step,
+    optional feed ``stroke`` (:class:`stiffopt.optimise.Stroke`: depth, approach, exit, step,
     aggregate) followed from each solution by continuous IK; the stroke's metric then ranks them.
     ``home_q``: the robot's home configuration (rad, URDF joint order; default the zero
     configuration, clipped into the joint limits): the report's *naive* configuration of a hole is
     the IK solution nearest to it (``docs/study.md``, :mod:`stiffopt.optimise.nearest`)."""
 
     free_rotation: bool = True
-    stroke: StrokeSpec | None = None
+    stroke: Stroke | None = None
     home_q: Annotated[list[float], Field(min_length=1, max_length=64)] | None = None
 
 
-class ProgramSpec(_Spec):
+class ProgramSpec(Spec):
     """The recommended placement's holes as one ``stiffopt path`` drilling program, written to
     ``OUT/recommended/`` (``docs/study.md``, ``docs/path.md``): ``max_joint_step`` (rad, every
     joint, between consecutive holes and along the transfer), ``retract`` (m above each hole the
@@ -248,7 +244,7 @@ class ProgramSpec(_Spec):
 STUDY_MARGINS = {"limit_margin": 0.08726646259971647, "singularity_margin": 0.02, "clearance": 0.005}
 
 
-class PlacementToleranceSpec(_Spec):
+class PlacementToleranceSpec(Spec):
     """How far a bolted vice (or any placement frame) may really sit from where it was planned:
     ``xyz`` (m) on each base axis and ``rpy_deg`` (deg) about each base axis through the frame's
     origin, as +- half-widths. A number alone is ``xyz`` (m)."""
@@ -257,7 +253,7 @@ class PlacementToleranceSpec(_Spec):
     rpy_deg: Annotated[float, Field(ge=0, le=30)] = 1.0
 
 
-class RobustSpec(_Spec):
+class RobustSpec(Spec):
     """The misplacement test of the leading placements (``docs/study.md``, "Robust"): ``samples``
     seeded misplacements within ``placement_tolerance`` per placement, every hole re-optimised at
     each (warm-started from the nominal optima, ``starts`` random starts more, ``refine`` kept);
@@ -271,7 +267,7 @@ class RobustSpec(_Spec):
     refine: Annotated[int, Field(ge=1)] = 2
 
 
-class PlacementRefineSpec(_Spec):
+class PlacementRefineSpec(Spec):
     """Continuous refinement of the vice pose around the best ``cells`` robust grid placements:
     ``x, y`` within ``+- xy_range`` (m; default half the grid step) and the table outline, ``z``
     raised by ``0..z_range`` (m, a riser), yaw within ``+- yaw_range_deg``; objective the robust
@@ -295,7 +291,7 @@ class PlacementRefineSpec(_Spec):
 RECOMMEND_KEYS = ("placement_tolerance", "robust", "refine_placement", "program")
 
 
-class StudySpec(_Spec):
+class StudySpec(Spec):
     """A whole study (see the module docstring). ``placement_tolerance``: how far a workpiece may
     really sit from its planned placement (:class:`PlacementToleranceSpec`); ``robust``: the
     misplacement test of the leading placements; ``refine_placement``: the continuous vice-pose
@@ -360,10 +356,8 @@ class StudySpec(_Spec):
         if "seed" in getattr(self.search, "model_fields_set", ()):
             raise ValueError("search.seed: not used in a study; each target's seed is derived from "
                              "the study's top-level 'seed'")
-        from ..limits import check
-
         with self.limits.active():  # sizes refused before anything is allocated
-            check("targets", count_targets(self.targets), "targets: the study's target count")
+            check_limit("targets", count_targets(self.targets), "targets: the study's target count")
             check_search_limits(self.search, [("task", self.task.stroke)] if self.task.stroke else [])
         return self
 
@@ -396,19 +390,36 @@ def count_targets(sources) -> float:
     return total
 
 
-class Study:
-    """A validated study config with the folder its relative paths are resolved against.
+@dataclass(eq=False)
+class Study(ConfigFile[StudySpec]):
+    """A validated study config with the folder its relative paths are resolved against
+    (:meth:`load`, :meth:`from_dict`: :class:`~stiffopt.configfile.ConfigFile`).
 
     Attributes:
         spec: the :class:`StudySpec`.
         base_dir: the config file's folder.
         source: the config file path (or ``None``).
+        name: the prefix of error messages (the file name).
     """
 
-    def __init__(self, spec: StudySpec, base_dir: Path, source: Path | None = None) -> None:
-        self.spec = spec
-        self.base_dir = Path(base_dir).resolve()
-        self.source = source
+    name: str = "study"
+
+    schema = StudySpec
+    what = "study config"
+    union_tags = TARGET_TYPES
+    union_kind = "target type"
+
+    # a study is one object, compared and hashed by identity (as before it was a dataclass)
+    __eq__ = object.__eq__
+    __hash__ = object.__hash__
+
+    @classmethod
+    def from_dict(cls, data: Any, *, base_dir: str | Path = ".", name: str | None = "study") -> "Study":
+        """Validate a mapping; ``name`` prefixes error messages. (A normalised config, see
+        :meth:`normalised`, is accepted too: its ``_files`` hashes are dropped.)"""
+        if isinstance(data, dict) and "_files" in data:
+            data = {k: v for k, v in data.items() if k != "_files"}
+        return super().from_dict(data, base_dir=base_dir, name=name)
 
     @property
     def metric_names(self) -> list[str]:
@@ -421,11 +432,9 @@ class Study:
         Raises:
             InputError: a seed outside [0, 2^32).
         """
-        from ..errors import InputError
-
         if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
             raise InputError(f"--seed {str(seed)[:40]}: must be an integer in 0..{2**32 - 1}")
-        return Study(self.spec.model_copy(update={"seed": int(seed)}), self.base_dir, self.source)
+        return Study(self.spec.model_copy(update={"seed": int(seed)}), self.base_dir, self.source, self.name)
 
     def normalised(self) -> dict[str, Any]:
         """The config as plain JSON data in canonical form: values equal to their defaults left out
@@ -468,16 +477,7 @@ class Study:
 def study_from_dict(data: Any, *, base_dir: str | Path = ".", name: str = "study") -> Study:
     """Validate a mapping into a :class:`Study`; ``name`` prefixes error messages. (A normalised
     config, see :meth:`Study.normalised`, is accepted too: its ``_files`` hashes are dropped.)"""
-    if isinstance(data, dict) and "_files" in data:
-        data = {k: v for k, v in data.items() if k != "_files"}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{name}: a study config must be a mapping of keys, got "
-                          f"{type(data).__name__}")
-    try:
-        spec = StudySpec.model_validate(data)
-    except ValidationError as exc:
-        raise ConfigError(f"{name}: {format_validation_error(exc, StudySpec, TARGET_TYPES, 'target type')}") from None
-    return Study(spec, Path(base_dir))
+    return Study.from_dict(data, base_dir=base_dir, name=name)
 
 
 def load_study(path: str | Path) -> Study:
@@ -487,7 +487,4 @@ def load_study(path: str | Path) -> Study:
         FileFormatError: missing, empty, binary or malformed YAML.
         ConfigError: schema violations (one line with the field path and suggestions).
     """
-    p = Path(path)
-    study = study_from_dict(read_yaml_file(p, "study config"), base_dir=p.parent, name=p.name)
-    study.source = p
-    return study
+    return Study.load(path)
