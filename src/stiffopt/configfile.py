@@ -256,23 +256,31 @@ class Spec(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
-class Options(Spec):
+class _OptionsMeta(type(BaseModel)):
+    """Calling an :class:`Options` class from Python turns a validation error into an
+    :class:`~stiffopt.errors.InputError`. (The metaclass, not ``__init__``: a model with its own
+    ``__init__`` is validated through it inside other models too, and there a file's error must
+    keep its field path, e.g. ``search.starts``.)"""
+
+    def __call__(cls, *args: Any, **kwargs: Any):
+        try:
+            return super().__call__(*args, **kwargs)
+        except ValidationError as exc:
+            raise InputError(options_error(exc, cls)) from None
+
+
+class Options(Spec, metaclass=_OptionsMeta):
     """A schema Python code also builds from keywords (``SearchOptions(starts=64)``).
 
     The bounds are the schema's own (written once, in the field annotations); a bad keyword
     raises :class:`~stiffopt.errors.InputError` with one line naming the field, the value and what
-    is valid, e.g. ``search option starts: Input should be greater than or equal to 1 (got 0)``.
-    Subclasses set ``_label`` (how the message names the options) and ``_joiner`` (between the
-    label and the field: ``" "`` or ``"."``)."""
+    is valid, e.g. ``search option starts: Input should be greater than or equal to 1 (got 0)``;
+    inside a file the same value is the file's :class:`~stiffopt.errors.ConfigError`
+    (``drill.yaml: search.starts: ...``). Subclasses set ``_label`` (how the message names the
+    options) and ``_joiner`` (between the label and the field: ``" "`` or ``"."``)."""
 
     _label: ClassVar[str] = "option"
     _joiner: ClassVar[str] = " "
-
-    def __init__(self, **data: Any) -> None:
-        try:
-            super().__init__(**data)
-        except ValidationError as exc:
-            raise InputError(options_error(exc, type(self))) from None
 
     def replace(self, **changes: Any):
         """A copy with ``changes`` applied, validated like the constructor (unlike pydantic's
