@@ -47,9 +47,9 @@ def main() -> None:
     rng = np.random.default_rng(0)
     q = vjm.lower + (vjm.upper - vjm.lower) * rng.random((args.n, vjm.n))
     qo = q[: args.oracle_n]
-    from stiffopt import tolerances
+    from stiffopt.process import tolerance
 
-    T_tol = tolerances.cylinder(0.5e-3, 5e-3).matrix  # thesis C.17, TCP axes
+    T_tol = tolerance.cylinder(0.5e-3, 5e-3).matrix  # thesis C.17, TCP axes
     F = np.array([0.0, 0.0, -50.0, 0.0, 0.0, 0.0])
     S = np.diag([0.0, 0.0, 25.0, 0.0, 0.0, 0.0])
 

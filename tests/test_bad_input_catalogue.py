@@ -153,7 +153,8 @@ def test_cli_bad_input(tmp_path, capsys, argv_fn, fragment):
 
 # --------------------------------------------------------------------------------------- API
 def _api_cases():
-    from stiffopt import batch, gchisq, metrics, screw, tolerances
+    from stiffopt import batch, gchisq, metrics, screw
+    from stiffopt.process import tolerance as tolerances
     from stiffopt.process import GaussianWrench
 
     robot = stiffopt.load_robot("iiwa14")
@@ -496,8 +497,8 @@ ISSUE15_API = [
     ("selection-string", lambda r: stiffopt.screw.selection_matrix(["x"]), stiffopt.InputError, "integers in 0..5"),
     ("selection-2-70", lambda r: stiffopt.screw.selection_matrix([2**70]), stiffopt.InputError, "integers in 0..5"),
     ("selection-half", lambda r: stiffopt.screw.selection_matrix([0.5]), stiffopt.InputError, "0.5"),
-    ("cylinder-1e-200", lambda r: stiffopt.tolerances.cylinder(radius=1e-200, length=5e-3), stiffopt.InputError, "range"),
-    ("cylinder-1e308", lambda r: stiffopt.tolerances.cylinder(radius=1e308, length=5e-3), stiffopt.InputError, "range"),
+    ("cylinder-1e-200", lambda r: stiffopt.process.cylinder(radius=1e-200, length=5e-3), stiffopt.InputError, "range"),
+    ("cylinder-1e308", lambda r: stiffopt.process.cylinder(radius=1e308, length=5e-3), stiffopt.InputError, "range"),
     ("search-seed-negative", lambda r: __import__("stiffopt.optimise").optimise.SearchOptions(seed=-1),
      stiffopt.InputError, "seed"),
     ("bootstrap-limit", lambda r: __import__("stiffopt.identify.validation").identify.validation.spearman(
@@ -512,7 +513,6 @@ def test_api_issue15_cases(fn, exc, fragment):
     import stiffopt.gchisq  # noqa: F401
     import stiffopt.process  # noqa: F401
     import stiffopt.screw  # noqa: F401
-    import stiffopt.tolerances  # noqa: F401
 
     robot = stiffopt.load_robot("iiwa14")
     test_api_bad_input(lambda: fn(robot), exc, fragment)

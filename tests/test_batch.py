@@ -82,7 +82,8 @@ def test_bad_input(drill):
 
 
 def test_tolerance_metric_plugin_fast_path_equals_generic_path(drill):
-    from stiffopt import metrics, tolerances
+    from stiffopt import metrics
+    from stiffopt.process import tolerance as tolerances
     from stiffopt.metrics.base import Metric
     from stiffopt.process import FixedWrench, Process
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import yaml
 
-from stiffopt import metrics, plugins, tolerances
+from stiffopt import metrics, plugins
+from stiffopt.process import tolerance as tolerances
 from stiffopt.cli import main
 from stiffopt.cli.metrics_cmds import build_process
 from stiffopt.geometry import translation

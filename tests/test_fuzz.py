@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import array_shapes, arrays
 
 import stiffopt
-from stiffopt import gchisq, metrics, tolerances
+from stiffopt import gchisq, metrics
+from stiffopt.process import tolerance as tolerances
 from stiffopt.config import task_file_from_dict
 from stiffopt.study.config import study_from_dict
 

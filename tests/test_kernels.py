@@ -80,7 +80,7 @@ def test_fast_sine_cosine_beyond_a_turn_and_for_huge_angles(drill):
 
 def test_single_configuration_public_calls_equal_the_oracle(drill):
     from stiffopt import metrics
-    from stiffopt.tolerances import cylinder
+    from stiffopt.process import cylinder
 
     q = random_q(drill, 1, seed=9)[0]
     _, J, Jt = _oracle(drill, q)

@@ -9,7 +9,8 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.stats import norm
 
-from stiffopt import metrics, screw, tolerances
+from stiffopt import metrics, screw
+from stiffopt.process import tolerance as tolerances
 from stiffopt.errors import IncompatibleError, InputError, ShapeError, UnknownNameError
 from stiffopt.geometry import invert_pose, pose_from_xyz_rpy, translation
 from stiffopt.process import DirectionWrench, FixedWrench, Process, drilling

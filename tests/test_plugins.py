@@ -52,7 +52,7 @@ def test_importing_stiffopt_does_not_scan_entry_points():
         calls = []
         real = metadata.entry_points
         metadata.entry_points = lambda *a, **k: calls.append(k) or real(*a, **k)
-        import stiffopt, stiffopt.metrics, stiffopt.process, stiffopt.tolerances, stiffopt.testing, stiffopt.plugins
+        import stiffopt, stiffopt.metrics, stiffopt.process, stiffopt.testing, stiffopt.plugins
         assert not calls, calls
         stiffopt.metrics.metric_names()
         assert calls, "first lookup must scan"

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 import stiffopt
-from stiffopt import gchisq, tolerances
+from stiffopt import gchisq
+from stiffopt.process import tolerance as tolerances
 from stiffopt.geometry import pose_from_xyz_rpy
 from stiffopt.process import FixedWrench, GaussianWrench, Process
 

@@ -177,7 +177,8 @@ def test_nothing_compiles_after_warmup_whatever_the_array_flags(tmp_path):
 
     script = r'''
 import numpy as np, stiffopt
-from stiffopt import _kernels, batch, metrics, tolerances
+from stiffopt import _kernels, batch, metrics
+from stiffopt.process import tolerance as tolerances
 from stiffopt.stiffness import ExtendedVJM
 from stiffopt._kernels import extended as _extended_kernels
 
@@ -246,7 +247,7 @@ def test_hostile_review_findings_stay_fixed(robot):
     """Found by a differential review of the single-call paths against the previous release."""
     import dataclasses
 
-    from stiffopt import tolerances
+    from stiffopt.process import tolerance as tolerances
     from stiffopt.robot import Robot
 
     q = robot.display_q.copy()
@@ -316,7 +317,7 @@ def test_the_sparse_quadratic_form_equals_the_dense_one_and_still_catches_nan(ro
     sparse, a dense and a non-symmetric T, and a NaN/inf in C where the wrench or T is zero is
     still an error (never a finite m)."""
     from stiffopt import _kernels as K
-    from stiffopt import tolerances
+    from stiffopt.process import tolerance as tolerances
 
     rng = np.random.default_rng(5)
     C = robot.compliance(_qs(robot, 40, seed=9), axes="tcp")

@@ -245,7 +245,7 @@ def test_fast_paths_equal_the_numpy_oracle(tool_iiwa, ext_iiwa, extended):
     close(robot.deflection(qs, F, check=False), Cb @ F)
     close(robot.deflection(qs, F, axes="tcp", check=False), Ct @ F)
     close(robot.element_deflections(qs, F, check=False).tcp, Cb @ F)
-    T = stiffopt.tolerances.cylinder(0.5e-3, 5e-3).matrix
+    T = stiffopt.process.cylinder(0.5e-3, 5e-3).matrix
     dX = Ct @ F
     m_ref = np.sqrt(np.einsum("ni,ij,nj->n", dX, T, dX))
     np.testing.assert_allclose(batch.tolerance_metric(robot, qs, T, F), m_ref, rtol=1e-12)
@@ -260,7 +260,7 @@ def test_fast_paths_equal_the_numpy_oracle(tool_iiwa, ext_iiwa, extended):
 def test_numpy_path_without_numba_equals_the_compiled_one(ext_iiwa, monkeypatch):
     qs = random_q(ext_iiwa, 9, seed=4)
     F = np.array([5.0, 0.0, -40.0, 0.0, 0.3, 0.0])
-    T = stiffopt.tolerances.cylinder(0.5e-3, 5e-3).matrix
+    T = stiffopt.process.cylinder(0.5e-3, 5e-3).matrix
     fast = (ext_iiwa.compliance(qs), batch.tolerance_metric(ext_iiwa, qs, T, F))
     monkeypatch.setenv("STIFFOPT_NO_NUMBA", "1")
     slow = (ext_iiwa.compliance(qs), batch.tolerance_metric(ext_iiwa, qs, T, F))
@@ -462,7 +462,7 @@ def test_duck_typed_models_get_the_whole_interface(tool_iiwa):
     r = tool_iiwa.with_stiffness_model(Duck())
     assert isinstance(r.stiffness_model, StiffnessModel) and r.stiffness_model.name == "duck"
     q = random_q(tool_iiwa, 2, seed=1)
-    T = stiffopt.tolerances.cylinder(0.5e-3, 5e-3).matrix
+    T = stiffopt.process.cylinder(0.5e-3, 5e-3).matrix
     F = np.array([0, 0, -50.0, 0, 0, 0])
     np.testing.assert_allclose(batch.tolerance_metric(r, q, T, F), 2 * batch.tolerance_metric(tool_iiwa, q, T, F),
                                rtol=1e-12)
@@ -569,7 +569,7 @@ def test_random_extended_models_compiled_equal_numpy(tool_iiwa, links, section, 
     Ct = compliance_numpy(robot.chain, robot.joint_compliance, model.bind(robot), qs, True)
     np.testing.assert_allclose(robot.compliance(qs, axes="tcp", check=False), Ct, rtol=0, atol=1e-12 * np.abs(Ct).max())
     F = np.array([10.0, -5.0, -50.0, 0.5, 0.0, -0.2])
-    T = stiffopt.tolerances.cylinder(0.5e-3, 5e-3).matrix
+    T = stiffopt.process.cylinder(0.5e-3, 5e-3).matrix
     dX = Ct @ F
     np.testing.assert_allclose(batch.tolerance_metric(robot, qs, T, F),
                                np.sqrt(np.einsum("ni,ij,nj->n", dX, T, dX)), rtol=1e-12)

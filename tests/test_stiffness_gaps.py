@@ -80,7 +80,7 @@ def test_cli_compliance_and_evaluate_take_a_stiffness_model(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     from stiffopt.process import FixedWrench, Process
 
-    proc = Process(tolerance=stiffopt.tolerances.cylinder(radius=0.5e-3, length=5e-3),
+    proc = Process(tolerance=stiffopt.process.cylinder(radius=0.5e-3, length=5e-3),
                    wrench=FixedWrench(force=[0, 0, -50], moment=[0, 0, 0]))
     m = float(stiffopt.metrics.get_metric("tolerance").evaluate(robot, q, proc))
     assert out["configurations"][0]["metrics"]["tolerance"] == pytest.approx(m, rel=1e-9)

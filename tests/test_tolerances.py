@@ -6,7 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from stiffopt import screw, tolerances
+from stiffopt import screw
+from stiffopt.process import tolerance as tolerances
 from stiffopt.errors import ConfigError, IncompatibleError, InputError, ShapeError, StiffoptError
 from stiffopt.geometry import invert_pose, pose_from_xyz_rpy, rotation_from_rpy, translation
 from stiffopt.process import (
@@ -320,3 +321,27 @@ def test_direction_wrench_spec_round_trip_keeps_its_frame():
     back = Process.from_spec(Process(None, u).to_spec()).wrench
     np.testing.assert_allclose(back.direction, u.direction, atol=1e-15)
     assert back.magnitude == 1.0
+
+
+def test_the_tolerances_alias_is_deprecated_and_names_the_importer():
+    """``stiffopt.tolerances`` (issue 21): importing it warns once, naming ``stiffopt.process`` and
+    pointing at the importing line (not at stiffopt or importlib); the objects are the same."""
+    import importlib
+    import sys
+    import warnings
+
+    import stiffopt
+    from stiffopt import process
+
+    for how in ("import", "attribute"):
+        sys.modules.pop("stiffopt.tolerances", None)
+        stiffopt.__dict__.pop("tolerances", None)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            mod = importlib.import_module("stiffopt.tolerances") if how == "import" else stiffopt.tolerances
+        dep = [w for w in caught if issubclass(w.category, DeprecationWarning)]
+        assert len(dep) == 1, (how, [str(w.message) for w in caught])
+        assert "stiffopt.process" in str(dep[0].message)
+        assert dep[0].filename == __file__, (how, dep[0].filename)
+        assert mod.cylinder is process.cylinder and mod.Tolerance is process.Tolerance
+        assert sorted(mod.__all__) == sorted(n for n in mod.__all__ if getattr(process, n) is getattr(mod, n))

@@ -2,7 +2,7 @@
 
 ``C``, ``T`` and the wrench must be expressed at the same point in the same axes (the metric
 classes use the TCP point in TCP axes). All functions are batched: ``C`` (..., 6, 6), ``T`` (6, 6)
-or (..., 6, 6) (a :class:`stiffopt.tolerances.Tolerance` is accepted), wrenches (6,) or (..., 6),
+or (..., 6, 6) (a :class:`stiffopt.process.Tolerance` is accepted), wrenches (6,) or (..., 6),
 covariances (6, 6) or (..., 6, 6); leading dimensions broadcast.
 """
 

@@ -30,11 +30,11 @@ def cylinder_tolerance_matrix(radius: float = 0.5e-3, length: float = 5e-3) -> n
     """Drilling (cylinder) tolerance ``T`` (6, 6) at the TCP in TCP axes, thesis eq. C.17.
 
     The tip and a point ``length`` up the tool axis may move laterally by at most ``radius`` (m).
-    Built by :func:`stiffopt.tolerances.cylinder`. Units 1/m^2, 1/(m rad), 1/rad^2.
+    Built by :func:`stiffopt.process.cylinder`. Units 1/m^2, 1/(m rad), 1/rad^2.
     """
-    from .. import tolerances
+    from ..process import tolerance
 
-    return np.asarray(tolerances.cylinder(radius=float(radius), length=float(length)).matrix,
+    return np.asarray(tolerance.cylinder(radius=float(radius), length=float(length)).matrix,
                       dtype=float)
 
 
