@@ -26,6 +26,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import kinematics as kin
+
 if TYPE_CHECKING:
     from ..robot import Robot
 
@@ -126,8 +128,6 @@ def branch_joints(robot: "Robot", samples: int = 6, seed: int = 12345, grid: int
     search and snapped to 0 or +-pi/2 within 1e-6 rad."""
     if robot in _CACHE:
         return _CACHE[robot]
-    from .. import kinematics as kin
-
     rng = np.random.default_rng(seed)
     n = robot.n
     lo = np.where(np.isfinite(robot.lower), robot.lower, -np.pi)

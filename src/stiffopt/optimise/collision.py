@@ -43,8 +43,9 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import FileFormatError, InputError, ShapeError, UnknownNameError, suggest
+from ..errors import ConfigError, FileFormatError, InputError, ShapeError, UnknownNameError, suggest
 from ..geometry import check_pose, frame_from_z_axis, pose
+from ..meshfile import load_mesh
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -130,8 +131,6 @@ class Obstacle:
     def mesh(cls, source, T_base_obstacle: ArrayLike | None = None, scale: float = 1.0, **kw) -> "Obstacle":
         """Triangle mesh from a file (STL/OBJ/PLY..., via trimesh) or a ``trimesh.Trimesh``."""
         if isinstance(source, (str, Path)):
-            from ..meshfile import load_mesh
-
             p = Path(source)
             m = load_mesh(p, "mesh file")
             kw.setdefault("name", p.stem)
@@ -325,8 +324,6 @@ class CollisionChecker:
 
         self.unchecked_links: tuple[str, ...] = tuple(getattr(robot, "unchecked_links", ()))
         if strict and self.unchecked_links:
-            from ..errors import ConfigError
-
             raise ConfigError(
                 f"strict collision checking: {robot.name} has links without collision geometry "
                 f"(meshes not found): {', '.join(self.unchecked_links)}; give the package folders "

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
 from ..geometry import quat_from_rotation
+from ..kinematics import use_compiled
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -184,8 +185,6 @@ class NumericIK(IKSolver):
     def _use_compiled(self) -> bool:
         if self.compiled is not None:
             return bool(self.compiled)
-        from ..kinematics import use_compiled
-
         return use_compiled()
 
     def solve_task(self, robot: "Robot", T_targets: Array, seeds: Array, *,

@@ -40,8 +40,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError, SingularityError
+from .. import kinematics as kin
+from ..errors import IncompatibleError, InputError, SingularityError
+from ..metrics.base import Metric
 from .branches import branch_label, branch_names, cluster, distance
+from .collision import CollisionChecker
 from .ik import NumericIK, joint_bounds, task_residual
 from .result import OptimiseResult, Solution, StrokeResult
 from .options import SEED_LIMIT, SearchOptions
@@ -129,8 +132,6 @@ def _direct_value(robot, metric, process):
     """``q (B, n) -> value (B,)`` equal to ``metric.evaluate(robot, q, process, check=False)``, the
     process validated once: the metric's :meth:`~stiffopt.metrics.base.Metric.prepare` (through the
     stiffness model's prepared path); None for duck-typed metrics and where there is none."""
-    from ..metrics.base import Metric
-
     if not isinstance(metric, Metric):
         return None
     return metric.prepare(robot, process)
@@ -152,8 +153,6 @@ class _Problem:
         self.proj = NumericIK(max_iter=12, tol_pos=1e-9, tol_rot=1e-8, max_step=0.2)
 
     def jacobian_rows(self, q: Array, T_c: Array) -> Array:
-        from .. import kinematics as kin
-
         if kin.use_compiled():  # FK, Jacobian and residual in one compiled pass
             _, Jr = kin.kernels().task_rows(self.robot.chain, q, T_c, free_rotation=self.free_rotation,
                                             axial=self.axial)
@@ -182,8 +181,6 @@ class _Problem:
         return self.sigma_min(q, T_c) >= margin
 
     def _fast_sigma(self) -> bool:
-        from .. import kinematics as kin
-
         if not (kin.use_compiled() and hasattr(self.robot, "chain")):
             return False
         from .._kernels.refine import HAVE_NUMBA
@@ -266,8 +263,6 @@ def _refine(prob: _Problem, ev: _Evaluator, checker, opts: SearchOptions, q: Arr
 
 def _compiled_refine(prob: _Problem) -> bool:
     """The compiled refinement steps apply: numba in use, a kinematic chain, d in (1, 2)."""
-    from .. import kinematics as kin
-
     if not (kin.use_compiled() and hasattr(prob.robot, "chain")):
         return False
     from .._kernels.refine import HAVE_NUMBA, SUPPORTED_D
@@ -387,8 +382,6 @@ def _accept(checker, opts: SearchOptions, stats: dict, A: Array, q: Array, c: Ar
 def _make_checker(robot, obstacles, opts: SearchOptions):
     if not obstacles and not opts.self_collision and opts.tool_radius is None and opts.tool_mesh is None:
         return None
-    from .collision import CollisionChecker
-
     return CollisionChecker(robot, obstacles, self_collision=opts.self_collision,
                             tool_radius=opts.tool_radius, tip_allowance=opts.tip_allowance,
                             tool_mesh=opts.tool_mesh, strict=opts.strict_collision)
@@ -554,8 +547,6 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
     _check_task(robot, task)
     metric.check_compatible(robot, process)
     if getattr(metric, "scalar", True) is False:
-        from ..errors import IncompatibleError
-
         raise IncompatibleError(f"metric {getattr(metric, 'name', metric)!r} is a report, not a scalar; "
                                 "it has no cost to optimise")
     if checker is None:

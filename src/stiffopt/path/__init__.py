@@ -9,6 +9,7 @@ and the exports in :mod:`stiffopt.path.export`.
 
 from __future__ import annotations
 
+from ..optimise.search import _make_checker
 from .certificate import Certificate, Limit
 from .frame_metric import PathFrameMetric
 from .graph import exhaustive_layers, solve_layers
@@ -26,8 +27,6 @@ def toolpath_from_setup(setup: PathSetup, checker=None) -> Toolpath:
     """The :class:`Toolpath` of a built path file (collision checker from its obstacles and search
     settings unless given)."""
     if checker is None:
-        from ..optimise.search import _make_checker
-
         checker = _make_checker(setup.robot, setup.obstacles, setup.options)
     p = setup.path
     return Toolpath(setup.robot, setup.tasks, setup.metric, setup.processes, kind=p.kind,

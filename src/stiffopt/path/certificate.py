@@ -23,6 +23,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from ..optimise.branches import branch_label, branch_names
+
 __all__ = ["Limit", "Certificate", "certify"]
 
 Array = NDArray[np.float64]
@@ -97,8 +99,6 @@ def certify(tp, Q: Array, cost: Array, cont: NDArray[np.bool_], best_cost: Array
         free_objective: the graph's objective (metric unit) when reconfigurations are free, or
             None when not computed (the path has no reconfiguration).
     """
-    from ..optimise.branches import branch_label, branch_names
-
     kind = tp.objective
     gap = _gap(objective, lower_bound)
     if gap <= OPTIMAL_GAP:

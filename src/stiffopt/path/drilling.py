@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..optimise import NumericIK
+from ..optimise.search import evaluate_strokes
 
 __all__ = ["HolePoint", "TRANSFER_RESOLUTION", "RETRACT_STEP", "retract_line", "transfer_samples", "hole_points"]
 
@@ -113,8 +114,6 @@ def transfer_samples(Ra: Array, Rb: Array, resolution: float = TRANSFER_RESOLUTI
 def hole_points(tp, i: int, q: Array) -> list[HolePoint]:
     """The exported points of hole i from its configuration q (n,): approach (retract point down
     to the stroke start), feed (the stroke, or the entry point alone), retract (back up)."""
-    from ..optimise.search import evaluate_strokes
-
     q = np.asarray(q, float)
     task = tp.tasks[i]
     T0 = tp.robot.fk(q[None], check=False)[0]

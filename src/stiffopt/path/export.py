@@ -44,7 +44,11 @@ import numpy as np
 import yaml
 
 from ..errors import FileFormatError, InputError
-from ..fileio import ensure_dir, write_text
+from ..fileio import check_may_write, ensure_dir, write_text
+from ..gravity import compensate, process_wrench
+from ..metrics.toleranced import tolerance as tol_metric
+from .drilling import HolePoint, hole_points
+from .frame_metric import PathFrameMetric
 from .plan import PathResult
 from .problem import Toolpath
 from .waypoints import path_length
@@ -65,8 +69,6 @@ def check_outputs(out_dir: str | Path) -> None:
     Raises:
         OutputError: one line naming the folder or the file.
     """
-    from ..fileio import check_may_write
-
     out = ensure_dir(out_dir, "--out folder")
     for name in OUTPUT_NAMES:
         check_may_write(out / name)
@@ -151,9 +153,6 @@ def read_reconfigurations(path: str | Path) -> list[dict[str, int]]:
 def within_tolerance(tp: Toolpath, q) -> np.ndarray:
     """(W,) 1.0 / 0.0 where the mean-wrench deflection is inside the tolerance, NaN without a
     tolerance or wrench (compliance in path axes for milling, TCP axes for drilling)."""
-    from ..metrics.toleranced import tolerance as tol_metric
-    from .frame_metric import PathFrameMetric
-
     q = np.asarray(q, float)
     out = np.full(q.shape[0], np.nan)
     for i, p in enumerate(tp.processes):
@@ -219,8 +218,6 @@ def trajectory_points(tp: Toolpath, res: PathResult) -> list:
     """Every point of the executed motion as :class:`~stiffopt.path.drilling.HolePoint` records:
     milling, one per waypoint (phase "path"); drilling, per hole the approach from the retract
     point, the feed stroke and the retract back up (:func:`~stiffopt.path.drilling.hole_points`)."""
-    from .drilling import HolePoint, hole_points
-
     if tp.kind == "drilling":
         return [p for i in range(tp.W) for p in hole_points(tp, i, res.q[i])]
     return [HolePoint(i, "path", 0.0, tp.T[i, :3, 3], res.q[i], float(res.metric[i])) for i in range(tp.W)]
@@ -230,8 +227,6 @@ def compensate_points(tp: Toolpath, pts: list, spec) -> "Any":
     """The :class:`~stiffopt.gravity.Compensation` of every trajectory point (``compensate:`` of
     the path file, ``spec.gravity`` / ``spec.process``): gravity at every point, the waypoint's mean
     process wrench (TCP axes) where the tool is in the material (milling points, drilling feed)."""
-    from ..gravity import compensate, process_wrench
-
     Q = np.array([p.q for p in pts])
     F = None
     if spec.process:
@@ -248,8 +243,6 @@ def with_reconfigurations(tp: Toolpath, res: PathResult, pts: list) -> tuple[lis
     per reconfiguration ``(after_waypoint, start point index, end point index)``: the last point
     of waypoint ``after`` (drilling: its retract point) and the first of the next one. Inner
     points of the motion get phase ``reconfiguration`` and the next waypoint's index."""
-    from .drilling import HolePoint
-
     by_after = {r.after: r for r in res.reconfigurations}
     out: list = []
     spans = []

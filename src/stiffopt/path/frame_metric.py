@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..metrics.base import as_process
 from ..screw import frame_change
 
 __all__ = ["PathFrameMetric"]
@@ -57,8 +58,6 @@ class PathFrameMetric:
 
     def evaluate(self, robot, q: ArrayLike, process: Any = None, *, check: bool = True) -> Array:
         """Metric values (B,) with the process in path-frame axes."""
-        from ..metrics.base import as_process
-
         q = np.atleast_2d(np.asarray(q, float))
         if q.shape[0] == 0:
             return np.empty(0)

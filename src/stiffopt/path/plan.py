@@ -30,12 +30,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from ..errors import UnreachableError
 from .certificate import Certificate, certify
 from .graph import solve_layers
 from .minimax import minimax_refine
 from .problem import Toolpath
-from .refine import refine_path
-from .sampling import naive_path, sample_waypoints
+from .reconfigure import plan_reconfiguration_motions
+from .refine import joined, refine_path
+from .sampling import branch_codes, naive_path, pursuit_chain, sample_waypoints
 
 __all__ = ["PathResult", "Reconfiguration", "PathGraph", "build_graph", "solve_graph", "plan_path"]
 
@@ -165,9 +167,6 @@ def _pursuit_starts(tp: Toolpath, g: "PathGraph", Q: Array, c: Array, cont: NDAr
     branch; the ``PURSUIT_STARTS`` chains with the lowest worst cost (not above ``PURSUIT_REACH``
     times the path's) are refined by the minimax and the best path kept (only continuous,
     collision-free chains are used)."""
-    from .refine import joined
-    from .sampling import branch_codes, pursuit_chain
-
     W = tp.W
     if np.any(~cont):
         return Q, c, cont
@@ -264,8 +263,6 @@ def solve_graph(tp: Toolpath, g: PathGraph, max_rounds: int = 50) -> tuple[list[
     Raises:
         UnreachableError: every configuration sequence has a colliding or infeasible node.
     """
-    from ..errors import UnreachableError
-
     W = tp.W
     rounds = 0
     while True:
@@ -339,8 +336,6 @@ def plan_path(tp: Toolpath, *, samples: int = 24, refine_iters: int = 15, seed: 
     recs = [Reconfiguration(int(i), float(steps[i]), tp.step_reason(i, Q[i], Q[i + 1]) or "no continuous join found")
             for i in np.flatnonzero(~cont)]
     if recs and plan_reconfigurations:
-        from .reconfigure import plan_reconfiguration_motions
-
         recs = plan_reconfiguration_motions(tp, Q, recs, seed=tp.options.seed if seed is None else seed)
     t4 = time.perf_counter()
     to_val = tp.metric.cost_from_value

@@ -27,6 +27,7 @@ from ..errors import InputError
 from ..optimise import NumericIK, SearchOptions, Task
 from ..optimise.ik import joint_bounds, task_residual
 from ..optimise.search import evaluate_strokes
+from .drilling import retract_line, transfer_samples
 from .frame_metric import PathFrameMetric
 from .waypoints import segment_deviation
 
@@ -208,8 +209,6 @@ class Toolpath:
     def retract_configs(self, Q: Array) -> tuple[Array, NDArray[np.bool_], list[str]]:
         """Drilling: the retract configurations (B, n) rad of hole configurations Q (B, n), whether
         the approach/retract line is feasible and collision free (B,), and why not (cached per q)."""
-        from .drilling import retract_line
-
         Q = np.atleast_2d(np.asarray(Q, float))
         keys = [q.tobytes() for q in Q]
         todo = [b for b, k in enumerate(keys) if k not in self._retract_cache]
@@ -232,8 +231,6 @@ class Toolpath:
         """Drilling (P,): the straight joint-space transfer from the retract configuration of
         hole configuration Qa[p] to that of Qb[p] (next hole) is collision free, both
         approach/retract lines included."""
-        from .drilling import transfer_samples
-
         Ra, oka, _ = self.retract_configs(Qa)
         Rb, okb, _ = self.retract_configs(Qb)
         ok = oka & okb

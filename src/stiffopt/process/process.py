@@ -22,7 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, InputError, StiffoptError
+from ..errors import ConfigError, InputError, StiffoptError, suggest
+from ..geometry import check_pose, pose_from_xyz_rpy, rotation_from_rpy
+from ..plugins import PROCESSES
 from . import tolerance as tol
 from .tolerance import Tolerance
 from .wrench import DirectionWrench, FixedWrench, GaussianWrench, WrenchModel
@@ -147,8 +149,6 @@ def _coerce(v: Any) -> Any:
 
 
 def _pose_from_spec(at: Any, path: str) -> np.ndarray:
-    from ..geometry import pose_from_xyz_rpy
-
     if isinstance(at, Mapping):
         extra = sorted(set(at) - {"xyz", "rpy"})
         if extra:
@@ -162,8 +162,6 @@ def _pose_from_spec(at: Any, path: str) -> np.ndarray:
     a = np.asarray(at, dtype=float) if isinstance(at, (list, tuple)) else None
     if a is None or a.shape != (4, 4):
         raise ConfigError(f"{path}: must be {{xyz: [x, y, z], rpy: [r, p, y]}} or a 4x4 pose, got {at!r}")
-    from ..geometry import check_pose
-
     try:
         return check_pose(a, path)
     except StiffoptError as exc:
@@ -207,8 +205,6 @@ def tolerance_from_spec(spec: Any, path: str = "tolerance") -> Tolerance:
     spec = _coerce(dict(spec))
     kind = spec["type"]
     if not isinstance(kind, str) or kind not in _TOL_FIELDS:
-        from ..errors import suggest
-
         raise ConfigError(f"{path}.type: {suggest('tolerance type', str(kind), list(_TOL_FIELDS))}")
     _check_fields(spec, path, kind, *_TOL_FIELDS[kind])
     try:
@@ -221,8 +217,6 @@ def tolerance_from_spec(spec: Any, path: str = "tolerance") -> Tolerance:
         elif kind == "ellipsoid":
             R = None
             if "rpy" in spec:
-                from ..geometry import rotation_from_rpy
-
                 R = rotation_from_rpy(np.asarray(spec["rpy"], dtype=float))
             T = tol.ellipsoid(spec["semi_axes"], R)
         else:
@@ -250,8 +244,6 @@ def wrench_from_spec(spec: Any, path: str = "wrench") -> WrenchModel:
     spec = _coerce(dict(spec))
     kind = spec["type"]
     if not isinstance(kind, str) or kind not in _WRENCH_FIELDS:
-        from ..errors import suggest
-
         raise ConfigError(f"{path}.type: {suggest('wrench type', str(kind), list(_WRENCH_FIELDS))}")
     _check_fields(spec, path, kind, *_WRENCH_FIELDS[kind])
     pose = _pose_from_spec(spec["at"], f"{path}.at") if "at" in spec else None
@@ -277,8 +269,6 @@ def wrench_from_spec(spec: Any, path: str = "wrench") -> WrenchModel:
 
 
 def _from_plugin(spec: dict, path: str) -> Process:
-    from ..plugins import PROCESSES
-
     name = spec.pop("type")
     try:
         factory = PROCESSES.get(str(name))

@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
-from ..screw import frame_change
+from ..geometry import check_pose
+from ..screw import frame_change, transform_tolerance_by_pose
 
 __all__ = [
     "Tolerance",
@@ -191,10 +192,6 @@ class Tolerance:
         Returns:
             a new :class:`Tolerance` with the same ``m`` for every rigid displacement.
         """
-        from ..screw import transform_tolerance_by_pose
-
-        from ..geometry import check_pose
-
         T = check_pose(T_C_D, "T_C_D")  # a rigid transform: scaling would change the tolerance
         M = transform_tolerance_by_pose(self.matrix, T)
         return Tolerance(M, frame, f"({self.description}) moved by a pose")

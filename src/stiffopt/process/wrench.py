@@ -19,6 +19,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
+from ..geometry import check_pose, invert_pose
+from ..screw import wrench_transform_from_pose
 
 __all__ = ["WrenchModel", "FixedWrench", "DirectionWrench", "GaussianWrench", "WrenchKind",
            "check_covariance"]
@@ -48,8 +50,6 @@ MAX_WRENCH = 1e9
 
 
 def _pose(T: ArrayLike | None, name: str = "pose (T_tcp_W)") -> Array:
-    from ..geometry import check_pose
-
     try:
         return check_pose(T, name)
     except (TypeError, ValueError) as exc:
@@ -84,9 +84,6 @@ def check_covariance(cov: ArrayLike, name: str = "cov") -> Array:
 
 def _to_tcp(pose: Array) -> Array:
     """``wH`` taking a wrench at the origin of W in W axes to the TCP in TCP axes; (6, 6)."""
-    from ..geometry import invert_pose
-    from ..screw import wrench_transform_from_pose
-
     # wrench_transform_from_pose(T_C_D) maps origin-of-C/C-axes to origin-of-D/D-axes: C = W, D = tcp
     return wrench_transform_from_pose(invert_pose(pose))
 
