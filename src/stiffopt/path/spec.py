@@ -42,12 +42,22 @@ from ..process import Process
 from ..process.process import wrench_from_spec
 from .waypoints import feed_directions
 
-__all__ = ["WaypointSpec", "PathSpec", "PathFileSpec", "PathFile", "PathSetup", "load_path_file",
+__all__ = ["WaypointSpec", "PathSpec", "JointStep", "Retract", "FeedRate", "VelocityScale", "PathSamples",
+           "PathRefineIters", "ReconfigurationCost", "PathFileSpec", "PathFile", "PathSetup", "load_path_file",
            "path_file_from_dict", "read_waypoint_csv", "read_waypoints", "waypoint_task_specs",
            "waypoint_processes"]
 
 Vec3 = tuple[float, float, float]
 PosFloat = Annotated[float, Field(gt=0)]
+#: the bounds of the path-motion settings, written once (the path file's ``path:`` and a study's
+#: ``program:`` use them with their own defaults)
+JointStep = Annotated[float, Field(gt=0, le=np.pi)]  # rad, every joint: a larger step constrains nothing
+Retract = Annotated[float, Field(ge=0, le=1.0)]  # m above each hole
+FeedRate = PosFloat  # m/s TCP speed
+VelocityScale = Annotated[float, Field(gt=0, le=1)]  # fraction of the URDF joint velocity limits
+PathSamples = Annotated[StrictInt, Field(ge=1, le=1000)]  # configurations kept per waypoint
+PathRefineIters = Annotated[StrictInt, Field(ge=0, le=1000)]
+ReconfigurationCost = Annotated[float, Field(ge=0)] | None  # metric cost units; None: fewest first
 CSV_COLUMNS = ("x", "y", "z", "ax", "ay", "az")
 MAX_WAYPOINTS = 100_000
 MAX_CSV_BYTES = 64 * 2**20
@@ -113,16 +123,16 @@ class PathSpec(Spec):
                                Annotated[WaypointCSV, Tag("CSV")]],
                          Discriminator(lambda v: "CSV" if isinstance(v, (dict, WaypointCSV)) else "List")]
     free_rotation: bool = True
-    max_joint_step: Annotated[float, Field(gt=0, le=np.pi)] = 0.05
+    max_joint_step: JointStep = 0.05
     deviation: PosFloat = 1e-4
     axis_deviation: PosFloat = 0.01
-    samples: Annotated[StrictInt, Field(ge=1, le=1000)] = 24
-    refine_iters: Annotated[StrictInt, Field(ge=0, le=1000)] = 15
-    feed_rate: PosFloat = 0.01
-    velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
+    samples: PathSamples = 24
+    refine_iters: PathRefineIters = 15
+    feed_rate: FeedRate = 0.01
+    velocity_scale: VelocityScale = 1.0
     stroke: Stroke | None = None
-    reconfiguration_cost: Annotated[float, Field(ge=0)] | None = None
-    retract: Annotated[float, Field(ge=0, le=1.0)] = 0.01
+    reconfiguration_cost: ReconfigurationCost = None
+    retract: Retract = 0.01
 
     @model_validator(mode="after")
     def _check(self):

@@ -47,7 +47,8 @@ from ..config import (CompensateSpec, LimitsSpec, MetricSpec, Name, ObstacleSpec
 from ..configfile import ConfigFile, Spec, format_validation_error
 from ..errors import FileFormatError, InputError
 from ..optimise.task import Stroke
-from ..path.spec import PathSpec
+from ..path.spec import (FeedRate, JointStep, PathRefineIters, PathSamples, PathSpec, ReconfigurationCost, Retract,
+                         VelocityScale)
 
 __all__ = ["StudySpec", "Study", "load_study", "study_from_dict", "format_validation_error"]
 
@@ -227,13 +228,13 @@ class ProgramSpec(Spec):
     ``reconfiguration_cost`` (None: the fewest reconfigurations first). ``enabled: false`` skips it."""
 
     enabled: bool = True
-    max_joint_step: Annotated[float, Field(gt=0, le=math.pi)] = 0.2
-    retract: Annotated[float, Field(ge=0, le=1.0)] = 0.01
-    feed_rate: Annotated[float, Field(gt=0)] = 0.05
-    velocity_scale: Annotated[float, Field(gt=0, le=1)] = 1.0
-    samples: Annotated[int, Field(ge=1, le=1000)] = 24
-    refine_iters: Annotated[int, Field(ge=0, le=1000)] = 15
-    reconfiguration_cost: Annotated[float, Field(ge=0)] | None = None
+    max_joint_step: JointStep = 0.2
+    retract: Retract = 0.01
+    feed_rate: FeedRate = 0.05
+    velocity_scale: VelocityScale = 1.0
+    samples: PathSamples = 24
+    refine_iters: PathRefineIters = 15
+    reconfiguration_cost: ReconfigurationCost = None
 
 
 #: the margins every optimum of a study keeps unless its ``search:`` says otherwise (search
