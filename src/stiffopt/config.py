@@ -368,10 +368,7 @@ class TaskSpec(Spec):
             raise ValueError("axis must be non-zero")
         if self.x_axis is not None and self.axis is None:
             raise ValueError("x_axis is a hint for 'axis'; with 'rpy' the orientation is already complete")
-        if self.axial_offset[0] > self.axial_offset[1]:
-            raise ValueError(f"axial_offset {list(self.axial_offset)} must be [lo, hi] with lo <= hi")
-        if self.allowed_rotations is not None and self.free_rotation:
-            raise ValueError("allowed_rotations needs free_rotation: false")
+        self.build()  # the Task's own checks (axial_offset, allowed_rotations; an InputError is a ValueError)
         return self
 
     def build(self):

@@ -33,7 +33,7 @@ import numpy as np
 from pydantic import Discriminator, Field, StrictInt, Tag, ValidationError, model_validator
 
 from ..config import (CompensateSpec, MetricSpec, ObstacleSpec, ProcessSpec, RobotSpec, SearchSpec, TaskFile, TaskFileSpec,
-                      TaskSpec)
+                      TaskSetup, TaskSpec)
 from ..configfile import ConfigFile, Spec, format_validation_error, resolve_path
 from ..errors import ConfigError, FileFormatError, StiffoptError
 from ..fileio import check_input_file, note_input, os_reason
@@ -236,17 +236,11 @@ def read_waypoints(path: PathSpec, base_dir: str | Path | None, name: str = "pat
 
 
 @dataclass
-class PathSetup:
+class PathSetup(TaskSetup):
     """The built objects of a path file: the task file's (robot, process, metric, obstacles,
     options), one :class:`~stiffopt.optimise.Task` per waypoint, the per-waypoint processes and
     the path settings."""
 
-    robot: Any
-    process: Any
-    metric: Any
-    obstacles: list
-    tasks: list
-    options: Any
     processes: list
     path: PathSpec
     objective: str
