@@ -25,7 +25,6 @@ path objective next to the lower bound (the worst of the per-waypoint optima) an
 
 from __future__ import annotations
 
-import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -65,7 +64,7 @@ def run(name, d):
     t = time.perf_counter()
     indep = []
     for i, task in enumerate(tp.tasks):
-        o = dataclasses.replace(tp.options, seed=tp.options.seed + i)
+        o = tp.options.replace(seed=tp.options.seed + i)
         r = optimise(tp.robot, task, tp.metric_at(i), tp.processes[i], options=o, checker=tp.checker)
         indep.append(r.best.metric if r.reachable else np.nan)
     t_ind = time.perf_counter() - t

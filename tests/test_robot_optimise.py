@@ -188,15 +188,13 @@ def test_ur10_all_eight_ik_branches_found_without_obstacles():
     """Without floor, tool body or self-collision the UR10 reaches the hole in all 2 x 2 x 2
     shoulder / elbow / wrist branches: eight distinct solutions, each elbow/wrist label twice
     (once per shoulder side)."""
-    import dataclasses
-
     from stiffopt.config import load_task_file
     from stiffopt.optimise import optimise
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         s = load_task_file(EXAMPLES / "ur10_hole.yaml").build(starts=400)
-    opts = dataclasses.replace(s.options, refine=16, max_solutions=16, self_collision=False, tool_radius=None)
+    opts = s.options.replace(refine=16, max_solutions=16, self_collision=False, tool_radius=None)
     res = optimise(s.robot, s.tasks[0], s.metric, s.process, [], opts)
     assert len(res.solutions) == 8
     labels = sorted(x.branch for x in res.solutions)
