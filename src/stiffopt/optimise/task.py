@@ -65,6 +65,10 @@ class Stroke(Options):
             raise ValueError("zero length (depth + approach + exit = 0 m); give depth, approach or exit > 0")
         return self
 
+    def build(self) -> "Stroke":
+        """The stroke itself: the schema is the object (every config spec has ``build()``)."""
+        return self
+
     def offsets(self) -> Array:
         """Axial offsets of the waypoints, m, ascending, including 0; shape (w,)."""
         lo, hi = -self.approach, self.depth + self.exit
