@@ -51,8 +51,10 @@ def test_importing_stiffopt_does_not_scan_entry_points():
         from importlib import metadata
         calls = []
         real = metadata.entry_points
-        metadata.entry_points = lambda *a, **k: calls.append(k) or real(*a, **k)
-        import stiffopt, stiffopt.metrics, stiffopt.process, stiffopt.tolerances, stiffopt.testing, stiffopt.plugins
+        # stiffopt's groups only (pydantic scans its own "pydantic" group when a first model is built)
+        metadata.entry_points = lambda *a, **k: (str(k.get("group", "")).startswith("stiffopt")
+                                                 and calls.append(k)) or real(*a, **k)
+        import stiffopt, stiffopt.metrics, stiffopt.process, stiffopt.testing, stiffopt.plugins
         assert not calls, calls
         stiffopt.metrics.metric_names()
         assert calls, "first lookup must scan"

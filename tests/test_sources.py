@@ -17,7 +17,7 @@ import pytest
 import stiffopt
 from stiffopt import plugins
 from stiffopt.description import format_for
-from stiffopt.errors import StiffoptError, UnknownNameError
+from stiffopt.errors import InputError, StiffoptError, UnknownNameError
 from stiffopt.optimise import IKSolver, NumericIK, SearchOptions, ik_solver
 from stiffopt.plugins import PluginError, Registry
 from stiffopt.robots import IIWA14_URDF
@@ -259,7 +259,7 @@ def test_an_unknown_ik_name_is_one_line_with_a_suggestion():
         SearchSpec.model_validate({"ik": "nmeric"})
     msg = format_validation_error(ei.value, SearchSpec)
     assert msg.startswith("ik: unknown IK solver 'nmeric'; did you mean 'numeric'?") and "\n" not in msg
-    with pytest.raises(UnknownNameError, match="unknown IK solver 'analytic'"):
+    with pytest.raises(InputError, match="search option ik: unknown IK solver 'analytic'"):
         SearchOptions(ik="analytic")
 
 

@@ -35,16 +35,19 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import InputError, SingularityError
-from ..plugins import IK_SOLVERS
+from .. import kinematics as kin
+from ..errors import IncompatibleError, InputError, SingularityError
+from ..metrics.base import Metric
 from .branches import branch_label, branch_names, cluster, distance
+from .collision import CollisionChecker
 from .ik import IKSolver, NumericIK, ik_solver, joint_bounds, task_residual
 from .result import OptimiseResult, Solution, StrokeResult
+from .options import SEED_LIMIT, SearchOptions
 from .task import Task
 
 if TYPE_CHECKING:
@@ -54,80 +57,6 @@ __all__ = ["SearchOptions", "Pool", "search_pool", "optimise", "optimise_many", 
            "evaluate_strokes", "stroke_for_metric", "MultiResult"]
 
 Array = NDArray[np.float64]
-
-
-@dataclass
-class SearchOptions:
-    """Settings of :func:`optimise`.
-
-    Attributes:
-        seed: random seed; the same seed gives the same result.
-        starts: number of random IK seeds in the global stage.
-        refine: number of distinct candidates refined locally.
-        max_solutions: number of ranked solutions reported.
-        limit_margin: joint-limit margin, rad.
-        singularity_margin: minimum smallest-singular-value of the task Jacobian (rows of
-            ``[x y z rx ry rz]`` constrained by the task, target axes; m/rad mixed).
-        clearance: minimum clearance to obstacles and between checked link pairs, m.
-        self_collision: check self-collision (adjacent links and links two apart excluded).
-        tool_radius: radius of the tool cylinder (tip origin to TCP) for collision checks, m;
-            default 0.02 m (None: no tool geometry). The tool is checked against obstacles and
-            the robot's links.
-        tool_mesh: a mesh file (tip frame, m) used as the tool body instead of the cylinder.
-        strict_collision: refuse a robot whose links lack collision geometry (missing meshes)
-            instead of reporting them as unchecked (``OptimiseResult.unchecked_links``).
-        tip_allowance: length at the tool tip left out of the tool cylinder, m (the drill bit that
-            enters the workpiece).
-        distinct_tol: joint-space distance (rad) below which two solutions are the same.
-        refine_iters: maximum refinement iterations.
-        fd_step: finite-difference step along the manifold, rad.
-        ik: IK solver for the global stage: an :class:`IKSolver`, or the name of one in the
-            entry-point group ``stiffopt.ik_solvers`` (``"numeric"``: :class:`NumericIK`); default
-            :class:`NumericIK` with ``ik_iters`` and ``limit_margin``.
-        ik_iters: iterations of the default numeric IK in the global stage.
-        on_singular: when every solution violates the singularity margin: ``"error"`` raises
-            :class:`~stiffopt.errors.SingularityError`, ``"unreachable"`` returns an unreachable
-            result with ``reason="singularity margin"``.
-    """
-
-    seed: int = 0
-    starts: int = 160
-    refine: int = 8
-    max_solutions: int = 10
-    limit_margin: float = 0.02
-    singularity_margin: float = 0.01
-    clearance: float = 0.0
-    self_collision: bool = True
-    tool_radius: float | None = 0.02
-    tool_mesh: str | None = None
-    strict_collision: bool = False
-    tip_allowance: float = 0.02
-    distinct_tol: float = 0.5
-    refine_iters: int = 40
-    fd_step: float = 2e-3
-    ik: IKSolver | str | None = None
-    ik_iters: int = 40
-    on_singular: Literal["error", "unreachable"] = "error"
-
-    def __post_init__(self) -> None:
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
-            raise InputError(f"search option seed = {str(self.seed)[:40]}; must be an integer >= 0")
-        for name in ("starts", "refine", "max_solutions", "refine_iters", "ik_iters"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < (0 if name == "refine_iters" else 1):
-                raise InputError(f"search option {name} = {v!r}; must be a positive integer")
-        for name in ("limit_margin", "singularity_margin", "clearance", "tip_allowance"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v < 0:
-                raise InputError(f"search option {name} = {v!r}; must be finite and >= 0")
-        for name in ("distinct_tol", "fd_step"):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v <= 0:
-                raise InputError(f"search option {name} = {v!r}; must be > 0")
-        if isinstance(self.ik, str) and self.ik not in IK_SOLVERS:
-            IK_SOLVERS.get(self.ik)  # raises: unknown IK solver, the installed ones listed
-        if self.on_singular not in ("error", "unreachable"):
-            raise InputError(f"search option on_singular = {self.on_singular!r}; valid: 'error', 'unreachable'")
 
 
 class _Evaluator:
@@ -203,8 +132,6 @@ def _direct_value(robot, metric, process):
     """``q (B, n) -> value (B,)`` equal to ``metric.evaluate(robot, q, process, check=False)``, the
     process validated once: the metric's :meth:`~stiffopt.metrics.base.Metric.prepare` (through the
     stiffness model's prepared path); None for duck-typed metrics and where there is none."""
-    from ..metrics.base import Metric
-
     if not isinstance(metric, Metric):
         return None
     return metric.prepare(robot, process)
@@ -226,8 +153,6 @@ class _Problem:
         self.proj = NumericIK(max_iter=12, tol_pos=1e-9, tol_rot=1e-8, max_step=0.2)
 
     def jacobian_rows(self, q: Array, T_c: Array) -> Array:
-        from .. import kinematics as kin
-
         if kin.use_compiled():  # FK, Jacobian and residual in one compiled pass
             _, Jr = kin.kernels().task_rows(self.robot.chain, q, T_c, free_rotation=self.free_rotation,
                                             axial=self.axial)
@@ -256,8 +181,6 @@ class _Problem:
         return self.sigma_min(q, T_c) >= margin
 
     def _fast_sigma(self) -> bool:
-        from .. import kinematics as kin
-
         if not (kin.use_compiled() and hasattr(self.robot, "chain")):
             return False
         from .._kernels.refine import HAVE_NUMBA
@@ -340,8 +263,6 @@ def _refine(prob: _Problem, ev: _Evaluator, checker, opts: SearchOptions, q: Arr
 
 def _compiled_refine(prob: _Problem) -> bool:
     """The compiled refinement steps apply: numba in use, a kinematic chain, d in (1, 2)."""
-    from .. import kinematics as kin
-
     if not (kin.use_compiled() and hasattr(prob.robot, "chain")):
         return False
     from .._kernels.refine import HAVE_NUMBA, SUPPORTED_D
@@ -461,8 +382,6 @@ def _accept(checker, opts: SearchOptions, stats: dict, A: Array, q: Array, c: Ar
 def _make_checker(robot, obstacles, opts: SearchOptions):
     if not obstacles and not opts.self_collision and opts.tool_radius is None and opts.tool_mesh is None:
         return None
-    from .collision import CollisionChecker
-
     return CollisionChecker(robot, obstacles, self_collision=opts.self_collision,
                             tool_radius=opts.tool_radius, tip_allowance=opts.tip_allowance,
                             tool_mesh=opts.tool_mesh, strict=opts.strict_collision)
@@ -628,8 +547,6 @@ def optimise(robot: "Robot", task: Task, metric, process, obstacles: Sequence[An
     _check_task(robot, task)
     metric.check_compatible(robot, process)
     if getattr(metric, "scalar", True) is False:
-        from ..errors import IncompatibleError
-
         raise IncompatibleError(f"metric {getattr(metric, 'name', metric)!r} is a report, not a scalar; "
                                 "it has no cost to optimise")
     if checker is None:
@@ -912,16 +829,14 @@ def optimise_many(robot: "Robot", tasks: Sequence[Task], metric, process, obstac
     """Optimise several targets on one workpiece (e.g. its holes) with one collision checker.
 
     Each task is optimised independently (its own free rotation; no shared rotation or joint
-    continuity between holes is imposed), with seed ``options.seed + i`` for task ``i``.
+    continuity between holes is imposed), with seed ``options.seed + i`` (mod 2^32) for task ``i``.
     """
     opts = options or SearchOptions()
     if checker is None:
         checker = _make_checker(robot, obstacles, opts)
     out = MultiResult()
-    import dataclasses
-
     for i, t in enumerate(tasks):
-        o = dataclasses.replace(opts, seed=opts.seed + i)
+        o = opts.replace(seed=(opts.seed + i) % SEED_LIMIT)
         out.results.append(optimise(robot, t, metric, process, options=o, checker=checker))
     return out
 
