@@ -40,7 +40,7 @@ def test_create_reopen_and_metadata(tmp_path):
     assert meta.started_at.endswith("+00:00")
     with _open(tmp_path) as st:
         assert st.finished() == {0, 2}
-        assert st.result(2)["best_metric"] == 3.0
+        assert st.result(2).best_metric == 3.0
     # WAL mode is persistent in the file
     con = sqlite3.connect(tmp_path / STORE_NAME)
     assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
@@ -52,7 +52,7 @@ def test_no_duplicates_first_result_kept(tmp_path):
         st.write_results([_res(1, 1.0)])
         assert st.write_results([_res(1, 5.0), _res(3)]) == 1
         assert st.count() == 2
-        assert st.result(1)["best_metric"] == 1.0
+        assert st.result(1).best_metric == 1.0
 
 
 def test_nan_and_inf_stored_as_null(tmp_path):
@@ -60,7 +60,12 @@ def test_nan_and_inf_stored_as_null(tmp_path):
         st.write_results([{"target": 0, "reached": False, "best_metric": float("nan"),
                            "worst_metric": float("inf"), "metrics": {"m": {"best": np.nan}}}])
         r = st.result(0)
-    assert r["best_metric"] is None and r["worst_metric"] is None and r["metrics"]["m"]["best"] is None
+    assert r.best_metric is None and r.worst_metric is None and r.metrics["m"].best is None
+    con = sqlite3.connect(tmp_path / STORE_NAME)  # strict JSON in the file: null, never NaN or Infinity
+    (data,) = con.execute("SELECT data FROM results").fetchone()
+    con.close()
+    d = json.loads(data, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c}"))
+    assert d["best_metric"] is None and d["worst_metric"] is None and d["metrics"]["m"]["best"] is None
 
 
 def test_changed_config_refused_unless_new(tmp_path):

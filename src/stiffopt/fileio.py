@@ -26,6 +26,11 @@ Reading:
   loaders report with :func:`note_input` (URDFs, xacro includes, SRDFs, compliance files, meshes)
   and the versions of the plugins used (:func:`note_version`). A study stores the record and
   refuses to resume when a file changed.
+
+JSON (every JSON file and ``--json`` output of stiffopt goes through :func:`to_jsonable`):
+
+- :func:`to_jsonable` / :func:`json_dumps`: the one converter to strict JSON (RFC 8259), with one
+  policy for the numbers JSON cannot hold (see :func:`to_jsonable`).
 """
 
 from __future__ import annotations
@@ -33,9 +38,11 @@ from __future__ import annotations
 import contextlib
 import errno
 import hashlib
+import json
+import math
 import os
 import stat
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import IO, Any
 
@@ -63,10 +70,53 @@ __all__ = [
     "file_sha256",
     "native_stderr",
     "NativeMessageWarning",
+    "to_jsonable",
+    "json_dumps",
 ]
 
 _NOFOLLOW = getattr(os, "O_NOFOLLOW", 0)
 _CLOEXEC = getattr(os, "O_CLOEXEC", 0)
+
+
+# ---------------------------------------------------------------------------------- JSON
+def to_jsonable(obj: Any) -> Any:
+    """``obj`` as plain JSON data (dicts with string keys, lists, str, int, float, bool, None).
+
+    Arrays (numpy or anything with ``tolist``) become lists, numpy scalars Python numbers, tuples
+    lists, mapping keys strings, and objects with a ``to_json()`` method (the typed records, e.g.
+    :class:`stiffopt.study.record.TargetResult`) their JSON data.
+
+    Non-finite numbers: **NaN, +inf and -inf all become ``null``** ("no finite value"). JSON has
+    no literal for them (Python's ``Infinity``/``NaN`` are not JSON and most readers refuse them),
+    and ``null`` is what JavaScript's ``JSON.stringify``, pydantic and pandas write and read, so a
+    numeric field stays numeric for jq, pandas or a spreadsheet, and a results store written
+    before this converter existed (which stored ``null``) reads the same. A field whose value can
+    be unbounded says so in its documentation: e.g. a ``clearance`` margin is ``null`` when the
+    robot has nothing to collide with (+inf), a ``worst`` value ``null`` when it was never found.
+    """
+    if isinstance(obj, bool) or obj is None or isinstance(obj, str):
+        return obj
+    if isinstance(obj, int):
+        return int(obj)
+    if isinstance(obj, float):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    to_json = getattr(obj, "to_json", None)
+    if callable(to_json):
+        return to_jsonable(to_json())
+    tolist = getattr(obj, "tolist", None)  # numpy arrays and scalars (np.float64 is a float already)
+    if callable(tolist):
+        return to_jsonable(tolist())
+    return obj
+
+
+def json_dumps(obj: Any, **kw: Any) -> str:
+    """``json.dumps`` of :func:`to_jsonable` ``(obj)`` as strict JSON (``allow_nan=False``); keyword
+    arguments (``indent``, ``sort_keys``, ...) as for ``json.dumps``."""
+    return json.dumps(to_jsonable(obj), allow_nan=False, **kw)
 
 
 # ---------------------------------------------------------------------------------- errors
@@ -267,7 +317,6 @@ def _read_manifest(folder: Path) -> set[str]:
             raise OutputError(f"{_short(p)!r} is a symbolic link; stiffopt never reads or writes "
                               f"its manifest through a link (remove it)") from None
         raise output_error(p, exc, "read") from None
-    import json
 
     try:
         with os.fdopen(fd, "rb") as fh:
@@ -342,8 +391,6 @@ def claim(path: str | Path, what: str = "file") -> None:
         names = _read_manifest(folder)
         if p.name in names:
             return
-        import json
-
         names.add(p.name)
         write_bytes(folder / MANIFEST_NAME, json.dumps(
             {"app": _MANIFEST_APP, "about": "files stiffopt wrote in this folder (it never "
@@ -358,8 +405,6 @@ def adopt(folder: str | Path, names: list[str]) -> None:
     Raises:
         OutputError: the manifest cannot be written.
     """
-    import json
-
     d = Path(folder)
     with _folder_lock(d):
         if os.path.lexists(d / MANIFEST_NAME):

@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import json
-import math
 import re
 from typing import Any
 
 import numpy as np
 
 from ..errors import InputError, ShapeError
+from ..fileio import json_dumps, to_jsonable  # noqa: F401  (to_jsonable: the one JSON converter, re-exported)
 
 
 #: the largest magnitude each vector option may hold (SI units): beyond it no robot cell is that
@@ -48,25 +47,10 @@ def tool_from_xyz_rpy(xyz: str | None, rpy: str | None = None) -> np.ndarray | N
     return pose_from_xyz_rpy(p, r)
 
 
-def to_jsonable(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        f = float(obj)
-        return f if math.isfinite(f) else (None if math.isnan(f) else ("inf" if f > 0 else "-inf"))
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    return obj
-
-
 def print_json(obj: Any) -> None:
     import typer
 
-    typer.echo(json.dumps(to_jsonable(obj), indent=2))
+    typer.echo(json_dumps(obj, indent=2))
 
 
 def check_q(robot, q: np.ndarray, deg: bool, name: str = "--q") -> np.ndarray:

@@ -180,7 +180,8 @@ def recommend_cmd(
 
     from stiffopt.study import load_results
     from stiffopt.study import write_report
-    from stiffopt.study.report import REPORT_DIR, _jsonable, _write, recommendation_text
+    from stiffopt.fileio import json_dumps
+    from stiffopt.study.report import REPORT_DIR, _write, recommendation_text
     from stiffopt.study.robust import parse_margin
     from stiffopt.study.runner import recommend_results
 
@@ -196,7 +197,7 @@ def recommend_cmd(
     rec = json.loads((rep / "recommended.json").read_text())
     rec["recommend_elapsed_s"] = time.perf_counter() - t0
     rec["recommend_computed"] = rset.computed
-    text = json.dumps(_jsonable(rec), indent=2)
+    text = json_dumps(rec, indent=2)
     _write(rep / "recommended.json", text)
     line = recommendation_text(rec)
     if json_out:

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 from pathlib import Path
 from typing import Any
 
@@ -44,7 +43,7 @@ import numpy as np
 import yaml
 
 from ..errors import FileFormatError, InputError
-from ..fileio import ensure_dir, write_text
+from ..fileio import ensure_dir, json_dumps, to_jsonable, write_text  # noqa: F401  (to_jsonable re-exported)
 from .plan import PathResult
 from .problem import Toolpath
 from .waypoints import path_length
@@ -164,22 +163,6 @@ def within_tolerance(tp: Toolpath, q) -> np.ndarray:
         m = float(tol_metric(C, p.tolerance.matrix, p.wrench.mean)[0])
         out[i] = float(m <= 1.0)
     return out
-
-
-def to_jsonable(obj: Any) -> Any:
-    """Arrays to lists, non-finite floats to None/"inf"/"-inf" (strict JSON)."""
-    if isinstance(obj, np.ndarray):
-        return to_jsonable(obj.tolist())
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if np.isfinite(f) else (None if np.isnan(f) else ("inf" if f > 0 else "-inf"))
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [to_jsonable(v) for v in obj]
-    return obj
 
 
 def _comp_flag(spec) -> str:
@@ -344,7 +327,7 @@ def write_path_outputs(out_dir: str | Path, tp: Toolpath, res: PathResult, *, fe
                                   "residual_position": np.asarray(comp.residual_position).tolist(),
                                   "residual_rotation": np.asarray(comp.residual_rotation).tolist()}
     written.append(out / RESULT_NAME)
-    write_text(written[-1], json.dumps(to_jsonable(replay), indent=1), owned=True)
+    write_text(written[-1], json_dumps(replay, indent=1), owned=True)
     if figures:
         written += _figures(res, out, robot.joint_names)
     return written

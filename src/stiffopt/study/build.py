@@ -3,22 +3,34 @@ search options) and evaluating one target with the optimiser (:class:`StudyConte
 
 from __future__ import annotations
 
+import dataclasses
+import warnings
 from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
-from ..errors import ConfigError, InputError, StiffoptError
+from ..config import RobotSpec
+from ..errors import ConfigError, InputError, StiffoptError, suggest
+from ..gravity import check_compensation
+from ..metrics.uncertainty import compliance_uncertainty
+from ..optimise import NumericIK, SearchOptions, Task, evaluate_stroke, optimise, search_pool
+from ..optimise.collision import CollisionChecker, Obstacle
+from ..optimise.nearest import home_configuration
+from ..optimise.search import stroke_for_metric
+from ..path.spec import read_waypoints
+from ..robot import PlaceholderComplianceWarning
+from .config import study_from_dict
+from .path_target import evaluate_path
+from .record import MetricOutcome, TargetResult
 
 __all__ = ["StudyContext", "joint_names", "SeededIK"]
 
 
 def joint_names(config: dict[str, Any], base_dir: str = ".") -> list[str]:
     """The joint names of a (normalised) config's robot (``q1..q7`` if it cannot be built)."""
-    from ..config import RobotSpec
-
-    from pydantic import ValidationError
-
     try:
         return list(RobotSpec.model_validate(config.get("robot", {})).build(base_dir).joint_names)
     except (StiffoptError, ValidationError):  # a robot that cannot be built; nothing else is hidden
@@ -77,8 +89,6 @@ class StudyContext:
             ConfigError, UnknownNameError, IncompatibleError, FileFormatError: one line naming the
                 field.
         """
-        from .config import study_from_dict
-
         spec = study_from_dict(config, base_dir=base_dir).spec
 
         def wrap(where, fn):
@@ -88,27 +98,17 @@ class StudyContext:
                 msg = str(exc)
                 raise type(exc)(msg if msg.startswith(where) else f"{where}: {msg}") from None
 
-        import warnings
-
-        from ..robot import PlaceholderComplianceWarning
-
         with warnings.catch_warnings():  # refused on the next line, with the error that says it
             warnings.simplefilter("ignore", PlaceholderComplianceWarning)
             with spec.limits.active():  # limits: {joints: N, xacro_seconds: N, ...} apply to the robot
                 robot = wrap("robot", lambda: spec.robot.build(base_dir))
         wrap("robot", robot.require_known_compliance)
         if spec.task.home_q is not None:
-            from ..optimise.nearest import home_configuration
-
             wrap("task.home_q", lambda: home_configuration(robot, spec.task.home_q))
         if spec.search.strict_collision:
-            from ..optimise.collision import CollisionChecker
-
             wrap("search.strict_collision", lambda: CollisionChecker(robot, (), self_collision=False, strict=True))
         process = wrap("process", spec.process.build)
         if spec.compensate.active:  # refused before any work: gravity without inertials, process without wrench
-            from ..gravity import check_compensation
-
             wrap("compensate", lambda: check_compensation(robot, spec.compensate.gravity, spec.compensate.process,
                                                           process, "compensate"))
         mets, names = [], []
@@ -127,15 +127,9 @@ class StudyContext:
                               for i, o in enumerate(t.obstacles)]
         search = spec.search.model_dump()
         search.pop("seed", None)  # per target, from the study seed
-        from ..optimise import SearchOptions
-
         try:
             SearchOptions(seed=0, **search)
         except TypeError as exc:
-            import dataclasses
-
-            from ..errors import suggest
-
             valid = [f.name for f in dataclasses.fields(SearchOptions) if f.name not in ("seed", "ik")]
             bad = next((k for k in search if k not in valid), str(exc))
             raise ConfigError(f"search.{bad}: " + suggest("search option", bad, valid)) from None
@@ -148,15 +142,9 @@ class StudyContext:
         ctx.path_sources = {s: t for s, t in enumerate(spec.targets) if t.type == "path"}
         # files read here once, so that workers (forked or on a Dask cluster) open none per target
         if spec.search.tool_mesh:
-            from pathlib import Path
-
-            from ..optimise.collision import Obstacle
-
             ctx.tool_mesh = wrap("search.tool_mesh", lambda: Obstacle.mesh(
                 str(Path(base_dir) / spec.search.tool_mesh), name="tool"))
         if ctx.path_sources:
-            from ..path.spec import read_waypoints
-
             ctx.path_waypoints = {s: wrap(f"targets[{s}].path", lambda t=t: read_waypoints(t.path, base_dir))
                                   for s, t in ctx.path_sources.items()}
         return ctx
@@ -167,8 +155,6 @@ class StudyContext:
         targets: coal warm-starts its distance queries from the previous ones, so a shared checker
         would make clearances depend on which targets a worker saw before (~1e-16 m, but results
         must not depend on the worker count). Building one takes ~1 ms."""
-        from ..optimise.collision import CollisionChecker
-
         extra = self.source_obstacles.get(job.source, [])
         if not (self.obstacles or extra or opts.self_collision or opts.tool_radius is not None
                 or opts.tool_mesh is not None):
@@ -177,15 +163,13 @@ class StudyContext:
         obs = self.obstacles + [replace(o, T_base_obstacle=T_f @ o.T_base_obstacle) for o in extra]
         mesh = self.tool_mesh
         if mesh is None and opts.tool_mesh:  # pragma: no cover - a context not from from_config
-            from pathlib import Path
-
             mesh = str(Path(self.base_dir) / opts.tool_mesh)
         return CollisionChecker(self.robot, obs, self_collision=opts.self_collision,
                                 tool_radius=opts.tool_radius, tip_allowance=opts.tip_allowance,
                                 tool_mesh=mesh, strict=opts.strict_collision)
 
-    def evaluate(self, job) -> dict:
-        """Optimise one target (see :mod:`stiffopt.study.evaluate` for the result layout).
+    def evaluate(self, job) -> TargetResult:
+        """Optimise one target (a :class:`~stiffopt.study.record.TargetResult`).
 
         One feasibility per target: the IK pool (limits, singularity margin, collision checks) is
         searched once and shared by every metric (:func:`stiffopt.optimise.search_pool`); each
@@ -193,11 +177,7 @@ class StudyContext:
         leaves a metric without a solution while another has one, that metric is evaluated on the
         other metrics' feasible solutions, so a target is reached for all metrics or for none.
         """
-        from ..optimise import NumericIK, SearchOptions, Task, optimise, search_pool
-
         if self.path_sources and job.source in self.path_sources:
-            from .path_target import evaluate_path
-
             return evaluate_path(self, job, self.path_sources[job.source])
 
         search = {**self.search, **(getattr(job, "search", None) or {})}
@@ -205,7 +185,7 @@ class StudyContext:
         task = Task(np.asarray(job.T_base_target, float), free_rotation=self.free_rotation,
                     stroke=self.stroke)
         checker = self._checker(job, opts)
-        out: dict[str, dict] = {}
+        out: dict[str, MetricOutcome] = {}
         results: dict[str, Any] = {}
         shared: list = []  # the pool of the unseeded searches (built on first use)
 
@@ -239,27 +219,24 @@ class StudyContext:
             out[self.metric_names[0]] = _metric_entry(res, why)
             for metric, name in zip(self.metrics[1:], self.metric_names[1:]):
                 out[name] = self._evaluate_on(res, metric, why)
-            if not all(e["reached"] for e in out.values()):
+            if not all(e.reached for e in out.values()):
                 _all_unreached(out)
         self._add_uncertainty(out)
-        from .evaluate import _result
+        return TargetResult.of(job.target, self.metric_names[0], out)
 
-        return _result(job.target, self.metric_names[0], out)
-
-    def _add_uncertainty(self, out: dict) -> None:
+    def _add_uncertainty(self, out: dict[str, MetricOutcome]) -> None:
         """At the primary metric's best configuration, P(within) and E[m^2] nominal and with the robot's
         joint-compliance covariance (a compliance file from identify-cartesian) as the entry's optional
         ``compliance_uncertainty`` (:meth:`stiffopt.metrics.uncertainty.ComplianceUncertainty.to_dict`)."""
-        e = out.get(self.metric_names[0])
-        if e is None or not e["reached"] or self.robot.joint_compliance_covariance is None:
+        name = self.metric_names[0]
+        e = out.get(name)
+        if e is None or not e.reached or self.robot.joint_compliance_covariance is None:
             return
-        from ..metrics.uncertainty import compliance_uncertainty
-
-        u = compliance_uncertainty(self.robot, np.asarray(e["q_best"], float), self.process, check=False)
+        u = compliance_uncertainty(self.robot, np.asarray(e.q_best, float), self.process, check=False)
         if u is not None:
-            e["compliance_uncertainty"] = u.to_dict()
+            out[name] = e.replace(compliance_uncertainty=u.to_dict())
 
-    def _reconcile(self, out: dict, results: dict, task, opts, checker) -> None:
+    def _reconcile(self, out: dict[str, MetricOutcome], results: dict, task, opts, checker) -> None:
         """Make ``reached`` one fact per target: a metric left without a solution is evaluated on
         the solutions of the metrics that have one (for a seeding job, the unseeded metrics are
         evaluated like this too); if a metric is still undefined everywhere, no metric is reached."""
@@ -270,21 +247,18 @@ class StudyContext:
             _all_unreached(out)
             return
         for metric, name in zip(self.metrics, self.metric_names):
-            if name in out and out[name]["reached"]:
+            if name in out and out[name].reached:
                 continue
             e = self._entry_on(donors, metric, task, opts, checker)
             out[name] = e if e is not None else _metric_entry(
                 None, f"metric {name} undefined at every feasible configuration")
-        if not all(e["reached"] for e in out.values()):
+        if not all(e.reached for e in out.values()):
             _all_unreached(out)
 
-    def _entry_on(self, donors, metric, task, opts, checker) -> dict | None:
+    def _entry_on(self, donors, metric, task, opts, checker) -> MetricOutcome | None:
         """A metric on other metrics' feasible solutions (over their feed strokes when the task
         has one; the stroke's aggregate of the waypoints), best and worst among them; None if the
         metric is undefined on all of them."""
-        from ..optimise import evaluate_stroke
-        from ..optimise.search import stroke_for_metric
-
         cands = []
         for r in donors:
             for s in list(r.solutions)[:3] + ([r.worst] if r.worst is not None else []):
@@ -307,12 +281,12 @@ class StudyContext:
         sign = 1.0 if getattr(metric, "better", "lower") == "lower" else -1.0
         cands.sort(key=lambda vs: sign * vs[0])
         (vb, sb), (vw, sw) = cands[0], cands[-1]
-        return {"reached": True, "best": vb, "worst": vw, "q_best": np.asarray(sb.q, float).tolist(),
-                "q_worst": np.asarray(sw.q, float).tolist(),
-                "margins": {k: float(v) for k, v in sb.margins.items()}, "evaluated": len(cands),
-                "reason": "", "from_other_metric": True}
+        return MetricOutcome(reached=True, best=vb, worst=vw, q_best=np.asarray(sb.q, float).tolist(),
+                             q_worst=np.asarray(sw.q, float).tolist(),
+                             margins={k: float(v) for k, v in sb.margins.items()}, evaluated=len(cands),
+                             from_other_metric=True)
 
-    def _evaluate_on(self, res, metric, why: str) -> dict:
+    def _evaluate_on(self, res, metric, why: str) -> MetricOutcome:
         """Another metric on the primary's ranked solutions (and its worst sample)."""
         if res is None or not res.reachable:
             return _metric_entry(None if res is None else res, why)
@@ -323,13 +297,11 @@ class StudyContext:
         cost = np.asarray(metric.cost(self.robot, Q, self.process), float)
         ok = np.isfinite(cost)
         if not ok.any():
-            return {"reached": False, "best": None, "worst": None, "q_best": None, "q_worst": None,
-                    "margins": None, "evaluated": int(len(Q)), "reason": "metric undefined"}
+            return MetricOutcome.unreached("metric undefined", evaluated=int(len(Q)))
         idx = np.flatnonzero(ok)
         b, w = idx[np.argmin(cost[ok])], idx[np.argmax(cost[ok])]
-        return {"reached": True, "best": float(vals[b]), "worst": float(vals[w]), "q_best": Q[b].tolist(),
-                "q_worst": Q[w].tolist(), "margins": dict(margins[b]), "evaluated": int(len(Q)),
-                "reason": ""}
+        return MetricOutcome(reached=True, best=float(vals[b]), worst=float(vals[w]), q_best=Q[b].tolist(),
+                             q_worst=Q[w].tolist(), margins=dict(margins[b]), evaluated=int(len(Q)))
 
 
 def _value(sol) -> float:
@@ -346,21 +318,19 @@ def _short_reason(msg: str) -> str:
     return "singularity margin" if "singular" in msg else msg
 
 
-def _all_unreached(out: dict) -> None:
+def _all_unreached(out: dict[str, MetricOutcome]) -> None:
     """Mark every metric of a target unreached, with the first reason given (one feasibility)."""
-    why = next((e.get("reason") for e in out.values() if not e["reached"] and e.get("reason")), "")
+    why = next((e.reason for e in out.values() if not e.reached and e.reason), "")
     for name, e in list(out.items()):
-        if e["reached"] or not e.get("reason"):
-            out[name] = {**_metric_entry(None, why), "evaluated": e.get("evaluated", 0)}
+        if e.reached or not e.reason:
+            out[name] = MetricOutcome.unreached(why, evaluated=e.evaluated)
 
 
-def _metric_entry(res, why: str = "") -> dict:
+def _metric_entry(res, why: str = "") -> MetricOutcome:
     if res is None or not res.reachable or res.best is None:
-        return {"reached": False, "best": None, "worst": None, "q_best": None, "q_worst": None,
-                "margins": None, "evaluated": 0 if res is None else int(res.evaluated),
-                "reason": why or ("" if res is None else res.reason)}
+        return MetricOutcome.unreached(why or ("" if res is None else res.reason),
+                                       evaluated=0 if res is None else int(res.evaluated))
     worst = res.worst if res.worst is not None else res.best
-    return {"reached": True, "best": _value(res.best), "worst": _value(worst),
-            "q_best": np.asarray(res.best.q, float).tolist(), "q_worst": np.asarray(worst.q, float).tolist(),
-            "margins": {k: float(v) for k, v in res.best.margins.items()}, "evaluated": int(res.evaluated),
-            "reason": ""}
+    return MetricOutcome(reached=True, best=_value(res.best), worst=_value(worst),
+                         q_best=np.asarray(res.best.q, float).tolist(), q_worst=np.asarray(worst.q, float).tolist(),
+                         margins={k: float(v) for k, v in res.best.margins.items()}, evaluated=int(res.evaluated))

@@ -8,15 +8,10 @@ metrics, obstacles from the config; :func:`stiffopt.optimise.optimise` per metri
 :func:`synthetic_evaluator` is a cheap deterministic stand-in used to test the store and the
 backends without the optimiser.
 
-A result is a JSON-able dict::
-
-    {"target": i, "reached": bool, "reason": str, "best_metric": float|None,
-     "worst_metric": float|None, "evaluated": int,
-     "metrics": {name: {"reached", "best", "worst", "q_best", "q_worst", "margins", "evaluated",
-                        "reason"}}}
-
-where ``best_metric``/``worst_metric`` are the primary (first) metric's. ``reached`` is one fact per
-target (the real evaluator shares one feasible set between the metrics, see
+An evaluation returns a :class:`~stiffopt.study.record.TargetResult` (one
+:class:`~stiffopt.study.record.MetricOutcome` per metric; an evaluator may also return the record's
+JSON data, a dict, which the runner validates). ``reached`` is one fact per target (the real
+evaluator shares one feasible set between the metrics, see
 :meth:`stiffopt.study.build.StudyContext.evaluate`): every metric has a value exactly when it is
 true; ``reason`` says why not (``"no IK solution"``, ``"joint limit margin"``, ``"singularity
 margin"``, ``"collision"``, ``"stroke"``, ...), ``""`` when reached.
@@ -31,10 +26,13 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import build
+from .record import MetricOutcome, TargetResult
+
 __all__ = ["Job", "target_seed", "optimise_evaluator", "synthetic_evaluator", "run_chunk",
            "factory_name", "resolve_factory"]
 
-Evaluate = Callable[["Job"], dict]
+Evaluate = Callable[["Job"], "TargetResult | dict"]
 Factory = Callable[[dict, str], Evaluate]
 
 
@@ -86,7 +84,7 @@ def resolve_factory(name: str) -> Factory:
     return obj
 
 
-def run_chunk(factory: str | Factory, config_json: str, base_dir: str, jobs: list[Job]) -> list[dict]:
+def run_chunk(factory: str | Factory, config_json: str, base_dir: str, jobs: list[Job]) -> list[TargetResult]:
     """Evaluate a chunk of jobs in this process, building (once) and caching the evaluator."""
     fname = factory if isinstance(factory, str) else factory_name(factory)
     key = (fname, config_json)
@@ -95,7 +93,7 @@ def run_chunk(factory: str | Factory, config_json: str, base_dir: str, jobs: lis
         f = resolve_factory(factory) if isinstance(factory, str) else factory
         _CACHE.clear()
         ev = _CACHE[key] = f(json.loads(config_json), base_dir)
-    return [ev(j) for j in jobs]
+    return [TargetResult.coerce(ev(j)) for j in jobs]
 
 
 # ---------------------------------------------------------------------- synthetic evaluator
@@ -108,11 +106,9 @@ def synthetic_evaluator(config: dict, base_dir: str) -> Evaluate:
     best value to 0.95 of its base (so seeding shows).
     """
     names = [m if isinstance(m, str) else m["name"] for m in config["metrics"]]
-    from .build import joint_names
+    n = len(build.joint_names(config, base_dir))  # configurations as long as the study robot's (q1..q7 if unbuildable)
 
-    n = len(joint_names(config, base_dir))  # configurations as long as the study robot's (q1..q7 if unbuildable)
-
-    def evaluate(job: Job) -> dict:
+    def evaluate(job: Job) -> TargetResult:
         T = np.asarray(job.T_base_target)
         d = float(np.linalg.norm(T[:3, 3]))
         rng = np.random.default_rng(job.seed)
@@ -129,28 +125,14 @@ def synthetic_evaluator(config: dict, base_dir: str) -> Evaluate:
                 q_best = np.asarray(qs, float)
             if name not in only:
                 continue
-            metrics[name] = ({"reached": True, "best": best, "worst": worst, "q_best": q_best.tolist(),
-                              "q_worst": q_worst.tolist(),
-                              "margins": {"joint_limit": 0.1, "singularity": 0.05, "clearance": 0.2},
-                              "evaluated": 10}
-                             if reached else _unreached(why))
-        return _result(job.target, names[0], metrics)
+            metrics[name] = (MetricOutcome(reached=True, best=best, worst=worst, q_best=q_best.tolist(),
+                                           q_worst=q_worst.tolist(),
+                                           margins={"joint_limit": 0.1, "singularity": 0.05, "clearance": 0.2},
+                                           evaluated=10)
+                             if reached else MetricOutcome.unreached(why))
+        return TargetResult.of(job.target, names[0], metrics)
 
     return evaluate
-
-
-def _unreached(reason: str = "") -> dict:
-    return {"reached": False, "best": None, "worst": None, "q_best": None, "q_worst": None,
-            "margins": None, "evaluated": 0, "reason": reason}
-
-
-def _result(target: int, primary: str, metrics: dict) -> dict:
-    p = metrics[primary]
-    return {"target": int(target), "reached": bool(p["reached"]),
-            "reason": "" if p["reached"] else (p.get("reason") or "unreachable"), "best_metric": p["best"],
-            "worst_metric": p["worst"],
-            "evaluated": int(sum(m["evaluated"] or 0 for m in metrics.values() if m)),
-            "metrics": metrics}
 
 
 # ---------------------------------------------------------------------- the real evaluator
@@ -162,7 +144,5 @@ def optimise_evaluator(config: dict, base_dir: str) -> Evaluate:
     configuration); with ``compare: evaluate`` only the primary metric is optimised and the others
     are evaluated on the primary's ranked distinct solutions (best/worst among those).
     """
-    from . import build
-
     ctx = build.StudyContext.from_config(config, base_dir)
     return ctx.evaluate

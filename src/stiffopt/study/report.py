@@ -10,11 +10,11 @@ Everything is written under the results folder only.
 from __future__ import annotations
 
 import html
-import json
 from pathlib import Path
 
 import numpy as np
 
+from ..fileio import json_dumps
 from .export import summary_rows
 from .results import StudyResults, load_results
 
@@ -513,14 +513,14 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
 
     render_figures(jobs, rep, workers=workers)
     images = [(name, caption) for name, caption, *_ in jobs]
-    _write(rep / "recommended.json", json.dumps(_jsonable(rec), indent=2))
+    _write(rep / "recommended.json", json_dumps(rec, indent=2))
     rec_txt = recommendation_text(rec)
     gtxt = gravity_text(grav)
     _write(rep / "recommended.txt", rec_txt + "\n" + program_text(rec, res.out_dir) + (gtxt + "\n" if gtxt else ""))
     summ = summary_rows(res)
     seeding = _seeding_summary(res)
     reasons = res.reason_counts()
-    _write(rep / "summary.json", json.dumps({"targets": res.n_targets, "done": int(res.done.sum()),
+    _write(rep / "summary.json", json_dumps({"targets": res.n_targets, "done": int(res.done.sum()),
                                              "reach_fraction": res.reach_fraction, "metrics": summ,
                                              "unreachable_reasons": reasons,
                                              "seeding": seeding, "config_sha256": res.meta.config_sha256,
@@ -531,20 +531,6 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
                                              "unchecked_links": res.unchecked_links}, indent=2))
     _write(rep / "index.html", _html(res, images, rec, rec_txt, summ, seeding, reasons))
     return rep / "index.html"
-
-
-def _jsonable(o):
-    if isinstance(o, dict):
-        return {k: _jsonable(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_jsonable(v) for v in o]
-    if isinstance(o, (float, np.floating)):
-        return float(o) if np.isfinite(o) else None
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.bool_):
-        return bool(o)
-    return o
 
 
 def _seeding_summary(res: StudyResults) -> dict | None:

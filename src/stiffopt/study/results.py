@@ -12,8 +12,11 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .. import metrics as _metrics
+from ..config import RobotSpec, StiffnessSpec
 from ..errors import StiffoptError
-
+from ..metrics.uncertainty import ComplianceUncertainty
+from .record import MetricOutcome, TargetResult
 from .store import STORE_NAME, StoreMeta, read_rows
 
 __all__ = ["StudyResults", "MetricResults", "PlacementSummary", "load_results"]
@@ -136,8 +139,6 @@ class StudyResults:
     def build_robot(self):
         """The study's robot with its tool (from the stored config; relative URDF paths resolved
         against the study file's folder recorded in the store)."""
-        from ..config import RobotSpec
-
         return RobotSpec.model_validate(self.config.get("robot", {})).build(self.meta.extra.get("base_dir"))
 
     @property
@@ -149,8 +150,6 @@ class StudyResults:
     def stiffness_model(self) -> dict:
         """The study's stiffness model as outputs record it (``StiffnessModel.describe()``:
         model name, parameters given, parameters hash), from the stored config."""
-        from ..config import StiffnessSpec
-
         return StiffnessSpec.model_validate((self.config.get("robot") or {}).get("stiffness", "vjm")).build().describe()
 
     @property
@@ -233,8 +232,6 @@ class StudyResults:
 
 def _better(name: str) -> str:
     try:
-        from .. import metrics as _metrics
-
         return str(getattr(_metrics.get_metric(name), "better", "lower"))
     except StiffoptError:  # metric plugin missing: reports still work, lower-is-better assumed
         return "lower"
@@ -271,31 +268,31 @@ def load_results(out_dir: str | Path) -> StudyResults:
         reached = np.zeros(T, bool)
         qb, qw = np.full((T, n), np.nan), np.full((T, n), np.nan)
         for t, d in data.items():
-            m = d.get("metrics", {}).get(name)
-            if not m:
+            m = d.metric(name)
+            if m is None:
                 continue
-            reached[t] = bool(m.get("reached"))
-            for k in ("best", "worst", "evaluated"):
-                if m.get(k) is not None:
-                    arr[k][t] = float(m[k])
-            if m.get("q_best") is not None:
-                qb[t] = m["q_best"]
-            if m.get("q_worst") is not None:
-                qw[t] = m["q_worst"]
+            reached[t] = m.reached
+            for k, v in (("best", m.best), ("worst", m.worst), ("evaluated", m.evaluated)):
+                if v is not None:
+                    arr[k][t] = float(v)
+            if m.q_best is not None:
+                qb[t] = m.q_best
+            if m.q_worst is not None:
+                qw[t] = m.q_worst
         metrics[name] = MetricResults(name, _better(name), reached, arr["best"], arr["worst"], qb, qw,
                                       arr["evaluated"])
     prim = metrics[names[0]]
-    metric_margins = {name: [(data[t]["metrics"].get(name) or {}).get("margins") if t in data else None
-                             for t in range(T)] for name in names}
+    metric_margins = {name: [_margins(data[t].metric(name)) if t in data else None for t in range(T)]
+                      for name in names}
     margins = metric_margins[names[0]]
     reason = []
     for t in range(T):
         d = data.get(t)
-        if d is None or d.get("reached"):
+        if d is None or d.reached:
             reason.append("")
         else:
-            reason.append(str(d.get("reason") or (d.get("metrics", {}).get(names[0]) or {}).get("reason")
-                              or "unreachable (no reason stored)"))
+            p = d.metric(names[0])
+            reason.append(d.reason or (p.reason if p is not None else "") or "unreachable (no reason stored)")
     placements = [{"placement": int(r[0]), "source": int(r[1]), "position": int(r[2]),
                    "orientation": int(r[3]), "orientation_name": r[4],
                    "xyz": np.array([r[5], r[6], r[7]]),
@@ -312,11 +309,13 @@ def load_results(out_dir: str | Path) -> StudyResults:
                         robust_rows=rows.robust)
 
 
-def _compliance_uncertainty(data: dict, primary: str, T: int) -> dict[str, np.ndarray] | None:
-    """The primary best's optional ``compliance_uncertainty`` values as (T,) arrays (None if no target has one)."""
-    from ..metrics.uncertainty import ComplianceUncertainty
+def _margins(m: MetricOutcome | None) -> dict | None:
+    return None if m is None or m.margins is None else dict(m.margins)
 
-    entries = {t: (d.get("metrics", {}).get(primary) or {}).get("compliance_uncertainty") for t, d in data.items()}
+
+def _compliance_uncertainty(data: dict[int, TargetResult], primary: str, T: int) -> dict[str, np.ndarray] | None:
+    """The primary best's optional ``compliance_uncertainty`` values as (T,) arrays (None if no target has one)."""
+    entries = {t: getattr(d.metric(primary), "compliance_uncertainty", None) for t, d in data.items()}
     if not any(entries.values()):
         return None
     out = {f: np.full(T, np.nan) for f in ComplianceUncertainty.FIELDS}
@@ -327,9 +326,9 @@ def _compliance_uncertainty(data: dict, primary: str, T: int) -> dict[str, np.nd
     return out
 
 
-def _guess_n(data: dict) -> int:
+def _guess_n(data: dict[int, TargetResult]) -> int:
     for d in data.values():
-        for m in d.get("metrics", {}).values():
-            if m.get("q_best") is not None:
-                return len(m["q_best"])
+        for m in d.metrics.values():
+            if m.q_best is not None:
+                return len(m.q_best)
     return 0

@@ -37,6 +37,7 @@ import numpy as np
 
 from ..geometry import pose_from_xyz_rpy
 from .evaluate import Job
+from .record import MetricOutcome, TargetResult
 
 __all__ = ["RobustSettings", "HoleOutcome", "SampleOutcome", "RobustRecord", "misplacement_samples",
            "misplaced", "PoseEvaluator", "robust_records", "MARGIN_FIELDS", "parse_margin"]
@@ -155,11 +156,14 @@ class HoleOutcome:
     reason: str = ""
 
     @classmethod
-    def from_result(cls, r: dict, metric: str) -> "HoleOutcome":
-        m = (r.get("metrics") or {}).get(metric) or {}
-        ok = bool(m.get("reached")) and m.get("best") is not None
-        return cls(ok, float(m["best"]) if ok else None, m.get("q_best") if ok else None,
-                   m.get("margins") if ok else None, "" if ok else str(m.get("reason") or r.get("reason") or ""))
+    def from_result(cls, r: TargetResult | dict, metric: str) -> "HoleOutcome":
+        """The outcome of ``metric`` in an evaluator's result (a record or its JSON data)."""
+        r = TargetResult.coerce(r)
+        m = r.metric(metric) or MetricOutcome()
+        ok = m.reached and m.best is not None
+        return cls(ok, float(m.best) if ok else None, list(m.q_best) if ok and m.q_best is not None else None,
+                   dict(m.margins) if ok and m.margins is not None else None,
+                   "" if ok else (m.reason or r.reason))
 
     def data(self) -> dict:
         return {"reached": self.reached, "value": self.value, "q": self.q, "margins": self.margins,

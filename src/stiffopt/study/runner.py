@@ -31,6 +31,7 @@ from typing import Any
 from ..errors import InputError
 from .config import Study
 from .evaluate import Factory, Job, factory_name, optimise_evaluator, target_seed
+from .record import TargetResult
 from .store import STORE_NAME, ResultsStore
 
 __all__ = ["RunInfo", "run_study", "default_workers", "make_jobs", "Payload", "robust_stage", "batch_backend", "recommend_results"]
@@ -103,7 +104,7 @@ def run_study(
     progress: bool | Any = True,
     chunk_size: int | None = None,
     stiffopt_version: str | None = None,
-    on_results: Callable[[list[dict]], None] | None = None,
+    on_results: Callable[[list[TargetResult]], None] | None = None,
     force_workers: bool = False,
     force: bool = False,
     worker_timeout: float | None = None,
@@ -123,7 +124,8 @@ def run_study(
         progress: show a rich progress bar (True), or a ``rich.console.Console`` to draw it on.
         chunk_size: targets per work item (default: small, at most 4).
         stiffopt_version: recorded in (and checked against) the store; default the package's.
-        on_results: called in the parent with every committed chunk (tests use it to interrupt).
+        on_results: called in the parent with every committed chunk (a list of
+            :class:`~stiffopt.study.record.TargetResult`; tests use it to interrupt).
         force_workers: use ``workers`` even above the core count (default: warn and cap).
         force: write into an existing ``out_dir`` that holds other files but no stiffopt store
             (beside them; a file stiffopt did not write is never overwritten).
@@ -314,15 +316,14 @@ class batch_backend:
     def __enter__(self):
         return self.run
 
-    def run(self, jobs: list[Job]) -> list[dict]:
+    def run(self, jobs: list[Job]) -> list[TargetResult]:
         if not jobs:
             return []
         if self.scheduler is None and self.workers == 1:
-            return [self.prepared.evaluate(j) for j in jobs]
+            return [TargetResult.coerce(self.prepared.evaluate(j)) for j in jobs]
         chunks = _chunks(jobs, self.workers, None)
-        if self.scheduler is not None:
-            return [r for part in self._dask(chunks) for r in part]
-        return [r for part in self._pool(chunks) for r in part]
+        parts = self._dask(chunks) if self.scheduler is not None else self._pool(chunks)
+        return [TargetResult.coerce(r) for part in parts for r in part]
 
     def _pool(self, chunks):
         import multiprocessing as mp
@@ -506,7 +507,8 @@ def _execute(store, jobs, prepared: _Prepared, workers, scheduler, progress, chu
 def _committer(store, bar, on_results, transform):
     """``commit(results)``: store a chunk's results (or merge seeded ones), advance the bar."""
 
-    def commit(results: list[dict]) -> None:
+    def commit(results: list) -> None:
+        results = [TargetResult.coerce(r) for r in results]  # an evaluator may return JSON data
         if transform is not None:  # neighbour seeding: merge with the stored result
             for r in results:
                 store.replace_seeded(transform(r))

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .record import FirstPass, TargetResult
 from .results import _better
 from .runner import make_jobs
 
@@ -42,11 +43,10 @@ def neighbour_seeding(store, study, targets, execute) -> dict:
     names = study.metric_names
     optimised = names if (study.spec.compare == "optimise" and spec.metrics == "all") else names[:1]
     better = {m: _better(m) for m in names}
-    stored = store.all_results()
-    first = {t: d.get("first_pass") or {m: {"best": v.get("best"), "q_best": v.get("q_best"),
-                                           "reached": v.get("reached")}
-                                       for m, v in d["metrics"].items()}
-             for t, d in stored.items()}
+    stored: dict[int, TargetResult] = store.all_results()
+    first = {t: r.first_pass or
+             {m: FirstPass(reached=v.reached, best=v.best, q_best=v.q_best) for m, v in r.metrics.items()}
+             for t, r in stored.items()}
     nb = neighbours(targets, spec.radius, spec.max_neighbours)
     done = store.seeded()
     seeds: dict[int, dict] = {}
@@ -55,44 +55,38 @@ def neighbour_seeding(store, study, targets, execute) -> dict:
             continue
         per = {}
         for m in optimised:
-            qs = [first[j][m]["q_best"] for j in nb[t] if j in first and first[j][m].get("q_best") is not None]
+            qs = [list(first[j][m].q_best) for j in nb[t] if j in first and first[j][m].q_best is not None]
             if qs:
                 per[m] = qs
         if per:
             seeds[t] = per
     jobs = make_jobs(study, targets, sorted(seeds), seeds)
 
-    def transform(new: dict) -> dict:
-        t = new["target"]
+    def transform(new: TargetResult) -> TargetResult:
+        t = new.target
         old = stored[t]
-        merged = {k: v for k, v in old.items() if k != "first_pass"}
-        merged["metrics"] = dict(old["metrics"])
-        merged["first_pass"] = first[t]
+        metrics = dict(old.metrics)
         improvements = []
         improved = False
         for m in optimised:
-            o, n = old["metrics"][m], new["metrics"][m]
-            before, after = o.get("best"), n.get("best")
-            if n.get("reached") and after is not None and (
+            o, n = old.metrics[m], new.metrics[m]
+            before, after = o.best, n.best
+            if n.reached and after is not None and (
                     before is None or _cost(after, better[m]) < _cost(before, better[m]) - 1e-12 * abs(before)):
-                merged["metrics"][m] = n
+                metrics[m] = n
                 improved = True
                 if study.spec.compare != "optimise":  # the others were evaluated on the primary's solutions
                     for other in names[1:]:
-                        merged["metrics"][other] = new["metrics"][other]
+                        metrics[other] = new.metrics[other]
                 improvements.append((m, before, after))
             else:
                 improvements.append((m, before, before))
         for other in names:  # one feasibility: metrics reached through the seeded ones' solutions
-            n = new["metrics"].get(other)
-            if other not in optimised and n and n.get("reached") and not merged["metrics"][other].get("reached"):
-                merged["metrics"][other] = n
-        p = merged["metrics"][names[0]]
-        merged.update(reached=bool(p["reached"]), best_metric=p["best"], worst_metric=p["worst"],
-                      reason="" if p["reached"] else (p.get("reason") or merged.get("reason", "")))
-        merged["improved"] = improved
-        merged["improvements"] = improvements
-        return merged
+            n = new.metrics.get(other)
+            if other not in optimised and n is not None and n.reached and not metrics[other].reached:
+                metrics[other] = n
+        return old.with_metrics(metrics, names[0], first_pass=first[t], improved=improved,
+                                improvements=tuple(improvements))
 
     execute(jobs, transform, "neighbour seeding")
     return summarise(store)

@@ -13,7 +13,8 @@ Layout (schema version :data:`SCHEMA_VERSION`):
   placements (vice position x orientation) with their drawn position and frame ``T_base_frame``.
 - ``results(target, reached, best_metric, worst_metric, data, finished_at, digest)``: one row per
   finished target (``target`` is the primary key, so a target can never be stored twice); ``data``
-  is the JSON of every metric's result (best/worst value and configuration, margins, evaluated);
+  is the JSON of its :class:`~stiffopt.study.record.TargetResult` (every metric's best/worst value
+  and configuration, margins, evaluated; non-finite numbers ``null``), validated on every read;
   ``digest`` a SHA-256 prefix of the row, checked on every read.
 - ``seeding(target, metric, before, after, digest)``: what the neighbour-seeding pass improved.
 - ``robust(key, data, digest)``: the re-optimisations of the misplacement test and the placement
@@ -62,8 +63,10 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import OutputError, StoreError
-from ..fileio import os_reason
+from ..errors import InputError, OutputError, StoreError
+from ..fileio import (MANIFEST_NAME, claim, ensure_dir, foreign_files, json_dumps, listing, may_write, os_reason,
+                      refuse_symlink)
+from .record import TargetResult
 
 __all__ = [
     "SCHEMA_VERSION",
@@ -362,14 +365,14 @@ class StoreRows:
             ``pose`` a list of 16 floats (``T_base_target``, row-major).
         placements: ``(placement, source, position, orientation, orientation_name, x, y, z,
             frame)`` rows, ``frame`` a list of 16 floats (``T_base_frame``).
-        results: target -> result data (the JSON of :meth:`ResultsStore.write_results`).
+        results: target -> :class:`~stiffopt.study.record.TargetResult`.
         seeding: ``(target, metric, before, after)`` rows in (target, metric) order.
     """
 
     meta: StoreMeta
     targets: list[tuple]
     placements: list[tuple]
-    results: dict[int, dict]
+    results: dict[int, TargetResult]
     seeding: list[tuple]
     robust: dict[str, dict] = field(default_factory=dict)
 
@@ -407,8 +410,9 @@ def _read_placements(con, path: Path, meta: StoreMeta) -> list[tuple]:
     return [(*r[:8], _pose(r[8], path, f"placement {r[0]} frame")) for r in raw]
 
 
-def _result_row(r: tuple, path: Path, n_targets: int) -> tuple[int, dict]:
-    """Check one results row ``(target, reached, best, worst, data, finished_at, digest)``."""
+def _result_row(r: tuple, path: Path, n_targets: int) -> tuple[int, TargetResult]:
+    """Check one results row ``(target, reached, best, worst, data, finished_at, digest)``: its
+    digest, and its data a :class:`TargetResult` of that target."""
     t = r[0]
     if not isinstance(t, int) or not 0 <= t < n_targets:
         raise _damaged(path, f"a results row for target {str(t)[:20]}, which does not exist "
@@ -419,9 +423,15 @@ def _result_row(r: tuple, path: Path, n_targets: int) -> tuple[int, dict]:
         data = json.loads(r[4])
     except (ValueError, TypeError):
         raise _damaged(path, f"the results row of target {t} is not valid JSON") from None
-    if not isinstance(data, dict) or not isinstance(data.get("metrics", {}), dict):
+    if not isinstance(data, dict):
         raise _damaged(path, f"the results row of target {t} is not a result")
-    return t, data
+    try:
+        rec = TargetResult.from_json(data)
+    except InputError as exc:
+        raise _damaged(path, f"the results row of target {t} is not a result: {exc}") from None
+    if rec.target != t:
+        raise _damaged(path, f"the results row of target {t} holds target {rec.target}")
+    return t, rec
 
 
 def _seeding_row(r: tuple, path: Path, n_targets: int) -> tuple:
@@ -434,7 +444,7 @@ _RESULT_COLS = "target, reached, best_metric, worst_metric, data, finished_at, d
 
 
 def _iter_results(con, path: Path, n_targets: int, where: str = "", args: tuple = ()
-                  ) -> Iterator[tuple[int, dict]]:
+                  ) -> Iterator[tuple[int, TargetResult]]:
     for r in con.execute(f"SELECT {_RESULT_COLS} FROM results {where}", args):
         yield _result_row(r, path, n_targets)
 
@@ -557,8 +567,6 @@ class ResultsStore:
             OutputError: the folder cannot be created or written (full disk, a link, a file), or
                 it holds other files and no stiffopt store (unless ``force``).
         """
-        from ..fileio import claim, ensure_dir, refuse_symlink
-
         out = Path(out_dir)
         if str(out_dir) == "":
             raise OutputError("--out is an empty path; give a results folder")
@@ -653,20 +661,20 @@ class ResultsStore:
         """Targets the neighbour-seeding pass has processed."""
         return set(self._seeded)
 
-    def _read(self, where: str = "", args: tuple = ()) -> dict[int, dict[str, Any]]:
+    def _read(self, where: str = "", args: tuple = ()) -> dict[int, TargetResult]:
         try:
             return dict(_iter_results(self._con, self.path, self.meta.n_targets, where, args))
         except sqlite3.DatabaseError as exc:
             raise _sqlite_error(self.path, exc) from None
 
-    def all_results(self) -> dict[int, dict[str, Any]]:
-        """Target -> stored result data (every row checked)."""
+    def all_results(self) -> dict[int, TargetResult]:
+        """Target -> stored result (every row checked)."""
         return self._read()
 
     def count(self) -> int:
         return len(self._finished)
 
-    def result(self, target: int) -> dict[str, Any] | None:
+    def result(self, target: int) -> TargetResult | None:
         return self._read("WHERE target = ?", (int(target),)).get(int(target))
 
     def seeding_rows(self) -> list[tuple]:
@@ -678,11 +686,10 @@ class ResultsStore:
             raise _sqlite_error(self.path, exc) from None
 
     # ------------------------------------------------------------------ writing
-    def write_results(self, results: Iterable[Mapping[str, Any]]) -> int:
+    def write_results(self, results: Iterable[TargetResult | Mapping[str, Any]]) -> int:
         """Store finished targets in one small transaction; already stored targets are skipped.
 
-        Each result is a mapping with ``target`` (int), ``reached`` (bool), ``best_metric``,
-        ``worst_metric`` (primary metric, float or None) and ``metrics`` (JSON-able per-metric data).
+        Each result is a :class:`~stiffopt.study.record.TargetResult` (or its JSON data, validated).
 
         Returns:
             the number of rows written.
@@ -694,14 +701,12 @@ class ResultsStore:
         rows = []
         seen: set[int] = set()
         now = _now()
-        for r in results:
-            t = int(r["target"])
+        for r in map(TargetResult.coerce, results):
+            t = r.target
             if t in self._finished or t in seen:
                 continue
             seen.add(t)
-            data = json.dumps(_jsonable(r), allow_nan=False)
-            row = (t, int(bool(r["reached"])), _real(r.get("best_metric")), _real(r.get("worst_metric")),
-                   data, now)
+            row = (t, int(r.reached), _real(r.best_metric), _real(r.worst_metric), json_dumps(r), now)
             rows.append((*row, _digest(*row)))
         if not rows:
             return 0
@@ -712,17 +717,16 @@ class ResultsStore:
         self._finished.update(seen)
         return n
 
-    def replace_seeded(self, result: Mapping[str, Any]) -> None:
+    def replace_seeded(self, result: TargetResult) -> None:
         """Store a neighbour-seeded result: overwrite the stored target where a metric improved
-        (lower primary cost, see ``result["improvements"]``) and log ``(metric, before, after)``
+        (lower primary cost, see ``result.improvements``) and log ``(metric, before, after)``
         for every metric, improved or not, so that the pass can resume."""
-        improvements = result.get("improvements", [])
-        t = int(result["target"])
+        improvements = result.improvements
+        t = result.target
         with self._transaction() as con:
-            if result.get("improved"):
-                data = json.dumps(_jsonable(result), allow_nan=False)
-                row = (t, int(bool(result["reached"])), _real(result.get("best_metric")),
-                       _real(result.get("worst_metric")), data, _now())
+            if result.improved:
+                row = (t, int(result.reached), _real(result.best_metric), _real(result.worst_metric),
+                       json_dumps(result), _now())
                 con.execute("UPDATE results SET reached = ?, best_metric = ?, worst_metric = ?, data = ?, "
                             "finished_at = ?, digest = ? WHERE target = ?",
                             (*row[1:], _digest(*row), t))
@@ -744,7 +748,7 @@ class ResultsStore:
         """Store re-optimisations ``{key: data}`` in one transaction (existing keys kept)."""
         out = []
         for k, d in rows.items():
-            data = json.dumps(_jsonable(d), allow_nan=False)
+            data = json_dumps(d)
             out.append((str(k), data, _digest(str(k), data)))
         if out:
             with self._transaction() as con:
@@ -755,8 +759,8 @@ class ResultsStore:
         if key in _CORE_META:
             raise ValueError(f"{key!r} is a core metadata key")
         with self._transaction() as con:
-            con.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json.dumps(_jsonable(value))))
-        self.meta.extra[key] = json.loads(json.dumps(_jsonable(value)))
+            con.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, json_dumps(value)))
+        self.meta.extra[key] = json.loads(json_dumps(value))
 
     @classmethod
     @contextlib.contextmanager
@@ -767,8 +771,6 @@ class ResultsStore:
         Raises:
             StoreError: no store, another process holds it, or it is damaged.
         """
-        from ..fileio import refuse_symlink
-
         out = Path(out_dir)
         path = out / STORE_NAME
         for suffix in _SIDE_FILES:
@@ -846,8 +848,6 @@ def check_folder(out_dir: str | Path, force: bool = False) -> bool:
     Raises:
         OutputError: one line naming the folder (and some of its entries).
     """
-    from ..fileio import refuse_symlink
-
     out = Path(out_dir)
     refuse_symlink(out, "--out folder")
     if not os.path.lexists(out):
@@ -863,8 +863,6 @@ def check_folder(out_dir: str | Path, force: bool = False) -> bool:
 
 
 def _check_folder(out: Path, store: Path, force: bool) -> None:
-    from ..fileio import MANIFEST_NAME, foreign_files, listing
-
     if force or os.path.lexists(store) or os.path.lexists(out / MANIFEST_NAME):
         return
     foreign = foreign_files(out)
@@ -879,8 +877,6 @@ def _ours(path: Path) -> bool:
     """Is the file at ``path`` stiffopt's store: listed in the folder's manifest, or an SQLite
     file with stiffopt's ``meta.app`` (a store written before manifests, or damaged elsewhere)?
     False when nothing is there."""
-    from ..fileio import may_write
-
     if not os.path.lexists(path):
         return False
     if may_write(path):  # listed in the manifest
@@ -967,7 +963,7 @@ def _create(path: Path, config_json: str, digest: str, version: str,
             "n_targets": str(n), "targets_sha256": _table_digest(rows),
             "placements_sha256": _table_digest(prow),
             "inputs": json.dumps(dict(inputs or {}), sort_keys=True)}
-    meta.update({k: json.dumps(_jsonable(v)) for k, v in extra_meta.items()})
+    meta.update({k: json_dumps(v) for k, v in extra_meta.items()})
     return _build(path, meta, rows, prow)
 
 
@@ -1206,8 +1202,6 @@ def _repair(path: Path, report: StoreCheck) -> None:
     assert len(trows) == meta.n_targets
     fd = None
     damaged = path.with_name(DAMAGED_NAME)
-    from ..fileio import claim
-
     for suffix in _SIDE_FILES:  # the damaged copy never replaces a file stiffopt did not write
         if Path(str(path) + suffix).exists():
             claim(str(damaged) + suffix, "damaged copy of the store")
@@ -1233,20 +1227,3 @@ def _real(v: Any) -> float | None:
         return None
     f = float(v)
     return f if np.isfinite(f) else None
-
-
-def _jsonable(obj: Any) -> Any:
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (float, np.floating)):
-        f = float(obj)
-        return f if np.isfinite(f) else None
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (int, np.integer)):
-        return int(obj)
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    return obj
