@@ -166,7 +166,7 @@ def test_a_worker_killed_mid_study_is_survived(setup, monkeypatch):
 
     def kill_one(results):
         if not killed:
-            committed_before_kill.extend(r["target"] for r in results)
+            committed_before_kill.extend(r.target for r in results)
             os.kill(victim[1], signal.SIGKILL)  # the worker process (its nanny restarts it)
             killed.append(victim[0])
 

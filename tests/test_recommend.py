@@ -55,7 +55,7 @@ def test_robust_value_equals_a_brute_force_worst_over_the_same_samples(tmp_path)
             for t in holes:
                 T = T1 @ np.linalg.inv(T0) @ res.T_base_target[t]
                 out = ev(Job(0, T.tolist(), 0, T1.tolist(), 0, {"tolerance": [[0.0] * 7]}))
-                v.append(out["metrics"]["tolerance"]["best"])
+                v.append(out.metrics["tolerance"].best)
             vals.append(max(v))
         nominal = max(res.best_metric[holes])
         assert r.robust.nominal == pytest.approx(nominal, rel=1e-12)

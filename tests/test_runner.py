@@ -149,7 +149,7 @@ def test_resume_after_interruption_neither_recomputes_nor_loses(tmp_path):
     seen = []
 
     def stop_after_10(results):
-        seen.extend(r["target"] for r in results)
+        seen.extend(r.target for r in results)
         if len(seen) >= 10:
             raise _Stop
 
