@@ -66,7 +66,7 @@ def test_evaluator_needs_no_file_of_the_config_folder(tmp_path):
     assert set(targets.source_types) == {"workpiece", "path"}
     jobs = make_jobs(study, targets, range(len(targets)))
     in_place = [_check_buildable(study, optimise_evaluator).evaluate(j) for j in jobs]
-    assert any(r["reached"] for r in in_place)
+    assert any(r.reached for r in in_place)
 
     prepared = _check_buildable(study, optimise_evaluator)  # as run_study: built before any task
     payload = pickle.loads(pickle.dumps(prepared.payload()))  # as sent to a Dask worker
