@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from .config import Study, StudySpec, load_study, study_from_dict
 from .export import summary_rows, summary_table, write_csv
+from .report import write_report
 from .results import MetricResults, PlacementSummary, StudyResults, load_results
 from .runner import RunInfo, recommend_results, run_study
 from .store import ResultsStore, read_meta
@@ -36,11 +37,3 @@ __all__ = [
     "TargetSet",
     "generate_targets",
 ]
-
-
-def write_report(results, out_dir=None, *, workers=None):
-    """Write ``DIR/report/`` (heat maps, metric comparison, recommended placement, index.html);
-    ``workers`` processes render the figures (default: all cores)."""
-    from .report import write_report as _w
-
-    return _w(results, out_dir, workers=workers)

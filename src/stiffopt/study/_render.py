@@ -9,6 +9,9 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from ..fileio import save_figure
+from .runner import _die_with_parent, default_workers
+
 __all__ = ["render_figures", "DPI"]
 
 DPI = 110
@@ -18,8 +21,6 @@ _DIR: list[Path] = []
 
 
 def _save(job, out_dir: Path) -> str:
-    from ..fileio import save_figure
-
     name, _caption, fn, args, kw = job
     fig = fn(*args, **kw)
     # a temporary file renamed into place (a reader never sees half a picture; a link at the
@@ -35,8 +36,6 @@ def _render_index(i: int) -> str:
 def _init(parent: int) -> None:
     import signal
 
-    from .runner import _die_with_parent
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is handled by the parent
     _die_with_parent(parent)
 
@@ -48,8 +47,6 @@ def render_figures(jobs: list, out_dir: str | Path, *, workers: int | None = Non
     are used only where ``fork`` exists; otherwise (or with 1) the figures are rendered here.
     """
     import multiprocessing as mp
-
-    from .runner import default_workers
 
     out = Path(out_dir)
     n = min(len(jobs), workers or default_workers())

@@ -16,7 +16,14 @@ from ..config import RobotSpec
 from ..errors import ConfigError, InputError, StiffoptError, suggest
 from ..gravity import check_compensation
 from ..metrics.uncertainty import compliance_uncertainty
-from ..optimise import NumericIK, SearchOptions, Task, evaluate_stroke, optimise, search_pool
+from ..optimise import (
+    NumericIK,
+    SearchOptions,
+    Task,
+    evaluate_stroke,
+    optimise,
+    search_pool,
+)
 from ..optimise.collision import CollisionChecker, Obstacle
 from ..optimise.nearest import home_configuration
 from ..optimise.search import stroke_for_metric

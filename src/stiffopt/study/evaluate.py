@@ -21,15 +21,19 @@ from __future__ import annotations
 
 import importlib
 import json
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from . import build
 from .record import MetricOutcome, TargetResult
 
-__all__ = ["Job", "target_seed", "optimise_evaluator", "synthetic_evaluator", "run_chunk",
+if TYPE_CHECKING:
+    from .config import Study
+
+__all__ = ["Job", "target_seed", "make_jobs", "optimise_evaluator", "synthetic_evaluator", "run_chunk",
            "factory_name", "resolve_factory"]
 
 Evaluate = Callable[["Job"], "TargetResult | dict"]
@@ -66,6 +70,20 @@ class Job:
 def target_seed(study_seed: int, target: int) -> int:
     """The seed of one target: independent of the backend, worker count and order of execution."""
     return int(np.random.SeedSequence([int(study_seed) & 0xFFFFFFFF, int(target)]).generate_state(1)[0])
+
+
+def make_jobs(study: Study, targets, indices: Iterable[int], q_seeds: dict[int, dict] | None = None
+              ) -> list[Job]:
+    """Jobs for the given target indices (pose, placement frame, per-target seed)."""
+    q_seeds = q_seeds or {}
+    seed = study.spec.seed
+    jobs = []
+    for i in indices:
+        pl = targets.placements[int(targets.placement[i])]
+        jobs.append(Job(target=int(i), T_base_target=targets.T_base_target[i].tolist(),
+                        source=int(targets.source[i]), T_base_frame=pl.T_base_frame.tolist(),
+                        seed=target_seed(seed, int(i)), q_seeds=q_seeds.get(int(i), {})))
+    return jobs
 
 
 # ---------------------------------------------------------------------- worker side

@@ -31,14 +31,15 @@ from pathlib import Path
 
 import numpy as np
 
+from ..fileio import replacing
 from ..geometry import quat_from_rotation
 from ..metrics import metric_unit
 from ..verdict import DEFAULT_LEVEL, has_verdict, verdict
+from .outputs import CSV_NAME, adopt_legacy
 from .results import StudyResults, load_results
 
 __all__ = ["write_csv", "summary_rows", "summary_table", "CSV_NAME"]
 
-CSV_NAME = "results.csv"
 
 
 def _fmt(v: float) -> str:
@@ -49,8 +50,6 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
     """Write ``results.csv`` (atomically: a temporary file renamed into place) and return its path."""
     res = results if isinstance(results, StudyResults) else load_results(results)
     if path is None:
-        from .report import adopt_legacy
-
         adopt_legacy(res.out_dir)  # a folder from before manifests: its results.csv is stiffopt's
     path = Path(path) if path is not None else res.out_dir / CSV_NAME
     quats = quat_from_rotation(res.T_base_target[:, :3, :3])
@@ -69,8 +68,6 @@ def write_csv(results: StudyResults | str | Path, path: str | Path | None = None
     def within(m: str, t: int) -> str:
         v = verdict(m, res.metrics[m].best[t], level) if res.reached[t] else None
         return "" if v is None else str(int(v.within))
-    from ..fileio import replacing
-
     # a temporary file renamed into place; a link at the name is replaced, never followed
     with replacing(path, "w", newline="", owned=True) as fh:
         w = csv.writer(fh)

@@ -30,7 +30,10 @@ from typing import Any
 
 import numpy as np
 
+from ..config import MetricSpec
 from ..errors import StiffoptError
+from ..optimise.nearest import home_configuration, nearest_configuration
+from ..optimise.search import evaluate_strokes
 
 __all__ = ["process_statement", "deflection_components", "hole_physics", "naive_hole",
            "physical_summary"]
@@ -100,8 +103,6 @@ def _length(config: dict) -> float | None:
 
 def _feed(robot, task, q, metric, process, options, checker):
     """``(offsets (k,) m, Q (k, n) rad, m (k,), feasible, reason)`` of the hole's feed from q."""
-    from ..optimise.search import evaluate_strokes
-
     q = np.asarray(q, float)
     if task.stroke is None:
         m = float(np.asarray(metric.evaluate(robot, q[None], process), float).reshape(-1)[0])
@@ -117,8 +118,6 @@ def hole_physics(robot, task, q, process, config: dict, metric, options, checker
     and the ``dX`` (m, rad; TCP axes) behind them."""
     w = np.asarray(process.wrench.mean, float) if process.wrench is not None else np.zeros(6)
     if metric is None:  # no tolerance: the feed followed with a stand-in metric, the largest deflection decides
-        from ..config import MetricSpec
-
         offs, Q, _, feasible, reason = _feed(robot, task, q, MetricSpec(name="translational_isometry").build(),
                                              process, options, checker)
         ok = np.all(np.isfinite(Q), axis=1)
@@ -150,8 +149,6 @@ def naive_hole(robot, task, process, config: dict, metric, options, checker=None
                expected_metric=None) -> dict:
     """The naive configuration of one hole (nearest IK to home) and its :func:`hole_physics`
     (``{"error": ...}`` when there is none)."""
-    from ..optimise.nearest import nearest_configuration
-
     try:
         nr = nearest_configuration(robot, task, home_q, limit_margin=options.limit_margin, checker=checker,
                                    clearance=options.clearance, seed=options.seed)
@@ -167,8 +164,6 @@ def _named_metric(ctx, robot, process, name: str):
     not fit it (e.g. no tolerance)."""
     if name in ctx.metric_names:
         return ctx.metrics[ctx.metric_names.index(name)]
-    from ..config import MetricSpec
-
     if process.tolerance is None or process.wrench is None:
         return None
     try:
@@ -191,8 +186,6 @@ def physical_summary(res, program, ctx) -> dict:
     :func:`hole_physics` at the program's configuration, ``study_best_m`` = the study's per-hole
     optimum, ``naive`` = :func:`naive_hole`, ``gain`` = naive m / program m), ``worst`` (the
     worst hole of each and the worst-hole gain), and the conventions in words."""
-    from ..optimise.nearest import home_configuration
-
     robot, process = ctx.robot, ctx.process
     metric = _named_metric(ctx, robot, process, "tolerance")  # m, whatever the primary metric
     tp, r = program.toolpath, program.result

@@ -32,7 +32,14 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError
-from .results import StudyResults, load_results
+from ..fileio import output_error
+from ..optimise import SearchOptions, Task
+from ..path import Toolpath, plan_path
+from ..path.export import trajectory_points, trajectory_times, write_path_outputs
+from .build import StudyContext
+from .config import ProgramSpec
+from .evaluate import target_seed
+from .results import StudyResults, cell_boxes, load_results
 
 __all__ = ["Program", "PROGRAM_DIR", "PROGRAM_FILES", "program_for_placement", "write_program",
            "remove_program", "trajectory_rows", "check_program", "program_settings", "study_context", "placement_tasks"]
@@ -90,24 +97,18 @@ class Program:
 def program_settings(res: StudyResults):
     """The study's ``program`` section (:class:`~stiffopt.study.config.ProgramSpec`; defaults when
     the stored config has none)."""
-    from .config import ProgramSpec
-
     return ProgramSpec.model_validate(res.config.get("program") or {})
 
 
 def study_context(res: StudyResults):
     """The study's :class:`~stiffopt.study.build.StudyContext` (robot, process, metrics,
     obstacles, search options) from the stored config."""
-    from .build import StudyContext
-
     return StudyContext.from_config(res.config, str(res.meta.extra.get("base_dir") or "."))
 
 
 def placement_tasks(res: StudyResults, placement: int, ctx) -> tuple[np.ndarray, list]:
     """``(targets (H,), tasks)``: the placement's study targets in hole order and one
     :class:`~stiffopt.optimise.Task` per hole (the study's free rotation and stroke)."""
-    from ..optimise import Task
-
     idx = np.flatnonzero(res.placement == placement)
     if idx.size == 0:
         raise InputError(f"placement = {placement!r}: the study has no such placement "
@@ -141,10 +142,6 @@ def program_for_placement(results: StudyResults | str | Path, placement: int, *,
             sequence: its study optimum is the program).
         StiffoptError: the path cannot be planned (e.g. a hole unreachable within the margins).
     """
-    from ..optimise import SearchOptions
-    from ..path import Toolpath, plan_path
-    from .evaluate import target_seed
-
     res = results if isinstance(results, StudyResults) else load_results(results)
     ctx = context if context is not None else study_context(res)
     st = settings if settings is not None else program_settings(res)
@@ -160,8 +157,6 @@ def program_for_placement(results: StudyResults | str | Path, placement: int, *,
                   max_joint_step=st.max_joint_step, options=opts, checker=checker,
                   reconfiguration_cost=st.reconfiguration_cost, retract=st.retract)
     result = plan_path(tp, samples=st.samples, refine_iters=st.refine_iters)
-    from .report import cell_boxes
-
     return Program(int(placement), targets, res.hole[targets].astype(int), tp, result, st,
                    dict(res.config.get("robot") or {}), res.meta.extra.get("base_dir"), checker, opts,
                    cell_boxes(res, int(placement)))
@@ -170,8 +165,6 @@ def program_for_placement(results: StudyResults | str | Path, placement: int, *,
 def write_program(program: Program, out_dir: str | Path) -> list[Path]:
     """Write the program's files (:data:`PROGRAM_FILES`) into ``out_dir`` (created; a link there
     is refused); returns their paths."""
-    from ..path.export import write_path_outputs
-
     st = program.settings
     return write_path_outputs(out_dir, program.toolpath, program.result, feed_rate=st.feed_rate,
                               velocity_scale=st.velocity_scale, robot_spec=program.robot_spec,
@@ -182,8 +175,6 @@ def remove_program(out_dir: str | Path) -> list[Path]:
     """Remove the files :func:`write_program` writes from ``out_dir`` (a stale program of an earlier
     recommendation must not be run); links are removed, never followed. Returns what was removed."""
     import os
-
-    from ..fileio import output_error
 
     d = Path(out_dir)
     if d.is_symlink() or not d.is_dir():
@@ -203,8 +194,6 @@ def remove_program(out_dir: str | Path) -> list[Path]:
 def trajectory_rows(program: Program) -> list:
     """Every point of the program (:func:`stiffopt.path.export.trajectory_points`) with its
     ``time_from_start`` (s), as written to ``trajectory.csv``: ``(points, times (P,))``."""
-    from ..path.export import trajectory_points, trajectory_times
-
     pts = trajectory_points(program.toolpath, program.result)
     Q = np.array([p.q for p in pts])
     P = np.array([p.xyz for p in pts])

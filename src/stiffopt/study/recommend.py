@@ -25,7 +25,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .robust import MARGIN_FIELDS, PoseEvaluator, RobustRecord, RobustSettings, robust_records
+from ..verdict import verdict
+from .placement_refine import refine_placements
+from .robust import (  # noqa: F401  (required_margins re-exported)
+    MARGIN_FIELDS,
+    PoseEvaluator,
+    RobustRecord,
+    RobustSettings,
+    _min_margins,
+    required_margins,
+    robust_records,
+)
 
 __all__ = ["Recommendation", "RecommendationSet", "rank", "recommend", "required_margins",
            "grid_screen", "RELAXED_MARGINS"]
@@ -131,18 +141,6 @@ def _sig(v: float, digits: int = 3) -> float:
     return float(f"{v:.{digits}g}") if np.isfinite(v) else float(v)
 
 
-def required_margins(config: dict, overrides: dict | None = None) -> dict:
-    """The margins the search keeps: ``search.limit_margin`` (rad), ``singularity_margin``,
-    ``clearance`` (m) of the config, under the names joint_limit, singularity, clearance, with
-    ``overrides`` (``--margin``) applied."""
-    from ..config import SearchSpec
-
-    search = {**SearchSpec().model_dump(), **(config.get("search") or {})}
-    out = {k: float(search[f]) for k, f in MARGIN_FIELDS.items()}
-    out.update({k: float(v) for k, v in (overrides or {}).items()})
-    return out
-
-
 def grid_screen(res, summaries) -> dict[int, tuple[float, int]]:
     """Per placement: (worst value over itself and its reachable grid neighbours one grid step
     away in the same source and orientation, count of unreachable neighbours)."""
@@ -165,8 +163,6 @@ def grid_screen(res, summaries) -> dict[int, tuple[float, int]]:
 
 def rank(res, records: dict[int, RobustRecord], settings: RobustSettings) -> list[Recommendation]:
     """Every fully reachable placement ranked by the rules of the module docstring."""
-    from ..verdict import verdict
-
     level = float(res.config.get("required_probability", 0.95))
     need = required_margins(res.config, settings.margins)
     summ = res.placement_summaries()
@@ -246,8 +242,6 @@ def recommend(res, *, settings: RobustSettings | None = None, cache=None, run=No
     best = out.best
     if best is not None and best.robust is not None:
         out.tradeoff = margin_tradeoff(ev, best, compute=tradeoff)
-        from .placement_refine import refine_placements
-
         out.refined = refine_placements(ev, ranked, refine if refine is not None else
                                         (res.config.get("refine_placement") or {}), compute=run is not None)
     out.computed = ev.computed
@@ -274,8 +268,6 @@ def margin_tradeoff(ev: PoseEvaluator, best: Recommendation, compute: bool) -> d
     if any(h is None for h in holes):
         return None
     without = ev.aggregate_of(holes)
-    from .robust import _min_margins
-
     return {"with_margins": {"value": best.value, "margins": best.margins,
                              "required": best.required_margins},
             "without_margins": {"value": without if np.isfinite(without) else None,

@@ -14,13 +14,31 @@ from pathlib import Path
 
 import numpy as np
 
-from ..fileio import json_dumps
-from .export import summary_rows
-from .results import StudyResults, load_results
+from ..config import ProcessSpec, RobotSpec
+from ..errors import OutputError, StiffoptError
+from ..fileio import ensure_dir, json_dumps, write_text
+from ..gravity import compensate, process_wrench
+from ._render import render_figures
+from .evaluate import factory_name, optimise_evaluator
+from .export import metric_unit, required_level, summary_rows
+from .outputs import CSV_NAME, FIXED_NAMES, REPORT_DIR, adopt_legacy, check_outputs  # noqa: F401  (re-exported)
+from .physical import physical_summary
+from .program import (
+    PROGRAM_DIR,
+    check_program,
+    program_for_placement,
+    program_settings,
+    remove_program,
+    study_context,
+    trajectory_rows,
+    write_program,
+)
+from .recommend import _sig
+from .results import StudyResults, cell_boxes, load_results  # noqa: F401  (cell_boxes re-exported)
+from .seeding import summarise_rows
 
 __all__ = ["write_report", "REPORT_DIR", "recommendation", "recommendation_text", "recommended_program"]
 
-REPORT_DIR = "report"
 PROGRAM_FIGURES = ("program_joints.png", "program_metric.png")
 
 
@@ -90,8 +108,6 @@ def recommendation(res: StudyResults, rset=None) -> dict:
     ``best_nominal``, ``margin_tradeoff`` (best value with and without the margins),
     ``refined`` (the continuous placement refinement), ``rule`` (the deciding rule) and ``why``.
     """
-    from .export import metric_unit, required_level
-
     level = required_level(res)
     rset = rset if rset is not None else res.recommendation_set()
     ranked = rset.ranked
@@ -131,9 +147,6 @@ def gravity_at_recommendation(res: StudyResults, rec: dict) -> dict | None:
     ``reason`` when the robot has no link inertials or its files are gone."""
     if rec.get("placement") is None:
         return None
-    from ..config import ProcessSpec, RobotSpec
-    from ..errors import StiffoptError
-
     try:
         robot = RobotSpec.model_validate(res.config.get("robot", {})).build(res.meta.extra.get("base_dir"),
                                                                             geometry=False)
@@ -154,8 +167,6 @@ def gravity_at_recommendation(res: StudyResults, rec: dict) -> dict | None:
                         "sag_urad": float(rot[i] * 1e6)} for i, h in enumerate(rec["targets"])]}
     comp = res.config.get("compensate") or {}
     if comp.get("gravity") or comp.get("process"):
-        from ..gravity import compensate, process_wrench
-
         F = process_wrench(ProcessSpec.model_validate(res.config["process"]).build()) if comp.get("process") else None
         c = compensate(robot, Q, F, gravity=bool(comp.get("gravity")), wrench_axes="tcp")
         out["compensation"] = c.describe()
@@ -198,8 +209,6 @@ def _robust_words(r) -> str:
 
 def _why(res: StudyResults, ranked, nominal, rset) -> tuple[str, str]:
     """(the deciding rule, the choice in words with the numbers)."""
-    from .recommend import _sig
-
     best = ranked[0]
     st = rset.settings
     tol = f"+-{st.xyz * 1e3:g} mm and +-{np.degrees(st.rpy):g} deg per axis"
@@ -279,32 +288,9 @@ def recommendation_text(rec: dict) -> str:
 
 
 def _write(path: Path, text: str) -> None:
-    from ..fileio import write_text
-
     # a temporary file renamed into place; a link is replaced, not followed; a file stiffopt did
     # not write is refused
     write_text(path, text, owned=True)
-
-
-def cell_boxes(res: StudyResults, placement: int | None = None) -> list[tuple[str, list, np.ndarray]]:
-    """The cell's box obstacles ``(name, size (3,) m, T_base_box (4, 4))``: the study's obstacles
-    and, for ``placement``, its source's workpiece obstacles moved with the vice (base frame)."""
-    from ..geometry import pose_from_xyz_rpy
-
-    out = []
-    for o in res.config.get("obstacles", []) or []:
-        if o.get("type") == "box":
-            out.append((o.get("name") or "box", o["size"], pose_from_xyz_rpy(o.get("xyz", (0, 0, 0)),
-                                                                             o.get("rpy", (0, 0, 0)))))
-    if placement is not None:
-        pl = next((p for p in res.placements if p["placement"] == placement), None)
-        srcs = res.config.get("targets", [])
-        if pl is not None and pl["source"] < len(srcs):
-            for o in srcs[pl["source"]].get("obstacles", []) or []:
-                if o.get("type") == "box":
-                    T = pl["T_base_frame"] @ pose_from_xyz_rpy(o.get("xyz", (0, 0, 0)), o.get("rpy", (0, 0, 0)))
-                    out.append((o.get("name") or "box", o["size"], T))
-    return out
 
 
 def figure_jobs(res: StudyResults) -> list[tuple[str, str, object, tuple, dict]]:
@@ -332,7 +318,6 @@ def _pose_job(res: StudyResults, rec: dict):
     """The recommended placement's picture job (None without a recommendation or a robot)."""
     if rec.get("placement") is None:
         return None
-    from ..errors import StiffoptError
     from ..figures.study_maps import recommended_pose_figure
 
     try:
@@ -362,18 +347,6 @@ def recommended_program(res: StudyResults, rec: dict, program_dir: str | Path) -
         ``{"error": message}`` (then no stale program is left in ``program_dir``); ``physical``
         is None without a program.
     """
-    from ..errors import StiffoptError
-    from .evaluate import factory_name, optimise_evaluator
-    from .program import (
-        check_program,
-        program_for_placement,
-        program_settings,
-        remove_program,
-        study_context,
-        trajectory_rows,
-        write_program,
-    )
-
     def without(key: str, why: str):
         remove_program(program_dir)
         return {key: why}, None, []
@@ -396,8 +369,6 @@ def recommended_program(res: StudyResults, rec: dict, program_dir: str | Path) -
         program = program_for_placement(res, int(rec["placement"]), settings=st, context=ctx)
     except StiffoptError as exc:
         return without("error", f"no program for placement {rec['placement']}: {exc}")
-    from ..errors import OutputError
-
     try:
         files = write_program(program, program_dir)
     except OutputError as exc:  # e.g. a link or a file of the user's at recommended/: refused, said in the report
@@ -406,8 +377,6 @@ def recommended_program(res: StudyResults, rec: dict, program_dir: str | Path) -
     out = program.summary()
     out.update(files=[f.name for f in files], duration_s=float(times[-1]), points=len(pts),
                check=check_program(program, res.T_base_target), settings=st.model_dump())
-    from .physical import physical_summary
-
     phys = physical_summary(res, program, ctx)
     from ..figures.program import hole_metric_figure, program_joints_figure
 
@@ -428,58 +397,6 @@ def recommended_program(res: StudyResults, rec: dict, program_dir: str | Path) -
     return out, phys, jobs
 
 
-#: files of the report folder whose names do not depend on the results (checked before a study)
-FIXED_NAMES = ("index.html", "summary.json", "recommended.json", "recommended.txt")
-
-
-def check_outputs(out_dir: str | Path) -> None:
-    """Refuse, before a study computes anything, ``results.csv`` or a report file in ``out_dir``
-    that stiffopt did not write, or a link at ``report/`` (:func:`stiffopt.fileio.may_write`).
-
-    Raises:
-        OutputError: one line naming the file.
-    """
-    from ..fileio import check_may_write, refuse_symlink
-    from .export import CSV_NAME
-
-    out = Path(out_dir)
-    adopt_legacy(out)
-    check_may_write(out / CSV_NAME)
-    rep = out / REPORT_DIR
-    refuse_symlink(rep, "report folder")
-    if rep.is_dir():
-        for name in FIXED_NAMES:
-            check_may_write(rep / name)
-
-
-def adopt_legacy(out_dir: str | Path) -> None:
-    """A results folder written before manifests (a stiffopt store, no manifest): its
-    ``results.csv`` and report files (the names stiffopt writes, regular files only) are
-    recorded as stiffopt's, so that export and resume work as before."""
-    import os
-    import re
-
-    from ..fileio import MANIFEST_NAME, adopt
-    from .export import CSV_NAME
-    from .store import STORE_NAME, _what_it_is
-
-    out = Path(out_dir)
-    store = out / STORE_NAME
-    if os.path.lexists(out / MANIFEST_NAME) or not store.is_file() or store.is_symlink():
-        return
-    if _what_it_is(store) != "a stiffopt store":
-        return
-    top = [n for n in (STORE_NAME, STORE_NAME + ".lock", CSV_NAME)
-           if (out / n).is_file() and not (out / n).is_symlink()]
-    adopt(out, top)
-    rep = out / REPORT_DIR
-    if rep.is_dir() and not rep.is_symlink() and not os.path.lexists(rep / MANIFEST_NAME):
-        ours = re.compile(r"(index\.html|summary\.json|recommended\.(json|txt)|heatmap_.+\.png|"
-                          r"metric_comparison\.png|recommended_pose\.png)")
-        adopt(rep, [p.name for p in rep.iterdir()
-                    if ours.fullmatch(p.name) and p.is_file() and not p.is_symlink()])
-
-
 def write_report(results: StudyResults | str | Path, out_dir: str | Path | None = None, *,
                  workers: int | None = None, program_dir: str | Path | None = None) -> Path:
     """Write the report of a results folder; returns the path of ``index.html``.
@@ -491,14 +408,10 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
     """
     res = results if isinstance(results, StudyResults) else load_results(results)
     rep = Path(out_dir) if out_dir is not None else res.out_dir / REPORT_DIR
-    from ..fileio import ensure_dir, save_figure
-
     if out_dir is None:
         adopt_legacy(res.out_dir)  # a folder from before manifests: its report is stiffopt's
     ensure_dir(rep, "report folder")  # refuses a link or a file at report/
     rec = recommendation(res)
-    from .program import PROGRAM_DIR
-
     prog, phys, prog_jobs = recommended_program(res, rec, program_dir if program_dir is not None
                                                 else res.out_dir / PROGRAM_DIR)
     rec["program"] = prog
@@ -509,8 +422,6 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
     jobs = figure_jobs(res)
     pose = _pose_job(res, rec)
     jobs = jobs + ([pose] if pose else []) + prog_jobs
-    from ._render import render_figures
-
     render_figures(jobs, rep, workers=workers)
     images = [(name, caption) for name, caption, *_ in jobs]
     _write(rep / "recommended.json", json_dumps(rec, indent=2))
@@ -536,8 +447,6 @@ def write_report(results: StudyResults | str | Path, out_dir: str | Path | None 
 def _seeding_summary(res: StudyResults) -> dict | None:
     if not res.seeding:
         return None
-    from .seeding import summarise_rows
-
     return summarise_rows(res.seeding)
 
 
@@ -690,8 +599,6 @@ def _within_cell(r: dict) -> str:
 
 
 def required_level_text(res: StudyResults) -> str:
-    from .export import required_level
-
     return f"{required_level(res):g}"
 
 

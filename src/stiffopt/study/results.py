@@ -15,11 +15,14 @@ import numpy as np
 from .. import metrics as _metrics
 from ..config import RobotSpec, StiffnessSpec
 from ..errors import StiffoptError
+from ..geometry import pose_from_xyz_rpy
 from ..metrics.uncertainty import ComplianceUncertainty
+from .recommend import recommend
 from .record import MetricOutcome, TargetResult
+from .robust import RobustSettings
 from .store import STORE_NAME, StoreMeta, read_rows
 
-__all__ = ["StudyResults", "MetricResults", "PlacementSummary", "load_results"]
+__all__ = ["StudyResults", "MetricResults", "PlacementSummary", "load_results", "cell_boxes"]
 
 @dataclass(frozen=True)
 class MetricResults:
@@ -209,9 +212,6 @@ class StudyResults:
     def recommendation_set(self, margins: dict | None = None):
         """The recommendation as the store holds it (:func:`stiffopt.study.recommend.recommend`,
         read-only: placements whose misplacement samples are not stored count as untested)."""
-        from .recommend import recommend
-        from .robust import RobustSettings
-
         key = (tuple(sorted((margins or {}).items())),)
         cache = self.__dict__.setdefault("_recommendation", {})
         if key not in cache:
@@ -228,6 +228,25 @@ class StudyResults:
         if metric == self.primary:
             return self.margins[t]
         return (self.metric_margins or {}).get(metric, [None] * self.n_targets)[t]
+
+
+def cell_boxes(res: StudyResults, placement: int | None = None) -> list[tuple[str, list, np.ndarray]]:
+    """The cell's box obstacles ``(name, size (3,) m, T_base_box (4, 4))``: the study's obstacles
+    and, for ``placement``, its source's workpiece obstacles moved with the vice (base frame)."""
+    out = []
+    for o in res.config.get("obstacles", []) or []:
+        if o.get("type") == "box":
+            out.append((o.get("name") or "box", o["size"], pose_from_xyz_rpy(o.get("xyz", (0, 0, 0)),
+                                                                             o.get("rpy", (0, 0, 0)))))
+    if placement is not None:
+        pl = next((p for p in res.placements if p["placement"] == placement), None)
+        srcs = res.config.get("targets", [])
+        if pl is not None and pl["source"] < len(srcs):
+            for o in srcs[pl["source"]].get("obstacles", []) or []:
+                if o.get("type") == "box":
+                    T = pl["T_base_frame"] @ pose_from_xyz_rpy(o.get("xyz", (0, 0, 0)), o.get("rpy", (0, 0, 0)))
+                    out.append((o.get("name") or "box", o["size"], T))
+    return out
 
 
 def _better(name: str) -> str:

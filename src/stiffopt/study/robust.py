@@ -31,11 +31,13 @@ import hashlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
+from ..config import SearchSpec
+from ..errors import InputError, suggest
 from ..geometry import pose_from_xyz_rpy
+from ..verdict import verdict
 from .evaluate import Job
 from .record import MetricOutcome, TargetResult
 
@@ -54,8 +56,6 @@ def parse_margin(text: str) -> tuple[str, float]:
     Raises:
         InputError: an unknown name or a value that is not a non-negative number.
     """
-    from ..errors import InputError, suggest
-
     name, sep, value = str(text).partition("=")
     name = name.strip()
     if not sep or name not in MARGIN_FIELDS:
@@ -119,6 +119,16 @@ class RobustSettings:
                 "candidates": self.candidates, "max_candidates": self.max_candidates,
                 "starts": self.starts, "refine": self.refine,
                 "margins": {k: float(v) for k, v in self.margins.items()}}
+
+
+def required_margins(config: dict, overrides: dict | None = None) -> dict:
+    """The margins the search keeps: ``search.limit_margin`` (rad), ``singularity_margin``,
+    ``clearance`` (m) of the config, under the names joint_limit, singularity, clearance, with
+    ``overrides`` (``--margin``) applied."""
+    search = {**SearchSpec().model_dump(), **(config.get("search") or {})}
+    out = {k: float(search[f]) for k, f in MARGIN_FIELDS.items()}
+    out.update({k: float(v) for k, v in (overrides or {}).items()})
+    return out
 
 
 def misplacement_samples(seed: int, n: int, xyz: float, rpy: float) -> np.ndarray:
@@ -270,11 +280,8 @@ class PoseEvaluator:
         self.sources = {p["placement"]: int(p["source"]) for p in res.placements}
         self.holes = {p["placement"]: [int(t) for t in np.flatnonzero(res.placement == p["placement"])]
                       for p in res.placements}
-        from .recommend import required_margins
 
         study = required_margins(res.config)  # the search's own margins (SearchSpec defaults filled in)
-        from ..config import SearchSpec
-
         full = {**SearchSpec().model_dump(), **(res.config.get("search") or {})}
         self.full_search = {"starts": int(full["starts"]), "refine": int(full["refine"])}
         # fewer starts and candidates than the study's (warm-started), never more
@@ -402,8 +409,6 @@ class PoseEvaluator:
         return self._summarise(placement, T_nom, nominal_holes, samples)
 
     def _summarise(self, placement, T_nom, nominal_holes, samples) -> RobustRecord:
-        from ..verdict import verdict
-
         level = float(self.res.config.get("required_probability", 0.95))
         nominal = self.aggregate_of(nominal_holes)
         vals = np.array([s.value for s in samples], float)
@@ -431,8 +436,6 @@ def robust_records(ev: PoseEvaluator, order: Sequence[int]) -> tuple[dict[int, R
     ``max_candidates``. Returns ``(records, note)``: the records by placement (untested ones and,
     without a runner, those with missing samples, absent) and a note on where the test stopped.
     """
-    from ..verdict import verdict
-
     s = ev.settings
     level = float(ev.res.config.get("required_probability", 0.95))
     m = ev.res.metrics[ev.metric]

@@ -22,17 +22,33 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import stiffopt
 
-from ..errors import InputError
-from .config import Study
-from .evaluate import Factory, Job, factory_name, optimise_evaluator, target_seed
+from ..errors import IncompatibleError, InputError, WorkerTimeoutError
+from ..fileio import os_reason, record_inputs, refuse_symlink
+from ..limits import check
+from . import build
+from .config import Study, study_from_dict
+from .evaluate import (  # noqa: F401  (make_jobs re-exported)
+    Factory,
+    Job,
+    factory_name,
+    make_jobs,
+    optimise_evaluator,
+    target_seed,
+)
+from .outputs import check_outputs
+from .recommend import StoreCache, recommend
 from .record import TargetResult
-from .store import STORE_NAME, ResultsStore
+from .results import load_results
+from .robust import RobustSettings
+from .seeding import neighbour_seeding
+from .store import STORE_NAME, ResultsStore, check_folder, held_lock_fds
 
 __all__ = ["RunInfo", "run_study", "default_workers", "make_jobs", "Payload", "robust_stage", "batch_backend", "recommend_results"]
 
@@ -71,20 +87,6 @@ class RunInfo:
     config_sha256: str = ""
     extra: dict[str, Any] = field(default_factory=dict)
     recommendation: Any = None  # the RecommendationSet of the robust stage (None when not run)
-
-
-def make_jobs(study: Study, targets, indices: Iterable[int], q_seeds: dict[int, dict] | None = None
-              ) -> list[Job]:
-    """Jobs for the given target indices (pose, placement frame, per-target seed)."""
-    q_seeds = q_seeds or {}
-    seed = study.spec.seed
-    jobs = []
-    for i in indices:
-        pl = targets.placements[int(targets.placement[i])]
-        jobs.append(Job(target=int(i), T_base_target=targets.T_base_target[i].tolist(),
-                        source=int(targets.source[i]), T_base_frame=pl.T_base_frame.tolist(),
-                        seed=target_seed(seed, int(i)), q_seeds=q_seeds.get(int(i), {})))
-    return jobs
 
 
 def _chunks(jobs: Sequence[Job], workers: int, chunk_size: int | None) -> list[list[Job]]:
@@ -147,8 +149,6 @@ def run_study(
         InputError: the scheduler address is malformed, unreachable or not a Dask scheduler.
         WorkerTimeoutError: no worker finished a target within ``worker_timeout``.
     """
-    import stiffopt
-
     version = stiffopt_version or stiffopt.__version__
     if workers is not None and workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
@@ -161,13 +161,8 @@ def run_study(
                          "hang the study)")
     if scheduler not in (None, "local"):  # unreachable or not Dask: one line before any work
         _probe_scheduler(scheduler, connect)
-    from .report import check_outputs
-    from .store import check_folder
-
     if check_folder(out_dir, force):  # an existing folder: it must be stiffopt's (or --force),
         check_outputs(out_dir)  # and results.csv, report/ ours: refused before any work
-    from ..fileio import record_inputs
-
     with record_inputs() as inputs:  # every file the study reads, hashed (a change refuses resume)
         targets = study.targets()
         config_json = study.config_json()
@@ -194,8 +189,6 @@ def run_study(
         info = RunInfo(Path(out_dir), len(targets), len(done), len(todo), elapsed, backend, n_workers,
                        config_sha256=store.meta.config_sha256)
         if study.spec.neighbour_seeding.enabled:
-            from .seeding import neighbour_seeding
-
             info.seeding = neighbour_seeding(
                 store, study, targets, lambda js, transform, label: _execute(
                     store, js, prepared, n_workers, scheduler, progress, chunk_size, len(js), 0,
@@ -240,10 +233,6 @@ def robust_stage(store, run, *, margins: dict | None = None, tolerance: dict | N
     placements, the margin trade-off and the placement refinement, computing (with ``run``) only
     the re-optimisations the store lacks. Returns the
     :class:`~stiffopt.study.recommend.RecommendationSet`."""
-    from .recommend import StoreCache, recommend
-    from .results import load_results
-    from .robust import RobustSettings
-
     res = load_results(Path(store.path).parent)
     cfg = dict(res.config)
     if tolerance:
@@ -265,10 +254,6 @@ def recommend_results(out_dir: str | Path, *, tolerance: dict | None = None, mar
     Raises:
         StoreError: no store, locked or damaged.
     """
-    from . import build
-    from .config import study_from_dict
-    from .store import ResultsStore
-
     workers = _capped_workers(workers, False) or default_workers()
     _check_scheduler(scheduler)
     with ResultsStore.open_existing(out_dir) as store:
@@ -395,8 +380,6 @@ def _capped_workers(workers: int | None, force: bool) -> int | None:
     warning) unless ``force``."""
     import warnings
 
-    from ..limits import check
-
     if workers is None:
         return None
     check("workers", workers, "--workers")
@@ -423,8 +406,6 @@ def _check_scheduler(scheduler: str | None) -> None:
 def _relative_inputs(inputs: dict[str, str], base_dir) -> dict[str, str]:
     """Input paths relative to the config's folder (or to the stiffopt package for bundled
     robots), so that a moved study folder still resumes."""
-    import stiffopt
-
     out = {}
     roots = [(Path(stiffopt.__file__).resolve().parent, "<stiffopt>/"), (Path(base_dir).resolve(), "")]
     for k, v in inputs.items():
@@ -458,8 +439,6 @@ class _Prepared:
 def _check_buildable(study: Study, evaluator: Factory) -> _Prepared:
     """Build the evaluator (robot, process, metrics and obstacles) once in the parent, so that a
     bad config fails before a store is created and workers need none of the config's files."""
-    from . import build
-
     config = json.loads(study.config_json())
     if evaluator is optimise_evaluator:
         ctx = build.StudyContext.from_config(config, str(study.base_dir))
@@ -609,8 +588,6 @@ class _sigint_deferred:
 
 
 def _inherited_fds() -> tuple[int, ...]:
-    from .store import held_lock_fds
-
     return tuple(held_lock_fds())
 
 
@@ -693,8 +670,6 @@ def _proc_state(pid: int) -> str:
 
 def _stalled(ex, timeout: float, store_path) -> Exception:
     """The one-line error of a pool whose workers finished nothing within ``timeout`` s."""
-    from ..errors import WorkerTimeoutError
-
     pids = sorted((getattr(ex, "_processes", None) or {}).keys())
     states = [f"pid {pid} {_proc_state(pid)}" for pid in pids]
     return WorkerTimeoutError(
@@ -730,8 +705,6 @@ class Payload:
 
         import cloudpickle
 
-        import stiffopt
-
         data = cloudpickle.dumps(evaluate)
         return cls(hashlib.sha256(data).hexdigest(), data, stiffopt.__version__, _python_version())
 
@@ -752,8 +725,6 @@ class Payload:
 
 
 def _mismatch(where: str, versions: tuple, payload: Payload) -> Exception:
-    from ..errors import IncompatibleError
-
     return IncompatibleError(
         f"Dask worker {where} runs stiffopt {versions[0]} (Python {versions[1]}), the client stiffopt "
         f"{payload.stiffopt_version} (Python {payload.python_version}): install the client's "
@@ -768,8 +739,6 @@ def _python_version() -> str:
 
 def _worker_versions() -> tuple[str, str]:
     """(stiffopt version, Python major.minor) of this process, read at call time."""
-    import stiffopt
-
     return str(stiffopt.__version__), _python_version()
 
 
@@ -868,8 +837,6 @@ def _probe_scheduler(scheduler: str, timeout: float | None) -> None:
 
 
 def _os_reason_text(exc: OSError) -> str:
-    from ..fileio import os_reason
-
     return os_reason(exc) if exc.strerror else (str(exc) or type(exc).__name__)
 
 
@@ -887,8 +854,6 @@ def _dask_session(scheduler: str, workers: int, payload: Payload, scratch: Path 
         import dask
 
         if scratch is not None:  # never followed into another folder
-            from ..fileio import refuse_symlink
-
             refuse_symlink(scratch, "Dask scratch folder")
         # workers' scratch space (and its lock files) inside the results folder, not in /tmp;
         # the worker processes start with Ctrl-C ignored (SIG_IGN is inherited), so that Ctrl-C
@@ -956,8 +921,6 @@ def _run_dask(client, chunks, payload: Payload, commit, worker_timeout: float | 
 
 
 def _dask_stalled(client, timeout: float, store_path) -> Exception:
-    from ..errors import WorkerTimeoutError
-
     try:
         busy = sorted(a for a, keys in client.processing().items() if keys)
     except Exception:  # the scheduler itself stopped answering
@@ -1004,8 +967,14 @@ class _Progress:
         self._p = None
         if progress:
             from rich.console import Console
-            from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn,
-                                       TimeElapsedColumn, TimeRemainingColumn)
+            from rich.progress import (
+                BarColumn,
+                MofNCompleteColumn,
+                Progress,
+                TextColumn,
+                TimeElapsedColumn,
+                TimeRemainingColumn,
+            )
 
             console = progress if isinstance(progress, Console) else Console(stderr=True)
             self._p = Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),

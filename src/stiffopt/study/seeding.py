@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from .evaluate import make_jobs
 from .record import FirstPass, TargetResult
 from .results import _better
-from .runner import make_jobs
 
 __all__ = ["neighbour_seeding", "neighbours", "summarise_rows"]
 

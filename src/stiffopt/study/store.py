@@ -64,8 +64,17 @@ from typing import Any
 import numpy as np
 
 from ..errors import InputError, OutputError, StoreError
-from ..fileio import (MANIFEST_NAME, claim, ensure_dir, foreign_files, json_dumps, listing, may_write, os_reason,
-                      refuse_symlink)
+from ..fileio import (
+    MANIFEST_NAME,
+    claim,
+    ensure_dir,
+    foreign_files,
+    json_dumps,
+    listing,
+    may_write,
+    os_reason,
+    refuse_symlink,
+)
 from .record import TargetResult
 
 __all__ = [

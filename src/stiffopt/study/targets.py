@@ -22,6 +22,8 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..geometry import frame_from_z_axis, pose, pose_from_xyz_rpy, translation
+from ..meshfile import load_mesh
+from .path_target import first_waypoint_pose
 
 __all__ = ["TargetSet", "Placement", "generate_targets", "axis_values"]
 
@@ -181,8 +183,6 @@ def generate_targets(sources, base_dir: str | Path = ".") -> TargetSet:
                         for h, hxyz in enumerate(holes):
                             add(T_base_vice @ translation(hxyz) @ _FLIP, s, p, o, h, pl)
         elif spec.type == "path":  # one target per placement, at the first waypoint (docs/path.md)
-            from .path_target import first_waypoint_pose
-
             T_frame_wp0 = first_waypoint_pose(spec, base_dir)
             xs, ys = axis_values(spec.positions.x), axis_values(spec.positions.y)
             p = -1
@@ -221,8 +221,6 @@ def _hole_positions(holes) -> np.ndarray:
 def _mesh_targets(spec, base_dir: Path) -> list[np.ndarray]:
     """Points sampled uniformly (area-weighted, seeded) on a mesh surface, tool z = -normal."""
     import trimesh
-
-    from ..meshfile import load_mesh
 
     path = (base_dir / spec.file) if not Path(spec.file).is_absolute() else Path(spec.file)
     mesh = load_mesh(path, "targets mesh file")
