@@ -3,7 +3,7 @@
 The runner sends *jobs* (:class:`Job`: target index, pose, placement frame, seed, optional seed
 configurations) to workers. Each worker builds its evaluation function once per study from the
 config with an *evaluator factory* ``factory(config: dict, base_dir: str) -> evaluate(job) ->
-dict`` and caches it for later chunks. :func:`optimise_evaluator` is the real one (robot, process,
+TargetResult`` and caches it for later chunks. :func:`optimise_evaluator` is the real one (robot, process,
 metrics, obstacles from the config; :func:`stiffopt.optimise.optimise` per metric);
 :func:`synthetic_evaluator` is a cheap deterministic stand-in used to test the store and the
 backends without the optimiser.
