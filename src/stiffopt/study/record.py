@@ -204,9 +204,10 @@ class TargetResult(_Record):
         return set() if self.first_pass is not None else {"first_pass", "improved", "improvements"}
 
     def to_json(self) -> dict[str, Any]:
-        out = super().to_json()
-        out["metrics"] = {k: m.to_json() for k, m in self.metrics.items()}
-        return out
+        out = to_jsonable(self.model_dump(exclude=self._optional_unset() | {"metrics"}))
+        metrics = {k: m.to_json() for k, m in self.metrics.items()}
+        return {k: (metrics if k == "metrics" else out[k]) for k in type(self).model_fields
+                if k == "metrics" or k in out}
 
     def json_text(self) -> str:
         """:meth:`to_json` as strict JSON text (what the store writes)."""
