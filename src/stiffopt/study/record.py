@@ -186,10 +186,6 @@ class TargetResult(_Record):
         """The outcome of metric ``name`` (None when not computed, e.g. a seeding job's others)."""
         return self.metrics.get(name)
 
-    @property
-    def primary(self) -> MetricOutcome | None:
-        return next(iter(self.metrics.values()), None)
-
     def with_metrics(self, metrics: Mapping[str, MetricOutcome], primary: str, **changes: Any
                      ) -> "TargetResult":
         """A copy with ``metrics`` (the target's reached, reason, best/worst columns from
