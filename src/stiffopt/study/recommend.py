@@ -252,7 +252,6 @@ def margin_tradeoff(ev: PoseEvaluator, best: Recommendation, compute: bool) -> d
     """The recommended placement's value with the margins (the study's optima) and without them
     (:data:`RELAXED_MARGINS`, the holes re-optimised from the same warm starts with the study's
     full search); None when not computed and not stored."""
-    res = ev.res
     p = best.summary.placement
     search = dict(ev.full_search)
     search.update({MARGIN_FIELDS[k]: float(v) for k, v in RELAXED_MARGINS.items()})
