@@ -31,12 +31,15 @@ import hashlib
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
+from ..config import SearchSpec
+from ..errors import InputError, suggest
 from ..geometry import pose_from_xyz_rpy
+from ..verdict import verdict
 from .evaluate import Job
+from .record import MetricOutcome, TargetResult
 
 __all__ = ["RobustSettings", "HoleOutcome", "SampleOutcome", "RobustRecord", "misplacement_samples",
            "misplaced", "PoseEvaluator", "robust_records", "MARGIN_FIELDS", "parse_margin"]
@@ -53,8 +56,6 @@ def parse_margin(text: str) -> tuple[str, float]:
     Raises:
         InputError: an unknown name or a value that is not a non-negative number.
     """
-    from ..errors import InputError, suggest
-
     name, sep, value = str(text).partition("=")
     name = name.strip()
     if not sep or name not in MARGIN_FIELDS:
@@ -120,6 +121,16 @@ class RobustSettings:
                 "margins": {k: float(v) for k, v in self.margins.items()}}
 
 
+def required_margins(config: dict, overrides: dict | None = None) -> dict:
+    """The margins the search keeps: ``search.limit_margin`` (rad), ``singularity_margin``,
+    ``clearance`` (m) of the config, under the names joint_limit, singularity, clearance, with
+    ``overrides`` (``--margin``) applied."""
+    search = {**SearchSpec().model_dump(), **(config.get("search") or {})}
+    out = {k: float(search[f]) for k, f in MARGIN_FIELDS.items()}
+    out.update({k: float(v) for k, v in (overrides or {}).items()})
+    return out
+
+
 def misplacement_samples(seed: int, n: int, xyz: float, rpy: float) -> np.ndarray:
     """``n`` misplacements (n, 6) ``[dx dy dz (m), droll dpitch dyaw (rad)]``, each component
     within +-``xyz`` / +-``rpy``: a Latin hypercube (scipy.stats.qmc, seeded from ``seed``), so
@@ -155,11 +166,14 @@ class HoleOutcome:
     reason: str = ""
 
     @classmethod
-    def from_result(cls, r: dict, metric: str) -> "HoleOutcome":
-        m = (r.get("metrics") or {}).get(metric) or {}
-        ok = bool(m.get("reached")) and m.get("best") is not None
-        return cls(ok, float(m["best"]) if ok else None, m.get("q_best") if ok else None,
-                   m.get("margins") if ok else None, "" if ok else str(m.get("reason") or r.get("reason") or ""))
+    def from_result(cls, r: TargetResult | dict, metric: str) -> "HoleOutcome":
+        """The outcome of ``metric`` in an evaluator's result (a record or its JSON data)."""
+        r = TargetResult.coerce(r)
+        m = r.metric(metric) or MetricOutcome()
+        ok = m.reached and m.best is not None
+        return cls(ok, float(m.best) if ok else None, list(m.q_best) if ok and m.q_best is not None else None,
+                   dict(m.margins) if ok and m.margins is not None else None,
+                   "" if ok else (m.reason or r.reason))
 
     def data(self) -> dict:
         return {"reached": self.reached, "value": self.value, "q": self.q, "margins": self.margins,
@@ -266,11 +280,8 @@ class PoseEvaluator:
         self.sources = {p["placement"]: int(p["source"]) for p in res.placements}
         self.holes = {p["placement"]: [int(t) for t in np.flatnonzero(res.placement == p["placement"])]
                       for p in res.placements}
-        from .recommend import required_margins
 
         study = required_margins(res.config)  # the search's own margins (SearchSpec defaults filled in)
-        from ..config import SearchSpec
-
         full = {**SearchSpec().model_dump(), **(res.config.get("search") or {})}
         self.full_search = {"starts": int(full["starts"]), "refine": int(full["refine"])}
         # fewer starts and candidates than the study's (warm-started), never more
@@ -398,8 +409,6 @@ class PoseEvaluator:
         return self._summarise(placement, T_nom, nominal_holes, samples)
 
     def _summarise(self, placement, T_nom, nominal_holes, samples) -> RobustRecord:
-        from ..verdict import verdict
-
         level = float(self.res.config.get("required_probability", 0.95))
         nominal = self.aggregate_of(nominal_holes)
         vals = np.array([s.value for s in samples], float)
@@ -427,8 +436,6 @@ def robust_records(ev: PoseEvaluator, order: Sequence[int]) -> tuple[dict[int, R
     ``max_candidates``. Returns ``(records, note)``: the records by placement (untested ones and,
     without a runner, those with missing samples, absent) and a note on where the test stopped.
     """
-    from ..verdict import verdict
-
     s = ev.settings
     level = float(ev.res.config.get("required_probability", 0.95))
     m = ev.res.metrics[ev.metric]
