@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 import stiffopt
-from stiffopt.cli import COMMANDS, MODULES, main
+from stiffopt.cli import COMMANDS, MODULES, SUMMARIES, main
 
 HOLE = str(Path(__file__).resolve().parents[1] / "examples" / "drill_hole.yaml")
 
@@ -58,6 +58,52 @@ def test_help_lists_every_command(capsys):
     for name in COMMANDS:
         assert name in out, name
     assert "--version" in out
+
+
+def test_help_imports_no_command_module():
+    """`stiffopt --help`, no arguments and an unknown command list the commands from SUMMARIES:
+    no command module (and none of the layers they import) is loaded."""
+    for args in (["--help"], [], ["optimze"]):
+        out = _run("import sys, io, contextlib\n"
+                   "from stiffopt.cli import main\n"
+                   "with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):\n"
+                   f"    main({args!r})\n"
+                   "print(' '.join(sorted(sys.modules)))\n")
+        mods = set(out.split())
+        assert not [m for m in mods if m.startswith("stiffopt.cli.") and m.endswith("_cmds")], args
+        for layer in ("stiffopt.config", "stiffopt.optimise", "stiffopt.study", "stiffopt.identify"):
+            assert layer not in mods, (args, layer)
+        assert args == ["optimze"] or "pydantic" not in mods  # (typer's usage error loads it)
+
+
+def test_summaries_are_one_line_per_command(capsys):
+    assert list(SUMMARIES) == list(COMMANDS)
+    for name, text in SUMMARIES.items():
+        assert "\n" not in text and 0 < len(text) <= 52, name
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    rows = [ln for ln in out.splitlines() if any(f" {n} " in ln for n in COMMANDS)]
+    assert [ln.split()[1] for ln in rows] == list(COMMANDS)  # in COMMANDS order, one line each
+    for name, text in SUMMARIES.items():
+        assert text in out, name
+
+
+def test_unknown_command_suggests_the_nearest(capsys):
+    assert main(["optimze"]) == 2
+    assert "Did you mean 'optimise'" in capsys.readouterr().err
+
+
+def test_the_app_runs_a_command_whose_module_is_not_loaded():
+    """Calling the typer app directly (not through main) with a command whose module is not
+    imported yet imports it and runs the real command."""
+    out = _run("import sys, io, json, contextlib\n"
+               "from stiffopt.cli._app import app\n"
+               "buf = io.StringIO()\n"
+               "with contextlib.redirect_stdout(buf):\n"
+               "    app(['metrics', '--json'], standalone_mode=False)\n"
+               "print(json.dumps([len(json.loads(buf.getvalue())), 'stiffopt.cli.metrics_cmds' in sys.modules]))\n")
+    n, loaded = json.loads(out.splitlines()[-1])
+    assert n >= 5 and loaded
 
 
 @pytest.mark.parametrize("args", [["--version"], ["--limit", "targets=10", "--version"]])

@@ -4,17 +4,27 @@ Errors of the stiffopt family print one line ``error: ...`` on stderr and exit w
 is never a traceback for bad input.
 
 Start-up: :func:`main` imports only the module of the command being run (:data:`COMMANDS`), so
-``stiffopt optimise`` never imports the study, identification, viewer or plotting code; ``--help``,
-no command, an unknown command and ``from stiffopt.cli import app`` load every command module.
+``stiffopt optimise`` never imports the study, identification, viewer or plotting code; the
+command modules import what their commands need at module level. ``--help``, no command and an
+unknown command import no command module (the root group lists :data:`SUMMARIES`);
+``from stiffopt.cli import app`` loads every command module.
 """
 
 from __future__ import annotations
 
-#: the command modules, in the order their commands are listed by ``stiffopt --help``
-MODULES = ("core_cmds", "compensate_cmds", "metrics_cmds", "optimise_cmds", "study_cmds", "identify_cmds", "view_cmds",
-           "plot_cmds", "path_cmds", "kernel_cmds")
+import importlib
+import sys
+import warnings
 
-#: command name -> the module that registers it (tests check this against every module)
+from .. import __version__, limits
+from ..errors import InputError, StiffoptError
+
+#: the command modules (every command of a module needs the same layers of stiffopt)
+MODULES = ("core_cmds", "compensate_cmds", "metrics_cmds", "optimise_cmds", "study_cmds", "identify_cmds",
+           "tracker_cmds", "view_cmds", "path_cmds", "kernel_cmds", "plot_cmds")
+
+#: command name -> the module that registers it, in the order ``stiffopt --help`` lists them
+#: (tests check this against every module)
 COMMANDS = {
     "robots": "core_cmds", "compliance": "core_cmds", "small-angle": "core_cmds",
     "compensate": "compensate_cmds",
@@ -23,23 +33,50 @@ COMMANDS = {
     "study": "study_cmds", "study-export": "study_cmds", "study-check": "study_cmds",
     "recommend": "study_cmds",
     "identify": "identify_cmds", "validate": "identify_cmds", "tracking-error": "identify_cmds",
-    "synthetic-log": "identify_cmds", "identify-cartesian": "identify_cmds",
-    "design-measurements": "identify_cmds", "synthetic-measurements": "identify_cmds",
+    "synthetic-log": "identify_cmds",
+    "identify-cartesian": "tracker_cmds", "design-measurements": "tracker_cmds",
+    "synthetic-measurements": "tracker_cmds",
     "view": "view_cmds",
-    "plot": "plot_cmds",
     "path": "path_cmds",
     "warmup": "kernel_cmds",
+    "plot": "plot_cmds",
+}
+
+#: command name -> the line ``stiffopt --help`` prints for it, without importing the command's module
+#: (``stiffopt COMMAND --help`` prints the command's docstring); at most 52 characters, so that the
+#: list has one line per command on an 80-column terminal
+SUMMARIES = {
+    "robots": "List the installed robot models.",
+    "compliance": "C_x = J C_q J^T at the TCP; the deflection C_x F.",
+    "small-angle": "Table 5.2: joint deflection and small-angle error.",
+    "compensate": "Joint command that cancels the TCP deflection.",
+    "metrics": "List the installed metrics.",
+    "evaluate": "Metric values and verdicts at given configurations.",
+    "optimise": "The stiffness-optimal configurations of a task.",
+    "study": "Run (or resume) a workcell study into --out.",
+    "study-export": "Rewrite a study's results.csv and report/.",
+    "study-check": "Check (and --repair) a study's results store.",
+    "recommend": "Re-rank a study's placements from its store.",
+    "identify": "Joint compliances from a hand-loading log (5.4).",
+    "validate": "Rank correlation of metrics with performance (6.1).",
+    "tracking-error": "Tracking error per hole of a drilling log (6.6.1).",
+    "synthetic-log": "Write a synthetic loading log to try identify on.",
+    "identify-cartesian": "Joint compliances from laser-tracker measurements.",
+    "design-measurements": "Plan D-optimal tracker measurements.",
+    "synthetic-measurements": "Write synthetic tracker measurements.",
+    "view": "Open the deflection, results or path viewer.",
+    "path": "Optimise a toolpath as one continuous motion.",
+    "warmup": "Compile the numba kernels into the kernel cache.",
+    "plot": "Write figures (PNG or SVG, chosen by --out).",
 }
 
 
 def load_commands(command: str | None = None):
-    """Import the module registering ``command`` (every command module when ``command`` is None
-    or not in :data:`COMMANDS`) and return the typer app."""
-    import importlib
+    """Import the module registering ``command`` (every command module when ``command`` is None;
+    none for a name not in :data:`COMMANDS`) and return the typer app."""
+    from ._app import app  # typer: not imported for --version
 
-    from ._app import app
-
-    mods = (COMMANDS[command],) if command in COMMANDS else MODULES
+    mods = MODULES if command is None else (COMMANDS[command],) if command in COMMANDS else ()
     for mod in mods:
         importlib.import_module(f"{__name__}.{mod}")
     return app
@@ -54,15 +91,8 @@ def __getattr__(name: str):
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the CLI, mapping stiffopt errors to exit code 2 without a traceback."""
-    import sys
-    import warnings
-
-    from ..errors import StiffoptError
-
     args = list(sys.argv[1:] if argv is None else argv)
     if args == ["--version"]:  # answered before typer and the command modules are imported
-        from .. import __version__
-
         sys.stdout.write(f"stiffopt {__version__}\n")
         return 0
     import typer
@@ -71,8 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         _check_paths(args)
         args, raised = _limit_options(args)
         args, env_names = _xacro_env_options(args)
-        from .. import limits
-        from ..description import xacro_env_allowed
+        from ..description import xacro_env_allowed  # not imported for --version
 
         # numerical RuntimeWarnings (overflow, invalid value) never print next to the one error
         # line; other warnings print as one line "warning: ..."
@@ -81,7 +110,7 @@ def main(argv: list[str] | None = None) -> int:
             warnings.showwarning = _show_warning
             # in non-standalone mode click *returns* the code of a `typer.Exit(code)` (and the
             # command's own return value otherwise), so an int result is the exit code
-            app = load_commands(args[0] if args else None)
+            app = load_commands(args[0] if args else "")
             rv = app(args=args, standalone_mode=False)
     except StiffoptError as exc:
         typer.echo(f"error: {_clip(str(exc))}", err=True)
@@ -138,8 +167,6 @@ def _take_option(args: list[str], name: str, example: str) -> tuple[list[str], l
         if a == name or a.startswith(name + "="):
             if a == name:
                 if i + 1 >= len(args):
-                    from ..errors import InputError
-
                     raise InputError(f"{name} needs {example}")
                 values.append(args[i + 1])
                 i += 2
@@ -155,12 +182,10 @@ def _take_option(args: list[str], name: str, example: str) -> tuple[list[str], l
 def _limit_options(args: list[str]) -> tuple[list[str], dict[str, int]]:
     """Take ``--limit NAME=N`` (any position, repeatable) out of the arguments: raised resource
     limits (:mod:`stiffopt.limits`) for this command."""
-    from ..limits import parse_limit
-
     rest, values = _take_option(args, "--limit", "NAME=N, e.g. --limit targets=2000000")
     raised: dict[str, int] = {}
     for val in values:
-        raised.update(parse_limit(val))
+        raised.update(limits.parse_limit(val))
     return rest, raised
 
 
@@ -173,8 +198,6 @@ def _xacro_env_options(args: list[str]) -> tuple[list[str], list[str]]:
 
 def _check_paths(args: list[str]) -> None:
     """An empty path option (``--out ""``) would mean the current folder: refuse it."""
-    from ..errors import InputError
-
     for i, a in enumerate(args):
         name, eq, val = a.partition("=")
         if name in _PATH_OPTIONS and ((eq and val.strip() == "") or

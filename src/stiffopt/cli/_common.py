@@ -5,11 +5,16 @@ from __future__ import annotations
 import json
 import math
 import re
-from typing import Any
+from pathlib import Path
+from typing import Annotated, Any, Optional
 
 import numpy as np
+import typer
 
-from ..errors import InputError, ShapeError
+from .. import load_robot
+from ..errors import InputError, JointLimitError, ShapeError
+from ..geometry import pose_from_xyz_rpy
+from ..verdict import DEFAULT_LEVEL, verdict
 
 
 #: the largest magnitude each vector option may hold (SI units): beyond it no robot cell is that
@@ -41,8 +46,6 @@ def tool_from_xyz_rpy(xyz: str | None, rpy: str | None = None) -> np.ndarray | N
     """``T_flange_tcp`` from ``"x y z"`` (m) and optional ``"roll pitch yaw"`` (rad, URDF order)."""
     if xyz is None and rpy is None:
         return None
-    from ..geometry import pose_from_xyz_rpy
-
     p = parse_vector(xyz, "--tool-xyz", 3) if xyz is not None else np.zeros(3)
     r = parse_vector(rpy, "--tool-rpy", 3) if rpy is not None else np.zeros(3)
     return pose_from_xyz_rpy(p, r)
@@ -64,15 +67,11 @@ def to_jsonable(obj: Any) -> Any:
 
 
 def print_json(obj: Any) -> None:
-    import typer
-
     typer.echo(json.dumps(to_jsonable(obj), indent=2))
 
 
 def check_q(robot, q: np.ndarray, deg: bool, name: str = "--q") -> np.ndarray:
     """``robot.check_q`` for a CLI option; with ``--deg`` the limit error is given in degrees."""
-    from ..errors import JointLimitError
-
     if not deg:
         return robot.check_q(q, name=name)
     bad = (q < robot.lower - 1e-9) | (q > robot.upper + 1e-9)
@@ -86,14 +85,11 @@ def check_q(robot, q: np.ndarray, deg: bool, name: str = "--q") -> np.ndarray:
 
 # ---------------------------------------------------------------------- robot options
 # every command that takes --robot also takes --tip, --base and --package-dir (docs/robots.md)
-import typer as _typer  # noqa: E402
-from typing import Annotated as _Annotated, Optional as _Optional  # noqa: E402
-
-TipOpt = _Annotated[_Optional[str], _typer.Option(
+TipOpt = Annotated[Optional[str], typer.Option(
     "--tip", help="Link that ends the chain (default: the robot's flange / deepest link).")]
-BaseOpt = _Annotated[_Optional[str], _typer.Option(
+BaseOpt = Annotated[Optional[str], typer.Option(
     "--base", help="Link the chain starts from; results are in its frame (default: the root link).")]
-PackageDirOpt = _Annotated[_Optional[list[str]], _typer.Option(
+PackageDirOpt = Annotated[Optional[list[str]], typer.Option(
     "--package-dir", help="Folder searched first for package:// meshes and $(find PKG) (repeatable).")]
 
 
@@ -103,11 +99,19 @@ def load_cli_robot(robot: str, *, tip: str | None = None, base: str | None = Non
     """``stiffopt.load_robot`` for the CLI options ``--robot/--tip/--base/--package-dir``; mesh
     and compliance warnings print as one ``warning: ...`` line each on stderr (the CLI's warning
     handler, :func:`stiffopt.cli.main`), also when loading then fails."""
-    import stiffopt
+    return load_robot(robot, tool=tool, joint_compliance=joint_compliance, tip=tip, base=base,
+                      package_dirs=list(package_dirs or ()), geometry=geometry)
 
-    r = stiffopt.load_robot(robot, tool=tool, joint_compliance=joint_compliance, tip=tip, base=base,
-                            package_dirs=list(package_dirs or ()), geometry=geometry)
-    return r
+
+def joint_compliance_option(text: str | None):
+    """``--joint-compliance``: a compliance YAML file, or numbers (rad/(N m)) in joint order."""
+    if text is None:
+        return None
+    if Path(text).suffix.lower() in (".yaml", ".yml") or Path(text).is_file():
+        return Path(text)
+    return list(parse_vector(text, "--joint-compliance"))
+
+
 #: the wrench convention of every command and config: at the TCP, in TCP axes
 WRENCH_AXES = "TCP point, TCP axes"
 WRENCH_HELP = ("Process wrench at the TCP in TCP axes: six numbers 'Fx Fy Fz Mx My Mz' (N, N m), or "
@@ -143,8 +147,6 @@ def singular_warning(robot, Q, margin: float = 0.01) -> list[str]:
 
 def verdict_text(name: str, value, level: float | None = None) -> str:
     """``"within"`` / ``"NOT within"`` for metrics with a requirement, else ``""``."""
-    from ..verdict import DEFAULT_LEVEL, verdict
-
     v = verdict(name, None if value is None or np.ndim(value) else float(value),
                 DEFAULT_LEVEL if level is None else level)
     return "" if v is None else ("within" if v.within else "NOT within")
@@ -164,10 +166,6 @@ def unit_table(title: str, columns, justify: str = "right", left=("joint", "name
 
 
 # ---------------------------------------------------------------------- stiffness model option
-from typing import Annotated, Optional  # noqa: E402
-
-import typer  # noqa: E402
-
 StiffnessOpt = Annotated[Optional[str], typer.Option(
     "--stiffness", help="Stiffness model: a name (vjm, extended_vjm) or a YAML file with {model: NAME, ...} (docs/stiffness.md).")]
 
@@ -176,7 +174,7 @@ def with_stiffness(robot, text):
     """``robot`` with the stiffness model of a ``--stiffness`` value (unchanged when None)."""
     if text is None:
         return robot
-    from ..config import stiffness_from_option
+    from ..config import stiffness_from_option  # the config models (~0.15 s): only with --stiffness
 
     return robot.with_stiffness_model(stiffness_from_option(text))
 

@@ -8,9 +8,11 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
+from ..errors import InputError
+from ..gravity import compensate
 from ._app import app
-from ._common import (BaseOpt, MountOpt, PackageDirOpt, PayloadOpt, StiffnessOpt, TipOpt, check_q, load_cli_robot,
-                      parse_vector, print_json, tool_from_xyz_rpy, with_gravity_options, with_stiffness)
+from ._common import (BaseOpt, MountOpt, PackageDirOpt, PayloadOpt, StiffnessOpt, TipOpt, check_q, joint_compliance_option,
+                      load_cli_robot, parse_vector, print_json, tool_from_xyz_rpy, with_gravity_options, with_stiffness)
 
 
 @app.command("compensate")
@@ -36,14 +38,10 @@ def compensate_cmd(
     nominal q (exact for the VJM with elastic joints; first order for link/tool/base compliances).
     Prints q_command (rad) and the TCP error (TCP point, base axes) without and with it, the latter
     from the elastic-joint equilibrium solved without linearising."""
-    from stiffopt.errors import InputError
-    from stiffopt.cli.core_cmds import _joint_compliance
-    from stiffopt.gravity import compensate
-
     if not gravity and wrench is None:
         raise InputError("nothing to compensate: give --gravity and/or --wrench")
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
-                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy), joint_compliance=_joint_compliance(joint_compliance))
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy), joint_compliance=joint_compliance_option(joint_compliance))
     r = with_stiffness(r, stiffness)
     r.require_known_compliance("compensate")
     r = with_gravity_options(r, payload, mount, gravity, "--gravity")

@@ -2,16 +2,24 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Annotated, Optional
 
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
+from .. import load_robot, robot_names
+from ..errors import InputError
+from ..gravity import link_inertials
+from ..robots import iiwa14_thesis_max_torque
+from ..robots.example_robot_data import available
+from ..small_angle import joint_load_table, small_angle_table
 from ._app import app
 from ._common import (WRENCH_AXES, MountOpt, PayloadOpt, with_gravity_options, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, check_q, load_cli_robot, parse_vector,
-                      print_json, singular_warning, tool_from_xyz_rpy, unit_table)
+                      joint_compliance_option, print_json, singular_warning, tool_from_xyz_rpy, unit_table)
 
 RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")]
 
@@ -20,19 +28,15 @@ RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot na
 def robots_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSON.")] = False) -> None:
     """List the installed robot models (the bundled iiwa14 and, with the optional package
     example-robot-data, its arms: pip install 'stiffopt\\[robots]')."""
-    import warnings
-
-    import stiffopt
-
     rows = []
-    for name in stiffopt.robot_names(available_only=True):
+    for name in robot_names(available_only=True):
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # placeholder-compliance warnings: shown as a column
-            r = stiffopt.load_robot(name, geometry=False)
+            r = load_robot(name, geometry=False)
         rows.append({"name": name, "joints": list(r.joint_names), "tip": r.tip, "base": r.base,
                      "joint_compliance": r.joint_compliance.tolist(),
                      "compliance_basis": r.compliance_basis,
-                     "moving_mass": float(stiffopt.gravity.link_inertials(r)[0].sum()),  # kg; 0: no inertials
+                     "moving_mass": float(link_inertials(r)[0].sum()),  # kg; 0: no inertials
                      "source": str(r.urdf_path) if r.urdf_path else ""})
     if json_out:
         print_json(rows)
@@ -44,8 +48,6 @@ def robots_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSON
                 else "none known (give joint_compliance)")
         t.add_row(r["name"], str(len(r["joints"])), r["base"], r["tip"], comp)
     Console().print(t)
-    from stiffopt.robots.example_robot_data import available
-
     if not available():
         Console().print("more arms (ur5, ur10, panda, ...): pip install 'stiffopt\\[robots]'")
 
@@ -75,13 +77,10 @@ def compliance_cmd(
     the deflection is printed in --axes). With --gravity also the gravity torque g(q) and the
     gravity sag dX_g = J C_q (-g(q)) of the arm and --payload (TCP point, base axes), and the total
     with the wrench. Without --q the robot's display configuration is used (and said so)."""
-    import stiffopt
-    from stiffopt.errors import InputError
-
     if axes not in ("base", "tcp"):
         raise InputError(f"--axes must be 'base' or 'tcp', got {axes!r}")
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
-                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy), joint_compliance=_joint_compliance(joint_compliance))
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy), joint_compliance=joint_compliance_option(joint_compliance))
     r = with_stiffness(r, stiffness)
     r = with_gravity_options(r, payload, mount, gravity, "--gravity")
     qv = parse_vector(q, "--q", r.n, deg=deg)
@@ -126,8 +125,6 @@ def compliance_cmd(
     con.print(f"[bold]{r.name}[/] q = {np.array2string(qv, precision=4)} rad; TCP at "
               f"{np.array2string(T[:3, 3], precision=4)} m (base frame)")
     con.print(r.stiffness_model.summary())
-    from rich.markup import escape
-
     con.print(escape(f"C_x at the TCP, {axes} axes  [rows/cols: x y z rx ry rz; blocks m/N (x-x), 1/N "
                      f"(x-r, r-x), rad/(N m) (r-r)]"))
     t = Table(show_header=True)
@@ -160,17 +157,6 @@ def compliance_cmd(
                       f"{np.array2string(d[3:] * 1e6, precision=1)} urad")
 
 
-def _joint_compliance(text: str | None):
-    """``--joint-compliance``: a compliance YAML file, or numbers (rad/(N m)) in joint order."""
-    from pathlib import Path
-
-    if text is None:
-        return None
-    if Path(text).suffix.lower() in (".yaml", ".yml") or Path(text).is_file():
-        return Path(text)
-    return list(parse_vector(text, "--joint-compliance"))
-
-
 @app.command("small-angle")
 def small_angle_cmd(
     robot: Annotated[str, typer.Argument(help="Installed robot name or URDF path.")] = "iiwa14",
@@ -188,17 +174,11 @@ def small_angle_cmd(
     """Table 5.2: maximum expected joint deflection dq = c_q tau_max and the small-angle error.
     With --q: the joint-torque check with the real load |g(q) - J^T F| (gravity with --gravity,
     the process --wrench) against tau_max, its deflection and small-angle error."""
-    import stiffopt
-    from stiffopt.errors import InputError
-    from stiffopt.small_angle import small_angle_table
-
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False)
     r = with_gravity_options(r, payload, mount, gravity, "--gravity")
     if q is not None or gravity or wrench is not None:
         if q is None:
             raise InputError("--gravity and --wrench check the load at a configuration: give --q")
-        from stiffopt.small_angle import joint_load_table
-
         rows = joint_load_table(r, check_q(r, parse_vector(q, "--q", r.n), False), parse_vector(wrench, "--wrench", 6),
                                 gravity=gravity)
         if json_out:
@@ -219,8 +199,6 @@ def small_angle_cmd(
     if thesis_torque:
         if r.name != "iiwa14":
             raise InputError(f"--thesis-torque is only known for iiwa14, not {r.name!r}")
-        from stiffopt.robots import iiwa14_thesis_max_torque
-
         t = iiwa14_thesis_max_torque()
         tau = np.array([t[n] for n in r.joint_names])
     rows = small_angle_table(r, tau)

@@ -9,9 +9,16 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
+from ..configfile import read_yaml_file, safe_load
+from ..errors import ConfigError, FileFormatError, InputError
+from ..metrics import Metric, get_metric
+from ..metrics.uncertainty import EXPECTATION_METRICS, with_compliance_uncertainty
+from ..plugins import METRICS
+from ..process import Process, tolerance_from_spec, wrench_from_spec
+from ..verdict import verdict
 from ._app import app
 from ._common import (WRENCH_AXES, WRENCH_HELP, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, parse_vector, print_json,
-                      singular_warning, six_numbers, tool_from_xyz_rpy, verdict_text)
+                      joint_compliance_option, load_cli_robot, singular_warning, six_numbers, tool_from_xyz_rpy)
 
 
 # --- helpers --------------------------------------------------------------------------------------
@@ -28,15 +35,10 @@ def parse_inline_spec(text: str, option: str, *, name_key: str = "type") -> dict
     Values with commas become lists of numbers (``force=0,0,-50``); the first bare word is the
     ``name_key`` (the type, or the metric name).
     """
-    from ..errors import InputError
-
     s = text.strip()
     if not s:
         raise InputError(f"{option} is empty; give e.g. 'cylinder radius=0.5e-3 length=5e-3'")
     if s[0] in "{[":
-        from ..configfile import safe_load
-        from ..errors import FileFormatError
-
         try:  # one line; duplicate keys, deep nesting, huge ints refused
             data = safe_load(s, option)
         except FileFormatError as exc:
@@ -60,8 +62,6 @@ def parse_inline_spec(text: str, option: str, *, name_key: str = "type") -> dict
 
 
 def _read_yaml(path: Path, what: str) -> Any:
-    from ..configfile import read_yaml_file
-
     return read_yaml_file(path, f"{what} file", f"{what} file {str(path)!r} is not valid YAML")
 
 
@@ -70,8 +70,6 @@ def read_q_file(path: Path, robot) -> np.ndarray:
 
     An optional header row of joint names selects and orders the columns; ``#`` starts a comment.
     """
-    from ..errors import FileFormatError
-
     if not path.is_file():
         raise FileFormatError(f"--q-file {str(path)!r} does not exist")
     try:
@@ -116,9 +114,6 @@ def read_q_file(path: Path, robot) -> np.ndarray:
 
 def build_process(process: str | None, tolerance: str | None, wrench: str | None):
     """A Process from ``--process`` (YAML file or installed process name) and/or inline parts."""
-    from ..errors import ConfigError
-    from ..process import Process, tolerance_from_spec, wrench_from_spec
-
     base = None
     if process is not None:
         p = Path(process)
@@ -145,9 +140,6 @@ def build_process(process: str | None, tolerance: str | None, wrench: str | None
 
 
 def _metric_rows() -> tuple[list[dict], list[str]]:
-    from ..metrics import Metric
-    from ..plugins import METRICS
-
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         loaded = METRICS.load_all()
@@ -188,7 +180,7 @@ def metrics_cmd(json_out: Annotated[bool, typer.Option("--json", help="Print JSO
     if json_out:
         print_json(rows)
         return
-    from rich.console import Console
+    from rich.console import Console  # rich only for tables: not for --json
     from rich.markup import escape
     from rich.table import Table
 
@@ -233,19 +225,11 @@ def evaluate_cmd(
     """Compute metrics for joint configurations and a process (tolerance + wrench at the TCP, TCP
     axes). The tolerance metric's verdict: m <= 1 is within tolerance (thesis eq. 3.11);
     probability_within: P >= --level (eq. C.24). Configurations near a singularity are flagged."""
-    import stiffopt
-    from ..errors import InputError
-    from ..metrics import get_metric
-
     if not 0 < level < 1:
         raise InputError(f"--level must be between 0 and 1, got {level}")
     metric = metric or ["tolerance"]
-    from ._common import load_cli_robot
-
-    from .core_cmds import _joint_compliance
-
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir, geometry=False,
-                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy), joint_compliance=_joint_compliance(joint_compliance))
+                       tool=tool_from_xyz_rpy(tool_xyz, tool_rpy), joint_compliance=joint_compliance_option(joint_compliance))
     r = with_stiffness(r, stiffness)
     qs = [parse_vector(t, "--q", r.n, deg=deg) for t in (q or [])]
     Q = np.array(qs, dtype=float).reshape(-1, r.n)
@@ -267,7 +251,6 @@ def evaluate_cmd(
         built.append(m)
     values = {m.name: np.asarray(m.evaluate(r, Q, proc)) for m in built}
     relative = r.compliance_basis != "given"  # placeholder or assumed: no verdict (as optimise)
-    from ..metrics.uncertainty import EXPECTATION_METRICS, with_compliance_uncertainty
 
     with_unc = {}
     if r.joint_compliance_covariance is not None and not relative:
@@ -277,7 +260,6 @@ def evaluate_cmd(
     warns = singular_warning(r, Q)
     for w in warns:
         typer.echo(w, err=True)
-    from ..verdict import verdict
 
     def within(name, v):
         if relative:
@@ -301,7 +283,7 @@ def evaluate_cmd(
                                for k in range(Q.shape[0])],
         })
         return
-    from rich.console import Console
+    from rich.console import Console  # rich only for tables: not for --json
     from rich.markup import escape
     from rich.table import Table
 

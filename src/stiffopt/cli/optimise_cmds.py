@@ -7,6 +7,14 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
+from .. import kinematics as kin
+from ..config import load_task_file
+from ..errors import InputError
+from ..gravity import compensate, process_wrench
+from ..metrics import get_metric
+from ..metrics.uncertainty import compliance_uncertainty
+from ..optimise import optimise, optimise_many
+from ..verdict import DEFAULT_LEVEL, has_verdict, verdict
 from ._app import app
 from ._common import print_json
 
@@ -32,17 +40,11 @@ def optimise_cmd(
     "expected_tolerance", "expected_tolerance_with_compliance_uncertainty", "samples"} at their
     configuration (nominal and over c ~ N(c, covariance); null otherwise);
     a file with several ``tasks`` prints {"tasks": \\[one such object per task], "evaluated": N}."""
-    from ..config import load_task_file
-    from ..errors import InputError
-    from ..optimise import optimise, optimise_many
-
     if starts is not None and starts < 1:
         raise InputError(f"--starts must be >= 1, got {starts}")
     tf = load_task_file(task_file)
     setup = tf.build(seed=seed, starts=starts, geometry="collision")  # no visual meshes: nothing is drawn
     robot = setup.robot
-    from .. import kinematics as kin
-
     if len(setup.tasks) <= SMALL_JOB and not kin.kernels_loaded():
         # a few holes: the numpy path finishes before numba would have loaded (or compiled) its kernels
         kin.set_compiled(False)
@@ -73,8 +75,6 @@ def optimise_cmd(
             d["task"] = name
             d["joint_names"] = list(robot.joint_names)
             d["ratio"] = res.ratio
-            from ..verdict import verdict
-
             v = verdict(res.metric_name, res.best.metric if res.reachable and res.best is not None else None)
             if res.relative_only:  # assumed joint compliances: no verdict
                 v = None
@@ -97,8 +97,6 @@ def _compensations(robot, results, spec, process) -> list:
     (``compensate:`` of the task file), or None (inactive, unreachable)."""
     if not spec.active:
         return [None] * len(results)
-    from ..gravity import compensate, process_wrench
-
     F = process_wrench(process) if spec.process else None
     out = []
     for res in results:
@@ -131,7 +129,6 @@ def _print_compensation(robot, names, comps) -> None:
 def _with_uncertainty(robot, res, process):
     """P(within) and E[m^2] of the best and worst configurations (batch of 2, worst = best when
     there is none), nominal and with the robot's compliance covariance; None without one."""
-    from ..metrics.uncertainty import compliance_uncertainty
 
     if not res.reachable or res.best is None:
         return None
@@ -156,8 +153,6 @@ def verdict_line(res, level: float = 0.95) -> str:
     """The verdict of an optimisation in plain words: does the best configuration meet the
     requirement (tolerance metric m <= 1, eq. 3.11; probability P >= level, eq. C.24)? ``""``
     for metrics without a requirement."""
-    from ..verdict import verdict
-
     if not res.reachable or res.best is None:
         return ""
     if res.relative_only:  # assumed joint compliances: the values rank, they do not meet or miss a tolerance
@@ -183,8 +178,6 @@ def _print_tables(robot, names, results, source, unc=None, fixed: bool = False) 
     from rich.console import Console
     from rich.markup import escape
     from rich.table import Table
-
-    from ..verdict import has_verdict, verdict
 
     con = Console(width=min(Console().width, 80))
     con.print(robot.stiffness_model.summary())
@@ -264,8 +257,6 @@ def _print_uncertainty(con, res, u, fixed: bool) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    from ..verdict import DEFAULT_LEVEL
-
     t = Table(title=escape("with the compliance uncertainty (at the configuration; TCP point, TCP axes)"),
               title_justify="left")
     for c in ("rank", "P(within)\nnominal [1]", "P(within)\nwith c unc. [1]", "E[m^2]\nnominal [1]",
@@ -294,8 +285,6 @@ def _print_uncertainty(con, res, u, fixed: bool) -> None:
 
 def _unit(name: str) -> str:
     try:
-        from ..metrics import get_metric
-
         return str(getattr(get_metric(name), "unit", "")) or "1"
     except Exception:  # a metric plugin without a unit: printed as unknown
         return "?"

@@ -8,6 +8,9 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
+from ..errors import InputError, UnreachableError
+from ..path import load_path_file, plan_path_file
+from ..path.export import check_outputs, compensate_points, trajectory_points, write_path_outputs
 from ._app import app
 from ._common import print_json
 
@@ -30,17 +33,11 @@ def path_cmd(
     (rad, or null), "duration" (s), "plan_note"}], "waypoint_optima", "joint_names", "stats", "certificate":
     {"objective_kind", "objective", "lower_bound", "gap_percent", "optimal", "statement", "limits": [{"kind",
     "waypoint", "text"}]}}; "max_joint_step" is null when every move is a reconfiguration."""
-    from ..errors import InputError, UnreachableError
-    from ..path import load_path_file, plan_path_file
-    from ..path.export import write_path_outputs
-
     if starts is not None and starts < 1:
         raise InputError(f"--starts must be >= 1, got {starts}")
     pf = load_path_file(path_file)
     setup = pf.build(seed=seed, starts=starts)
     if out is not None:  # refuse a file or a link at --out, or a file not ours, before the planning
-        from ..path.export import check_outputs
-
         check_outputs(out)
     try:
         tp, res = plan_path_file(setup)
@@ -56,8 +53,6 @@ def path_cmd(
         d = res.to_dict()
         d["stiffness_model"] = setup.robot.stiffness_model.describe()
         if pf.spec.compensate.active:  # the waypoints' commanded joints (entry points; every point: --out)
-            from ..path.export import compensate_points, trajectory_points
-
             pts = [p for p in trajectory_points(tp, res) if p.phase in ("feed", "path") and p.offset == 0.0]
             c = compensate_points(tp, pts, pf.spec.compensate)
             d["q_command"] = c.q_command.tolist()
@@ -69,8 +64,6 @@ def path_cmd(
     _print(tp, res, written)
     typer.echo(setup.robot.stiffness_model.summary())
     if pf.spec.compensate.active:
-        from ..path.export import compensate_points, trajectory_points
-
         d = compensate_points(tp, trajectory_points(tp, res), pf.spec.compensate).describe()
         typer.echo(f"compensated ({'+'.join(k for k in ('gravity', 'process') if d[k])}): largest TCP error "
                    f"without it {d['max_error_uncompensated_position'] * 1e6:.1f} um, "

@@ -7,8 +7,13 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
+from ..errors import InputError
+from ..figures import compliance_ellipsoid_figure, deflection_figure, save_figure, tolerance_2d_figure
+from ..figures._common import check_out_path
+from ..screw import frame_change
+from ..viewer._compute import cylinder_tolerance_matrix
 from ._app import app
-from ._common import check_q, parse_vector, tool_from_xyz_rpy
+from ._common import BaseOpt, PackageDirOpt, TipOpt, check_q, load_cli_robot, parse_vector, tool_from_xyz_rpy
 
 plot_app = typer.Typer(help="Write figures (PNG or SVG, chosen by the --out suffix).",
                        no_args_is_help=True)
@@ -16,7 +21,6 @@ app.add_typer(plot_app, name="plot")
 
 OutOpt = Annotated[str, typer.Option("--out", "-o", help="Output file, .png or .svg.")]
 RobotOpt = Annotated[str, typer.Option("--robot", "-r", help="Installed robot name or URDF path.")]
-from ._common import BaseOpt, PackageDirOpt, TipOpt  # noqa: E402
 QOpt = Annotated[Optional[str], typer.Option("--q", help="Joint configuration, n numbers (rad; degrees with --deg).")]
 DegOpt = Annotated[bool, typer.Option("--deg", help="--q is in degrees.")]
 ToolXyz = Annotated[Optional[str], typer.Option("--tool-xyz", help="TCP offset in the flange frame (m).")]
@@ -24,8 +28,6 @@ ToolRpy = Annotated[Optional[str], typer.Option("--tool-rpy", help="TCP rotation
 
 
 def _robot_q(robot: str, q: str | None, deg: bool, tool_xyz, tool_rpy, tip=None, base=None, package_dir=None):
-    from ._common import load_cli_robot
-
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir,
                        tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))
     qv = parse_vector(q, "--q", r.n, deg=deg)
@@ -36,8 +38,6 @@ def _robot_q(robot: str, q: str | None, deg: bool, tool_xyz, tool_rpy, tip=None,
 
 
 def _positive(value: float, name: str, unit: str) -> float:
-    from ..errors import InputError
-
     if not np.isfinite(value) or value <= 0:
         raise InputError(f"{name} = {value!r} {unit}; must be > 0")
     if not 1e-12 <= value <= 1e6:  # 1/value^2 would underflow or overflow
@@ -52,9 +52,6 @@ def plot_tolerance(
     length: Annotated[float, typer.Option("--length", help="Drill length l between the checked points (m).")] = 10e-3,
 ) -> None:
     """Figure 3.2: the 2-D drilling tolerance, limits A and B and their combined ellipse (eq. 3.10)."""
-    from ..figures import save_figure, tolerance_2d_figure
-    from ..figures._common import check_out_path
-
     check_out_path(out)
     _positive(eps, "--eps", "m")
     _positive(length, "--length", "m")
@@ -78,9 +75,6 @@ def plot_deflection(
     package_dir: PackageDirOpt = None,
 ) -> None:
     """Robot links at q and the exaggerated deflected shape q + scale C_q J^T F (eq. B.6)."""
-    from ..figures import deflection_figure, save_figure
-    from ..figures._common import check_out_path
-
     check_out_path(out)
     r, qv = _robot_q(robot, q, deg, tool_xyz, tool_rpy, tip, base, package_dir)
     F = parse_vector(wrench, "--wrench", 6)
@@ -109,11 +103,6 @@ def plot_ellipsoid(
     package_dir: PackageDirOpt = None,
 ) -> None:
     """Three projections of the translational compliance ellipsoid at the TCP, with the tolerance."""
-    from ..errors import InputError
-    from ..figures import compliance_ellipsoid_figure, save_figure
-    from ..figures._common import check_out_path
-    from ..viewer._compute import cylinder_tolerance_matrix
-
     check_out_path(out)
     if axes not in ("tcp", "base"):
         raise InputError(f"--axes must be 'tcp' or 'base', got {axes!r}")
@@ -125,8 +114,6 @@ def plot_ellipsoid(
         T = cylinder_tolerance_matrix(tolerance_radius, tolerance_length)  # TCP axes
         if axes == "base":
             R = r.fk(qv)[:3, :3]
-            from ..screw import frame_change
-
             Ad = frame_change(R)  # diag(R, R), eq. A.17
             T = Ad @ T @ Ad.T  # same point, base axes: x_tcp = R^T x_base
     p = save_figure(compliance_ellipsoid_figure(C, T, force=force, axes_name=axes), out)

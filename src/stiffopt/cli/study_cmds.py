@@ -3,20 +3,25 @@
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
 
+from ..errors import InputError, StoreError, UnreachableError
+from ..study import load_results, load_study, run_study, summary_table, write_csv, write_report
+from ..study.report import REPORT_DIR, _jsonable, _write, recommendation_text
+from ..study.robust import parse_margin
+from ..study.runner import recommend_results
+from ..study.store import check_store
 from ._app import app
 
 
 def _finish(out: Path, console, wall: float | None = None, info=None) -> int:
     """Export CSV and report, print the summary; an all-unreachable study raises
     :class:`~stiffopt.errors.UnreachableError` (exit 2) after writing everything."""
-    from stiffopt.study import load_results, summary_table, write_csv, write_report
-
     res = load_results(out)
     csv_path = write_csv(res)
     index = write_report(res)
@@ -34,8 +39,6 @@ def _finish(out: Path, console, wall: float | None = None, info=None) -> int:
     console.print(f"stiffness model {sm['model']}"
                   + (f" (parameters given, hash {sm['parameters_hash']})" if sm["parameters_given"] else " (no parameters)"))
     if res.seeding:
-        import json
-
         s = json.loads((index.parent / "summary.json").read_text())["seeding"]
         console.print(f"neighbour seeding: {s['improved_targets']} of {s['processed']} re-optimised "
                       f"targets improved ({s['improved_over_1pct']} values by more than 1 %, "
@@ -50,8 +53,6 @@ def _finish(out: Path, console, wall: float | None = None, info=None) -> int:
                           f"({info.recommendation.computed} hole re-optimisations computed: misplacement "
                           f"test, margin trade-off, placement refinement)")
     if res.done.all() and not res.reached.any():
-        from stiffopt.errors import UnreachableError
-
         raise UnreachableError(f"no target of the study is reachable ({res.n_targets} targets); the "
                                f"store and the report are written ({index}); check the robot, tool "
                                f"and placements")
@@ -85,8 +86,6 @@ def study_cmd(
     """Run (or resume) a workcell study: every target optimised, results in --out/results.sqlite,
     results.csv and report/index.html. Re-running the same command resumes an interrupted study."""
     from rich.console import Console
-
-    from stiffopt.study import load_study, run_study
 
     console = Console()
     study = load_study(config)
@@ -127,9 +126,6 @@ def study_check_cmd(
     """Check a results store: SQLite's integrity check and every row's digest. With --repair, the
     intact rows go into a new store in its place; the lost targets are recomputed when the study
     is run again (same command)."""
-    from stiffopt.errors import StoreError
-    from stiffopt.study.store import check_store
-
     report = check_store(out, repair=repair)
     for line in report.lines():
         typer.echo(line)
@@ -141,8 +137,6 @@ def study_check_cmd(
 
 def parse_tolerance(text: str) -> dict:
     """``--placement-tolerance``: ``XYZ`` (m) or ``XYZ,RPY_DEG`` (m, deg)."""
-    from stiffopt.errors import InputError
-
     parts = [p.strip() for p in str(text).split(",")]
     try:
         vals = [float(p) for p in parts]
@@ -176,14 +170,6 @@ def recommend_cmd(
 ) -> None:
     """Re-rank a study's placements from its store (misplacement test, margins), computing only
     the re-optimisations the store lacks; rewrites report/recommended.json and recommended.txt."""
-    import json
-
-    from stiffopt.study import load_results
-    from stiffopt.study import write_report
-    from stiffopt.study.report import REPORT_DIR, _jsonable, _write, recommendation_text
-    from stiffopt.study.robust import parse_margin
-    from stiffopt.study.runner import recommend_results
-
     tol = parse_tolerance(placement_tolerance) if placement_tolerance is not None else None
     margins = dict(parse_margin(m) for m in margin) if margin else None
     t0 = time.perf_counter()

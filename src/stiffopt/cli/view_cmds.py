@@ -1,4 +1,7 @@
-"""``stiffopt view``: the browser viewers (viser), bound to 127.0.0.1 by default."""
+"""``stiffopt view``: the browser viewers (viser), bound to 127.0.0.1 by default.
+
+The one command opens one of three viewers that need different layers (the path viewer the
+config models, the results viewer the study); each is imported when it is chosen."""
 
 from __future__ import annotations
 
@@ -8,6 +11,7 @@ from typing import Annotated, Optional
 import numpy as np
 import typer
 
+from ..errors import InputError
 from ._app import app
 from ._common import MountOpt, PayloadOpt, with_gravity_options, StiffnessOpt, with_stiffness, BaseOpt, PackageDirOpt, TipOpt, load_cli_robot, parse_vector, tool_from_xyz_rpy
 
@@ -35,13 +39,10 @@ def view_cmd(
     mount: MountOpt = None,
 ) -> None:
     """Open the deflection viewer (figure 4.1), or with RESULTS_DIR a study's results (figure 4.2)."""
-    import stiffopt
-    from ..errors import InputError
-
     if scale is not None and (not np.isfinite(scale) or scale < 0):
         raise InputError(f"--scale = {scale!r}; must be >= 0")
     if results_dir is not None and (results_dir / "path_result.json").is_file():
-        from ..viewer.path_app import run_path_viewer
+        from ..viewer.path_app import run_path_viewer  # the config models
 
         viewer, _ = run_path_viewer(results_dir, host=host, port=port, open_browser=not no_browser,
                                     echo=typer.echo, block=not exit_after_start)
@@ -50,7 +51,7 @@ def view_cmd(
             viewer.server.stop()
         return
     if results_dir is not None:
-        from ..viewer.results_app import check_results_dir, run_results_viewer
+        from ..viewer.results_app import check_results_dir, run_results_viewer  # the study (scipy)
 
         check_results_dir(results_dir)
         if (results_dir / "recommended" / "path_result.json").is_file():
@@ -61,7 +62,7 @@ def view_cmd(
         if exit_after_start:
             viewer.server.stop()
         return
-    from ..viewer.robot_app import run_robot_viewer
+    from ..viewer.robot_app import run_robot_viewer  # the gravity module
 
     r = load_cli_robot(robot, tip=tip, base=base, package_dirs=package_dir,
                        tool=tool_from_xyz_rpy(tool_xyz, tool_rpy))

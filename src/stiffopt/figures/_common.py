@@ -8,6 +8,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from ..errors import InputError
+from ..fileio import save_figure as _save_atomic
 
 __all__ = ["new_figure", "save_figure", "FORMATS", "RC"]
 
@@ -60,8 +61,6 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 200, *, owned: bool = 
 
     p = check_out_path(path)
     with matplotlib.rc_context(RC):
-        from ..fileio import save_figure as _save_atomic
-
         _save_atomic(fig, p, dpi=dpi, format=p.suffix.lower()[1:], metadata=_metadata(p), owned=owned)
     return p
 

@@ -9,7 +9,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import metrics
 from ..errors import InputError, ShapeError
+from ..process.tolerance import cylinder
 from ..stiffness import ElementDeflections
 from ..stiffness.deflected import DeflectedFrames, deflected_frames
 
@@ -30,11 +32,9 @@ def cylinder_tolerance_matrix(radius: float = 0.5e-3, length: float = 5e-3) -> n
     """Drilling (cylinder) tolerance ``T`` (6, 6) at the TCP in TCP axes, thesis eq. C.17.
 
     The tip and a point ``length`` up the tool axis may move laterally by at most ``radius`` (m).
-    Built by :func:`stiffopt.tolerances.cylinder`. Units 1/m^2, 1/(m rad), 1/rad^2.
+    Built by :func:`stiffopt.process.tolerance.cylinder`. Units 1/m^2, 1/(m rad), 1/rad^2.
     """
-    from .. import tolerances
-
-    return np.asarray(tolerances.cylinder(radius=float(radius), length=float(length)).matrix,
+    return np.asarray(cylinder(radius=float(radius), length=float(length)).matrix,
                       dtype=float)
 
 
@@ -48,8 +48,6 @@ def tolerance_metric(C_tcp, T, F_tcp) -> np.ndarray:
         T: (6, 6) tolerance matrix, TCP axes.
         F_tcp: (..., 6) wrench at the TCP, TCP axes, N and N m.
     """
-    from .. import metrics
-
     return np.asarray(metrics.tolerance(C_tcp, T, F_tcp), dtype=float)
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..geometry import quat_from_rotation
+from ..geometry import frame_from_z_axis, quat_from_rotation
 
 __all__ = ["wxyz", "add_robot", "move_robot", "arrow_mesh", "colorbar_image", "metric_colors"]
 
@@ -168,8 +168,6 @@ def add_tool(server, prefix: str, robot, color=(90, 90, 90), opacity=None, nodes
 def move_tool(nodes: dict, prefix: str, robot, q, visible: bool = True, frames=None) -> None:
     """Place ``prefix/tool`` (if it exists) for configuration q (n,), or between the tip and the
     TCP of the deflected robot ``frames`` (:class:`stiffopt.stiffness.deflected.DeflectedFrames`)."""
-    from ..geometry import frame_from_z_axis
-
     h = nodes.get(f"{prefix}/tool")
     if h is None:
         return

@@ -20,7 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config import RobotSpec
 from ..errors import FileFormatError, InputError
+from ..geometry import frame_from_z_axis
+from . import _server
 from ._compute import geometry_poses
 from ._scene import add_robot, add_tool, arrow_mesh, colorbar_image, metric_colors, move_robot, move_tool, wxyz
 
@@ -52,8 +55,6 @@ def check_path_dir(path) -> dict:
 
 
 def _robot(d: dict):
-    from ..config import RobotSpec
-
     return RobotSpec.model_validate(d.get("robot") or {}).build(d.get("base_dir"))
 
 
@@ -109,8 +110,6 @@ class PathViewer:
         if self.reconf:
             self.nodes["/path/reconfigurations"] = sc.add_line_segments(
                 "/path/reconfigurations", points=seg[~cont], colors=(230, 30, 30), thickness=4.0)
-        from ..geometry import frame_from_z_axis
-
         verts, faces = arrow_mesh(length=0.03, shaft_radius=0.0015, head_radius=0.004, head_length=0.01)
         h = sc.add_batched_meshes_simple(
             "/path/axes", vertices=verts, faces=faces,
@@ -211,8 +210,6 @@ def run_path_viewer(path_dir, host: str = "127.0.0.1", port: int = 8080, open_br
     Returns:
         ``(viewer, url)``.
     """
-    from . import _server
-
     data = check_path_dir(path_dir)
     robot = _robot(data)
     server, url = _server.start_server(host, port, label=f"stiffopt path: {path_dir}", echo=echo)

@@ -21,7 +21,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FileFormatError, InputError
+from ..config import RobotSpec
+from ..errors import FileFormatError, InputError, UnknownNameError, suggest
+from ..metrics import metric_unit
+from ..study import load_results
+from ..study.export import required_level
+from ..study.report import cell_boxes
+from ..verdict import verdict
+from . import _server
 from ._compute import geometry_poses
 from ._scene import (
     add_robot,
@@ -69,8 +76,6 @@ def robot_from_results(results):
     build = getattr(results, "build_robot", None)
     if callable(build):
         return build()
-    from ..config import RobotSpec
-
     return RobotSpec.model_validate(results.config.get("robot", {}) or {}).build(results.out_dir)
 
 
@@ -149,8 +154,6 @@ class ResultsViewer:
 
     def _build_cell(self):
         """The cell's boxes (table, obstacles) and the recommended placement's ring."""
-        from ..study.report import cell_boxes
-
         sc = self.server.scene
         for k, (name, size, T) in enumerate(cell_boxes(self.results)):
             self.nodes[f"/cell/{k}"] = sc.add_box(f"/cell/{k}", dimensions=tuple(float(x) for x in size),
@@ -168,8 +171,6 @@ class ResultsViewer:
                                                           cast_shadow=False)
 
     def _show_vice(self, i: int) -> None:
-        from ..study.report import cell_boxes
-
         sc = self.server.scene
         for name in self._vice_nodes:
             self.nodes.pop(name).remove()
@@ -218,8 +219,6 @@ class ResultsViewer:
     def set_metric(self, name: str) -> None:
         """Colour the targets by metric ``name`` (one of the study's metrics)."""
         if name not in self.results.metrics:
-            from ..errors import UnknownNameError, suggest
-
             raise UnknownNameError(suggest("metric of this study", name, self.results.metric_names))
         with self._lock:
             self.metric = name
@@ -234,8 +233,6 @@ class ResultsViewer:
                     cols[t] = REASON_COLORS.get(self.results.reason[t], OTHER_REASON)
             self.colors, self.color_range = cols, (vmin, vmax)
             self.nodes[TARGETS].batched_colors = cols
-            from ..study.export import metric_unit
-
             self.colorbar.image = colorbar_image(vmin, vmax, name, m.better, unit=metric_unit(name))
             self._reached = reached
             if self.selected is not None:
@@ -294,9 +291,6 @@ class ResultsViewer:
         if not m.reached[i]:
             return head + f": **unreachable** ({self.results.reason[i] or 'no reason stored'})"
         deg = np.rad2deg
-        from ..study.export import metric_unit, required_level
-        from ..verdict import verdict
-
         unit = metric_unit(self.metric)
         u = "" if unit == "dimensionless" else f" {unit}"
         v = verdict(self.metric, m.best[i], required_level(self.results))
@@ -319,9 +313,6 @@ def run_results_viewer(results_dir, host: str = "127.0.0.1", port: int = 8080, o
     Returns:
         ``(viewer, url)``.
     """
-    from ..study import load_results
-    from . import _server
-
     check_results_dir(results_dir)
     results = load_results(results_dir)
     if not results.done.any():

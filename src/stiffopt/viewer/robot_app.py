@@ -19,6 +19,8 @@ import threading
 import numpy as np
 
 from ..errors import InputError
+from ..gravity import require_inertials
+from . import _server
 from ._compute import DeflectionState, compute_state, cylinder_tolerance_matrix, geometry_poses
 from ._scene import add_robot, add_tool, move_robot, move_tool, set_skeleton, wxyz
 
@@ -60,8 +62,6 @@ class RobotViewer:
         self.robot = robot
         self.gravity = bool(gravity)
         if self.gravity:
-            from ..gravity import require_inertials
-
             require_inertials(robot, "viewer gravity")
         if q is None:
             q = robot.display_q
@@ -310,8 +310,6 @@ def run_robot_viewer(robot, q=None, wrench=(0.0, 0.0, -50.0, 0.0, 0.0, 0.0), sca
                      host: str = "127.0.0.1", port: int = 8080, open_browser: bool = True,
                      echo=print, block: bool = True, **kwargs):
     """Start the deflection viewer; blocks until Ctrl-C when ``block``. Returns (viewer, url)."""
-    from . import _server
-
     server, url = _server.start_server(host, port, label=f"stiffopt: {robot.name}", echo=echo)
     viewer = RobotViewer(server, robot, q=q, wrench=wrench, scale=scale, **kwargs)
     echo(f"stiffopt viewer for {robot.name} at {url}")
