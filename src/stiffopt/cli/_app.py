@@ -20,8 +20,9 @@ _CLI = __name__.rsplit(".", 1)[0]  # stiffopt.cli
 
 class CommandGroup(typer.core.TyperGroup):
     """The root command group: every command of :data:`~stiffopt.cli.COMMANDS` in that order, each
-    listed by ``--help`` with its summary. A command whose module is not imported stands in as
-    :class:`_Unloaded` (its summary only) until it is run."""
+    listed by ``--help`` with its summary, then any other command registered on :data:`app`. A
+    command whose module is not imported stands in as :class:`_Unloaded` (its summary only) until
+    it is run."""
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
@@ -29,6 +30,7 @@ class CommandGroup(typer.core.TyperGroup):
         self.commands = {name: loaded.get(name) or _Unloaded(name) for name in COMMANDS}
         for name, cmd in self.commands.items():
             cmd.short_help = SUMMARIES[name]
+        self.commands.update((k, v) for k, v in loaded.items() if k not in COMMANDS)  # registered elsewhere
 
 
 class _Unloaded(typer.core.TyperCommand):

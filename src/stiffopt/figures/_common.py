@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
+import matplotlib
+import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
@@ -57,8 +60,6 @@ def save_figure(fig: Figure, path: str | Path, dpi: int = 200, *, owned: bool = 
     """Save ``fig`` to ``path`` (PNG or SVG chosen by the suffix) and return the path; ``owned``:
     in a folder stiffopt writes into, never over a file it did not write
     (:func:`stiffopt.fileio.may_write`)."""
-    import matplotlib
-
     p = check_out_path(path)
     with matplotlib.rc_context(RC):
         _save_atomic(fig, p, dpi=dpi, format=p.suffix.lower()[1:], metadata=_metadata(p), owned=owned)
@@ -74,10 +75,6 @@ def _metadata(p: Path) -> dict:
 
 def styled(func):
     """Decorator: build the figure inside ``matplotlib.rc_context(RC)`` (fonts, grid, spines)."""
-    import functools
-
-    import matplotlib
-
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
         with matplotlib.rc_context(RC):
@@ -92,8 +89,6 @@ def ellipse_points(M, num: int = 361):
     Returns:
         (num, 2) points, the first equal to the last.
     """
-    import numpy as np
-
     w, V = np.linalg.eigh(np.asarray(M, dtype=float))
     if w[0] <= 0:
         raise InputError(f"ellipse matrix must be positive definite, eigenvalues {w.tolist()}")
@@ -116,8 +111,6 @@ def project_quadratic_form(P, keep):
     Returns:
         S (len(keep), len(keep)).
     """
-    import numpy as np
-
     P = np.asarray(P, dtype=float)
     keep = list(keep)
     drop = [i for i in range(P.shape[0]) if i not in keep]

@@ -7,13 +7,17 @@ canvas (no pyplot state).
 
 from __future__ import annotations
 
+import textwrap
 from itertools import combinations
 
 import numpy as np
+from matplotlib import colormaps
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import LogNorm, Normalize
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Rectangle
+from matplotlib.tri import Triangulation
 
 from ..metrics import metric_unit
 
@@ -131,8 +135,6 @@ def placement_heatmap_figure(res, metric: str | None = None, *, aggregate: str |
     robot base is a grey circle at the origin, the table outline (config ``table``) a grey
     rectangle in the top view.
     """
-    import textwrap
-
     metric = metric or res.primary
     summ = res.placement_summaries(metric, aggregate, which)
     if recommended == -1:
@@ -183,8 +185,6 @@ def placement_heatmap_figure(res, metric: str | None = None, *, aggregate: str |
             sc = ax.scatter(xy[~bad, 0], xy[~bad, 1], c=v[~bad], cmap=cmap, norm=norm, marker="s",
                             s=size, edgecolors="0.2", linewidths=0.4, zorder=4, gid="reachable")
         if level is not None and (~bad).sum() >= 3 and np.nanmin(v) < level < np.nanmax(v):
-            from matplotlib.tri import Triangulation
-
             try:
                 tri = Triangulation(xy[~bad, 0], xy[~bad, 1])
                 ax.tricontour(tri, v[~bad], levels=[level], colors="red", linewidths=1.2, zorder=5)
@@ -218,8 +218,6 @@ def placement_heatmap_figure(res, metric: str | None = None, *, aggregate: str |
                 handles.append(hh)
                 labels.append(ll)
     if level is not None:
-        from matplotlib.lines import Line2D
-
         handles.append(Line2D([], [], color="red", lw=1.2))
         labels.append(f"{'m = 1' if metric == 'tolerance' else f'P = {level:g}'} (requirement)")
     if handles:
@@ -266,15 +264,10 @@ def metric_comparison_figure(res, metrics: list[str] | None = None) -> Figure:
     for p in res.placements:
         names.setdefault(int(p["orientation"]), p["orientation_name"])
     if len(names) > 1:
-        from matplotlib import colormaps
-        from matplotlib.lines import Line2D
-
         cmap = colormaps["tab10"]
         handles = [Line2D([], [], ls="", marker="o", ms=4, color=cmap(o / 9), label=n)
                    for o, n in sorted(names.items())]
         axes[0].legend(handles=handles, fontsize=7, loc="best")
-    import textwrap
-
     title = ("metric comparison over reachable targets (best value of each metric per target; "
              "colour = orientation)")
     if dropped:
@@ -328,7 +321,5 @@ def recommended_pose_figure(robot, q, boxes=(), targets=(), title: str = "") -> 
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=7, loc="best")
     if title:
-        import textwrap
-
         fig.suptitle("\n".join(textwrap.wrap(title, 90)), fontsize=9)
     return fig

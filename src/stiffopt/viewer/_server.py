@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import errno
+import ipaddress
 import os
 import socket
 import sys
 import time
+import warnings
+import webbrowser
 from collections.abc import Callable
 
 from ..errors import InputError
@@ -79,8 +82,6 @@ def start_server(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *, label: s
     if actual != port and echo:
         echo(f"port {port} on {host} was taken meanwhile; using port {actual} instead")
     if not is_loopback(host):
-        import warnings
-
         warnings.warn(f"the viewer listens on {host} port {actual} and has no authentication: "
                       f"everything it shows (robot, results, file names) is readable by anyone who "
                       f"can reach that port; use --host 127.0.0.1 (the default) unless the network "
@@ -91,8 +92,6 @@ def start_server(host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *, label: s
 def is_loopback(host: str) -> bool:
     """True when ``host`` is a loopback address (127.0.0.0/8, ::1) or a name that resolves only
     to loopback addresses (``localhost``); False for the wildcards and every other address."""
-    import ipaddress
-
     h = str(host).strip().strip("[]")
     try:
         return ipaddress.ip_address(h).is_loopback
@@ -134,8 +133,6 @@ def open_browser(url: str, echo: Callable[[str], None] = print) -> bool:
     if _headless():
         echo(f"no display (headless machine): open {url} in a browser")
         return False
-    import webbrowser
-
     try:
         ok = webbrowser.open(url)
     except webbrowser.Error:
