@@ -570,9 +570,9 @@ def test_runtime_warnings_never_print_next_to_the_error_line(capsys, monkeypatch
         np.float64(1e308) * np.float64(10)  # a real numpy overflow warning
         raise stiffopt.InputError("--robot: the error")
 
-    import stiffopt.study
+    from stiffopt.cli import study_cmds  # the command's own name for it (imported at its top)
 
-    monkeypatch.setattr(stiffopt.study, "load_study", noisy)
+    monkeypatch.setattr(study_cmds, "load_study", noisy)
     assert main(["study", "x.yaml", "--out", "o"]) == 2
     err = capsys.readouterr().err
     assert err == "error: --robot: the error\n", err
@@ -585,8 +585,8 @@ def test_other_warnings_print_as_one_line(capsys, monkeypatch):
         warnings.warn("a placeholder\ncompliance", UserWarning)
         raise stiffopt.InputError("the error")
 
-    import stiffopt.study
+    from stiffopt.cli import study_cmds  # the command's own name for it (imported at its top)
 
-    monkeypatch.setattr(stiffopt.study, "load_study", noisy)
+    monkeypatch.setattr(study_cmds, "load_study", noisy)
     assert main(["study", "x.yaml", "--out", "o"]) == 2
     assert capsys.readouterr().err == "warning: a placeholder compliance\nerror: the error\n"

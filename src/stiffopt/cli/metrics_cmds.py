@@ -9,11 +9,11 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
+from .. import plugins
 from ..configfile import read_yaml_file, safe_load
 from ..errors import ConfigError, FileFormatError, InputError
 from ..metrics import Metric, get_metric
 from ..metrics.uncertainty import EXPECTATION_METRICS, with_compliance_uncertainty
-from ..plugins import METRICS
 from ..process import Process, tolerance_from_spec, wrench_from_spec
 from ..verdict import verdict
 from ._app import app
@@ -142,7 +142,7 @@ def build_process(process: str | None, tolerance: str | None, wrench: str | None
 def _metric_rows() -> tuple[list[dict], list[str]]:
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        loaded = METRICS.load_all()
+        loaded = plugins.METRICS.load_all()  # looked up now: the registry may be replaced
     rows = []
     for name, obj in loaded.items():
         cls = obj if isinstance(obj, type) else type(obj)
