@@ -433,7 +433,7 @@ def test_limit_flag_raises_the_limit_for_one_command(tmp_path, capsys):
     cfg = _write(tmp_path, "st.yaml", GOOD_STUDY.replace("starts: 8", "starts: 200000"))
     assert main(["study", str(cfg), "--out", str(tmp_path / "o"), "--workers", "1"]) == 2
     assert "search.starts" in capsys.readouterr().err
-    import stiffopt.study as st
+    from stiffopt.cli import study_cmds as st  # the command's own name for run_study
 
     seen = {}
     real = st.run_study
