@@ -2,7 +2,8 @@
 and the payload and the VJM TCP deflection ``dX = J C_q (J^T F - g(q))`` in one pass.
 
 ``BLOCK`` configurations at a time in lanes (structure of arrays, lane index last) on the packed
-chain and the one FK implementation of :mod:`stiffopt._kernels` (:func:`~stiffopt._kernels.load_lanes`).
+chain, on the one lane loop, FK and wrench sum of :mod:`stiffopt._kernels.lanes`
+(:func:`~stiffopt._kernels.lanes.lane_kernel`, :func:`~stiffopt._kernels.lanes.wrench_lanes`).
 The gravity torque is accumulated from the tip to the base: with ``S_k`` the first moment
 ``sum_{i >= k} m_i c_i`` (centres of mass in the base frame, payload included) and ``M_k`` the mass
 carried by joint ``k``, ``g_k = -z_k . ((S_k - M_k o_k) x g_vec)`` for a revolute joint and
@@ -15,107 +16,68 @@ from __future__ import annotations
 
 import numpy as np
 
-from .lanes import BLOCK, HAVE_NUMBA, _flat, _vec, chain_args, warm_chain
+from .lanes import HAVE_NUMBA, _flat, _vec, chain_args, warm_chain
 
 __all__ = ["gravity_sag", "gravity_one_call", "warmup"]
 
 if HAVE_NUMBA:
-    import numba as _nb
-
-    from .lanes import _WATCHED, load_lanes, workspace
+    from .lanes import _WATCHED, _inline, _jit, lane_kernel, wrench_in_base, wrench_lanes
     from .vjm import _check_one
 
-    _jit = _nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
     _WATCHED[__name__] = ("gravity_sag_batch", "gravity_one")
 
-    @_jit
-    def gravity_sag_batch(G, kinds, cq, M, Mtot, grav, q, F, want_dx, lo, hi, tau_out, dX_out):  # pragma: no cover
+    @_inline
+    def _sag_scratch(n, L):  # pragma: no cover - compiled
+        # the first moment S, the torque, F in base axes, dX
+        return np.empty((3, L)), np.empty((n, L)), np.empty((6, L)), np.empty((6, L))
+
+    @_inline
+    def _sag_body(kinds, start, L, Rk, ok, W, args, LC):  # pragma: no cover - compiled
         """tau_out[i] (n,) = g(q_i); with ``want_dx`` dX_out[i] (6,) = J C_q (J^T F - g(q_i)) at the
-        TCP point, base axes. M (n + 1, 4) [m, m c] per joint body (joint frame) and the payload
-        (row n, TCP frame); Mtot (n,) the mass carried by each joint; grav (3,) base axes, m/s^2;
-        F (1, 6) shared or (N, 6) on the tool at the TCP, base axes (zeros: gravity alone)."""
+        TCP point, base axes. args = (cq, M, Mtot, grav, F, want_dx, tau_out, dX_out): M (n + 1, 4)
+        [m, m c] per joint body (joint frame) and the payload (row n, TCP frame); Mtot (n,) the mass
+        carried by each joint; grav (3,) base axes, m/s^2; F (1, 6) shared or (N, 6) on the tool at
+        the TCP, base axes (zeros: gravity alone)."""
+        cq, M, Mtot, grav, F, want_dx, tau_out, dX_out = args
+        S, tau, Fb, dX = W
         n = kinds.shape[0]
-        L0 = min(BLOCK, hi - lo)
-        qT, Rk, ok, T = workspace(n, L0, 0)
-        S = np.empty((3, L0))
-        tau = np.empty((n, L0))
-        dX = np.empty((6, L0))
         g0 = grav[0]
         g1 = grav[1]
         g2 = grav[2]
-        shared = F.shape[0] == 1
-        for start in range(lo, hi, BLOCK):
-            L = min(BLOCK, hi - start)
-            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, 0)
-            # the payload, fixed to the TCP (entry n)
-            mp = M[n, 0]
+        # the payload, fixed to the TCP (entry n)
+        mp = M[n, 0]
+        for a in range(3):
+            for b in range(L):
+                S[a, b] = mp * ok[n, a, b] + (Rk[n, 3 * a, b] * M[n, 1] + Rk[n, 3 * a + 1, b] * M[n, 2]
+                                              + Rk[n, 3 * a + 2, b] * M[n, 3])
+        for k in range(n - 1, -1, -1):
+            mk = M[k, 0]
             for a in range(3):
                 for b in range(L):
-                    S[a, b] = mp * ok[n, a, b] + (Rk[n, 3 * a, b] * M[n, 1] + Rk[n, 3 * a + 1, b] * M[n, 2]
-                                                  + Rk[n, 3 * a + 2, b] * M[n, 3])
-            for k in range(n - 1, -1, -1):
-                mk = M[k, 0]
-                for a in range(3):
-                    for b in range(L):
-                        S[a, b] += mk * ok[k, a, b] + (Rk[k, 3 * a, b] * M[k, 1] + Rk[k, 3 * a + 1, b] * M[k, 2]
-                                                       + Rk[k, 3 * a + 2, b] * M[k, 3])
-                mt = Mtot[k]
-                if kinds[k] == 0:
-                    for b in range(L):
-                        r0 = S[0, b] - mt * ok[k, 0, b]
-                        r1 = S[1, b] - mt * ok[k, 1, b]
-                        r2 = S[2, b] - mt * ok[k, 2, b]
-                        tau[k, b] = -(Rk[k, 2, b] * (r1 * g2 - r2 * g1) + Rk[k, 5, b] * (r2 * g0 - r0 * g2)
-                                      + Rk[k, 8, b] * (r0 * g1 - r1 * g0))
-                else:
-                    for b in range(L):
-                        tau[k, b] = -mt * (Rk[k, 2, b] * g0 + Rk[k, 5, b] * g1 + Rk[k, 8, b] * g2)
-            for b in range(L):
-                for k in range(n):
-                    tau_out[start + b, k] = tau[k, b]
-            if not want_dx:
-                continue
-            for a in range(6):
+                    S[a, b] += mk * ok[k, a, b] + (Rk[k, 3 * a, b] * M[k, 1] + Rk[k, 3 * a + 1, b] * M[k, 2]
+                                                   + Rk[k, 3 * a + 2, b] * M[k, 3])
+            mt = Mtot[k]
+            if kinds[k] == 0:
                 for b in range(L):
-                    dX[a, b] = 0.0
-            p = ok[n]
+                    r0 = S[0, b] - mt * ok[k, 0, b]
+                    r1 = S[1, b] - mt * ok[k, 1, b]
+                    r2 = S[2, b] - mt * ok[k, 2, b]
+                    tau[k, b] = -(Rk[k, 2, b] * (r1 * g2 - r2 * g1) + Rk[k, 5, b] * (r2 * g0 - r0 * g2)
+                                  + Rk[k, 8, b] * (r0 * g1 - r1 * g0))
+            else:
+                for b in range(L):
+                    tau[k, b] = -mt * (Rk[k, 2, b] * g0 + Rk[k, 5, b] * g1 + Rk[k, 8, b] * g2)
+        for b in range(L):
             for k in range(n):
-                ck = cq[k]
-                rev = kinds[k] == 0
-                for b in range(L):
-                    r = 0 if shared else start + b
-                    z0 = Rk[k, 2, b]
-                    z1 = Rk[k, 5, b]
-                    z2 = Rk[k, 8, b]
-                    if rev:
-                        dx = p[0, b] - ok[k, 0, b]
-                        dy = p[1, b] - ok[k, 1, b]
-                        dz = p[2, b] - ok[k, 2, b]
-                        u0 = z1 * dz - z2 * dy
-                        u1 = z2 * dx - z0 * dz
-                        u2 = z0 * dy - z1 * dx
-                        w0 = z0
-                        w1 = z1
-                        w2 = z2
-                    else:
-                        u0 = z0
-                        u1 = z1
-                        u2 = z2
-                        w0 = 0.0
-                        w1 = 0.0
-                        w2 = 0.0
-                    t = ck * (u0 * F[r, 0] + u1 * F[r, 1] + u2 * F[r, 2] + w0 * F[r, 3] + w1 * F[r, 4]
-                              + w2 * F[r, 5] - tau[k, b])
-                    dX[0, b] += t * u0
-                    dX[1, b] += t * u1
-                    dX[2, b] += t * u2
-                    dX[3, b] += t * w0
-                    dX[4, b] += t * w1
-                    dX[5, b] += t * w2
+                tau_out[start + b, k] = tau[k, b]
+        if want_dx:
+            wrench_in_base(Rk[n], L, F, start, Fb, False)
+            wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX, tau)
             for b in range(L):
                 for a in range(6):
                     dX_out[start + b, a] = dX[a, b]
 
+    gravity_sag_batch = lane_kernel("gravity_sag_batch", _sag_body, _sag_scratch)
 
     @_jit
     def gravity_one(G, kinds, P, M, W, q, mode, tau_out, dX_out):  # pragma: no cover - compiled
@@ -127,7 +89,7 @@ if HAVE_NUMBA:
         code = _check_one(P, q, n, mode)
         if code != 0:
             return code
-        gravity_sag_batch(G, kinds, P[:n], M, W[:n], W[n:], q.reshape((1, n)), _ZF1, (mode & 1) != 0, 0, 1,
+        gravity_sag_batch(0, 1, G, kinds, q.reshape((1, n)), P[:n], M, W[:n], W[n:], _ZF1, (mode & 1) != 0,
                           tau_out.reshape((1, n)), dX_out.reshape((1, 6)))
         return 0
 
@@ -176,7 +138,7 @@ def gravity_sag(chain, pack, q, F=None, want_dx: bool = True):
         Ff = _vec(F).reshape(1, 6) if F.ndim == 1 else _vec(np.broadcast_to(F, batch + (6,)).reshape(-1, 6))
     tau = np.empty((N, n))
     dX = np.empty((N, 6)) if want_dx else _ZF
-    gravity_sag_batch(G, kinds, cq, M, Mtot, grav, qf, Ff, bool(want_dx), 0, N, tau, dX)
+    gravity_sag_batch(0, N, G, kinds, qf, cq, M, Mtot, grav, Ff, bool(want_dx), tau, dX)
     return tau.reshape(batch + (n,)), (dX.reshape(batch + (6,)) if want_dx else None)
 
 

@@ -139,7 +139,16 @@ if HAVE_NUMBA:
                 dq[k] = 0.0
 
     @_jit_inline
-    def _eval_one(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, r, Jr, E):  # pragma: no cover
+    def eval_workspace(n):  # pragma: no cover - compiled
+        """The work space ``W = (qT, Rk, ok, T, J, E)`` of :func:`_eval_one` (one lane)."""
+        qT, Rk, ok, T = workspace(n, 1, 1)
+        return qT, Rk, ok, T, np.empty((6, n, 1)), np.empty((3, 3))
+
+    @_jit_inline
+    def _eval_one(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, W, r, Jr):  # pragma: no cover
+        """The task residual r (6,) and its Jacobian Jr (6, n) at qv (n,) (:func:`_residual` of the
+        FK and the base-axes Jacobian); returns |r|^2. W: :func:`eval_workspace`."""
+        qT, Rk, ok, T, J, E = W
         n = kinds.shape[0]
         for k in range(n):
             qT[k, 0] = qv[k]
@@ -156,9 +165,7 @@ if HAVE_NUMBA:
         ``stall`` iterations and is still far from the tolerance (a start that will not
         converge). Returns the largest iteration count; ``it_out`` (B,) per seed."""
         B, n = q_in.shape
-        qT, Rk, ok, T = workspace(n, 1, 1)
-        J = np.empty((6, n, 1))
-        E = np.empty((3, 3))
+        W = eval_workspace(n)
         A = np.empty((6, 6))
         Lc = np.zeros((6, 6))
         y = np.empty(6)
@@ -177,7 +184,7 @@ if HAVE_NUMBA:
             Tt = Tts[0] if shared else Tts[b]
             for k in range(n):
                 q[k] = min(max(q_in[b, k], lo[k]), hi[k])
-            err = _eval_one(G, kinds, q, Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, r, Jr, E)
+            err = _eval_one(G, kinds, q, Tt, free_rot, ax_lo, ax_hi, W, r, Jr)
             mu = 1.0
             done = (np.sqrt(r[0] ** 2 + r[1] ** 2 + r[2] ** 2) < tol_pos
                     and np.sqrt(r[3] ** 2 + r[4] ** 2 + r[5] ** 2) < tol_rot)
@@ -203,7 +210,7 @@ if HAVE_NUMBA:
                 sc = min(1.0, max_step / max(big, 1e-300))
                 for k in range(n):
                     qn[k] = min(max(q[k] + dq[k] * sc, lo[k]), hi[k])
-                en = _eval_one(G, kinds, qn, Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, rn, Jn, E)
+                en = _eval_one(G, kinds, qn, Tt, free_rot, ax_lo, ax_hi, W, rn, Jn)
                 if en < err:
                     for k in range(n):
                         q[k] = qn[k]
@@ -235,14 +242,12 @@ if HAVE_NUMBA:
         """Task residual r (N, 6) and its Jacobian Jr (N, 6, n) in target axes for every q
         (:func:`stiffopt.optimise.ik.task_residual` of the FK and Jacobian), one target or N."""
         N, n = q.shape
-        qT, Rk, ok, T = workspace(n, 1, 1)
-        J = np.empty((6, n, 1))
-        E = np.empty((3, 3))
+        W = eval_workspace(n)
         r = np.empty(6)
         Jr = np.empty((6, n))
         for i in range(N):
             Tt = Tts[0] if shared else Tts[i]
-            _eval_one(G, kinds, q[i], Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, r, Jr, E)
+            _eval_one(G, kinds, q[i], Tt, free_rot, ax_lo, ax_hi, W, r, Jr)
             for a in range(6):
                 r_out[i, a] = r[a]
                 for k in range(n):

@@ -10,6 +10,8 @@ vectorise for a block of ``BLOCK`` configurations and degrade to scalar code for
 
 from __future__ import annotations
 
+import hashlib
+import inspect
 import os
 import sys
 
@@ -43,6 +45,8 @@ def _on_compile(name: str) -> None:
 
 if HAVE_NUMBA:
     from numba.core import event as _event
+    from numba.core.caching import FunctionCache as _FunctionCache
+    from numba.core.dispatcher import Dispatcher as _Dispatcher
 
     class _CompileListener(_event.Listener):
         """Reports the compilation (not the cache load) of every top-level stiffopt kernel: the
@@ -67,6 +71,8 @@ if HAVE_NUMBA:
     from numba import literally
 
     _jit_inline = _nb.njit(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
+    # inlined into the caller's IR: compiled with the caller's flags (fastmath, error model)
+    _inline = _nb.njit(inline="always")
 
     # -- sin and cos without libm calls (so loops vectorise): Cody-Waite reduction to
     #    [-pi/4, pi/4] and the fdlibm minimax polynomials; |x| < 1e5 rad (checked by callers)
@@ -211,12 +217,13 @@ if HAVE_NUMBA:
                     J[4, k, b] = w1
                     J[5, k, b] = w2
 
-    @_jit_inline
-    def wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX, LC):  # pragma: no cover - compiled
-        """dX (6, L) = J C_q J^T F for F (6, L), all at the TCP point in base axes, without J."""
-        literally(LC)
-        if LC > 0:
-            L = LC
+    @_inline
+    def wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX, tau=None):  # pragma: no cover - compiled
+        """The per-joint wrench sum ``dX (6, L) = sum_k J_k c_k (J_k^T F - tau_k)`` for F = Fb (6, L),
+        all at the TCP point in base axes, without forming J: ``J_k^T F = z_k . (m + (p - o_k) x f)``
+        (revolute), ``z_k . f`` (prismatic); ``tau`` (n, L) a joint torque taken off first
+        (the gravity sag), None for none. Inlined (``inline="always"``): it is compiled with the
+        caller's floating-point flags, so every family keeps its own rounding."""
         n = kinds.shape[0]
         p = ok[n]
         o = ok
@@ -236,8 +243,11 @@ if HAVE_NUMBA:
                     u0 = z1 * dz - z2 * dy
                     u1 = z2 * dx - z0 * dz
                     u2 = z0 * dy - z1 * dx
-                    t = ck * (u0 * Fb[0, b] + u1 * Fb[1, b] + u2 * Fb[2, b]
-                              + z0 * Fb[3, b] + z1 * Fb[4, b] + z2 * Fb[5, b])
+                    s = (u0 * Fb[0, b] + u1 * Fb[1, b] + u2 * Fb[2, b]
+                         + z0 * Fb[3, b] + z1 * Fb[4, b] + z2 * Fb[5, b])
+                    if tau is not None:
+                        s = s - tau[k, b]
+                    t = ck * s
                     dX[0, b] += t * u0
                     dX[1, b] += t * u1
                     dX[2, b] += t * u2
@@ -249,10 +259,64 @@ if HAVE_NUMBA:
                     z0 = Rk[k, 2, b]
                     z1 = Rk[k, 5, b]
                     z2 = Rk[k, 8, b]
-                    t = ck * (z0 * Fb[0, b] + z1 * Fb[1, b] + z2 * Fb[2, b])
+                    s = z0 * Fb[0, b] + z1 * Fb[1, b] + z2 * Fb[2, b]
+                    if tau is not None:
+                        s = s - tau[k, b]
+                    t = ck * s
                     dX[0, b] += t * z0
                     dX[1, b] += t * z1
                     dX[2, b] += t * z2
+
+    @_inline
+    def wrench_in_base(R, L, F, Fi, Fb, tcp_axes):  # pragma: no cover - compiled
+        """Fb (6, L) = the wrenches of rows Fi..Fi+L-1 of F (M, 6) (M = 1: one shared) in base axes;
+        ``tcp_axes``: F is in TCP axes (rotated by R (9, L), the TCP's rotation). Inlined."""
+        shared = F.shape[0] == 1
+        if tcp_axes:
+            for b in range(L):
+                r = 0 if shared else Fi + b
+                for h in range(2):
+                    f0 = F[r, 3 * h]
+                    f1 = F[r, 3 * h + 1]
+                    f2 = F[r, 3 * h + 2]
+                    for a in range(3):
+                        Fb[3 * h + a, b] = R[3 * a, b] * f0 + R[3 * a + 1, b] * f1 + R[3 * a + 2, b] * f2
+        else:
+            for b in range(L):
+                r = 0 if shared else Fi + b
+                for a in range(6):
+                    Fb[a, b] = F[r, a]
+
+    @_inline
+    def to_tcp(R, L, dX, dY, tcp_axes):  # pragma: no cover - compiled
+        """dY (6, L) = dX (6, L) (base axes) in TCP axes (R^T per half; ``tcp_axes`` False: a copy). Inlined."""
+        if tcp_axes:
+            for b in range(L):
+                for h in range(2):
+                    x0 = dX[3 * h, b]
+                    x1 = dX[3 * h + 1, b]
+                    x2 = dX[3 * h + 2, b]
+                    for a in range(3):
+                        dY[3 * h + a, b] = R[a, b] * x0 + R[3 + a, b] * x1 + R[6 + a, b] * x2
+        else:
+            for a in range(6):
+                for b in range(L):
+                    dY[a, b] = dX[a, b]
+
+    @_inline
+    def metric_lanes(Ttol, L, d, acc, start, m_out):  # pragma: no cover - compiled
+        """m_out[start + b] = sqrt(d_b^T T d_b) for the lanes d (6, L) (eq. 3.11), summed over T's
+        non-zero entries in T's order into acc (L,). Inlined."""
+        for b in range(L):
+            acc[b] = 0.0
+        for a in range(6):
+            for c in range(6):
+                t = Ttol[a, c]
+                if t != 0.0:
+                    for b in range(L):
+                        acc[b] += d[a, b] * t * d[c, b]
+        for b in range(L):
+            m_out[start + b] = np.sqrt(max(acc[b], 0.0))
 
     @_jit_inline
     def _load_lanes(q, start, L, qT, LC):  # pragma: no cover - compiled
@@ -300,6 +364,78 @@ if HAVE_NUMBA:
         else:
             _libm_lanes(G, kinds, qT, L, Rk, ok, T, LC)
 
+    # -------------------------------------------------------------------- the lane scaffold, once
+    @_inline
+    def no_scratch(n, L):  # pragma: no cover - compiled
+        """A body's scratch space when it needs none."""
+        return ()
+
+    def _fingerprint(v):
+        """What a captured value contributes to a factory kernel's cache key: a kernel by its
+        module, name, bytecode and source file's stamp (numba's own rule: a change of the file
+        invalidates its kernels); a plain constant by its repr."""
+        if isinstance(v, _Dispatcher):
+            f = v.py_func
+            path = inspect.getfile(f)
+            st = os.stat(path)
+            return (f.__module__, f.__qualname__, path, st.st_mtime_ns, st.st_size,
+                    hashlib.sha256(f.__code__.co_code).hexdigest())
+        if v is None or isinstance(v, (bool, int, float, str)):
+            return (type(v).__name__, repr(v))
+        raise TypeError(f"a lane kernel captures {type(v).__name__}; only kernels and constants")
+
+    class _FactoryCache(_FunctionCache):
+        """numba's disk cache for a kernel made by :func:`lane_kernel` (a closure). numba keys a
+        closure's entries on its pickled cell contents, and a pickled kernel carries a random
+        per-process id, so a closure over a kernel would miss its cache in every new process;
+        this key takes :func:`_fingerprint` of each captured value instead."""
+
+        def _index_key(self, sig, codegen):
+            f = self._py_func
+            cells = tuple(_fingerprint(c.cell_contents) for c in f.__closure__ or ())
+            return (sig, codegen.magic_tuple(), (hashlib.sha256(f.__code__.co_code).hexdigest(),
+                                                 hashlib.sha256(repr(cells).encode()).hexdigest()))
+
+    def lane_kernel(name, body, scratch=no_scratch, LC=0, jit=None):
+        """The batch kernel ``name(lo, hi, G, kinds, q, *args)`` over rows lo..hi-1 of q (N, n),
+        made from a per-lane ``body`` (the block/lane loop written once).
+
+        The kernel allocates the FK workspace (:func:`workspace`) and ``W = scratch(n, L0)``
+        (a tuple of the body's work arrays, ``L0`` lanes), then for every block of ``L`` rows
+        (``BLOCK`` lanes, or ``LC`` > 0 configurations at a time: ``LC = 1`` the scalar code of
+        single calls) loads the lanes and their frames (:func:`load_lanes`) and calls
+        ``body(kinds, start, L, Rk, ok, W, args, LC)``, which computes rows start..start+L-1 from
+        the joint frames ``Rk``, ``ok`` and writes them into the outputs in ``args``. ``body`` and
+        ``scratch`` are ``inline="always"`` kernels: they are compiled into the kernel with its
+        flags (``jit``: the numba decorator, default this package's; a family with other
+        floating-point flags passes its own). Cached on disk like every kernel (:class:`_FactoryCache`).
+        """
+
+        def kernel(lo, hi, G, kinds, q, *args):  # pragma: no cover - compiled
+            STEP = BLOCK if LC == 0 else LC
+            n = kinds.shape[0]
+            L0 = min(STEP, hi - lo)
+            qT, Rk, ok, T = workspace(n, L0, LC)
+            W = scratch(n, L0)
+            for start in range(lo, hi, STEP):
+                L = min(STEP, hi - start)
+                if LC > 0:
+                    L = LC
+                load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
+                body(kinds, start, L, Rk, ok, W, args, LC)
+
+        kernel.__name__ = kernel.__qualname__ = name
+        kernel.__module__ = body.py_func.__module__
+        kernel.__doc__ = (f"{body.py_func.__doc__ or name} ({'blocks of BLOCK lanes' if LC == 0 else f'{LC} at a time'};"
+                          " made by :func:`stiffopt._kernels.lanes.lane_kernel`)")
+        d = (jit or _jit)(kernel)
+        d._cache = _FactoryCache(kernel)
+        return d
+
+    def lane_kernels(name, body, scratch=no_scratch, jit=None):
+        """``(name, name1)``: :func:`lane_kernel` in blocks of ``BLOCK`` lanes and one
+        configuration at a time (scalar code, for tiny batches and single calls)."""
+        return (lane_kernel(name, body, scratch, 0, jit), lane_kernel(name + "1", body, scratch, 1, jit))
 
 
 # ------------------------------------------------------------------------------------ wrappers
@@ -357,21 +493,21 @@ def _env_threads() -> int:
 _DEFAULT_THREADS = _env_threads()
 
 
-def parallel_map(kernel, N: int, threads: int | None, inputs: tuple, outputs: tuple) -> None:
-    """Run ``kernel(*inputs, lo, hi, *outputs)`` over rows 0..N-1, split into contiguous ranges
-    over ``threads`` threads (the kernels release the GIL). ``threads`` None: the default
+def parallel_map(kernel, N: int, threads: int | None, args: tuple) -> None:
+    """Run ``kernel(lo, hi, *args)`` (a :func:`lane_kernel`) over rows 0..N-1, split into contiguous
+    ranges over ``threads`` threads (the kernels release the GIL). ``threads`` None: the default
     (:func:`set_threads`, initially 1 or the ``STIFFOPT_THREADS`` environment variable);
     0: every core. Batches under a few blocks per thread stay on one thread."""
     t = _threads(N, threads)
     if t <= 1:
-        kernel(*inputs, 0, N, *outputs)
+        kernel(0, N, *args)
         return
     from concurrent.futures import ThreadPoolExecutor
 
     step = -(-N // t)
     step = -(-step // BLOCK) * BLOCK
     with ThreadPoolExecutor(t) as ex:
-        futs = [ex.submit(kernel, *inputs, s, min(N, s + step), *outputs) for s in range(0, N, step)]
+        futs = [ex.submit(kernel, s, min(N, s + step), *args) for s in range(0, N, step)]
         for f in futs:
             f.result()
 

@@ -22,9 +22,11 @@ matched for those); others use the reference.
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 
-from .lanes import HAVE_NUMBA
+from .lanes import HAVE_NUMBA, _vec, chain_args, warm_chain
 
 __all__ = ["HAVE_NUMBA", "probes", "trials", "sigma_rows", "margin_met", "warmup", "SUPPORTED_D"]
 
@@ -33,8 +35,8 @@ SUPPORTED_D = (1, 2)
 if HAVE_NUMBA:
     import numba as _nb
 
-    from .ik import _eval_one, solve_lm_kernel
-    from .lanes import _WATCHED, workspace
+    from .ik import _eval_one, eval_workspace, solve_lm_kernel
+    from .lanes import _WATCHED
 
     # no fastmath: every operation rounds as numpy's does
     _jit = _nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -113,9 +115,10 @@ if HAVE_NUMBA:
         return 1 if sig >= margin else 0
 
     @_jit
-    def _rows_at(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T, J, r, Jr, E, out):  # pragma: no cover
-        """out (k, n) = the task Jacobian rows ``rows`` at qv (as ``_Problem.jacobian_rows``)."""
-        _eval_one(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, qT, Rk, ok, T, J, r, Jr, E)
+    def _rows_at(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, rows, W, r, Jr, out):  # pragma: no cover
+        """out (k, n) = the task Jacobian rows ``rows`` at qv (as ``_Problem.jacobian_rows``);
+        W, r, Jr: the work space of :func:`stiffopt._kernels.ik._eval_one`."""
+        _eval_one(G, kinds, qv, Tt, free_rot, ax_lo, ax_hi, W, r, Jr)
         n = kinds.shape[0]
         for a in range(rows.shape[0]):
             for j in range(n):
@@ -131,9 +134,7 @@ if HAVE_NUMBA:
         Ka, n = q.shape
         p, d = P.shape
         k = rows.shape[0]
-        qT, Rk, ok, T = workspace(n, 1, 1)
-        J = np.empty((6, n, 1))
-        E = np.empty((3, 3))
+        W = eval_workspace(n)
         r = np.empty(6)
         Jr = np.empty((6, n))
         Jk = np.empty((k, n))
@@ -141,7 +142,7 @@ if HAVE_NUMBA:
         its = np.empty(p, dtype=np.int64)
         for a in range(Ka):
             Tt = Ta[a]
-            _rows_at(G, kinds, q[a], Tt, free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T, J, r, Jr, E, Jk)
+            _rows_at(G, kinds, q[a], Tt, free_rot, ax_lo, ax_hi, rows, W, r, Jr, Jk)
             _, _, Vt = np.linalg.svd(Jk)
             for i in range(n):
                 for e in range(d):
@@ -171,9 +172,7 @@ if HAVE_NUMBA:
         d = N.shape[2]
         k = rows.shape[0]
         nt = 3
-        qT, Rk, ok, T = workspace(n, 1, 1)
-        J = np.empty((6, n, 1))
-        E = np.empty((3, 3))
+        W = eval_workspace(n)
         r = np.empty(6)
         Jr = np.empty((6, n))
         g = np.empty(d)
@@ -251,8 +250,8 @@ if HAVE_NUMBA:
             solve_lm_kernel(G, kinds, Ta[a:a + 1], True, free_rot, ax_lo, ax_hi, Qt, lo, hi, max_iter,
                             tol_pos, tol_rot, max_step, 0, Qt_out[sl], okt_out[sl], its)
             for t in range(nt):
-                _rows_at(G, kinds, Qt_out[a * nt + t], Ta[a], free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T,
-                         J, r, Jr, E, Jt_out[a * nt + t])
+                _rows_at(G, kinds, Qt_out[a * nt + t], Ta[a], free_rot, ax_lo, ax_hi, rows, W, r, Jr,
+                         Jt_out[a * nt + t])
                 dec_out[a * nt + t] = _decide(Jt_out[a * nt + t], _sigma_min_gram(Jt_out[a * nt + t], Ag),
                                               margin)
 
@@ -264,15 +263,13 @@ if HAVE_NUMBA:
         dec_out[i] the singularity-margin test of their smallest singular value (:func:`_decide`)."""
         N, n = q.shape
         k = rows.shape[0]
-        qT, Rk, ok, T = workspace(n, 1, 1)
-        J = np.empty((6, n, 1))
-        E = np.empty((3, 3))
+        W = eval_workspace(n)
         r = np.empty(6)
         Jr = np.empty((6, n))
         Ag = np.empty((k, k))
         for i in range(N):
             Tt = Tts[0] if shared else Tts[i]
-            _rows_at(G, kinds, q[i], Tt, free_rot, ax_lo, ax_hi, rows, qT, Rk, ok, T, J, r, Jr, E, J_out[i])
+            _rows_at(G, kinds, q[i], Tt, free_rot, ax_lo, ax_hi, rows, W, r, Jr, J_out[i])
             dec_out[i] = _decide(J_out[i], _sigma_min_gram(J_out[i], Ag), margin)
 
 
@@ -299,8 +296,6 @@ if HAVE_NUMBA:
 
 def translational_isometry(C, rcond: float):
     """:func:`stiffopt.metrics.spectral.translational_isometry` of finite C (..., 6, 6), compiled."""
-    from .lanes import _vec
-
     Cf = _vec(C).reshape(-1, 6, 6)
     out = np.empty(Cf.shape[0])
     trans_isometry_kernel(Cf, float(rcond), out)
@@ -319,8 +314,6 @@ def margin_met(dec, J, margin: float):
 
 def sigma_rows(chain, q, T_targets, free_rotation: bool, axial: tuple[float, float], rows, margin: float):
     """``(J (N, k, n), dec (N,))``: task Jacobian rows and the singularity-margin decisions."""
-    from .lanes import _vec, chain_args
-
     G, kinds = chain_args(chain)
     qf = _vec(q)
     T = _vec(T_targets)
@@ -336,8 +329,6 @@ def sigma_rows(chain, q, T_targets, free_rotation: bool, axial: tuple[float, flo
 def probes(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, P, h: float, proj):
     """``(N (Ka, n, d), Qp (Ka * p, n), okp (Ka * p,))``; ``proj`` the projection IK (its tolerances
     and step; 6 iterations, no bounds, as the reference's probes)."""
-    from .lanes import _vec, chain_args
-
     G, kinds = chain_args(chain)
     Ka, n = q.shape
     p, d = P.shape
@@ -356,8 +347,6 @@ def trials(chain, Ta, free_rotation: bool, axial: tuple[float, float], rows, q, 
     """``(Qt (Ka * 3, n), okt (Ka * 3,), Jt (Ka * 3, k, n), pd (Ka,), lN (Ka,), dec (Ka * 3,))``: the
     projected trust-region trials (10 iterations, within ``bounds``) and what the acceptance needs
     (dec: singularity-margin decisions, see :func:`margin_met`)."""
-    from .lanes import _vec, chain_args
-
     G, kinds = chain_args(chain)
     Ka, n = q.shape
     nt = 3
@@ -379,13 +368,8 @@ def warmup() -> None:
     """Compile (or load) both kernels with the argument types the search uses."""
     if not HAVE_NUMBA:
         return
-    from types import SimpleNamespace
-
-    from ..kinematics import Chain
-
     n = 3
-    R = np.broadcast_to(np.eye(3), (n + 1, 3, 3)).copy()
-    ch = Chain(R, np.zeros((n + 1, 3)), np.zeros(n, dtype=np.int8), np.eye(3), np.zeros(3))
+    ch = warm_chain(n)
     proj = SimpleNamespace(tol_pos=1e-9, tol_rot=1e-8, max_step=0.2)
     rows = np.array([0, 1], dtype=np.int64)
     q = np.zeros((1, n))

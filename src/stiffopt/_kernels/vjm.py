@@ -2,8 +2,10 @@
 forward kinematics, Jacobian, ``C_x = J C_q J^T``, deflection ``dX = C_x F``, the fused tolerance
 metric ``q -> m`` (eq. 3.11), the tolerance metric from given compliances, and configuration checks.
 
-Block kernels take the packed chain ``G, kinds`` of :func:`~stiffopt._kernels.lanes.chain_args` and
-a row range ``lo, hi`` so callers can split a batch over threads (they release the GIL). The Python
+The batch kernels are made by :func:`~stiffopt._kernels.lanes.lane_kernels` from a per-lane body
+each: ``kernel(lo, hi, G, kinds, q, *args)`` on the packed chain ``G, kinds`` of
+:func:`~stiffopt._kernels.lanes.chain_args` and a row range ``lo, hi``, so callers can split a batch
+over threads (they release the GIL); ``kernel1`` is the one-configuration variant. The Python
 wrappers (:func:`fk_jacobian`, :func:`compliance_tcp`, :func:`deflection_tcp`,
 :func:`tolerance_metric`, ...) accept any batch shape (..., n).
 """
@@ -16,255 +18,123 @@ from . import lanes as _lanes
 from .lanes import BLOCK, HAVE_NUMBA, _flat, _vec, chain_args, parallel_map, warm_chain
 
 if HAVE_NUMBA:
-    from numba import literally
+    from .lanes import (_inline, _jit, _jit_inline, jac_lanes, lane_kernels, metric_lanes, to_tcp,
+                        wrench_in_base, wrench_lanes)
 
-    from .lanes import _jit, _jit_inline, jac_lanes, load_lanes, workspace, wrench_lanes  # noqa: F401
-    from .lanes import fk_frames, _load_lanes, _libm_lanes  # noqa: F401
-
-    @_jit
-    def _fk_batch(G, kinds, q, lo, hi, T_out, LC):  # pragma: no cover - compiled
-        """T_out[i] (4, 4) = T_base_tcp(q[i]) for i in lo..hi-1."""
-        literally(LC)
-        STEP = BLOCK if LC == 0 else LC
-        n = kinds.shape[0]
-        L0 = min(STEP, hi - lo)
-        qT, Rk, ok, T = workspace(n, L0, LC)
+    # Per-lane bodies of the batch kernels (see lanes.lane_kernel): rows start..start+L-1 from the
+    # joint frames Rk (n + 2, 9, L), ok (n + 2, 3, L); W the body's scratch, args the kernel's
+    # arguments after q, outputs last.
+    @_inline
+    def _pose_out(Rk, ok, n, start, L, T_out):  # pragma: no cover - compiled
         R = Rk[n]
         p = ok[n]
-        for start in range(lo, hi, STEP):
-            L = min(STEP, hi - start)
-            if LC > 0:
-                L = LC
-            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
-            for b in range(L):
-                i = start + b
-                for a in range(3):
-                    for c in range(3):
-                        T_out[i, a, c] = R[3 * a + c, b]
-                    T_out[i, a, 3] = p[a, b]
-                    T_out[i, 3, a] = 0.0
-                T_out[i, 3, 3] = 1.0
+        for b in range(L):
+            i = start + b
+            for a in range(3):
+                for c in range(3):
+                    T_out[i, a, c] = R[3 * a + c, b]
+                T_out[i, a, 3] = p[a, b]
+                T_out[i, 3, a] = 0.0
+            T_out[i, 3, 3] = 1.0
 
-    @_jit
-    def _fk_jacobian_batch(G, kinds, q, tcp_axes, lo, hi, T_out, J_out, LC):  # pragma: no cover
-        """T_out[i] (4, 4) and J_out[i] (6, n) at the TCP, base (or TCP) axes, i in lo..hi-1."""
-        literally(LC)
-        STEP = BLOCK if LC == 0 else LC
-        n = kinds.shape[0]
-        L0 = min(STEP, hi - lo)
-        qT, Rk, ok, T = workspace(n, L0, LC)
-        R = Rk[n]
-        p = ok[n]
-        J = np.empty((6, n, L0))
-        for start in range(lo, hi, STEP):
-            L = min(STEP, hi - start)
-            if LC > 0:
-                L = LC
-            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
-            jac_lanes(kinds, L, Rk, ok, tcp_axes, J, LC)
-            for b in range(L):
-                i = start + b
-                for a in range(3):
-                    for c in range(3):
-                        T_out[i, a, c] = R[3 * a + c, b]
-                    T_out[i, a, 3] = p[a, b]
-                    T_out[i, 3, a] = 0.0
-                T_out[i, 3, 3] = 1.0
-                for a in range(6):
-                    for k in range(n):
-                        J_out[i, a, k] = J[a, k, b]
+    @_inline
+    def _fk_body(kinds, start, L, Rk, ok, W, args, LC):  # pragma: no cover - compiled
+        """T_out[i] (4, 4) = T_base_tcp(q[i]); args = (T_out,)."""
+        (T_out,) = args
+        _pose_out(Rk, ok, kinds.shape[0], start, L, T_out)
 
-    @_jit
-    def _compliance_batch(G, kinds, cq, q, tcp_axes, lo, hi, C_out, LC):  # pragma: no cover
-        """C_out[i] (6, 6) = J C_q J^T at the TCP, TCP (or base) axes, i in lo..hi-1."""
-        literally(LC)
-        STEP = BLOCK if LC == 0 else LC
+    @_inline
+    def _jac_scratch(n, L):  # pragma: no cover - compiled
+        return (np.empty((6, n, L)),)
+
+    @_inline
+    def _fk_jacobian_body(kinds, start, L, Rk, ok, W, args, LC):  # pragma: no cover - compiled
+        """T_out[i] (4, 4) and J_out[i] (6, n) at the TCP, base (or TCP) axes; args = (tcp_axes,
+        T_out, J_out)."""
+        tcp_axes, T_out, J_out = args
+        (J,) = W
         n = kinds.shape[0]
-        L0 = min(STEP, hi - lo)
-        qT, Rk, ok, T = workspace(n, L0, LC)
-        R = Rk[n]
-        p = ok[n]
-        J = np.empty((6, n, L0))
-        Jc = np.empty((6, n, L0))
-        acc = np.empty((21, L0))  # the upper triangle of C, row by row
-        for start in range(lo, hi, STEP):
-            L = min(STEP, hi - start)
-            if LC > 0:
-                L = LC
-            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
-            jac_lanes(kinds, L, Rk, ok, tcp_axes, J, LC)
-            for a in range(6):  # J C_q, once
+        jac_lanes(kinds, L, Rk, ok, tcp_axes, J, LC)
+        _pose_out(Rk, ok, n, start, L, T_out)
+        for b in range(L):
+            for a in range(6):
                 for k in range(n):
-                    ck = cq[k]
+                    J_out[start + b, a, k] = J[a, k, b]
+
+    @_inline
+    def _compliance_scratch(n, L):  # pragma: no cover - compiled
+        # J, J C_q, the upper triangle of C row by row
+        return np.empty((6, n, L)), np.empty((6, n, L)), np.empty((21, L))
+
+    @_inline
+    def _compliance_body(kinds, start, L, Rk, ok, W, args, LC):  # pragma: no cover - compiled
+        """C_out[i] (6, 6) = J C_q J^T at the TCP, TCP (or base) axes; args = (cq, tcp_axes, C_out)."""
+        cq, tcp_axes, C_out = args
+        J, Jc, acc = W
+        n = kinds.shape[0]
+        jac_lanes(kinds, L, Rk, ok, tcp_axes, J, LC)
+        for a in range(6):  # J C_q, once
+            for k in range(n):
+                ck = cq[k]
+                for b in range(L):
+                    Jc[a, k, b] = J[a, k, b] * ck
+        e = 0
+        for a in range(6):
+            for c in range(a, 6):
+                for b in range(L):
+                    acc[e, b] = 0.0
+                for k in range(n):
                     for b in range(L):
-                        Jc[a, k, b] = J[a, k, b] * ck
+                        acc[e, b] += Jc[a, k, b] * J[c, k, b]
+                e += 1
+        for b in range(L):  # one configuration's matrix at a time (contiguous stores)
+            i = start + b
             e = 0
             for a in range(6):
                 for c in range(a, 6):
-                    for b in range(L):
-                        acc[e, b] = 0.0
-                    for k in range(n):
-                        for b in range(L):
-                            acc[e, b] += Jc[a, k, b] * J[c, k, b]
+                    v = acc[e, b]
+                    C_out[i, a, c] = v
+                    C_out[i, c, a] = v
                     e += 1
-            for b in range(L):  # one configuration's matrix at a time (contiguous stores)
-                i = start + b
-                e = 0
-                for a in range(6):
-                    for c in range(a, 6):
-                        v = acc[e, b]
-                        C_out[i, a, c] = v
-                        C_out[i, c, a] = v
-                        e += 1
 
-    @_jit_inline
-    def _wrench_in_base(R, L, F, Fi, Fb, tcp_axes, LC):  # pragma: no cover - compiled
-        literally(LC)
-        if LC > 0:
-            L = LC
-        # F (M, 6) with M = 1 (shared) or one row per configuration; Fb (6, L) in base axes
-        shared = F.shape[0] == 1
-        if tcp_axes:
-            for b in range(L):
-                r = 0 if shared else Fi + b
-                for h in range(2):
-                    f0 = F[r, 3 * h]
-                    f1 = F[r, 3 * h + 1]
-                    f2 = F[r, 3 * h + 2]
-                    for a in range(3):
-                        Fb[3 * h + a, b] = R[3 * a, b] * f0 + R[3 * a + 1, b] * f1 + R[3 * a + 2, b] * f2
-        else:
-            for b in range(L):
-                r = 0 if shared else Fi + b
-                for a in range(6):
-                    Fb[a, b] = F[r, a]
+    @_inline
+    def _wrench_scratch(n, L):  # pragma: no cover - compiled
+        # F in base axes, dX in base axes, dX in the output axes, the metric's sum
+        return np.empty((6, L)), np.empty((6, L)), np.empty((6, L)), np.empty(L)
 
-    @_jit_inline
-    def _to_tcp(R, L, dX, dY, tcp_axes, LC):  # pragma: no cover - compiled
-        literally(LC)
-        if LC > 0:
-            L = LC
-        if tcp_axes:
-            for b in range(L):
-                for h in range(2):
-                    x0 = dX[3 * h, b]
-                    x1 = dX[3 * h + 1, b]
-                    x2 = dX[3 * h + 2, b]
-                    for a in range(3):
-                        dY[3 * h + a, b] = R[a, b] * x0 + R[3 + a, b] * x1 + R[6 + a, b] * x2
-        else:
+    @_inline
+    def _deflection_body(kinds, start, L, Rk, ok, W, args, LC):  # pragma: no cover - compiled
+        """dX_out[i] (6,) = J C_q J^T F at the TCP; args = (cq, F, tcp_axes, dX_out), F (1, 6)
+        shared or (N, 6), same axes."""
+        cq, F, tcp_axes, dX_out = args
+        Fb, dX, dY, _ = W
+        R = Rk[kinds.shape[0]]
+        wrench_in_base(R, L, F, start, Fb, tcp_axes)
+        wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX)
+        to_tcp(R, L, dX, dY, tcp_axes)
+        for b in range(L):
             for a in range(6):
-                for b in range(L):
-                    dY[a, b] = dX[a, b]
+                dX_out[start + b, a] = dY[a, b]
 
-    @_jit
-    def _deflection_batch(G, kinds, cq, q, F, tcp_axes, lo, hi, dX_out, LC):  # pragma: no cover
-        """dX_out[i] (6,) = J C_q J^T F at the TCP; F (1, 6) shared or (N, 6), same axes."""
-        literally(LC)
-        STEP = BLOCK if LC == 0 else LC
-        n = kinds.shape[0]
-        L0 = min(STEP, hi - lo)
-        qT, Rk, ok, T = workspace(n, L0, LC)
-        R = Rk[n]
-        p = ok[n]
-        Fb = np.empty((6, L0))
-        dX = np.empty((6, L0))
-        dY = np.empty((6, L0))
-        for start in range(lo, hi, STEP):
-            L = min(STEP, hi - start)
-            if LC > 0:
-                L = LC
-            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
-            _wrench_in_base(R, L, F, start, Fb, tcp_axes, LC)
-            wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX, LC)
-            _to_tcp(R, L, dX, dY, tcp_axes, LC)
-            for b in range(L):
-                for a in range(6):
-                    dX_out[start + b, a] = dY[a, b]
+    @_inline
+    def _tolerance_body(kinds, start, L, Rk, ok, W, args, LC):  # pragma: no cover - compiled
+        """m_out[i] = sqrt(dX^T T dX), dX = J C_q J^T F (eq. 3.11); args = (cq, F, Ttol, tcp_axes,
+        m_out), F (1, 6) and Ttol (6, 6) in the axes chosen by ``tcp_axes`` at the TCP point."""
+        cq, F, Ttol, tcp_axes, m_out = args
+        Fb, dX, dY, acc = W
+        R = Rk[kinds.shape[0]]
+        wrench_in_base(R, L, F, start, Fb, tcp_axes)
+        wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX)
+        to_tcp(R, L, dX, dY, tcp_axes)
+        metric_lanes(Ttol, L, dY, acc, start, m_out)
 
-    @_jit
-    def _tolerance_batch(G, kinds, cq, q, F, Ttol, tcp_axes, lo, hi, m_out, LC):  # pragma: no cover
-        """m_out[i] = sqrt(dX^T T dX), dX = J C_q J^T F (eq. 3.11); F (1, 6), Ttol (6, 6) in the
-        axes chosen by ``tcp_axes`` at the TCP point."""
-        literally(LC)
-        STEP = BLOCK if LC == 0 else LC
-        n = kinds.shape[0]
-        L0 = min(STEP, hi - lo)
-        qT, Rk, ok, T = workspace(n, L0, LC)
-        R = Rk[n]
-        p = ok[n]
-        Fb = np.empty((6, L0))
-        dX = np.empty((6, L0))
-        dY = np.empty((6, L0))
-        acc = np.empty(L0)
-        for start in range(lo, hi, STEP):
-            L = min(STEP, hi - start)
-            if LC > 0:
-                L = LC
-            load_lanes(G, kinds, q, start, L, qT, Rk, ok, T, LC)
-            _wrench_in_base(R, L, F, start, Fb, tcp_axes, LC)
-            wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX, LC)
-            _to_tcp(R, L, dX, dY, tcp_axes, LC)
-            for b in range(L):
-                acc[b] = 0.0
-            for a in range(6):
-                for c in range(6):
-                    t = Ttol[a, c]
-                    if t != 0.0:
-                        for b in range(L):
-                            acc[b] += dY[a, b] * t * dY[c, b]
-            for b in range(L):
-                m_out[start + b] = np.sqrt(max(acc[b], 0.0))
-
-    @_jit
-    def fk_batch(G, kinds, q, lo, hi, T_out):  # pragma: no cover - compiled
-        """Blocks of BLOCK configurations (SIMD lanes); see ``_fk_batch``."""
-        _fk_batch(G, kinds, q, lo, hi, T_out, 0)
-
-    @_jit
-    def fk_batch1(G, kinds, q, lo, hi, T_out):  # pragma: no cover - compiled
-        """One configuration at a time (scalar code); see ``_fk_batch``."""
-        _fk_batch(G, kinds, q, lo, hi, T_out, 1)
-
-    @_jit
-    def fk_jacobian_batch(G, kinds, q, tcp_axes, lo, hi, T_out, J_out):  # pragma: no cover - compiled
-        """Blocks of BLOCK configurations (SIMD lanes); see ``_fk_jacobian_batch``."""
-        _fk_jacobian_batch(G, kinds, q, tcp_axes, lo, hi, T_out, J_out, 0)
-
-    @_jit
-    def fk_jacobian_batch1(G, kinds, q, tcp_axes, lo, hi, T_out, J_out):  # pragma: no cover - compiled
-        """One configuration at a time (scalar code); see ``_fk_jacobian_batch``."""
-        _fk_jacobian_batch(G, kinds, q, tcp_axes, lo, hi, T_out, J_out, 1)
-
-    @_jit
-    def compliance_batch(G, kinds, cq, q, tcp_axes, lo, hi, C_out):  # pragma: no cover - compiled
-        """Blocks of BLOCK configurations (SIMD lanes); see ``_compliance_batch``."""
-        _compliance_batch(G, kinds, cq, q, tcp_axes, lo, hi, C_out, 0)
-
-    @_jit
-    def compliance_batch1(G, kinds, cq, q, tcp_axes, lo, hi, C_out):  # pragma: no cover - compiled
-        """One configuration at a time (scalar code); see ``_compliance_batch``."""
-        _compliance_batch(G, kinds, cq, q, tcp_axes, lo, hi, C_out, 1)
-
-    @_jit
-    def deflection_batch(G, kinds, cq, q, F, tcp_axes, lo, hi, dX_out):  # pragma: no cover - compiled
-        """Blocks of BLOCK configurations (SIMD lanes); see ``_deflection_batch``."""
-        _deflection_batch(G, kinds, cq, q, F, tcp_axes, lo, hi, dX_out, 0)
-
-    @_jit
-    def deflection_batch1(G, kinds, cq, q, F, tcp_axes, lo, hi, dX_out):  # pragma: no cover - compiled
-        """One configuration at a time (scalar code); see ``_deflection_batch``."""
-        _deflection_batch(G, kinds, cq, q, F, tcp_axes, lo, hi, dX_out, 1)
-
-    @_jit
-    def tolerance_batch(G, kinds, cq, q, F, Ttol, tcp_axes, lo, hi, m_out):  # pragma: no cover - compiled
-        """Blocks of BLOCK configurations (SIMD lanes); see ``_tolerance_batch``."""
-        _tolerance_batch(G, kinds, cq, q, F, Ttol, tcp_axes, lo, hi, m_out, 0)
-
-    @_jit
-    def tolerance_batch1(G, kinds, cq, q, F, Ttol, tcp_axes, lo, hi, m_out):  # pragma: no cover - compiled
-        """One configuration at a time (scalar code); see ``_tolerance_batch``."""
-        _tolerance_batch(G, kinds, cq, q, F, Ttol, tcp_axes, lo, hi, m_out, 1)
+    # the batch kernels ``k(lo, hi, G, kinds, q, *args)``: blocks of BLOCK lanes, and ``k1``: one
+    # configuration at a time (scalar code)
+    fk_batch, fk_batch1 = lane_kernels("fk_batch", _fk_body)
+    fk_jacobian_batch, fk_jacobian_batch1 = lane_kernels("fk_jacobian_batch", _fk_jacobian_body, _jac_scratch)
+    compliance_batch, compliance_batch1 = lane_kernels("compliance_batch", _compliance_body, _compliance_scratch)
+    deflection_batch, deflection_batch1 = lane_kernels("deflection_batch", _deflection_body, _wrench_scratch)
+    tolerance_batch, tolerance_batch1 = lane_kernels("tolerance_batch", _tolerance_body, _wrench_scratch)
 
     @_jit
     def tolerance_from_c(C, F, Ttol, m_out):  # pragma: no cover - compiled
@@ -368,11 +238,11 @@ if HAVE_NUMBA:
         cq = P[:n]
         q2 = q.reshape((1, n))
         if what == 0:
-            _compliance_batch(G, kinds, cq, q2, tcp, 0, 1, out.reshape((1, 6, 6)), 1)
+            compliance_batch1(0, 1, G, kinds, q2, cq, tcp, out.reshape((1, 6, 6)))
         elif what == 1:
-            _deflection_batch(G, kinds, cq, q2, F.reshape((1, 6)), tcp, 0, 1, out[:6].reshape((1, 6)), 1)
+            deflection_batch1(0, 1, G, kinds, q2, cq, F.reshape((1, 6)), tcp, out[:6].reshape((1, 6)))
         else:
-            _tolerance_batch(G, kinds, cq, q2, F.reshape((1, 6)), Ttol, tcp, 0, 1, out[:1], 1)
+            tolerance_batch1(0, 1, G, kinds, q2, cq, F.reshape((1, 6)), Ttol, tcp, out[:1])
         return 0
 
     @_jit
@@ -386,10 +256,10 @@ if HAVE_NUMBA:
             return code
         q2 = q.reshape((1, n))
         if mode & 1:
-            _fk_jacobian_batch(G, kinds, q2, (mode & 8) != 0, 0, 1, T_out.reshape((1, 4, 4)),
-                               J_out.reshape((1, 6, n)), 1)
+            fk_jacobian_batch1(0, 1, G, kinds, q2, (mode & 8) != 0, T_out.reshape((1, 4, 4)),
+                               J_out.reshape((1, 6, n)))
         else:
-            _fk_batch(G, kinds, q2, 0, 1, T_out.reshape((1, 4, 4)), 1)
+            fk_batch1(0, 1, G, kinds, q2, T_out.reshape((1, 4, 4)))
         return 0
 
     _FAMILY = ("fk_batch", "fk_jacobian_batch", "compliance_batch", "deflection_batch", "tolerance_batch")
@@ -403,15 +273,15 @@ else:  # pragma: no cover
 SMALL = 4  # batches up to this size run the one-configuration specialisation
 
 
-def _run(name: str, N: int, threads: int | None, inputs: tuple, outputs: tuple) -> None:
-    """Run kernel ``name`` (one-configuration variant ``name1`` for tiny batches) over rows
-    0..N-1, on threads for large batches."""
+def _run(name: str, N: int, threads: int | None, args: tuple) -> None:
+    """Run batch kernel ``name`` as ``name(0, N, *args)`` (the one-configuration variant ``name1``
+    for tiny batches), on threads for large batches."""
     if N <= SMALL:
-        _ONE[name](*inputs, 0, N, *outputs)
+        _ONE[name](0, N, *args)
     elif N < 8 * BLOCK or (threads is None and _lanes._DEFAULT_THREADS == 1) or threads == 1:
-        _BLK[name](*inputs, 0, N, *outputs)
+        _BLK[name](0, N, *args)
     else:
-        parallel_map(_BLK[name], N, threads, inputs, outputs)
+        parallel_map(_BLK[name], N, threads, args)
 
 
 if HAVE_NUMBA:
@@ -424,7 +294,7 @@ def fk_only(chain, q: np.ndarray, threads: int | None = None) -> np.ndarray:
     G, kinds = chain_args(chain)
     qf, batch = _flat(q, chain.n)
     T = np.empty((qf.shape[0], 4, 4))
-    _run("fk_batch", qf.shape[0], threads, (G, kinds, qf), (T,))
+    _run("fk_batch", qf.shape[0], threads, (G, kinds, qf, T))
     return T.reshape(batch + (4, 4))
 
 
@@ -435,7 +305,7 @@ def fk_jacobian(chain, q: np.ndarray, tcp_axes: bool = False, threads: int | Non
     qf, batch = _flat(q, chain.n)
     T = np.empty((qf.shape[0], 4, 4))
     J = np.empty((qf.shape[0], 6, chain.n))
-    _run("fk_jacobian_batch", qf.shape[0], threads, (G, kinds, qf, bool(tcp_axes)), (T, J))
+    _run("fk_jacobian_batch", qf.shape[0], threads, (G, kinds, qf, bool(tcp_axes), T, J))
     return T.reshape(batch + (4, 4)), J.reshape(batch + (6, chain.n))
 
 
@@ -445,13 +315,13 @@ def compliance_tcp(chain, c_q: np.ndarray, q: np.ndarray, tcp_axes: bool = True,
     G, kinds = chain_args(chain)
     if q.ndim == 1 and type(q) is np.ndarray:  # one configuration: the shortest path
         C = np.empty((6, 6))
-        compliance_batch1(G, kinds, _vec(c_q), _vec(q).reshape(1, -1), bool(tcp_axes),
-                          0, 1, C.reshape(1, 6, 6))
+        compliance_batch1(0, 1, G, kinds, _vec(q).reshape(1, -1), _vec(c_q), bool(tcp_axes),
+                          C.reshape(1, 6, 6))
         return C
     qf, batch = _flat(q, chain.n)
     N = qf.shape[0]
     C = np.empty((N, 6, 6))
-    _run("compliance_batch", N, threads, (G, kinds, _vec(c_q), qf, bool(tcp_axes)), (C,))
+    _run("compliance_batch", N, threads, (G, kinds, qf, _vec(c_q), bool(tcp_axes), C))
     return C.reshape(batch + (6, 6))
 
 
@@ -466,7 +336,7 @@ def deflection_tcp(chain, c_q: np.ndarray, q: np.ndarray, F: np.ndarray, tcp_axe
     else:
         Ff = _vec(np.broadcast_to(F, batch + (6,)).reshape(-1, 6))
     dX = np.empty((qf.shape[0], 6))
-    _run("deflection_batch", qf.shape[0], threads, (G, kinds, _vec(c_q), qf, Ff, bool(tcp_axes)), (dX,))
+    _run("deflection_batch", qf.shape[0], threads, (G, kinds, qf, _vec(c_q), Ff, bool(tcp_axes), dX))
     return dX.reshape(batch + (6,))
 
 
@@ -481,7 +351,7 @@ def tolerance_metric(chain, c_q: np.ndarray, q: np.ndarray, T_tol: np.ndarray, F
     qf, batch = _flat(q, chain.n)
     m = np.empty(qf.shape[0])
     _run("tolerance_batch", qf.shape[0], threads,
-         (G, kinds, _vec(c_q), qf, _vec(F).reshape(1, 6), _vec(T_tol), bool(tcp_axes)), (m,))
+         (G, kinds, qf, _vec(c_q), _vec(F).reshape(1, 6), _vec(T_tol), bool(tcp_axes), m))
     return m.reshape(batch)
 
 
