@@ -77,7 +77,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
-from .errors import InputError, ShapeError
+from .errors import InputError, ShapeError, as_real_array
 
 __all__ = [
     "GChiSqParams",
@@ -120,8 +120,6 @@ class GChiSqParams(NamedTuple):
 # ---------------------------------------------------------------------------------------------
 # validation
 def _finite(a: ArrayLike, name: str) -> Array:
-    from .errors import as_real_array
-
     arr = as_real_array(a, name)
     if not np.all(np.isfinite(arr)):
         bad = float(arr[~np.isfinite(arr)].ravel()[0])

@@ -42,10 +42,13 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from . import kinematics as kin
+from .configfile import format_validation_error
 from .errors import ConfigError, IncompatibleError, InputError
+from .geometry import check_pose, pose_from_xyz_rpy
+from .stiffness.base import check_wrench
 
 if TYPE_CHECKING:
     from .robot import Robot
@@ -150,8 +153,6 @@ class MountSpec(BaseModel):
         if len(given) > 1:
             raise ValueError(f"give one of a mount name (floor, ceiling, wall), rpy or matrix, not {' and '.join(given)}")
         if self.matrix is not None:
-            from .geometry import check_pose
-
             try:
                 check_pose(np.asarray(self.matrix, float), "mount matrix")
             except InputError as exc:
@@ -160,8 +161,6 @@ class MountSpec(BaseModel):
 
     def build(self) -> Array:
         """``T_world_base`` (4, 4)."""
-        from .geometry import pose_from_xyz_rpy
-
         if self.matrix is not None:
             return np.asarray(self.matrix, float)
         rpy = MOUNTS[self.name] if self.name is not None else (self.rpy or (0.0, 0.0, 0.0))
@@ -171,10 +170,6 @@ class MountSpec(BaseModel):
 def mount_pose(mount: str | ArrayLike | dict | MountSpec) -> Array:
     """``T_world_base`` (4, 4) of a mount: a name (``floor``, ``ceiling``, ``wall``), a mapping
     (``{rpy: ...}``, ``{matrix: ...}``), a :class:`MountSpec` or a 4x4 pose."""
-    from pydantic import ValidationError
-
-    from .configfile import format_validation_error
-
     if isinstance(mount, MountSpec):
         return mount.build()
     if isinstance(mount, (str, dict)):
@@ -182,7 +177,6 @@ def mount_pose(mount: str | ArrayLike | dict | MountSpec) -> Array:
             return MountSpec.model_validate(mount).build()
         except ValidationError as exc:
             raise ConfigError(f"mount: {format_validation_error(exc, MountSpec)}") from None
-    from .geometry import check_pose
 
     return check_pose(mount, "mount (T_world_base)")
 
@@ -205,8 +199,6 @@ def link_inertials(robot: "Robot") -> tuple[Array, Array]:
     if cached is not None:
         return cached
     import pinocchio as pin
-
-    from . import kinematics as kin
 
     model = robot.model
     n = robot.n
@@ -275,8 +267,6 @@ def _pack(robot: "Robot") -> tuple[Array, Array, Array, Array]:
 # ---------------------------------------------------------------------- gravity torque and sag
 def gravity_torque_numpy(robot: "Robot", q: ArrayLike) -> Array:
     """Pure-numpy reference of :func:`gravity_torque`: ``g(q)`` (..., n) N m."""
-    from . import kinematics as kin
-
     q = np.asarray(q, dtype=float)
     M, Mtot, _, g = _pack(robot)
     n = robot.n
@@ -504,8 +494,6 @@ def compensate(robot: "Robot", q_nominal: ArrayLike, wrench: ArrayLike | None = 
     T0 = robot.fk(q)
     F = None
     if wrench is not None:
-        from .stiffness.base import check_wrench
-
         F = np.broadcast_to(check_wrench(wrench).astype(float), q.shape[:-1] + (6,)).copy()
         if wrench_axes == "tcp":
             R = T0[..., :3, :3]

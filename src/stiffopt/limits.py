@@ -17,7 +17,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator, Mapping
 
-from .errors import InputError, LimitError
+from .errors import InputError, LimitError, suggest
 
 __all__ = ["DEFAULTS", "get", "check", "raised", "parse_limit"]
 
@@ -78,8 +78,6 @@ def _validated(limits: Mapping[str, object]) -> dict[str, int]:
     out = {}
     for k, v in limits.items():
         if k not in DEFAULTS:
-            from .errors import suggest
-
             raise InputError(suggest("limit", k, list(DEFAULTS)))
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not v >= 1 or v != v or v > 10**15:
             raise InputError(f"limit {k} = {v!r}; must be an integer >= 1")

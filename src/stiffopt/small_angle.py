@@ -8,6 +8,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError, ShapeError
+from .gravity import _joint_load, require_inertials
+from .stiffness.base import check_wrench
 
 __all__ = ["SmallAngleRow", "small_angle_error", "small_angle_table", "JointLoadRow", "joint_load_table"]
 
@@ -81,8 +83,6 @@ def joint_load_table(robot, q: ArrayLike, wrench: ArrayLike | None = None, *, gr
     Raises:
         ConfigError: ``gravity`` and the robot has no link inertials.
     """
-    from .gravity import _joint_load, require_inertials
-
     qv = robot.check_q(q)
     if qv.shape != (robot.n,):
         raise ShapeError(f"q must have shape ({robot.n},), got {qv.shape}")
@@ -93,8 +93,6 @@ def joint_load_table(robot, q: ArrayLike, wrench: ArrayLike | None = None, *, gr
         require_inertials(robot, "joint load")
     F = None
     if wrench is not None:
-        from .stiffness.base import check_wrench
-
         w = check_wrench(wrench)
         R = robot.fk(qv)[:3, :3]
         F = np.concatenate([R @ w[:3], R @ w[3:]])

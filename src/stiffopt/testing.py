@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .errors import IncompatibleError, StiffoptError
+from .screw import frame_change
 from .stiffness.base import ElementDeflections, StiffnessModel
 from .stiffness.deflected import deflected_frames
 from .stiffness.vjm import VJM
@@ -320,8 +321,7 @@ def check_stiffness_model(model: Any, robot: Any = None, rtol: float = 1e-12) ->
         if np.any(w[..., 0] < -1e-9 * np.abs(w).max()):
             _sfail(name, "compliance of a linear model must be positive semi-definite")
     T = r.fk(Q, check=False)
-    H = np.zeros((5, 6, 6))
-    H[:, :3, :3] = H[:, 3:, 3:] = T[:, :3, :3]
+    H = frame_change(T[:, :3, :3])
     Ct = np.asarray(m.compliance(r, Q, axes="tcp"))
     if not _close(Ct, np.swapaxes(H, -1, -2) @ Cb @ H, 1e-9):
         _sfail(name, "compliance in TCP axes must be the base-axes compliance rotated: H^T C H (eq. A.17)")

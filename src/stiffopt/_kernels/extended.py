@@ -13,9 +13,9 @@ kinematics keeps every joint frame's full rotation (the link elements ride on th
 
 from __future__ import annotations
 
-import numpy as np
-
 from dataclasses import dataclass
+
+import numpy as np
 
 from .lanes import HAVE_NUMBA, _flat, _vec, chain_args, warm_chain
 
@@ -25,7 +25,15 @@ if HAVE_NUMBA:
     import numba as _nb
 
     _jit = _nb.njit(cache=True, fastmath=False, nogil=True)
-    from .lanes import _WATCHED, _inline, lane_kernel, metric_lanes, to_tcp, wrench_in_base, wrench_lanes
+    from .lanes import (
+        _WATCHED,
+        _inline,
+        lane_kernel,
+        metric_lanes,
+        to_tcp,
+        wrench_in_base,
+        wrench_lanes,
+    )
 
     # the "compiling kernels, first run only" notice of stiffopt._kernels reports these too
     _WATCHED[__name__] = ("_expected_from_c", "_tolerance_lanes", "_deflection_lanes", "_compliance_lanes")

@@ -21,7 +21,14 @@ from .lanes import HAVE_NUMBA, _flat, _vec, chain_args, warm_chain
 __all__ = ["gravity_sag", "gravity_one_call", "warmup"]
 
 if HAVE_NUMBA:
-    from .lanes import _WATCHED, _inline, _jit, lane_kernel, wrench_in_base, wrench_lanes
+    from .lanes import (
+        _WATCHED,
+        _inline,
+        _jit,
+        lane_kernel,
+        wrench_in_base,
+        wrench_lanes,
+    )
     from .vjm import _check_one
 
     _WATCHED[__name__] = ("gravity_sag_batch", "gravity_one")

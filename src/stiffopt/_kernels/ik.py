@@ -9,7 +9,7 @@ import numpy as np
 from .lanes import HAVE_NUMBA, _vec, chain_args, warm_chain
 
 if HAVE_NUMBA:
-    from .lanes import _jit, _jit_inline, jac_lanes, workspace, fk_frames  # noqa: F401
+    from .lanes import _jit, _jit_inline, fk_frames, jac_lanes, workspace
 
     # ---------------------------------------------------------------------------- IK (L = 1)
     @_jit_inline

@@ -17,6 +17,8 @@ import sys
 
 import numpy as np
 
+from ..kinematics import Chain
+
 try:  # numba is a dependency, but keep the package importable without it
     import numba as _nb
 
@@ -523,7 +525,5 @@ def set_threads(threads: int) -> None:
 def warm_chain(n: int):
     """A chain of ``n`` revolute joints about z with identity placements: the argument types every
     kernel is compiled for by the families' ``warmup_steps`` (the values do not matter)."""
-    from ..kinematics import Chain
-
     R = np.broadcast_to(np.eye(3), (n + 1, 3, 3)).copy()
     return Chain(R, np.zeros((n + 1, 3)), np.zeros(n, dtype=np.int8), np.eye(3), np.zeros(3))

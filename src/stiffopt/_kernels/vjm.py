@@ -18,8 +18,17 @@ from . import lanes as _lanes
 from .lanes import BLOCK, HAVE_NUMBA, _flat, _vec, chain_args, parallel_map, warm_chain
 
 if HAVE_NUMBA:
-    from .lanes import (_inline, _jit, _jit_inline, jac_lanes, lane_kernels, metric_lanes, to_tcp,
-                        wrench_in_base, wrench_lanes)
+    from .lanes import (
+        _inline,
+        _jit,
+        _jit_inline,
+        jac_lanes,
+        lane_kernels,
+        metric_lanes,
+        to_tcp,
+        wrench_in_base,
+        wrench_lanes,
+    )
 
     # Per-lane bodies of the batch kernels (see lanes.lane_kernel): rows start..start+L-1 from the
     # joint frames Rk (n + 2, 9, L), ok (n + 2, 3, L); W the body's scratch, args the kernel's

@@ -53,6 +53,8 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
 from ..errors import InputError, ShapeError, UnknownNameError, suggest
+from ..fileio import ensure_dir, save_figure
+from .joint_logs import BOUNDS
 from .least_squares import (
     Identifiability,
     LinearFit,
@@ -64,6 +66,7 @@ from .least_squares import (
     with_inseparable,
 )
 from ..robot import write_compliance_file
+from ..screw import frame_change
 from ..stiffness import ExtendedVJM
 from ..stiffness.elements import check_compliance_matrix
 from ..stiffness.extended import link_names
@@ -191,9 +194,7 @@ def design_matrix(robot: "Robot", q: ArrayLike, wrench: ArrayLike, *, T_tip_poin
     pairs = _tool_pairs(tool_compliance)
     if pairs:
         R = (T @ np.linalg.inv(r.T_tip_tcp))[..., :3, :3]  # R_base_tip
-        H = np.zeros(R.shape[:-2] + (6, 6))
-        H[..., :3, :3] = R
-        H[..., 3:, 3:] = R
+        H = frame_change(R)  # tip axes -> base axes, diag(R, R) (eq. A.17)
         G = np.einsum("...ra,...r->...a", H, F)  # wrench in tip axes
         tc = []
         for a, b in pairs:
@@ -496,7 +497,6 @@ def identify_cartesian(
     meas = measurements if isinstance(measurements, TrackerMeasurements) else read_measurements(measurements, robot.n)
     if meas.n != robot.n:
         raise InputError(f"{meas.source} has {meas.n} joint columns but robot {robot.name} has {robot.n} joints")
-    from .joint_logs import BOUNDS
 
     for nm, v, kind, opt in (("sigma_displacement", sigma_displacement, "displacement", "--sigma-d"),
                              ("sigma_rotation", sigma_rotation, "rotation", "--sigma-r")):
@@ -647,7 +647,6 @@ def plot_cartesian_identification(result: CartesianIdentification, directory: st
     intervals, urad/(N m))."""
     from matplotlib.figure import Figure  # heavy, only for figures
 
-    from ..fileio import ensure_dir, save_figure
 
     d = ensure_dir(directory, "--plots folder")  # a file or a link there is refused
     out: list[Path] = []

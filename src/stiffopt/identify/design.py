@@ -26,7 +26,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import FileFormatError, InputError, ShapeError
-from .joint_logs import _to_float, read_table
+from ..fileio import replacing
+from .joint_logs import BOUNDS, _to_float, check_bounds, read_table
 from ..optimise.collision import CollisionChecker, Obstacle
 from .synthetic_tracker import random_configurations
 from .cartesian import ToolCompliance, design_matrix, parameter_names
@@ -101,7 +102,6 @@ def write_design(path: str | Path, design: MeasurementDesign) -> None:
     (planned point position, base frame, m); add the measured ``dx dy dz`` columns to identify."""
     n = design.q.shape[1]
     cols = [f"q_{j}" for j in range(1, n + 1)] + ["fx", "fy", "fz", "mx", "my", "mz", "px", "py", "pz"]
-    from ..fileio import replacing
 
     with replacing(path, "w") as fh:  # atomic; a link at the name is replaced, never followed
         np.savetxt(fh, np.hstack([design.q, design.wrench, design.point]), delimiter=",",
@@ -123,7 +123,6 @@ def read_design(path: str | Path, n: int) -> tuple[Array, Array]:
     if not np.all(np.isfinite(data)):
         i, k = np.argwhere(~np.isfinite(data))[0]
         raise InputError(f"{p.name}: column {cols[k]!r} row {i + 1} is empty, NaN or inf")
-    from .joint_logs import check_bounds
 
     check_bounds(p.name, cols, data, ["joint angle"] * n + ["force"] * 3 + ["moment"] * 3)
     return data[:, :n], data[:, n:]
@@ -263,7 +262,6 @@ def design_measurements(
     """
     if n < 1:
         raise InputError(f"n must be >= 1 measurement, got {n}")
-    from .joint_logs import BOUNDS
 
     if not (np.isfinite(force) and 0 < force <= BOUNDS["force"][0]):
         raise InputError(f"force must be > 0 N and at most {BOUNDS['force'][0]:g} N, got {force!r}")

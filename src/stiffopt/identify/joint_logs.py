@@ -42,8 +42,10 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import FileFormatError, InputError, ShapeError
-from .noise import difference_sigma, rest_level, simex_loading_compliance
+from ..errors import FileFormatError, InputError, ShapeError, check_name
+from ..fileio import check_input_file, ensure_dir, os_reason, replacing, save_figure
+from ..robot import write_compliance_file
+from .noise import difference_sigma, loading_compliance, rest_level, simex_loading_compliance
 
 __all__ = [
     "LoadLog",
@@ -223,8 +225,6 @@ def _csv_rows(p: Path):
     """Stream ``(file line number, row)`` of the non-blank, non-comment rows of a CSV file, with
     one-line errors (an unterminated quote, a field over :data:`MAX_CSV_FIELD` characters, not
     UTF-8). The file is read line by line, never whole."""
-    from ..fileio import check_input_file
-
     check_input_file(p, "file")
     line_no = 0
 
@@ -254,8 +254,6 @@ def _csv_rows(p: Path):
     except UnicodeDecodeError:
         raise FileFormatError(f"{p.name}: not a text CSV file (not UTF-8, near line {line_no + 1})") from None
     except OSError as exc:
-        from ..fileio import os_reason
-
         raise FileFormatError(f"{p.name}: cannot be read: {os_reason(exc)}") from None
     finally:
         csv.field_size_limit(old_limit)
@@ -269,7 +267,6 @@ def _header(p: Path, rows) -> list[str]:
     header = [h.strip() for h in first]
     if len(header) > MAX_CSV_COLUMNS:
         raise FileFormatError(f"{p.name}: {len(header)} columns, more than the limit of {MAX_CSV_COLUMNS}")
-    from ..errors import InputError, check_name
 
     for k, h in enumerate(header):  # names reach tables and messages: printable ones only
         if not h.isprintable():
@@ -414,7 +411,6 @@ def write_log(path: str | Path, log: LoadLog) -> None:
     data[:, 1::3] = log.q_cmd
     data[:, 2::3] = log.q_msr
     data[:, 3::3] = log.tau_ext
-    from ..fileio import replacing
 
     with replacing(path, "w") as fh:  # atomic; a link at the name is replaced, never followed
         np.savetxt(fh, data, delimiter=",", header=",".join(cols), comments="", fmt="%.10g")
@@ -596,8 +592,6 @@ class IdentificationResult:
     def write(self, path: str | Path, fill: dict[str, float] | None = None, estimator: Estimator = "thesis") -> None:
         """Write a compliance YAML file that ``load_robot(..., joint_compliance=path)`` reads, with the
         ``estimator``'s values (the other estimator's values and the noise bias as extra keys)."""
-        from ..robot import write_compliance_file
-
         cmap = self.compliance_map(fill, estimator)
         how = "thesis 5.4" if estimator == "thesis" else "thesis 5.4 corrected for noise (SIMEX)"
         meta = {"source": f"stiffopt identify {self.source} (fraction {self.fraction:g}, {how})"}
@@ -625,32 +619,6 @@ def _moving_average(x: Array, w: int) -> Array:
     pad = w // 2
     xp = np.concatenate([np.full(pad, x[0]), x, np.full(w - 1 - pad, x[-1])])
     return np.convolve(xp, k, mode="valid")
-
-
-def loading_compliance(error: ArrayLike, torque: ArrayLike, fraction: float = 0.9) -> float:
-    """Slope of the line through the origin with ``fraction`` of the points below it (section 5.4).
-
-    "Below" is in the loading direction: ``|e| < c |tau|`` for points in the first and third
-    quadrants, i.e. ``c`` is the ``fraction`` quantile of ``e / tau``.
-
-    Args:
-        error: (k,) position errors of loading points, rad.
-        torque: (k,) torques of the same points (non-zero), N m.
-        fraction: in (0, 1).
-
-    Returns:
-        c in rad/(N m) (nan for no points).
-    """
-    e = np.asarray(error, dtype=float).ravel()
-    tau = np.asarray(torque, dtype=float).ravel()
-    if e.shape != tau.shape:
-        raise ShapeError(f"error and torque must have the same shape, got {e.shape} and {tau.shape}")
-    if not 0.0 < fraction < 1.0:
-        raise InputError(f"fraction must be in (0, 1), got {fraction}")
-    ok = np.isfinite(e) & np.isfinite(tau) & (tau != 0)
-    if not np.any(ok):
-        return math.nan
-    return float(np.quantile(e[ok] / tau[ok], fraction))
 
 
 def loading_phases(
@@ -856,7 +824,6 @@ def _save(fig, directory: Path, stem: str, formats: Sequence[str]) -> list[Path]
     out = []
     for fmt in formats:
         p = directory / f"{stem}.{fmt}"
-        from ..fileio import save_figure
 
         save_figure(fig, p, dpi=110, owned=True)  # never over a file stiffopt did not write
         out.append(p)
@@ -880,7 +847,6 @@ def plot_identification(result: IdentificationResult, directory: str | Path, *,
     """
     from matplotlib.figure import Figure
 
-    from ..fileio import ensure_dir
 
     d = ensure_dir(directory, "--plots folder")  # a file or a link there is refused
     joints = result.joints

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
 
-__all__ = ["RestLevel", "rest_level", "difference_sigma", "simex_loading_compliance", "SimexResult"]
+__all__ = ["RestLevel", "rest_level", "difference_sigma", "loading_compliance", "simex_loading_compliance", "SimexResult"]
 
 Array = NDArray[np.float64]
 
@@ -171,6 +171,32 @@ class SimexResult:
     curve: Array
 
 
+def loading_compliance(error: ArrayLike, torque: ArrayLike, fraction: float = 0.9) -> float:
+    """Slope of the line through the origin with ``fraction`` of the points below it (section 5.4).
+
+    "Below" is in the loading direction: ``|e| < c |tau|`` for points in the first and third
+    quadrants, i.e. ``c`` is the ``fraction`` quantile of ``e / tau``.
+
+    Args:
+        error: (k,) position errors of loading points, rad.
+        torque: (k,) torques of the same points (non-zero), N m.
+        fraction: in (0, 1).
+
+    Returns:
+        c in rad/(N m) (nan for no points).
+    """
+    e = np.asarray(error, dtype=float).ravel()
+    tau = np.asarray(torque, dtype=float).ravel()
+    if e.shape != tau.shape:
+        raise ShapeError(f"error and torque must have the same shape, got {e.shape} and {tau.shape}")
+    if not 0.0 < fraction < 1.0:
+        raise InputError(f"fraction must be in (0, 1), got {fraction}")
+    ok = np.isfinite(e) & np.isfinite(tau) & (tau != 0)
+    if not np.any(ok):
+        return math.nan
+    return float(np.quantile(e[ok] / tau[ok], fraction))
+
+
 def simex_loading_compliance(error: ArrayLike, torque: ArrayLike, sigma_error: float, sigma_torque: float,
                              fraction: float = 0.9, *, lambdas: Sequence[float] = (0.5, 1.0, 1.5, 2.0),
                              replicates: int = 40, seed: int = 0) -> SimexResult:
@@ -182,8 +208,6 @@ def simex_loading_compliance(error: ArrayLike, torque: ArrayLike, sigma_error: f
         fraction: in (0, 1) (thesis 0.9).
         lambdas: added-noise levels (> 0); replicates: draws per level; seed: random seed.
     """
-    from .joint_logs import loading_compliance  # identify imports this module
-
     e = np.asarray(error, dtype=float).ravel()
     tau = np.asarray(torque, dtype=float).ravel()
     if e.shape != tau.shape:

@@ -36,6 +36,8 @@ from scipy.linalg import expm
 from scipy.signal import lfilter, ss2tf
 
 from ..errors import InputError, ShapeError
+from .joint_logs import LoadLog, write_log
+from .noise import loading_compliance
 
 __all__ = ["JointController", "SyntheticLog", "Pulse", "synthetic_log", "THESIS_COMPLIANCE",
            "IIWA14_TORQUE_LIMIT"]
@@ -146,14 +148,10 @@ class SyntheticLog:
 
     def to_load_log(self):
         """The log as a :class:`stiffopt.identify.joint_logs.LoadLog`."""
-        from .joint_logs import LoadLog
-
         return LoadLog.from_arrays(self.time, self.q_cmd, self.q_msr, self.tau_ext, source="synthetic")
 
     def write_csv(self, path) -> None:
         """Write the log in the identification input format (``time, q_cmd_j, q_msr_j, tau_ext_j``)."""
-        from .joint_logs import write_log
-
         write_log(path, self.to_load_log())
 
 
@@ -279,7 +277,6 @@ def synthetic_log(
         tau += _pulse_shape(time, p)[:, None] * p.peak[None, :]
     err = np.column_stack([_simulate(j, time, tau[:, k]) for k, j in enumerate(joints)])
 
-    from .joint_logs import loading_compliance
 
     keep = np.ones(time.size, dtype=bool)
     if starts_loaded:

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import InputError, ShapeError
+from ..screw import frame_change
 from .tracker_data import TrackerMeasurements, tool_point, write_measurements
 
 __all__ = ["SyntheticMeasurements", "synthetic_measurements", "random_configurations"]
@@ -141,9 +142,7 @@ def synthetic_measurements(
         if Ct.shape != (6, 6) or not np.allclose(Ct, Ct.T):
             raise InputError("tool_compliance must be a symmetric (6, 6) matrix at the point, tip axes")
         R = (r.fk(qs, check=False) @ np.linalg.inv(T_pt))[:, :3, :3]
-        H = np.zeros((m, 6, 6))
-        H[:, :3, :3] = R
-        H[:, 3:, 3:] = R
+        H = frame_change(R)  # tip axes -> base axes, diag(R, R) (eq. A.17)
         dX = dX + np.einsum("mab,bc,mdc,md->ma", H, Ct, H, F)
     d = dX[:, :3] + rng.normal(0.0, noise, size=(m, 3)) if noise > 0 else dX[:, :3].copy()
     bad: tuple[int, ...] = ()

@@ -17,7 +17,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from ..errors import FileFormatError, InputError, ShapeError
 from ..geometry import pose
-from .joint_logs import _to_float, read_table
+from ..fileio import replacing
+from .joint_logs import _to_float, check_bounds, read_table
 
 __all__ = ["TrackerMeasurements", "read_measurements", "write_measurements", "tool_point",
            "WRENCH_COLUMNS", "DISPLACEMENT_COLUMNS", "ROTATION_COLUMNS"]
@@ -68,7 +69,6 @@ class TrackerMeasurements:
             if a is not None and not np.all(np.isfinite(a)):
                 row = int(np.argwhere(~np.isfinite(a))[0][0])
                 raise InputError(f"{source}: {name} is NaN or inf in measurement {row + 1}")
-        from .joint_logs import check_bounds
 
         n = q.shape[1]
         check_bounds(source, [f"q_{j}" for j in range(1, n + 1)], q, ["joint angle"] * n, "measurement")
@@ -159,7 +159,6 @@ def write_measurements(path: str | Path, meas: TrackerMeasurements) -> None:
     if meas.rotation is not None:
         cols += list(ROTATION_COLUMNS)
         parts.append(meas.rotation)
-    from ..fileio import replacing
 
     with replacing(path, "w") as fh:  # atomic; a link at the name is replaced, never followed
         np.savetxt(fh, np.hstack(parts), delimiter=",", header=",".join(cols), comments="", fmt="%.12g")

@@ -30,7 +30,11 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import FileFormatError, IncompatibleError, InputError, ShapeError, StiffoptError
+from .. import metrics as M
+from ..errors import FileFormatError, IncompatibleError, InputError, ShapeError, StiffoptError, suggest
+from ..fileio import ensure_dir, save_figure
+from ..limits import check
+from .joint_logs import _to_float, read_table
 
 __all__ = [
     "TrackingError",
@@ -152,8 +156,6 @@ def read_drilling_log(path: str | Path, n: int) -> tuple[Array, NDArray, Array, 
     Returns:
         ``(time (N,), hole (N,) str, q_desired (N, n), q_actual (N, n))``.
     """
-    from .joint_logs import _to_float, read_table
-
     p = Path(path)
     header, body = read_table(p)
     need = ["time"] + [f"q_cmd_{j}" for j in range(1, n + 1)] + [f"q_msr_{j}" for j in range(1, n + 1)]
@@ -181,8 +183,6 @@ def read_samples(path: str | Path) -> dict[str, NDArray]:
 
     Empty cells in numeric columns become NaN. Lines starting with ``#`` are comments.
     """
-    from .joint_logs import read_table
-
     p = Path(path)
     header, body = read_table(p)
     if not body:
@@ -317,8 +317,6 @@ def spearman(x: ArrayLike, y: ArrayLike, *, n_boot: int = 2000, confidence: floa
     lo = hi = math.nan
     nb = 0
     if n_boot > 0:
-        from ..limits import check
-
         # refused before the (n_boot, n) resample matrices are allocated (~40 bytes per entry)
         check("bootstrap", n_boot * n, f"bootstrap size ({n_boot} resamples x {n} samples)")
         rng = np.random.default_rng(seed)
@@ -422,8 +420,6 @@ def compute_metrics(robot, q: ArrayLike, process, names: Sequence[str] | None = 
         ``(values {name: (N,)}, better {name: "lower"|"higher"}, skipped {name: reason})``:
         metrics that are incompatible with the process or not scalar (report-only) are skipped.
     """
-    from .. import metrics as M
-
     qv = robot.check_q(np.asarray(q, dtype=float), name="joint configuration")
     if qv.ndim != 2:
         raise ShapeError(f"q must have shape (N, {robot.n}), got {qv.shape}")
@@ -501,8 +497,6 @@ def validate(samples: Mapping[str, ArrayLike] | str | Path, performance: Sequenc
     cols = list(vals)
     for c in perfs + ([group] if group else []) + list(metrics or []):
         if c not in vals:
-            from ..errors import suggest
-
             raise InputError(suggest("column", c, cols))
     for c in perfs:
         if np.asarray(vals[c]).dtype == object:
@@ -522,8 +516,6 @@ def validate(samples: Mapping[str, ArrayLike] | str | Path, performance: Sequenc
                 vals[k] = v
     for c in labels:
         if c not in vals:
-            from ..errors import suggest
-
             raise InputError(suggest("label column", c, cols))
     labs = [c for c in label_columns(vals, labels) if c not in perfs and c not in (metrics or [])]
     if metrics is not None:
@@ -582,7 +574,6 @@ def plot_validation(result: ValidationResult, directory: str | Path, *,
     """
     from matplotlib.figure import Figure
 
-    from ..fileio import ensure_dir, save_figure
 
     d = ensure_dir(directory, "--plots folder")  # a file or a link there is refused
     groups = (np.asarray([_label(v) for v in result.values[result.group]], dtype=object)

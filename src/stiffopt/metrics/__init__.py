@@ -18,7 +18,8 @@ from __future__ import annotations
 import inspect
 from typing import Any
 
-from ..errors import InputError
+from ..errors import InputError, StiffoptError, suggest
+from ..plugins import METRICS
 from .base import Metric
 from .desired import DesiredStiffnessMetric, desired_stiffness_distance
 from .directional import AxialComplianceMetric, ScrewComplianceMetric, screw_compliance, screw_stiffness
@@ -82,8 +83,6 @@ __all__ = [
 
 def metric_names() -> list[str]:
     """Names of the installed metrics (entry-point group ``stiffopt.metrics``), sorted."""
-    from ..plugins import METRICS
-
     return METRICS.names()
 
 
@@ -93,16 +92,12 @@ def metric_class(name: str) -> Any:
     Raises:
         UnknownNameError: not installed (lists installed names and close matches).
     """
-    from ..plugins import METRICS
-
     return METRICS.get(name)
 
 
 def metric_unit(name: str) -> str:
     """The unit of a metric's values: ``"dimensionless"`` when it has none, ``"?"`` when the metric
     is not installed or cannot be built without parameters (tables and figures still work)."""
-    from ..errors import StiffoptError
-
     try:
         u = str(getattr(get_metric(name), "unit", ""))
     except StiffoptError:
@@ -139,8 +134,6 @@ def get_metric(name: str | Metric, **params: Any) -> Metric:
         valid = [k for k, p in sig.parameters.items() if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
         unknown = [k for k in params if k not in valid]
         if unknown and not accepts_kw:
-            from ..errors import suggest
-
             msg = suggest(f"parameter of metric {name!r}", unknown[0], valid)
             raise InputError(msg if valid else f"metric {name!r} takes no parameters, got {unknown[0]!r}")
     m = obj(**params)

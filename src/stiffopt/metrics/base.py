@@ -25,10 +25,11 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..errors import IncompatibleError, InputError, ShapeError
+from ..errors import IncompatibleError, InputError, ShapeError, StiffoptError
+from ..process import Process
+from ..process.tolerance import Tolerance, check_tolerance_matrix
 
 if TYPE_CHECKING:
-    from ..process import Process
     from ..robot import Robot
 
 __all__ = ["Metric", "Better", "as_process", "batch_shape", "check_compliance", "tolerance_matrix",
@@ -55,8 +56,6 @@ def tolerance_matrix(T: Any, name: str = "T") -> Array:
 
     Arrays are validated (finite, symmetric, positive semi-definite).
     """
-    from ..process.tolerance import Tolerance, check_tolerance_matrix
-
     if isinstance(T, Tolerance):
         return T.matrix
     if hasattr(T, "matrix"):
@@ -105,7 +104,6 @@ def as_process(process: Any) -> "Process | None":
     """A :class:`Process` from a Process, its dict/YAML form, or None."""
     if process is None:
         return None
-    from ..process import Process
 
     if isinstance(process, Process):
         return process
@@ -236,8 +234,6 @@ class Metric(ABC):
         """The validated process when ``owner``'s :meth:`prepare` describes this metric (scalar,
         ``evaluate`` and ``cost`` not overridden below ``owner``, a stiffness model, a compatible
         process); None otherwise."""
-        from ..errors import StiffoptError
-
         cls = type(self)
         if not self.scalar or cls.cost is not Metric.cost or cls.evaluate is not owner.evaluate:
             return None

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import IncompatibleError, InputError
-from .base import Array, Metric, check_compliance, wrench_vector
+from .base import Array, Metric, as_process, check_compliance, wrench_vector
 
 __all__ = ["screw_compliance", "screw_stiffness", "ScrewComplianceMetric", "AxialComplianceMetric"]
 
@@ -61,8 +61,6 @@ class ScrewComplianceMetric(Metric):
 
     def check_compatible(self, robot, process) -> None:
         if self.screw is None:
-            from .base import as_process
-
             p = as_process(process)
             if p is None or p.wrench is None:
                 raise IncompatibleError(

@@ -15,6 +15,7 @@ from typing import ClassVar, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import kinematics as kin
 from ..errors import InputError
 from .base import Array, Metric, check_compliance
 
@@ -165,8 +166,6 @@ class TranslationalIsometryMetric(Metric):
 
     def prepare(self, robot, process=None):
         """The model's prepared ``C_x`` then the compiled eigenvalue ratio (the same LAPACK calls)."""
-        from .. import kinematics as kin
-
         p = self._prepared_process(robot, process, TranslationalIsometryMetric)
         if p is None or not kin.use_compiled():
             return super().prepare(robot, process)

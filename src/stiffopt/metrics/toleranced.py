@@ -15,7 +15,7 @@ from numpy.typing import ArrayLike
 
 from .. import batch
 from .. import kinematics as _kin
-from ..errors import InputError
+from ..errors import IncompatibleError, InputError
 from ..process.tolerance import checked_tolerance_matrix_cached
 from .base import (Array, Metric, as_process, batch_shape, check_compliance, covariance_matrix,
                    tolerance_matrix, wrench_vector)
@@ -160,7 +160,6 @@ def probability_within(C: ArrayLike, T: ArrayLike, mean: ArrayLike, cov: ArrayLi
     except ModuleNotFoundError as exc:
         if exc.name != "stiffopt.gchisq":
             raise
-        from ..errors import IncompatibleError
 
         raise IncompatibleError("probability_within needs stiffopt.gchisq, which is not installed") from exc
 

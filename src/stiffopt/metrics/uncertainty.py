@@ -36,6 +36,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import IncompatibleError, InputError
+from . import get_metric
+from .base import as_process, tolerance_matrix
 
 __all__ = ["with_compliance_uncertainty", "EXPECTATION_METRICS", "compliance_samples",
            "ComplianceUncertainty", "compliance_uncertainty", "SAMPLES"]
@@ -83,9 +85,6 @@ def with_compliance_uncertainty(metric, robot, q: ArrayLike, process, *, cov: Ar
         IncompatibleError: not an expectation metric, no covariance, or a stiffness model that is
             not linear in the joint compliances.
     """
-    from . import get_metric
-    from .base import as_process
-
     m = get_metric(metric) if isinstance(metric, str) else metric
     if m.name not in EXPECTATION_METRICS:
         raise IncompatibleError(f"metric {m.name!r} is not an expectation over the wrench; the compliance "
@@ -116,7 +115,6 @@ def with_compliance_uncertainty(metric, robot, q: ArrayLike, process, *, cov: Ar
                                 "joint compliances; the compliance uncertainty cannot be included")
     if fixed_p:
         from .. import gchisq
-        from .base import tolerance_matrix
 
         F = np.asarray(p.wrench.mean, float)
         B = np.einsum("...jab,b->...aj", Cj, F)  # (..., 6, n): dX = C_0 F + B c
@@ -173,9 +171,6 @@ def compliance_uncertainty(robot, q: ArrayLike, process, *, samples: int = SAMPL
     Raises:
         IncompatibleError: a stiffness model that is not linear in the joint compliances.
     """
-    from . import get_metric
-    from .base import as_process, tolerance_matrix
-
     p = as_process(process)
     if (robot.joint_compliance_covariance is None or robot.compliance_basis != "given"
             or not getattr(robot.stiffness_model, "linear", True) or p is None

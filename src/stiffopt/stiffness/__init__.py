@@ -8,6 +8,7 @@ they define pydantic schemas, whose creation scans the ``pydantic`` plug-in entr
 
 from importlib import import_module
 
+from ..errors import ConfigError
 from .base import ElementDeflections, StiffnessModel
 from .deflected import deflected_frames
 from .vjm import VJM, vjm_compliance
@@ -29,7 +30,6 @@ def __getattr__(name: str):
 def get_model(name: str, **params) -> StiffnessModel:
     """The stiffness model registered as ``name`` (entry points ``stiffopt.stiffness``), built
     with ``params`` (the YAML ``robot: {stiffness: {model: name, ...parameters}}``)."""
-    from ..errors import ConfigError
     from ..plugins import STIFFNESS
 
     cls = STIFFNESS.get(name)

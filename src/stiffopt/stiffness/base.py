@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .. import kinematics as kin
-from ..errors import InputError, ShapeError
+from ..errors import IncompatibleError, InputError, ShapeError, as_real_array
 from ..screw import frame_change
 
 if TYPE_CHECKING:
@@ -54,8 +54,6 @@ def check_axes(axes: Any) -> bool:
 
 def check_wrench(wrench: ArrayLike, name: str = "wrench") -> Array:
     """A wrench ``[Fx Fy Fz Mx My Mz]`` (..., 6), N and N m, finite."""
-    from ..errors import as_real_array
-
     F = np.asarray(as_real_array(wrench, name), dtype=float)
     if F.shape[-1:] != (6,):
         raise ShapeError(f"{name} must have shape (..., 6) [Fx Fy Fz Mx My Mz], got {F.shape}")
@@ -322,8 +320,6 @@ class _Adapted(StiffnessModel):
 def as_model(obj: Any) -> StiffnessModel:
     """``obj`` if it is a :class:`StiffnessModel`; an object with a ``compliance(robot, q, axes)``
     method wrapped so that it has the whole interface; anything else is an IncompatibleError."""
-    from ..errors import IncompatibleError
-
     if isinstance(obj, StiffnessModel):
         return obj
     if callable(getattr(obj, "compliance", None)):

@@ -34,6 +34,7 @@ from .base import (Array, Axes, ElementDeflections, StiffnessModel, check_axes, 
                    expected_from_tolerance, tcp_axes_matrix)
 from .deflected import distal_points
 from .elements import ComplianceSpec, LinkSpec, axes_change
+from .vjm import vjm_compliance
 
 if TYPE_CHECKING:
     from ..robot import Robot
@@ -288,8 +289,6 @@ def _element_frames(chain, b: BoundElements, q: Array):
 def compliance_numpy(chain, c_q: Array, b: BoundElements, q: Array, tcp_axes: bool = False) -> Array:
     """Reference ``C_x`` (..., 6, 6) at the TCP: ``J C_q J^T`` plus every element moved to the TCP
     with :func:`stiffopt.screw.transform_compliance` (eq. A.37) and summed (series rule)."""
-    from .vjm import vjm_compliance
-
     _, J = kin.fk_and_jacobian_numpy(chain, q)
     parts = [vjm_compliance(J, c_q)]
     if b.frame.size:
