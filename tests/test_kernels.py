@@ -181,3 +181,28 @@ def test_task_rows_kernel_equals_task_residual(drill):
             rk, Jrk = K.task_rows(drill.chain, q, T, free_rotation=free, axial=axial)
             np.testing.assert_allclose(rk, r, rtol=0, atol=1e-12)
             np.testing.assert_allclose(Jrk, Jr, rtol=0, atol=1e-12)
+
+
+_KEY_CODE = ("from stiffopt._kernels import extended, gravity, vjm\n"
+             "for d in (vjm.fk_batch, vjm.fk_batch1, vjm.tolerance_batch, extended._tolerance_lanes,"
+             " gravity.gravity_sag_batch):\n"
+             "    print(d.__name__, type(d._cache).__name__, d._cache._index_key((), d.targetctx.codegen())[2])\n")
+
+
+def test_factory_made_kernels_keep_one_disk_cache_key_across_processes(tmp_path):
+    """The batch kernels made by lanes.lane_kernel are closures over their per-lane body; numba keys a
+    closure's disk cache on the pickled cell contents, and a pickled kernel carries a new random id
+    in every process, so without lanes._FactoryCache they would be compiled again in every process.
+    The key (no compilation needed) is the same in a fresh process, and differs between kernels."""
+    env = dict(os.environ)
+    env.pop("STIFFOPT_NO_NUMBA", None)
+    runs = [subprocess.run([sys.executable, "-c", _KEY_CODE], capture_output=True, text=True, env=env,
+                           timeout=300) for _ in range(2)]
+    for r in runs:
+        assert r.returncode == 0, r.stderr
+    lines = runs[0].stdout.splitlines()
+    assert lines == runs[1].stdout.splitlines()
+    assert len(lines) == 5 and all(" _FactoryCache " in ln for ln in lines)
+    assert len({ln.split(" ", 2)[2] for ln in lines}) == 5  # one key per kernel (body and LC captured)
+    assert [ln.split()[0] for ln in lines] == ["fk_batch", "fk_batch1", "tolerance_batch", "_tolerance_lanes",
+                                               "gravity_sag_batch"]

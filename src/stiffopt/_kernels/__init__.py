@@ -3,7 +3,8 @@
 * :mod:`~stiffopt._kernels.lanes`: numba set-up, the first-compile notice, the polynomial sine and
   cosine, the lane routines every family builds on (:func:`fk_frames`: joint frames and TCP pose;
   :func:`jac_lanes`: geometric Jacobian at the TCP; :func:`wrench_lanes`: the per-joint wrench sum
-  ``tau_k = z_k . (m + (p - o_k) x f)``, ``dX = sum_k J_k c_k tau_k``), the packed chain
+  ``tau_k = z_k . (m + (p - o_k) x f)``, ``dX = sum_k J_k c_k tau_k``), the block/lane loop written
+  once (:func:`lane_kernel`: a batch kernel from a per-lane body), the packed chain
   (:func:`chain_args`) and the thread split of batches;
 * :mod:`~stiffopt._kernels.vjm`: FK, Jacobian, VJM ``C_x = J C_q J^T``, deflection, the fused
   tolerance metric ``q -> m`` (eq. 3.11), configuration checks, single calls;
@@ -19,7 +20,9 @@ configuration (``L = 1``, used by IK and single calls). The formulas are those o
 :mod:`stiffopt.kinematics`, whose numpy functions are the test oracle; tests check both against
 Pinocchio to 1e-12.
 
-Every kernel compiles lazily on first use and is cached on disk (``cache=True``). Each family
+Every kernel compiles lazily on first use and is cached on disk (``cache=True``; the batch kernels
+made by :func:`~stiffopt._kernels.lanes.lane_kernel` too, under a key that is stable across
+processes: :class:`~stiffopt._kernels.lanes._FactoryCache`). Each family
 module has a ``warmup_steps()`` (its kernels with the argument types stiffopt uses); :func:`warmup`
 runs those of every module in :data:`FAMILIES`, so a new family is one module plus one entry in that
 tuple, and this package imports nothing outside the core (kinematics).

@@ -97,10 +97,11 @@ if HAVE_NUMBA:
             for a in range(3):
                 ok[n + 1, a, b] = 0.0
 
-    @_inline
+    @_jit
     def _dX_lanes(kinds, cq, frame, point, Ce, L, Rk, ok, Fb, dX):  # pragma: no cover
         """dX (6, L) at the TCP in base axes under Fb (6, L) at the TCP in base axes: the joints'
-        wrench sum (lanes.wrench_lanes) plus every element's ``X_e C_e X_e^T F``."""
+        wrench sum (lanes.wrench_lanes) plus every element's ``X_e C_e X_e^T F``. Compiled once
+        (not inlined) for both kernels that use it."""
         n = kinds.shape[0]
         wrench_lanes(kinds, cq, L, Rk, ok, Fb, dX)
         for e in range(frame.shape[0]):
@@ -298,16 +299,16 @@ if HAVE_NUMBA:
                     for c in range(6):
                         C_out[start + b, a, c] = C[a, c, b]
 
-    # the batch kernels k(lo, hi, G, kinds, q, cq, frame, point, Ce, ...) in blocks of BLOCK lanes
+    # the batch kernels k(lo, hi, G, kinds, q, (cq, frame, point, Ce, ...)) in blocks of BLOCK lanes
     _tolerance_lanes = lane_kernel("_tolerance_lanes", _tolerance_body, _wrench_scratch, jit=_jit)
     _deflection_lanes = lane_kernel("_deflection_lanes", _deflection_body, _wrench_scratch, jit=_jit)
     _compliance_lanes = lane_kernel("_compliance_lanes", _compliance_body, _compliance_scratch, jit=_jit)
 
 
 def _run(kernel, chain, c_q, b, q, *rest) -> None:
-    """``kernel(0, N, G, kinds, q, c_q, frame, point, C_e, *rest)`` of the bound elements ``b``."""
+    """``kernel(0, N, G, kinds, q, (c_q, frame, point, C_e, *rest))`` of the bound elements ``b``."""
     G, kinds = chain_args(chain)
-    kernel(0, q.shape[0], G, kinds, q, _vec(c_q), b.frame, _vec(b.point), _vec(b.C), *rest)
+    kernel(0, q.shape[0], G, kinds, q, (_vec(c_q), b.frame, _vec(b.point), _vec(b.C), *rest))
 
 
 def compliance(chain, c_q, b, q, tcp_axes: bool) -> np.ndarray:

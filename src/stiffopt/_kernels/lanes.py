@@ -399,7 +399,7 @@ if HAVE_NUMBA:
                                                  hashlib.sha256(repr(cells).encode()).hexdigest()))
 
     def lane_kernel(name, body, scratch=no_scratch, LC=0, jit=None):
-        """The batch kernel ``name(lo, hi, G, kinds, q, *args)`` over rows lo..hi-1 of q (N, n),
+        """The batch kernel ``name(lo, hi, G, kinds, q, args)`` over rows lo..hi-1 of q (N, n),
         made from a per-lane ``body`` (the block/lane loop written once).
 
         The kernel allocates the FK workspace (:func:`workspace`) and ``W = scratch(n, L0)``
@@ -407,13 +407,15 @@ if HAVE_NUMBA:
         (``BLOCK`` lanes, or ``LC`` > 0 configurations at a time: ``LC = 1`` the scalar code of
         single calls) loads the lanes and their frames (:func:`load_lanes`) and calls
         ``body(kinds, start, L, Rk, ok, W, args, LC)``, which computes rows start..start+L-1 from
-        the joint frames ``Rk``, ``ok`` and writes them into the outputs in ``args``. ``body`` and
+        the joint frames ``Rk``, ``ok`` and writes them into the outputs in ``args`` (the tuple of
+        the body's inputs and outputs: a tuple, not star-arguments, so that a call from compiled
+        code uses the kernel compiled for Python callers instead of compiling it again). ``body`` and
         ``scratch`` are ``inline="always"`` kernels: they are compiled into the kernel with its
         flags (``jit``: the numba decorator, default this package's; a family with other
         floating-point flags passes its own). Cached on disk like every kernel (:class:`_FactoryCache`).
         """
 
-        def kernel(lo, hi, G, kinds, q, *args):  # pragma: no cover - compiled
+        def kernel(lo, hi, G, kinds, q, args):  # pragma: no cover - compiled
             STEP = BLOCK if LC == 0 else LC
             n = kinds.shape[0]
             L0 = min(STEP, hi - lo)

@@ -246,12 +246,15 @@ if HAVE_NUMBA:
         tcp = (mode & 8) != 0
         cq = P[:n]
         q2 = q.reshape((1, n))
+        # rows 0..1 as int64 values, as a Python caller passes them: literal 0, 1 would compile the
+        # batch kernel once more, for Literal[int] arguments
+        lo, hi = np.int64(0), np.int64(1)
         if what == 0:
-            compliance_batch1(0, 1, G, kinds, q2, cq, tcp, out.reshape((1, 6, 6)))
+            compliance_batch1(lo, hi, G, kinds, q2, (cq, tcp, out.reshape((1, 6, 6))))
         elif what == 1:
-            deflection_batch1(0, 1, G, kinds, q2, cq, F.reshape((1, 6)), tcp, out[:6].reshape((1, 6)))
+            deflection_batch1(lo, hi, G, kinds, q2, (cq, F.reshape((1, 6)), tcp, out[:6].reshape((1, 6))))
         else:
-            tolerance_batch1(0, 1, G, kinds, q2, cq, F.reshape((1, 6)), Ttol, tcp, out[:1])
+            tolerance_batch1(lo, hi, G, kinds, q2, (cq, F.reshape((1, 6)), Ttol, tcp, out.reshape(-1)[:1]))
         return 0
 
     @_jit
@@ -264,11 +267,12 @@ if HAVE_NUMBA:
         if code != 0:
             return code
         q2 = q.reshape((1, n))
+        lo, hi = np.int64(0), np.int64(1)  # not literals (see vjm_one)
         if mode & 1:
-            fk_jacobian_batch1(0, 1, G, kinds, q2, (mode & 8) != 0, T_out.reshape((1, 4, 4)),
-                               J_out.reshape((1, 6, n)))
+            fk_jacobian_batch1(lo, hi, G, kinds, q2, ((mode & 8) != 0, T_out.reshape((1, 4, 4)),
+                                                      J_out.reshape((1, 6, n))))
         else:
-            fk_batch1(0, 1, G, kinds, q2, T_out.reshape((1, 4, 4)))
+            fk_batch1(lo, hi, G, kinds, q2, (T_out.reshape((1, 4, 4)),))
         return 0
 
     _FAMILY = ("fk_batch", "fk_jacobian_batch", "compliance_batch", "deflection_batch", "tolerance_batch")
@@ -283,7 +287,8 @@ SMALL = 4  # batches up to this size run the one-configuration specialisation
 
 
 def _run(name: str, N: int, threads: int | None, args: tuple) -> None:
-    """Run batch kernel ``name`` as ``name(0, N, *args)`` (the one-configuration variant ``name1``
+    """Run batch kernel ``name`` as ``name(0, N, *args)``, ``args = (G, kinds, q, body arguments)``
+    (the one-configuration variant ``name1``
     for tiny batches), on threads for large batches."""
     if N <= SMALL:
         _ONE[name](0, N, *args)
@@ -303,7 +308,7 @@ def fk_only(chain, q: np.ndarray, threads: int | None = None) -> np.ndarray:
     G, kinds = chain_args(chain)
     qf, batch = _flat(q, chain.n)
     T = np.empty((qf.shape[0], 4, 4))
-    _run("fk_batch", qf.shape[0], threads, (G, kinds, qf, T))
+    _run("fk_batch", qf.shape[0], threads, (G, kinds, qf, (T,)))
     return T.reshape(batch + (4, 4))
 
 
@@ -314,7 +319,7 @@ def fk_jacobian(chain, q: np.ndarray, tcp_axes: bool = False, threads: int | Non
     qf, batch = _flat(q, chain.n)
     T = np.empty((qf.shape[0], 4, 4))
     J = np.empty((qf.shape[0], 6, chain.n))
-    _run("fk_jacobian_batch", qf.shape[0], threads, (G, kinds, qf, bool(tcp_axes), T, J))
+    _run("fk_jacobian_batch", qf.shape[0], threads, (G, kinds, qf, (bool(tcp_axes), T, J)))
     return T.reshape(batch + (4, 4)), J.reshape(batch + (6, chain.n))
 
 
@@ -324,13 +329,13 @@ def compliance_tcp(chain, c_q: np.ndarray, q: np.ndarray, tcp_axes: bool = True,
     G, kinds = chain_args(chain)
     if q.ndim == 1 and type(q) is np.ndarray:  # one configuration: the shortest path
         C = np.empty((6, 6))
-        compliance_batch1(0, 1, G, kinds, _vec(q).reshape(1, -1), _vec(c_q), bool(tcp_axes),
-                          C.reshape(1, 6, 6))
+        compliance_batch1(0, 1, G, kinds, _vec(q).reshape(1, -1), (_vec(c_q), bool(tcp_axes),
+                                                                   C.reshape(1, 6, 6)))
         return C
     qf, batch = _flat(q, chain.n)
     N = qf.shape[0]
     C = np.empty((N, 6, 6))
-    _run("compliance_batch", N, threads, (G, kinds, qf, _vec(c_q), bool(tcp_axes), C))
+    _run("compliance_batch", N, threads, (G, kinds, qf, (_vec(c_q), bool(tcp_axes), C)))
     return C.reshape(batch + (6, 6))
 
 
@@ -345,7 +350,7 @@ def deflection_tcp(chain, c_q: np.ndarray, q: np.ndarray, F: np.ndarray, tcp_axe
     else:
         Ff = _vec(np.broadcast_to(F, batch + (6,)).reshape(-1, 6))
     dX = np.empty((qf.shape[0], 6))
-    _run("deflection_batch", qf.shape[0], threads, (G, kinds, qf, _vec(c_q), Ff, bool(tcp_axes), dX))
+    _run("deflection_batch", qf.shape[0], threads, (G, kinds, qf, (_vec(c_q), Ff, bool(tcp_axes), dX)))
     return dX.reshape(batch + (6,))
 
 
@@ -360,7 +365,7 @@ def tolerance_metric(chain, c_q: np.ndarray, q: np.ndarray, T_tol: np.ndarray, F
     qf, batch = _flat(q, chain.n)
     m = np.empty(qf.shape[0])
     _run("tolerance_batch", qf.shape[0], threads,
-         (G, kinds, qf, _vec(c_q), _vec(F).reshape(1, 6), _vec(T_tol), bool(tcp_axes), m))
+         (G, kinds, qf, (_vec(c_q), _vec(F).reshape(1, 6), _vec(T_tol), bool(tcp_axes), m)))
     return m.reshape(batch)
 
 
