@@ -19,7 +19,7 @@ import inspect
 from typing import Any
 
 from ..errors import InputError, StiffoptError, suggest
-from ..plugins import METRICS
+from .. import plugins  # plugins.METRICS read at each call (tests swap the registry)
 from .base import Metric
 from .desired import DesiredStiffnessMetric, desired_stiffness_distance
 from .directional import AxialComplianceMetric, ScrewComplianceMetric, screw_compliance, screw_stiffness
@@ -83,7 +83,7 @@ __all__ = [
 
 def metric_names() -> list[str]:
     """Names of the installed metrics (entry-point group ``stiffopt.metrics``), sorted."""
-    return METRICS.names()
+    return plugins.METRICS.names()
 
 
 def metric_class(name: str) -> Any:
@@ -92,7 +92,7 @@ def metric_class(name: str) -> Any:
     Raises:
         UnknownNameError: not installed (lists installed names and close matches).
     """
-    return METRICS.get(name)
+    return plugins.METRICS.get(name)
 
 
 def metric_unit(name: str) -> str:
