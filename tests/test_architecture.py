@@ -161,8 +161,6 @@ def function_local_imports() -> int:
     return sum(1 for p in _modules() for _, top in _imports(p) if not top)
 
 
-@pytest.mark.xfail(reason="issue 21 item 5: about 320 function-local imports of stiffopt modules remain; "
-                          "the goal is at most 100", strict=False)
 def test_at_most_100_function_local_imports_of_stiffopt_modules():
     assert function_local_imports() <= 100
 
