@@ -87,24 +87,23 @@ if HAVE_NUMBA:
     gravity_sag_batch = lane_kernel("gravity_sag_batch", _sag_body, _sag_scratch)
 
     @_jit
-    def gravity_one(G, kinds, P, M, W, F0, q, mode, tau_out, dX_out):  # pragma: no cover - compiled
+    def gravity_one(G, kinds, P, M, W, q, mode, tau_out, dX_out):  # pragma: no cover - compiled
         """One configuration in one call (public single calls): check q, then g(q) into tau_out (n,)
         and (mode & 1) the sag dX into dX_out (6,) (TCP point, base axes). P = [c_q, lower, upper,
-        tol] (:func:`stiffopt._kernels.one_pack`), W = [Mtot (n), g_vec (3)], F0 (1, 6) zeros (no tool
-        wrench; an argument: a global array would be a read-only constant, another type, and compile
-        the batch kernel once more); mode & 4: check the joint limits. Returns 0, or the code of
-        :func:`stiffopt._kernels.vjm_one` (nothing computed)."""
+        tol] (:func:`stiffopt._kernels.one_pack`), W = [Mtot (n), g_vec (3)]; mode & 4: check the
+        joint limits. Returns 0, or the code of :func:`stiffopt._kernels.vjm_one` (nothing computed)."""
         n = kinds.shape[0]
         code = _check_one(P, q, n, mode)
         if code != 0:
             return code
-        lo, hi = np.int64(0), np.int64(1)  # not literals (see _kernels.vjm.vjm_one)
-        gravity_sag_batch(lo, hi, G, kinds, q.reshape((1, n)), (P[:n], M, W[:n], W[n:], F0, (mode & 1) != 0,
-                                                                tau_out.reshape((1, n)), dX_out.reshape((1, 6))))
+        # literal rows 0, 1: the block kernel compiled once more for them, one lane at compile time
+        gravity_sag_batch(0, 1, G, kinds, q.reshape((1, n)), (P[:n], M, W[:n], W[n:], _ZF1, (mode & 1) != 0,
+                                                              tau_out.reshape((1, n)), dX_out.reshape((1, 6))))
         return 0
 
 
 _ZF = np.zeros((1, 6))
+_ZF1 = _ZF
 
 
 def gravity_one_call(robot, q, want_dx: bool, check: bool):
@@ -122,7 +121,7 @@ def gravity_one_call(robot, q, want_dx: bool, check: bool):
     G, kinds, P, M, W = cached
     tau = np.empty(robot.n)
     dX = np.empty(6)
-    if gravity_one(G, kinds, P, M, W, _ZF, q, (1 if want_dx else 0) | (4 if check else 0), tau, dX) != 0:
+    if gravity_one(G, kinds, P, M, W, q, (1 if want_dx else 0) | (4 if check else 0), tau, dX) != 0:
         return None
     return tau, (dX if want_dx else None)
 
@@ -164,8 +163,7 @@ def warmup() -> None:
     gravity_sag(ch, pack, np.zeros((1, n)), None, want_dx=False)
     G, kinds = chain_args(ch)
     P = np.concatenate([np.ones(n), -np.ones(n), np.ones(n), [1e-9]])
-    gravity_one(G, kinds, P, pack[0], np.concatenate([pack[1], pack[3]]), _ZF, np.zeros(n), 5, np.empty(n),
-                np.empty(6))
+    gravity_one(G, kinds, P, pack[0], np.concatenate([pack[1], pack[3]]), np.zeros(n), 5, np.empty(n), np.empty(6))
 
 
 def warmup_steps() -> list[tuple[str, object]]:
