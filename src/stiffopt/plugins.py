@@ -81,12 +81,8 @@ class Registry:
                         f"({found[ep.name].value}) and by {_dist_name(ep)} ({ep.value}); uninstall one"
                     )
                 found[ep.name] = ep
-            for name, value in self.builtins.items():
-                ep = found.get(name)
-                if ep is None:
-                    found[name] = metadata.EntryPoint(name=name, value=value, group=self.group)
-                elif ep.value != value:
-                    self._squatter(ep)
+            for name, value in self.builtins.items():  # known without the metadata (a squatter raised above)
+                found.setdefault(name, metadata.EntryPoint(name=name, value=value, group=self.group))
             self._eps = found
         return self._eps
 
